@@ -1,0 +1,1 @@
+//! The emulated robot world: ground truth, device emulators on pseudo-terminals, and scenarios.

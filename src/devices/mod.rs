@@ -1,0 +1,39 @@
+//! The device tasks: one per serial device, each the only owner of its port.
+//!
+//! A task opens its port, runs the device's handshake or set-up, feeds every chunk it reads into the device's sans-IO
+//! codec, stamps what comes out with the daemon clock, sends it to the fusion task as [`crate::measurement::Measurement`]s,
+//! keeps its [`status::DeviceStatus`] current, records raw bytes through a [`crate::recorder::RecordTap`], and on any
+//! loss reopens with [`backoff::Backoff`].
+
+pub mod backoff;
+pub mod port;
+pub mod status;
+
+use serde::{Deserialize, Serialize};
+
+/// The three devices of the paper's robot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DeviceKind {
+    Robot,
+    Gyro,
+    Gps,
+}
+
+impl DeviceKind {
+    pub const ALL: [DeviceKind; 3] = [DeviceKind::Robot, DeviceKind::Gyro, DeviceKind::Gps];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            DeviceKind::Robot => "robot",
+            DeviceKind::Gyro => "gyro",
+            DeviceKind::Gps => "gps",
+        }
+    }
+}
+
+impl std::fmt::Display for DeviceKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}

@@ -1,0 +1,37 @@
+//! Opening a serial device the way every device task needs it: raw 8N1, no flow control, O_NOCTTY, exclusive.
+//!
+//! serialport's open passes O_NOCTTY (so a vanished pty cannot SIGHUP the daemon), sets raw mode, and takes TIOCEXCL
+//! plus an flock, so a second daemon on the same port fails with a clear error instead of sharing it.
+//! Modem lines are never touched: they fail with ENOTTY on ptys and most USB adapters ignore them.
+
+use std::path::Path;
+use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};
+
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error("{path}: no such device (not plugged in?)")]
+    Missing { path: String },
+    #[error("{path}: {source}")]
+    Open { path: String, source: tokio_serial::Error },
+}
+
+impl OpenError {
+    /// The device is absent rather than failing: worth a quieter log line while we wait for it.
+    pub fn is_missing(&self) -> bool {
+        matches!(self, OpenError::Missing { .. })
+    }
+}
+
+pub fn open_serial(path: &Path, baud: u32) -> Result<SerialStream, OpenError> {
+    let shown = path.display().to_string();
+    if !path.exists() {
+        return Err(OpenError::Missing { path: shown });
+    }
+    tokio_serial::new(shown.clone(), baud)
+        .data_bits(DataBits::Eight)
+        .parity(Parity::None)
+        .stop_bits(StopBits::One)
+        .flow_control(FlowControl::None)
+        .open_native_async()
+        .map_err(|source| OpenError::Open { path: shown, source })
+}

@@ -1,0 +1,11 @@
+//! locd: a localization daemon for mobile robots.
+//!
+//! The system of Goel, Roumeliotis and Sukhatme ("Robust localization using relative and absolute position
+//! estimates"): calibrated Pioneer AT odometry fused with a rate gyro in a Kalman filter, GPS used while it is good and
+//! bridged by dead reckoning while it is lost. See docs/architecture.md for the data flow.
+
+pub mod clock;
+pub mod devices;
+pub mod measurement;
+pub mod pose;
+pub mod recorder;
