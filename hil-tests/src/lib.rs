@@ -1,1 +1,3 @@
 //! The emulated robot world: ground truth, device emulators on pseudo-terminals, and scenarios.
+
+pub mod truth;

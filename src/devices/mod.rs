@@ -37,3 +37,22 @@ impl std::fmt::Display for DeviceKind {
         f.write_str(self.name())
     }
 }
+
+use crate::clock::Clock;
+use crate::measurement::Measurement;
+use crate::recorder::RecordTap;
+use status::DeviceStatus;
+use tokio::sync::{mpsc, watch};
+use tokio_util::sync::CancellationToken;
+
+/// What every device task is handed by the daemon. Each task's own settings come as its own config struct
+/// (`devices::robot::RobotConfig`, ...), which the daemon's config file embeds as a section.
+pub struct DeviceContext {
+    pub clock: Clock,
+    /// To the fusion task. Bounded: a task waits rather than drops when fusion is momentarily behind.
+    pub measurements: mpsc::Sender<Measurement>,
+    pub status: watch::Sender<DeviceStatus>,
+    pub record: RecordTap,
+    /// Cancelled at shutdown: the task finishes its device's goodbye (the robot: stop and CLOSE) and returns.
+    pub cancel: CancellationToken,
+}
