@@ -33,7 +33,11 @@ impl RecordTap {
     pub fn record(&self, t: Seconds, bytes: &[u8]) {
         if let Some(tx) = &self.tx {
             // The recorder only goes away at shutdown, after the device tasks; nothing to do if it already has.
-            let _ = tx.send(RecordedChunk { device: self.device, t, bytes: bytes.to_vec() });
+            let _ = tx.send(RecordedChunk {
+                device: self.device,
+                t,
+                bytes: bytes.to_vec(),
+            });
         }
     }
 }

@@ -62,6 +62,9 @@ impl DeviceStatus {
     }
 
     pub fn disabled(device: DeviceKind) -> Self {
-        DeviceStatus { state: DeviceState::Disabled, ..DeviceStatus::new(device, "") }
+        DeviceStatus {
+            state: DeviceState::Disabled,
+            ..DeviceStatus::new(device, "")
+        }
     }
 }
