@@ -11,11 +11,14 @@
 //! - [`client`] and [`robot`]: the two sides of a session as state machines.
 
 pub mod checksum;
+pub mod client;
 pub mod command;
 pub mod config_packet;
 pub mod encoder_packet;
 pub mod gyropac;
 pub mod identity;
+pub mod model;
+pub mod odometry;
 pub mod packet;
 pub mod robot;
 pub mod sip;
@@ -24,11 +27,14 @@ mod wire;
 /// A point in time: the time elapsed since an epoch of the caller's choosing (for the daemon, its start).
 pub type Time = std::time::Duration;
 
+pub use client::{Client, ClientConfig, ClientEvent, ClientState};
 pub use command::{Arg, Command, CommandError, CommandPhase, EncoderMode, RawCommand};
 pub use config_packet::ConfigPacket;
 pub use encoder_packet::EncoderPacket;
 pub use gyropac::{GyroPacket, GyroReading};
 pub use identity::Identity;
+pub use model::{ModelOverrides, ModelParams};
+pub use odometry::{Odometry, OdometryPose};
 pub use packet::{encode_frame, Decoder, DecoderStats, EncodeError, Frame};
 pub use robot::{RobotEvent, RobotSession, RobotState};
 pub use sip::{SipTail, SonarReading, StandardSip};

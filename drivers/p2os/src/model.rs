@@ -1,0 +1,208 @@
+//! Conversion factors of the Pioneer models, chosen by the subclass the robot names in its SYNC2 reply.
+//!
+//! Values are ARIA's parameter files for each model (the numbers, not the files). Lookup ignores case, since
+//! firmwares differ (`P2AT8` versus `p2at8`). Every factor can be overridden ([`ModelOverrides`]), for a robot whose
+//! FLASH or hardware differs from its model's defaults.
+
+/// A model's conversion factors and limits.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ModelParams {
+    /// The subclass this set is for (lower case), or `generic`.
+    pub subclass: &'static str,
+    /// Radians per heading unit (THPOS, CONTROL).
+    pub angle_conv: f64,
+    /// Millimetres per position unit (XPOS, YPOS).
+    pub dist_conv: f64,
+    /// mm/s per wheel velocity unit.
+    pub vel_conv: f64,
+    /// mm per sonar range unit.
+    pub range_conv: f64,
+    /// Rotational velocity (rad/s) per half the wheel velocity difference (mm/s): the effective wheel separation of
+    /// the skid-steer base is `2 / diff_conv` mm.
+    pub diff_conv: f64,
+    /// mm/s per VEL2 unit.
+    pub vel2_divisor: f64,
+    /// Top translational speed, mm/s.
+    pub max_vel: f64,
+    /// Top rotational speed, deg/s.
+    pub max_rot_vel: f64,
+    /// Baud rate ARIA switches to after connecting (0: stay at the connection's rate).
+    pub switch_to_baud: u32,
+    /// Whether the firmware has MOVE.
+    pub has_move: bool,
+}
+
+const P2AT: ModelParams = ModelParams {
+    subclass: "p2at",
+    angle_conv: 0.001534,
+    dist_conv: 1.32,
+    vel_conv: 1.0,
+    range_conv: 0.268,
+    diff_conv: 0.0034,
+    vel2_divisor: 20.0,
+    max_vel: 1200.0,
+    max_rot_vel: 300.0,
+    switch_to_baud: 38400,
+    has_move: true,
+};
+
+const PIONAT: ModelParams = ModelParams {
+    subclass: "pionat",
+    angle_conv: 0.0061359,
+    dist_conv: 0.07,
+    vel_conv: 2.5332,
+    range_conv: 0.1734,
+    diff_conv: 0.003333,
+    vel2_divisor: 4.0,
+    max_vel: 500.0,
+    max_rot_vel: 100.0,
+    switch_to_baud: 0,
+    has_move: false,
+};
+
+const PION1: ModelParams = ModelParams {
+    subclass: "pion1m",
+    dist_conv: 0.05066,
+    max_vel: 400.0,
+    diff_conv: 0.00333,
+    ..PIONAT
+};
+
+/// The known models.
+pub const MODELS: [ModelParams; 10] = [
+    PIONAT,
+    PION1,
+    ModelParams {
+        subclass: "pion1x",
+        ..PION1
+    },
+    ModelParams {
+        subclass: "psos1m",
+        ..PION1
+    },
+    ModelParams {
+        subclass: "psos43m",
+        ..PION1
+    },
+    P2AT,
+    ModelParams {
+        subclass: "p2at8",
+        range_conv: 1.0,
+        ..P2AT
+    },
+    ModelParams {
+        subclass: "p2at8+",
+        dist_conv: 0.465,
+        range_conv: 1.0,
+        ..P2AT
+    },
+    ModelParams {
+        subclass: "p3at",
+        dist_conv: 0.465,
+        range_conv: 1.0,
+        ..P2AT
+    },
+    ModelParams {
+        subclass: "p3at-sh",
+        dist_conv: 1.0,
+        range_conv: 1.0,
+        ..P2AT
+    },
+];
+
+/// ARIA's defaults for a robot whose model is unknown.
+pub const GENERIC: ModelParams = ModelParams {
+    subclass: "generic",
+    angle_conv: 0.001534,
+    dist_conv: 1.0,
+    vel_conv: 1.0,
+    range_conv: 1.0,
+    diff_conv: 0.0056,
+    vel2_divisor: 20.0,
+    max_vel: 0.0,
+    max_rot_vel: 0.0,
+    switch_to_baud: 38400,
+    has_move: true,
+};
+
+impl ModelParams {
+    /// The model of `subclass`, ignoring case and surrounding spaces.
+    pub fn lookup(subclass: &str) -> Option<ModelParams> {
+        let wanted = subclass.trim();
+        MODELS.iter().copied().find(|m| m.subclass.eq_ignore_ascii_case(wanted))
+    }
+
+    /// The model of `subclass`, or [`GENERIC`] if unknown.
+    pub fn lookup_or_generic(subclass: &str) -> ModelParams {
+        Self::lookup(subclass).unwrap_or(GENERIC)
+    }
+
+    /// Effective wheel separation implied by `diff_conv`, mm.
+    pub fn effective_track_mm(&self) -> f64 {
+        2.0 / self.diff_conv
+    }
+}
+
+/// Per-factor replacements for a model's defaults; `None` keeps the model's value.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ModelOverrides {
+    pub angle_conv: Option<f64>,
+    pub dist_conv: Option<f64>,
+    pub vel_conv: Option<f64>,
+    pub range_conv: Option<f64>,
+    pub diff_conv: Option<f64>,
+    pub vel2_divisor: Option<f64>,
+    pub max_vel: Option<f64>,
+    pub max_rot_vel: Option<f64>,
+}
+
+impl ModelOverrides {
+    pub fn apply(&self, m: ModelParams) -> ModelParams {
+        ModelParams {
+            angle_conv: self.angle_conv.unwrap_or(m.angle_conv),
+            dist_conv: self.dist_conv.unwrap_or(m.dist_conv),
+            vel_conv: self.vel_conv.unwrap_or(m.vel_conv),
+            range_conv: self.range_conv.unwrap_or(m.range_conv),
+            diff_conv: self.diff_conv.unwrap_or(m.diff_conv),
+            vel2_divisor: self.vel2_divisor.unwrap_or(m.vel2_divisor),
+            max_vel: self.max_vel.unwrap_or(m.max_vel),
+            max_rot_vel: self.max_rot_vel.unwrap_or(m.max_rot_vel),
+            ..m
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn case_insensitive_lookup_of_the_pioneer_ats() {
+        assert_eq!(ModelParams::lookup("PionAT").unwrap().dist_conv, 0.07);
+        assert_eq!(ModelParams::lookup("P2AT").unwrap().dist_conv, 1.32);
+        assert_eq!(ModelParams::lookup("p2at8").unwrap().range_conv, 1.0);
+        assert_eq!(ModelParams::lookup("P2AT8+").unwrap().dist_conv, 0.465);
+        assert_eq!(ModelParams::lookup(" p3at ").unwrap().dist_conv, 0.465);
+        assert_eq!(ModelParams::lookup("pionat").unwrap().vel_conv, 2.5332);
+        assert_eq!(ModelParams::lookup("amigo"), None);
+        assert_eq!(ModelParams::lookup_or_generic("amigo").subclass, "generic");
+    }
+
+    #[test]
+    fn effective_tracks() {
+        assert!((ModelParams::lookup("p2at").unwrap().effective_track_mm() - 588.2).abs() < 0.1);
+        assert!((ModelParams::lookup("pionat").unwrap().effective_track_mm() - 600.06).abs() < 0.1);
+    }
+
+    #[test]
+    fn overrides_replace_only_what_they_name() {
+        let o = ModelOverrides {
+            dist_conv: Some(0.5),
+            ..ModelOverrides::default()
+        };
+        let m = o.apply(ModelParams::lookup("p2at").unwrap());
+        assert_eq!(m.dist_conv, 0.5);
+        assert_eq!(m.angle_conv, 0.001534);
+        assert_eq!(m.subclass, "p2at");
+    }
+}
