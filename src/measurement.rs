@@ -36,6 +36,22 @@ pub struct WheelSpeeds {
     pub left: f64,
     /// Right wheel pair, mm/s, forward positive.
     pub right: f64,
+    /// The robot's own dead-reckoned pose from the same SIP, where the driver decoded it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub odometry: Option<WheelOdometry>,
+}
+
+/// The robot's odometric pose as it reports it (raw encoder integration, before any calibration), unwrapped from
+/// the SIP's 15-bit counters.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WheelOdometry {
+    /// Metres since the first SIP of the session, along the robot's odometric x axis (its heading at power-up or
+    /// the last odometry reset).
+    pub x: f64,
+    /// Metres since the first SIP of the session, along the robot's odometric y axis (90° counter-clockwise of x).
+    pub y: f64,
+    /// The robot's heading in its odometric frame, radians in (-π, π], counter-clockwise positive.
+    pub theta: f64,
 }
 
 /// Where a yaw-rate sample came from.

@@ -7,6 +7,7 @@
 
 pub mod backoff;
 pub mod port;
+pub mod robot;
 pub mod status;
 
 use serde::{Deserialize, Serialize};

@@ -1,0 +1,283 @@
+//! The robot's device task: a Pioneer AT over P2OS.
+//!
+//! Opens the port, runs the P2OS handshake with [`p2os::Client`], logs and publishes who the robot says it is,
+//! turns every SIP into a [`Measurement::Wheels`](crate::measurement::Measurement) (and, when enabled, every
+//! GYROpac into [`Measurement::Gyro`](crate::measurement::Measurement)), sends the motion commands the daemon queues
+//! (re-sent every 500 ms as ARIA does), keeps the robot's watchdog fed with PULSEs, and on any loss (end of file,
+//! an I/O error, SIP silence) reopens the port with [`Backoff`]. On cancellation it commands zero velocity, STOP and
+//! CLOSE, flushes, and releases the port.
+//!
+//! The bytes-to-measurements step is [`RobotIngest`], a pure struct that `locd replay` runs on a raw recording and
+//! gets the same measurements the live task produced.
+
+mod ingest;
+mod motion;
+mod session;
+#[cfg(test)]
+mod tests;
+
+pub use ingest::{gyropac_rate, RobotIngest};
+pub use motion::MotionCommand;
+
+use crate::devices::backoff::Backoff;
+use crate::devices::port::open_serial;
+use crate::devices::status::DeviceState;
+use crate::devices::DeviceContext;
+use serde::Deserialize;
+use std::future::Future;
+use std::io;
+use std::path::PathBuf;
+use tokio::io::{AsyncRead, AsyncWrite};
+use tokio::sync::mpsc;
+
+/// The `[robot]` section of the daemon's config.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotConfig {
+    /// Serial device of the robot. Default `/dev/ttyUSB0`.
+    pub path: PathBuf,
+    /// Baud rate. Default 9600, every Pioneer's rate at connection.
+    pub baud: u32,
+    /// Model (subclass) whose conversion factors to use instead of the one the robot names in its SYNC2 reply, for
+    /// example `pionat` or `p2at`. Default: the robot's own.
+    pub model: Option<String>,
+    /// Replacements for single conversion factors of the model. Default: none.
+    pub factors: FactorOverrides,
+    /// Seconds without a SIP after which the robot counts as lost and the port is reopened. Default 1.0.
+    pub sip_timeout: f64,
+    /// Ask for the CONFIG packet after OPEN (logged: firmware, watchdog, gyro type). Default true.
+    pub request_config: bool,
+    /// Send GYRO 1 and emit the factory gyro's GYROpac readings as yaw-rate measurements. Default false.
+    pub gyropac: bool,
+    /// How GYROpac readings become deg/s.
+    pub gyropac_constants: GyropacConstants,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        RobotConfig {
+            path: PathBuf::from("/dev/ttyUSB0"),
+            baud: 9600,
+            model: None,
+            factors: FactorOverrides::default(),
+            sip_timeout: 1.0,
+            request_config: true,
+            gyropac: false,
+            gyropac_constants: GyropacConstants::default(),
+        }
+    }
+}
+
+/// Per-factor overrides of the model's conversion factors (`[robot.factors]`); absent keys keep the model's value.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FactorOverrides {
+    /// Radians per heading unit.
+    pub angle_conv: Option<f64>,
+    /// Millimetres per position unit.
+    pub dist_conv: Option<f64>,
+    /// mm/s per wheel velocity unit.
+    pub vel_conv: Option<f64>,
+    /// mm per sonar range unit.
+    pub range_conv: Option<f64>,
+    /// rad/s of rotation per mm/s of half the wheel speed difference.
+    pub diff_conv: Option<f64>,
+    /// mm/s per VEL2 unit.
+    pub vel2_divisor: Option<f64>,
+    /// Commanded translational speed limit, mm/s.
+    pub max_vel: Option<f64>,
+    /// Commanded rotational speed limit, deg/s.
+    pub max_rot_vel: Option<f64>,
+}
+
+impl FactorOverrides {
+    fn to_p2os(self) -> p2os::ModelOverrides {
+        p2os::ModelOverrides {
+            angle_conv: self.angle_conv,
+            dist_conv: self.dist_conv,
+            vel_conv: self.vel_conv,
+            range_conv: self.range_conv,
+            diff_conv: self.diff_conv,
+            vel2_divisor: self.vel2_divisor,
+            max_vel: self.max_vel,
+            max_rot_vel: self.max_rot_vel,
+        }
+    }
+
+    fn values(&self) -> [(&'static str, Option<f64>); 8] {
+        [
+            ("angle_conv", self.angle_conv),
+            ("dist_conv", self.dist_conv),
+            ("vel_conv", self.vel_conv),
+            ("range_conv", self.range_conv),
+            ("diff_conv", self.diff_conv),
+            ("vel2_divisor", self.vel2_divisor),
+            ("max_vel", self.max_vel),
+            ("max_rot_vel", self.max_rot_vel),
+        ]
+    }
+}
+
+/// GYROpac conversion (`[robot.gyropac_constants]`), ARIA's by default:
+/// `rate (deg/s) = -(reading - centre) × volts_per_count × deg_s_per_volt × scaler`, counter-clockwise positive.
+///
+/// The centre is the nominal rest value; the real rest value drifts with temperature, and that bias is the
+/// estimator's to remove, so the rates are emitted relative to this fixed centre.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct GyropacConstants {
+    /// Volts per ADC count. Default 5.0 / 1023 (10 bits over 0-5 V).
+    pub volts_per_count: f64,
+    /// deg/s per volt before the scaler. Default 300 / 2.5 = 120.
+    pub deg_s_per_volt: f64,
+    /// ARIA's GyroScaler. Default 1.626, the value of every Pioneer parameter file.
+    pub scaler: f64,
+    /// Nominal rest reading, counts. Default 512.
+    pub centre: f64,
+}
+
+impl Default for GyropacConstants {
+    fn default() -> Self {
+        GyropacConstants {
+            volts_per_count: 5.0 / 1023.0,
+            deg_s_per_volt: 300.0 / 2.5,
+            scaler: 1.626,
+            centre: 512.0,
+        }
+    }
+}
+
+impl RobotConfig {
+    /// Checks values serde cannot: ranges, finiteness, a known model name. The error names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.baud == 0 {
+            return Err("baud: must be positive".into());
+        }
+        if !(self.sip_timeout.is_finite() && self.sip_timeout > 0.0 && self.sip_timeout <= 60.0) {
+            return Err(format!(
+                "sip_timeout: {} is not between 0 and 60 seconds",
+                self.sip_timeout
+            ));
+        }
+        if let Some(m) = &self.model {
+            if p2os::ModelParams::lookup(m).is_none() {
+                let known: Vec<_> = p2os::model::MODELS.iter().map(|m| m.subclass).collect();
+                return Err(format!("model: unknown model {m:?} (known: {})", known.join(", ")));
+            }
+        }
+        for (key, value) in self.factors.values() {
+            if let Some(v) = value {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(format!("factors.{key}: {v} must be a positive number"));
+                }
+            }
+        }
+        let g = &self.gyropac_constants;
+        for (key, v) in [
+            ("volts_per_count", g.volts_per_count),
+            ("deg_s_per_volt", g.deg_s_per_volt),
+            ("scaler", g.scaler),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("gyropac_constants.{key}: {v} must be a positive number"));
+            }
+        }
+        if !(0.0..=1023.0).contains(&g.centre) {
+            return Err(format!("gyropac_constants.centre: {} is outside 0..1023", g.centre));
+        }
+        Ok(())
+    }
+}
+
+/// Runs the robot task on the configured serial port until `ctx.cancel` fires.
+pub async fn run(config: RobotConfig, ctx: DeviceContext, commands: mpsc::Receiver<MotionCommand>) {
+    let path = config.path.clone();
+    let baud = config.baud;
+    run_with(config, ctx, commands, move || {
+        let opened = open_serial(&path, baud).map_err(|e| {
+            let kind = if e.is_missing() {
+                io::ErrorKind::NotFound
+            } else {
+                io::ErrorKind::Other
+            };
+            io::Error::new(kind, e.to_string())
+        });
+        async move { opened }
+    })
+    .await
+}
+
+/// Runs the robot task over whatever `connect` opens (the serial port, a TCP bridge to a simulator, an in-memory
+/// pipe in tests). A `NotFound` error means the device is absent.
+pub async fn run_with<S, F, C>(
+    config: RobotConfig,
+    ctx: DeviceContext,
+    mut commands: mpsc::Receiver<MotionCommand>,
+    mut connect: C,
+) where
+    S: AsyncRead + AsyncWrite + Unpin,
+    F: Future<Output = io::Result<S>>,
+    C: FnMut() -> F,
+{
+    let shown = config.path.display().to_string();
+    let mut backoff = Backoff::default();
+    let mut shared = session::Shared::new(&config, &ctx, &mut commands);
+    loop {
+        if ctx.cancel.is_cancelled() {
+            return;
+        }
+        match connect().await {
+            Ok(stream) => {
+                tracing::debug!(path = %shown, "robot port open");
+                ctx.status.send_modify(|s| {
+                    s.state = DeviceState::Connecting;
+                    s.message = None;
+                });
+                let end = session::run_session(stream, &mut shared).await;
+                if end.connected {
+                    backoff.reset();
+                }
+                let ever_connected = shared.ever_connected;
+                match end.reason {
+                    None => {
+                        tracing::info!("robot: stopped and closed");
+                        return;
+                    }
+                    Some(reason) => {
+                        tracing::warn!(path = %shown, "robot lost: {reason}");
+                        ctx.status.send_modify(|s| {
+                            s.state = if ever_connected {
+                                DeviceState::Lost
+                            } else {
+                                DeviceState::Connecting
+                            };
+                            s.message = Some(reason);
+                        });
+                    }
+                }
+            }
+            Err(e) => {
+                let ever_connected = shared.ever_connected;
+                let missing = e.kind() == io::ErrorKind::NotFound;
+                if missing {
+                    tracing::debug!(path = %shown, "robot port absent: {e}");
+                } else {
+                    tracing::warn!(path = %shown, "robot port: {e}");
+                }
+                ctx.status.send_modify(|s| {
+                    if missing && !ever_connected {
+                        s.state = DeviceState::Absent;
+                    } else if ever_connected {
+                        s.state = DeviceState::Lost;
+                    }
+                    s.message = Some(e.to_string());
+                });
+            }
+        }
+        let delay = backoff.next_delay();
+        tokio::select! {
+            _ = ctx.cancel.cancelled() => return,
+            _ = tokio::time::sleep(delay) => {}
+        }
+    }
+}
