@@ -1,5 +1,9 @@
 //! The emulated robot world: ground truth, device emulators on pseudo-terminals, and scenarios.
 
 pub mod geo_frame;
+pub mod motor_control;
 pub mod pty;
+pub mod sensors;
+pub mod trajectory;
 pub mod truth;
+pub mod world;

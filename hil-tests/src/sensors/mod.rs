@@ -1,0 +1,3 @@
+//! Sensor models: what each device reports about the world's true state.
+
+pub mod encoders;
