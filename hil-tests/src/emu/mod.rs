@@ -1,0 +1,3 @@
+//! Device emulators: each speaks its device's protocol on a pseudo-terminal, reading the shared world.
+
+pub mod robot;
