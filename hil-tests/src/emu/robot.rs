@@ -51,20 +51,19 @@ impl RobotModel {
         }
     }
 
+    /// The model's conversion factors and limits, from the P2OS crate's table (what a client will use).
+    pub fn params(&self) -> p2os::model::ModelParams {
+        p2os::model::ModelParams::lookup_or_generic(self.subclass())
+    }
+
     /// Conversion factors of the SIP fields.
     pub fn units(&self) -> PlatformUnits {
-        match self {
-            RobotModel::Pionat => PlatformUnits::PIONAT,
-            RobotModel::P2at => PlatformUnits::P2AT,
-        }
+        PlatformUnits::from_model(&self.params())
     }
 
     /// VEL2's mm/s per unit.
     pub fn vel2_divisor(&self) -> f64 {
-        match self {
-            RobotModel::Pionat => 4.0,
-            RobotModel::P2at => 20.0,
-        }
+        self.params().vel2_divisor
     }
 }
 
@@ -190,7 +189,8 @@ impl RobotEmulatorHandle {
             .send(Control::Replug(tx))
             .await
             .map_err(|_| std::io::Error::other("robot emulator has stopped"))?;
-        rx.await.map_err(|_| std::io::Error::other("robot emulator has stopped"))?
+        rx.await
+            .map_err(|_| std::io::Error::other("robot emulator has stopped"))?
     }
 }
 
@@ -294,7 +294,10 @@ impl RobotEmulator {
             world.set_watchdog_stopped(expired);
             if expired {
                 self.stats.lock().unwrap_or_else(|p| p.into_inner()).watchdog_stops += 1;
-                tracing::info!("robot watchdog: no client packet for {:?}, motors stopped", self.settings.watchdog);
+                tracing::info!(
+                    "robot watchdog: no client packet for {:?}, motors stopped",
+                    self.settings.watchdog
+                );
             }
         }
     }
@@ -500,7 +503,10 @@ impl RobotEmulator {
             self.stats.lock().unwrap_or_else(|p| p.into_inner()).sips_sent += 1;
         }
         if self.session.encoder_mode() != EncoderMode::Off && self.session.send_encoder(&encoder).is_ok() {
-            self.stats.lock().unwrap_or_else(|p| p.into_inner()).encoder_packets_sent += 1;
+            self.stats
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .encoder_packets_sent += 1;
         }
     }
 

@@ -17,18 +17,27 @@ pub struct PlatformUnits {
 }
 
 impl PlatformUnits {
-    /// Pioneer 1 AT (PSOS), `pionat`.
+    /// Pioneer 1 AT (PSOS), `pionat` (ARIA's factors).
     pub const PIONAT: PlatformUnits = PlatformUnits {
         dist_mm: 0.07,
-        angle_rad: std::f64::consts::TAU / 1024.0,
+        angle_rad: 0.0061359,
         vel_mm_s: 2.5332,
     };
-    /// Pioneer 2 AT, `p2at`.
+    /// Pioneer 2 AT, `p2at` (ARIA's factors).
     pub const P2AT: PlatformUnits = PlatformUnits {
         dist_mm: 1.32,
-        angle_rad: std::f64::consts::TAU / 4096.0,
+        angle_rad: 0.001534,
         vel_mm_s: 1.0,
     };
+
+    /// The factors of a model of the P2OS crate's table, so the emulator and a client agree to the last digit.
+    pub fn from_model(model: &p2os::model::ModelParams) -> PlatformUnits {
+        PlatformUnits {
+            dist_mm: model.dist_conv,
+            angle_rad: model.angle_conv,
+            vel_mm_s: model.vel_conv,
+        }
+    }
 
     /// Heading units in one full turn.
     pub fn angle_units_per_turn(&self) -> i64 {
