@@ -1,0 +1,167 @@
+//! BESTUTM (ID 726): the best position in UTM coordinates, binary (80 bytes) and ASCII (23 fields). Decoded so the
+//! vendor's own regression capture (NovAtel EDIE's BESTUTMBIN.GPS) can serve as an oracle for the framer.
+
+use crate::enums::{Datum, PositionType, SolutionStatus};
+use crate::fields::{split_fields, station_id_bytes, station_id_text, AsciiFields, BinReader, BinWriter, DecodeError};
+
+/// The BESTUTM body.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BestUtm {
+    pub solution_status: SolutionStatus,
+    pub position_type: PositionType,
+    pub zone_number: u32,
+    /// Latitude band letter (binary: the character code in a u32).
+    pub zone_letter: u32,
+    pub northing: f64,
+    pub easting: f64,
+    pub height_msl: f64,
+    pub undulation: f32,
+    pub datum: Datum,
+    pub northing_sigma: f32,
+    pub easting_sigma: f32,
+    pub height_sigma: f32,
+    pub station_id: [u8; 4],
+    pub diff_age: f32,
+    pub solution_age: f32,
+    pub satellites_tracked: u8,
+    pub satellites_in_solution: u8,
+    pub satellites_l1: u8,
+    pub satellites_multi: u8,
+    pub reserved: u8,
+    pub extended_status: u8,
+    pub galileo_beidou_mask: u8,
+    pub gps_glonass_mask: u8,
+}
+
+impl BestUtm {
+    pub const ID: u16 = 726;
+    pub const NAME: &'static str = "BESTUTM";
+    pub const BINARY_LEN: usize = 80;
+    pub const ASCII_FIELDS: usize = 23;
+
+    pub fn from_binary(body: &[u8]) -> Result<Self, DecodeError> {
+        let r = BinReader::new(Self::NAME, body, Self::BINARY_LEN)?;
+        Ok(BestUtm {
+            solution_status: SolutionStatus(r.u32(0)?),
+            position_type: PositionType(r.u32(4)?),
+            zone_number: r.u32(8)?,
+            zone_letter: r.u32(12)?,
+            northing: r.f64(16)?,
+            easting: r.f64(24)?,
+            height_msl: r.f64(32)?,
+            undulation: r.f32(40)?,
+            datum: Datum(r.u32(44)?),
+            northing_sigma: r.f32(48)?,
+            easting_sigma: r.f32(52)?,
+            height_sigma: r.f32(56)?,
+            station_id: r.array4(60)?,
+            diff_age: r.f32(64)?,
+            solution_age: r.f32(68)?,
+            satellites_tracked: r.u8(72)?,
+            satellites_in_solution: r.u8(73)?,
+            satellites_l1: r.u8(74)?,
+            satellites_multi: r.u8(75)?,
+            reserved: r.u8(76)?,
+            extended_status: r.u8(77)?,
+            galileo_beidou_mask: r.u8(78)?,
+            gps_glonass_mask: r.u8(79)?,
+        })
+    }
+
+    pub fn to_binary(&self) -> Vec<u8> {
+        let mut w = BinWriter::default();
+        w.u32(self.solution_status.0)
+            .u32(self.position_type.0)
+            .u32(self.zone_number)
+            .u32(self.zone_letter)
+            .f64(self.northing)
+            .f64(self.easting)
+            .f64(self.height_msl)
+            .f32(self.undulation)
+            .u32(self.datum.0)
+            .f32(self.northing_sigma)
+            .f32(self.easting_sigma)
+            .f32(self.height_sigma)
+            .bytes(&self.station_id)
+            .f32(self.diff_age)
+            .f32(self.solution_age)
+            .u8(self.satellites_tracked)
+            .u8(self.satellites_in_solution)
+            .u8(self.satellites_l1)
+            .u8(self.satellites_multi)
+            .u8(self.reserved)
+            .u8(self.extended_status)
+            .u8(self.galileo_beidou_mask)
+            .u8(self.gps_glonass_mask);
+        w.buf
+    }
+
+    pub fn from_ascii(body: &str, sep: char) -> Result<Self, DecodeError> {
+        let f = AsciiFields::new(Self::NAME, split_fields(body, sep), Self::ASCII_FIELDS)?;
+        let letter = f.str(3)?;
+        let zone_letter = match letter.as_bytes() {
+            [c] if c.is_ascii_uppercase() => *c as u32,
+            _ => {
+                return Err(DecodeError::BadField {
+                    message: Self::NAME,
+                    index: 3,
+                    field: letter.to_string(),
+                })
+            }
+        };
+        Ok(BestUtm {
+            solution_status: f.solution_status(0)?,
+            position_type: f.position_type(1)?,
+            zone_number: f.parse(2)?,
+            zone_letter,
+            northing: f.parse(4)?,
+            easting: f.parse(5)?,
+            height_msl: f.parse(6)?,
+            undulation: f.parse(7)?,
+            datum: f.datum(8)?,
+            northing_sigma: f.parse(9)?,
+            easting_sigma: f.parse(10)?,
+            height_sigma: f.parse(11)?,
+            station_id: station_id_bytes(f.quoted(12)?),
+            diff_age: f.parse(13)?,
+            solution_age: f.parse(14)?,
+            satellites_tracked: f.parse(15)?,
+            satellites_in_solution: f.parse(16)?,
+            satellites_l1: f.parse(17)?,
+            satellites_multi: f.parse(18)?,
+            reserved: f.parse(19)?,
+            extended_status: f.hex_u8(20)?,
+            galileo_beidou_mask: f.hex_u8(21)?,
+            gps_glonass_mask: f.hex_u8(22)?,
+        })
+    }
+
+    pub fn to_ascii(&self) -> String {
+        format!(
+            "{},{},{},{},{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.4},{:.4},\"{}\",{:.3},{:.3},{},{},{},{},{},{:02x},{:02x},{:02x}",
+            self.solution_status,
+            self.position_type,
+            self.zone_number,
+            char::from_u32(self.zone_letter).unwrap_or('?'),
+            self.northing,
+            self.easting,
+            self.height_msl,
+            self.undulation,
+            self.datum,
+            self.northing_sigma,
+            self.easting_sigma,
+            self.height_sigma,
+            station_id_text(&self.station_id),
+            self.diff_age,
+            self.solution_age,
+            self.satellites_tracked,
+            self.satellites_in_solution,
+            self.satellites_l1,
+            self.satellites_multi,
+            self.reserved,
+            self.extended_status,
+            self.galileo_beidou_mask,
+            self.gps_glonass_mask
+        )
+    }
+}

@@ -1,0 +1,235 @@
+//! Reading and writing the two encodings of a log body: little-endian binary at fixed offsets, and comma-separated
+//! ASCII fields (space-separated in abbreviated ASCII). Every read is bounds-checked so no input can panic.
+
+use crate::enums::{Datum, InsStatus, PositionType, SolutionStatus};
+
+/// Why a frame that passed its checksum could not be decoded into a typed log.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("{message}: body is {got} bytes, expected at least {want}")]
+    ShortBody {
+        message: &'static str,
+        got: usize,
+        want: usize,
+    },
+    #[error("{message}: {got} fields, expected {want}")]
+    FieldCount {
+        message: &'static str,
+        got: usize,
+        want: usize,
+    },
+    #[error("{message}: field {index} ({field:?}) is not valid")]
+    BadField {
+        message: &'static str,
+        index: usize,
+        field: String,
+    },
+    #[error("malformed header: {0}")]
+    Header(String),
+    #[error("NMEA {sentence}: {reason}")]
+    Nmea { sentence: String, reason: String },
+}
+
+/// Bounds-checked little-endian reader over a binary log body.
+pub struct BinReader<'a> {
+    message: &'static str,
+    buf: &'a [u8],
+}
+
+impl<'a> BinReader<'a> {
+    /// A reader that first checks the body holds at least `want` bytes.
+    pub fn new(message: &'static str, buf: &'a [u8], want: usize) -> Result<Self, DecodeError> {
+        if buf.len() < want {
+            return Err(DecodeError::ShortBody {
+                message,
+                got: buf.len(),
+                want,
+            });
+        }
+        Ok(BinReader { message, buf })
+    }
+
+    fn bytes<const N: usize>(&self, at: usize) -> Result<[u8; N], DecodeError> {
+        let end = at.saturating_add(N);
+        self.buf
+            .get(at..end)
+            .and_then(|s| s.try_into().ok())
+            .ok_or(DecodeError::ShortBody {
+                message: self.message,
+                got: self.buf.len(),
+                want: end,
+            })
+    }
+    pub fn u8(&self, at: usize) -> Result<u8, DecodeError> {
+        Ok(self.bytes::<1>(at)?[0])
+    }
+    pub fn u16(&self, at: usize) -> Result<u16, DecodeError> {
+        Ok(u16::from_le_bytes(self.bytes(at)?))
+    }
+    pub fn u32(&self, at: usize) -> Result<u32, DecodeError> {
+        Ok(u32::from_le_bytes(self.bytes(at)?))
+    }
+    pub fn i32(&self, at: usize) -> Result<i32, DecodeError> {
+        Ok(i32::from_le_bytes(self.bytes(at)?))
+    }
+    pub fn f32(&self, at: usize) -> Result<f32, DecodeError> {
+        Ok(f32::from_le_bytes(self.bytes(at)?))
+    }
+    pub fn f64(&self, at: usize) -> Result<f64, DecodeError> {
+        Ok(f64::from_le_bytes(self.bytes(at)?))
+    }
+    pub fn array4(&self, at: usize) -> Result<[u8; 4], DecodeError> {
+        self.bytes(at)
+    }
+}
+
+/// Little-endian writer for a binary log body.
+#[derive(Default)]
+pub struct BinWriter {
+    pub buf: Vec<u8>,
+}
+
+impl BinWriter {
+    pub fn u8(&mut self, v: u8) -> &mut Self {
+        self.buf.push(v);
+        self
+    }
+    pub fn u16(&mut self, v: u16) -> &mut Self {
+        self.buf.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    pub fn u32(&mut self, v: u32) -> &mut Self {
+        self.buf.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    pub fn i32(&mut self, v: i32) -> &mut Self {
+        self.buf.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    pub fn f32(&mut self, v: f32) -> &mut Self {
+        self.buf.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    pub fn f64(&mut self, v: f64) -> &mut Self {
+        self.buf.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    pub fn bytes(&mut self, v: &[u8]) -> &mut Self {
+        self.buf.extend_from_slice(v);
+        self
+    }
+}
+
+/// Split an ASCII body at `sep`, keeping quoted strings (which may contain the separator) whole. Runs of spaces
+/// count as one separator when `sep` is a space (abbreviated ASCII pads with spaces).
+pub fn split_fields(text: &str, sep: char) -> Vec<&str> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    let mut quoted = false;
+    for (i, c) in text.char_indices() {
+        if c == '"' {
+            quoted = !quoted;
+        } else if c == sep && !quoted {
+            out.push(&text[start..i]);
+            start = i + 1;
+        }
+    }
+    out.push(&text[start..]);
+    if sep == ' ' {
+        out.retain(|f| !f.is_empty());
+    }
+    out
+}
+
+/// Typed access to the fields of one ASCII body.
+pub struct AsciiFields<'a> {
+    message: &'static str,
+    fields: Vec<&'a str>,
+}
+
+impl<'a> AsciiFields<'a> {
+    /// Check there are at least `want` fields (receivers may append fields in later firmware).
+    pub fn new(message: &'static str, fields: Vec<&'a str>, want: usize) -> Result<Self, DecodeError> {
+        if fields.len() < want {
+            return Err(DecodeError::FieldCount {
+                message,
+                got: fields.len(),
+                want,
+            });
+        }
+        Ok(AsciiFields { message, fields })
+    }
+
+    fn bad(&self, index: usize) -> DecodeError {
+        DecodeError::BadField {
+            message: self.message,
+            index,
+            field: self.fields.get(index).unwrap_or(&"").to_string(),
+        }
+    }
+    pub fn str(&self, i: usize) -> Result<&'a str, DecodeError> {
+        self.fields.get(i).copied().ok_or_else(|| self.bad(i))
+    }
+    pub fn parse<T: std::str::FromStr>(&self, i: usize) -> Result<T, DecodeError> {
+        self.str(i)?.trim().parse().map_err(|_| self.bad(i))
+    }
+    pub fn hex_u8(&self, i: usize) -> Result<u8, DecodeError> {
+        u8::from_str_radix(self.str(i)?, 16).map_err(|_| self.bad(i))
+    }
+    pub fn hex_u32(&self, i: usize) -> Result<u32, DecodeError> {
+        u32::from_str_radix(self.str(i)?, 16).map_err(|_| self.bad(i))
+    }
+    /// A quoted string field, quotes removed.
+    pub fn quoted(&self, i: usize) -> Result<&'a str, DecodeError> {
+        let s = self.str(i)?;
+        s.strip_prefix('"')
+            .and_then(|s| s.strip_suffix('"'))
+            .ok_or_else(|| self.bad(i))
+    }
+    pub fn solution_status(&self, i: usize) -> Result<SolutionStatus, DecodeError> {
+        SolutionStatus::from_word(self.str(i)?).ok_or_else(|| self.bad(i))
+    }
+    pub fn position_type(&self, i: usize) -> Result<PositionType, DecodeError> {
+        PositionType::from_word(self.str(i)?).ok_or_else(|| self.bad(i))
+    }
+    pub fn datum(&self, i: usize) -> Result<Datum, DecodeError> {
+        Datum::from_word(self.str(i)?).ok_or_else(|| self.bad(i))
+    }
+    pub fn ins_status(&self, i: usize) -> Result<InsStatus, DecodeError> {
+        InsStatus::from_word(self.str(i)?).ok_or_else(|| self.bad(i))
+    }
+}
+
+/// A 4-byte station ID as ASCII prints it: up to the first NUL.
+pub fn station_id_text(raw: &[u8; 4]) -> String {
+    let end = raw.iter().position(|b| *b == 0).unwrap_or(4);
+    String::from_utf8_lossy(&raw[..end]).into_owned()
+}
+
+/// A station ID string as its 4 binary bytes (NUL padded, cut at 4).
+pub fn station_id_bytes(text: &str) -> [u8; 4] {
+    let mut out = [0u8; 4];
+    for (o, b) in out.iter_mut().zip(text.bytes()) {
+        *o = b;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quoted_commas_stay_in_one_field() {
+        assert_eq!(split_fields(r#"1,"a,b",3"#, ','), vec!["1", "\"a,b\"", "3"]);
+        assert_eq!(split_fields("  SOL  SINGLE 1 ", ' '), vec!["SOL", "SINGLE", "1"]);
+    }
+
+    #[test]
+    fn short_body_is_an_error_not_a_panic() {
+        let r = BinReader::new("X", &[1, 2, 3], 2).unwrap();
+        assert!(r.u32(0).is_err());
+        assert!(r.u8(usize::MAX).is_err());
+        assert!(BinReader::new("X", &[1], 2).is_err());
+    }
+}

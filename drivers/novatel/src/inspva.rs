@@ -1,0 +1,265 @@
+//! INSPVA (ID 507, 88 bytes, 12 fields) and INSPVAX (ID 1465, 126 bytes, 23 fields): the SPAN receivers' inertial
+//! position, velocity and attitude. A GNSS+INS receiver's best position, used like BESTPOS when present.
+
+use crate::enums::{InsStatus, PositionType};
+use crate::fields::{split_fields, AsciiFields, BinReader, BinWriter, DecodeError};
+
+/// The INSPVA body.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InsPva {
+    pub week: u32,
+    /// Seconds of the week (the log's own, finer time tag).
+    pub seconds: f64,
+    pub lat: f64,
+    pub lon: f64,
+    /// Ellipsoidal height, metres.
+    pub height: f64,
+    pub north_velocity: f64,
+    pub east_velocity: f64,
+    pub up_velocity: f64,
+    pub roll: f64,
+    pub pitch: f64,
+    /// Degrees clockwise from north.
+    pub azimuth: f64,
+    pub status: InsStatus,
+}
+
+impl InsPva {
+    pub const ID: u16 = 507;
+    pub const NAME: &'static str = "INSPVA";
+    pub const BINARY_LEN: usize = 88;
+    pub const ASCII_FIELDS: usize = 12;
+
+    pub fn from_binary(body: &[u8]) -> Result<Self, DecodeError> {
+        let r = BinReader::new(Self::NAME, body, Self::BINARY_LEN)?;
+        Ok(InsPva {
+            week: r.u32(0)?,
+            seconds: r.f64(4)?,
+            lat: r.f64(12)?,
+            lon: r.f64(20)?,
+            height: r.f64(28)?,
+            north_velocity: r.f64(36)?,
+            east_velocity: r.f64(44)?,
+            up_velocity: r.f64(52)?,
+            roll: r.f64(60)?,
+            pitch: r.f64(68)?,
+            azimuth: r.f64(76)?,
+            status: InsStatus(r.u32(84)?),
+        })
+    }
+
+    pub fn to_binary(&self) -> Vec<u8> {
+        let mut w = BinWriter::default();
+        w.u32(self.week)
+            .f64(self.seconds)
+            .f64(self.lat)
+            .f64(self.lon)
+            .f64(self.height)
+            .f64(self.north_velocity)
+            .f64(self.east_velocity)
+            .f64(self.up_velocity)
+            .f64(self.roll)
+            .f64(self.pitch)
+            .f64(self.azimuth)
+            .u32(self.status.0);
+        w.buf
+    }
+
+    pub fn from_ascii(body: &str, sep: char) -> Result<Self, DecodeError> {
+        let f = AsciiFields::new(Self::NAME, split_fields(body, sep), Self::ASCII_FIELDS)?;
+        Ok(InsPva {
+            week: f.parse(0)?,
+            seconds: f.parse(1)?,
+            lat: f.parse(2)?,
+            lon: f.parse(3)?,
+            height: f.parse(4)?,
+            north_velocity: f.parse(5)?,
+            east_velocity: f.parse(6)?,
+            up_velocity: f.parse(7)?,
+            roll: f.parse(8)?,
+            pitch: f.parse(9)?,
+            azimuth: f.parse(10)?,
+            status: f.ins_status(11)?,
+        })
+    }
+
+    pub fn to_ascii(&self) -> String {
+        format!(
+            "{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{}",
+            self.week,
+            self.seconds,
+            self.lat,
+            self.lon,
+            self.height,
+            self.north_velocity,
+            self.east_velocity,
+            self.up_velocity,
+            self.roll,
+            self.pitch,
+            self.azimuth,
+            self.status
+        )
+    }
+}
+
+/// The INSPVAX body: INSPVA plus position type, undulation and 1-sigma errors.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InsPvaX {
+    pub status: InsStatus,
+    pub position_type: PositionType,
+    pub lat: f64,
+    pub lon: f64,
+    /// Height above mean sea level, metres.
+    pub height_msl: f64,
+    pub undulation: f32,
+    pub north_velocity: f64,
+    pub east_velocity: f64,
+    pub up_velocity: f64,
+    pub roll: f64,
+    pub pitch: f64,
+    pub azimuth: f64,
+    /// 1-sigma: lat, lon, height (m), north, east, up velocity (m/s), roll, pitch, azimuth (deg).
+    pub sigmas: [f32; 9],
+    pub extended_status: u32,
+    /// Seconds since the last INS update.
+    pub time_since_update: u16,
+}
+
+impl InsPvaX {
+    pub const ID: u16 = 1465;
+    pub const NAME: &'static str = "INSPVAX";
+    pub const BINARY_LEN: usize = 126;
+    pub const ASCII_FIELDS: usize = 23;
+
+    pub fn from_binary(body: &[u8]) -> Result<Self, DecodeError> {
+        let r = BinReader::new(Self::NAME, body, Self::BINARY_LEN)?;
+        let mut sigmas = [0f32; 9];
+        for (i, s) in sigmas.iter_mut().enumerate() {
+            *s = r.f32(84 + 4 * i)?;
+        }
+        Ok(InsPvaX {
+            status: InsStatus(r.u32(0)?),
+            position_type: PositionType(r.u32(4)?),
+            lat: r.f64(8)?,
+            lon: r.f64(16)?,
+            height_msl: r.f64(24)?,
+            undulation: r.f32(32)?,
+            north_velocity: r.f64(36)?,
+            east_velocity: r.f64(44)?,
+            up_velocity: r.f64(52)?,
+            roll: r.f64(60)?,
+            pitch: r.f64(68)?,
+            azimuth: r.f64(76)?,
+            sigmas,
+            extended_status: r.u32(120)?,
+            time_since_update: r.u16(124)?,
+        })
+    }
+
+    pub fn to_binary(&self) -> Vec<u8> {
+        let mut w = BinWriter::default();
+        w.u32(self.status.0)
+            .u32(self.position_type.0)
+            .f64(self.lat)
+            .f64(self.lon)
+            .f64(self.height_msl)
+            .f32(self.undulation)
+            .f64(self.north_velocity)
+            .f64(self.east_velocity)
+            .f64(self.up_velocity)
+            .f64(self.roll)
+            .f64(self.pitch)
+            .f64(self.azimuth);
+        for s in self.sigmas {
+            w.f32(s);
+        }
+        w.u32(self.extended_status).u16(self.time_since_update);
+        w.buf
+    }
+
+    pub fn from_ascii(body: &str, sep: char) -> Result<Self, DecodeError> {
+        let f = AsciiFields::new(Self::NAME, split_fields(body, sep), Self::ASCII_FIELDS)?;
+        let mut sigmas = [0f32; 9];
+        for (i, s) in sigmas.iter_mut().enumerate() {
+            *s = f.parse(12 + i)?;
+        }
+        Ok(InsPvaX {
+            status: f.ins_status(0)?,
+            position_type: f.position_type(1)?,
+            lat: f.parse(2)?,
+            lon: f.parse(3)?,
+            height_msl: f.parse(4)?,
+            undulation: f.parse(5)?,
+            north_velocity: f.parse(6)?,
+            east_velocity: f.parse(7)?,
+            up_velocity: f.parse(8)?,
+            roll: f.parse(9)?,
+            pitch: f.parse(10)?,
+            azimuth: f.parse(11)?,
+            sigmas,
+            extended_status: f.hex_u32(21)?,
+            time_since_update: f.parse(22)?,
+        })
+    }
+
+    pub fn to_ascii(&self) -> String {
+        let sig: Vec<String> = self.sigmas.iter().map(|s| format!("{s:.4}")).collect();
+        format!(
+            "{},{},{:.11},{:.11},{:.4},{:.4},{:.4},{:.4},{:.4},{:.9},{:.9},{:.9},{},{:08x},{}",
+            self.status,
+            self.position_type,
+            self.lat,
+            self.lon,
+            self.height_msl,
+            self.undulation,
+            self.north_velocity,
+            self.east_velocity,
+            self.up_velocity,
+            self.roll,
+            self.pitch,
+            self.azimuth,
+            sig.join(","),
+            self.extended_status,
+            self.time_since_update
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn real_inspva_body_round_trips() {
+        let real = "1264,144088.002284950,51.116827527,-114.037738908,401.191547167,354.846489850,108.429407241,-10.837482850,1.116219952,-3.476059035,7.372686190,INS_ALIGNMENT_COMPLETE";
+        let p = InsPva::from_ascii(real, ',').unwrap();
+        assert_eq!(p.status, InsStatus::INS_ALIGNMENT_COMPLETE);
+        assert_eq!(p.lat, 51.116827527);
+        assert_eq!(p.to_ascii(), real);
+        assert_eq!(InsPva::from_binary(&p.to_binary()).unwrap(), p);
+    }
+
+    #[test]
+    fn inspvax_binary_and_ascii_agree() {
+        let x = InsPvaX {
+            status: InsStatus::INS_SOLUTION_GOOD,
+            position_type: PositionType::INS_RTKFIXED,
+            lat: 51.5,
+            lon: -114.25,
+            height_msl: 1000.5,
+            undulation: -16.5,
+            north_velocity: 1.25,
+            east_velocity: -0.5,
+            up_velocity: 0.0,
+            roll: 1.5,
+            pitch: -0.25,
+            azimuth: 90.0,
+            sigmas: [0.02, 0.02, 0.05, 0.01, 0.01, 0.01, 0.1, 0.1, 0.5],
+            extended_status: 0x10,
+            time_since_update: 0,
+        };
+        assert_eq!(x.to_binary().len(), InsPvaX::BINARY_LEN);
+        assert_eq!(InsPvaX::from_binary(&x.to_binary()).unwrap(), x);
+        assert_eq!(InsPvaX::from_ascii(&x.to_ascii(), ',').unwrap(), x);
+    }
+}
