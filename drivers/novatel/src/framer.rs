@@ -268,8 +268,13 @@ impl Framer {
 
     /// Push bytes and collect every frame they complete.
     pub fn feed(&mut self, data: &[u8]) -> Vec<Frame> {
-        self.push(data);
-        std::iter::from_fn(|| self.next_frame()).collect()
+        let mut out = Vec::new();
+        // In pieces, so a large input never overflows the buffer bound.
+        for piece in data.chunks((self.limits.max_buffered / 2).max(1)) {
+            self.push(piece);
+            out.extend(std::iter::from_fn(|| self.next_frame()));
+        }
+        out
     }
 
     fn take_pending(&mut self) -> Option<Frame> {
@@ -489,19 +494,28 @@ fn classify_line(data: &[u8], limits: &FramerLimits, kind: FrameKind, judge: fn(
             let text = std::str::from_utf8(&data[..content]).unwrap_or("");
             match judge(text) {
                 LineVerdict::Frame(frame) => Step::Frame { len, frame },
+                // A rejected line may hold the start of another item that collided with it: resume there.
                 LineVerdict::BadChecksum(kind) => Step::Reject {
-                    len,
+                    len: next_start_within(&data[..content]).unwrap_or(len),
                     kind,
                     checksum: true,
                 },
                 LineVerdict::Malformed(kind) => Step::Reject {
-                    len,
+                    len: next_start_within(&data[..content]).unwrap_or(len),
                     kind,
                     checksum: false,
                 },
             }
         }
     }
+}
+
+/// Offset of the next `$`, `#` or `%` after the first byte of a line.
+fn next_start_within(line: &[u8]) -> Option<usize> {
+    line.iter()
+        .skip(1)
+        .position(|b| matches!(b, b'$' | b'#' | b'%'))
+        .map(|p| p + 1)
 }
 
 /// `#NAMEA,header;body*xxxxxxxx` or `%NAMESA,week,seconds;body*xxxxxxxx`.
