@@ -8,4 +8,6 @@ pub mod clock;
 pub mod devices;
 pub mod measurement;
 pub mod pose;
+pub mod protocol;
 pub mod recorder;
+pub mod server;

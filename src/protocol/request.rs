@@ -1,0 +1,301 @@
+//! Parsing one request line: `?NAME;` or `?NAME={json}` (a trailing `;`, CR or LF is ignored, as gpsd does).
+
+use super::MAX_REQUEST_LEN;
+use serde::Deserialize;
+
+/// A request a client may send.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Request {
+    /// `?VERSION;`
+    Version,
+    /// `?POSE;` (also `?POLL;`, gpsd's name for a one-shot fix)
+    Pose,
+    /// `?WATCH;` reports the current watch state; `?WATCH={...}` changes it.
+    Watch(Option<WatchRequest>),
+    /// `?STATUS;`
+    Status,
+    /// `?DEVICES;`
+    Devices,
+    /// `?MARK={"label":"..."}`
+    Mark(MarkRequest),
+    /// `?MARKS;`
+    Marks,
+}
+
+/// The argument of `?WATCH=`. Fields gpsd clients send that locd does not use (`nmea`, `raw`, `scaled`, `timing`,
+/// `split24`, `pps`, `device`) are accepted and ignored, so stock gpsd clients work unchanged.
+#[derive(Clone, Debug, PartialEq, Deserialize, Default)]
+pub struct WatchRequest {
+    /// Start (true, the default) or stop (false) streaming.
+    #[serde(default)]
+    pub enable: Option<bool>,
+    /// Stream POSE objects.
+    #[serde(default)]
+    pub pose: Option<bool>,
+    /// Stream gpsd TPV objects (what gpsd clients ask for).
+    #[serde(default)]
+    pub json: Option<bool>,
+    /// At most this many objects per second (0.1 to 1000).
+    #[serde(default)]
+    pub rate: Option<f64>,
+}
+
+/// What `?WATCH` leaves a connection streaming.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct WatchState {
+    pub pose: bool,
+    pub tpv: bool,
+    /// Objects per second at most; `None` is every update.
+    pub rate: Option<f64>,
+}
+
+impl WatchState {
+    pub fn enabled(&self) -> bool {
+        self.pose || self.tpv
+    }
+
+    /// The state after `request`, starting from `self`.
+    ///
+    /// `enable:false` stops everything. `enable:true` streams POSE unless the client asked only for gpsd's `json`
+    /// (then TPV only, which is what gpsd clients expect); `pose` and `json` can be combined explicitly.
+    pub fn apply(&self, request: &WatchRequest) -> WatchState {
+        if request.enable == Some(false) {
+            return WatchState::default();
+        }
+        let tpv = request.json.unwrap_or(self.tpv && request.pose.is_none());
+        let pose = request.pose.unwrap_or(!tpv || (self.pose && request.json.is_none()));
+        WatchState {
+            pose,
+            tpv,
+            rate: request.rate.or(self.rate),
+        }
+    }
+}
+
+/// The argument of `?MARK=`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MarkRequest {
+    pub label: String,
+}
+
+/// The longest landmark label, in characters.
+pub const MAX_LABEL_LEN: usize = 128;
+
+/// Why a request line was refused. The message goes back to the client in an ERROR object.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum RequestError {
+    #[error("request longer than {MAX_REQUEST_LEN} bytes")]
+    TooLong,
+    #[error("binary data in request (requests are printable ASCII lines)")]
+    Binary,
+    #[error("requests start with '?', as in ?POSE;")]
+    NoQuestionMark,
+    #[error("empty request name")]
+    NoName,
+    #[error("unknown request ?{0}")]
+    Unknown(String),
+    #[error("?{name} takes no argument")]
+    UnexpectedArgument { name: &'static str },
+    #[error("?{name} needs an argument: ?{name}={{...}}")]
+    MissingArgument { name: &'static str },
+    #[error("malformed ?{name} argument: {message}")]
+    BadArgument { name: &'static str, message: String },
+}
+
+/// Parses one line (without or with its line ending).
+pub fn parse_request(line: &[u8]) -> Result<Request, RequestError> {
+    if line.len() > MAX_REQUEST_LEN + 2 {
+        return Err(RequestError::TooLong);
+    }
+    let line = trim_line_end(line);
+    if line.len() > MAX_REQUEST_LEN {
+        return Err(RequestError::TooLong);
+    }
+    // Printable ASCII plus tab and space; JSON strings may carry other characters as \u escapes.
+    if line.iter().any(|&b| !(b == b'\t' || (0x20..0x7f).contains(&b))) {
+        return Err(RequestError::Binary);
+    }
+    // Checked above: every byte is ASCII.
+    let text = std::str::from_utf8(line).map_err(|_| RequestError::Binary)?.trim();
+    let text = text.strip_suffix(';').unwrap_or(text);
+    let body = text.strip_prefix('?').ok_or(RequestError::NoQuestionMark)?;
+    let (name, argument) = match body.split_once('=') {
+        Some((name, arg)) => (name, Some(arg)),
+        None => (body, None),
+    };
+    if name.is_empty() {
+        return Err(RequestError::NoName);
+    }
+    match name.to_ascii_uppercase().as_str() {
+        "VERSION" => no_argument("VERSION", argument).map(|_| Request::Version),
+        "POSE" | "POLL" => no_argument("POSE", argument).map(|_| Request::Pose),
+        "STATUS" => no_argument("STATUS", argument).map(|_| Request::Status),
+        "DEVICES" => no_argument("DEVICES", argument).map(|_| Request::Devices),
+        "MARKS" => no_argument("MARKS", argument).map(|_| Request::Marks),
+        "WATCH" => match argument {
+            None => Ok(Request::Watch(None)),
+            Some(arg) => {
+                let watch: WatchRequest = json_argument("WATCH", arg)?;
+                if let Some(rate) = watch.rate {
+                    if !(0.1..=1000.0).contains(&rate) {
+                        return Err(RequestError::BadArgument {
+                            name: "WATCH",
+                            message: format!("rate {rate} is outside 0.1 to 1000 per second"),
+                        });
+                    }
+                }
+                Ok(Request::Watch(Some(watch)))
+            }
+        },
+        "MARK" => {
+            let arg = argument.ok_or(RequestError::MissingArgument { name: "MARK" })?;
+            let mark: MarkRequest = json_argument("MARK", arg)?;
+            let label = mark.label.trim();
+            if label.is_empty() || label.chars().count() > MAX_LABEL_LEN || label.chars().any(char::is_control) {
+                return Err(RequestError::BadArgument {
+                    name: "MARK",
+                    message: format!("label must be 1 to {MAX_LABEL_LEN} printable characters"),
+                });
+            }
+            Ok(Request::Mark(MarkRequest {
+                label: label.to_string(),
+            }))
+        }
+        _ => Err(RequestError::Unknown(name.chars().take(32).collect())),
+    }
+}
+
+fn trim_line_end(mut line: &[u8]) -> &[u8] {
+    while let [rest @ .., b'\n' | b'\r'] = line {
+        line = rest;
+    }
+    line
+}
+
+fn no_argument(name: &'static str, argument: Option<&str>) -> Result<(), RequestError> {
+    match argument {
+        None => Ok(()),
+        Some(_) => Err(RequestError::UnexpectedArgument { name }),
+    }
+}
+
+fn json_argument<T: for<'de> Deserialize<'de>>(name: &'static str, arg: &str) -> Result<T, RequestError> {
+    if arg.trim().is_empty() {
+        return Err(RequestError::MissingArgument { name });
+    }
+    serde_json::from_str(arg).map_err(|e| RequestError::BadArgument {
+        name,
+        message: e.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn simple_requests_with_any_terminator() {
+        for line in ["?POSE;", "?POSE", "?POSE;\r\n", "?pose;\n", "  ?POSE;  "] {
+            assert_eq!(parse_request(line.as_bytes()), Ok(Request::Pose), "{line:?}");
+        }
+        assert_eq!(parse_request(b"?POLL;"), Ok(Request::Pose));
+        assert_eq!(parse_request(b"?STATUS;"), Ok(Request::Status));
+        assert_eq!(parse_request(b"?DEVICES;"), Ok(Request::Devices));
+        assert_eq!(parse_request(b"?MARKS;"), Ok(Request::Marks));
+        assert_eq!(parse_request(b"?VERSION;"), Ok(Request::Version));
+        assert_eq!(parse_request(b"?WATCH;"), Ok(Request::Watch(None)));
+    }
+
+    #[test]
+    fn watch_forms() {
+        let req = |s: &str| match parse_request(s.as_bytes()) {
+            Ok(Request::Watch(Some(w))) => w,
+            other => panic!("{s}: {other:?}"),
+        };
+        let off = WatchState::default();
+        let native = off.apply(&req(r#"?WATCH={"enable":true,"pose":true,"rate":10}"#));
+        assert_eq!(
+            native,
+            WatchState {
+                pose: true,
+                tpv: false,
+                rate: Some(10.0)
+            }
+        );
+        // What gpspipe -w, cgps and the python gps module send.
+        let gpsd = off.apply(&req(r#"?WATCH={"enable":true,"json":true};"#));
+        assert_eq!(
+            gpsd,
+            WatchState {
+                pose: false,
+                tpv: true,
+                rate: None
+            }
+        );
+        let both = off.apply(&req(r#"?WATCH={"enable":true,"json":true,"pose":true}"#));
+        assert!(both.pose && both.tpv);
+        assert_eq!(native.apply(&req(r#"?WATCH={"enable":false}"#)), WatchState::default());
+        assert!(off.apply(&req(r#"?WATCH={"enable":true}"#)).pose);
+        // gpsd fields locd does not use are ignored.
+        let extra = off.apply(&req(
+            r#"?WATCH={"enable":true,"json":true,"nmea":false,"scaled":true,"device":"/dev/x"}"#,
+        ));
+        assert!(extra.tpv);
+    }
+
+    #[test]
+    fn refusals() {
+        use RequestError::*;
+        assert_eq!(parse_request(b"?FOO;"), Err(Unknown("FOO".into())));
+        assert_eq!(parse_request(b"POSE;"), Err(NoQuestionMark));
+        assert_eq!(parse_request(b"?;"), Err(NoName));
+        assert_eq!(parse_request(b"?POSE={}"), Err(UnexpectedArgument { name: "POSE" }));
+        assert_eq!(parse_request(b"?MARK;"), Err(MissingArgument { name: "MARK" }));
+        assert!(matches!(
+            parse_request(b"?WATCH={\"enable\":tru"),
+            Err(BadArgument { name: "WATCH", .. })
+        ));
+        assert!(matches!(
+            parse_request(b"?WATCH={\"rate\":0}"),
+            Err(BadArgument { name: "WATCH", .. })
+        ));
+        assert!(matches!(
+            parse_request(b"?WATCH={\"rate\":-5}"),
+            Err(BadArgument { .. })
+        ));
+        assert!(matches!(
+            parse_request(b"?MARK={\"label\":\"  \"}"),
+            Err(BadArgument { name: "MARK", .. })
+        ));
+        assert!(matches!(
+            parse_request(b"?MARK={\"label\":\"a\",\"x\":1}"),
+            Err(BadArgument { .. })
+        ));
+        assert_eq!(parse_request(b"?PO\x00SE;"), Err(Binary));
+        assert_eq!(parse_request(&[0xff, 0xfe, b'?']), Err(Binary));
+        let long = format!("?MARK={{\"label\":\"{}\"}}", "a".repeat(MAX_REQUEST_LEN));
+        assert_eq!(parse_request(long.as_bytes()), Err(TooLong));
+    }
+
+    #[test]
+    fn mark_label_is_trimmed() {
+        assert_eq!(
+            parse_request(br#"?MARK={"label":"  door 3 "};"#),
+            Ok(Request::Mark(MarkRequest { label: "door 3".into() }))
+        );
+    }
+
+    proptest! {
+        #[test]
+        fn no_input_panics(bytes in proptest::collection::vec(any::<u8>(), 0..1100)) {
+            let _ = parse_request(&bytes);
+        }
+
+        #[test]
+        fn printable_garbage_after_question_mark_never_panics(s in "\\?[ -~]{0,200}") {
+            let _ = parse_request(s.as_bytes());
+        }
+    }
+}

@@ -1,0 +1,379 @@
+//! One client connection: a reader/dispatcher task and its own writer task.
+
+use super::line_reader::{Incoming, LineReader};
+use super::{MarkQuery, Shared};
+use crate::protocol::reply::{DeviceReport, DeviceSummary, DevicesReply, MarksReply, Reply, StatusReply, WatchReply};
+use crate::protocol::request::{parse_request, Request, RequestError, WatchState};
+use crate::protocol::MAX_REQUEST_LEN;
+use bytes::Bytes;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::io::{AsyncRead, AsyncWrite, AsyncWriteExt};
+use tokio::sync::{mpsc, oneshot, OwnedSemaphorePermit, Semaphore};
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+
+/// How long a landmark request may wait for the estimator's task.
+const MARK_TIMEOUT: Duration = Duration::from_secs(2);
+
+pub(super) fn admit<S>(
+    stream: S,
+    shared: &Arc<Shared>,
+    slots: &Arc<Semaphore>,
+    cancel: &CancellationToken,
+    tracker: &TaskTracker,
+) where
+    S: AsyncRead + AsyncWrite + Send + Unpin + 'static,
+{
+    let shared = shared.clone();
+    match slots.clone().try_acquire_owned() {
+        Ok(permit) => {
+            let cancel = cancel.child_token();
+            tracker.spawn(serve(stream, shared, permit, cancel));
+        }
+        Err(_) => {
+            tracing::warn!("client refused: the maximum number of clients is connected");
+            let timeout = shared.limits.write_timeout;
+            tracker.spawn(async move {
+                let mut stream = stream;
+                let line = Reply::error("too many clients; try again later").to_line();
+                let _ = tokio::time::timeout(timeout, stream.write_all(&line)).await;
+            });
+        }
+    }
+}
+
+/// Why a connection ended, for the log.
+#[derive(Debug)]
+enum End {
+    ClientClosed,
+    Shutdown,
+    FellBehind,
+    Writer(WriteEnd),
+    Flood,
+    ReadError(std::io::Error),
+}
+
+/// Why the writer stopped.
+#[derive(Debug)]
+enum WriteEnd {
+    /// Its queue closed: the connection is over.
+    Done,
+    /// Told to stop (shutdown, or the reader gave up on the client).
+    Stopped,
+    Failed(std::io::Error),
+    TimedOut,
+}
+
+async fn serve<S>(stream: S, shared: Arc<Shared>, permit: OwnedSemaphorePermit, cancel: CancellationToken)
+where
+    S: AsyncRead + AsyncWrite + Send + Unpin + 'static,
+{
+    let _permit = permit;
+    shared.clients.fetch_add(1, Ordering::Relaxed);
+    let (read_half, write_half) = tokio::io::split(stream);
+    let (out, queue) = mpsc::channel::<Bytes>(shared.limits.queue);
+    let mut writer = tokio::spawn(write_lines(
+        write_half,
+        queue,
+        shared.limits.write_timeout,
+        cancel.clone(),
+    ));
+    let mut conn = Connection {
+        shared: &shared,
+        out,
+        watch: WatchState::default(),
+        pose: shared.sources.pose.clone(),
+        last_sent: None,
+        flood: TokenBucket::new(shared.limits.requests_per_second),
+    };
+    let end = tokio::select! {
+        end = conn.run(read_half, &cancel) => end,
+        written = &mut writer => End::Writer(written.unwrap_or(WriteEnd::Done)),
+    };
+    match &end {
+        End::ClientClosed | End::Shutdown | End::Writer(WriteEnd::Done | WriteEnd::Stopped) => {
+            tracing::debug!(?end, "client disconnected")
+        }
+        End::ReadError(e) | End::Writer(WriteEnd::Failed(e)) => tracing::debug!("client connection failed: {e}"),
+        End::FellBehind | End::Flood | End::Writer(WriteEnd::TimedOut) => {
+            shared.dropped.fetch_add(1, Ordering::Relaxed);
+            tracing::info!(?end, "client cut off");
+        }
+    }
+    let Connection { out, .. } = conn;
+    drop(out);
+    if !matches!(end, End::Writer(_)) {
+        if matches!(end, End::FellBehind | End::Shutdown) {
+            // Do not wait for a client that is not reading.
+            cancel.cancel();
+        }
+        let _ = writer.await;
+    }
+    shared.clients.fetch_sub(1, Ordering::Relaxed);
+}
+
+/// Writes queued lines, each within `timeout`; the first failure or timeout ends the connection.
+async fn write_lines<W: AsyncWrite + Unpin>(
+    mut w: W,
+    mut queue: mpsc::Receiver<Bytes>,
+    timeout: Duration,
+    stop: CancellationToken,
+) -> WriteEnd {
+    let end = loop {
+        let line = tokio::select! {
+            biased;
+            _ = stop.cancelled() => break WriteEnd::Stopped,
+            line = queue.recv() => match line {
+                Some(line) => line,
+                None => break WriteEnd::Done,
+            },
+        };
+        match tokio::time::timeout(timeout, w.write_all(&line)).await {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => break WriteEnd::Failed(e),
+            Err(_) => {
+                tracing::info!("client write timed out after {timeout:?}: disconnecting it");
+                break WriteEnd::TimedOut;
+            }
+        }
+    };
+    if matches!(end, WriteEnd::Done) {
+        let _ = tokio::time::timeout(timeout, w.shutdown()).await;
+    }
+    end
+}
+
+struct Connection<'a> {
+    shared: &'a Shared,
+    out: mpsc::Sender<Bytes>,
+    watch: WatchState,
+    pose: tokio::sync::watch::Receiver<Arc<crate::protocol::snapshot::PoseSnapshot>>,
+    last_sent: Option<Instant>,
+    flood: TokenBucket,
+}
+
+impl Connection<'_> {
+    async fn run<R: AsyncRead + Unpin>(&mut self, read_half: R, cancel: &CancellationToken) -> End {
+        let mut reader = LineReader::new(read_half, MAX_REQUEST_LEN + 2);
+        if let Err(end) = self.send(Reply::version().to_line()) {
+            return end;
+        }
+        // A rate-limited watcher with a pose waiting for its slot.
+        let mut due: Option<Instant> = None;
+        loop {
+            let watching = self.watch.enabled();
+            let step = tokio::select! {
+                biased;
+                _ = cancel.cancelled() => return End::Shutdown,
+                incoming = reader.next() => match incoming {
+                    Ok(incoming) => self.incoming(incoming).await,
+                    Err(e) => Err(End::ReadError(e)),
+                },
+                changed = self.pose.changed(), if watching && due.is_none() => match changed {
+                    Ok(()) => match self.rate_slot() {
+                        Some(at) => { due = Some(at); Ok(()) }
+                        None => self.stream_latest(),
+                    },
+                    // The fusion task is gone: the daemon is shutting down.
+                    Err(_) => Err(End::Shutdown),
+                },
+                _ = sleep_until_some(due), if due.is_some() => {
+                    due = None;
+                    self.stream_latest()
+                },
+            };
+            if let Err(end) = step {
+                return end;
+            }
+            if !self.watch.enabled() {
+                due = None;
+            }
+        }
+    }
+
+    /// When the next streamed object may go out, if not now.
+    fn rate_slot(&self) -> Option<Instant> {
+        let rate = self.watch.rate?;
+        let next = self.last_sent? + Duration::from_secs_f64(1.0 / rate);
+        (next > Instant::now()).then_some(next)
+    }
+
+    fn stream_latest(&mut self) -> Result<(), End> {
+        let snapshot = self.pose.borrow_and_update().clone();
+        self.last_sent = Some(Instant::now());
+        if self.watch.pose {
+            self.send(snapshot.pose_line.clone())?;
+        }
+        if self.watch.tpv {
+            self.send(snapshot.tpv_line.clone())?;
+        }
+        Ok(())
+    }
+
+    /// Queues a line for the writer; a full queue means the client is not keeping up.
+    fn send(&self, line: Bytes) -> Result<(), End> {
+        self.out.try_send(line).map_err(|e| match e {
+            mpsc::error::TrySendError::Full(_) => End::FellBehind,
+            mpsc::error::TrySendError::Closed(_) => End::Writer(WriteEnd::Done),
+        })
+    }
+
+    async fn incoming(&mut self, incoming: Incoming) -> Result<(), End> {
+        match incoming {
+            Incoming::Closed => Err(End::ClientClosed),
+            Incoming::Skipped => self.charge(),
+            Incoming::TooLong => {
+                self.charge()?;
+                self.send(Reply::error(RequestError::TooLong.to_string()).to_line())
+            }
+            Incoming::Line(line) => {
+                if line.iter().all(|b| b.is_ascii_whitespace()) {
+                    return Ok(());
+                }
+                self.charge()?;
+                let reply = match parse_request(&line) {
+                    Ok(request) => self.answer(request).await?,
+                    Err(e) => Reply::error(e.to_string()).to_line(),
+                };
+                if reply.is_empty() {
+                    return Ok(());
+                }
+                self.send(reply)
+            }
+        }
+    }
+
+    /// Counts one request against the flood limit; over it, the client is told and cut off.
+    fn charge(&mut self) -> Result<(), End> {
+        if self.flood.take(Instant::now()) {
+            return Ok(());
+        }
+        let _ = self.send(Reply::error("too many requests; disconnecting").to_line());
+        Err(End::Flood)
+    }
+
+    async fn answer(&mut self, request: Request) -> Result<Bytes, End> {
+        let sources = &self.shared.sources;
+        Ok(match request {
+            Request::Version => Reply::version().to_line(),
+            Request::Pose => sources.pose.borrow().pose_line.clone(),
+            Request::Watch(change) => {
+                let was = self.watch;
+                if let Some(change) = change {
+                    self.watch = self.watch.apply(&change);
+                }
+                let reply = Reply::Watch(WatchReply {
+                    enable: self.watch.enabled(),
+                    pose: self.watch.pose,
+                    json: self.watch.tpv,
+                    rate: self.watch.rate,
+                })
+                .to_line();
+                if self.watch.enabled() && !was.enabled() {
+                    // Start from the current pose, like gpsd, rather than waiting for the next update.
+                    self.send(reply)?;
+                    let current_seq = self.pose.borrow().seq;
+                    if current_seq > 0 {
+                        self.stream_latest()?;
+                    } else {
+                        self.pose.borrow_and_update();
+                    }
+                    return Ok(Bytes::new());
+                }
+                reply
+            }
+            Request::Status => Reply::Status(StatusReply {
+                devices: sources
+                    .devices
+                    .iter()
+                    .map(|d| DeviceReport::from(&*d.borrow()))
+                    .collect(),
+                estimator: sources.estimator.borrow().clone(),
+                clients: self.shared.clients.load(Ordering::Relaxed),
+                uptime: Some(sources.clock.now()),
+            })
+            .to_line(),
+            Request::Devices => Reply::Devices(DevicesReply {
+                devices: sources
+                    .devices
+                    .iter()
+                    .map(|d| DeviceSummary::from(&*d.borrow()))
+                    .collect(),
+            })
+            .to_line(),
+            Request::Mark(mark) => {
+                let (tx, rx) = oneshot::channel();
+                let query = MarkQuery::Mark {
+                    label: mark.label,
+                    reply: tx,
+                };
+                match ask(&sources.marks, query, rx).await {
+                    Ok(Ok(mark)) => Reply::Mark(crate::protocol::reply::MarkReply { mark }).to_line(),
+                    Ok(Err(message)) => Reply::error(format!("mark not stored: {message}")).to_line(),
+                    Err(message) => Reply::error(message).to_line(),
+                }
+            }
+            Request::Marks => {
+                let (tx, rx) = oneshot::channel();
+                match ask(&sources.marks, MarkQuery::List { reply: tx }, rx).await {
+                    Ok(marks) => Reply::Marks(MarksReply { marks }).to_line(),
+                    Err(message) => Reply::error(message).to_line(),
+                }
+            }
+        })
+    }
+}
+
+async fn ask<T>(to: &mpsc::Sender<MarkQuery>, query: MarkQuery, reply: oneshot::Receiver<T>) -> Result<T, String> {
+    let unavailable = || "landmarks are unavailable (the estimator is not running)".to_string();
+    tokio::time::timeout(MARK_TIMEOUT, to.send(query))
+        .await
+        .map_err(|_| "the estimator is busy; try again".to_string())?
+        .map_err(|_| unavailable())?;
+    tokio::time::timeout(MARK_TIMEOUT, reply)
+        .await
+        .map_err(|_| "the estimator did not answer in time".to_string())?
+        .map_err(|_| unavailable())
+}
+
+async fn sleep_until_some(at: Option<Instant>) {
+    match at {
+        Some(at) => tokio::time::sleep_until(at).await,
+        None => std::future::pending().await,
+    }
+}
+
+/// Requests a client may send: `rate` per second sustained, bursts of twice that.
+struct TokenBucket {
+    tokens: f64,
+    rate: f64,
+    capacity: f64,
+    last: Instant,
+}
+
+impl TokenBucket {
+    fn new(rate: u32) -> Self {
+        let rate = f64::from(rate.max(1));
+        TokenBucket {
+            tokens: 2.0 * rate,
+            rate,
+            capacity: 2.0 * rate,
+            last: Instant::now(),
+        }
+    }
+
+    fn take(&mut self, now: Instant) -> bool {
+        let elapsed = now.saturating_duration_since(self.last).as_secs_f64();
+        self.last = now;
+        self.tokens = (self.tokens + elapsed * self.rate).min(self.capacity);
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}

@@ -1,0 +1,192 @@
+//! The pose socket server: a Unix socket (and optionally a loopback TCP port for gpsd clients), one task per client.
+//!
+//! Nothing here ever waits for a client. The fusion task publishes each pose once, serialized, on a `watch` channel;
+//! each client task picks up the newest snapshot when it is ready (a slow client skips poses rather than queueing
+//! them), hands lines to its own writer task through a short queue, and is disconnected if the queue overflows or a
+//! write does not finish within the write timeout. A client that sends more requests than the flood limit is cut off.
+
+mod client;
+pub mod line_reader;
+pub mod listener;
+
+use crate::clock::Clock;
+use crate::devices::status::DeviceStatus;
+use crate::protocol::reply::{EstimatorReport, MarkReport};
+use crate::protocol::snapshot::PoseSnapshot;
+use serde::Deserialize;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::{mpsc, oneshot, watch, Semaphore};
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+
+pub use listener::{ListenError, Listeners};
+
+/// The `[server]` section of the config file.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServerConfig {
+    /// Path of the Unix socket (used when systemd does not pass one in).
+    pub socket: PathBuf,
+    /// Permission bits of a socket locd binds itself.
+    pub mode: u32,
+    /// Group given to a socket locd binds itself (name or number); unchanged if absent.
+    pub group: Option<String>,
+    /// Optional loopback TCP address (for example 127.0.0.1:2947) speaking the same protocol, for gpsd clients.
+    pub tcp: Option<SocketAddr>,
+    /// Clients served at once; more are refused with an ERROR.
+    pub max_clients: usize,
+    /// A write to a client that takes longer than this disconnects it, milliseconds.
+    pub write_timeout_ms: u64,
+    /// Sustained requests per second a client may send before it is cut off (bursts of twice this are allowed).
+    pub max_requests_per_second: u32,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        ServerConfig {
+            socket: PathBuf::from("/run/locd/locd.sock"),
+            mode: 0o660,
+            group: None,
+            tcp: None,
+            max_clients: 256,
+            write_timeout_ms: 500,
+            max_requests_per_second: 50,
+        }
+    }
+}
+
+/// A landmark request handed to the task that owns the estimator and the landmark store.
+#[derive(Debug)]
+pub enum MarkQuery {
+    /// Mark the current pose under `label`; the reply is the stored mark or why it could not be stored.
+    Mark {
+        label: String,
+        reply: oneshot::Sender<Result<MarkReport, String>>,
+    },
+    /// Every stored mark, oldest first.
+    List { reply: oneshot::Sender<Vec<MarkReport>> },
+}
+
+/// Where the server reads what it serves. Everything is a channel: the server never locks the estimator.
+#[derive(Clone)]
+pub struct ServerSources {
+    pub pose: watch::Receiver<Arc<PoseSnapshot>>,
+    pub devices: Vec<watch::Receiver<DeviceStatus>>,
+    pub estimator: watch::Receiver<EstimatorReport>,
+    pub marks: mpsc::Sender<MarkQuery>,
+    pub clock: Clock,
+}
+
+/// Per-client limits, from [`ServerConfig`].
+#[derive(Clone, Copy, Debug)]
+pub struct ClientLimits {
+    pub write_timeout: Duration,
+    pub requests_per_second: u32,
+    /// Lines queued for a client's writer before the client counts as fallen behind.
+    pub queue: usize,
+}
+
+impl From<&ServerConfig> for ClientLimits {
+    fn from(c: &ServerConfig) -> Self {
+        ClientLimits {
+            write_timeout: Duration::from_millis(c.write_timeout_ms),
+            requests_per_second: c.max_requests_per_second,
+            queue: 128,
+        }
+    }
+}
+
+/// Shared by every client task.
+struct Shared {
+    sources: ServerSources,
+    limits: ClientLimits,
+    clients: AtomicU64,
+    /// Clients disconnected for falling behind, flooding or a write timeout (for logs and tests).
+    dropped: AtomicU64,
+}
+
+/// Counters the server exposes while it runs.
+#[derive(Clone)]
+pub struct ServerHandle {
+    shared: Arc<Shared>,
+}
+
+impl ServerHandle {
+    /// Clients connected right now.
+    pub fn clients(&self) -> u64 {
+        self.shared.clients.load(Ordering::Relaxed)
+    }
+
+    /// Clients cut off so far (fell behind, write timeout, flood).
+    pub fn dropped(&self) -> u64 {
+        self.shared.dropped.load(Ordering::Relaxed)
+    }
+}
+
+/// Starts accepting on `listeners`; every task is spawned on `tracker` and ends when `cancel` fires.
+pub fn spawn(
+    listeners: Listeners,
+    sources: ServerSources,
+    config: &ServerConfig,
+    cancel: CancellationToken,
+    tracker: &TaskTracker,
+) -> ServerHandle {
+    let shared = Arc::new(Shared {
+        sources,
+        limits: ClientLimits::from(config),
+        clients: AtomicU64::new(0),
+        dropped: AtomicU64::new(0),
+    });
+    let slots = Arc::new(Semaphore::new(config.max_clients));
+    let Listeners { unix, tcp } = listeners;
+    {
+        let (shared, slots, cancel, t) = (shared.clone(), slots.clone(), cancel.clone(), tracker.clone());
+        tracker.spawn(async move {
+            loop {
+                let accepted = tokio::select! {
+                    _ = cancel.cancelled() => break,
+                    a = unix.listener.accept() => a,
+                };
+                match accepted {
+                    Ok((stream, _)) => client::admit(stream, &shared, &slots, &cancel, &t),
+                    Err(e) => accept_failed(e).await,
+                }
+            }
+            // Dropping the bound socket here removes its path (unless systemd owns it).
+            drop(unix);
+        });
+    }
+    if let Some(tcp) = tcp {
+        let (shared, slots, cancel, t) = (shared.clone(), slots, cancel, tracker.clone());
+        tracker.spawn(async move {
+            loop {
+                let accepted = tokio::select! {
+                    _ = cancel.cancelled() => break,
+                    a = tcp.accept() => a,
+                };
+                match accepted {
+                    Ok((stream, peer)) if peer.ip().is_loopback() => {
+                        let _ = stream.set_nodelay(true);
+                        client::admit(stream, &shared, &slots, &cancel, &t)
+                    }
+                    Ok((_, peer)) => tracing::warn!(%peer, "refused a TCP client that is not on loopback"),
+                    Err(e) => accept_failed(e).await,
+                }
+            }
+        });
+    }
+    ServerHandle { shared }
+}
+
+/// accept() fails for resource exhaustion (EMFILE and friends): say so and give the system a moment.
+async fn accept_failed(e: std::io::Error) {
+    tracing::warn!("accept failed: {e}");
+    tokio::time::sleep(Duration::from_millis(100)).await;
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,418 @@
+//! The server against a fake pose source: a test publishes poses into the watch channel the fusion task would own.
+
+use super::*;
+use crate::devices::status::DeviceState;
+use crate::devices::DeviceKind;
+use crate::pose::{Pose, PoseSource};
+use crate::protocol::reply::MarkReport;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::AtomicUsize;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::UnixStream;
+use tokio::time::{timeout, Instant};
+
+const DEADLINE: Duration = Duration::from_secs(10);
+
+struct Fixture {
+    dir: PathBuf,
+    socket: PathBuf,
+    pose: watch::Sender<Arc<PoseSnapshot>>,
+    seq: u64,
+    cancel: CancellationToken,
+    tracker: TaskTracker,
+    handle: ServerHandle,
+}
+
+static NEXT: AtomicUsize = AtomicUsize::new(0);
+
+impl Fixture {
+    async fn start(tweak: impl FnOnce(&mut ServerConfig)) -> Fixture {
+        let dir = std::env::temp_dir().join(format!(
+            "locd-server-test-{}-{}",
+            std::process::id(),
+            NEXT.fetch_add(1, Ordering::Relaxed)
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut config = ServerConfig {
+            socket: dir.join("locd.sock"),
+            ..ServerConfig::default()
+        };
+        tweak(&mut config);
+        let devices = BTreeMap::from([(DeviceKind::Robot, DeviceState::Connected)]);
+        let (pose, pose_rx) = watch::channel(Arc::new(PoseSnapshot::initial(devices)));
+        let (_, estimator) = watch::channel(EstimatorReport::default());
+        let (robot_tx, robot) = watch::channel(DeviceStatus::new(DeviceKind::Robot, "/dev/robot"));
+        std::mem::forget(robot_tx);
+        let (marks_tx, mut marks_rx) = mpsc::channel(8);
+        let cancel = CancellationToken::new();
+        let tracker = TaskTracker::new();
+        // A fake landmark store answering like the fusion task does.
+        {
+            let pose_rx = pose_rx.clone();
+            let cancel = cancel.clone();
+            tracker.spawn(async move {
+                let mut stored: Vec<MarkReport> = vec![];
+                while let Some(q) = tokio::select! { q = marks_rx.recv() => q, _ = cancel.cancelled() => None } {
+                    match q {
+                        MarkQuery::Mark { label, reply } => {
+                            let p = pose_rx.borrow().pose.clone();
+                            let mark = MarkReport {
+                                label,
+                                t: Some(p.t),
+                                time: None,
+                                local: (&p.local).into(),
+                                lat: None,
+                                lon: None,
+                                height: None,
+                            };
+                            stored.push(mark.clone());
+                            let _ = reply.send(Ok(mark));
+                        }
+                        MarkQuery::List { reply } => {
+                            let _ = reply.send(stored.clone());
+                        }
+                    }
+                }
+            });
+        }
+        let sources = ServerSources {
+            pose: pose_rx,
+            devices: vec![robot],
+            estimator,
+            marks: marks_tx,
+            clock: Clock::new(),
+        };
+        let listeners = Listeners::acquire(&config).await.unwrap();
+        let handle = super::spawn(listeners, sources, &config, cancel.clone(), &tracker);
+        Fixture {
+            socket: config.socket.clone(),
+            dir,
+            pose,
+            seq: 0,
+            cancel,
+            tracker,
+            handle,
+        }
+    }
+
+    /// Publishes a pose whose `t` and `local.x` are `x`.
+    fn publish(&mut self, x: f64) {
+        self.seq += 1;
+        let pose = Pose {
+            t: x,
+            local: crate::pose::PlanarPose {
+                x,
+                ..Default::default()
+            },
+            source: PoseSource::DeadReckoning,
+            ..Pose::default()
+        };
+        let devices = BTreeMap::from([(DeviceKind::Robot, DeviceState::Connected)]);
+        self.pose
+            .send_replace(Arc::new(PoseSnapshot::new(self.seq, pose, devices, None, None)));
+    }
+
+    async fn stop(self) {
+        self.cancel.cancel();
+        self.tracker.close();
+        timeout(DEADLINE, self.tracker.wait())
+            .await
+            .expect("server tasks end on cancel");
+        assert!(!self.socket.exists(), "socket removed at shutdown");
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+struct Client {
+    lines: tokio::io::Lines<BufReader<tokio::net::unix::OwnedReadHalf>>,
+    write: tokio::net::unix::OwnedWriteHalf,
+}
+
+impl Client {
+    async fn connect(path: &Path) -> Client {
+        let (r, w) = UnixStream::connect(path).await.unwrap().into_split();
+        let mut c = Client {
+            lines: BufReader::new(r).lines(),
+            write: w,
+        };
+        let version = c.next().await.expect("VERSION on connect");
+        assert_eq!(version["class"], "VERSION");
+        c
+    }
+
+    async fn send(&mut self, bytes: &[u8]) {
+        self.write.write_all(bytes).await.unwrap();
+    }
+
+    /// The next object, or None at EOF.
+    async fn next(&mut self) -> Option<Value> {
+        let line = timeout(DEADLINE, self.lines.next_line())
+            .await
+            .expect("a line before the deadline");
+        let line = line.ok()??;
+        assert!(!line.contains("null"), "{line}");
+        Some(serde_json::from_str(&line).unwrap())
+    }
+
+    async fn request(&mut self, req: &str) -> Value {
+        self.send(format!("{req}\n").as_bytes()).await;
+        self.next().await.expect("a reply")
+    }
+}
+
+#[tokio::test]
+async fn pose_status_devices_and_marks() {
+    let mut f = Fixture::start(|_| {}).await;
+    let mut c = Client::connect(&f.socket).await;
+    let initial = c.request("?POSE;").await;
+    assert_eq!(initial["class"], "POSE");
+    assert_eq!(initial["local"]["x"], 0.0);
+    f.publish(1.5);
+    let pose = c.request("?POSE;").await;
+    assert_eq!(pose["local"]["x"], 1.5);
+    assert_eq!(pose["devices"]["robot"], "connected");
+    let status = c.request("?STATUS;").await;
+    assert_eq!(status["class"], "STATUS");
+    assert_eq!(status["devices"][0]["device"], "robot");
+    assert_eq!(status["devices"][0]["path"], "/dev/robot");
+    assert_eq!(status["clients"], 1);
+    let devices = c.request("?DEVICES;").await;
+    assert_eq!(devices["devices"][0]["class"], "DEVICE");
+    assert_eq!(devices["devices"][0]["activated"], false);
+    let mark = c.request(r#"?MARK={"label":"door 3"}"#).await;
+    assert_eq!(mark["class"], "MARK");
+    assert_eq!(mark["mark"]["label"], "door 3");
+    assert_eq!(mark["mark"]["local"]["x"], 1.5);
+    let marks = c.request("?MARKS;").await;
+    assert_eq!(marks["marks"].as_array().unwrap().len(), 1);
+    f.stop().await;
+}
+
+#[tokio::test]
+async fn bad_requests_get_errors_and_the_connection_stays() {
+    let f = Fixture::start(|_| {}).await;
+    let mut c = Client::connect(&f.socket).await;
+    let mut oversized = b"?MARK={\"label\":\"".to_vec();
+    oversized.extend(std::iter::repeat_n(b'a', 5000));
+    oversized.extend(b"\"}\n");
+    let cases: Vec<(&[u8], &str)> = vec![
+        (b"?NOPE;\n", "unknown request"),
+        (b"?WATCH={\"enable\":\n", "malformed"),
+        (b"POSE\n", "start with '?'"),
+        (&oversized, "longer than"),
+        (b"\x00\x01\xff\xfe binary\n", "binary"),
+        (b"?MARK={\"label\":\"\"}\n", "label"),
+    ];
+    for (bytes, expected) in cases {
+        c.send(bytes).await;
+        let reply = c.next().await.expect("an ERROR, not a hang-up");
+        assert_eq!(reply["class"], "ERROR", "{reply}");
+        assert!(
+            reply["message"].as_str().unwrap().contains(expected),
+            "{reply} for {expected}"
+        );
+    }
+    // Still served.
+    assert_eq!(c.request("?POSE;").await["class"], "POSE");
+    f.stop().await;
+}
+
+#[tokio::test]
+async fn half_line_waits_without_blocking_others() {
+    let mut f = Fixture::start(|_| {}).await;
+    let mut half = Client::connect(&f.socket).await;
+    half.send(b"?PO").await;
+    let mut other = Client::connect(&f.socket).await;
+    assert_eq!(other.request("?WATCH={\"enable\":true}").await["class"], "WATCH");
+    f.publish(2.0);
+    assert_eq!(other.next().await.unwrap()["local"]["x"], 2.0);
+    half.send(b"SE;\r\n").await;
+    assert_eq!(half.next().await.unwrap()["local"]["x"], 2.0);
+    f.stop().await;
+}
+
+#[tokio::test]
+async fn watch_streams_every_update_and_stops() {
+    let mut f = Fixture::start(|_| {}).await;
+    let mut c = Client::connect(&f.socket).await;
+    let w = c.request(r#"?WATCH={"enable":true,"pose":true}"#).await;
+    assert_eq!(
+        (w["class"].as_str(), w["pose"].as_bool(), w["json"].as_bool()),
+        (Some("WATCH"), Some(true), Some(false))
+    );
+    let mut seen = vec![];
+    for i in 1..=20 {
+        f.publish(i as f64);
+        let p = c.next().await.unwrap();
+        assert_eq!(p["class"], "POSE");
+        seen.push(p["t"].as_f64().unwrap());
+    }
+    assert_eq!(seen, (1..=20).map(|i| i as f64).collect::<Vec<_>>());
+    let off = c.request(r#"?WATCH={"enable":false}"#).await;
+    assert_eq!(off["enable"], false);
+    f.publish(99.0);
+    // The next line is the answer to this request, not a pose.
+    assert_eq!(c.request("?VERSION;").await["class"], "VERSION");
+    f.stop().await;
+}
+
+#[tokio::test]
+async fn watch_rate_limits_the_stream() {
+    let mut f = Fixture::start(|_| {}).await;
+    let mut c = Client::connect(&f.socket).await;
+    assert_eq!(c.request(r#"?WATCH={"enable":true,"rate":10}"#).await["rate"], 10.0);
+    let start = Instant::now();
+    let mut x = 0.0;
+    while start.elapsed() < Duration::from_secs(1) {
+        x += 1.0;
+        f.publish(x);
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    f.publish(-1.0);
+    let mut count = 0;
+    loop {
+        let p = c.next().await.unwrap();
+        count += 1;
+        if p["t"] == -1.0 {
+            break;
+        }
+    }
+    // About ten per second (plus the first, sent at once); never one per update (hundreds were published).
+    assert!(
+        (5..=14).contains(&count),
+        "{count} poses in about a second at rate 10 ({x} published)"
+    );
+    f.stop().await;
+}
+
+#[tokio::test]
+async fn gpsd_clients_get_tpv() {
+    let mut f = Fixture::start(|_| {}).await;
+    let mut c = Client::connect(&f.socket).await;
+    let w = c.request(r#"?WATCH={"enable":true,"json":true}"#).await;
+    assert_eq!(w["json"], true);
+    assert_eq!(w["pose"], false);
+    f.publish(3.0);
+    let tpv = c.next().await.unwrap();
+    assert_eq!(tpv["class"], "TPV");
+    assert_eq!(tpv["mode"], 1, "no global pose yet: no fix");
+    f.stop().await;
+}
+
+#[tokio::test]
+async fn flooding_client_is_cut_off() {
+    let f = Fixture::start(|c| c.max_requests_per_second = 20).await;
+    let mut flood = Client::connect(&f.socket).await;
+    flood.send("?VERSION;\n".repeat(500).as_bytes()).await;
+    let mut versions = 0;
+    let last = loop {
+        match flood.next().await {
+            Some(v) if v["class"] == "VERSION" => versions += 1,
+            Some(v) => break v,
+            None => panic!("closed without telling the client"),
+        }
+    };
+    assert_eq!(last["class"], "ERROR");
+    assert!(last["message"].as_str().unwrap().contains("too many requests"));
+    assert!(
+        (39..=41).contains(&versions),
+        "burst of twice the rate served, then cut: {versions}"
+    );
+    assert!(flood.next().await.is_none(), "connection closed");
+    // Others are still served.
+    let mut ok = Client::connect(&f.socket).await;
+    assert_eq!(ok.request("?POSE;").await["class"], "POSE");
+    f.stop().await;
+}
+
+#[tokio::test]
+async fn client_cap() {
+    let f = Fixture::start(|c| c.max_clients = 2).await;
+    let _a = Client::connect(&f.socket).await;
+    let _b = Client::connect(&f.socket).await;
+    let (r, _w) = UnixStream::connect(&f.socket).await.unwrap().into_split();
+    let mut lines = BufReader::new(r).lines();
+    let refused: Value = serde_json::from_str(&lines.next_line().await.unwrap().unwrap()).unwrap();
+    assert_eq!(refused["class"], "ERROR");
+    assert!(refused["message"].as_str().unwrap().contains("too many clients"));
+    assert!(lines.next_line().await.unwrap().is_none());
+    f.stop().await;
+}
+
+/// 200 watchers, one client that never reads, one that floods with junk: every watcher gets every published pose's
+/// successor promptly, and the stuck client is dropped instead of delaying anyone.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_hundred_watchers_and_a_stuck_client() {
+    let mut f = Fixture::start(|c| c.write_timeout_ms = 300).await;
+    const WATCHERS: usize = 200;
+    const POSES: usize = 300;
+    let published: Arc<Vec<std::sync::Mutex<Option<Instant>>>> =
+        Arc::new((0..=POSES).map(|_| std::sync::Mutex::new(None)).collect());
+    // The stuck client: asks for the stream, never reads a byte.
+    let stuck = UnixStream::connect(&f.socket).await.unwrap();
+    stuck.writable().await.unwrap();
+    let (_stuck_r, mut stuck_w) = stuck.into_split();
+    stuck_w.write_all(b"?WATCH={\"enable\":true}\n").await.unwrap();
+    let mut watchers = vec![];
+    for _ in 0..WATCHERS {
+        let mut c = Client::connect(&f.socket).await;
+        assert_eq!(c.request("?WATCH={\"enable\":true}").await["class"], "WATCH");
+        let published = published.clone();
+        watchers.push(tokio::spawn(async move {
+            let mut worst = Duration::ZERO;
+            let mut received = 0usize;
+            loop {
+                let p = c.next().await.expect("stream stays up");
+                let seq = p["t"].as_f64().unwrap() as usize;
+                let sent = published[seq].lock().unwrap().expect("published before received");
+                worst = worst.max(sent.elapsed());
+                received += 1;
+                if seq == POSES {
+                    return (worst, received);
+                }
+            }
+        }));
+    }
+    // A junk sender alongside.
+    let mut junk = Client::connect(&f.socket).await;
+    junk.send(&[0xAA; 2000]).await;
+    for i in 1..=POSES {
+        *published[i].lock().unwrap() = Some(Instant::now());
+        f.publish(i as f64);
+        tokio::time::sleep(Duration::from_millis(3)).await;
+    }
+    let mut worst = Duration::ZERO;
+    let mut fewest = usize::MAX;
+    for w in watchers {
+        let (lat, received) = timeout(DEADLINE, w)
+            .await
+            .expect("every watcher sees the last pose")
+            .unwrap();
+        worst = worst.max(lat);
+        fewest = fewest.min(received);
+    }
+    let deadline = Instant::now() + DEADLINE;
+    while f.handle.dropped() < 1 {
+        assert!(Instant::now() < deadline, "the never-reading client was not dropped");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    eprintln!("{WATCHERS} watchers: worst pose latency {worst:?}, fewest poses received {fewest} of {POSES}");
+    assert!(worst < Duration::from_millis(500), "worst latency {worst:?}");
+    assert!(fewest > POSES / 4, "watchers mostly keep up: {fewest}");
+    assert_eq!(f.handle.dropped(), 1, "only the stuck client was dropped");
+    assert_eq!(junk.next().await.unwrap()["class"], "ERROR");
+    drop(stuck_w);
+    f.stop().await;
+}
+
+#[tokio::test]
+async fn shutdown_ends_clients_and_removes_the_socket() {
+    let f = Fixture::start(|_| {}).await;
+    let mut c = Client::connect(&f.socket).await;
+    c.request("?WATCH={\"enable\":true}").await;
+    f.cancel.cancel();
+    assert!(c.next().await.is_none(), "client sees EOF at shutdown");
+    f.stop().await;
+}
