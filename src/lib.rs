@@ -5,6 +5,7 @@
 //! bridged by dead reckoning while it is lost. See docs/architecture.md for the data flow.
 
 pub mod clock;
+pub mod config;
 pub mod devices;
 pub mod measurement;
 pub mod pose;

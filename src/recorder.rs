@@ -1,11 +1,23 @@
-//! Raw-byte recording of every device (`locd run --record DIR`).
+//! Raw-byte recording of every device (`locd run --record DIR`), and reading recordings back (`locd replay`).
 //!
 //! Device tasks hold a [`RecordTap`] and call [`RecordTap::record`] with every chunk they read; the recorder task
-//! writes the chunks with their monotonic timestamps. A disabled tap costs one branch.
+//! ([`spawn_recorder`]) appends the chunks with their monotonic timestamps to one file, flushing it at least once a
+//! second, so a crash loses at most the last second. [`RecordingReader`] iterates a file back as [`RecordedChunk`]s.
+//! A disabled tap costs one branch.
+//!
+//! File format (docs/recording.md): the 8 bytes `LOCDREC1`, then records back to back, each
+//! `[u8 device][f64 t][u32 len][len bytes]`, little-endian; device 1 robot, 2 gyro, 3 gps; `t` in seconds on the
+//! daemon's monotonic clock, stored as the exact f64 the device task used, so a replay sees bit-identical times.
 
 use crate::devices::DeviceKind;
 use crate::measurement::Seconds;
+use std::io::{self, Read};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tokio::io::AsyncWriteExt;
 use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
 
 /// One chunk of bytes as read from a device.
 #[derive(Clone, Debug, PartialEq)]
@@ -39,5 +51,384 @@ impl RecordTap {
                 bytes: bytes.to_vec(),
             });
         }
+    }
+}
+
+/// The first bytes of every recording.
+pub const MAGIC: &[u8; 8] = b"LOCDREC1";
+/// Chunks longer than this are refused when reading (no device read returns anything near it).
+pub const MAX_CHUNK: usize = 1 << 20;
+/// The longest the recorder keeps bytes in memory before handing them to the OS.
+pub const FLUSH_INTERVAL: Duration = Duration::from_millis(500);
+
+fn device_code(d: DeviceKind) -> u8 {
+    match d {
+        DeviceKind::Robot => 1,
+        DeviceKind::Gyro => 2,
+        DeviceKind::Gps => 3,
+    }
+}
+
+fn device_from_code(c: u8) -> Option<DeviceKind> {
+    match c {
+        1 => Some(DeviceKind::Robot),
+        2 => Some(DeviceKind::Gyro),
+        3 => Some(DeviceKind::Gps),
+        _ => None,
+    }
+}
+
+/// Appends the wire form of `chunk` to `out`.
+pub fn encode_chunk(chunk: &RecordedChunk, out: &mut Vec<u8>) {
+    out.push(device_code(chunk.device));
+    out.extend_from_slice(&chunk.t.to_le_bytes());
+    out.extend_from_slice(&(chunk.bytes.len() as u32).to_le_bytes());
+    out.extend_from_slice(&chunk.bytes);
+}
+
+/// A running recorder: make taps from it, then drop it; the recorder task ends once every tap is gone (or shortly
+/// after shutdown), having flushed and synced the file.
+pub struct Recorder {
+    tx: mpsc::UnboundedSender<RecordedChunk>,
+    pub path: PathBuf,
+}
+
+impl Recorder {
+    pub fn tap(&self, device: DeviceKind) -> RecordTap {
+        RecordTap::new(device, self.tx.clone())
+    }
+}
+
+/// Creates `dir` if needed and a new recording in it named after the wall-clock start (`locd-<UTC>.rec`), and spawns
+/// the writer task on `tracker`.
+pub async fn spawn_recorder(dir: &Path, cancel: CancellationToken, tracker: &TaskTracker) -> io::Result<Recorder> {
+    tokio::fs::create_dir_all(dir).await?;
+    let stamp = crate::protocol::wall_time::iso8601_utc(std::time::SystemTime::now())
+        .unwrap_or_else(|| "unknown".into())
+        .replace([':', '-'], "");
+    let mut path = dir.join(format!("locd-{stamp}.rec"));
+    let mut n = 1;
+    while path.exists() {
+        n += 1;
+        path = dir.join(format!("locd-{stamp}-{n}.rec"));
+    }
+    let mut file = tokio::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&path)
+        .await?;
+    file.write_all(MAGIC).await?;
+    file.flush().await?;
+    let (tx, rx) = mpsc::unbounded_channel();
+    let shown = path.clone();
+    tracker.spawn(async move {
+        if let Err(e) = write_recording(file, rx, cancel).await {
+            tracing::error!("recording {} failed: {e}", shown.display());
+        }
+    });
+    Ok(Recorder { tx, path })
+}
+
+async fn write_recording(
+    file: tokio::fs::File,
+    mut rx: mpsc::UnboundedReceiver<RecordedChunk>,
+    cancel: CancellationToken,
+) -> io::Result<()> {
+    let mut out = tokio::io::BufWriter::with_capacity(64 * 1024, file);
+    let mut flush = tokio::time::interval(FLUSH_INTERVAL);
+    let mut encoded = Vec::with_capacity(4096);
+    // After shutdown starts, device tasks get this long to say goodbye before the file is closed.
+    let mut grace: Option<tokio::time::Instant> = None;
+    loop {
+        let chunk = tokio::select! {
+            chunk = rx.recv() => match chunk {
+                Some(c) => c,
+                None => break,
+            },
+            _ = flush.tick() => {
+                out.flush().await?;
+                continue;
+            }
+            _ = cancel.cancelled(), if grace.is_none() => {
+                grace = Some(tokio::time::Instant::now() + Duration::from_millis(800));
+                continue;
+            }
+            _ = sleep_until(grace), if grace.is_some() => break,
+        };
+        encoded.clear();
+        encode_chunk(&chunk, &mut encoded);
+        out.write_all(&encoded).await?;
+    }
+    // Whatever is still queued (device goodbyes) goes in too.
+    while let Ok(chunk) = rx.try_recv() {
+        encoded.clear();
+        encode_chunk(&chunk, &mut encoded);
+        out.write_all(&encoded).await?;
+    }
+    out.flush().await?;
+    out.get_ref().sync_data().await?;
+    Ok(())
+}
+
+async fn sleep_until(at: Option<tokio::time::Instant>) {
+    match at {
+        Some(at) => tokio::time::sleep_until(at).await,
+        None => std::future::pending().await,
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: io::Error },
+    #[error("{path}: not a locd recording (no LOCDREC1 header)")]
+    NotARecording { path: PathBuf },
+    #[error("{path}: byte {offset}: unknown device code {code}")]
+    BadDevice { path: PathBuf, offset: u64, code: u8 },
+    #[error("{path}: byte {offset}: chunk of {len} bytes is implausibly long")]
+    BadLength { path: PathBuf, offset: u64, len: u32 },
+    /// The file ends inside a record: the daemon was killed mid-write. Everything before it was read.
+    #[error("{path}: recording ends inside a record at byte {offset} (the daemon stopped mid-write)")]
+    Truncated { path: PathBuf, offset: u64 },
+}
+
+/// Reads a recording back, chunk by chunk, in the order the daemon received them.
+pub struct RecordingReader<R> {
+    input: R,
+    path: PathBuf,
+    offset: u64,
+    done: bool,
+}
+
+impl RecordingReader<io::BufReader<std::fs::File>> {
+    pub fn open(path: &Path) -> Result<Self, RecordingError> {
+        let file = std::fs::File::open(path).map_err(|source| RecordingError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        RecordingReader::new(io::BufReader::new(file), path)
+    }
+}
+
+impl<R: Read> RecordingReader<R> {
+    /// Reads from any byte source; `path` is only used in error messages.
+    pub fn new(mut input: R, path: &Path) -> Result<Self, RecordingError> {
+        let mut magic = [0u8; 8];
+        match read_full(&mut input, &mut magic) {
+            Ok(8) if &magic == MAGIC => {}
+            Ok(_) => {
+                return Err(RecordingError::NotARecording {
+                    path: path.to_path_buf(),
+                })
+            }
+            Err(source) => {
+                return Err(RecordingError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                })
+            }
+        }
+        Ok(RecordingReader {
+            input,
+            path: path.to_path_buf(),
+            offset: 8,
+            done: false,
+        })
+    }
+
+    fn next_chunk(&mut self) -> Result<Option<RecordedChunk>, RecordingError> {
+        let start = self.offset;
+        let mut head = [0u8; 13];
+        let got = read_full(&mut self.input, &mut head).map_err(|e| self.io(e))?;
+        if got == 0 {
+            return Ok(None);
+        }
+        if got < head.len() {
+            return Err(self.truncated(start));
+        }
+        let device = device_from_code(head[0]).ok_or(RecordingError::BadDevice {
+            path: self.path.clone(),
+            offset: start,
+            code: head[0],
+        })?;
+        let t = f64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        let len = u32::from_le_bytes(head[9..13].try_into().expect("4 bytes"));
+        if len as usize > MAX_CHUNK {
+            return Err(RecordingError::BadLength {
+                path: self.path.clone(),
+                offset: start,
+                len,
+            });
+        }
+        let mut bytes = vec![0u8; len as usize];
+        if read_full(&mut self.input, &mut bytes).map_err(|e| self.io(e))? < bytes.len() {
+            return Err(self.truncated(start));
+        }
+        self.offset = start + 13 + u64::from(len);
+        Ok(Some(RecordedChunk { device, t, bytes }))
+    }
+
+    fn io(&self, source: io::Error) -> RecordingError {
+        RecordingError::Io {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    fn truncated(&self, offset: u64) -> RecordingError {
+        RecordingError::Truncated {
+            path: self.path.clone(),
+            offset,
+        }
+    }
+}
+
+impl<R: Read> Iterator for RecordingReader<R> {
+    type Item = Result<RecordedChunk, RecordingError>;
+
+    /// Chunks in order; after the first error (a truncated tail, typically), nothing more.
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        match self.next_chunk() {
+            Ok(Some(chunk)) => Some(Ok(chunk)),
+            Ok(None) => {
+                self.done = true;
+                None
+            }
+            Err(e) => {
+                self.done = true;
+                Some(Err(e))
+            }
+        }
+    }
+}
+
+/// Reads until `buf` is full or the input ends; returns how many bytes were read.
+fn read_full<R: Read>(input: &mut R, buf: &mut [u8]) -> io::Result<usize> {
+    let mut filled = 0;
+    while filled < buf.len() {
+        match input.read(&mut buf[filled..]) {
+            Ok(0) => break,
+            Ok(n) => filled += n,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(filled)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn chunks() -> Vec<RecordedChunk> {
+        vec![
+            RecordedChunk {
+                device: DeviceKind::Robot,
+                t: 0.1 + 0.2,
+                bytes: vec![0xFA, 0xFB, 3, 0, 0, 0],
+            },
+            RecordedChunk {
+                device: DeviceKind::Gps,
+                t: 1.0 / 3.0,
+                bytes: b"$GPGGA,...*00\r\n".to_vec(),
+            },
+            RecordedChunk {
+                device: DeviceKind::Gyro,
+                t: 12345.678901234,
+                bytes: vec![],
+            },
+        ]
+    }
+
+    fn encoded(chunks: &[RecordedChunk]) -> Vec<u8> {
+        let mut out = MAGIC.to_vec();
+        for c in chunks {
+            encode_chunk(c, &mut out);
+        }
+        out
+    }
+
+    #[test]
+    fn round_trip_is_bit_exact() {
+        let file = encoded(&chunks());
+        let back: Vec<RecordedChunk> = RecordingReader::new(&file[..], Path::new("mem"))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(back, chunks());
+        assert_eq!(back[0].t.to_bits(), (0.1f64 + 0.2).to_bits());
+    }
+
+    #[test]
+    fn truncated_tail_yields_everything_before_it() {
+        let file = encoded(&chunks());
+        for cut in 9..file.len() {
+            let items: Vec<_> = RecordingReader::new(&file[..cut], Path::new("mem")).unwrap().collect();
+            let good = items.iter().filter(|i| i.is_ok()).count();
+            assert!(good < 3);
+            // A cut exactly at a record boundary is a clean end; anywhere else it is reported.
+            let boundary = [8, 8 + 13 + 6, 8 + 13 + 6 + 13 + 15].contains(&cut);
+            assert_eq!(items.last().is_some_and(|i| i.is_err()), !boundary, "cut at {cut}");
+        }
+    }
+
+    #[test]
+    fn rejects_foreign_files_and_bad_records() {
+        assert!(matches!(
+            RecordingReader::new(&b"not a recording"[..], Path::new("x")),
+            Err(RecordingError::NotARecording { .. })
+        ));
+        let mut file = MAGIC.to_vec();
+        file.extend([9u8; 13]);
+        let first = RecordingReader::new(&file[..], Path::new("x")).unwrap().next().unwrap();
+        assert!(matches!(
+            first,
+            Err(RecordingError::BadDevice { code: 9, offset: 8, .. })
+        ));
+        let mut file = MAGIC.to_vec();
+        file.push(1);
+        file.extend(0.5f64.to_le_bytes());
+        file.extend(u32::MAX.to_le_bytes());
+        let first = RecordingReader::new(&file[..], Path::new("x")).unwrap().next().unwrap();
+        assert!(matches!(first, Err(RecordingError::BadLength { .. })));
+    }
+
+    #[tokio::test]
+    async fn recorder_task_writes_flushes_and_ends_with_its_taps() {
+        let dir = std::env::temp_dir().join(format!("locd-recorder-{}", std::process::id()));
+        let cancel = CancellationToken::new();
+        let tracker = TaskTracker::new();
+        let recorder = spawn_recorder(&dir, cancel.clone(), &tracker).await.unwrap();
+        let path = recorder.path.clone();
+        let robot = recorder.tap(DeviceKind::Robot);
+        let gps = recorder.tap(DeviceKind::Gps);
+        drop(recorder);
+        for c in chunks().iter().filter(|c| c.device != DeviceKind::Gyro) {
+            match c.device {
+                DeviceKind::Robot => robot.record(c.t, &c.bytes),
+                _ => gps.record(c.t, &c.bytes),
+            }
+        }
+        // Flushed within the interval while still running (a crash now would lose nothing).
+        let deadline = std::time::Instant::now() + Duration::from_secs(5);
+        loop {
+            let n = RecordingReader::open(&path).unwrap().filter(|c| c.is_ok()).count();
+            if n == 2 {
+                break;
+            }
+            assert!(std::time::Instant::now() < deadline, "not flushed: {n} chunks on disk");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        drop((robot, gps));
+        tracker.close();
+        tokio::time::timeout(Duration::from_secs(5), tracker.wait())
+            .await
+            .unwrap();
+        let back: Vec<_> = RecordingReader::open(&path).unwrap().collect::<Result<_, _>>().unwrap();
+        assert_eq!(back, chunks()[..2].to_vec());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
