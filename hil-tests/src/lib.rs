@@ -1,4 +1,10 @@
 //! The emulated robot world: ground truth, device emulators on pseudo-terminals, and scenarios.
 
+pub mod emu;
 pub mod geo_frame;
+pub mod motor_control;
+pub mod pty;
+pub mod sensors;
+pub mod trajectory;
 pub mod truth;
+pub mod world;
