@@ -19,6 +19,7 @@ mod tests;
 pub use ingest::{gyropac_rate, RobotIngest};
 pub use motion::MotionCommand;
 
+use crate::config::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::open_serial;
 use crate::devices::status::DeviceState;
@@ -147,45 +148,31 @@ impl Default for GyropacConstants {
     }
 }
 
-impl RobotConfig {
-    /// Checks values serde cannot: ranges, finiteness, a known model name. The error names the key.
-    pub fn validate(&self) -> Result<(), String> {
-        if self.baud == 0 {
-            return Err("baud: must be positive".into());
-        }
-        if !(self.sip_timeout.is_finite() && self.sip_timeout > 0.0 && self.sip_timeout <= 60.0) {
-            return Err(format!(
-                "sip_timeout: {} is not between 0 and 60 seconds",
-                self.sip_timeout
-            ));
-        }
+impl Validate for RobotConfig {
+    fn validate(&self, check: &mut Checker) {
+        check.require("path", !self.path.as_os_str().is_empty(), || "must not be empty".into());
+        check.range("baud", self.baud, 300, 4_000_000, "baud");
+        check.range("sip_timeout", self.sip_timeout, 0.05, 60.0, "s");
         if let Some(m) = &self.model {
-            if p2os::ModelParams::lookup(m).is_none() {
+            check.require("model", p2os::ModelParams::lookup(m).is_some(), || {
                 let known: Vec<_> = p2os::model::MODELS.iter().map(|m| m.subclass).collect();
-                return Err(format!("model: unknown model {m:?} (known: {})", known.join(", ")));
-            }
+                format!("unknown model {m:?}; known: {}", known.join(", "))
+            });
         }
-        for (key, value) in self.factors.values() {
-            if let Some(v) = value {
-                if !(v.is_finite() && v > 0.0) {
-                    return Err(format!("factors.{key}: {v} must be a positive number"));
+        check.section("factors", |c| {
+            for (key, value) in self.factors.values() {
+                if let Some(v) = value {
+                    c.positive(key, v, "robot units");
                 }
             }
-        }
-        let g = &self.gyropac_constants;
-        for (key, v) in [
-            ("volts_per_count", g.volts_per_count),
-            ("deg_s_per_volt", g.deg_s_per_volt),
-            ("scaler", g.scaler),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("gyropac_constants.{key}: {v} must be a positive number"));
-            }
-        }
-        if !(0.0..=1023.0).contains(&g.centre) {
-            return Err(format!("gyropac_constants.centre: {} is outside 0..1023", g.centre));
-        }
-        Ok(())
+        });
+        check.section("gyropac_constants", |c| {
+            let g = &self.gyropac_constants;
+            c.positive("volts_per_count", g.volts_per_count, "V per count");
+            c.positive("deg_s_per_volt", g.deg_s_per_volt, "deg/s per V");
+            c.positive("scaler", g.scaler, "(a ratio)");
+            c.range("centre", g.centre, 0.0, 1023.0, "counts");
+        });
     }
 }
 

@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::clock::Clock;
+use crate::config::{Checker, Validate};
 use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::devices::{DeviceContext, DeviceKind};
 use crate::measurement::{GyroSource, Measurement};
@@ -347,14 +348,26 @@ fn config_defaults_and_validation() {
         (c.baud, c.sip_timeout, c.request_config, c.gyropac),
         (9600, 1.0, true, false)
     );
-    let c: RobotConfig = toml::from_str("model = \"P2AT\"\n[factors]\ndist_conv = 1.3\n").unwrap();
-    assert_eq!(c.factors.dist_conv, Some(1.3));
-    assert!(c.validate().is_ok());
+    let problems = |s: &str| {
+        let mut check = Checker::default();
+        toml::from_str::<RobotConfig>(s).unwrap().validate(&mut check);
+        check.problems().iter().map(|(k, _)| k.clone()).collect::<Vec<_>>()
+    };
+    assert!(problems("model = \"P2AT\"\n[factors]\ndist_conv = 1.3\n").is_empty());
+    assert_eq!(
+        toml::from_str::<RobotConfig>("[factors]\ndist_conv = 1.3")
+            .unwrap()
+            .factors
+            .dist_conv,
+        Some(1.3)
+    );
     assert!(toml::from_str::<RobotConfig>("bogus = 1").is_err());
     assert!(toml::from_str::<RobotConfig>("[factors]\nbogus = 1").is_err());
-    let bad = |s: &str| toml::from_str::<RobotConfig>(s).unwrap().validate().unwrap_err();
-    assert!(bad("model = \"roomba\"").starts_with("model:"));
-    assert!(bad("sip_timeout = 0.0").starts_with("sip_timeout:"));
-    assert!(bad("[factors]\nvel_conv = -1.0").starts_with("factors.vel_conv:"));
-    assert!(bad("[gyropac_constants]\ncentre = 2000.0").starts_with("gyropac_constants.centre:"));
+    assert_eq!(problems("model = \"roomba\""), ["model"]);
+    assert_eq!(problems("sip_timeout = 0.0\nbaud = 0"), ["baud", "sip_timeout"]);
+    assert_eq!(problems("[factors]\nvel_conv = -1.0"), ["factors.vel_conv"]);
+    assert_eq!(
+        problems("[gyropac_constants]\ncentre = 2000.0"),
+        ["gyropac_constants.centre"]
+    );
 }
