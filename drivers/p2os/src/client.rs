@@ -21,6 +21,9 @@ use crate::Time;
 use std::collections::VecDeque;
 use std::time::Duration;
 
+/// CLOSEs sent to a stale session before the attempt counts as failed.
+pub const MAX_STALE_CLOSES: u32 = 10;
+
 /// Timing and options of a connection.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ClientConfig {
@@ -111,9 +114,18 @@ pub enum ClientEvent {
 
 #[derive(Clone, Copy, Debug)]
 enum Phase {
-    Syncing { step: u8, deadline: Time },
-    ClosingStale { quiet_until: Time, last_close: Time },
-    AwaitingConfig { deadline: Time },
+    Syncing {
+        step: u8,
+        deadline: Time,
+    },
+    ClosingStale {
+        quiet_until: Time,
+        last_close: Time,
+        closes: u32,
+    },
+    AwaitingConfig {
+        deadline: Time,
+    },
     Connected,
     Lost,
     Failed,
@@ -195,6 +207,7 @@ impl Client {
                     self.phase = Phase::ClosingStale {
                         quiet_until: now + self.config.stale_quiet,
                         last_close: now,
+                        closes: 1,
                     };
                     self.events.push_back(ClientEvent::StaleSession);
                 } else if step < 2 && frame.kind == step && frame.payload.is_empty() {
@@ -213,16 +226,28 @@ impl Client {
                 }
                 // Anything else (a late echo of an earlier step, noise of another type) is ignored.
             }
-            Phase::ClosingStale { last_close, .. } => {
+            Phase::ClosingStale {
+                mut last_close,
+                mut closes,
+                ..
+            } => {
                 if StandardSip::is_sip_type(frame.kind) {
-                    let mut last_close = last_close;
                     if now.saturating_sub(last_close) >= self.config.stale_quiet {
-                        self.send(&Command::Close(None));
+                        if closes >= MAX_STALE_CLOSES {
+                            // The SIPs do not stop: count it as a failed attempt rather than closing forever.
+                            self.start_sync(now);
+                            return;
+                        }
+                        // Alternate the manual's bare CLOSE with ARIA's CLOSE 1, in case a firmware wants one.
+                        let arg = (closes % 2 == 1).then_some(1);
+                        self.send(&Command::Close(arg));
                         last_close = now;
+                        closes += 1;
                     }
                     self.phase = Phase::ClosingStale {
                         quiet_until: now + self.config.stale_quiet,
                         last_close,
+                        closes,
                     };
                 }
             }

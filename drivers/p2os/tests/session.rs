@@ -21,6 +21,9 @@ struct Robot {
     alive: bool,
     /// Streams SIPs while open; false is a robot whose SIPs stop.
     streams: bool,
+    /// Streams SIPs whatever its session state and ignores everything it is sent (a session that cannot be
+    /// closed, such as another client's behind a splitter).
+    always_streams: bool,
     answers_config: bool,
     next_sip: Time,
     events: Vec<(Time, RobotEvent)>,
@@ -35,6 +38,7 @@ impl Robot {
             session: RobotSession::new(Identity::new("emu", "Pioneer", "p2at")),
             alive: true,
             streams: true,
+            always_streams: false,
             answers_config: true,
             next_sip: Time::ZERO,
             events: Vec::new(),
@@ -49,7 +53,7 @@ impl Robot {
     }
 
     fn input(&mut self, bytes: &[u8], now: Time) {
-        if !self.alive {
+        if !self.alive || self.always_streams {
             return;
         }
         self.rx_decoder.push(bytes);
@@ -75,7 +79,8 @@ impl Robot {
     }
 
     fn tick(&mut self, now: Time) {
-        if self.alive && self.streams && self.session.is_open() && now >= self.next_sip {
+        let open = self.session.is_open() || self.always_streams;
+        if self.alive && self.streams && open && now >= self.next_sip {
             self.sip.x = self.sip.x.wrapping_add(10);
             self.session.send_sip(&self.sip).unwrap();
             self.next_sip += SIP_CYCLE;
@@ -402,4 +407,32 @@ fn robot_watchdog_expires_when_the_client_goes_quiet() {
     let robot = &sim.robot.session;
     assert!(!robot.watchdog_expired(last + ms(1990)));
     assert!(robot.watchdog_expired(last + ms(2000)));
+}
+
+#[test]
+fn a_stale_session_that_will_not_close_fails_the_handshake_in_bounded_time() {
+    let config = ClientConfig {
+        max_sync_attempts: 3,
+        ..ClientConfig::default()
+    };
+    let mut sim = Sim::new(config);
+    sim.robot.always_streams = true;
+    let failed = sim.run_until_state(ClientState::Failed, ms(60_000));
+    // Each attempt: 10 CLOSEs 300 ms apart.
+    assert!(failed <= ms(3 * 10 * 310 + 500), "failed at {failed:?}");
+    let with_arg = sim
+        .sent
+        .iter()
+        .filter(|(_, b)| *b == Command::Close(Some(1)).encode())
+        .count();
+    let bare = sim
+        .sent
+        .iter()
+        .filter(|(_, b)| *b == Command::Close(None).encode())
+        .count();
+    assert!(with_arg >= 10 && bare >= 10, "CLOSE 1 x{with_arg}, CLOSE x{bare}");
+    assert!(sim
+        .events
+        .iter()
+        .any(|(_, e)| *e == ClientEvent::HandshakeFailed { attempts: 3 }));
 }
