@@ -48,6 +48,15 @@ struct Line {
     slope: f64,
 }
 
+impl Line {
+    /// No estimate yet: the first observation lowers it onto itself.
+    const FLAT: Line = Line {
+        pivot: 0.0,
+        intercept: f64::INFINITY,
+        slope: 0.0,
+    };
+}
+
 /// Online board-to-host clock mapping. Feed every frame's board time with its host receipt time, in arrival order.
 #[derive(Clone, Debug)]
 pub struct BoardClock {
@@ -57,7 +66,7 @@ pub struct BoardClock {
     last_raw: u32,
     since_epoch_us: u64,
     minima: VecDeque<Minimum>,
-    fit: Option<Line>,
+    fit: Line,
     resets: u64,
 }
 
@@ -75,7 +84,7 @@ impl BoardClock {
             last_raw: 0,
             since_epoch_us: 0,
             minima: VecDeque::new(),
-            fit: None,
+            fit: Line::FLAT,
             resets: 0,
         }
     }
@@ -87,7 +96,7 @@ impl BoardClock {
 
     /// Host seconds per board second as currently estimated (1 + rate difference); 1 until two buckets are full.
     pub fn host_per_board(&self) -> f64 {
-        1.0 + self.fit.map_or(0.0, |l| l.slope)
+        1.0 + self.fit.slope
     }
 
     /// Forgets everything: the next frame starts a new epoch.
@@ -95,7 +104,7 @@ impl BoardClock {
         self.epoch_raw = None;
         self.since_epoch_us = 0;
         self.minima.clear();
-        self.fit = None;
+        self.fit = Line::FLAT;
     }
 
     /// Records one frame and returns its host time. `host_receipt_s` is when its bytes were read.
@@ -115,17 +124,17 @@ impl BoardClock {
         }
         self.last_raw = board_time_us;
         let board_s = self.since_epoch_us as f64 * 1e-6;
-        let diff_s = host_receipt_s - board_s;
-        self.observe(board_s, diff_s);
-
-        let mapped = board_s + self.diff_at(board_s);
-        if mapped - host_receipt_s > self.config.reset_threshold_s {
+        // Frames arrive late, never early: one far ahead of the line means the board clock jumped forward.
+        if self.fit.intercept.is_finite()
+            && board_s + self.diff_at(board_s) - host_receipt_s > self.config.reset_threshold_s
+        {
             self.resets += 1;
             self.reset();
             return self.map(board_time_us, host_receipt_s);
         }
-        // A sample cannot be taken after it arrived: when this frame beat the line, it is the better estimate.
-        mapped.min(host_receipt_s)
+        self.observe(board_s, host_receipt_s - board_s);
+        // The line is kept under every frame of the window, this one included; the bound only guards rounding.
+        (board_s + self.diff_at(board_s)).min(host_receipt_s)
     }
 
     fn observe(&mut self, board_s: f64, diff_s: f64) {
@@ -135,6 +144,9 @@ impl BoardClock {
                 if diff_s < last.diff_s {
                     *last = Minimum { index, board_s, diff_s };
                 }
+                // Only lowering can happen within a bucket: keep the line under the new point.
+                let line = &mut self.fit;
+                line.intercept = line.intercept.min(diff_s - line.slope * (board_s - line.pivot));
             }
             _ => {
                 self.minima.push_back(Minimum { index, board_s, diff_s });
@@ -142,43 +154,47 @@ impl BoardClock {
                 while self.minima.front().is_some_and(|m| m.index < oldest) {
                     self.minima.pop_front();
                 }
-                self.fit = self.fit_complete_buckets();
+                self.refit();
             }
         }
     }
 
-    /// Least squares through the minima of the complete buckets (all but the newest, still filling one).
-    fn fit_complete_buckets(&self) -> Option<Line> {
-        let complete = self.minima.len().checked_sub(1)?;
-        if complete < 2 {
-            return None;
-        }
-        let points = || self.minima.iter().take(complete);
-        let n = complete as f64;
-        let pivot = points().map(|m| m.board_s).sum::<f64>() / n;
-        let mean_diff = points().map(|m| m.diff_s).sum::<f64>() / n;
-        let (mut sxx, mut sxy) = (0.0, 0.0);
-        for m in points() {
-            let dx = m.board_s - pivot;
-            sxx += dx * dx;
-            sxy += dx * (m.diff_s - mean_diff);
-        }
-        if sxx <= 0.0 {
-            return None;
-        }
-        Some(Line {
+    /// The rate from a least-squares fit through the minima of the complete buckets (all but the newest, still
+    /// filling one), which averages their scatter; then the line is lowered until no minimum lies below it, so it
+    /// follows the fastest frames rather than the typical ones. Lowering also makes a frame that beats the line
+    /// shift it at once, instead of standing out as one early sample.
+    fn refit(&mut self) {
+        let complete = self.minima.len().saturating_sub(1);
+        let (pivot, slope) = if complete >= 2 {
+            let points = || self.minima.iter().take(complete);
+            let n = complete as f64;
+            let pivot = points().map(|m| m.board_s).sum::<f64>() / n;
+            let mean_diff = points().map(|m| m.diff_s).sum::<f64>() / n;
+            let (mut sxx, mut sxy) = (0.0, 0.0);
+            for m in points() {
+                let dx = m.board_s - pivot;
+                sxx += dx * dx;
+                sxy += dx * (m.diff_s - mean_diff);
+            }
+            (pivot, if sxx > 0.0 { sxy / sxx } else { 0.0 })
+        } else {
+            // Too early for a rate: a pure offset.
+            (0.0, 0.0)
+        };
+        let intercept = self
+            .minima
+            .iter()
+            .map(|m| m.diff_s - slope * (m.board_s - pivot))
+            .fold(f64::INFINITY, f64::min);
+        self.fit = Line {
             pivot,
-            intercept: mean_diff,
-            slope: sxy / sxx,
-        })
+            intercept,
+            slope,
+        };
     }
 
     fn diff_at(&self, board_s: f64) -> f64 {
-        match self.fit {
-            Some(l) => l.intercept + l.slope * (board_s - l.pivot),
-            // Too early for a rate: the lowest latency seen so far, as a pure offset.
-            None => self.minima.iter().map(|m| m.diff_s).fold(f64::INFINITY, f64::min),
-        }
+        self.fit.intercept + self.fit.slope * (board_s - self.fit.pivot)
     }
 }
 
@@ -233,8 +249,8 @@ mod tests {
             worst_raw * 1e3
         );
         assert_eq!(clock.resets(), 0, "the wrap must not look like a restart");
-        assert!(worst < 150e-6, "worst error {:.1} us", worst * 1e6);
-        assert!(rms < 50e-6, "rms error {:.1} us", rms * 1e6);
+        assert!(worst < 100e-6, "worst error {:.1} us", worst * 1e6);
+        assert!(rms < 25e-6, "rms error {:.1} us", rms * 1e6);
         assert!(
             worst_raw > 10e-3,
             "the receipt jitter was meant to be large: {worst_raw}"
@@ -264,6 +280,32 @@ mod tests {
             deviations.len()
         );
         assert!(worst < 60e-6, "worst spacing error {:.1} us", worst * 1e6);
+    }
+
+    #[test]
+    fn receipts_quantised_to_usb_frames_give_no_spikes() {
+        // Full-speed USB delivers in 1 ms frames: every receipt is rounded up to the next millisecond, so the
+        // lowest latency follows a sawtooth as the board's sample phase drifts (100 ppm) across the frame grid.
+        let mut clock = BoardClock::default();
+        let mut worst: f64 = 0.0;
+        let mut previous: Option<f64> = None;
+        let mut worst_step: f64 = 0.0;
+        for k in 0..12_000u64 {
+            let t_true = 50.0 + k as f64 * 0.01;
+            let board = (((t_true - 50.0) * 1e6 * (1.0 + 100e-6)).round() as u64) as u32;
+            let receipt = ((t_true + 0.0012) / 0.001).ceil() * 0.001;
+            let mapped = clock.map(board, receipt);
+            assert!(mapped <= receipt);
+            if k >= 300 {
+                worst = worst.max((mapped - (t_true + 0.0012)).abs());
+                if let Some(p) = previous {
+                    worst_step = worst_step.max((mapped - p - 0.01 / (1.0 + 100e-6)).abs());
+                }
+            }
+            previous = Some(mapped);
+        }
+        assert!(worst < 1e-3, "worst error {:.1} us", worst * 1e6);
+        assert!(worst_step < 100e-6, "worst spacing error {:.1} us", worst_step * 1e6);
     }
 
     #[test]

@@ -15,8 +15,9 @@ pub enum Event {
     Frame { frame: SampleFrame, lost_before: u32 },
     /// A reply line.
     Reply(Reply),
-    /// A text line that is no reply: unknown, malformed, cut short by binary bytes, or longer than [`MAX_LINE_LEN`]
-    /// (then truncated to it). Handed out so the driver can log it; it is also counted.
+    /// A terminated text line that is no reply (unknown or malformed), or a line longer than [`MAX_LINE_LEN`] (then
+    /// truncated to it). Handed out so the driver can log it; it is also counted. Printable bytes cut short by a
+    /// byte no line contains are not a line (they are the debris of a rejected frame, mostly) and count as junk.
     BadLine(String),
 }
 
@@ -33,9 +34,9 @@ pub struct DecoderStats {
     pub overruns: u64,
     /// Reply lines parsed.
     pub replies: u64,
-    /// Text lines that were not replies.
+    /// Terminated or overlong text lines that were not replies.
     pub bad_lines: u64,
-    /// Bytes skipped while hunting that belonged to neither a frame candidate nor a line.
+    /// Bytes skipped while hunting: neither a frame candidate nor a terminated line.
     pub junk_bytes: u64,
 }
 
@@ -197,9 +198,9 @@ impl Decoder {
                     }
                     Step::Consume(i + 1)
                 } else {
-                    // Cut short by a byte no line contains: a frame may start there, so hunt from it.
-                    self.stats.bad_lines += 1;
-                    out.push(Event::BadLine(text));
+                    // Cut short by a byte no line contains: debris (of a rejected frame, typically), not a reply.
+                    // A frame may start at that byte, so hunt from it.
+                    self.stats.junk_bytes += i as u64;
                     Step::Consume(i)
                 }
             }
@@ -307,16 +308,16 @@ mod tests {
     }
 
     #[test]
-    fn a_line_cut_by_a_frame_loses_only_the_line() {
+    fn text_cut_by_a_frame_is_junk_and_the_frame_survives() {
         let mut stream = b"OK, half a li".to_vec();
         stream.extend(frame(3, &[5]).to_bytes());
         stream.extend(b"OK\r\n");
         let mut d = Decoder::new();
         let events = d.feed(&stream);
-        assert_eq!(events[0], Event::BadLine("OK, half a li".into()));
         assert_eq!(frames_of(&events), vec![(3, 0)]);
-        assert_eq!(events[2], Event::Reply(Reply::Ok));
-        assert_eq!(d.stats().bad_lines, 1);
+        assert_eq!(events[1], Event::Reply(Reply::Ok));
+        assert_eq!(events.len(), 2);
+        assert_eq!((d.stats().bad_lines, d.stats().junk_bytes), (0, 13));
     }
 
     #[test]

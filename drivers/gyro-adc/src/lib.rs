@@ -62,9 +62,9 @@
 //!
 //! The receiver ([`Decoder`]) hunts for the sync; at a sync it checks the channel count, waits for the whole
 //! frame, checks the CRC; on any failure it drops one byte and hunts again, counting the rejection. At a letter it
-//! collects a line up to LF; a line cut short by a byte no line contains (control or non-ASCII) is a bad line and
-//! hunting resumes at that byte, so a frame following a broken line is not lost. Bytes that start neither are junk,
-//! skipped and counted. Nothing ends the stream.
+//! collects a line up to LF; a terminated line that is no reply is a bad line (counted); text cut short by a byte
+//! no line contains (control or non-ASCII) is junk, and hunting resumes at that byte, so a frame following broken
+//! text is not lost. Bytes that start neither are junk, skipped and counted. Nothing ends the stream.
 //!
 //! # Conversion
 //!

@@ -86,7 +86,7 @@ pub struct BoardFaults {
 /// What the board did, for tests to compare with what the driver saw.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct BoardStats {
-    /// Frames put on the wire, corrupted ones included.
+    /// Frames put on the wire, corrupted ones included (not those swallowed while silent).
     pub frames_sent: u64,
     pub frames_dropped: u64,
     pub frames_corrupted: u64,
@@ -207,7 +207,8 @@ impl GyroBoard {
             if matches!(reply, Reply::Err(_)) {
                 self.stats.refused += 1;
             }
-            self.transmit(now, reply.to_bytes());
+            // A silenced board swallows its replies too: to the host it is simply not answering.
+            let _ = self.transmit(now, reply.to_bytes());
         }
     }
 
@@ -249,14 +250,16 @@ impl GyroBoard {
     }
 
     /// Queues bytes that are ready at `ready`: they leave the UART after whatever is ahead of them, at the baud rate.
-    fn transmit(&mut self, ready: f64, bytes: Vec<u8>) {
+    /// Returns false when the board is silenced and the bytes are discarded.
+    fn transmit(&mut self, ready: f64, bytes: Vec<u8>) -> bool {
         if self.faults.silent {
-            return;
+            return false;
         }
         let start = ready.max(self.uart_free_at);
         let done = start + bytes.len() as f64 * 10.0 / f64::from(self.params.baud);
         self.uart_free_at = done;
         self.outbox.push_back((done, bytes));
+        true
     }
 
     fn backlog(&self) -> usize {
@@ -329,8 +332,9 @@ impl GyroBoard {
             self.stats.frames_corrupted += 1;
         }
         let delay = self.params.latency_s + self.jitter.map_or(0.0, |j| j.sample(&mut self.rng));
-        self.stats.frames_sent += 1;
-        self.transmit(t + delay, bytes);
+        if self.transmit(t + delay, bytes) {
+            self.stats.frames_sent += 1;
+        }
     }
 
     fn chance(&mut self, p: f64) -> bool {
