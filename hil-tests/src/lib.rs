@@ -2,5 +2,9 @@
 
 pub mod emu;
 pub mod geo_frame;
+pub mod motor_control;
+pub mod pty;
 pub mod sensors;
+pub mod trajectory;
 pub mod truth;
+pub mod world;

@@ -3,3 +3,4 @@
 
 pub mod gyro_board;
 pub mod gyro_serve;
+pub mod robot;
