@@ -2,6 +2,7 @@
 
 pub mod emu;
 pub mod geo_frame;
+pub mod geodesy_ref;
 pub mod motor_control;
 pub mod pty;
 pub mod sensors;
