@@ -9,3 +9,8 @@ pub mod devices;
 pub mod measurement;
 pub mod pose;
 pub mod recorder;
+pub mod calibration;
+pub mod cli;
+pub mod fusion;
+pub mod geodesy;
+pub mod landmarks;

@@ -7,10 +7,10 @@
 //! = 0 when the robot faces +y and increases counter-clockwise.
 
 use crate::measurement::Seconds;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Where the global position currently comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum PoseSource {
     /// GPS fix is good: position re-anchored on it.
@@ -34,7 +34,7 @@ pub enum HeadingSource {
 }
 
 /// A planar pose in the local metric frame with its covariance over (x, y, theta).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
 pub struct PlanarPose {
     /// metres
     pub x: f64,
@@ -47,7 +47,7 @@ pub struct PlanarPose {
 }
 
 /// The global pose: local-frame position anchored to GPS, and the same point in WGS-84.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GlobalPose {
     pub pose: PlanarPose,
     /// degrees
@@ -55,6 +55,7 @@ pub struct GlobalPose {
     /// degrees
     pub lon: f64,
     /// metres above the WGS-84 ellipsoid, where known
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub height: Option<f64>,
 }
 
@@ -71,10 +72,12 @@ pub struct Pose {
     pub t: Seconds,
     pub local: PlanarPose,
     /// None until a datum exists (configured, or from the first good fix)
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub global: Option<GlobalPose>,
     pub source: PoseSource,
     pub heading_source: HeadingSource,
     /// None if there never was a good fix
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub since_good_fix: Option<FixAge>,
     /// forward speed, m/s (calibrated)
     pub speed: f64,

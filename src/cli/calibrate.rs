@@ -1,0 +1,86 @@
+//! `locd calibrate alpha|beta|gyro-bias FILE`: the calibration fits on data files (docs/calibration.md), printed
+//! with their quality and as the config lines to paste into `[estimator.odometry]`.
+
+use crate::calibration::{fit_alpha, fit_beta, fit_gyro_bias, parse_gyro_samples, parse_speed_pairs, parse_turn_pairs};
+use anyhow::Context;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(subcommand)]
+    pub what: What,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum What {
+    /// Encoder vs tachometer speeds (wheels in the air) -> alpha per wheel pair.
+    Alpha { file: PathBuf },
+    /// Encoder-predicted vs measured turn angles -> beta.
+    Beta {
+        file: PathBuf,
+        /// The predicted angles used raw encoder speeds calibrated by this alpha (default: they already used
+        /// alpha-calibrated speeds).
+        #[arg(long, default_value_t = 1.0)]
+        prediction_alpha: f64,
+    },
+    /// A gyro recording while standing still -> bias (mean) and noise (spread).
+    GyroBias { file: PathBuf },
+}
+
+fn read(path: &Path) -> anyhow::Result<String> {
+    std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))
+}
+
+/// The report for one calibration, as printed.
+pub fn report(what: &What) -> anyhow::Result<String> {
+    let ctx = |p: &Path| format!("{}", p.display());
+    Ok(match what {
+        What::Alpha { file } => {
+            let pairs = parse_speed_pairs(&read(file)?).with_context(|| ctx(file))?;
+            let fits = fit_alpha(&pairs).with_context(|| ctx(file))?;
+            let mut s = String::new();
+            let line = |name: &str, f: &crate::calibration::Fit| {
+                format!(
+                    "# {name}: alpha = {:.5} +- {:.5} from {} pairs, residual RMS {:.3} mm/s\n",
+                    f.factor, f.factor_sigma, f.n, f.residual_rms
+                )
+            };
+            s += &line("both pairs", &fits.both);
+            let (l, r) = (fits.left.unwrap_or(fits.both), fits.right.unwrap_or(fits.both));
+            if let Some(f) = &fits.left {
+                s += &line("left", f);
+            }
+            if let Some(f) = &fits.right {
+                s += &line("right", f);
+            }
+            s += &format!("[estimator.odometry]\nalpha_left = {:.6}\nalpha_right = {:.6}\n", l.factor, r.factor);
+            s
+        }
+        What::Beta { file, prediction_alpha } => {
+            if !(prediction_alpha.is_finite() && *prediction_alpha > 0.0) {
+                anyhow::bail!("--prediction-alpha must be > 0");
+            }
+            let turns = parse_turn_pairs(&read(file)?).with_context(|| ctx(file))?;
+            let (beta, fit) = fit_beta(&turns, *prediction_alpha).with_context(|| ctx(file))?;
+            format!(
+                "# beta = {beta:.5} from {} turns (measured = {:.5} x predicted), residual RMS {:.3} deg\n\
+                 [estimator.odometry]\nbeta = {beta:.6}\n",
+                fit.n, fit.factor, fit.residual_rms
+            )
+        }
+        What::GyroBias { file } => {
+            let samples = parse_gyro_samples(&read(file)?).with_context(|| ctx(file))?;
+            let b = fit_gyro_bias(&samples).with_context(|| ctx(file))?;
+            format!(
+                "# gyro bias = {:.4} deg/s +- {:.4} (standard error), spread {:.4} deg/s, {} samples\n\
+                 # the daemon estimates the bias itself at start-up; this checks the sensor and its noise\n",
+                b.mean, b.mean_sigma, b.spread, b.n
+            )
+        }
+    })
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    print!("{}", report(&args.what)?);
+    Ok(())
+}

@@ -1,0 +1,112 @@
+//! The dead-reckoned pose and its covariance: equations 1-3 integrated step by step, with the covariance carried
+//! through the same steps.
+//!
+//! The filter's P describes the rates over one step and says little about the pose error, which after calibration
+//! is dominated by what calibration left (alpha and beta residuals, gyro bias residual). That is modelled as random
+//! walks: along-track variance grows with distance, heading variance with time (gyro) or with distance and angle
+//! turned (odometry only); position variance across the track then grows through the heading, by the Jacobian of
+//! equations 1-2. The densities are per second or per metre, so the result does not depend on the step rate.
+
+use super::config::PoseNoiseConfig;
+use super::odometry::{kinematic_step, Pose2};
+use nalgebra::{Matrix2, Matrix3, Matrix3x2};
+
+/// How the heading of a step was obtained, which sets how much heading variance it adds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StepHeading {
+    Gyro,
+    Odometry,
+    /// Standing still: the heading is held, nothing is added.
+    Still,
+}
+
+/// One integration step: distance along the track (m), heading change (rad), duration (s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Step {
+    pub distance: f64,
+    pub turn: f64,
+    pub dt: f64,
+    pub heading: StepHeading,
+}
+
+/// A pose with its covariance over (x m, y m, theta rad).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CovariantPose {
+    pub pose: Pose2,
+    pub cov: Matrix3<f64>,
+}
+
+impl Default for CovariantPose {
+    fn default() -> Self {
+        CovariantPose { pose: Pose2::default(), cov: Matrix3::zeros() }
+    }
+}
+
+impl CovariantPose {
+    /// Advances the pose by one step of equations 1-3 and the covariance by its Jacobians plus the step's noise.
+    pub fn advance(&mut self, step: &Step, noise: &PoseNoiseConfig) {
+        let next = kinematic_step(self.pose, step.distance, step.turn);
+        let (s, c) = next.theta.sin_cos();
+        let d = step.distance;
+        // x' = x - d sin(theta + turn), y' = y + d cos(theta + turn), theta' = theta + turn.
+        let f = Matrix3::new(1.0, 0.0, -d * c, 0.0, 1.0, -d * s, 0.0, 0.0, 1.0);
+        // Jacobian with respect to (distance, turn).
+        let g = Matrix3x2::new(-s, -d * c, c, -d * s, 0.0, 1.0);
+        let var_distance = noise.distance_sigma_per_sqrt_m.powi(2) * d.abs();
+        let var_turn = match step.heading {
+            StepHeading::Gyro => noise.gyro_heading_sigma_per_sqrt_s.powi(2) * step.dt.abs(),
+            StepHeading::Odometry => {
+                noise.odometry_heading_sigma_per_sqrt_m.powi(2) * d.abs()
+                    + noise.odometry_heading_sigma_per_sqrt_rad.powi(2) * step.turn.abs()
+            }
+            StepHeading::Still => 0.0,
+        };
+        let n = Matrix2::new(var_distance, 0.0, 0.0, var_turn);
+        let cov = f * self.cov * f.transpose() + g * n * g.transpose();
+        self.cov = (cov + cov.transpose()) * 0.5;
+        self.pose = next;
+    }
+
+    /// Row-major covariance, as published.
+    pub fn cov_array(&self) -> [f64; 9] {
+        let m = &self.cov;
+        [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn covariance_grows_with_distance_and_does_not_depend_on_the_step_rate() {
+        let noise = PoseNoiseConfig::default();
+        let run = |steps: usize| {
+            let mut p = CovariantPose::default();
+            let total = 20.0;
+            for _ in 0..steps {
+                let step = Step { distance: total / steps as f64, turn: 0.0, dt: 50.0 / steps as f64, heading: StepHeading::Gyro };
+                p.advance(&step, &noise);
+            }
+            p
+        };
+        let coarse = run(100);
+        let fine = run(10_000);
+        assert!((coarse.pose.y - 20.0).abs() < 1e-9 && (fine.pose.y - 20.0).abs() < 1e-9);
+        // Along track: 0.02^2 * 20 m.
+        assert!((fine.cov[(1, 1)] - 0.008).abs() < 1e-12);
+        // Across track: heading random walk integrated over the path, sigma^2 * v^2 * T^3 / 3 in the limit.
+        let expected = 0.002f64.powi(2) * 50.0 * 20.0f64.powi(2) / 3.0;
+        assert!((fine.cov[(0, 0)] - expected).abs() / expected < 1e-3, "{} vs {expected}", fine.cov[(0, 0)]);
+        assert!((coarse.cov[(0, 0)] - expected).abs() / expected < 0.05);
+        assert!(fine.cov.cholesky().is_some());
+    }
+
+    #[test]
+    fn standing_still_adds_nothing() {
+        let mut p = CovariantPose::default();
+        p.cov = Matrix3::identity() * 0.1;
+        p.advance(&Step { distance: 0.0, turn: 0.0, dt: 10.0, heading: StepHeading::Still }, &PoseNoiseConfig::default());
+        assert_eq!(p.cov, Matrix3::identity() * 0.1);
+    }
+}

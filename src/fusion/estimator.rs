@@ -1,0 +1,334 @@
+//! The estimator: measurements in, poses out. Pure: no I/O, no clock; the same input gives the same output bit for
+//! bit, which is what makes `locd replay` and the daemon agree.
+//!
+//! Alignment of measurements in time. Every measurement carries the monotonic time it was received; they are
+//! handled in arrival order and a measurement's rates apply to the interval that ends at it (as in equations 1-3,
+//! where the rate of step k+1 moves the robot from k to k+1).
+//! - With a trusted gyro (bias known, a sample within `gyro.timeout_s`), the filter steps on every gyro sample, the
+//!   fastest sensor and the one that carries the heading: z = [vL, vR] of the latest SIP (held until the next one:
+//!   the robot's controller holds its speeds over a SIP period) and the bias-corrected gyro rate; Q is scaled by the
+//!   step's dt. Each step integrates the pose over the interval since the previous gyro sample with the filtered
+//!   speeds and yaw rate. SIPs only refresh the held speeds.
+//! - Without one (no gyro, gyro silent, or bias still being estimated), each SIP integrates the interval since the
+//!   previous SIP with its calibrated speeds and equation 6's yaw rate (the heading source says which).
+//! - A GPS fix is compared with the dead-reckoned pose extrapolated to the fix's time.
+//! - A measurement older than the newest one already handled is used with a zero-length interval and counted as late.
+//! - Intervals longer than `odometry.max_gap_s` (a device was lost) are integrated only over that long, and counted.
+//! - While the wheels report standing still, the pose is held (zero-velocity update) and the gyro bias re-estimated.
+//! - If SIPs stop while the gyro goes on, the heading keeps following the gyro and the position is held.
+
+use super::config::EstimatorConfig;
+use super::dead_reckoning::{CovariantPose, Step, StepHeading};
+use super::gps_switch::{DeadReckoningAt, GpsState, GpsStatus, GpsSwitch};
+use super::gyro_bias::{GyroBiasEstimator, GyroBiasStatus};
+use super::kalman::{LinearKalman, PaperModel, V_LEFT, V_RIGHT, YAW_RATE};
+use super::odometry::{kinematic_step, CalibratedOdometry, Pose2, WheelRates};
+use crate::landmarks::Landmark;
+use crate::measurement::{GpsFix, GyroRate, Measurement, Seconds, WheelSpeeds};
+use crate::pose::{FixAge, HeadingSource, PlanarPose, Pose, PoseSource};
+use nalgebra::{SMatrix, SVector};
+use serde::Serialize;
+
+/// The filter's state and covariance, in its own units (mm/s, mm/s, rad/s).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FilterState {
+    /// [vL mm/s, vR mm/s, yaw rate rad/s]
+    pub x: [f64; 3],
+    /// row-major 3x3 covariance
+    pub p: [f64; 9],
+}
+
+/// What the estimator reports besides the pose.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct EstimatorStatus {
+    pub heading_source: HeadingSource,
+    pub gyro_bias: GyroBiasStatus,
+    pub gps: GpsStatus,
+    /// metres travelled since start
+    pub distance: f64,
+    /// measurements handled
+    pub measurements: u64,
+    /// measurements refused for non-finite values
+    pub rejected: u64,
+    /// saturated gyro samples, not used
+    pub saturated: u64,
+    /// measurements older than one already handled
+    pub late: u64,
+    /// intervals longer than `odometry.max_gap_s`
+    pub gaps: u64,
+    /// filter updates refused (innovation covariance not positive definite)
+    pub filter_rejects: u64,
+    /// the filter, while it runs (trusted gyro)
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub filter: Option<FilterState>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct HeldWheels {
+    t: Seconds,
+    rates: WheelRates,
+    still: bool,
+}
+
+/// The localization estimator of the paper, with the bias, switching and frame handling around it.
+#[derive(Clone, Debug)]
+pub struct Estimator {
+    cfg: EstimatorConfig,
+    odometry: CalibratedOdometry,
+    model: PaperModel,
+    filter: Option<LinearKalman<3>>,
+    bias: GyroBiasEstimator,
+    gps: GpsSwitch,
+    local: CovariantPose,
+    /// time the pose was integrated to
+    t_pose: Option<Seconds>,
+    /// newest measurement time
+    t_latest: Seconds,
+    wheels: Option<HeldWheels>,
+    last_gyro: Option<Seconds>,
+    heading_source: HeadingSource,
+    /// speeds of the last integration step: axle centre mm/s, yaw rad/s
+    v_total: f64,
+    yaw_rate: f64,
+    distance: f64,
+    measurements: u64,
+    rejected: u64,
+    saturated: u64,
+    late: u64,
+    gaps: u64,
+    filter_rejects: u64,
+}
+
+impl Estimator {
+    pub fn new(cfg: EstimatorConfig) -> Self {
+        let odometry = CalibratedOdometry::new(&cfg.odometry);
+        Estimator {
+            model: PaperModel::new(odometry.beta_l_mm(), cfg.kalman.q, cfg.kalman.r),
+            odometry,
+            filter: None,
+            bias: GyroBiasEstimator::new(&cfg.gyro),
+            gps: GpsSwitch::new(&cfg.gps, &cfg.pose_noise, cfg.datum.as_ref()),
+            local: CovariantPose::default(),
+            t_pose: None,
+            t_latest: 0.0,
+            wheels: None,
+            last_gyro: None,
+            heading_source: HeadingSource::Odometry,
+            v_total: 0.0,
+            yaw_rate: 0.0,
+            distance: 0.0,
+            measurements: 0,
+            rejected: 0,
+            saturated: 0,
+            late: 0,
+            gaps: 0,
+            filter_rejects: 0,
+            cfg,
+        }
+    }
+
+    pub fn config(&self) -> &EstimatorConfig {
+        &self.cfg
+    }
+
+    /// Handles one measurement.
+    pub fn handle(&mut self, m: &Measurement) {
+        if !finite(m) {
+            self.rejected += 1;
+            tracing::warn!(?m, "measurement with non-finite values rejected");
+            return;
+        }
+        self.measurements += 1;
+        let t = m.t();
+        if self.measurements > 1 && t < self.t_latest {
+            self.late += 1;
+        }
+        self.t_latest = self.t_latest.max(t);
+        self.gps.on_time(self.t_latest);
+        match m {
+            Measurement::Wheels(w) => self.on_wheels(w),
+            Measurement::Gyro(g) => self.on_gyro(g),
+            Measurement::Gps(f) => self.on_fix(f),
+        }
+    }
+
+    fn on_wheels(&mut self, w: &WheelSpeeds) {
+        let still_limit = self.cfg.odometry.still_speed_mm_s;
+        let rates = self.odometry.rates(w.left, w.right);
+        let still = w.left.abs() <= still_limit && w.right.abs() <= still_limit;
+        self.wheels = Some(HeldWheels { t: w.t, rates, still });
+        self.refresh_heading_source(w.t);
+        if self.heading_source != HeadingSource::Gyro {
+            let (v, yaw, heading) = if still && self.cfg.odometry.zero_rate_when_still {
+                (0.0, 0.0, StepHeading::Still)
+            } else {
+                (rates.v_total(), rates.yaw_rate, StepHeading::Odometry)
+            };
+            self.integrate_to(w.t, v, yaw, heading);
+        }
+    }
+
+    fn on_gyro(&mut self, g: &GyroRate) {
+        if !self.cfg.gyro.enabled {
+            return;
+        }
+        if g.saturated {
+            self.saturated += 1;
+            return;
+        }
+        let still = self.still_at(g.t);
+        self.bias.on_sample(g.t, g.rate, still);
+        self.last_gyro = Some(g.t);
+        self.refresh_heading_source(g.t);
+        if self.heading_source != HeadingSource::Gyro {
+            return;
+        }
+        let bias = self.bias.bias().expect("gyro is trusted only with a known bias");
+        let held = self.wheels.map(|h| h.rates).unwrap_or(WheelRates { v_left: 0.0, v_right: 0.0, yaw_rate: 0.0 });
+        let z = SVector::<f64, 3>::new(held.v_left, held.v_right, (g.rate - bias).to_radians());
+        let p0 = SMatrix::from_diagonal(&SVector::from(self.cfg.kalman.p0));
+        let filter = self.filter.get_or_insert_with(|| {
+            LinearKalman::new(SVector::<f64, 3>::new(held.v_left, held.v_right, held.yaw_rate), p0)
+        });
+        let dt = self.t_pose.map_or(0.0, |t0| (g.t - t0).clamp(0.0, self.cfg.odometry.max_gap_s));
+        if self.model.step(filter, &z, dt / self.cfg.kalman.q_reference_step_s).is_err() {
+            self.filter_rejects += 1;
+            tracing::warn!(t = g.t, "filter update refused: innovation covariance not positive definite");
+        }
+        let x = filter.x;
+        let wheels_fresh = self.wheels.is_some_and(|h| g.t - h.t <= self.cfg.gyro.wheels_timeout_s);
+        let (v, yaw, heading) = if still == Some(true) && self.cfg.odometry.zero_rate_when_still {
+            (0.0, 0.0, StepHeading::Still)
+        } else {
+            let v = if wheels_fresh { 0.5 * (x[V_LEFT] + x[V_RIGHT]) } else { 0.0 };
+            (v, x[YAW_RATE], StepHeading::Gyro)
+        };
+        self.integrate_to(g.t, v, yaw, heading);
+    }
+
+    fn on_fix(&mut self, f: &GpsFix) {
+        let dt = self.t_pose.map_or(0.0, |t0| {
+            let max = self.cfg.odometry.max_gap_s;
+            (f.t - t0).clamp(-max, max)
+        });
+        let at_fix = kinematic_step(self.local.pose, self.v_total * 1e-3 * dt, self.yaw_rate * dt);
+        let dr = DeadReckoningAt { now: self.local.pose, at_fix, distance: self.distance };
+        self.gps.on_fix(f, &dr);
+    }
+
+    /// Whether the wheels report standing still at time t (None: no recent SIP to tell).
+    fn still_at(&self, t: Seconds) -> Option<bool> {
+        self.wheels.filter(|h| t - h.t <= self.cfg.gyro.wheels_timeout_s).map(|h| h.still)
+    }
+
+    fn refresh_heading_source(&mut self, t: Seconds) {
+        let gyro_live = self.cfg.gyro.enabled && self.last_gyro.is_some_and(|tg| t - tg <= self.cfg.gyro.timeout_s);
+        let source = match (gyro_live, self.bias.bias()) {
+            (false, _) => HeadingSource::Odometry,
+            (true, None) => HeadingSource::GyroBiasPending,
+            (true, Some(_)) => HeadingSource::Gyro,
+        };
+        if source != self.heading_source {
+            match source {
+                HeadingSource::Gyro => tracing::info!(t, "heading from the Kalman filter with the gyro"),
+                HeadingSource::GyroBiasPending => tracing::info!(t, "gyro bias pending; heading from calibrated odometry"),
+                HeadingSource::Odometry if self.cfg.gyro.enabled && self.last_gyro.is_some() => {
+                    tracing::warn!(t, "gyro silent; heading from calibrated odometry")
+                }
+                HeadingSource::Odometry => {}
+            }
+            if source != HeadingSource::Gyro {
+                self.filter = None;
+            }
+            self.heading_source = source;
+        }
+    }
+
+    fn integrate_to(&mut self, t: Seconds, v_mm_s: f64, yaw_rate: f64, heading: StepHeading) {
+        self.v_total = v_mm_s;
+        self.yaw_rate = yaw_rate;
+        let Some(t0) = self.t_pose else {
+            self.t_pose = Some(t);
+            return;
+        };
+        let mut dt = (t - t0).max(0.0);
+        if dt > self.cfg.odometry.max_gap_s {
+            self.gaps += 1;
+            tracing::warn!(gap_s = dt, "measurement gap; integrating only the first part");
+            dt = self.cfg.odometry.max_gap_s;
+        }
+        let step = Step { distance: v_mm_s * 1e-3 * dt, turn: yaw_rate * dt, dt, heading };
+        self.local.advance(&step, &self.cfg.pose_noise);
+        self.gps.on_step(&step);
+        self.distance += step.distance.abs();
+        self.t_pose = Some(t0.max(t));
+    }
+
+    /// The latest pose: local (dead reckoning, smooth) and global (anchored to GPS), with source and fix age.
+    pub fn pose(&self) -> Pose {
+        let local = PlanarPose {
+            x: self.local.pose.x,
+            y: self.local.pose.y,
+            theta: self.local.pose.theta,
+            cov: self.local.cov_array(),
+        };
+        Pose {
+            t: self.t_latest,
+            local,
+            global: self.gps.global(&self.local),
+            source: if self.gps.state() == GpsState::Good { PoseSource::Gps } else { PoseSource::DeadReckoning },
+            heading_source: self.heading_source,
+            since_good_fix: self.gps.last_good().map(|(t, d)| FixAge {
+                seconds: self.t_latest - t,
+                metres: self.distance - d,
+            }),
+            speed: self.v_total * 1e-3,
+            yaw_rate: self.yaw_rate,
+            distance: self.distance,
+        }
+    }
+
+    /// The filter's state and covariance while it runs.
+    pub fn filter_state(&self) -> Option<FilterState> {
+        self.filter.as_ref().map(|f| FilterState {
+            x: [f.x[0], f.x[1], f.x[2]],
+            p: std::array::from_fn(|i| f.p[(i / 3, i % 3)]),
+        })
+    }
+
+    pub fn status(&self) -> EstimatorStatus {
+        EstimatorStatus {
+            heading_source: self.heading_source,
+            gyro_bias: self.bias.status(),
+            gps: self.gps.status(),
+            distance: self.distance,
+            measurements: self.measurements,
+            rejected: self.rejected,
+            saturated: self.saturated,
+            late: self.late,
+            gaps: self.gaps,
+            filter_rejects: self.filter_rejects,
+            filter: self.filter_state(),
+        }
+    }
+
+    /// A landmark at the current pose, in both representations.
+    pub fn mark(&self, label: &str) -> Landmark {
+        let pose = self.pose();
+        Landmark { label: label.to_owned(), t: pose.t, local: pose.local, global: pose.global, source: pose.source }
+    }
+
+    /// The dead-reckoned pose without covariance (for tests and evaluation).
+    pub fn local_pose(&self) -> Pose2 {
+        self.local.pose
+    }
+}
+
+fn finite(m: &Measurement) -> bool {
+    match m {
+        Measurement::Wheels(w) => w.t.is_finite() && w.left.is_finite() && w.right.is_finite(),
+        Measurement::Gyro(g) => g.t.is_finite() && g.rate.is_finite(),
+        // The GPS switch checks the fix's own values and counts them.
+        Measurement::Gps(f) => f.t.is_finite(),
+    }
+}

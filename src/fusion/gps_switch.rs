@@ -1,0 +1,341 @@
+//! The paper's use of GPS: switching in time, not fusing (section 4.2).
+//!
+//! The global pose lives in the datum's local frame. While the fix is good its position comes from GPS: every good
+//! fix re-anchors it, and between fixes it moves with the dead-reckoned track. When the fix degrades, is lost, or
+//! jumps outside the gate, the global pose carries on from the last anchor by dead reckoning, so losing GPS never
+//! moves it. Hysteresis: one bad fix (or silence for `fix_timeout_s`) loses GPS; regaining it takes
+//! `regain_fixes` consecutive good fixes over `regain_min_s`, and fixes between the good and lost sigma thresholds
+//! keep the current state. On regaining, the pose moves to GPS by what dead reckoning drifted during the outage:
+//! that correction is the only discontinuity of the global pose, and the local (dead-reckoning) pose has none.
+//!
+//! The covariance of the global pose is reset to the fix's sigma at each anchor and grows with the dead-reckoned
+//! steps in between and through an outage. Without a configured bearing, the rotation between the dead-reckoning
+//! frame and the datum frame is aligned from the GPS track over a straight stretch.
+
+use super::config::{DatumConfig, GpsConfig, PoseNoiseConfig};
+use super::dead_reckoning::{CovariantPose, Step};
+use super::odometry::{heading_of, Pose2};
+use crate::geodesy::{Datum, Geodetic, LocalFrame};
+use crate::measurement::{GpsFix, GpsQuality};
+use crate::pose::GlobalPose;
+use nalgebra::{Rotation2, Vector2, Vector3};
+use serde::Serialize;
+
+/// Whether the global position comes from GPS.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GpsState {
+    /// There has not been a good fix yet.
+    NoFix,
+    /// The fix is good: the global position is anchored on it.
+    Good,
+    /// Degraded or lost: dead reckoning from the last good fix.
+    Lost,
+}
+
+/// What the estimator reports about GPS.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct GpsStatus {
+    pub state: GpsState,
+    /// The datum of the global frame, once there is one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub datum: Option<Datum>,
+    /// The rotation between the dead-reckoning frame and the datum frame is known (configured or aligned).
+    pub heading_aligned: bool,
+    /// Fixes that anchored the global pose.
+    pub fixes_used: u64,
+    /// Fixes of poor quality (status, sigma, satellites), not used.
+    pub fixes_poor: u64,
+    /// Fixes of good quality rejected by the gate (multipath jumps).
+    pub fixes_gated: u64,
+    /// Fixes with non-finite or impossible values.
+    pub fixes_invalid: u64,
+    /// Switches between GPS and dead reckoning.
+    pub switches: u64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum FixClass {
+    Good,
+    Neutral,
+    Poor,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct AlignStart {
+    gps: Vector2<f64>,
+    local: Vector2<f64>,
+    theta: f64,
+}
+
+/// The switch and the global pose it maintains.
+#[derive(Clone, Debug)]
+pub struct GpsSwitch {
+    cfg: GpsConfig,
+    noise: PoseNoiseConfig,
+    frame: Option<LocalFrame>,
+    height_known: bool,
+    aligned: bool,
+    /// Rotation from the dead-reckoning frame to the datum frame, rad.
+    delta: f64,
+    global: CovariantPose,
+    state: GpsState,
+    good_streak: u32,
+    streak_start: f64,
+    gated_streak: u32,
+    last_fix_t: Option<f64>,
+    last_good: Option<(f64, f64)>,
+    align_start: Option<AlignStart>,
+    status: GpsStatus,
+}
+
+/// Where dead reckoning stands when a fix arrives.
+#[derive(Clone, Copy, Debug)]
+pub struct DeadReckoningAt {
+    /// The dead-reckoned pose now (after the latest integration step).
+    pub now: Pose2,
+    /// The dead-reckoned pose extrapolated to the fix's time.
+    pub at_fix: Pose2,
+    /// Metres travelled since start.
+    pub distance: f64,
+}
+
+impl GpsSwitch {
+    pub fn new(cfg: &GpsConfig, noise: &PoseNoiseConfig, datum: Option<&DatumConfig>) -> Self {
+        let mut s = GpsSwitch {
+            cfg: cfg.clone(),
+            noise: noise.clone(),
+            frame: None,
+            height_known: false,
+            aligned: false,
+            delta: 0.0,
+            global: CovariantPose::default(),
+            state: GpsState::NoFix,
+            good_streak: 0,
+            streak_start: 0.0,
+            gated_streak: 0,
+            last_fix_t: None,
+            last_good: None,
+            align_start: None,
+            status: GpsStatus {
+                state: GpsState::NoFix,
+                datum: None,
+                heading_aligned: false,
+                fixes_used: 0,
+                fixes_poor: 0,
+                fixes_gated: 0,
+                fixes_invalid: 0,
+                switches: 0,
+            },
+        };
+        if let Some(d) = datum {
+            // The robot starts at the configured origin (the paper's point o), facing the configured bearing.
+            s.set_frame(Geodetic { lat: d.lat, lon: d.lon, height: d.height }, d.y_axis_bearing_deg);
+            s.height_known = true;
+        }
+        s
+    }
+
+    fn set_frame(&mut self, origin: Geodetic, bearing: Option<f64>) {
+        let datum = Datum { origin, y_axis_bearing_deg: bearing.unwrap_or(0.0) };
+        self.frame = Some(LocalFrame::new(datum));
+        self.aligned = bearing.is_some();
+        if !self.aligned {
+            self.global.cov[(2, 2)] = self.noise.unaligned_heading_var;
+        }
+    }
+
+    pub fn state(&self) -> GpsState {
+        self.state
+    }
+
+    pub fn status(&self) -> GpsStatus {
+        GpsStatus {
+            state: self.state,
+            datum: self.frame.map(|f| *f.datum()),
+            heading_aligned: self.aligned,
+            ..self.status
+        }
+    }
+
+    /// Time and distance of the last fix that anchored the pose.
+    pub fn last_good(&self) -> Option<(f64, f64)> {
+        self.last_good
+    }
+
+    /// Carries the global pose through one dead-reckoning step.
+    pub fn on_step(&mut self, step: &Step) {
+        self.global.advance(step, &self.noise);
+    }
+
+    /// Time passes: a receiver that stopped talking loses GPS.
+    pub fn on_time(&mut self, t: f64) {
+        if self.state == GpsState::Good {
+            if let Some(last) = self.last_fix_t {
+                if t - last > self.cfg.fix_timeout_s {
+                    tracing::warn!(silent_s = t - last, "no GPS fix; dead reckoning from the last good fix");
+                    self.switch_to(GpsState::Lost);
+                }
+            }
+        }
+    }
+
+    /// The global pose, in the datum frame and in WGS-84, once a datum exists.
+    pub fn global(&self, local: &CovariantPose) -> Option<GlobalPose> {
+        let frame = self.frame.as_ref()?;
+        let g = frame.to_geodetic_at_datum_height(self.global.pose.x, self.global.pose.y);
+        Some(GlobalPose {
+            pose: crate::pose::PlanarPose {
+                x: self.global.pose.x,
+                y: self.global.pose.y,
+                theta: local.pose.theta + self.delta,
+                cov: self.global.cov_array(),
+            },
+            lat: g.lat,
+            lon: g.lon,
+            height: self.height_known.then_some(g.height),
+        })
+    }
+
+    fn classify(&self, fix: &GpsFix) -> FixClass {
+        let sats_ok = fix.satellites.is_none_or(|n| n >= self.cfg.min_satellites);
+        if fix.quality != GpsQuality::Good || fix.sigma > self.cfg.lost_sigma_m || !sats_ok {
+            FixClass::Poor
+        } else if fix.sigma <= self.cfg.good_sigma_m {
+            FixClass::Good
+        } else {
+            FixClass::Neutral
+        }
+    }
+
+    /// One fix from the receiver.
+    pub fn on_fix(&mut self, fix: &GpsFix, dr: &DeadReckoningAt) {
+        let valid = fix.lat.is_finite()
+            && fix.lon.is_finite()
+            && fix.lat.abs() <= 90.0
+            && fix.lon.abs() <= 180.0
+            && fix.sigma.is_finite()
+            && fix.sigma >= 0.0
+            && fix.height.is_none_or(f64::is_finite);
+        if !valid {
+            self.status.fixes_invalid += 1;
+            tracing::warn!(?fix, "GPS fix with impossible values rejected");
+            return;
+        }
+        self.last_fix_t = Some(fix.t);
+        let mut class = self.classify(fix);
+        if class == FixClass::Poor {
+            self.status.fixes_poor += 1;
+        }
+        if self.frame.is_none() {
+            if class != FixClass::Good {
+                return;
+            }
+            let origin = Geodetic { lat: fix.lat, lon: fix.lon, height: fix.height.unwrap_or(0.0) };
+            tracing::info!(lat = fix.lat, lon = fix.lon, "datum taken from the first good fix");
+            self.set_frame(origin, None);
+            self.height_known = fix.height.is_some();
+            // The robot is at the origin at the fix's time.
+            let off = Rotation2::new(self.delta) * (xy(&dr.now) - xy(&dr.at_fix));
+            self.global.pose = Pose2 { x: off.x, y: off.y, theta: dr.now.theta + self.delta };
+        }
+        let frame = self.frame.expect("frame set above");
+        let height = fix.height.unwrap_or(frame.datum().origin.height);
+        let p3: Vector3<f64> = frame.to_local(&Geodetic { lat: fix.lat, lon: fix.lon, height });
+        let p = Vector2::new(p3.x, p3.y);
+
+        // Where dead reckoning puts the robot at the fix's time, in the global frame.
+        let predicted = xy(&self.global.pose) - Rotation2::new(self.delta) * (xy(&dr.now) - xy(&dr.at_fix));
+        if self.state != GpsState::NoFix && class != FixClass::Poor {
+            let var = fix.sigma * fix.sigma + 0.5 * (self.global.cov[(0, 0)] + self.global.cov[(1, 1)]);
+            let gate = self.cfg.gate_sigmas * var.sqrt() + self.cfg.gate_margin_m;
+            let miss = (p - predicted).norm();
+            if miss > gate {
+                self.gated_streak += 1;
+                if self.gated_streak <= self.cfg.reset_after_rejections {
+                    self.status.fixes_gated += 1;
+                    tracing::debug!(miss, gate, "GPS fix outside the gate; treated as lost");
+                    class = FixClass::Poor;
+                } else {
+                    tracing::warn!(miss, gate, streak = self.gated_streak, "GPS disagrees for too long; accepting it");
+                    self.gated_streak = 0;
+                }
+            } else {
+                self.gated_streak = 0;
+            }
+        }
+
+        match (self.state, class) {
+            (GpsState::Good, FixClass::Poor) => {
+                tracing::info!(t = fix.t, sigma = fix.sigma, quality = ?fix.quality, "GPS degraded; dead reckoning");
+                self.switch_to(GpsState::Lost);
+            }
+            (GpsState::Good, _) => self.anchor(fix, p, dr),
+            (_, FixClass::Good) => {
+                if self.good_streak == 0 {
+                    self.streak_start = fix.t;
+                }
+                self.good_streak += 1;
+                if self.good_streak >= self.cfg.regain_fixes && fix.t - self.streak_start >= self.cfg.regain_min_s {
+                    let jump = (p - predicted).norm();
+                    tracing::info!(t = fix.t, correction_m = jump, "GPS good; global position from GPS");
+                    self.switch_to(GpsState::Good);
+                    self.anchor(fix, p, dr);
+                }
+            }
+            (_, _) => self.good_streak = 0,
+        }
+    }
+
+    fn switch_to(&mut self, state: GpsState) {
+        if state != self.state {
+            if self.state != GpsState::NoFix {
+                self.status.switches += 1;
+            }
+            self.state = state;
+        }
+        self.good_streak = 0;
+        if state != GpsState::Good {
+            self.align_start = None;
+        }
+    }
+
+    fn anchor(&mut self, fix: &GpsFix, p: Vector2<f64>, dr: &DeadReckoningAt) {
+        if !self.aligned {
+            self.try_align(fix, p, dr);
+        }
+        let since_fix = Rotation2::new(self.delta) * (xy(&dr.now) - xy(&dr.at_fix));
+        self.global.pose = Pose2 { x: p.x + since_fix.x, y: p.y + since_fix.y, theta: dr.now.theta + self.delta };
+        let var = fix.sigma * fix.sigma;
+        let theta_var = self.global.cov[(2, 2)];
+        self.global.cov = nalgebra::Matrix3::from_diagonal(&Vector3::new(var, var, theta_var));
+        self.last_good = Some((fix.t, dr.distance));
+        self.status.fixes_used += 1;
+    }
+
+    fn try_align(&mut self, fix: &GpsFix, p: Vector2<f64>, dr: &DeadReckoningAt) {
+        let here = AlignStart { gps: p, local: xy(&dr.at_fix), theta: dr.at_fix.theta };
+        let Some(start) = self.align_start else {
+            self.align_start = Some(here);
+            return;
+        };
+        if (here.theta - start.theta).abs() > self.cfg.align_max_turn_deg.to_radians() {
+            self.align_start = Some(here);
+            return;
+        }
+        let d_gps = here.gps - start.gps;
+        let d_local = here.local - start.local;
+        if d_gps.norm() < self.cfg.align_min_distance_m || d_local.norm() < 0.5 * self.cfg.align_min_distance_m {
+            return;
+        }
+        self.delta = heading_of(d_gps.x, d_gps.y) - heading_of(d_local.x, d_local.y);
+        self.aligned = true;
+        self.align_start = None;
+        self.global.cov[(2, 2)] = 2.0 * fix.sigma * fix.sigma / d_gps.norm_squared();
+        tracing::info!(delta_deg = self.delta.to_degrees(), over_m = d_gps.norm(), "heading aligned from the GPS track");
+    }
+}
+
+fn xy(p: &Pose2) -> Vector2<f64> {
+    Vector2::new(p.x, p.y)
+}

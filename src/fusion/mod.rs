@@ -1,0 +1,15 @@
+//! The estimator of the paper: calibrated odometry, the Kalman filter with the gyro, the gyro's bias, and GPS
+//! switched in time. Pure math on nalgebra static matrices: no I/O, no clock.
+
+pub mod config;
+pub mod dead_reckoning;
+pub mod estimator;
+pub mod gps_switch;
+pub mod gyro_bias;
+pub mod kalman;
+pub mod odometry;
+
+pub use config::EstimatorConfig;
+pub use estimator::{Estimator, EstimatorStatus, FilterState};
+pub use gps_switch::{GpsState, GpsStatus};
+pub use gyro_bias::{GyroBiasState, GyroBiasStatus};
