@@ -173,11 +173,12 @@ pub fn fit_alpha(pairs: &[SpeedPair]) -> Result<AlphaFits, CalibrationError> {
     })
 }
 
-/// beta from turns: measured = predicted / beta, so beta = 1 / k of the fit measured = k predicted.
-/// The predicted angles must come from alpha-calibrated speeds and the nominal axle; for angles predicted from raw
-/// encoder speeds pass that alpha (the prediction is then scaled by it first).
+/// beta from turns, as the paper defines it (on encoder speeds): measured = predicted / beta, so beta = 1 / k of
+/// the least-squares fit measured = k predicted. The predicted angles are those of the raw encoder speeds with the
+/// nominal axle (the robot's own odometry); if they were computed from speeds already multiplied by an alpha, pass
+/// that alpha and the predictions are divided by it first.
 pub fn fit_beta(turns: &[TurnPair], alpha_of_prediction: f64) -> Result<(f64, Fit), CalibrationError> {
-    let fit = fit_through_origin(turns.iter().map(|t| (t.predicted * alpha_of_prediction, t.measured)))?;
+    let fit = fit_through_origin(turns.iter().map(|t| (t.predicted / alpha_of_prediction, t.measured)))?;
     if fit.factor <= 0.0 {
         return Err(CalibrationError::Fit("measured turns go the other way than predicted".into()));
     }

@@ -18,8 +18,8 @@ pub enum What {
     /// Encoder-predicted vs measured turn angles -> beta.
     Beta {
         file: PathBuf,
-        /// The predicted angles used raw encoder speeds calibrated by this alpha (default: they already used
-        /// alpha-calibrated speeds).
+        /// The predicted angles were computed from encoder speeds already multiplied by this alpha (default 1: raw
+        /// encoder speeds, as the robot's own odometry reports them).
         #[arg(long, default_value_t = 1.0)]
         prediction_alpha: f64,
     },

@@ -38,12 +38,14 @@ pub struct OdometryConfig {
     pub alpha_left: f64,
     /// Encoder-to-true speed factor of the right wheel pair. Default 1.
     pub alpha_right: f64,
-    /// Effective-axle factor (paper's beta, equation 6; `locd calibrate beta`), applied to alpha-calibrated speeds:
-    /// yaw rate = (vR - vL) / (beta * l). Default 1.
+    /// Effective-axle factor, the paper's beta of equation 6 (`locd calibrate beta`), defined as the paper defines
+    /// it, on encoder speeds: yaw rate = (vR_enc - vL_enc) / (beta * l), so an encoder-predicted 200 deg turn that
+    /// is really 180 deg gives beta = 200/180. Default 1.
     pub beta: f64,
-    /// Nominal axle length l, metres. Default 0.40 m: the wheel separation of the Pioneer AT chassis (P2/P3-AT
-    /// URDF, specs/p2os.md section 3). ARIA's 0.588/0.600 m "effective" separations already contain the skid-steer
-    /// widening that beta models, so they are not used as l.
+    /// Nominal axle length l, metres. Default 0.60 m: the Pioneer 1 AT firmware's own kinematic constant,
+    /// 2 / DiffConvFactor = 600 mm (specs/p2os.md section 3); the turn the robot's odometry reports is computed with
+    /// it, which is how the paper's "200 degrees predicted" was read. Use 0.588 m for a P2-AT/P3-AT. (The physical
+    /// wheel separation, 0.40 m on the P3-AT chassis, is smaller; the skid-steer widening is beta's business.)
     pub axle_length_m: f64,
     /// Wheel speeds at or below this magnitude, mm/s, count as standing still (bias estimation, zero-rate update).
     /// Default 0.5 mm/s: a still Pioneer reports exactly 0.
@@ -62,7 +64,7 @@ impl Default for OdometryConfig {
             alpha_left: 1.0,
             alpha_right: 1.0,
             beta: 1.0,
-            axle_length_m: 0.40,
+            axle_length_m: 0.60,
             still_speed_mm_s: 0.5,
             zero_rate_when_still: true,
             max_gap_s: 0.5,

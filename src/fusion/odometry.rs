@@ -41,12 +41,16 @@ impl CalibratedOdometry {
         }
     }
 
-    /// beta * l in mm: the divisor of equation 6 and of the third row of the filter's Phi.
+    /// The divisor of the yaw rate for calibrated (true) wheel speeds, in mm: the paper's beta * l is for encoder
+    /// speeds (equation 6), and calibrated speeds are alpha times those, so the effective axle is alpha * beta * l
+    /// (with the mean alpha when the sides differ). This is the "beta l" of the filter's Phi, whose state holds
+    /// calibrated speeds.
     pub fn beta_l_mm(&self) -> f64 {
-        self.beta * self.axle_mm
+        0.5 * (self.alpha_left + self.alpha_right) * self.beta * self.axle_mm
     }
 
-    /// Applies alpha to raw encoder speeds (mm/s) and equation 6 to the result.
+    /// Applies alpha to raw encoder speeds (mm/s), and equation 6 for the yaw rate. With equal alphas the yaw rate
+    /// is exactly the paper's (vR_enc - vL_enc) / (beta l).
     pub fn rates(&self, left_mm_s: f64, right_mm_s: f64) -> WheelRates {
         let v_left = self.alpha_left * left_mm_s;
         let v_right = self.alpha_right * right_mm_s;
@@ -86,8 +90,12 @@ mod tests {
         let r = odo.rates(100.0, 200.0);
         assert!((r.v_left - 110.0).abs() < 1e-12);
         assert!((r.v_right - 240.0).abs() < 1e-12);
-        assert!((r.yaw_rate - 130.0 / 600.0).abs() < 1e-12);
+        assert!((r.yaw_rate - 130.0 / (1.15 * 600.0)).abs() < 1e-12);
         assert!((r.v_total() - 175.0).abs() < 1e-12);
+        // Equal alphas: the paper's equation 6 on encoder speeds, whatever alpha is.
+        let cfg = OdometryConfig { alpha_left: 1.2, alpha_right: 1.2, beta: 200.0 / 180.0, axle_length_m: 0.6, ..Default::default() };
+        let r = CalibratedOdometry::new(&cfg).rates(-100.0, 100.0);
+        assert!((r.yaw_rate - 200.0 / (600.0 * 200.0 / 180.0)).abs() < 1e-12);
     }
 
     #[test]
