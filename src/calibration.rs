@@ -59,7 +59,9 @@ pub struct BiasFit {
 }
 
 fn fields(line: &str) -> Vec<&str> {
-    line.split(|c: char| c == ',' || c.is_whitespace()).filter(|f| !f.is_empty()).collect()
+    line.split(|c: char| c == ',' || c.is_whitespace())
+        .filter(|f| !f.is_empty())
+        .collect()
 }
 
 fn content_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
@@ -72,7 +74,10 @@ fn content_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
 fn number(line: usize, field: &str, what: &str) -> Result<f64, CalibrationError> {
     match field.parse::<f64>() {
         Ok(v) if v.is_finite() => Ok(v),
-        _ => Err(CalibrationError::Line { line, message: format!("{what} `{field}` is not a finite number") }),
+        _ => Err(CalibrationError::Line {
+            line,
+            message: format!("{what} `{field}` is not a finite number"),
+        }),
     }
 }
 
@@ -92,7 +97,11 @@ pub fn parse_speed_pairs(text: &str) -> Result<Vec<SpeedPair>, CalibrationError>
                 message: format!("expected `[left|right] encoder tachometer`, got {} fields", f.len()),
             });
         }
-        out.push(SpeedPair { side, encoder: number(line, rest[0], "encoder speed")?, tachometer: number(line, rest[1], "tachometer speed")? });
+        out.push(SpeedPair {
+            side,
+            encoder: number(line, rest[0], "encoder speed")?,
+            tachometer: number(line, rest[1], "tachometer speed")?,
+        });
     }
     Ok(out)
 }
@@ -103,9 +112,15 @@ pub fn parse_turn_pairs(text: &str) -> Result<Vec<TurnPair>, CalibrationError> {
     for (line, l) in content_lines(text) {
         let f = fields(l);
         if f.len() != 2 {
-            return Err(CalibrationError::Line { line, message: format!("expected `predicted measured`, got {} fields", f.len()) });
+            return Err(CalibrationError::Line {
+                line,
+                message: format!("expected `predicted measured`, got {} fields", f.len()),
+            });
         }
-        out.push(TurnPair { predicted: number(line, f[0], "predicted angle")?, measured: number(line, f[1], "measured angle")? });
+        out.push(TurnPair {
+            predicted: number(line, f[0], "predicted angle")?,
+            measured: number(line, f[1], "measured angle")?,
+        });
     }
     Ok(out)
 }
@@ -119,17 +134,28 @@ pub fn parse_gyro_samples(text: &str) -> Result<Vec<f64>, CalibrationError> {
             match serde_json::from_str::<Measurement>(l) {
                 Ok(Measurement::Gyro(g)) if !g.saturated => {
                     if !g.rate.is_finite() {
-                        return Err(CalibrationError::Line { line, message: "gyro rate is not finite".into() });
+                        return Err(CalibrationError::Line {
+                            line,
+                            message: "gyro rate is not finite".into(),
+                        });
                     }
                     out.push(g.rate)
                 }
                 Ok(_) => {}
-                Err(e) => return Err(CalibrationError::Line { line, message: format!("not a measurement: {e}") }),
+                Err(e) => {
+                    return Err(CalibrationError::Line {
+                        line,
+                        message: format!("not a measurement: {e}"),
+                    })
+                }
             }
         } else {
             let f = fields(l);
             if f.len() != 1 {
-                return Err(CalibrationError::Line { line, message: format!("expected one rate, got {} fields", f.len()) });
+                return Err(CalibrationError::Line {
+                    line,
+                    message: format!("expected one rate, got {} fields", f.len()),
+                });
             }
             out.push(number(line, f[0], "rate")?);
         }
@@ -149,7 +175,12 @@ pub fn fit_through_origin(pairs: impl IntoIterator<Item = (f64, f64)>) -> Result
     let sse: f64 = pairs.iter().map(|(x, y)| (y - k * x).powi(2)).sum();
     let n = pairs.len();
     let dof = n.saturating_sub(1).max(1) as f64;
-    Ok(Fit { factor: k, residual_rms: (sse / n as f64).sqrt(), factor_sigma: (sse / dof / sxx).sqrt(), n })
+    Ok(Fit {
+        factor: k,
+        residual_rms: (sse / n as f64).sqrt(),
+        factor_sigma: (sse / dof / sxx).sqrt(),
+        n,
+    })
 }
 
 /// The alpha factors: tachometer = alpha * encoder, for the left pair, the right pair, and both together.
@@ -162,9 +193,14 @@ pub struct AlphaFits {
 
 pub fn fit_alpha(pairs: &[SpeedPair]) -> Result<AlphaFits, CalibrationError> {
     let side = |s: Side| {
-        let v: Vec<(f64, f64)> =
-            pairs.iter().filter(|p| p.side == s || p.side == Side::Both).map(|p| (p.encoder, p.tachometer)).collect();
-        (pairs.iter().any(|p| p.side == s)).then(|| fit_through_origin(v)).transpose()
+        let v: Vec<(f64, f64)> = pairs
+            .iter()
+            .filter(|p| p.side == s || p.side == Side::Both)
+            .map(|p| (p.encoder, p.tachometer))
+            .collect();
+        (pairs.iter().any(|p| p.side == s))
+            .then(|| fit_through_origin(v))
+            .transpose()
     };
     Ok(AlphaFits {
         left: side(Side::Left)?,
@@ -180,7 +216,9 @@ pub fn fit_alpha(pairs: &[SpeedPair]) -> Result<AlphaFits, CalibrationError> {
 pub fn fit_beta(turns: &[TurnPair], alpha_of_prediction: f64) -> Result<(f64, Fit), CalibrationError> {
     let fit = fit_through_origin(turns.iter().map(|t| (t.predicted / alpha_of_prediction, t.measured)))?;
     if fit.factor <= 0.0 {
-        return Err(CalibrationError::Fit("measured turns go the other way than predicted".into()));
+        return Err(CalibrationError::Fit(
+            "measured turns go the other way than predicted".into(),
+        ));
     }
     Ok((1.0 / fit.factor, fit))
 }
@@ -192,7 +230,12 @@ pub fn fit_gyro_bias(samples: &[f64]) -> Result<BiasFit, CalibrationError> {
     }
     let mean = samples.iter().sum::<f64>() / n as f64;
     let spread = (samples.iter().map(|s| (s - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
-    Ok(BiasFit { mean, spread, mean_sigma: spread / (n as f64).sqrt(), n })
+    Ok(BiasFit {
+        mean,
+        spread,
+        mean_sigma: spread / (n as f64).sqrt(),
+        n,
+    })
 }
 
 #[cfg(test)]
@@ -203,11 +246,27 @@ mod tests {
     fn formats_parse_with_comments_commas_and_sides() {
         let p = parse_speed_pairs("# bench\nleft 100, 111.0\nright 200 218 # note\n150 165\n").unwrap();
         assert_eq!(p.len(), 3);
-        assert_eq!(p[0], SpeedPair { side: Side::Left, encoder: 100.0, tachometer: 111.0 });
+        assert_eq!(
+            p[0],
+            SpeedPair {
+                side: Side::Left,
+                encoder: 100.0,
+                tachometer: 111.0
+            }
+        );
         assert_eq!(p[2].side, Side::Both);
         let e = parse_speed_pairs("100 1x1\n").unwrap_err();
-        assert_eq!(e, CalibrationError::Line { line: 1, message: "tachometer speed `1x1` is not a finite number".into() });
-        assert!(parse_turn_pairs("200 180\n\n1 2 3\n").unwrap_err().to_string().starts_with("line 3:"));
+        assert_eq!(
+            e,
+            CalibrationError::Line {
+                line: 1,
+                message: "tachometer speed `1x1` is not a finite number".into()
+            }
+        );
+        assert!(parse_turn_pairs("200 180\n\n1 2 3\n")
+            .unwrap_err()
+            .to_string()
+            .starts_with("line 3:"));
         let g = parse_gyro_samples(
             "0.41\n{\"t\":0.1,\"kind\":\"gyro\",\"rate\":0.39}\n{\"t\":0.1,\"kind\":\"wheels\",\"left\":0,\"right\":0}\n",
         )
@@ -217,7 +276,14 @@ mod tests {
 
     #[test]
     fn the_papers_200_for_180_turn_gives_beta_1_11() {
-        let (beta, fit) = fit_beta(&[TurnPair { predicted: 200.0, measured: 180.0 }], 1.0).unwrap();
+        let (beta, fit) = fit_beta(
+            &[TurnPair {
+                predicted: 200.0,
+                measured: 180.0,
+            }],
+            1.0,
+        )
+        .unwrap();
         assert!((beta - 200.0 / 180.0).abs() < 1e-12);
         assert_eq!(fit.residual_rms, 0.0);
     }
@@ -226,6 +292,13 @@ mod tests {
     fn degenerate_data_is_an_error() {
         assert!(fit_through_origin([(0.0, 1.0)]).is_err());
         assert!(fit_gyro_bias(&[0.4]).is_err());
-        assert!(fit_beta(&[TurnPair { predicted: 90.0, measured: -80.0 }], 1.0).is_err());
+        assert!(fit_beta(
+            &[TurnPair {
+                predicted: 90.0,
+                measured: -80.0
+            }],
+            1.0
+        )
+        .is_err());
     }
 }

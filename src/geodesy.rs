@@ -50,7 +50,11 @@ pub fn ecef_to_geodetic(e: &Vector3<f64>) -> Geodetic {
         }
     }
     let h = p * lat.cos() + e.z * lat.sin() - WGS84_A * (1.0 - WGS84_E2 * lat.sin().powi(2)).sqrt();
-    Geodetic { lat: lat.to_degrees(), lon: lon.to_degrees(), height: h }
+    Geodetic {
+        lat: lat.to_degrees(),
+        lon: lon.to_degrees(),
+        height: h,
+    }
 }
 
 fn prime_vertical_radius(lat_rad: f64) -> f64 {
@@ -143,7 +147,8 @@ mod tests {
             cos2a = 1.0 - sin_a * sin_a;
             cos2sm = cos_s - 2.0 * u1.sin() * u2.sin() / cos2a;
             let c = f / 16.0 * cos2a * (4.0 + f * (4.0 - 3.0 * cos2a));
-            let next = l + (1.0 - c) * f * sin_a * (sigma + c * sin_s * (cos2sm + c * cos_s * (-1.0 + 2.0 * cos2sm * cos2sm)));
+            let next =
+                l + (1.0 - c) * f * sin_a * (sigma + c * sin_s * (cos2sm + c * cos_s * (-1.0 + 2.0 * cos2sm * cos2sm)));
             if (next - lambda).abs() < 1e-14 {
                 lambda = next;
                 break;
@@ -155,28 +160,54 @@ mod tests {
         let bb = u_sq / 1024.0 * (256.0 + u_sq * (-128.0 + u_sq * (74.0 - 47.0 * u_sq)));
         let ds = bb
             * sin_s
-            * (cos2sm + bb / 4.0 * (cos_s * (-1.0 + 2.0 * cos2sm * cos2sm) - bb / 6.0 * cos2sm * (-3.0 + 4.0 * sin_s * sin_s) * (-3.0 + 4.0 * cos2sm * cos2sm)));
+            * (cos2sm
+                + bb / 4.0
+                    * (cos_s * (-1.0 + 2.0 * cos2sm * cos2sm)
+                        - bb / 6.0 * cos2sm * (-3.0 + 4.0 * sin_s * sin_s) * (-3.0 + 4.0 * cos2sm * cos2sm)));
         let s = b * aa * (sigma - ds);
         let az = (u2.cos() * lambda.sin()).atan2(u1.cos() * u2.sin() - u1.sin() * u2.cos() * lambda.cos());
         (s, az)
     }
 
     fn usc() -> Datum {
-        Datum { origin: Geodetic { lat: 34.018552, lon: -118.289507, height: 0.0 }, y_axis_bearing_deg: 0.0 }
+        Datum {
+            origin: Geodetic {
+                lat: 34.018552,
+                lon: -118.289507,
+                height: 0.0,
+            },
+            y_axis_bearing_deg: 0.0,
+        }
     }
 
     #[test]
     fn ecef_of_points_known_by_hand() {
-        let e = geodetic_to_ecef(&Geodetic { lat: 0.0, lon: 0.0, height: 0.0 });
+        let e = geodetic_to_ecef(&Geodetic {
+            lat: 0.0,
+            lon: 0.0,
+            height: 0.0,
+        });
         assert!((e - Vector3::new(WGS84_A, 0.0, 0.0)).norm() < 1e-9);
-        let e = geodetic_to_ecef(&Geodetic { lat: 0.0, lon: 90.0, height: 100.0 });
+        let e = geodetic_to_ecef(&Geodetic {
+            lat: 0.0,
+            lon: 90.0,
+            height: 100.0,
+        });
         assert!((e - Vector3::new(0.0, WGS84_A + 100.0, 0.0)).norm() < 1e-8);
         // The pole is at the semi-minor axis b = a (1 - f) = 6 356 752.314 245 m.
-        let e = geodetic_to_ecef(&Geodetic { lat: 90.0, lon: 0.0, height: 0.0 });
+        let e = geodetic_to_ecef(&Geodetic {
+            lat: 90.0,
+            lon: 0.0,
+            height: 0.0,
+        });
         assert!((e.z - 6_356_752.314_245).abs() < 1e-5 && e.x.abs() < 1e-6);
         // At 45 deg: N = a / sqrt(1 - e2/2), x = y-free = N cos45, z = N (1 - e2) sin45.
         let n = WGS84_A / (1.0 - WGS84_E2 / 2.0).sqrt();
-        let e = geodetic_to_ecef(&Geodetic { lat: 45.0, lon: 0.0, height: 0.0 });
+        let e = geodetic_to_ecef(&Geodetic {
+            lat: 45.0,
+            lon: 0.0,
+            height: 0.0,
+        });
         assert!((e.x - n * 0.5f64.sqrt()).abs() < 1e-8 && (e.z - n * (1.0 - WGS84_E2) * 0.5f64.sqrt()).abs() < 1e-8);
     }
 
@@ -232,8 +263,16 @@ mod tests {
     #[test]
     fn local_round_trip_to_a_micrometre_and_bearing_rotates_the_frame() {
         let north_up = LocalFrame::new(usc());
-        let rotated = LocalFrame::new(Datum { y_axis_bearing_deg: 90.0, ..usc() });
-        for (x, y, z) in [(0.0, 0.0, 0.0), (1.0, 2.0, 0.5), (-7000.0, 7000.0, -3.0), (9999.0, -1.0, 0.0)] {
+        let rotated = LocalFrame::new(Datum {
+            y_axis_bearing_deg: 90.0,
+            ..usc()
+        });
+        for (x, y, z) in [
+            (0.0, 0.0, 0.0),
+            (1.0, 2.0, 0.5),
+            (-7000.0, 7000.0, -3.0),
+            (9999.0, -1.0, 0.0),
+        ] {
             let p = Vector3::new(x, y, z);
             let g = north_up.to_geodetic(&p);
             assert!((north_up.to_local(&g) - p).norm() < 1e-6);
@@ -243,7 +282,11 @@ mod tests {
         }
         // Point a of the paper's Table 2, by its latitude and longitude, is 3.0 m south and 2.4 m west of o
         // (1e-6 deg of latitude is 0.1109 m there, of longitude 0.0923 m).
-        let a = north_up.to_local(&Geodetic { lat: 34.018525, lon: -118.289533, height: 0.0 });
+        let a = north_up.to_local(&Geodetic {
+            lat: 34.018525,
+            lon: -118.289533,
+            height: 0.0,
+        });
         assert!((a.y - (-2.994)).abs() < 0.01 && (a.x - (-2.400)).abs() < 0.01, "{a:?}");
     }
 }

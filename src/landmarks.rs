@@ -60,7 +60,10 @@ impl LandmarkStore {
     /// Opens (creating the directory if needed) and loads the marks of a state directory.
     pub fn open(dir: impl AsRef<Path>) -> Result<Self, LandmarkError> {
         let dir = dir.as_ref().to_path_buf();
-        fs::create_dir_all(&dir).map_err(|source| LandmarkError::Io { path: dir.clone(), source })?;
+        fs::create_dir_all(&dir).map_err(|source| LandmarkError::Io {
+            path: dir.clone(),
+            source,
+        })?;
         let path = dir.join("marks.json");
         let marks = match fs::read(&path) {
             Ok(bytes) => serde_json::from_slice(&bytes).map_err(|source| LandmarkError::Corrupt { path, source })?,
@@ -99,7 +102,9 @@ impl LandmarkStore {
         drop(f);
         fs::rename(&tmp, &path).map_err(io(&path))?;
         // The rename is durable only once the directory entry is.
-        fs::File::open(&self.dir).and_then(|d| d.sync_all()).map_err(io(&self.dir))?;
+        fs::File::open(&self.dir)
+            .and_then(|d| d.sync_all())
+            .map_err(io(&self.dir))?;
         Ok(())
     }
 }
@@ -112,9 +117,19 @@ mod tests {
         Landmark {
             label: label.into(),
             t: 12.5,
-            local: PlanarPose { x, y: 2.0, theta: 0.1, cov: [0.0; 9] },
+            local: PlanarPose {
+                x,
+                y: 2.0,
+                theta: 0.1,
+                cov: [0.0; 9],
+            },
             global: Some(GlobalPose {
-                pose: PlanarPose { x: x + 1.0, y: 3.0, theta: 0.2, cov: [1.0; 9] },
+                pose: PlanarPose {
+                    x: x + 1.0,
+                    y: 3.0,
+                    theta: 0.2,
+                    cov: [1.0; 9],
+                },
                 lat: 34.018552,
                 lon: -118.289507,
                 height: None,
@@ -152,7 +167,10 @@ mod tests {
         let mut s = LandmarkStore::open(&dir).unwrap();
         assert!(matches!(s.add(mark("", 0.0)), Err(LandmarkError::BadLabel)));
         assert!(matches!(s.add(mark("a\nb", 0.0)), Err(LandmarkError::BadLabel)));
-        assert!(matches!(s.add(mark(&"x".repeat(129), 0.0)), Err(LandmarkError::BadLabel)));
+        assert!(matches!(
+            s.add(mark(&"x".repeat(129), 0.0)),
+            Err(LandmarkError::BadLabel)
+        ));
         assert!(s.marks().is_empty());
         fs::write(dir.join("marks.json"), b"{ torn").unwrap();
         let e = LandmarkStore::open(&dir).unwrap_err();

@@ -53,7 +53,10 @@ pub fn report(what: &What) -> anyhow::Result<String> {
             if let Some(f) = &fits.right {
                 s += &line("right", f);
             }
-            s += &format!("[estimator.odometry]\nalpha_left = {:.6}\nalpha_right = {:.6}\n", l.factor, r.factor);
+            s += &format!(
+                "[estimator.odometry]\nalpha_left = {:.6}\nalpha_right = {:.6}\n",
+                l.factor, r.factor
+            );
             s
         }
         What::Beta { file, prediction_alpha } => {

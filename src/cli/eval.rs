@@ -43,7 +43,11 @@ pub enum Technique {
 }
 
 impl Technique {
-    pub const ALL: [Technique; 3] = [Technique::SimpleOdometry, Technique::CalibratedOdometry, Technique::KalmanFilter];
+    pub const ALL: [Technique; 3] = [
+        Technique::SimpleOdometry,
+        Technique::CalibratedOdometry,
+        Technique::KalmanFilter,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -122,17 +126,31 @@ fn scored_xy(p: &Pose) -> (f64, f64) {
 }
 
 /// Runs the three techniques over the same measurements.
-pub fn evaluate(cfg: &EstimatorConfig, measurements: &[Measurement], mut truth: Vec<Truth>, interval: f64) -> anyhow::Result<Evaluation> {
+pub fn evaluate(
+    cfg: &EstimatorConfig,
+    measurements: &[Measurement],
+    mut truth: Vec<Truth>,
+    interval: f64,
+) -> anyhow::Result<Evaluation> {
     anyhow::ensure!(!truth.is_empty(), "no ground truth");
     anyhow::ensure!(!measurements.is_empty(), "no measurements");
     anyhow::ensure!(interval > 0.0, "interval must be > 0");
     truth.sort_by(|a, b| a.t.total_cmp(&b.t));
-    let t_end = measurements.iter().map(Measurement::t).fold(f64::NEG_INFINITY, f64::max);
+    let t_end = measurements
+        .iter()
+        .map(Measurement::t)
+        .fold(f64::NEG_INFINITY, f64::max);
     let distance = truth[truth.partition_point(|s| s.t <= t_end).saturating_sub(1)].distance;
     let mut runs = Vec::new();
     for technique in Technique::ALL {
         let mut est = Estimator::new(technique.config(cfg));
-        let mut run = Run { technique, track: Vec::new(), errors: Vec::new(), final_error: 0.0, switches: Vec::new() };
+        let mut run = Run {
+            technique,
+            track: Vec::new(),
+            errors: Vec::new(),
+            final_error: 0.0,
+            switches: Vec::new(),
+        };
         let (mut next_track, mut next_error) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
         let mut source = PoseSource::DeadReckoning;
         for m in measurements {
@@ -160,7 +178,12 @@ pub fn evaluate(cfg: &EstimatorConfig, measurements: &[Measurement], mut truth: 
         run.track.push((p.t, x, y));
         runs.push(run);
     }
-    Ok(Evaluation { runs, distance, truth, interval })
+    Ok(Evaluation {
+        runs,
+        distance,
+        truth,
+        interval,
+    })
 }
 
 impl Evaluation {
@@ -210,7 +233,10 @@ impl Evaluation {
         let px = |x: f64| margin + (x - cx + span / 2.0) * scale;
         let py = |y: f64| size - margin - (y - cy + span / 2.0) * scale;
         let mut s = String::new();
-        let _ = writeln!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{size}" height="{size}" viewBox="0 0 {size} {size}" font-family="sans-serif" font-size="13">"#);
+        let _ = writeln!(
+            s,
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{size}" height="{size}" viewBox="0 0 {size} {size}" font-family="sans-serif" font-size="13">"#
+        );
         let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
         // Grid every 10^k metres, k chosen for 4 to 20 lines.
         let mut step = 10f64.powf(span.log10().floor() - 1.0);
@@ -219,43 +245,114 @@ impl Evaluation {
         }
         let mut g = ((cx - span / 2.0) / step).ceil() * step;
         while g <= cx + span / 2.0 {
-            let _ = writeln!(s, r##"<line x1="{0:.1}" y1="{1:.1}" x2="{0:.1}" y2="{2:.1}" stroke="#eee"/><text x="{0:.1}" y="{3:.1}" text-anchor="middle" fill="#888">{4}</text>"##, px(g), py(cy - span / 2.0), py(cy + span / 2.0), size - margin + 16.0, g);
+            let _ = writeln!(
+                s,
+                r##"<line x1="{0:.1}" y1="{1:.1}" x2="{0:.1}" y2="{2:.1}" stroke="#eee"/><text x="{0:.1}" y="{3:.1}" text-anchor="middle" fill="#888">{4}</text>"##,
+                px(g),
+                py(cy - span / 2.0),
+                py(cy + span / 2.0),
+                size - margin + 16.0,
+                g
+            );
             g += step;
         }
         let mut g = ((cy - span / 2.0) / step).ceil() * step;
         while g <= cy + span / 2.0 {
-            let _ = writeln!(s, r##"<line x1="{0:.1}" y1="{1:.1}" x2="{2:.1}" y2="{1:.1}" stroke="#eee"/><text x="{3:.1}" y="{1:.1}" text-anchor="end" fill="#888">{4}</text>"##, px(cx - span / 2.0), py(g), px(cx + span / 2.0), margin - 6.0, g);
+            let _ = writeln!(
+                s,
+                r##"<line x1="{0:.1}" y1="{1:.1}" x2="{2:.1}" y2="{1:.1}" stroke="#eee"/><text x="{3:.1}" y="{1:.1}" text-anchor="end" fill="#888">{4}</text>"##,
+                px(cx - span / 2.0),
+                py(g),
+                px(cx + span / 2.0),
+                margin - 6.0,
+                g
+            );
             g += step;
         }
         let poly = |pts: &mut dyn Iterator<Item = (f64, f64)>| {
-            pts.map(|(x, y)| format!("{:.1},{:.1}", px(x), py(y))).collect::<Vec<_>>().join(" ")
+            pts.map(|(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
+                .collect::<Vec<_>>()
+                .join(" ")
         };
-        let _ = writeln!(s, r##"<polyline fill="none" stroke="#999" stroke-width="4" points="{}"/>"##, poly(&mut self.truth.iter().map(|t| (t.x, t.y))));
+        let _ = writeln!(
+            s,
+            r##"<polyline fill="none" stroke="#999" stroke-width="4" points="{}"/>"##,
+            poly(&mut self.truth.iter().map(|t| (t.x, t.y)))
+        );
         let styles = [("#1f4e9c", "8 5"), ("#2a8a2a", "10 4 2 4"), ("#000", "none")];
         for (r, (colour, dash)) in self.runs.iter().zip(styles) {
-            let _ = writeln!(s, r#"<polyline fill="none" stroke="{colour}" stroke-width="1.6" stroke-dasharray="{dash}" points="{}"/>"#, poly(&mut r.track.iter().map(|&(_, x, y)| (x, y))));
+            let _ = writeln!(
+                s,
+                r#"<polyline fill="none" stroke="{colour}" stroke-width="1.6" stroke-dasharray="{dash}" points="{}"/>"#,
+                poly(&mut r.track.iter().map(|&(_, x, y)| (x, y)))
+            );
         }
         if let Some(kf) = self.runs.iter().find(|r| r.technique == Technique::KalmanFilter) {
             for &(_, x, y, gps) in &kf.switches {
                 if gps {
-                    let _ = writeln!(s, r#"<circle cx="{:.1}" cy="{:.1}" r="6" fill="none" stroke="green" stroke-width="2"/>"#, px(x), py(y));
+                    let _ = writeln!(
+                        s,
+                        r#"<circle cx="{:.1}" cy="{:.1}" r="6" fill="none" stroke="green" stroke-width="2"/>"#,
+                        px(x),
+                        py(y)
+                    );
                 } else {
                     let (a, b) = (px(x), py(y));
-                    let _ = writeln!(s, r#"<path d="M{:.1},{:.1} l12,12 m0,-12 l-12,12" stroke="red" stroke-width="2.5"/>"#, a - 6.0, b - 6.0);
+                    let _ = writeln!(
+                        s,
+                        r#"<path d="M{:.1},{:.1} l12,12 m0,-12 l-12,12" stroke="red" stroke-width="2.5"/>"#,
+                        a - 6.0,
+                        b - 6.0
+                    );
                 }
             }
         }
         let legend = [
             ("#999", "none", format!("ground truth, {:.1} m", self.distance)),
-            (styles[0].0, styles[0].1, format!("{}: {:.1}%", self.runs[0].technique.name(), 100.0 * self.runs[0].relative_error(self.distance))),
-            (styles[1].0, styles[1].1, format!("{}: {:.1}%", self.runs[1].technique.name(), 100.0 * self.runs[1].relative_error(self.distance))),
-            (styles[2].0, styles[2].1, format!("{}: {:.1}%", self.runs[2].technique.name(), 100.0 * self.runs[2].relative_error(self.distance))),
+            (
+                styles[0].0,
+                styles[0].1,
+                format!(
+                    "{}: {:.1}%",
+                    self.runs[0].technique.name(),
+                    100.0 * self.runs[0].relative_error(self.distance)
+                ),
+            ),
+            (
+                styles[1].0,
+                styles[1].1,
+                format!(
+                    "{}: {:.1}%",
+                    self.runs[1].technique.name(),
+                    100.0 * self.runs[1].relative_error(self.distance)
+                ),
+            ),
+            (
+                styles[2].0,
+                styles[2].1,
+                format!(
+                    "{}: {:.1}%",
+                    self.runs[2].technique.name(),
+                    100.0 * self.runs[2].relative_error(self.distance)
+                ),
+            ),
         ];
         for (i, (colour, dash, text)) in legend.iter().enumerate() {
             let y = 20.0 + 18.0 * i as f64;
-            let _ = writeln!(s, r#"<line x1="10" y1="{y}" x2="50" y2="{y}" stroke="{colour}" stroke-width="2" stroke-dasharray="{dash}"/><text x="56" y="{:.0}">{text}</text>"#, y + 4.0);
+            let _ = writeln!(
+                s,
+                r#"<line x1="10" y1="{y}" x2="50" y2="{y}" stroke="{colour}" stroke-width="2" stroke-dasharray="{dash}"/><text x="56" y="{:.0}">{text}</text>"#,
+                y + 4.0
+            );
         }
-        let _ = writeln!(s, r##"<text x="10" y="{:.0}" fill="red">x GPS lost</text><text x="100" y="{:.0}" fill="green">o GPS back</text><text x="{:.0}" y="{:.0}" text-anchor="end" fill="#888">metres (local frame)</text>"##, 20.0 + 18.0 * 4.0 + 4.0, 20.0 + 18.0 * 4.0 + 4.0, size - 10.0, size - 10.0);
+        let _ = writeln!(
+            s,
+            r##"<text x="10" y="{:.0}" fill="red">x GPS lost</text><text x="100" y="{:.0}" fill="green">o GPS back</text><text x="{:.0}" y="{:.0}" text-anchor="end" fill="#888">metres (local frame)</text>"##,
+            20.0 + 18.0 * 4.0 + 4.0,
+            20.0 + 18.0 * 4.0 + 4.0,
+            size - 10.0,
+            size - 10.0
+        );
         s.push_str("</svg>\n");
         s
     }
@@ -272,7 +369,8 @@ pub fn read_truth(text: &str) -> anyhow::Result<Vec<Truth>> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let cfg = load_estimator_config(&args.config)?;
-    let truth_text = std::fs::read_to_string(&args.truth).with_context(|| format!("{}: cannot read", args.truth.display()))?;
+    let truth_text =
+        std::fs::read_to_string(&args.truth).with_context(|| format!("{}: cannot read", args.truth.display()))?;
     let truth = read_truth(&truth_text).with_context(|| format!("{}", args.truth.display()))?;
     let f = std::fs::File::open(&args.input).with_context(|| format!("{}: cannot open", args.input.display()))?;
     let measurements = read_measurements(std::io::BufReader::new(f))

@@ -59,7 +59,10 @@ pub fn replay<W: Write>(
     for m in measurements {
         est.handle(&m?);
         let pose = est.pose();
-        let line = ReplayLine { pose: &pose, filter: if states { est.filter_state() } else { None } };
+        let line = ReplayLine {
+            pose: &pose,
+            filter: if states { est.filter_state() } else { None },
+        };
         serde_json::to_writer(&mut *out, &line)?;
         out.write_all(b"\n")?;
     }
@@ -74,7 +77,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         replay(cfg, read_measurements(std::io::stdin().lock()), args.states, &mut out)
     } else {
         let f = std::fs::File::open(&args.input).with_context(|| format!("{}: cannot open", args.input.display()))?;
-        replay(cfg, read_measurements(std::io::BufReader::new(f)), args.states, &mut out)
+        replay(
+            cfg,
+            read_measurements(std::io::BufReader::new(f)),
+            args.states,
+            &mut out,
+        )
     }
     .with_context(|| format!("{}", args.input.display()))?;
     out.flush()?;

@@ -248,7 +248,10 @@ impl EstimatorConfig {
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
         let table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
         let cfg: EstimatorConfig = match table.get("estimator") {
-            Some(v) => v.clone().try_into().map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string()))?,
+            Some(v) => v
+                .clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string()))?,
             None => toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?,
         };
         cfg.validate()?;
@@ -261,14 +264,20 @@ impl EstimatorConfig {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(ConfigError::OutOfRange { key, message: format!("must be a finite number > 0, got {v}") })
+                Err(ConfigError::OutOfRange {
+                    key,
+                    message: format!("must be a finite number > 0, got {v}"),
+                })
             }
         }
         fn non_negative(key: &'static str, v: f64) -> Result<(), ConfigError> {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(ConfigError::OutOfRange { key, message: format!("must be a finite number >= 0, got {v}") })
+                Err(ConfigError::OutOfRange {
+                    key,
+                    message: format!("must be a finite number >= 0, got {v}"),
+                })
             }
         }
         let o = &self.odometry;
@@ -307,11 +316,17 @@ impl EstimatorConfig {
         if s.lost_sigma_m < s.good_sigma_m {
             return Err(ConfigError::OutOfRange {
                 key: "gps.lost_sigma_m",
-                message: format!("must be >= gps.good_sigma_m ({}), got {}", s.good_sigma_m, s.lost_sigma_m),
+                message: format!(
+                    "must be >= gps.good_sigma_m ({}), got {}",
+                    s.good_sigma_m, s.lost_sigma_m
+                ),
             });
         }
         if s.regain_fixes == 0 {
-            return Err(ConfigError::OutOfRange { key: "gps.regain_fixes", message: "must be >= 1".into() });
+            return Err(ConfigError::OutOfRange {
+                key: "gps.regain_fixes",
+                message: "must be >= 1".into(),
+            });
         }
         non_negative("gps.regain_min_s", s.regain_min_s)?;
         positive("gps.fix_timeout_s", s.fix_timeout_s)?;
@@ -321,13 +336,25 @@ impl EstimatorConfig {
         positive("gps.align_max_turn_deg", s.align_max_turn_deg)?;
         let n = &self.pose_noise;
         non_negative("pose_noise.distance_sigma_per_sqrt_m", n.distance_sigma_per_sqrt_m)?;
-        non_negative("pose_noise.gyro_heading_sigma_per_sqrt_s", n.gyro_heading_sigma_per_sqrt_s)?;
-        non_negative("pose_noise.odometry_heading_sigma_per_sqrt_m", n.odometry_heading_sigma_per_sqrt_m)?;
-        non_negative("pose_noise.odometry_heading_sigma_per_sqrt_rad", n.odometry_heading_sigma_per_sqrt_rad)?;
+        non_negative(
+            "pose_noise.gyro_heading_sigma_per_sqrt_s",
+            n.gyro_heading_sigma_per_sqrt_s,
+        )?;
+        non_negative(
+            "pose_noise.odometry_heading_sigma_per_sqrt_m",
+            n.odometry_heading_sigma_per_sqrt_m,
+        )?;
+        non_negative(
+            "pose_noise.odometry_heading_sigma_per_sqrt_rad",
+            n.odometry_heading_sigma_per_sqrt_rad,
+        )?;
         positive("pose_noise.unaligned_heading_var", n.unaligned_heading_var)?;
         if let Some(d) = &self.datum {
             if !(d.lat.is_finite() && d.lat.abs() <= 90.0) {
-                return Err(ConfigError::OutOfRange { key: "datum.lat", message: format!("must be in [-90, 90], got {}", d.lat) });
+                return Err(ConfigError::OutOfRange {
+                    key: "datum.lat",
+                    message: format!("must be in [-90, 90], got {}", d.lat),
+                });
             }
             if !(d.lon.is_finite() && d.lon.abs() <= 180.0) {
                 return Err(ConfigError::OutOfRange {
@@ -336,7 +363,10 @@ impl EstimatorConfig {
                 });
             }
             if !d.height.is_finite() {
-                return Err(ConfigError::OutOfRange { key: "datum.height", message: "must be finite".into() });
+                return Err(ConfigError::OutOfRange {
+                    key: "datum.height",
+                    message: "must be finite".into(),
+                });
             }
             if let Some(b) = d.y_axis_bearing_deg {
                 if !b.is_finite() {
@@ -377,7 +407,10 @@ mod tests {
         let e = EstimatorConfig::from_toml_str("[odometry]\nbetta = 1.0\n").unwrap_err();
         assert!(e.to_string().contains("betta"), "{e}");
         let e = EstimatorConfig::from_toml_str("[odometry]\nbeta = -1.0\n").unwrap_err();
-        assert_eq!(e.to_string(), "estimator.odometry.beta: must be a finite number > 0, got -1");
+        assert_eq!(
+            e.to_string(),
+            "estimator.odometry.beta: must be a finite number > 0, got -1"
+        );
         let e = EstimatorConfig::from_toml_str("[gps]\ngood_sigma_m = 5.0\nlost_sigma_m = 3.0\n").unwrap_err();
         assert!(e.to_string().starts_with("estimator.gps.lost_sigma_m"), "{e}");
     }

@@ -38,7 +38,10 @@ pub struct CovariantPose {
 
 impl Default for CovariantPose {
     fn default() -> Self {
-        CovariantPose { pose: Pose2::default(), cov: Matrix3::zeros() }
+        CovariantPose {
+            pose: Pose2::default(),
+            cov: Matrix3::zeros(),
+        }
     }
 }
 
@@ -70,7 +73,17 @@ impl CovariantPose {
     /// Row-major covariance, as published.
     pub fn cov_array(&self) -> [f64; 9] {
         let m = &self.cov;
-        [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]]
+        [
+            m[(0, 0)],
+            m[(0, 1)],
+            m[(0, 2)],
+            m[(1, 0)],
+            m[(1, 1)],
+            m[(1, 2)],
+            m[(2, 0)],
+            m[(2, 1)],
+            m[(2, 2)],
+        ]
     }
 }
 
@@ -85,7 +98,12 @@ mod tests {
             let mut p = CovariantPose::default();
             let total = 20.0;
             for _ in 0..steps {
-                let step = Step { distance: total / steps as f64, turn: 0.0, dt: 50.0 / steps as f64, heading: StepHeading::Gyro };
+                let step = Step {
+                    distance: total / steps as f64,
+                    turn: 0.0,
+                    dt: 50.0 / steps as f64,
+                    heading: StepHeading::Gyro,
+                };
                 p.advance(&step, &noise);
             }
             p
@@ -97,7 +115,11 @@ mod tests {
         assert!((fine.cov[(1, 1)] - 0.008).abs() < 1e-12);
         // Across track: heading random walk integrated over the path, sigma^2 * v^2 * T^3 / 3 in the limit.
         let expected = 0.002f64.powi(2) * 50.0 * 20.0f64.powi(2) / 3.0;
-        assert!((fine.cov[(0, 0)] - expected).abs() / expected < 1e-3, "{} vs {expected}", fine.cov[(0, 0)]);
+        assert!(
+            (fine.cov[(0, 0)] - expected).abs() / expected < 1e-3,
+            "{} vs {expected}",
+            fine.cov[(0, 0)]
+        );
         assert!((coarse.cov[(0, 0)] - expected).abs() / expected < 0.05);
         assert!(fine.cov.cholesky().is_some());
     }
@@ -106,7 +128,15 @@ mod tests {
     fn standing_still_adds_nothing() {
         let mut p = CovariantPose::default();
         p.cov = Matrix3::identity() * 0.1;
-        p.advance(&Step { distance: 0.0, turn: 0.0, dt: 10.0, heading: StepHeading::Still }, &PoseNoiseConfig::default());
+        p.advance(
+            &Step {
+                distance: 0.0,
+                turn: 0.0,
+                dt: 10.0,
+                heading: StepHeading::Still,
+            },
+            &PoseNoiseConfig::default(),
+        );
         assert_eq!(p.cov, Matrix3::identity() * 0.1);
     }
 }

@@ -184,23 +184,40 @@ impl Estimator {
             return;
         }
         let bias = self.bias.bias().expect("gyro is trusted only with a known bias");
-        let held = self.wheels.map(|h| h.rates).unwrap_or(WheelRates { v_left: 0.0, v_right: 0.0, yaw_rate: 0.0 });
+        let held = self.wheels.map(|h| h.rates).unwrap_or(WheelRates {
+            v_left: 0.0,
+            v_right: 0.0,
+            yaw_rate: 0.0,
+        });
         let z = SVector::<f64, 3>::new(held.v_left, held.v_right, (g.rate - bias).to_radians());
         let p0 = SMatrix::from_diagonal(&SVector::from(self.cfg.kalman.p0));
         let filter = self.filter.get_or_insert_with(|| {
             LinearKalman::new(SVector::<f64, 3>::new(held.v_left, held.v_right, held.yaw_rate), p0)
         });
-        let dt = self.t_pose.map_or(0.0, |t0| (g.t - t0).clamp(0.0, self.cfg.odometry.max_gap_s));
-        if self.model.step(filter, &z, dt / self.cfg.kalman.q_reference_step_s).is_err() {
+        let dt = self
+            .t_pose
+            .map_or(0.0, |t0| (g.t - t0).clamp(0.0, self.cfg.odometry.max_gap_s));
+        if self
+            .model
+            .step(filter, &z, dt / self.cfg.kalman.q_reference_step_s)
+            .is_err()
+        {
             self.filter_rejects += 1;
-            tracing::warn!(t = g.t, "filter update refused: innovation covariance not positive definite");
+            tracing::warn!(
+                t = g.t,
+                "filter update refused: innovation covariance not positive definite"
+            );
         }
         let x = filter.x;
         let wheels_fresh = self.wheels.is_some_and(|h| g.t - h.t <= self.cfg.gyro.wheels_timeout_s);
         let (v, yaw, heading) = if still == Some(true) && self.cfg.odometry.zero_rate_when_still {
             (0.0, 0.0, StepHeading::Still)
         } else {
-            let v = if wheels_fresh { 0.5 * (x[V_LEFT] + x[V_RIGHT]) } else { 0.0 };
+            let v = if wheels_fresh {
+                0.5 * (x[V_LEFT] + x[V_RIGHT])
+            } else {
+                0.0
+            };
             (v, x[YAW_RATE], StepHeading::Gyro)
         };
         self.integrate_to(g.t, v, yaw, heading);
@@ -212,13 +229,19 @@ impl Estimator {
             (f.t - t0).clamp(-max, max)
         });
         let at_fix = kinematic_step(self.local.pose, self.v_total * 1e-3 * dt, self.yaw_rate * dt);
-        let dr = DeadReckoningAt { now: self.local.pose, at_fix, distance: self.distance };
+        let dr = DeadReckoningAt {
+            now: self.local.pose,
+            at_fix,
+            distance: self.distance,
+        };
         self.gps.on_fix(f, &dr);
     }
 
     /// Whether the wheels report standing still at time t (None: no recent SIP to tell).
     fn still_at(&self, t: Seconds) -> Option<bool> {
-        self.wheels.filter(|h| t - h.t <= self.cfg.gyro.wheels_timeout_s).map(|h| h.still)
+        self.wheels
+            .filter(|h| t - h.t <= self.cfg.gyro.wheels_timeout_s)
+            .map(|h| h.still)
     }
 
     fn refresh_heading_source(&mut self, t: Seconds) {
@@ -231,7 +254,9 @@ impl Estimator {
         if source != self.heading_source {
             match source {
                 HeadingSource::Gyro => tracing::info!(t, "heading from the Kalman filter with the gyro"),
-                HeadingSource::GyroBiasPending => tracing::info!(t, "gyro bias pending; heading from calibrated odometry"),
+                HeadingSource::GyroBiasPending => {
+                    tracing::info!(t, "gyro bias pending; heading from calibrated odometry")
+                }
                 HeadingSource::Odometry if self.cfg.gyro.enabled && self.last_gyro.is_some() => {
                     tracing::warn!(t, "gyro silent; heading from calibrated odometry")
                 }
@@ -257,7 +282,12 @@ impl Estimator {
             tracing::warn!(gap_s = dt, "measurement gap; integrating only the first part");
             dt = self.cfg.odometry.max_gap_s;
         }
-        let step = Step { distance: v_mm_s * 1e-3 * dt, turn: yaw_rate * dt, dt, heading };
+        let step = Step {
+            distance: v_mm_s * 1e-3 * dt,
+            turn: yaw_rate * dt,
+            dt,
+            heading,
+        };
         self.local.advance(&step, &self.cfg.pose_noise);
         self.gps.on_step(&step);
         self.distance += step.distance.abs();
@@ -276,7 +306,11 @@ impl Estimator {
             t: self.t_latest,
             local,
             global: self.gps.global(&self.local),
-            source: if self.gps.state() == GpsState::Good { PoseSource::Gps } else { PoseSource::DeadReckoning },
+            source: if self.gps.state() == GpsState::Good {
+                PoseSource::Gps
+            } else {
+                PoseSource::DeadReckoning
+            },
             heading_source: self.heading_source,
             since_good_fix: self.gps.last_good().map(|(t, d)| FixAge {
                 seconds: self.t_latest - t,
@@ -315,7 +349,13 @@ impl Estimator {
     /// A landmark at the current pose, in both representations.
     pub fn mark(&self, label: &str) -> Landmark {
         let pose = self.pose();
-        Landmark { label: label.to_owned(), t: pose.t, local: pose.local, global: pose.global, source: pose.source }
+        Landmark {
+            label: label.to_owned(),
+            t: pose.t,
+            local: pose.local,
+            global: pose.global,
+            source: pose.source,
+        }
     }
 
     /// The dead-reckoned pose without covariance (for tests and evaluation).

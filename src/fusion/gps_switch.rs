@@ -130,14 +130,24 @@ impl GpsSwitch {
         };
         if let Some(d) = datum {
             // The robot starts at the configured origin (the paper's point o), facing the configured bearing.
-            s.set_frame(Geodetic { lat: d.lat, lon: d.lon, height: d.height }, d.y_axis_bearing_deg);
+            s.set_frame(
+                Geodetic {
+                    lat: d.lat,
+                    lon: d.lon,
+                    height: d.height,
+                },
+                d.y_axis_bearing_deg,
+            );
             s.height_known = true;
         }
         s
     }
 
     fn set_frame(&mut self, origin: Geodetic, bearing: Option<f64>) {
-        let datum = Datum { origin, y_axis_bearing_deg: bearing.unwrap_or(0.0) };
+        let datum = Datum {
+            origin,
+            y_axis_bearing_deg: bearing.unwrap_or(0.0),
+        };
         self.frame = Some(LocalFrame::new(datum));
         self.aligned = bearing.is_some();
         if !self.aligned {
@@ -231,17 +241,29 @@ impl GpsSwitch {
             if class != FixClass::Good {
                 return;
             }
-            let origin = Geodetic { lat: fix.lat, lon: fix.lon, height: fix.height.unwrap_or(0.0) };
+            let origin = Geodetic {
+                lat: fix.lat,
+                lon: fix.lon,
+                height: fix.height.unwrap_or(0.0),
+            };
             tracing::info!(lat = fix.lat, lon = fix.lon, "datum taken from the first good fix");
             self.set_frame(origin, None);
             self.height_known = fix.height.is_some();
             // The robot is at the origin at the fix's time.
             let off = Rotation2::new(self.delta) * (xy(&dr.now) - xy(&dr.at_fix));
-            self.global.pose = Pose2 { x: off.x, y: off.y, theta: dr.now.theta + self.delta };
+            self.global.pose = Pose2 {
+                x: off.x,
+                y: off.y,
+                theta: dr.now.theta + self.delta,
+            };
         }
         let frame = self.frame.expect("frame set above");
         let height = fix.height.unwrap_or(frame.datum().origin.height);
-        let p3: Vector3<f64> = frame.to_local(&Geodetic { lat: fix.lat, lon: fix.lon, height });
+        let p3: Vector3<f64> = frame.to_local(&Geodetic {
+            lat: fix.lat,
+            lon: fix.lon,
+            height,
+        });
         let p = Vector2::new(p3.x, p3.y);
 
         // Where dead reckoning puts the robot at the fix's time, in the global frame.
@@ -257,7 +279,12 @@ impl GpsSwitch {
                     tracing::debug!(miss, gate, "GPS fix outside the gate; treated as lost");
                     class = FixClass::Poor;
                 } else {
-                    tracing::warn!(miss, gate, streak = self.gated_streak, "GPS disagrees for too long; accepting it");
+                    tracing::warn!(
+                        miss,
+                        gate,
+                        streak = self.gated_streak,
+                        "GPS disagrees for too long; accepting it"
+                    );
                     self.gated_streak = 0;
                 }
             } else {
@@ -305,7 +332,11 @@ impl GpsSwitch {
             self.try_align(fix, p, dr);
         }
         let since_fix = Rotation2::new(self.delta) * (xy(&dr.now) - xy(&dr.at_fix));
-        self.global.pose = Pose2 { x: p.x + since_fix.x, y: p.y + since_fix.y, theta: dr.now.theta + self.delta };
+        self.global.pose = Pose2 {
+            x: p.x + since_fix.x,
+            y: p.y + since_fix.y,
+            theta: dr.now.theta + self.delta,
+        };
         let var = fix.sigma * fix.sigma;
         let theta_var = self.global.cov[(2, 2)];
         self.global.cov = nalgebra::Matrix3::from_diagonal(&Vector3::new(var, var, theta_var));
@@ -314,7 +345,11 @@ impl GpsSwitch {
     }
 
     fn try_align(&mut self, fix: &GpsFix, p: Vector2<f64>, dr: &DeadReckoningAt) {
-        let here = AlignStart { gps: p, local: xy(&dr.at_fix), theta: dr.at_fix.theta };
+        let here = AlignStart {
+            gps: p,
+            local: xy(&dr.at_fix),
+            theta: dr.at_fix.theta,
+        };
         let Some(start) = self.align_start else {
             self.align_start = Some(here);
             return;
@@ -332,7 +367,11 @@ impl GpsSwitch {
         self.aligned = true;
         self.align_start = None;
         self.global.cov[(2, 2)] = 2.0 * fix.sigma * fix.sigma / d_gps.norm_squared();
-        tracing::info!(delta_deg = self.delta.to_degrees(), over_m = d_gps.norm(), "heading aligned from the GPS track");
+        tracing::info!(
+            delta_deg = self.delta.to_degrees(),
+            over_m = d_gps.norm(),
+            "heading aligned from the GPS track"
+        );
     }
 }
 

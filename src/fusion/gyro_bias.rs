@@ -62,7 +62,9 @@ impl StillSpell {
             return 0.0;
         }
         let m = self.mean();
-        ((self.sum_sq - self.n as f64 * m * m) / (self.n - 1) as f64).max(0.0).sqrt()
+        ((self.sum_sq - self.n as f64 * m * m) / (self.n - 1) as f64)
+            .max(0.0)
+            .sqrt()
     }
 }
 
@@ -117,7 +119,10 @@ impl GyroBiasEstimator {
             return;
         }
         let settle = self.cfg.still_settle_s;
-        let spell = self.spell.get_or_insert_with(|| StillSpell { start: t, ..Default::default() });
+        let spell = self.spell.get_or_insert_with(|| StillSpell {
+            start: t,
+            ..Default::default()
+        });
         if t - spell.start >= settle {
             spell.pending.push_back((t, rate_deg_s));
         }
@@ -172,7 +177,11 @@ impl GyroBiasEstimator {
         if self.spell.take().is_some() && self.state == GyroBiasState::Estimating {
             self.restarts += 1;
             self.state = GyroBiasState::WaitingForStill;
-            tracing::warn!(t, restarts = self.restarts, "robot moved during the gyro bias window; starting it again");
+            tracing::warn!(
+                t,
+                restarts = self.restarts,
+                "robot moved during the gyro bias window; starting it again"
+            );
         }
     }
 }
@@ -263,6 +272,11 @@ mod tests {
             t += 0.01;
         }
         assert!(est.status().zupt_updates >= 5);
-        assert!((est.bias().unwrap() - bias).abs() < 0.002, "{} vs {}", est.bias().unwrap(), bias);
+        assert!(
+            (est.bias().unwrap() - bias).abs() < 0.002,
+            "{} vs {}",
+            est.bias().unwrap(),
+            bias
+        );
     }
 }

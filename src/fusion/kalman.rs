@@ -126,7 +126,11 @@ mod tests {
         // The gyro dominates the yaw rate: R33 is 1e-6 against the wheels' prediction -20/444 rad/s.
         let gyro = -0.05 + 1e-3 * (9999.0f64 * 0.37).cos();
         let wheels = -20.0 / 444.0;
-        assert!((kf.x[YAW_RATE] - gyro).abs() < 0.15 * (wheels - gyro).abs(), "{} vs gyro {gyro}", kf.x[YAW_RATE]);
+        assert!(
+            (kf.x[YAW_RATE] - gyro).abs() < 0.15 * (wheels - gyro).abs(),
+            "{} vs gyro {gyro}",
+            kf.x[YAW_RATE]
+        );
     }
 
     #[test]
@@ -134,7 +138,10 @@ mod tests {
         let mut kf = LinearKalman::<3>::new(SVector::zeros(), SMatrix::zeros());
         let r = -SMatrix::<f64, 3, 3>::identity();
         let before = kf.clone();
-        assert_eq!(kf.update(&SVector::repeat(1.0), &SMatrix::identity(), &r), Err(NotPositiveDefinite));
+        assert_eq!(
+            kf.update(&SVector::repeat(1.0), &SMatrix::identity(), &r),
+            Err(NotPositiveDefinite)
+        );
         assert_eq!(kf, before);
     }
 }

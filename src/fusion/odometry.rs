@@ -54,7 +54,11 @@ impl CalibratedOdometry {
     pub fn rates(&self, left_mm_s: f64, right_mm_s: f64) -> WheelRates {
         let v_left = self.alpha_left * left_mm_s;
         let v_right = self.alpha_right * right_mm_s;
-        WheelRates { v_left, v_right, yaw_rate: (v_right - v_left) / self.beta_l_mm() }
+        WheelRates {
+            v_left,
+            v_right,
+            yaw_rate: (v_right - v_left) / self.beta_l_mm(),
+        }
     }
 }
 
@@ -71,7 +75,11 @@ pub struct Pose2 {
 /// `distance` is v_tot * dt in metres, `turn` is theta-dot * dt in radians.
 pub fn kinematic_step(p: Pose2, distance: f64, turn: f64) -> Pose2 {
     let theta = p.theta + turn;
-    Pose2 { x: p.x - distance * theta.sin(), y: p.y + distance * theta.cos(), theta }
+    Pose2 {
+        x: p.x - distance * theta.sin(),
+        y: p.y + distance * theta.cos(),
+        theta,
+    }
 }
 
 /// The heading (paper's theta) of a displacement: 0 along +y, counter-clockwise positive.
@@ -85,7 +93,13 @@ mod tests {
 
     #[test]
     fn equation_6_with_calibration() {
-        let cfg = OdometryConfig { alpha_left: 1.1, alpha_right: 1.2, beta: 1.5, axle_length_m: 0.4, ..Default::default() };
+        let cfg = OdometryConfig {
+            alpha_left: 1.1,
+            alpha_right: 1.2,
+            beta: 1.5,
+            axle_length_m: 0.4,
+            ..Default::default()
+        };
         let odo = CalibratedOdometry::new(&cfg);
         let r = odo.rates(100.0, 200.0);
         assert!((r.v_left - 110.0).abs() < 1e-12);
@@ -93,7 +107,13 @@ mod tests {
         assert!((r.yaw_rate - 130.0 / (1.15 * 600.0)).abs() < 1e-12);
         assert!((r.v_total() - 175.0).abs() < 1e-12);
         // Equal alphas: the paper's equation 6 on encoder speeds, whatever alpha is.
-        let cfg = OdometryConfig { alpha_left: 1.2, alpha_right: 1.2, beta: 200.0 / 180.0, axle_length_m: 0.6, ..Default::default() };
+        let cfg = OdometryConfig {
+            alpha_left: 1.2,
+            alpha_right: 1.2,
+            beta: 200.0 / 180.0,
+            axle_length_m: 0.6,
+            ..Default::default()
+        };
         let r = CalibratedOdometry::new(&cfg).rates(-100.0, 100.0);
         assert!((r.yaw_rate - 200.0 / (600.0 * 200.0 / 180.0)).abs() < 1e-12);
     }

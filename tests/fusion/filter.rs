@@ -101,9 +101,19 @@ fn filter_matches_equations_8_to_12_written_independently() {
 
         model.step(&mut kf, &SVector::from(z), 1.0).unwrap();
         for i in 0..3 {
-            assert!((kf.x[i] - x[i]).abs() < 1e-9, "step {k}: x[{i}] {} vs {}", kf.x[i], x[i]);
+            assert!(
+                (kf.x[i] - x[i]).abs() < 1e-9,
+                "step {k}: x[{i}] {} vs {}",
+                kf.x[i],
+                x[i]
+            );
             for j in 0..3 {
-                assert!((kf.p[(i, j)] - p[i][j]).abs() < 1e-9, "step {k}: P[{i}][{j}] {} vs {}", kf.p[(i, j)], p[i][j]);
+                assert!(
+                    (kf.p[(i, j)] - p[i][j]).abs() < 1e-9,
+                    "step {k}: P[{i}][{j}] {} vs {}",
+                    kf.p[(i, j)],
+                    p[i][j]
+                );
             }
         }
     }

@@ -25,7 +25,9 @@ fn config(bearing: Option<f64>) -> EstimatorConfig {
 
 /// Measurements of a 40 m straight run north with fixes at 10 Hz made by `fix` from the true position
 /// (noise-free unless `fix` adds some). The world's frame is the datum's with +y north.
-fn run_with_fixes(fix: impl Fn(f64, f64, f64) -> Option<(f64, f64, f64, GpsQuality)>) -> (Vec<Measurement>, Vec<Truth>) {
+fn run_with_fixes(
+    fix: impl Fn(f64, f64, f64) -> Option<(f64, f64, f64, GpsQuality)>,
+) -> (Vec<Measurement>, Vec<Truth>) {
     let (mut ms, truth) = generate(&indoor(vec![wait(6.0), straight(40.0)], 3));
     let frame = LocalFrame::new(usc_datum());
     let mut fixes = Vec::new();
@@ -70,10 +72,17 @@ fn global_xy(p: &Pose) -> (f64, f64) {
 fn losing_gps_does_not_move_the_pose_and_the_covariance_grows_through_the_outage() {
     // A fix offset by 0.5 m east, as a receiver's error would be, lost from 30 s to 50 s.
     let (ms, _) = run_with_fixes(|t, x, y| {
-        Some(if (30.0..50.0).contains(&t) { (x, y, 30.0, GpsQuality::None) } else { (x + 0.5, y, 0.8, GpsQuality::Good) })
+        Some(if (30.0..50.0).contains(&t) {
+            (x, y, 30.0, GpsQuality::None)
+        } else {
+            (x + 0.5, y, 0.8, GpsQuality::Good)
+        })
     });
     let (ps, est) = poses(config(Some(0.0)), &ms);
-    let lost_at = ps.iter().position(|p| p.t >= 30.0 && p.source == PoseSource::DeadReckoning).unwrap();
+    let lost_at = ps
+        .iter()
+        .position(|p| p.t >= 30.0 && p.source == PoseSource::DeadReckoning)
+        .unwrap();
     // Within one GPS period of the first bad fix.
     assert!(ps[lost_at].t < 30.06 + 0.1, "switched at {}", ps[lost_at].t);
     assert_eq!(ps[lost_at - 1].source, PoseSource::Gps);
@@ -91,7 +100,12 @@ fn losing_gps_does_not_move_the_pose_and_the_covariance_grows_through_the_outage
     let first = outage.first().unwrap();
     let last = outage.last().unwrap();
     let (c0, c1) = (first.global.unwrap().pose.cov, last.global.unwrap().pose.cov);
-    assert!(c1[0] + c1[4] > c0[0] + c0[4] + 0.01, "covariance {} -> {}", c0[0] + c0[4], c1[0] + c1[4]);
+    assert!(
+        c1[0] + c1[4] > c0[0] + c0[4] + 0.01,
+        "covariance {} -> {}",
+        c0[0] + c0[4],
+        c1[0] + c1[4]
+    );
     let age = last.since_good_fix.unwrap();
     assert!((age.seconds - (last.t - 30.0)).abs() < 0.15, "{age:?}");
     assert!((age.metres - 0.4 * age.seconds).abs() < 0.5, "{age:?}");
@@ -119,10 +133,16 @@ fn hysteresis_keeps_dead_reckoning_while_fixes_flap_at_the_edge() {
         })
     });
     let (ps, est) = poses(config(Some(0.0)), &ms);
-    assert!(ps.iter().filter(|p| (30.2..40.0).contains(&p.t)).all(|p| p.source == PoseSource::DeadReckoning));
+    assert!(ps
+        .iter()
+        .filter(|p| (30.2..40.0).contains(&p.t))
+        .all(|p| p.source == PoseSource::DeadReckoning));
     // One switch to dead reckoning, one back; the 2.5 m fixes (between 2 m and 3 m) keep GPS.
     assert_eq!(est.status().gps.switches, 2);
-    assert!(ps.iter().filter(|p| (45.0..48.0).contains(&p.t)).all(|p| p.source == PoseSource::Gps));
+    assert!(ps
+        .iter()
+        .filter(|p| (45.0..48.0).contains(&p.t))
+        .all(|p| p.source == PoseSource::Gps));
 }
 
 #[test]
@@ -135,7 +155,13 @@ fn a_multipath_jump_of_good_quality_does_not_drag_the_pose() {
     for p in ps.iter().filter(|p| p.t > 20.0) {
         let tr = truth[((p.t / 0.01).round() as usize).min(truth.len() - 1)];
         let (x, y) = global_xy(p);
-        assert!((x - tr.x).hypot(y - tr.y) < 0.5, "at {}: ({x}, {y}) vs ({}, {})", p.t, tr.x, tr.y);
+        assert!(
+            (x - tr.x).hypot(y - tr.y) < 0.5,
+            "at {}: ({x}, {y}) vs ({}, {})",
+            p.t,
+            tr.x,
+            tr.y
+        );
     }
     assert_eq!(est.status().gps.fixes_gated, 5);
 }
@@ -144,7 +170,10 @@ fn a_multipath_jump_of_good_quality_does_not_drag_the_pose() {
 fn without_a_bearing_the_heading_is_aligned_from_the_gps_track() {
     // The world's +y is 30 deg east of north; the estimator knows only the origin.
     let (ms, truth) = generate(&indoor(vec![wait(6.0), straight(30.0)], 5));
-    let datum = locd::geodesy::Datum { y_axis_bearing_deg: 30.0, ..usc_datum() };
+    let datum = locd::geodesy::Datum {
+        y_axis_bearing_deg: 30.0,
+        ..usc_datum()
+    };
     let world = LocalFrame::new(datum);
     let mut ms = ms;
     for tr in truth.iter().skip(5).step_by(10) {
@@ -169,5 +198,9 @@ fn without_a_bearing_the_heading_is_aligned_from_the_gps_track() {
     assert_eq!(s.state, GpsState::Good);
     // North-up datum frame: the robot heads 30 deg east of north, theta = -30 deg.
     let theta = ps.last().unwrap().global.unwrap().pose.theta;
-    assert!((theta.to_degrees() + 30.0).abs() < 1.0, "theta {} deg", theta.to_degrees());
+    assert!(
+        (theta.to_degrees() + 30.0).abs() < 1.0,
+        "theta {} deg",
+        theta.to_degrees()
+    );
 }

@@ -39,8 +39,18 @@ fn replay_is_deterministic_bit_for_bit_and_the_binary_agrees() {
     let dir = std::env::temp_dir().join(format!("locd-replay-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (cfg_path, input) = (dir.join("est.toml"), dir.join("in.jsonl"));
-    std::fs::write(&cfg_path, format!("[estimator]\n{}", cfg_text.replace("[odometry]", "[estimator.odometry]"))).unwrap();
-    std::fs::File::create(&input).unwrap().write_all(text.as_bytes()).unwrap();
+    std::fs::write(
+        &cfg_path,
+        format!(
+            "[estimator]\n{}",
+            cfg_text.replace("[odometry]", "[estimator.odometry]")
+        ),
+    )
+    .unwrap();
+    std::fs::File::create(&input)
+        .unwrap()
+        .write_all(text.as_bytes())
+        .unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_locd"))
         .args(["replay", "--states", "--config"])
         .arg(&cfg_path)
@@ -51,9 +61,25 @@ fn replay_is_deterministic_bit_for_bit_and_the_binary_agrees() {
     assert!(out.stdout == a, "the binary's poses differ from the library's");
 
     // A bad line is an error naming it.
-    std::fs::write(&input, format!("{}{{\"t\":1,\"kind\":\"wheels\"}}\n", text.lines().next().unwrap().to_owned() + "\n")).unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_locd")).args(["replay", "--config"]).arg(&cfg_path).arg(&input).output().unwrap();
+    std::fs::write(
+        &input,
+        format!(
+            "{}{{\"t\":1,\"kind\":\"wheels\"}}\n",
+            text.lines().next().unwrap().to_owned() + "\n"
+        ),
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_locd"))
+        .args(["replay", "--config"])
+        .arg(&cfg_path)
+        .arg(&input)
+        .output()
+        .unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("line 2"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("line 2"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

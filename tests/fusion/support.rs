@@ -33,24 +33,28 @@ pub struct Scenario {
     pub seed: u64,
 }
 
-/// The robot errors of the indoor runs (docs/experiments.md): encoders reading 12 % slow, an effective axle that
-/// makes a 200 deg encoder turn a real 180 deg one, per-side slip of 1.5 % and turn slip of 6 %, with 1 s correlation.
+/// The robot errors of the indoor runs (docs/experiments.md): encoders reading about 12 % slow, the left 0.7 %
+/// slower than the right (the paper calibrated one alpha for both sides); an effective axle that makes a 200 deg
+/// encoder turn a real 180 deg one; per-side slip of 1 % and turn slip of 12 %, correlated over 3 s.
 pub fn paper_robot() -> RobotSettings {
     RobotSettings {
         axle_m: 0.6,
-        alpha_left: 1.12,
-        alpha_right: 1.12,
+        alpha_left: 1.124,
+        alpha_right: 1.116,
         beta: 200.0 / 180.0,
         quantization_mm_s: 2.5332,
-        slip_sigma: 0.015,
-        slip_tau: 1.0,
-        turn_slip_sigma: 0.06,
+        slip_sigma: 0.01,
+        slip_tau: 3.0,
+        turn_slip_sigma: 0.12,
         ..RobotSettings::default()
     }
 }
 
 pub fn straight(d: f64) -> Segment {
-    Segment::Straight { distance: d, speed: 0.4 }
+    Segment::Straight {
+        distance: d,
+        speed: 0.4,
+    }
 }
 pub fn turn(deg: f64) -> Segment {
     Segment::Turn { angle: deg, rate: 30.0 }
@@ -64,9 +68,35 @@ pub fn indoor_runs() -> Vec<(&'static str, Vec<Segment>)> {
     let diag = 32f64.sqrt();
     vec![
         // Starts facing +y, ends facing +x.
-        ("1 triangle", vec![wait(6.0), straight(4.0), turn(-135.0), straight(diag), turn(-135.0), straight(4.0), turn(180.0)]),
-        ("2 closed loop", vec![wait(6.0), straight(6.0), turn(90.0), straight(4.0), turn(90.0), straight(6.0), turn(90.0), straight(3.6)]),
-        ("3 line out and back", vec![wait(6.0), straight(10.0), turn(180.0), straight(9.8)]),
+        (
+            "1 triangle",
+            vec![
+                wait(6.0),
+                straight(4.0),
+                turn(-135.0),
+                straight(diag),
+                turn(-135.0),
+                straight(4.0),
+                turn(180.0),
+            ],
+        ),
+        (
+            "2 closed loop",
+            vec![
+                wait(6.0),
+                straight(6.0),
+                turn(90.0),
+                straight(4.0),
+                turn(90.0),
+                straight(6.0),
+                turn(90.0),
+                straight(3.6),
+            ],
+        ),
+        (
+            "3 line out and back",
+            vec![wait(6.0), straight(10.0), turn(180.0), straight(9.8)],
+        ),
         (
             "4 corridors, 100 m",
             vec![
@@ -90,13 +120,25 @@ pub fn indoor_runs() -> Vec<(&'static str, Vec<Segment>)> {
 }
 
 pub fn indoor(segments: Vec<Segment>, seed: u64) -> Scenario {
-    Scenario { robot: paper_robot(), segments, gyro: GyroSensorParams { seed, ..Default::default() }, gps: None, seed }
+    Scenario {
+        robot: paper_robot(),
+        segments,
+        gyro: GyroSensorParams {
+            seed,
+            ..Default::default()
+        },
+        gps: None,
+        seed,
+    }
 }
 
 /// Runs the world to the end of the trajectory plus one second; returns the measurements in arrival order and the
 /// truth at 100 Hz.
 pub fn generate(s: &Scenario) -> (Vec<Measurement>, Vec<Truth>) {
-    let trajectory = Trajectory { segments: s.segments.clone(), limits: ProfileLimits::default() };
+    let trajectory = Trajectory {
+        segments: s.segments.clone(),
+        limits: ProfileLimits::default(),
+    };
     let end = trajectory.duration() + 1.0;
     let mut world = World::scripted(s.robot, trajectory, s.seed);
     let mut gyro = GyroSensor::new(s.gyro.clone());
@@ -116,11 +158,20 @@ pub fn generate(s: &Scenario) -> (Vec<Measurement>, Vec<Truth>) {
             let snap = world.encoder_snapshot();
             let r = wheel_speeds(&last_snapshot, &snap, s.robot.quantization_mm_s);
             last_snapshot = snap;
-            out.push(Measurement::Wheels(WheelSpeeds { t, left: r.left, right: r.right }));
+            out.push(Measurement::Wheels(WheelSpeeds {
+                t,
+                left: r.left,
+                right: r.right,
+            }));
         }
         let counts = gyro.sample(t, now.yaw_rate);
         let reading = conversion.reading(counts);
-        out.push(Measurement::Gyro(GyroRate { t, rate: reading.dps, saturated: reading.saturated, source: GyroSource::Adc }));
+        out.push(Measurement::Gyro(GyroRate {
+            t,
+            rate: reading.dps,
+            saturated: reading.saturated,
+            source: GyroSource::Adc,
+        }));
         if let (Some(g), Some(frame)) = (&s.gps, &frame) {
             let period_k = (g.period / 0.01).round() as u64;
             if k % period_k == 5 % period_k {
@@ -148,5 +199,12 @@ pub fn generate(s: &Scenario) -> (Vec<Measurement>, Vec<Truth>) {
 
 /// Point o of the paper's Table 2, local +y due north.
 pub fn usc_datum() -> Datum {
-    Datum { origin: Geodetic { lat: 34.018552, lon: -118.289507, height: 60.0 }, y_axis_bearing_deg: 0.0 }
+    Datum {
+        origin: Geodetic {
+            lat: 34.018552,
+            lon: -118.289507,
+            height: 60.0,
+        },
+        y_axis_bearing_deg: 0.0,
+    }
 }
