@@ -4,8 +4,10 @@
 //! estimates"): calibrated Pioneer AT odometry fused with a rate gyro in a Kalman filter, GPS used while it is good and
 //! bridged by dead reckoning while it is lost. See docs/architecture.md for the data flow.
 
+pub mod cli;
 pub mod clock;
 pub mod config;
+pub mod daemon;
 pub mod devices;
 pub mod measurement;
 pub mod pose;

@@ -1,4 +1,47 @@
-fn main() {
-    eprintln!("locd: not built yet");
-    std::process::exit(2);
+//! `locd`: thin dispatch to `locd::cli`.
+
+use clap::{Parser, Subcommand};
+use locd::cli;
+use std::process::ExitCode;
+
+/// Localization daemon for mobile robots (Pioneer AT odometry, rate gyro, NovAtel GPS).
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(flatten)]
+    log: cli::LogArgs,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the daemon.
+    Run(cli::run::RunArgs),
+    /// Validate a configuration file without starting.
+    CheckConfig(cli::run::CheckConfigArgs),
+    /// Print the current pose.
+    Pose(cli::client::ClientArgs),
+    /// Stream poses (or gpsd TPV reports).
+    Watch(cli::client::WatchArgs),
+    /// Print device and estimator status.
+    Status(cli::client::ClientArgs),
+    /// Mark the current pose as a landmark.
+    Mark(cli::client::MarkArgs),
+    /// List the landmarks.
+    Marks(cli::client::ClientArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    cli::init_logging(&cli.log);
+    cli::exit(match cli.command {
+        Command::Run(a) => cli::run::run(a),
+        Command::CheckConfig(a) => cli::run::check_config(a),
+        Command::Pose(a) => cli::client::pose(a),
+        Command::Watch(a) => cli::client::watch(a),
+        Command::Status(a) => cli::client::status(a),
+        Command::Mark(a) => cli::client::mark(a),
+        Command::Marks(a) => cli::client::marks(a),
+    })
 }

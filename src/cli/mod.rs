@@ -1,0 +1,59 @@
+//! The `locd` command line: each subcommand's arguments and entry point. `src/main.rs` only dispatches.
+
+pub mod client;
+pub mod run;
+
+use crate::config::ConfigError;
+use std::process::ExitCode;
+
+/// Global options.
+#[derive(Clone, Debug, clap::Args)]
+pub struct LogArgs {
+    /// More log output (-v debug, -vv trace); RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+}
+
+/// Exit status for a configuration error (sysexits EX_CONFIG); the systemd unit does not restart on it.
+pub const EXIT_CONFIG: u8 = 78;
+
+/// Logs to stderr: with timestamps on a terminal, without them under systemd (the journal adds its own), no colours
+/// unless stderr is a terminal.
+pub fn init_logging(args: &LogArgs) {
+    use std::io::IsTerminal;
+    use tracing_subscriber::EnvFilter;
+    let default = match args.verbose {
+        0 => "info",
+        1 => "debug",
+        _ => "trace",
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
+    let terminal = std::io::stderr().is_terminal();
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(terminal)
+        .with_target(args.verbose > 0);
+    let result = if std::env::var_os("JOURNAL_STREAM").is_some() {
+        builder.without_time().try_init()
+    } else {
+        builder.try_init()
+    };
+    // Only fails if a subscriber is already installed, which is then the one to use.
+    let _ = result;
+}
+
+/// Turns a subcommand's result into the process exit status, printing the error.
+pub fn exit(result: anyhow::Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("locd: {e:#}");
+            if e.downcast_ref::<ConfigError>().is_some() {
+                ExitCode::from(EXIT_CONFIG)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}

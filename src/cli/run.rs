@@ -1,0 +1,52 @@
+//! `locd run` and `locd check-config`.
+
+use crate::config::Config;
+use crate::daemon::{self, RunOptions};
+use anyhow::Context;
+use std::path::PathBuf;
+
+#[derive(Clone, Debug, clap::Args)]
+pub struct RunArgs {
+    /// The configuration file (see config/locd.toml).
+    #[arg(long, short)]
+    pub config: PathBuf,
+    /// Record every byte each device sends into a new file in this directory (see docs/recording.md).
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+}
+
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let config = Config::load(&args.config)?;
+    tracing::info!("locd {} with {}", env!("CARGO_PKG_VERSION"), args.config.display());
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    runtime.block_on(daemon::run(config, RunOptions { record: args.record }))?;
+    // Device tasks that ignored cancellation must not hold the exit back.
+    runtime.shutdown_timeout(std::time::Duration::from_millis(200));
+    Ok(())
+}
+
+#[derive(Clone, Debug, clap::Args)]
+pub struct CheckConfigArgs {
+    /// The configuration file to validate.
+    pub file: PathBuf,
+}
+
+/// Validates a config file without starting anything; prints a summary when it is valid.
+pub fn check_config(args: CheckConfigArgs) -> anyhow::Result<()> {
+    let config = Config::load(&args.file)?;
+    println!("{}: ok", args.file.display());
+    println!(
+        "  socket {} (mode 0o{:o})",
+        config.server.socket.display(),
+        config.server.mode
+    );
+    if let Some(tcp) = config.server.tcp {
+        println!("  gpsd-compatible tcp {tcp}");
+    }
+    println!("  state in {}", config.state.dir.display());
+    Ok(())
+}

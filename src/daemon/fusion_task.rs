@@ -1,0 +1,186 @@
+//! The fusion task: the only owner of the estimator. It feeds every measurement to it, publishes the pose (serialized
+//! once) on the watch channel, answers landmark requests, and beats a heartbeat the systemd watchdog checks.
+
+use crate::clock::Clock;
+use crate::devices::status::{DeviceState, DeviceStatus};
+use crate::devices::DeviceKind;
+use crate::measurement::Measurement;
+use crate::pose::Pose;
+use crate::protocol::reply::{EstimatorReport, MarkReport};
+use crate::protocol::snapshot::PoseSnapshot;
+use crate::protocol::tpv::TrackOverGround;
+use crate::server::MarkQuery;
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, SystemTime};
+use tokio::sync::{mpsc, watch};
+use tokio_util::sync::CancellationToken;
+
+/// What the fusion task drives: the estimator and the landmark store it marks poses into. Plain synchronous calls;
+/// the implementation does no I/O except persisting landmarks.
+pub trait Fusion: Send + 'static {
+    fn handle(&mut self, measurement: &Measurement);
+    fn pose(&self) -> Pose;
+    /// The estimator's own state for `?STATUS;` (`measurements` is filled in by the task).
+    fn report(&self) -> EstimatorReport;
+    /// Stores the current pose under `label`; `time` is the wall-clock time of the mark.
+    fn mark(&mut self, label: &str, time: Option<String>) -> Result<MarkReport, String>;
+    fn marks(&self) -> Vec<MarkReport>;
+    /// Makes everything durable (called at shutdown).
+    fn flush(&mut self) -> Result<(), String>;
+}
+
+/// Milliseconds on the daemon clock of the fusion loop's latest turn.
+#[derive(Clone, Default)]
+pub struct Heartbeat(Arc<AtomicU64>);
+
+impl Heartbeat {
+    fn beat(&self, clock: &Clock) {
+        self.0.store((clock.now() * 1000.0) as u64, Ordering::Relaxed);
+    }
+
+    /// How long ago the fusion loop last turned.
+    pub fn age(&self, clock: &Clock) -> Duration {
+        let last = self.0.load(Ordering::Relaxed);
+        let now = (clock.now() * 1000.0) as u64;
+        Duration::from_millis(now.saturating_sub(last))
+    }
+}
+
+/// How often the task turns even with no measurements (heartbeat, device-health changes).
+const TICK: Duration = Duration::from_millis(200);
+/// Measurements handled in one turn before publishing, when they queue up.
+const BATCH: usize = 64;
+
+pub struct FusionTask<F> {
+    pub fusion: F,
+    pub measurements: mpsc::Receiver<Measurement>,
+    pub queries: mpsc::Receiver<MarkQuery>,
+    pub devices: Vec<watch::Receiver<DeviceStatus>>,
+    pub pose: watch::Sender<Arc<PoseSnapshot>>,
+    pub estimator: watch::Sender<EstimatorReport>,
+    pub heartbeat: Heartbeat,
+    pub clock: Clock,
+}
+
+impl<F: Fusion> FusionTask<F> {
+    pub async fn run(mut self, cancel: CancellationToken) {
+        let mut seq = 0u64;
+        let mut handled = 0u64;
+        let mut track = TrackOverGround::default();
+        let mut health = self.device_states();
+        // With no device configured (or all device tasks gone) there is no sender; keep serving the last pose.
+        let mut measurements_open = true;
+        let mut tick = tokio::time::interval(TICK);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            self.heartbeat.beat(&self.clock);
+            tokio::select! {
+                biased;
+                _ = cancel.cancelled() => break,
+                m = self.measurements.recv(), if measurements_open => {
+                    let Some(m) = m else {
+                        measurements_open = false;
+                        continue;
+                    };
+                    self.fusion.handle(&m);
+                    handled += 1;
+                    while handled % BATCH as u64 != 0 {
+                        match self.measurements.try_recv() {
+                            Ok(m) => {
+                                self.fusion.handle(&m);
+                                handled += 1;
+                            }
+                            Err(_) => break,
+                        }
+                    }
+                    health = self.device_states();
+                    seq += 1;
+                    self.publish(seq, &health, &mut track);
+                }
+                q = self.queries.recv() => {
+                    if let Some(q) = q {
+                        self.answer(q);
+                    }
+                }
+                _ = tick.tick() => {
+                    let now = self.device_states();
+                    if now != health {
+                        health = now;
+                        seq += 1;
+                        self.publish(seq, &health, &mut track);
+                    }
+                    let mut report = self.fusion.report();
+                    report.measurements = handled;
+                    self.estimator.send_if_modified(|old| {
+                        let changed = *old != report;
+                        *old = report;
+                        changed
+                    });
+                }
+            }
+        }
+        match self.fusion.flush() {
+            Ok(()) => tracing::debug!("estimator state flushed"),
+            Err(e) => tracing::error!("flushing estimator state at shutdown failed: {e}"),
+        }
+    }
+
+    fn device_states(&self) -> BTreeMap<DeviceKind, DeviceState> {
+        self.devices
+            .iter()
+            .map(|d| {
+                let d = d.borrow();
+                (d.device, d.state)
+            })
+            .collect()
+    }
+
+    fn publish(&self, seq: u64, health: &BTreeMap<DeviceKind, DeviceState>, track: &mut TrackOverGround) {
+        let pose = self.fusion.pose();
+        let course = match &pose.global {
+            Some(g) => track.update(g.lat, g.lon),
+            None => {
+                track.reset();
+                None
+            }
+        };
+        let wall = self.wall_time_of(pose.t);
+        self.pose.send_replace(Arc::new(PoseSnapshot::new(
+            seq,
+            pose,
+            health.clone(),
+            Some(wall),
+            course,
+        )));
+    }
+
+    /// The wall-clock instant of daemon time `t` (now, for a pose with no measurement yet).
+    fn wall_time_of(&self, t: f64) -> SystemTime {
+        let now = SystemTime::now();
+        let ago = self.clock.now() - t;
+        if t > 0.0 && ago.is_finite() && ago >= 0.0 {
+            now.checked_sub(Duration::from_secs_f64(ago)).unwrap_or(now)
+        } else {
+            now
+        }
+    }
+
+    fn answer(&mut self, query: MarkQuery) {
+        match query {
+            MarkQuery::Mark { label, reply } => {
+                let time = crate::protocol::wall_time::iso8601_utc(SystemTime::now());
+                let result = self.fusion.mark(&label, time);
+                match &result {
+                    Ok(_) => tracing::info!(%label, "landmark marked"),
+                    Err(e) => tracing::warn!(%label, "landmark not stored: {e}"),
+                }
+                let _ = reply.send(result);
+            }
+            MarkQuery::List { reply } => {
+                let _ = reply.send(self.fusion.marks());
+            }
+        }
+    }
+}

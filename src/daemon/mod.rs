@@ -1,0 +1,194 @@
+//! `locd run`: the device tasks, the fusion task and the socket server, wired together, and the shutdown that
+//! stops the robot and leaves nothing behind.
+//!
+//! Start-up order: the socket first (so a second daemon fails before touching any device), then the recorder, the
+//! device tasks, the fusion task and the server; READY goes to systemd once all are up. SIGTERM or SIGINT cancels one
+//! token: the robot task commands zero velocity and CLOSE, the fusion task flushes landmarks, the recorder flushes
+//! and syncs its file, the server stops accepting and removes its socket; the process exits 0 within
+//! [`SHUTDOWN_DEADLINE`].
+
+pub mod fusion_task;
+pub mod systemd;
+mod unwired;
+
+use crate::clock::Clock;
+use crate::config::Config;
+use crate::devices::status::{DeviceState, DeviceStatus};
+use crate::protocol::reply::EstimatorReport;
+use crate::protocol::snapshot::PoseSnapshot;
+use crate::recorder::spawn_recorder;
+use crate::server::{self, Listeners, ServerSources};
+use anyhow::Context;
+use fusion_task::{FusionTask, Heartbeat};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::signal::unix::{signal, SignalKind};
+use tokio::sync::{mpsc, watch};
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+
+/// Everything must have finished by then after SIGTERM (systemd's TimeoutStopSec is longer).
+pub const SHUTDOWN_DEADLINE: Duration = Duration::from_millis(1500);
+/// Measurements queued from the device tasks to the fusion task (a second of gyro at 100 Hz, ten times over).
+const MEASUREMENT_QUEUE: usize = 1024;
+
+/// Options of `locd run` beyond the config file.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// `--record DIR`
+    pub record: Option<PathBuf>,
+}
+
+/// Runs the daemon until SIGTERM or SIGINT. Must be called inside a tokio runtime.
+pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
+    let clock = Clock::new();
+    let cancel = CancellationToken::new();
+    let tracker = TaskTracker::new();
+    let mut terminate = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    let mut interrupt = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
+
+    let listeners = Listeners::acquire(&config.server).await?;
+    tracing::info!(
+        "serving on {}{}",
+        listeners.unix.path.display(),
+        if listeners.unix.activated {
+            " (socket activation)"
+        } else {
+            ""
+        }
+    );
+    if let Some(tcp) = listeners.tcp.as_ref().and_then(|l| l.local_addr().ok()) {
+        tracing::info!("serving gpsd clients on tcp {tcp}");
+    }
+
+    let recorder = match &options.record {
+        Some(dir) => {
+            let recorder = spawn_recorder(dir, cancel.clone(), &tracker)
+                .await
+                .with_context(|| format!("starting the recording in {}", dir.display()))?;
+            tracing::info!("recording every device byte to {}", recorder.path.display());
+            Some(recorder)
+        }
+        None => None,
+    };
+
+    let (measurements_tx, measurements) = mpsc::channel(MEASUREMENT_QUEUE);
+    let devices: Vec<watch::Receiver<DeviceStatus>> = Vec::new();
+    drop(measurements_tx);
+    // Device tasks hold their taps; the recorder ends when the last one goes.
+    drop(recorder);
+
+    let health = devices.iter().map(|d| (d.borrow().device, d.borrow().state)).collect();
+    let (pose_tx, pose_rx) = watch::channel(Arc::new(PoseSnapshot::initial(health)));
+    let (estimator_tx, estimator_rx) = watch::channel(EstimatorReport::default());
+    let (queries_tx, queries) = mpsc::channel(16);
+    let heartbeat = Heartbeat::default();
+    let fusion = FusionTask {
+        fusion: unwired::Unwired,
+        measurements,
+        queries,
+        devices: devices.clone(),
+        pose: pose_tx,
+        estimator: estimator_tx,
+        heartbeat: heartbeat.clone(),
+        clock,
+    };
+    tracker.spawn(fusion.run(cancel.clone()));
+
+    let sources = ServerSources {
+        pose: pose_rx,
+        devices: devices.clone(),
+        estimator: estimator_rx,
+        marks: queries_tx,
+        clock,
+    };
+    let server = server::spawn(listeners, sources, &config.server, cancel.clone(), &tracker);
+    systemd::spawn_watchdog(heartbeat, clock, cancel.clone(), &tracker);
+    spawn_status_reporter(devices.clone(), server.clone(), cancel.clone(), &tracker);
+
+    systemd::ready(&status_line(&devices, server.clients()));
+    tracing::info!("ready: {}", status_line(&devices, 0));
+
+    tokio::select! {
+        _ = terminate.recv() => tracing::info!("SIGTERM: shutting down"),
+        _ = interrupt.recv() => tracing::info!("SIGINT: shutting down"),
+    }
+    systemd::stopping();
+    cancel.cancel();
+    tracker.close();
+    if tokio::time::timeout(SHUTDOWN_DEADLINE, tracker.wait()).await.is_err() {
+        tracing::warn!(
+            "{} task(s) still running after {SHUTDOWN_DEADLINE:?}; exiting anyway",
+            tracker.len()
+        );
+    }
+    tracing::info!("stopped");
+    Ok(())
+}
+
+/// `robot: connected, gyro: absent (/dev/ttyUSB1), gps: disabled; 2 clients`
+fn status_line(devices: &[watch::Receiver<DeviceStatus>], clients: u64) -> String {
+    let mut parts: Vec<String> = devices
+        .iter()
+        .map(|d| {
+            let d = d.borrow();
+            let state = serde_json::to_value(d.state)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned));
+            let state = state.unwrap_or_default();
+            match d.state {
+                DeviceState::Absent | DeviceState::Lost => format!("{}: {state} ({})", d.device, d.path),
+                _ => format!("{}: {state}", d.device),
+            }
+        })
+        .collect();
+    if parts.is_empty() {
+        parts.push("no devices configured".into());
+    }
+    format!("{}; {clients} client(s)", parts.join(", "))
+}
+
+/// Logs each device's state changes and keeps systemd's STATUS line current.
+fn spawn_status_reporter(
+    devices: Vec<watch::Receiver<DeviceStatus>>,
+    server: server::ServerHandle,
+    cancel: CancellationToken,
+    tracker: &TaskTracker,
+) {
+    tracker.spawn(async move {
+        let mut last: Vec<DeviceState> = devices.iter().map(|d| d.borrow().state).collect();
+        for d in &devices {
+            let d = d.borrow();
+            if d.state == DeviceState::Absent {
+                tracing::warn!("{}: {} not present; waiting for it", d.device, d.path);
+            }
+        }
+        let mut last_line = String::new();
+        let mut tick = tokio::time::interval(Duration::from_secs(1));
+        loop {
+            tokio::select! {
+                _ = cancel.cancelled() => break,
+                _ = tick.tick() => {}
+            }
+            for (d, was) in devices.iter().zip(last.iter_mut()) {
+                let d = d.borrow();
+                if d.state != *was {
+                    tracing::info!(
+                        "{}: {:?} -> {:?}{}",
+                        d.device,
+                        was,
+                        d.state,
+                        d.message.as_deref().map(|m| format!(" ({m})")).unwrap_or_default()
+                    );
+                    *was = d.state;
+                }
+            }
+            let line = status_line(&devices, server.clients());
+            if line != last_line {
+                systemd::status(&line);
+                last_line = line;
+            }
+        }
+    });
+}
