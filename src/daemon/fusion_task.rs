@@ -86,14 +86,10 @@ impl<F: Fusion> FusionTask<F> {
                     };
                     self.fusion.handle(&m);
                     handled += 1;
-                    while handled % BATCH as u64 != 0 {
-                        match self.measurements.try_recv() {
-                            Ok(m) => {
-                                self.fusion.handle(&m);
-                                handled += 1;
-                            }
-                            Err(_) => break,
-                        }
+                    for _ in 1..BATCH {
+                        let Ok(m) = self.measurements.try_recv() else { break };
+                        self.fusion.handle(&m);
+                        handled += 1;
                     }
                     health = self.device_states();
                     seq += 1;

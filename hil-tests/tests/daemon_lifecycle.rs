@@ -1,0 +1,362 @@
+//! The real `locd` binary, with no devices present, spoken to only through its socket, its output and its exit codes:
+//! VERSION on connect, ERROR on bad requests with the connection kept, clean SIGTERM exit, config errors with file,
+//! line and key, and a second daemon on the same socket refused.
+
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+const LOCD: &str = env!("CARGO_BIN_EXE_locd");
+const START_DEADLINE: Duration = Duration::from_secs(20);
+
+static NEXT: AtomicUsize = AtomicUsize::new(0);
+
+/// A scratch directory with a config whose socket and state live inside it.
+struct Scratch {
+    dir: PathBuf,
+}
+
+impl Scratch {
+    fn new(name: &str) -> Scratch {
+        let dir = std::env::temp_dir().join(format!(
+            "locd-e2e-{name}-{}-{}",
+            std::process::id(),
+            NEXT.fetch_add(1, Ordering::Relaxed)
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Scratch { dir }
+    }
+
+    fn socket(&self) -> PathBuf {
+        self.dir.join("locd.sock")
+    }
+
+    /// Writes a config with the server and state sections pointing into the scratch directory, plus `extra`.
+    fn config(&self, extra: &str) -> PathBuf {
+        let path = self.dir.join("locd.toml");
+        let text = format!(
+            "[server]\nsocket = \"{}\"\nmode = 0o600\n\n[state]\ndir = \"{}\"\n{extra}",
+            self.socket().display(),
+            self.dir.join("state").display()
+        );
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// A running daemon, killed if the test fails before stopping it.
+struct Daemon {
+    child: Option<Child>,
+}
+
+impl Daemon {
+    fn start(config: &Path, socket: &Path) -> Daemon {
+        let child = Command::new(LOCD)
+            .args(["run", "--config"])
+            .arg(config)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("locd starts");
+        let mut daemon = Daemon { child: Some(child) };
+        let deadline = Instant::now() + START_DEADLINE;
+        while UnixStream::connect(socket).is_err() {
+            if let Some(status) = daemon.child.as_mut().unwrap().try_wait().unwrap() {
+                panic!("locd exited before serving: {status}: {}", daemon.stderr());
+            }
+            assert!(
+                Instant::now() < deadline,
+                "locd did not serve {} in time",
+                socket.display()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        daemon
+    }
+
+    fn pid(&self) -> i32 {
+        self.child.as_ref().unwrap().id() as i32
+    }
+
+    /// Sends `signal` and waits for the exit; returns the status and how long it took.
+    fn stop(&mut self, signal: rustix::process::Signal) -> (ExitStatus, Duration) {
+        let pid = rustix::process::Pid::from_raw(self.pid()).unwrap();
+        let sent = Instant::now();
+        rustix::process::kill_process(pid, signal).unwrap();
+        let child = self.child.as_mut().unwrap();
+        loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                return (status, sent.elapsed());
+            }
+            assert!(sent.elapsed() < Duration::from_secs(10), "locd ignored {signal:?}");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    fn stderr(&mut self) -> String {
+        let mut text = String::new();
+        if let Some(mut e) = self.child.as_mut().and_then(|c| c.stderr.take()) {
+            let _ = e.read_to_string(&mut text);
+        }
+        text
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+struct Client {
+    lines: BufReader<UnixStream>,
+    out: UnixStream,
+}
+
+impl Client {
+    fn connect(socket: &Path) -> Client {
+        let s = UnixStream::connect(socket).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        Client {
+            out: s.try_clone().unwrap(),
+            lines: BufReader::new(s),
+        }
+    }
+
+    fn next(&mut self) -> Option<Value> {
+        let mut line = String::new();
+        if self.lines.read_line(&mut line).expect("a line before the read timeout") == 0 {
+            return None;
+        }
+        assert!(line.ends_with("\r\n"), "{line:?}");
+        assert!(!line.contains("null"), "{line}");
+        Some(serde_json::from_str(&line).unwrap())
+    }
+
+    fn send(&mut self, bytes: &[u8]) {
+        self.out.write_all(bytes).unwrap();
+    }
+
+    fn request(&mut self, line: &str) -> Value {
+        self.send(format!("{line}\n").as_bytes());
+        self.next().expect("a reply")
+    }
+}
+
+#[test]
+fn version_on_connect_errors_keep_the_connection_and_sigterm_exits_cleanly() {
+    let scratch = Scratch::new("lifecycle");
+    let config = scratch.config("");
+    let mut daemon = Daemon::start(&config, &scratch.socket());
+    let mut c = Client::connect(&scratch.socket());
+    let version = c.next().unwrap();
+    assert_eq!(version["class"], "VERSION");
+    assert_eq!(version["proto_major"], 1);
+    assert_eq!(version["release"], env!("CARGO_PKG_VERSION"));
+
+    let mut oversized = b"?WATCH={\"x\":\"".to_vec();
+    oversized.extend(std::iter::repeat_n(b'z', 3000));
+    oversized.extend(b"\"}\n");
+    let bad: Vec<Vec<u8>> = vec![
+        b"?NOSUCH;\n".to_vec(),
+        b"?WATCH={\"enable\":\n".to_vec(),
+        oversized,
+        b"\xff\xfe\x00\x01\n".to_vec(),
+        b"hello\n".to_vec(),
+    ];
+    for request in bad {
+        c.send(&request);
+        let reply = c.next().expect("an ERROR, not a hang-up");
+        assert_eq!(reply["class"], "ERROR", "{reply}");
+        assert!(!reply["message"].as_str().unwrap().is_empty());
+    }
+    let pose = c.request("?POSE;");
+    assert_eq!(pose["class"], "POSE");
+    assert_eq!(pose["source"], "dead_reckoning");
+    let status = c.request("?STATUS;");
+    assert_eq!(status["class"], "STATUS");
+    assert_eq!(status["clients"], 1);
+    let watch = c.request(r#"?WATCH={"enable":true,"json":true}"#);
+    assert_eq!(
+        (watch["class"].as_str(), watch["json"].as_bool()),
+        (Some("WATCH"), Some(true))
+    );
+
+    // Socket mode from the config.
+    use std::os::unix::fs::PermissionsExt;
+    let mode = std::fs::metadata(scratch.socket()).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600);
+
+    let (status, took) = daemon.stop(rustix::process::Signal::TERM);
+    assert_eq!(status.code(), Some(0), "{}", daemon.stderr());
+    assert!(took < Duration::from_secs(2), "SIGTERM took {took:?}");
+    assert!(c.next().is_none(), "client sees EOF");
+    assert!(!scratch.socket().exists(), "socket removed on exit");
+    eprintln!("SIGTERM to exit: {took:?}");
+}
+
+#[test]
+fn sigint_exits_cleanly_too() {
+    let scratch = Scratch::new("sigint");
+    let mut daemon = Daemon::start(&scratch.config(""), &scratch.socket());
+    let (status, took) = daemon.stop(rustix::process::Signal::INT);
+    assert_eq!(status.code(), Some(0));
+    assert!(took < Duration::from_secs(2), "{took:?}");
+    assert!(!scratch.socket().exists());
+}
+
+#[test]
+fn a_second_daemon_on_the_same_socket_fails_clearly() {
+    let scratch = Scratch::new("second");
+    let config = scratch.config("");
+    let mut first = Daemon::start(&config, &scratch.socket());
+    let second = Command::new(LOCD)
+        .args(["run", "--config"])
+        .arg(&config)
+        .output()
+        .unwrap();
+    assert_eq!(second.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert!(stderr.contains("another locd is already running on"), "{stderr}");
+    assert!(stderr.contains(&scratch.socket().display().to_string()), "{stderr}");
+    // The first is untouched and still serving.
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    let (status, _) = first.stop(rustix::process::Signal::TERM);
+    assert_eq!(status.code(), Some(0));
+}
+
+#[test]
+fn a_stale_socket_from_a_crash_is_replaced() {
+    let scratch = Scratch::new("stale");
+    let config = scratch.config("");
+    let mut crashed = Daemon::start(&config, &scratch.socket());
+    crashed.stop(rustix::process::Signal::KILL);
+    assert!(scratch.socket().exists(), "SIGKILL leaves the socket behind");
+    let mut daemon = Daemon::start(&config, &scratch.socket());
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    assert_eq!(daemon.stop(rustix::process::Signal::TERM).0.code(), Some(0));
+}
+
+fn run_with_config(text: &str) -> (Option<i32>, String, PathBuf, Scratch) {
+    let scratch = Scratch::new("badconfig");
+    let path = scratch.dir.join("bad.toml");
+    std::fs::write(&path, text).unwrap();
+    let out = Command::new(LOCD)
+        .args(["run", "--config"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        path,
+        scratch,
+    )
+}
+
+#[test]
+fn config_errors_name_file_line_and_key() {
+    let cases = [
+        (
+            "[server]\nsocket = \"/tmp/x.sock\"\nsokcet = 1\n",
+            3,
+            "server.sokcet",
+            "unknown field",
+        ),
+        (
+            "[server]\n\nmax_clients = \"many\"\n",
+            3,
+            "server.max_clients",
+            "invalid type",
+        ),
+        ("[server]\nmode = 0o7777\n", 2, "server.mode", "out of range"),
+        ("[server]\ntcp = \"10.0.0.1:2947\"\n", 2, "server.tcp", "loopback"),
+        ("[nonsense]\n", 1, "nonsense", "unknown field"),
+    ];
+    for (text, line, key, what) in cases {
+        let (code, stderr, path, _scratch) = run_with_config(text);
+        assert_eq!(code, Some(78), "config errors exit with EX_CONFIG: {stderr}");
+        let location = format!("{}:{line}:", path.display());
+        assert!(stderr.contains(&location), "{location} in {stderr}");
+        assert!(stderr.contains(&format!(": {key}: ")), "{key} in {stderr}");
+        assert!(stderr.contains(what), "{what} in {stderr}");
+    }
+    let (code, stderr, _, _s) = run_with_config("[server\n");
+    assert_eq!(code, Some(78));
+    assert!(stderr.contains(":1:"), "{stderr}");
+}
+
+#[test]
+fn check_config_validates_without_starting() {
+    let scratch = Scratch::new("check");
+    let good = scratch.config("");
+    let out = Command::new(LOCD).arg("check-config").arg(&good).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains(": ok"));
+    assert!(!scratch.socket().exists(), "check-config binds nothing");
+    let bad = scratch.dir.join("bad.toml");
+    std::fs::write(&bad, "[state]\ndirectory = \"/x\"\n").unwrap();
+    let out = Command::new(LOCD).arg("check-config").arg(&bad).output().unwrap();
+    assert_eq!(out.status.code(), Some(78));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(&format!("{}:2:1: state.directory: unknown field", bad.display())),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn client_commands_talk_to_the_daemon() {
+    let scratch = Scratch::new("clients");
+    let mut daemon = Daemon::start(&scratch.config(""), &scratch.socket());
+    let run = |args: &[&str]| {
+        let out = Command::new(LOCD)
+            .args(args)
+            .arg("--socket")
+            .arg(scratch.socket())
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, stdout, _) = run(&["pose", "--json"]);
+    assert_eq!(code, Some(0));
+    let pose: Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(pose["class"], "POSE");
+    let (code, stdout, _) = run(&["pose"]);
+    assert_eq!(code, Some(0));
+    assert!(stdout.contains("local    x 0.000 m"), "{stdout}");
+    let (code, stdout, _) = run(&["status"]);
+    assert_eq!(code, Some(0));
+    assert!(stdout.contains("estimator"), "{stdout}");
+    let (code, stdout, _) = run(&["marks"]);
+    assert_eq!(code, Some(0), "{stdout}");
+    // No daemon at that path: a clear error, exit 1.
+    let out = Command::new(LOCD)
+        .args(["pose", "--socket", "/nonexistent/locd.sock"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("is locd running?"));
+    assert_eq!(daemon.stop(rustix::process::Signal::TERM).0.code(), Some(0));
+}
