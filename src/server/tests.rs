@@ -23,6 +23,7 @@ struct Fixture {
     cancel: CancellationToken,
     tracker: TaskTracker,
     handle: ServerHandle,
+    tcp: Option<std::net::SocketAddr>,
 }
 
 static NEXT: AtomicUsize = AtomicUsize::new(0);
@@ -85,6 +86,7 @@ impl Fixture {
             clock: Clock::new(),
         };
         let listeners = Listeners::acquire(&config).await.unwrap();
+        let tcp = listeners.tcp.as_ref().map(|l| l.local_addr().unwrap());
         let handle = super::spawn(listeners, sources, &config, cancel.clone(), &tracker);
         Fixture {
             socket: config.socket.clone(),
@@ -94,6 +96,7 @@ impl Fixture {
             cancel,
             tracker,
             handle,
+            tcp,
         }
     }
 
@@ -414,5 +417,52 @@ async fn shutdown_ends_clients_and_removes_the_socket() {
     c.request("?WATCH={\"enable\":true}").await;
     f.cancel.cancel();
     assert!(c.next().await.is_none(), "client sees EOF at shutdown");
+    f.stop().await;
+}
+
+#[tokio::test]
+async fn loopback_tcp_speaks_the_same_protocol() {
+    let mut f = Fixture::start(|c| c.tcp = Some("127.0.0.1:0".parse().unwrap())).await;
+    let stream = tokio::net::TcpStream::connect(f.tcp.unwrap()).await.unwrap();
+    let (r, mut w) = stream.into_split();
+    let mut lines = BufReader::new(r).lines();
+    async fn next(lines: &mut tokio::io::Lines<BufReader<tokio::net::tcp::OwnedReadHalf>>) -> Value {
+        let line = timeout(DEADLINE, lines.next_line()).await.unwrap().unwrap().unwrap();
+        serde_json::from_str::<Value>(&line).unwrap()
+    }
+    assert_eq!(next(&mut lines).await["class"], "VERSION");
+    w.write_all(b"?WATCH={\"enable\":true,\"json\":true};\r\n")
+        .await
+        .unwrap();
+    assert_eq!(next(&mut lines).await["class"], "WATCH");
+    f.publish(4.0);
+    assert_eq!(next(&mut lines).await["class"], "TPV");
+    f.stop().await;
+}
+
+#[tokio::test]
+async fn clients_that_vanish_are_cleaned_up() {
+    let mut f = Fixture::start(|_| {}).await;
+    for i in 0..50 {
+        let mut c = Client::connect(&f.socket).await;
+        match i % 3 {
+            0 => c.send(b"?WATCH={\"enable\":true}\n").await,
+            1 => c.send(b"?STAT").await,
+            _ => c.send(&"?POSE;\n".repeat(30).into_bytes()).await,
+        }
+        drop(c);
+        f.publish(i as f64);
+    }
+    let deadline = Instant::now() + DEADLINE;
+    while f.handle.clients() != 0 {
+        assert!(
+            Instant::now() < deadline,
+            "{} clients still counted",
+            f.handle.clients()
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let mut c = Client::connect(&f.socket).await;
+    assert_eq!(c.request("?STATUS;").await["clients"], 1);
     f.stop().await;
 }
