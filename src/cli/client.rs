@@ -292,10 +292,9 @@ fn format_status(v: &Value) -> String {
 
 fn format_mark(m: &Value) -> String {
     let l = &m["local"];
-    let global = if m.get("lat").is_some() {
-        format!("  lat {} lon {}", num(&m["lat"], 7), num(&m["lon"], 7))
-    } else {
-        String::new()
+    let global = match m.get("global") {
+        Some(g) => format!("  lat {} lon {}", num(&g["lat"], 7), num(&g["lon"], 7)),
+        None => String::new(),
     };
     format!(
         "{:<20} x {} m  y {} m  heading {}{global}  {}",
@@ -319,6 +318,6 @@ mod tests {
         assert!(text.contains("x 1.000 m  y 2.500 m"), "{text}");
         assert!(text.contains("global   unknown"), "{text}");
         assert!(text.contains("speed ? m/s"), "{text}");
-        assert!(text.contains("robot connected, gps absent  [degraded]"), "{text}");
+        assert!(text.contains("gps absent, robot connected  [degraded]"), "{text}");
     }
 }

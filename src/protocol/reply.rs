@@ -338,17 +338,16 @@ pub struct MarkReport {
     /// Daemon time of the pose that was marked, seconds.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub t: Option<f64>,
-    /// Wall-clock time of the mark, ISO 8601 UTC.
+    /// Wall-clock time of the mark, ISO 8601 UTC (known for marks made in this run).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub time: Option<String>,
-    /// Local metric frame (the global, GPS-anchored pose's local coordinates where a datum exists).
+    /// The dead-reckoned pose in the local frame.
     pub local: PlanarReport,
+    /// The GPS-anchored pose (local coordinates and WGS-84), when a datum existed.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub lat: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub lon: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub height: Option<f64>,
+    pub global: Option<GlobalReport>,
+    /// Where the global position came from when it was marked.
+    pub source: PoseSource,
 }
 
 /// `?MARK={...}`: the mark just stored.

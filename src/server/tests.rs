@@ -64,9 +64,8 @@ impl Fixture {
                                 t: Some(p.t),
                                 time: None,
                                 local: (&p.local).into(),
-                                lat: None,
-                                lon: None,
-                                height: None,
+                                global: None,
+                                source: p.source,
                             };
                             stored.push(mark.clone());
                             let _ = reply.send(Ok(mark));
