@@ -104,10 +104,10 @@ pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
         clock,
     };
     let server = server::spawn(listeners, sources, &config.server, cancel.clone(), &tracker);
-    systemd::spawn_watchdog(heartbeat, clock, cancel.clone(), &tracker);
     spawn_status_reporter(devices.clone(), server.clone(), cancel.clone(), &tracker);
 
     systemd::ready(&status_line(&devices, server.clients()));
+    systemd::spawn_watchdog(heartbeat, clock, cancel.clone(), &tracker);
     tracing::info!("ready: {}", status_line(&devices, 0));
 
     tokio::select! {
