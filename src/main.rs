@@ -1,17 +1,35 @@
-//! The `locd` command line: one binary, one subcommand per job.
+//! `locd`: thin dispatch to `locd::cli`.
 
 use clap::{Parser, Subcommand};
 use locd::cli;
+use std::process::ExitCode;
 
-#[derive(Parser, Debug)]
-#[command(name = "locd", version, about = "Localization daemon for mobile robots")]
+/// Localization daemon for mobile robots (Pioneer AT odometry, rate gyro, NovAtel GPS).
+#[derive(Parser)]
+#[command(version, about)]
 struct Cli {
+    #[command(flatten)]
+    log: cli::LogArgs,
     #[command(subcommand)]
     command: Command,
 }
 
-#[derive(Subcommand, Debug)]
+#[derive(Subcommand)]
 enum Command {
+    /// Run the daemon.
+    Run(cli::run::RunArgs),
+    /// Validate a configuration file without starting.
+    CheckConfig(cli::run::CheckConfigArgs),
+    /// Print the current pose.
+    Pose(cli::client::ClientArgs),
+    /// Stream poses (or gpsd TPV reports).
+    Watch(cli::client::WatchArgs),
+    /// Print device and estimator status.
+    Status(cli::client::ClientArgs),
+    /// Mark the current pose as a landmark.
+    Mark(cli::client::MarkArgs),
+    /// List the landmarks.
+    Marks(cli::client::ClientArgs),
     /// Calibration fits on data files (docs/calibration.md).
     Calibrate(cli::calibrate::Args),
     /// The estimator offline over a measurement file, one pose per line as JSON (docs/replay.md).
@@ -20,21 +38,19 @@ enum Command {
     Eval(cli::eval::Args),
 }
 
-fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
-        .init();
-    let result = match Cli::parse().command {
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    cli::init_logging(&cli.log);
+    cli::exit(match cli.command {
+        Command::Run(a) => cli::run::run(a),
+        Command::CheckConfig(a) => cli::run::check_config(a),
+        Command::Pose(a) => cli::client::pose(a),
+        Command::Watch(a) => cli::client::watch(a),
+        Command::Status(a) => cli::client::status(a),
+        Command::Mark(a) => cli::client::mark(a),
+        Command::Marks(a) => cli::client::marks(a),
         Command::Calibrate(a) => cli::calibrate::run(a),
         Command::Replay(a) => cli::replay::run(a),
         Command::Eval(a) => cli::eval::run(a),
-    };
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("locd: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    })
 }
