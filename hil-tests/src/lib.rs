@@ -3,7 +3,9 @@
 pub mod emu;
 pub mod geo_frame;
 pub mod motor_control;
+pub mod offline;
 pub mod pty;
+pub mod scenario;
 pub mod sensors;
 pub mod trajectory;
 pub mod truth;

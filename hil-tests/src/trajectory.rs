@@ -176,8 +176,10 @@ impl Segment {
 
 /// Segments run one after another from t = 0.
 #[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Trajectory {
     pub segments: Vec<Segment>,
+    #[serde(default)]
     pub limits: ProfileLimits,
 }
 

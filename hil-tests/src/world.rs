@@ -9,7 +9,7 @@
 //!   beta = 200/180. In terms of true wheel speeds the effective axle is `alpha_mean * beta * l`.
 //! - **slip**: each side's ground speed differs from its wheel's surface speed by a random factor `1 + n`, with `n` a
 //!   first-order Gauss-Markov process (`slip_sigma`, `slip_tau`); the effective axle varies the same way during
-//!   turns (`turn_slip_sigma`). Encoders see the wheels, truth follows the ground.
+//!   turns (`turn_slip_sigma`, `turn_slip_tau`). Encoders see the wheels, truth follows the ground.
 //! - **quantization**: the reported speeds are interval means rounded to `quantization_mm_s` (on a Pioneer 1 AT the
 //!   SIP's velocity unit, 2.5332 mm/s).
 //!
@@ -52,6 +52,9 @@ pub struct RobotSettings {
     pub slip_tau: f64,
     /// Standard deviation of the effective-axle variation during turns (fraction).
     pub turn_slip_sigma: f64,
+    /// Correlation time of the effective-axle variation, seconds (short: it changes within a turn, with the floor
+    /// under each wheel).
+    pub turn_slip_tau: f64,
     /// The motor controller's defaults.
     pub limits: MotionLimits,
 }
@@ -68,6 +71,7 @@ impl Default for RobotSettings {
             slip_sigma: 0.0,
             slip_tau: 1.0,
             turn_slip_sigma: 0.0,
+            turn_slip_tau: 1.0,
             limits: MotionLimits::default(),
         }
     }
@@ -251,7 +255,9 @@ impl World {
         let s = self.settings;
         let n_left = self.slip_left.step(s.slip_sigma, s.slip_tau, dt, &mut self.rng);
         let n_right = self.slip_right.step(s.slip_sigma, s.slip_tau, dt, &mut self.rng);
-        let m = self.slip_turn.step(s.turn_slip_sigma, s.slip_tau, dt, &mut self.rng);
+        let m = self
+            .slip_turn
+            .step(s.turn_slip_sigma, s.turn_slip_tau, dt, &mut self.rng);
         let axle = s.effective_axle_m() * (1.0 + m);
         let (v_left, v_right, speed, yaw_rate, enc_left, enc_right);
         match &self.motion {

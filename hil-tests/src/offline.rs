@@ -1,0 +1,429 @@
+//! The emulated world without ptys or clocks: a scenario run as fast as the CPU allows, giving the measurement
+//! file `locd replay` and `locd eval` read, the ground truth next to it, and the calibration data files.
+//!
+//! Measurement lines (one JSON object each, in time order; ties: wheels, gyro, gps):
+//! - `{"kind":"wheels","t":0.1,"left":152.0,"right":148.0}`: encoder speeds, mm/s, uncalibrated, quantized, the
+//!   mean over the 100 ms before `t` (what a SIP carries), 10 Hz;
+//! - `{"kind":"gyro","t":0.11,"rate":0.52}`: yaw rate, deg/s, counter-clockwise positive, raw (bias included),
+//!   100 Hz;
+//! - `{"kind":"gps","t":0.2,"lat":..,"lon":..,"sigma":0.8,"quality":"good"}`: WGS-84 degrees, 1-sigma horizontal
+//!   error in metres, quality `good`, `degraded` or `none` (no fix: lat/lon repeat the last output and must not be
+//!   used), 10 Hz.
+//!
+//! The gyro and GPS here are [`SimpleGyro`] and [`SimpleGps`], documented below.
+
+use std::io::{self, BufWriter, Write};
+use std::path::Path;
+
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::geo_frame::{Datum, GpsZoneKind};
+use crate::scenario::{CalibrationSettings, Scenario};
+use crate::sensors::encoders::wheel_speeds;
+use crate::trajectory::{Segment, Trajectory};
+use crate::truth::Truth;
+use crate::world::World;
+
+/// GPS solution quality in a measurement line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GpsQualityRecord {
+    Good,
+    Degraded,
+    None,
+}
+
+/// One line of a measurement file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum MeasurementRecord {
+    Wheels {
+        t: f64,
+        left: f64,
+        right: f64,
+    },
+    Gyro {
+        t: f64,
+        rate: f64,
+    },
+    Gps {
+        t: f64,
+        lat: f64,
+        lon: f64,
+        sigma: f64,
+        quality: GpsQualityRecord,
+    },
+}
+
+impl MeasurementRecord {
+    /// Seconds.
+    pub fn t(&self) -> f64 {
+        match self {
+            MeasurementRecord::Wheels { t, .. }
+            | MeasurementRecord::Gyro { t, .. }
+            | MeasurementRecord::Gps { t, .. } => *t,
+        }
+    }
+}
+
+/// The gyro of the offline generator: the true yaw rate plus a constant bias and white noise. Documented
+/// stand-in for the QRS14 model (bias random walk, scale error, saturation, ADC steps), which replaces it once it
+/// is in the tree.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimpleGyro {
+    /// deg/s (the paper's 0.4).
+    pub bias: f64,
+    /// 1-sigma white noise per sample, deg/s.
+    pub noise: f64,
+}
+
+impl Default for SimpleGyro {
+    fn default() -> Self {
+        SimpleGyro { bias: 0.4, noise: 0.05 }
+    }
+}
+
+impl SimpleGyro {
+    fn sample(&self, truth: &Truth, rng: &mut StdRng) -> f64 {
+        let w: f64 = StandardNormal.sample(rng);
+        truth.yaw_rate.to_degrees() + self.bias + self.noise * w
+    }
+}
+
+/// The GPS of the offline generator: the true position through the datum onto the WGS-84 ellipsoid (local tangent
+/// plane, radii of curvature at the datum: well under a millimetre of error within a few hundred metres) with white
+/// noise of `sigma / sqrt 2` per horizontal axis; in a degraded zone `degraded_sigma`, in an outage no fix.
+/// Documented stand-in for the receiver model, which replaces it once it is in the tree.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimpleGps {
+    /// Reported and simulated 1-sigma horizontal error with a good fix, metres (the paper's 0.8).
+    pub sigma: f64,
+    /// The same in a degraded zone, metres.
+    pub degraded_sigma: f64,
+}
+
+impl Default for SimpleGps {
+    fn default() -> Self {
+        SimpleGps {
+            sigma: 0.8,
+            degraded_sigma: 5.0,
+        }
+    }
+}
+
+/// WGS-84 semi-major axis, metres.
+const WGS84_A: f64 = 6_378_137.0;
+/// WGS-84 flattening.
+const WGS84_F: f64 = 1.0 / 298.257_223_563;
+
+/// Local frame (x, y metres) to latitude and longitude (degrees) through `datum`, on the tangent plane at the datum.
+pub fn local_to_geodetic(datum: &Datum, x: f64, y: f64) -> (f64, f64) {
+    let b = datum.y_axis_bearing_deg.to_radians();
+    // +y points along the bearing b, +x along b + 90 degrees.
+    let east = x * b.cos() + y * b.sin();
+    let north = -x * b.sin() + y * b.cos();
+    let e2 = WGS84_F * (2.0 - WGS84_F);
+    let lat0 = datum.lat.to_radians();
+    let s = lat0.sin();
+    let w = (1.0 - e2 * s * s).sqrt();
+    let meridian = WGS84_A * (1.0 - e2) / (w * w * w);
+    let normal = WGS84_A / w;
+    (
+        datum.lat + (north / meridian).to_degrees(),
+        datum.lon + (east / (normal * lat0.cos())).to_degrees(),
+    )
+}
+
+struct GpsState {
+    last: (f64, f64),
+}
+
+impl SimpleGps {
+    fn fix(&self, scenario: &Scenario, truth: &Truth, state: &mut GpsState, rng: &mut StdRng) -> MeasurementRecord {
+        let zone = scenario.gps_zone_at(truth.x, truth.y);
+        let (quality, sigma) = match zone {
+            Some(GpsZoneKind::Outage) => {
+                return MeasurementRecord::Gps {
+                    t: truth.t,
+                    lat: state.last.0,
+                    lon: state.last.1,
+                    sigma: 99.0,
+                    quality: GpsQualityRecord::None,
+                }
+            }
+            Some(GpsZoneKind::Degraded) => (GpsQualityRecord::Degraded, self.degraded_sigma),
+            None => (GpsQualityRecord::Good, self.sigma),
+        };
+        let axis = Normal::new(0.0, sigma / std::f64::consts::SQRT_2).expect("finite sigma");
+        let (nx, ny) = (axis.sample(rng), axis.sample(rng));
+        let (lat, lon) = local_to_geodetic(&scenario.datum, truth.x + nx, truth.y + ny);
+        state.last = (lat, lon);
+        MeasurementRecord::Gps {
+            t: truth.t,
+            lat,
+            lon,
+            sigma,
+            quality,
+        }
+    }
+}
+
+/// Seconds the generator keeps running after the trajectory ends, so the final rest is in the record.
+const TAIL: f64 = 1.0;
+
+/// Derives an independent stream seed for one sensor.
+fn stream_seed(seed: u64, stream: u64) -> u64 {
+    seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
+/// Runs `scenario` offline: measurements (wheels 10 Hz, gyro 100 Hz, GPS 10 Hz) and ground truth at 100 Hz.
+/// Deterministic in `seed`. A scenario without a trajectory (or a tachometer bench) gives a robot at rest for
+/// [`TAIL`] seconds.
+pub fn generate(scenario: &Scenario, seed: u64) -> (Vec<MeasurementRecord>, Vec<Truth>) {
+    let trajectory = scenario.trajectory.clone().unwrap_or_default();
+    let duration = trajectory.duration() + TAIL;
+    let mut world = World::scripted(scenario.robot, trajectory, seed);
+    let gyro = SimpleGyro::default();
+    let gps = SimpleGps::default();
+    let mut gyro_rng = StdRng::seed_from_u64(stream_seed(seed, 1));
+    let mut gps_rng = StdRng::seed_from_u64(stream_seed(seed, 2));
+    let mut gps_state = GpsState {
+        last: (scenario.datum.lat, scenario.datum.lon),
+    };
+    let quantum = scenario.robot.quantization_mm_s;
+    let steps = (duration * 1000.0).ceil() as u64;
+    let mut measurements = Vec::with_capacity(steps as usize / 7);
+    let mut truth = Vec::with_capacity(steps as usize / 10 + 1);
+    truth.push(world.truth());
+    let mut last_snapshot = world.encoder_snapshot();
+    for k in 1..=steps {
+        world.advance_to(k as f64 * 0.001, 0.001);
+        let now = world.truth();
+        if k % 100 == 0 {
+            let snapshot = world.encoder_snapshot();
+            let speeds = wheel_speeds(&last_snapshot, &snapshot, quantum);
+            last_snapshot = snapshot;
+            measurements.push(MeasurementRecord::Wheels {
+                t: round_time(now.t),
+                left: speeds.left,
+                right: speeds.right,
+            });
+        }
+        if k % 10 == 0 {
+            measurements.push(MeasurementRecord::Gyro {
+                t: round_time(now.t),
+                rate: gyro.sample(&now, &mut gyro_rng),
+            });
+            truth.push(Truth {
+                t: round_time(now.t),
+                ..now
+            });
+        }
+        if k % 100 == 0 {
+            let mut fix = gps.fix(scenario, &now, &mut gps_state, &mut gps_rng);
+            if let MeasurementRecord::Gps { t, .. } = &mut fix {
+                *t = round_time(*t);
+            }
+            measurements.push(fix);
+        }
+    }
+    (measurements, truth)
+}
+
+/// Times on the millisecond grid, free of the float noise of summed steps.
+fn round_time(t: f64) -> f64 {
+    (t * 1000.0).round() / 1000.0
+}
+
+/// A robot side.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Side {
+    Left,
+    Right,
+}
+
+/// One tachometer reading next to the encoders' mean speed over the same second (mm/s).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TachometerPair {
+    pub side: Side,
+    /// Mean encoder speed, mm/s, as the SIPs report it.
+    pub encoder: f64,
+    /// Tachometer speed (wheel rpm times circumference), mm/s.
+    pub tachometer: f64,
+}
+
+/// One turn: what the encoders predicted and what was measured on the floor (degrees, counter-clockwise positive).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MeasuredTurn {
+    /// Integral of (right - left) / axle over the turn, from the reported wheel speeds, degrees.
+    pub encoder_deg: f64,
+    /// Measured true angle, degrees.
+    pub measured_deg: f64,
+    /// The nominal axle the prediction used, metres.
+    pub axle_m: f64,
+}
+
+/// Calibration data of one calibration scenario.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CalibrationData {
+    Tachometer(Vec<TachometerPair>),
+    Turns(Vec<MeasuredTurn>),
+    /// The measurement lines of the still spell (gyro and wheels).
+    Stationary(Vec<MeasurementRecord>),
+}
+
+impl CalibrationData {
+    /// Writes the data as JSON lines.
+    pub fn write(&self, path: &Path) -> io::Result<()> {
+        match self {
+            CalibrationData::Tachometer(v) => write_json_lines(path, v),
+            CalibrationData::Turns(v) => write_json_lines(path, v),
+            CalibrationData::Stationary(v) => write_json_lines(path, v),
+        }
+    }
+}
+
+/// The calibration data a calibration scenario produces, or `None` for other scenarios.
+pub fn calibration_data(scenario: &Scenario, seed: u64) -> Option<CalibrationData> {
+    match scenario.calibration.as_ref()? {
+        CalibrationSettings::Tachometer {
+            speeds_mm_s,
+            hold_s,
+            tachometer_noise,
+        } => Some(CalibrationData::Tachometer(tachometer_bench(
+            scenario,
+            speeds_mm_s,
+            *hold_s,
+            *tachometer_noise,
+            seed,
+        ))),
+        CalibrationSettings::Turns { measurement_noise_deg } => Some(CalibrationData::Turns(measured_turns(
+            scenario,
+            *measurement_noise_deg,
+            seed,
+        ))),
+        CalibrationSettings::Stationary => Some(CalibrationData::Stationary(generate(scenario, seed).0)),
+    }
+}
+
+/// Wheels in the air: no slip, so each encoder reads the wheel's true surface speed divided by its alpha, rounded
+/// to the SIP quantum, ten times a second; the tachometer reads the true speed once a second with its own error.
+fn tachometer_bench(scenario: &Scenario, speeds: &[f64], hold_s: f64, noise: f64, seed: u64) -> Vec<TachometerPair> {
+    let r = &scenario.robot;
+    let mut rng = StdRng::seed_from_u64(stream_seed(seed, 3));
+    // The motor controller holds speed to within a fraction of a percent from one SIP to the next.
+    let ripple = Normal::new(0.0, 0.003).expect("finite");
+    let tach = Normal::new(0.0, noise.max(0.0)).expect("finite");
+    let q = |v: f64| {
+        if r.quantization_mm_s > 0.0 {
+            (v / r.quantization_mm_s).round() * r.quantization_mm_s
+        } else {
+            v
+        }
+    };
+    let mut out = Vec::new();
+    for &speed in speeds {
+        for _second in 0..hold_s.floor() as usize {
+            for (side, alpha) in [(Side::Left, r.alpha_left), (Side::Right, r.alpha_right)] {
+                let true_speeds: Vec<f64> = (0..10).map(|_| speed * (1.0 + ripple.sample(&mut rng))).collect();
+                let encoder = true_speeds.iter().map(|v| q(v / alpha)).sum::<f64>() / 10.0;
+                let mean_true = true_speeds.iter().sum::<f64>() / 10.0;
+                out.push(TachometerPair {
+                    side,
+                    encoder,
+                    tachometer: mean_true * (1.0 + tach.sample(&mut rng)),
+                });
+            }
+        }
+    }
+    out
+}
+
+/// Turn segments of the trajectory with their start and end times.
+fn turn_windows(trajectory: &Trajectory) -> Vec<(f64, f64)> {
+    let mut t = 0.0;
+    let mut out = Vec::new();
+    for s in &trajectory.segments {
+        let d = s.duration(&trajectory.limits);
+        if matches!(s, Segment::Turn { .. }) {
+            out.push((t, t + d));
+        }
+        t += d;
+    }
+    out
+}
+
+fn measured_turns(scenario: &Scenario, noise_deg: f64, seed: u64) -> Vec<MeasuredTurn> {
+    let Some(trajectory) = &scenario.trajectory else {
+        return Vec::new();
+    };
+    let (measurements, truth) = generate(scenario, seed);
+    let mut rng = StdRng::seed_from_u64(stream_seed(seed, 4));
+    let measure = Normal::new(0.0, noise_deg.max(0.0)).expect("finite");
+    let axle = scenario.robot.axle_m;
+    let theta_at = |t: f64| {
+        let i = truth.partition_point(|r| r.t < t - 1e-9).min(truth.len() - 1);
+        truth[i].theta
+    };
+    turn_windows(trajectory)
+        .into_iter()
+        .map(|(start, end)| {
+            // SIP intervals are the 100 ms before each report: take every report whose interval overlaps the turn.
+            let predicted_rad: f64 = measurements
+                .iter()
+                .filter_map(|m| match *m {
+                    MeasurementRecord::Wheels { t, left, right } if t > start && t - 0.1 < end => {
+                        Some((right - left) / 1000.0 * 0.1 / axle)
+                    }
+                    _ => None,
+                })
+                .sum();
+            let sip_before = (start * 10.0).floor() / 10.0;
+            let sip_after = (end * 10.0).ceil() / 10.0;
+            let true_deg = (theta_at(sip_after) - theta_at(sip_before)).to_degrees();
+            MeasuredTurn {
+                encoder_deg: predicted_rad.to_degrees(),
+                measured_deg: true_deg + measure.sample(&mut rng),
+                axle_m: axle,
+            }
+        })
+        .collect()
+}
+
+/// Writes one JSON object per line.
+pub fn write_json_lines<T: Serialize>(path: &Path, rows: &[T]) -> io::Result<()> {
+    let mut w = BufWriter::new(std::fs::File::create(path)?);
+    for row in rows {
+        serde_json::to_writer(&mut w, row)?;
+        w.write_all(b"\n")?;
+    }
+    w.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn local_to_geodetic_moves_north_and_east_by_the_right_angles() {
+        let d = Datum::default();
+        let (lat, lon) = local_to_geodetic(&d, 0.0, 1000.0);
+        // One kilometre north and east at 34 degrees (WGS-84 radii of curvature: 110 923 m and 92 364 m per degree).
+        assert!((lat - d.lat - 0.009_015_29).abs() < 1e-7, "{lat}");
+        assert!((lon - d.lon).abs() < 1e-12);
+        let (lat, lon) = local_to_geodetic(&d, 1000.0, 0.0);
+        assert!((lat - d.lat).abs() < 1e-12);
+        assert!((lon - d.lon - 0.010_826_65).abs() < 1e-7, "{lon}");
+        // With +y pointing east, local +y moves the longitude.
+        let east = Datum {
+            y_axis_bearing_deg: 90.0,
+            ..d
+        };
+        let (lat, lon) = local_to_geodetic(&east, 0.0, 1000.0);
+        assert!((lat - d.lat).abs() < 1e-9 && (lon - d.lon - 0.010_826_65).abs() < 1e-7);
+    }
+}

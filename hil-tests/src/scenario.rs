@@ -1,0 +1,270 @@
+//! A scenario: the robot's errors, the sensors' settings, where the world sits on the Earth, where GPS suffers, and
+//! what the robot does. Scenario files are TOML (`hil-tests/scenarios/*.toml`, built into the binary so `locd-emu
+//! --scenario NAME` works from anywhere).
+//!
+//! ```toml
+//! name = "square"
+//! description = "..."
+//! seed = 1                      # default seed of the random processes
+//!
+//! [robot]                       # world::RobotSettings: axle_m, alpha_left, alpha_right, beta, quantization_mm_s,
+//! beta = 1.1111                 # slip_sigma, slip_tau, turn_slip_sigma, turn_slip_tau, [robot.limits]
+//!
+//! [gyro]                        # opaque here: the gyro emulator's settings
+//! [gps]                         # opaque here: the GPS receiver emulator's settings
+//!
+//! [datum]                       # geo_frame::Datum
+//! lat = 34.018552
+//! lon = -118.289507
+//!
+//! [[gps_zones]]                 # geo_frame::GpsZone
+//! kind = "outage"
+//! polygon = [[0, 6], [1, 6], [1, 9], [0, 9]]
+//!
+//! [trajectory]                  # absent: the robot moves only when a client commands it
+//! limits = { accel = 0.3, rot_accel = 60 }
+//! [[trajectory.segments]]
+//! kind = "straight"             # straight {distance, speed} | turn {angle, rate} | arc {radius, angle, speed} |
+//! distance = 2.0                # wait {seconds}
+//! speed = 0.3
+//!
+//! [calibration]                 # only in calibration scenarios, see `CalibrationSettings`
+//! kind = "tachometer"
+//! ```
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::geo_frame::{Datum, GpsZone, GpsZoneKind};
+use crate::trajectory::Trajectory;
+use crate::world::RobotSettings;
+
+/// Which calibration data a scenario produces.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum CalibrationSettings {
+    /// The robot on a box, wheels in the air: each speed held for `hold_s` while a tachometer reads the true wheel
+    /// surface speed once a second.
+    Tachometer {
+        /// True wheel surface speeds to hold, mm/s.
+        speeds_mm_s: Vec<f64>,
+        /// Seconds each speed is held.
+        hold_s: f64,
+        /// Relative 1-sigma error of a tachometer reading.
+        #[serde(default = "default_tachometer_noise")]
+        tachometer_noise: f64,
+    },
+    /// Every `turn` segment of the trajectory is one measured turn: the encoders' predicted angle next to the
+    /// angle measured on the floor.
+    Turns {
+        /// 1-sigma error of a measured angle, degrees.
+        #[serde(default = "default_turn_noise")]
+        measurement_noise_deg: f64,
+    },
+    /// The robot stands still: the gyro record gives its bias.
+    Stationary,
+}
+
+fn default_tachometer_noise() -> f64 {
+    0.001
+}
+
+fn default_turn_noise() -> f64 {
+    0.1
+}
+
+/// One scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Default seed of the world's random processes.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    #[serde(default)]
+    pub robot: RobotSettings,
+    /// The gyro emulator's settings, kept as written (its own crate module parses them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gyro: Option<toml::Value>,
+    /// The GPS receiver emulator's settings, kept as written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gps: Option<toml::Value>,
+    #[serde(default)]
+    pub datum: Datum,
+    #[serde(default)]
+    pub gps_zones: Vec<GpsZone>,
+    /// The robot's true motion; `None` for a world that only moves on command.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trajectory: Option<Trajectory>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<CalibrationSettings>,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+/// A scenario that could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("no scenario named {0:?} (built in: {list}) and no such file", list = builtin_names().join(", "))]
+    Unknown(String),
+    #[error("reading {path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {source}")]
+    Parse {
+        path: String,
+        #[source]
+        source: Box<toml::de::Error>,
+    },
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+}
+
+/// The scenario files shipped with the crate, by name.
+pub const BUILTIN: &[(&str, &str)] = &[
+    ("square", include_str!("../scenarios/square.toml")),
+    ("triangle", include_str!("../scenarios/triangle.toml")),
+    ("loop", include_str!("../scenarios/loop.toml")),
+    ("out-and-back", include_str!("../scenarios/out-and-back.toml")),
+    ("corridors", include_str!("../scenarios/corridors.toml")),
+    ("outdoor", include_str!("../scenarios/outdoor.toml")),
+    ("tachometer-bench", include_str!("../scenarios/tachometer-bench.toml")),
+    ("measured-turns", include_str!("../scenarios/measured-turns.toml")),
+    ("stationary", include_str!("../scenarios/stationary.toml")),
+];
+
+/// Names of the built-in scenarios.
+pub fn builtin_names() -> Vec<&'static str> {
+    BUILTIN.iter().map(|(n, _)| *n).collect()
+}
+
+impl Scenario {
+    /// Parses scenario text; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+        let scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            path: origin.to_string(),
+            source: Box::new(e),
+        })?;
+        scenario.validate().map_err(|message| ScenarioError::Invalid {
+            path: origin.to_string(),
+            message,
+        })?;
+        Ok(scenario)
+    }
+
+    /// A built-in scenario by name, or a scenario file by path (a path is tried first if it exists).
+    pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
+        let path = Path::new(name_or_path);
+        if path.exists() {
+            let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+                path: name_or_path.to_string(),
+                source,
+            })?;
+            return Scenario::parse(&text, name_or_path);
+        }
+        BUILTIN
+            .iter()
+            .find(|(n, _)| *n == name_or_path)
+            .map(|(n, text)| Scenario::parse(text, &format!("built-in scenario {n}")))
+            .unwrap_or_else(|| Err(ScenarioError::Unknown(name_or_path.to_string())))
+    }
+
+    /// Whether GPS is lost (outage) or poor (degraded) at a local point; outage wins where zones overlap.
+    pub fn gps_zone_at(&self, x: f64, y: f64) -> Option<GpsZoneKind> {
+        let mut found = None;
+        for z in self.gps_zones.iter().filter(|z| z.contains(x, y)) {
+            match z.kind {
+                GpsZoneKind::Outage => return Some(GpsZoneKind::Outage),
+                GpsZoneKind::Degraded => found = Some(GpsZoneKind::Degraded),
+            }
+        }
+        found
+    }
+
+    /// Seconds the scenario runs: the trajectory's duration, or for a tachometer bench the holds.
+    pub fn duration(&self) -> Option<f64> {
+        if let Some(CalibrationSettings::Tachometer {
+            speeds_mm_s, hold_s, ..
+        }) = &self.calibration
+        {
+            return Some(speeds_mm_s.len() as f64 * hold_s);
+        }
+        self.trajectory.as_ref().map(|t| t.duration())
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        let r = &self.robot;
+        let positive = [
+            ("robot.axle_m", r.axle_m),
+            ("robot.alpha_left", r.alpha_left),
+            ("robot.alpha_right", r.alpha_right),
+            ("robot.beta", r.beta),
+            ("robot.slip_tau", r.slip_tau),
+            ("robot.turn_slip_tau", r.turn_slip_tau),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{key} must be a positive number, not {v}"));
+            }
+        }
+        let non_negative = [
+            ("robot.quantization_mm_s", r.quantization_mm_s),
+            ("robot.slip_sigma", r.slip_sigma),
+            ("robot.turn_slip_sigma", r.turn_slip_sigma),
+        ];
+        for (key, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{key} must be zero or positive, not {v}"));
+            }
+        }
+        if !(-90.0..=90.0).contains(&self.datum.lat) || !(-180.0..=180.0).contains(&self.datum.lon) {
+            return Err(format!(
+                "datum {}, {} is not a latitude and longitude",
+                self.datum.lat, self.datum.lon
+            ));
+        }
+        for (i, z) in self.gps_zones.iter().enumerate() {
+            if z.polygon.len() < 3 {
+                return Err(format!("gps_zones[{i}] needs at least 3 vertices"));
+            }
+        }
+        if let Some(t) = &self.trajectory {
+            use crate::trajectory::Segment;
+            for (i, s) in t.segments.iter().enumerate() {
+                let ok = match *s {
+                    Segment::Straight { distance, speed } => distance.is_finite() && speed > 0.0,
+                    Segment::Turn { angle, rate } => angle.is_finite() && rate > 0.0,
+                    Segment::Arc { radius, angle, speed } => radius > 0.0 && angle.is_finite() && speed > 0.0,
+                    Segment::Wait { seconds } => seconds >= 0.0,
+                };
+                if !ok {
+                    return Err(format!(
+                        "trajectory segment {i} ({s:?}) has a non-positive speed, rate or radius"
+                    ));
+                }
+            }
+            if !(t.limits.accel > 0.0 && t.limits.rot_accel > 0.0) {
+                return Err("trajectory.limits must be positive".into());
+            }
+        }
+        match &self.calibration {
+            Some(CalibrationSettings::Tachometer {
+                speeds_mm_s, hold_s, ..
+            }) if speeds_mm_s.is_empty() || *hold_s < 1.0 => {
+                Err("a tachometer bench needs speeds and holds of at least 1 s".into())
+            }
+            Some(CalibrationSettings::Turns { .. }) if self.trajectory.is_none() => {
+                Err("measured turns need a trajectory with turn segments".into())
+            }
+            _ => Ok(()),
+        }
+    }
+}
