@@ -10,19 +10,21 @@
 //!   error in metres, quality `good`, `degraded` or `none` (no fix: lat/lon repeat the last output and must not be
 //!   used), 10 Hz.
 //!
-//! The gyro and GPS here are [`SimpleGyro`] and [`SimpleGps`], documented below.
+//! The gyro is the emulated QRS14 ([`crate::sensors::gyro::GyroSensor`], set by the scenario's `[gyro]` section,
+//! read through the ADC conversion the driver uses); the GPS is [`SimpleGps`], documented below.
 
 use std::io::{self, BufWriter, Write};
 use std::path::Path;
 
 use rand::rngs::StdRng;
 use rand::SeedableRng;
-use rand_distr::{Distribution, Normal, StandardNormal};
+use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use crate::geo_frame::{Datum, GpsZoneKind};
 use crate::scenario::{CalibrationSettings, Scenario};
 use crate::sensors::encoders::wheel_speeds;
+use crate::sensors::gyro::GyroSensor;
 use crate::trajectory::{Segment, Trajectory};
 use crate::truth::Truth;
 use crate::world::World;
@@ -66,30 +68,6 @@ impl MeasurementRecord {
             | MeasurementRecord::Gyro { t, .. }
             | MeasurementRecord::Gps { t, .. } => *t,
         }
-    }
-}
-
-/// The gyro of the offline generator: the true yaw rate plus a constant bias and white noise. Documented
-/// stand-in for the QRS14 model (bias random walk, scale error, saturation, ADC steps), which replaces it once it
-/// is in the tree.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SimpleGyro {
-    /// deg/s (the paper's 0.4).
-    pub bias: f64,
-    /// 1-sigma white noise per sample, deg/s.
-    pub noise: f64,
-}
-
-impl Default for SimpleGyro {
-    fn default() -> Self {
-        SimpleGyro { bias: 0.4, noise: 0.05 }
-    }
-}
-
-impl SimpleGyro {
-    fn sample(&self, truth: &Truth, rng: &mut StdRng) -> f64 {
-        let w: f64 = StandardNormal.sample(rng);
-        truth.yaw_rate.to_degrees() + self.bias + self.noise * w
     }
 }
 
@@ -186,9 +164,12 @@ pub fn generate(scenario: &Scenario, seed: u64) -> (Vec<MeasurementRecord>, Vec<
     let trajectory = scenario.trajectory.clone().unwrap_or_default();
     let duration = trajectory.duration() + TAIL;
     let mut world = World::scripted(scenario.robot, trajectory, seed);
-    let gyro = SimpleGyro::default();
+    // A scenario's [gyro] section was checked when it was parsed.
+    let mut gyro_params = scenario.gyro_board_params().unwrap_or_default().sensor;
+    gyro_params.seed = stream_seed(seed, 1);
+    let conversion = gyro_params.electrical;
+    let mut gyro = GyroSensor::new(gyro_params);
     let gps = SimpleGps::default();
-    let mut gyro_rng = StdRng::seed_from_u64(stream_seed(seed, 1));
     let mut gps_rng = StdRng::seed_from_u64(stream_seed(seed, 2));
     let mut gps_state = GpsState {
         last: (scenario.datum.lat, scenario.datum.lon),
@@ -213,9 +194,10 @@ pub fn generate(scenario: &Scenario, seed: u64) -> (Vec<MeasurementRecord>, Vec<
             });
         }
         if k % 10 == 0 {
+            let counts = gyro.sample(now.t, now.yaw_rate);
             measurements.push(MeasurementRecord::Gyro {
                 t: round_time(now.t),
-                rate: gyro.sample(&now, &mut gyro_rng),
+                rate: conversion.reading(counts).dps,
             });
             truth.push(Truth {
                 t: round_time(now.t),

@@ -13,12 +13,14 @@
 use std::io;
 use std::os::fd::{AsFd, OwnedFd};
 use std::path::{Path, PathBuf};
+use std::pin::Pin;
+use std::task::{ready, Context, Poll};
 
 use rustix::fs::{Mode, OFlags};
 use rustix::pty::OpenptFlags;
 use rustix::termios::{OptionalActions, QueueSelector};
 use tokio::io::unix::AsyncFd;
-use tokio::io::Interest;
+use tokio::io::{AsyncRead, AsyncWrite, Interest, ReadBuf};
 
 /// One open master/slave pair.
 struct PtyPair {
@@ -176,6 +178,58 @@ impl PtyDevice {
     }
 }
 
+impl PtyDevice {
+    /// The master as a tokio byte stream, for emulators written against `AsyncRead + AsyncWrite`. It fails with
+    /// `NotConnected` while the device is unplugged.
+    pub fn stream(&self) -> PtyStream<'_> {
+        PtyStream { device: self }
+    }
+}
+
+/// [`PtyDevice`]'s master as `AsyncRead + AsyncWrite` (borrowed; the device stays the owner).
+pub struct PtyStream<'a> {
+    device: &'a PtyDevice,
+}
+
+impl AsyncRead for PtyStream<'_> {
+    fn poll_read(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
+        let pair = self.device.pair()?;
+        loop {
+            let mut guard = ready!(pair.master.poll_read_ready(cx))?;
+            let unfilled = buf.initialize_unfilled();
+            match guard.try_io(|fd| rustix::io::read(fd.get_ref().as_fd(), &mut *unfilled).map_err(io::Error::from)) {
+                Ok(Ok(n)) => {
+                    buf.advance(n);
+                    return Poll::Ready(Ok(()));
+                }
+                Ok(Err(e)) => return Poll::Ready(Err(e)),
+                Err(_would_block) => continue,
+            }
+        }
+    }
+}
+
+impl AsyncWrite for PtyStream<'_> {
+    fn poll_write(self: Pin<&mut Self>, cx: &mut Context<'_>, data: &[u8]) -> Poll<io::Result<usize>> {
+        let pair = self.device.pair()?;
+        loop {
+            let mut guard = ready!(pair.master.poll_write_ready(cx))?;
+            match guard.try_io(|fd| rustix::io::write(fd.get_ref().as_fd(), data).map_err(io::Error::from)) {
+                Ok(result) => return Poll::Ready(result),
+                Err(_would_block) => continue,
+            }
+        }
+    }
+
+    fn poll_flush(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Poll::Ready(Ok(()))
+    }
+
+    fn poll_shutdown(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Poll::Ready(Ok(()))
+    }
+}
+
 impl Drop for PtyDevice {
     fn drop(&mut self) {
         self.close();
@@ -272,6 +326,32 @@ mod tests {
         .await
         .unwrap();
         assert_eq!(&got, b"hello");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[tokio::test]
+    async fn stream_reads_and_writes_through_tokio_io() {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let dir = temp_dir("stream");
+        let dev = PtyDevice::create(&dir, "dev").unwrap();
+        let mut client = open_client(dev.link_path());
+        let mut stream = dev.stream();
+        stream.write_all(b"ping\r").await.unwrap();
+        let echo = tokio::task::spawn_blocking(move || {
+            let mut b = [0u8; 5];
+            client.read_exact(&mut b).unwrap();
+            client.write_all(b"pong").unwrap();
+            b
+        })
+        .await
+        .unwrap();
+        assert_eq!(&echo, b"ping\r");
+        let mut got = [0u8; 4];
+        tokio::time::timeout(Duration::from_secs(5), stream.read_exact(&mut got))
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(&got, b"pong");
         std::fs::remove_dir_all(&dir).ok();
     }
 

@@ -10,7 +10,7 @@
 //! [robot]                       # world::RobotSettings: axle_m, alpha_left, alpha_right, beta, quantization_mm_s,
 //! beta = 1.1111                 # slip_sigma, slip_tau, turn_slip_sigma, turn_slip_tau, [robot.limits]
 //!
-//! [gyro]                        # opaque here: the gyro emulator's settings
+//! [gyro]                        # emu::gyro_board::GyroBoardParams (sensor settings in [gyro.sensor])
 //! [gps]                         # opaque here: the GPS receiver emulator's settings
 //!
 //! [datum]                       # geo_frame::Datum
@@ -36,6 +36,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::emu::gyro_board::GyroBoardParams;
 use crate::geo_frame::{Datum, GpsZone, GpsZoneKind};
 use crate::trajectory::Trajectory;
 use crate::world::RobotSettings;
@@ -86,7 +87,7 @@ pub struct Scenario {
     pub seed: u64,
     #[serde(default)]
     pub robot: RobotSettings,
-    /// The gyro emulator's settings, kept as written (its own crate module parses them).
+    /// The gyro board's and sensor's settings, kept as written and read by [`Scenario::gyro_board_params`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gyro: Option<toml::Value>,
     /// The GPS receiver emulator's settings, kept as written.
@@ -177,6 +178,17 @@ impl Scenario {
             .unwrap_or_else(|| Err(ScenarioError::Unknown(name_or_path.to_string())))
     }
 
+    /// The gyro board and sensor settings of the `[gyro]` section (defaults where absent).
+    pub fn gyro_board_params(&self) -> Result<GyroBoardParams, String> {
+        match &self.gyro {
+            None => Ok(GyroBoardParams::default()),
+            Some(v) => v
+                .clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| format!("[gyro]: {e}")),
+        }
+    }
+
     /// Whether GPS is lost (outage) or poor (degraded) at a local point; outage wins where zones overlap.
     pub fn gps_zone_at(&self, x: f64, y: f64) -> Option<GpsZoneKind> {
         let mut found = None;
@@ -201,6 +213,7 @@ impl Scenario {
     }
 
     fn validate(&self) -> Result<(), String> {
+        self.gyro_board_params()?;
         let r = &self.robot;
         let positive = [
             ("robot.axle_m", r.axle_m),
