@@ -190,7 +190,8 @@ impl RobotEmulatorHandle {
             .send(Control::Replug(tx))
             .await
             .map_err(|_| std::io::Error::other("robot emulator has stopped"))?;
-        rx.await.map_err(|_| std::io::Error::other("robot emulator has stopped"))?
+        rx.await
+            .map_err(|_| std::io::Error::other("robot emulator has stopped"))?
     }
 }
 
@@ -294,7 +295,10 @@ impl RobotEmulator {
             world.set_watchdog_stopped(expired);
             if expired {
                 self.stats.lock().unwrap_or_else(|p| p.into_inner()).watchdog_stops += 1;
-                tracing::info!("robot watchdog: no client packet for {:?}, motors stopped", self.settings.watchdog);
+                tracing::info!(
+                    "robot watchdog: no client packet for {:?}, motors stopped",
+                    self.settings.watchdog
+                );
             }
         }
     }
@@ -500,7 +504,10 @@ impl RobotEmulator {
             self.stats.lock().unwrap_or_else(|p| p.into_inner()).sips_sent += 1;
         }
         if self.session.encoder_mode() != EncoderMode::Off && self.session.send_encoder(&encoder).is_ok() {
-            self.stats.lock().unwrap_or_else(|p| p.into_inner()).encoder_packets_sent += 1;
+            self.stats
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .encoder_packets_sent += 1;
         }
     }
 
