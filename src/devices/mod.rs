@@ -6,7 +6,9 @@
 //! loss reopens with [`backoff::Backoff`].
 
 pub mod backoff;
+pub mod gyro;
 pub mod port;
+pub mod robot;
 pub mod status;
 
 use serde::{Deserialize, Serialize};
