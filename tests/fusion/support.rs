@@ -162,6 +162,7 @@ pub fn generate(s: &Scenario) -> (Vec<Measurement>, Vec<Truth>) {
                 t,
                 left: r.left,
                 right: r.right,
+                odometry: None,
             }));
         }
         let counts = gyro.sample(t, now.yaw_rate);
