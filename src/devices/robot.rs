@@ -10,6 +10,8 @@
 //! The bytes-to-measurements step is [`RobotIngest`], a pure struct that `locd replay` runs on a raw recording and
 //! gets the same measurements the live task produced.
 
+#[cfg(test)]
+mod emulator_tests;
 mod ingest;
 mod motion;
 mod session;
@@ -30,6 +32,9 @@ use std::io;
 use std::path::PathBuf;
 use tokio::io::{AsyncRead, AsyncWrite};
 use tokio::sync::mpsc;
+
+/// Longest wait between looks for a device that is absent (other failures back off to the `Backoff` maximum).
+const MISSING_RETRY_MAX: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// The `[robot]` section of the daemon's config.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -213,6 +218,7 @@ pub async fn run_with<S, F, C>(
         if ctx.cancel.is_cancelled() {
             return;
         }
+        let mut missing = false;
         match connect().await {
             Ok(stream) => {
                 tracing::debug!(path = %shown, "robot port open");
@@ -245,7 +251,7 @@ pub async fn run_with<S, F, C>(
             }
             Err(e) => {
                 let ever_connected = shared.ever_connected;
-                let missing = e.kind() == io::ErrorKind::NotFound;
+                missing = e.kind() == io::ErrorKind::NotFound;
                 if missing {
                     tracing::debug!(path = %shown, "robot port absent: {e}");
                 } else {
@@ -261,7 +267,12 @@ pub async fn run_with<S, F, C>(
                 });
             }
         }
-        let delay = backoff.next_delay();
+        let mut delay = backoff.next_delay();
+        if missing {
+            // Looking for an absent device costs one stat, so look at least every second: a replugged robot is
+            // back within about a second however long it was away.
+            delay = delay.min(MISSING_RETRY_MAX);
+        }
         tokio::select! {
             _ = ctx.cancel.cancelled() => return,
             _ = tokio::time::sleep(delay) => {}

@@ -324,11 +324,14 @@ async fn a_hang_up_is_lost_and_an_absent_port_is_retried_with_backoff() {
     h.wait_status("connected", |s| s.state == DeviceState::Connected).await;
     let lost = h.wait_status("lost", |s| s.state == DeviceState::Lost).await;
     assert!(lost.message.is_some());
-    // Now nothing is plugged in: attempts back off 100, 200, 400, 800 ms... rather than spinning.
+    // Now nothing is plugged in: attempts back off 100, 200, 400, 800 ms, then once a second, rather than spinning.
     let before = h.connects.load(Ordering::SeqCst);
     h.collect(Duration::from_millis(1000)).await;
     let attempts = h.connects.load(Ordering::SeqCst) - before;
     assert!((2..=5).contains(&attempts), "{attempts} open attempts in 1 s");
+    h.collect(Duration::from_millis(3000)).await;
+    let attempts = h.connects.load(Ordering::SeqCst) - before;
+    assert!((5..=8).contains(&attempts), "{attempts} open attempts in 4 s");
     assert_eq!(h.status.borrow().state, DeviceState::Lost);
     // Plugged back in: picked up at the next attempt.
     h.robots.lock().unwrap().push_back(FakeRobot::new("p2at"));
