@@ -243,11 +243,29 @@ async fn streams_wheel_speeds_odometry_and_gyropac_from_a_pionat() {
     assert!(s.rate_hz > 8.0 && s.rate_hz < 12.0, "rate {}", s.rate_hz);
     let mut h = h.stop().await;
     assert!(h.robot_commands(0).contains(&Command::Gyro(true)));
-    let mut chunks = 0;
-    while h.recorded.try_recv().is_ok() {
-        chunks += 1;
+    // Replaying the raw recording through a fresh RobotIngest gives exactly what the live task emitted.
+    let mut live = got;
+    while let Ok(m) = h.measurements.try_recv() {
+        live.push(m);
     }
-    assert!(chunks >= wheels.len(), "every read recorded ({chunks} chunks)");
+    let mut chunks = Vec::new();
+    while let Ok(c) = h.recorded.try_recv() {
+        chunks.push(c);
+    }
+    assert!(
+        chunks.len() >= wheels.len(),
+        "every read recorded ({} chunks)",
+        chunks.len()
+    );
+    let mut replay = RobotIngest::new(&RobotConfig {
+        gyropac: true,
+        ..RobotConfig::default()
+    });
+    let mut replayed = Vec::new();
+    for c in &chunks {
+        replay.push(c.t, &c.bytes, &mut replayed);
+    }
+    assert_eq!(replayed, live);
 }
 
 #[tokio::test]
