@@ -55,6 +55,9 @@ pub struct RobotConfig {
     pub request_config: bool,
     /// Send GYRO 1 and emit the factory gyro's GYROpac readings as yaw-rate measurements. Default false.
     pub gyropac: bool,
+    /// Keep the sonar running. Default false: locd does not use it, and 16 readings per SIP fill most of a
+    /// 9600-baud line, so the task sends SONAR 0 after OPEN.
+    pub sonar: bool,
     /// How GYROpac readings become deg/s.
     pub gyropac_constants: GyropacConstants,
 }
@@ -69,6 +72,7 @@ impl Default for RobotConfig {
             sip_timeout: 1.0,
             request_config: true,
             gyropac: false,
+            sonar: false,
             gyropac_constants: GyropacConstants::default(),
         }
     }

@@ -97,6 +97,9 @@ pub(super) async fn run_session<S: AsyncRead + AsyncWrite + Unpin>(stream: S, sh
     let ctx = shared.ctx;
     let (mut rd, mut wr) = tokio::io::split(stream);
     let mut client = Client::new(shared.client_config(), time(ctx.clock.now()));
+    if !shared.config.sonar {
+        client.queue(Command::Sonar(false));
+    }
     if shared.config.gyropac {
         client.queue(Command::Gyro(true));
     }

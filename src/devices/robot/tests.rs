@@ -243,6 +243,7 @@ async fn streams_wheel_speeds_odometry_and_gyropac_from_a_pionat() {
     assert!(s.rate_hz > 8.0 && s.rate_hz < 12.0, "rate {}", s.rate_hz);
     let mut h = h.stop().await;
     assert!(h.robot_commands(0).contains(&Command::Gyro(true)));
+    assert!(h.robot_commands(0).contains(&Command::Sonar(false)));
     // Replaying the raw recording through a fresh RobotIngest gives exactly what the live task emitted.
     let mut live = got;
     while let Ok(m) = h.measurements.try_recv() {
