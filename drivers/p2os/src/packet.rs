@@ -18,6 +18,9 @@ pub const MAX_PAYLOAD: usize = MAX_COUNT - MIN_COUNT;
 /// Largest frame on the wire, header to checksum.
 pub const MAX_FRAME_LEN: usize = MAX_COUNT + 3;
 
+/// How long a frame may stall mid-way before the receiver gives up on it (ARIA's value).
+pub const STALL_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(100);
+
 /// One packet without its framing: the command number (client to robot) or packet type (robot to client) and the
 /// bytes that follow it.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -75,6 +78,8 @@ pub struct DecoderStats {
     pub bad_checksum: u64,
     /// Headers followed by an impossible count byte (below 3 or above 200).
     pub bad_count: u64,
+    /// Partial frames given up on after the line went quiet ([`Decoder::abandon_partial`]).
+    pub stalled: u64,
     /// Bytes discarded: junk between frames plus the bytes of rejected frames.
     pub skipped_bytes: u64,
 }
@@ -82,7 +87,7 @@ pub struct DecoderStats {
 impl DecoderStats {
     /// Frames rejected for any reason.
     pub fn rejects(&self) -> u64 {
-        self.bad_checksum + self.bad_count
+        self.bad_checksum + self.bad_count + self.stalled
     }
 }
 
@@ -165,7 +170,33 @@ impl Decoder {
         self.buf.len() - self.start
     }
 
-    /// Drops a partial frame, as a robot does when a packet stalls mid-way; counted as skipped bytes.
+    /// Gives up on a partial frame after the line went quiet mid-frame (ARIA waits 100 ms): its header counts as
+    /// rejected and hunting resumes one byte later, so complete frames held behind a corrupted, too-large count byte
+    /// come out now instead of when later traffic fills the bogus length. Call [`next_frame`](Decoder::next_frame)
+    /// afterwards.
+    pub fn abandon_partial(&mut self) {
+        let avail = &self.buf[self.start..];
+        if avail.is_empty() {
+            return;
+        }
+        if avail.len() >= 3 && avail[..2] == HEADER {
+            self.stats.stalled += 1;
+        }
+        self.skip(1);
+    }
+
+    /// The line went quiet for [`STALL_TIMEOUT`] with bytes held: gives up on every partial frame among them and
+    /// returns the complete frames that were behind them. Nothing is held afterwards.
+    pub fn flush_stalled(&mut self) -> Vec<Frame> {
+        let mut frames = Vec::new();
+        while self.buffered() > 0 {
+            self.abandon_partial();
+            frames.extend(std::iter::from_fn(|| self.next_frame()));
+        }
+        frames
+    }
+
+    /// Drops every byte held (a partial frame, or the start of one); counted as skipped bytes.
     pub fn discard_partial(&mut self) {
         let n = self.buffered();
         self.skip(n);
@@ -246,6 +277,23 @@ mod tests {
         let frames = decode_all(&mut d, &stream);
         assert_eq!(frames, vec![Frame::new(0x32, [1, 2, 3]), Frame::new(0x90, [0; 8])]);
         assert_eq!(d.stats().bad_checksum, 1);
+    }
+
+    #[test]
+    fn abandon_partial_recovers_frames_behind_a_bogus_count() {
+        let mut stream = vec![0xFA, 0xFB, 200, 0x32];
+        stream.extend(encode_frame(0x32, &[1, 2, 3]).unwrap());
+        stream.extend(&encode_frame(0x90, &[0; 8]).unwrap()[..5]); // a frame still arriving
+        let mut d = Decoder::new();
+        assert_eq!(decode_all(&mut d, &stream), vec![]);
+        d.abandon_partial();
+        assert_eq!(decode_all(&mut d, &[]), vec![Frame::new(0x32, [1, 2, 3])]);
+        assert_eq!(d.stats().stalled, 1);
+        assert_eq!(d.buffered(), 5, "the frame still arriving is kept");
+        assert_eq!(
+            decode_all(&mut d, &encode_frame(0x90, &[0; 8]).unwrap()[5..]),
+            vec![Frame::new(0x90, [0; 8])]
+        );
     }
 
     #[test]

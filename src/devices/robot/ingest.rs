@@ -9,7 +9,7 @@ use super::{GyropacConstants, RobotConfig};
 use crate::measurement::{GyroRate, GyroSource, Measurement, Seconds, WheelOdometry, WheelSpeeds};
 use p2os::gyropac::{GyroPacket, GYRO_SAMPLE_PERIOD, GYRO_TYPE};
 use p2os::identity::IDENTITY_TYPE;
-use p2os::packet::{Decoder, DecoderStats, Frame};
+use p2os::packet::{Decoder, DecoderStats, Frame, STALL_TIMEOUT};
 use p2os::{Identity, ModelOverrides, ModelParams, Odometry, StandardSip};
 
 /// Turns chunks of robot bytes, with their arrival times, into measurements.
@@ -21,6 +21,7 @@ pub struct RobotIngest {
     model: ModelParams,
     odometry: Odometry,
     decoder: Decoder,
+    last_t: Option<Seconds>,
     identity: Option<Identity>,
     session_open: bool,
     malformed: u64,
@@ -44,6 +45,7 @@ impl RobotIngest {
             model,
             odometry: Odometry::new(&model),
             decoder: Decoder::new(),
+            last_t: None,
             identity: None,
             session_open: false,
             malformed: 0,
@@ -53,6 +55,13 @@ impl RobotIngest {
 
     /// Bytes read from the robot at time `t`; measurements they complete are appended to `out`.
     pub fn push(&mut self, t: Seconds, bytes: &[u8], out: &mut Vec<Measurement>) {
+        // A frame that stalled mid-way is given up on, as the client does; the frames behind it arrived by `last_t`.
+        if let Some(last) = self.last_t.filter(|&l| t - l >= STALL_TIMEOUT.as_secs_f64()) {
+            for frame in self.decoder.flush_stalled() {
+                self.frame(last, &frame, out);
+            }
+        }
+        self.last_t = Some(t);
         self.decoder.push(bytes);
         while let Some(frame) = self.decoder.next_frame() {
             self.frame(t, &frame, out);
@@ -199,6 +208,21 @@ mod tests {
         assert!((w.odometry.unwrap().x - 118.0 * 0.07 / 1000.0).abs() < 1e-12);
         assert_eq!(ingest.model().subclass, "pionat");
         assert_eq!(ingest.sips(), 2);
+    }
+
+    #[test]
+    fn a_stalled_bogus_header_does_not_delay_the_sips_behind_it() {
+        let mut ingest = RobotIngest::new(&RobotConfig::default());
+        let mut out = Vec::new();
+        ingest.push(0.0, &session_bytes("p2at"), &mut out);
+        let mut chunk = vec![0xFA, 0xFB, 200, 0x32]; // a header whose count byte was corrupted upwards
+        chunk.extend(sip(10, 1, 1));
+        ingest.push(0.1, &chunk, &mut out);
+        assert!(out.is_empty(), "waiting for 200 bytes");
+        ingest.push(0.25, &sip(20, 2, 2), &mut out);
+        let times: Vec<_> = out.iter().map(|m| m.t()).collect();
+        assert_eq!(times, vec![0.1, 0.25], "the held SIP keeps its own arrival time");
+        assert_eq!(ingest.decoder_stats().stalled, 1);
     }
 
     #[test]
