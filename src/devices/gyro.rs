@@ -9,6 +9,7 @@
 //! The per-chunk decoding is [`GyroIngest`], pure and clock-free, so replaying a raw recording gives the very
 //! samples the live task produced.
 
+use crate::config::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::{open_serial, OpenError};
 use crate::devices::status::DeviceState;
@@ -63,30 +64,36 @@ impl Default for GyroConfig {
     }
 }
 
+impl Validate for GyroConfig {
+    fn validate(&self, check: &mut Checker) {
+        check.require("path", !self.path.as_os_str().is_empty(), || "must not be empty".into());
+        check.range("baud", self.baud, 50, 4_000_000, "baud");
+        check.range(
+            "rate_hz",
+            self.rate_hz,
+            *RATE_RANGE_HZ.start(),
+            *RATE_RANGE_HZ.end(),
+            "Hz",
+        );
+        check.range("channels", self.channels, 1, MAX_CHANNELS as u8, "channels");
+        check.require("channel", self.channel < self.channels, || {
+            format!("{} must be below channels ({})", self.channel, self.channels)
+        });
+        check.positive("reply_timeout_s", self.reply_timeout_s, "seconds");
+        check.positive("silence_timeout_s", self.silence_timeout_s, "seconds");
+        if let Err(e) = self.conversion.validate() {
+            check.require("conversion", false, || e.0);
+        }
+    }
+}
+
 impl GyroConfig {
-    /// Checks the section, naming the first bad setting.
-    pub fn validate(&self) -> Result<(), String> {
-        if !RATE_RANGE_HZ.contains(&self.rate_hz) {
-            return Err(format!("gyro.rate_hz {} outside 10..=1000", self.rate_hz));
-        }
-        if !(1..=MAX_CHANNELS as u8).contains(&self.channels) {
-            return Err(format!("gyro.channels {} outside 1..=8", self.channels));
-        }
-        if self.channel >= self.channels {
-            return Err(format!(
-                "gyro.channel {} must be below gyro.channels {}",
-                self.channel, self.channels
-            ));
-        }
-        for (name, v) in [
-            ("reply_timeout_s", self.reply_timeout_s),
-            ("silence_timeout_s", self.silence_timeout_s),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("gyro.{name} must be a positive number of seconds"));
-            }
-        }
-        self.conversion.validate().map_err(|e| e.to_string())
+    /// The section's problems in one line (`key: problem; ...`), for a task started with an unchecked config.
+    pub fn problems(&self) -> Option<String> {
+        let mut check = Checker::default();
+        self.validate(&mut check);
+        let all: Vec<String> = check.problems().iter().map(|(k, m)| format!("gyro.{k}: {m}")).collect();
+        (!all.is_empty()).then(|| all.join("; "))
     }
 }
 
@@ -219,7 +226,7 @@ where
     Fut: Future<Output = Result<S, OpenError>>,
 {
     ctx.status.send_modify(|s| s.path = config.path.display().to_string());
-    if let Err(e) = config.validate() {
+    if let Some(e) = config.problems() {
         tracing::error!(device = "gyro", "{e}");
         ctx.status.send_modify(|s| {
             s.state = DeviceState::Disabled;
@@ -869,18 +876,29 @@ mod tests {
             toml::from_str("rate_hz = 200\nchannels = 2\nchannel = 1\n[conversion]\nsign = -1.0\n").unwrap();
         assert_eq!(c.conversion.sign, -1.0);
         assert_eq!(c.conversion.bits, 12);
-        c.validate().unwrap();
+        assert_eq!(c.problems(), None);
         assert!(toml::from_str::<GyroConfig>("rates_hz = 200").is_err());
         assert!(toml::from_str::<GyroConfig>("[conversion]\nzero = 2.5").is_err());
         let bad = GyroConfig {
             channel: 1,
             ..GyroConfig::default()
         };
-        assert!(bad.validate().unwrap_err().contains("gyro.channel"));
+        assert_eq!(bad.problems().unwrap(), "gyro.channel: 1 must be below channels (1)");
         let bad = GyroConfig {
             rate_hz: 5,
             ..GyroConfig::default()
         };
-        assert!(bad.validate().unwrap_err().contains("rate_hz"));
+        assert!(bad.problems().unwrap().starts_with("gyro.rate_hz: 5 is out of range"));
+        let bad = GyroConfig {
+            conversion: Conversion {
+                sign: 2.0,
+                ..Conversion::default()
+            },
+            ..GyroConfig::default()
+        };
+        assert!(bad
+            .problems()
+            .unwrap()
+            .contains("gyro.conversion: sign must be 1 or -1"));
     }
 }
