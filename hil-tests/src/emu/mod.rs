@@ -2,5 +2,6 @@
 //! it on a byte stream (a pseudo-terminal in `locd-emu`, an in-memory pipe in unit tests).
 
 pub mod gyro_board;
+pub mod gyro_pty;
 pub mod gyro_serve;
 pub mod robot;
