@@ -3,5 +3,6 @@
 
 pub mod gps_receiver;
 pub mod gyro_board;
+pub mod gyro_pty;
 pub mod gyro_serve;
 pub mod robot;
