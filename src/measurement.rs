@@ -99,4 +99,33 @@ pub struct GpsFix {
     /// GPS time of the fix, seconds of the GPS week, where the receiver gave it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gps_time: Option<f64>,
+    /// What the receiver itself said about the fix, where it said it (the inputs of `quality`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub receiver: Option<Box<GpsReport>>,
+}
+
+/// The receiver's own account of a fix: solution status, position type and reported errors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct GpsReport {
+    /// NovAtel solution status word (`SOL_COMPUTED`, `INSUFFICIENT_OBS`, ...), OEM logs only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solution_status: Option<String>,
+    /// NovAtel position type (`SINGLE`, `WAAS`, `NARROW_INT`, ...) or `gga-<quality digit>` for NMEA.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_type: Option<String>,
+    /// Reported 1-sigma errors, metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lat_sigma: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lon_sigma: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height_sigma: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hdop: Option<f64>,
+    /// Satellites tracked (in view), as opposed to used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub satellites_tracked: Option<u8>,
+    /// Which logs carried the fix: `oem4`, `oem3` or `nmea`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
 }

@@ -6,6 +6,7 @@
 //! loss reopens with [`backoff::Backoff`].
 
 pub mod backoff;
+pub mod gps;
 pub mod port;
 pub mod status;
 

@@ -42,6 +42,9 @@ pub struct DeviceStatus {
     pub rate_hz: f64,
     /// The last problem worth telling an operator, if any.
     pub message: Option<String>,
+    /// Device-specific counters by name (the GPS: messages and rejects per kind of frame).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub counts: BTreeMap<String, u64>,
 }
 
 impl DeviceStatus {
@@ -58,6 +61,7 @@ impl DeviceStatus {
             last_frame: None,
             rate_hz: 0.0,
             message: None,
+            counts: BTreeMap::new(),
         }
     }
 
