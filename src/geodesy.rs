@@ -229,10 +229,10 @@ mod tests {
     fn local_distances_match_vincenty_to_a_millimetre_within_10_km() {
         let frame = LocalFrame::new(usc());
         let o = usc().origin;
-        for (i, az_deg) in [0.0, 33.0, 90.0, 145.0, 180.0, 260.0, 315.0].iter().enumerate() {
+        for (i, az_deg) in [0.0f64, 33.0, 90.0, 145.0, 180.0, 260.0, 315.0].iter().enumerate() {
             for dist in [1.0, 100.0, 1000.0, 5000.0, 10_000.0] {
                 // A point in the tangent plane at this distance and bearing, put on the ellipsoid.
-                let az = (*az_deg as f64).to_radians();
+                let az = (*az_deg).to_radians();
                 let g = frame.to_geodetic_at_datum_height(dist * az.sin(), dist * az.cos());
                 assert!(g.height.abs() < 1e-6);
                 let (s, az_v) = vincenty(o.lat, o.lon, g.lat, g.lon);

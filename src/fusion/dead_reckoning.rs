@@ -126,8 +126,10 @@ mod tests {
 
     #[test]
     fn standing_still_adds_nothing() {
-        let mut p = CovariantPose::default();
-        p.cov = Matrix3::identity() * 0.1;
+        let mut p = CovariantPose {
+            cov: Matrix3::identity() * 0.1,
+            ..Default::default()
+        };
         p.advance(
             &Step {
                 distance: 0.0,

@@ -1,5 +1,8 @@
 //! The paper's filter against equations 8-12 written out again here with plain arrays.
 
+// Index loops read like the matrix algebra they spell out.
+#![allow(clippy::needless_range_loop)]
+
 use locd::fusion::kalman::{LinearKalman, PaperModel};
 use nalgebra::{SMatrix, SVector};
 

@@ -154,7 +154,7 @@ pub fn generate(s: &Scenario) -> (Vec<Measurement>, Vec<Truth>) {
         let t = world.time();
         let now = world.truth();
         truth.push(now);
-        if k % 10 == 0 {
+        if k.is_multiple_of(10) {
             let snap = world.encoder_snapshot();
             let r = wheel_speeds(&last_snapshot, &snap, s.robot.quantization_mm_s);
             last_snapshot = snap;
