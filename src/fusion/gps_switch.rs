@@ -268,6 +268,7 @@ impl GpsSwitch {
 
         // Where dead reckoning puts the robot at the fix's time, in the global frame.
         let predicted = xy(&self.global.pose) - Rotation2::new(self.delta) * (xy(&dr.now) - xy(&dr.at_fix));
+        let mut reset = false;
         if self.state != GpsState::NoFix && class != FixClass::Poor {
             let var = fix.sigma * fix.sigma + 0.5 * (self.global.cov[(0, 0)] + self.global.cov[(1, 1)]);
             let gate = self.cfg.gate_sigmas * var.sqrt() + self.cfg.gate_margin_m;
@@ -283,9 +284,10 @@ impl GpsSwitch {
                         miss,
                         gate,
                         streak = self.gated_streak,
-                        "GPS disagrees for too long; accepting it"
+                        "GPS disagrees for too long; re-anchoring on it"
                     );
                     self.gated_streak = 0;
+                    reset = true;
                 }
             } else {
                 self.gated_streak = 0;
@@ -293,6 +295,11 @@ impl GpsSwitch {
         }
 
         match (self.state, class) {
+            // The dead-reckoned track, not the receiver, was wrong: take the fix as it is.
+            (_, FixClass::Good | FixClass::Neutral) if reset => {
+                self.switch_to(GpsState::Good);
+                self.anchor(fix, p, dr);
+            }
             (GpsState::Good, FixClass::Poor) => {
                 tracing::info!(t = fix.t, sigma = fix.sigma, quality = ?fix.quality, "GPS degraded; dead reckoning");
                 self.switch_to(GpsState::Lost);

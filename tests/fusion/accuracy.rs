@@ -159,3 +159,29 @@ fn sweep_robot_errors() {
         eprintln!("seed {seed}{line}");
     }
 }
+
+#[test]
+#[ignore = "writes the scenarios' measurement and truth files to $LOCD_EXPORT for `locd eval`"]
+fn export_scenarios() {
+    let dir = std::path::PathBuf::from(std::env::var("LOCD_EXPORT").unwrap());
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut runs: Vec<(String, Scenario)> = indoor_runs()
+        .into_iter()
+        .map(|(name, segs)| (name.split(' ').next().unwrap().to_owned(), indoor(segs, 1)))
+        .collect();
+    runs.push(("outdoor".into(), outdoor()));
+    for (name, s) in runs {
+        let (ms, truth) = generate(&s);
+        let lines = |v: Vec<String>| v.join("\n") + "\n";
+        std::fs::write(
+            dir.join(format!("{name}.jsonl")),
+            lines(ms.iter().map(|m| serde_json::to_string(m).unwrap()).collect()),
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join(format!("{name}.truth.jsonl")),
+            lines(truth.iter().map(|t| serde_json::to_string(t).unwrap()).collect()),
+        )
+        .unwrap();
+    }
+}

@@ -204,3 +204,28 @@ fn without_a_bearing_the_heading_is_aligned_from_the_gps_track() {
         theta.to_degrees()
     );
 }
+
+#[test]
+fn a_track_that_drifted_far_is_re_anchored_after_the_gate_rejected_it_long_enough() {
+    // Odometry told a wrong alpha (0.7 for 1.12) drifts 37 % along the track; the fixes come back after the
+    // outage some 7 m away from the dead-reckoned position, far beyond the gate.
+    let (ms, truth) = run_with_fixes(|t, x, y| {
+        Some(if (20.0..70.0).contains(&t) {
+            (x, y, 30.0, GpsQuality::None)
+        } else {
+            (x, y, 0.3, GpsQuality::Good)
+        })
+    });
+    let mut cfg = config(Some(0.0));
+    cfg.gyro.enabled = false;
+    cfg.odometry.alpha_left = 0.7;
+    cfg.odometry.alpha_right = 0.7;
+    let (ps, est) = poses(cfg, &ms);
+    let s = est.status().gps;
+    assert_eq!(s.fixes_gated, 20, "{s:?}");
+    assert_eq!(s.state, GpsState::Good);
+    let last = ps.last().unwrap();
+    let tr = truth.last().unwrap();
+    let (x, y) = global_xy(last);
+    assert!((x - tr.x).hypot(y - tr.y) < 1.0, "({x}, {y}) vs ({}, {})", tr.x, tr.y);
+}
