@@ -108,18 +108,23 @@ impl LocalFrame {
         ecef_to_geodetic(&(self.origin_ecef + self.ecef_to_local.transpose() * local))
     }
 
-    /// The point at local (x, y) on the ellipsoid-parallel surface through the origin: the height is kept at the
-    /// datum's height, as a planar robot's position means.
+    /// The geodetic position of the planar point (x, y) at the datum's height: the point of the plane dropped onto
+    /// the surface at the datum's height. Latitude and longitude do not change along a point's own ellipsoid
+    /// normal, so it is enough to find a point near that surface above or below (x, y): the plane falls away from
+    /// the surface as d^2 / (2 R), with R the Gaussian mean radius at the origin, which puts the point within a few
+    /// centimetres of the surface at 10 km, and the normal's tilt there (1.6e-3 rad) turns that into micrometres.
     pub fn to_geodetic_at_datum_height(&self, x: f64, y: f64) -> Geodetic {
-        // Drop along the local vertical until the height matches: two Newton steps are exact to well below 1 um
-        // within tens of km (the vertical's direction changes by 1.6e-3 rad over 10 km).
-        let mut z = 0.0;
-        let mut g = self.to_geodetic(&Vector3::new(x, y, z));
-        for _ in 0..3 {
-            z -= g.height - self.datum.origin.height;
-            g = self.to_geodetic(&Vector3::new(x, y, z));
+        let o = &self.datum.origin;
+        let lat = o.lat.to_radians();
+        let w2 = 1.0 - WGS84_E2 * lat.sin().powi(2);
+        let r = WGS84_A * (1.0 - WGS84_E2).sqrt() / w2 + o.height;
+        let z = r - (r * r - x * x - y * y).max(0.0).sqrt();
+        let g = self.to_geodetic(&Vector3::new(x, y, -z));
+        Geodetic {
+            lat: g.lat,
+            lon: g.lon,
+            height: o.height,
         }
-        g
     }
 }
 
@@ -233,8 +238,17 @@ mod tests {
             for dist in [1.0, 100.0, 1000.0, 5000.0, 10_000.0] {
                 // A point in the tangent plane at this distance and bearing, put on the ellipsoid.
                 let az = (*az_deg).to_radians();
-                let g = frame.to_geodetic_at_datum_height(dist * az.sin(), dist * az.cos());
+                let (x, y) = (dist * az.sin(), dist * az.cos());
+                let g = frame.to_geodetic_at_datum_height(x, y);
                 assert!(g.height.abs() < 1e-6);
+                // On the surface, the point lies below (x, y) of the plane to well within a millimetre.
+                let back = frame.to_local(&g);
+                assert!(
+                    (back.x - x).hypot(back.y - y) < 1e-4,
+                    "{dist} m at {az_deg}: ({}, {})",
+                    back.x,
+                    back.y
+                );
                 let (s, az_v) = vincenty(o.lat, o.lon, g.lat, g.lon);
                 // The chord between two points on the ellipsoid is shorter than the geodesic by s^3 / (24 rho^2), rho
                 // the normal-section radius of curvature along the azimuth (Euler's formula).

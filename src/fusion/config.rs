@@ -381,6 +381,15 @@ impl EstimatorConfig {
     }
 }
 
+/// So the daemon's config can hold `[estimator]` as a section: range problems reported against their dotted key.
+impl crate::config::Validate for EstimatorConfig {
+    fn validate(&self, check: &mut crate::config::Checker) {
+        if let Err(ConfigError::OutOfRange { key, message }) = EstimatorConfig::validate(self) {
+            check.require(key, false, || message);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -413,5 +422,15 @@ mod tests {
         );
         let e = EstimatorConfig::from_toml_str("[gps]\ngood_sigma_m = 5.0\nlost_sigma_m = 3.0\n").unwrap_err();
         assert!(e.to_string().starts_with("estimator.gps.lost_sigma_m"), "{e}");
+        let mut check = crate::config::Checker::default();
+        let bad = EstimatorConfig {
+            odometry: OdometryConfig {
+                axle_length_m: 0.0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        check.nested("estimator", &bad);
+        assert_eq!(check.problems()[0].0, "estimator.odometry.axle_length_m");
     }
 }
