@@ -75,6 +75,7 @@ fn alpha_from_a_tachometer_bench() {
     }
     let path = temp("alpha", &file);
     let report = locd(&["calibrate", "alpha", path.to_str().unwrap()]);
+    eprintln!("{report}");
     let (l, r) = (value(&report, "alpha_left"), value(&report, "alpha_right"));
     assert!((l / 1.12 - 1.0).abs() < 0.01, "{report}");
     assert!((r / 1.10 - 1.0).abs() < 0.01, "{report}");
@@ -108,6 +109,7 @@ fn beta_from_measured_turns() {
     }
     let path = temp("beta", &file);
     let report = locd(&["calibrate", "beta", path.to_str().unwrap()]);
+    eprintln!("{report}");
     let beta = value(&report, "beta");
     assert!((beta / (200.0 / 180.0) - 1.0).abs() < 0.01, "{report}\n{file}");
     std::fs::remove_file(path).unwrap();
@@ -127,6 +129,7 @@ fn gyro_bias_of_a_stationary_recording() {
     }
     let path = temp("gyro", &file);
     let report = locd(&["calibrate", "gyro-bias", path.to_str().unwrap()]);
+    eprintln!("{report}");
     let mean: f64 = report
         .split("gyro bias = ")
         .nth(1)
