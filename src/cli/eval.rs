@@ -277,7 +277,14 @@ impl Evaluation {
         let _ = writeln!(
             s,
             r##"<polyline fill="none" stroke="#999" stroke-width="4" points="{}"/>"##,
-            poly(&mut self.truth.iter().step_by(10).chain(self.truth.last()).map(|t| (t.x, t.y)))
+            poly(
+                &mut self
+                    .truth
+                    .iter()
+                    .step_by(10)
+                    .chain(self.truth.last())
+                    .map(|t| (t.x, t.y))
+            )
         );
         let styles = [("#1f4e9c", "8 5"), ("#2a8a2a", "10 4 2 4"), ("#000", "none")];
         for (r, (colour, dash)) in self.runs.iter().zip(styles) {

@@ -110,6 +110,7 @@ fn outdoor_run_stays_within_2_percent_through_both_outages_without_jumping() {
     // At the end of each outage (just before GPS returns) the dead-reckoned error is within 2 % of the distance.
     for &(_, end) in &[(40.0, 75.0), (150.0, 185.0)] {
         let e = kf.errors.iter().rev().find(|(t, _)| *t < end).unwrap().1;
+        eprintln!("outdoor: Kalman filter error {e:.2} m at the end of the outage ending at {end} s");
         assert!(
             e <= 0.02 * ev.distance,
             "error {e} m at the end of the outage ending {end}"
