@@ -5,5 +5,6 @@ mod accuracy;
 mod calibrate;
 mod filter;
 mod gps;
+mod heading;
 mod replay;
 mod support;

@@ -1,0 +1,91 @@
+//! Which heading source the estimator uses, and how it says so: no gyro, gyro with the bias pending, trusted gyro, a
+//! gyro that stops; and bad input counted, never fatal.
+
+use super::support::{generate, indoor, straight, turn, wait};
+use locd::fusion::{Estimator, EstimatorConfig, GyroBiasState};
+use locd::measurement::{GyroRate, GyroSource, Measurement, WheelSpeeds};
+use locd::pose::HeadingSource;
+
+fn config() -> EstimatorConfig {
+    EstimatorConfig::from_toml_str("[odometry]\nalpha_left = 1.12\nalpha_right = 1.12\nbeta = 1.1111\n").unwrap()
+}
+
+#[test]
+fn heading_source_follows_the_gyro_and_its_bias() {
+    let (ms, _) = generate(&indoor(vec![wait(6.0), straight(2.0), turn(90.0), straight(2.0)], 8));
+    let mut est = Estimator::new(config());
+    assert_eq!(est.pose().heading_source, HeadingSource::Odometry);
+    let mut seen = Vec::new();
+    // The gyro stops at 12 s (unplugged).
+    for m in ms
+        .iter()
+        .filter(|m| !(matches!(m, Measurement::Gyro(_)) && m.t() > 12.0))
+    {
+        est.handle(m);
+        let h = est.pose().heading_source;
+        if seen.last() != Some(&h) {
+            seen.push(h);
+        }
+    }
+    // The first gyro sample comes before the first SIP: the bias is pending from the start.
+    assert_eq!(
+        seen,
+        vec![
+            HeadingSource::GyroBiasPending,
+            HeadingSource::Gyro,
+            HeadingSource::Odometry
+        ]
+    );
+    assert_eq!(est.status().gyro_bias.state, GyroBiasState::Known);
+    assert_eq!(est.status().gaps, 0, "the switch to odometry lost no interval");
+    assert!(est.status().filter.is_none());
+}
+
+#[test]
+fn without_a_gyro_calibrated_odometry_alone_turns_by_equation_6() {
+    let mut est = Estimator::new(config());
+    // 10 s of a left turn in place: encoders -100 / +100 mm/s, the paper's 200-for-180 robot.
+    for k in 0..=100 {
+        est.handle(&Measurement::Wheels(WheelSpeeds {
+            t: k as f64 * 0.1,
+            left: -100.0,
+            right: 100.0,
+        }));
+    }
+    let p = est.pose();
+    assert_eq!(p.heading_source, HeadingSource::Odometry);
+    // Encoders predict 200 mm/s / 600 mm * 10 s = 3.333 rad; beta makes it 3.0.
+    assert!((p.local.theta - 3.0).abs() < 1e-3, "{}", p.local.theta);
+    assert!(p.local.x.abs() < 1e-9 && p.local.y.abs() < 1e-9);
+}
+
+#[test]
+fn bad_input_is_counted_and_never_fatal() {
+    let mut est = Estimator::new(config());
+    let wheels = |t: f64, v: f64| Measurement::Wheels(WheelSpeeds { t, left: v, right: v });
+    est.handle(&wheels(0.0, 0.0));
+    est.handle(&wheels(0.1, f64::NAN));
+    est.handle(&Measurement::Gyro(GyroRate {
+        t: f64::INFINITY,
+        rate: 0.4,
+        saturated: false,
+        source: GyroSource::Adc,
+    }));
+    est.handle(&Measurement::Gyro(GyroRate {
+        t: 0.15,
+        rate: 90.0,
+        saturated: true,
+        source: GyroSource::Adc,
+    }));
+    est.handle(&wheels(0.2, 100.0));
+    est.handle(&wheels(0.15, 100.0));
+    est.handle(&wheels(5.0, 100.0));
+    let s = est.status();
+    assert_eq!((s.rejected, s.saturated, s.late, s.gaps), (2, 1, 1, 1));
+    // 0.2 s at 112 mm/s (the NaN sample never happened), nothing for the late sample, then the gap capped at 0.5 s.
+    assert!(
+        (est.pose().local.y - 0.112 * 0.7).abs() < 1e-9,
+        "{}",
+        est.pose().local.y
+    );
+}
