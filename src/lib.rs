@@ -8,6 +8,7 @@ pub mod calibration;
 pub mod cli;
 pub mod clock;
 pub mod config;
+pub mod daemon;
 pub mod devices;
 pub mod fusion;
 pub mod geodesy;

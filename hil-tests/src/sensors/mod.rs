@@ -2,4 +2,5 @@
 //! Pure and seeded, so a scenario replays identically.
 
 pub mod encoders;
+pub mod gps;
 pub mod gyro;
