@@ -259,13 +259,58 @@ pub enum CalibrationData {
 }
 
 impl CalibrationData {
-    /// Writes the data as JSON lines.
-    pub fn write(&self, path: &Path) -> io::Result<()> {
+    /// The file name `locd-emu offline` gives this kind of data.
+    pub fn file_name(&self) -> &'static str {
         match self {
-            CalibrationData::Tachometer(v) => write_json_lines(path, v),
-            CalibrationData::Turns(v) => write_json_lines(path, v),
-            CalibrationData::Stationary(v) => write_json_lines(path, v),
+            CalibrationData::Tachometer(_) => "tachometer.txt",
+            CalibrationData::Turns(_) => "turns.txt",
+            CalibrationData::Stationary(_) => "stationary.jsonl",
         }
+    }
+
+    /// The file `locd calibrate` reads: for alpha, `left|right ENCODER_MM_S TACHOMETER_MM_S` per line; for beta,
+    /// `PREDICTED_DEG MEASURED_DEG` per line (both with `#` comment lines first); for the gyro bias, measurement
+    /// JSON lines.
+    pub fn to_text(&self) -> String {
+        use std::fmt::Write as _;
+        let mut out = String::new();
+        match self {
+            CalibrationData::Tachometer(rows) => {
+                out.push_str("# locd-emu tachometer bench: wheels in the air, one reading per side per second\n");
+                out.push_str("# side encoder_mm_s tachometer_mm_s\n");
+                for r in rows {
+                    let side = match r.side {
+                        Side::Left => "left",
+                        Side::Right => "right",
+                    };
+                    let _ = writeln!(out, "{side} {} {}", r.encoder, r.tachometer);
+                }
+            }
+            CalibrationData::Turns(rows) => {
+                let axle = rows.first().map_or(0.0, |r| r.axle_m);
+                let _ = writeln!(
+                    out,
+                    "# locd-emu measured turns: encoder-predicted angle (axle {axle} m) and measured angle"
+                );
+                out.push_str("# predicted_deg measured_deg\n");
+                for r in rows {
+                    let _ = writeln!(out, "{} {}", r.encoder_deg, r.measured_deg);
+                }
+            }
+            CalibrationData::Stationary(rows) => {
+                for r in rows {
+                    // Serialising plain numbers and enums cannot fail.
+                    out.push_str(&serde_json::to_string(r).unwrap_or_default());
+                    out.push('\n');
+                }
+            }
+        }
+        out
+    }
+
+    /// Writes [`CalibrationData::to_text`] to `path`.
+    pub fn write(&self, path: &Path) -> io::Result<()> {
+        std::fs::write(path, self.to_text())
     }
 }
 

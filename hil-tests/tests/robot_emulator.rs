@@ -229,40 +229,68 @@ async fn handshake_sips_odometry_watchdog_close_and_new_session() {
         "SIP rate {rate:.2} Hz ({count} in {elapsed:.2} s)"
     );
 
-    // Drive: VEL 200 and a slow turn; the odometry the client unwraps from the SIPs must follow the emulator's
-    // encoder model (the firmware's own dead reckoning) to the unit.
-    d.client.queue(Command::Vel(200));
-    d.client.queue(Command::RotVel(10));
+    // Drive 2.7 m at 450 mm/s, turning slowly for part of it, then stop. On a pionat (0.07 mm per unit) the 15-bit
+    // x counter wraps after 2.29 m: the odometry the client unwraps from every SIP since connecting (the robot was
+    // at rest at the firmware's origin) must equal the emulator's encoder odometry to the counter's resolution.
+    let units = RobotModel::Pionat.units();
     let start_sip = d.sips.len();
-    d.run_until(Duration::from_secs(3), |_| false).await;
-    let mut odo = p2os::odometry::Odometry::new(&RobotModel::Pionat.params());
-    for (_, sip) in &d.sips[start_sip - 1..] {
-        odo.update(sip.x, sip.y, sip.th);
-    }
-    let last = &d.sips.last().unwrap().1;
+    d.client.queue(Command::Vel(450));
+    d.run_until(Duration::from_secs(2), |_| false).await;
+    d.client.queue(Command::RotVel(10));
+    d.run_until(Duration::from_secs(2), |_| false).await;
+    // Wheel speeds: VEL 450 with RVEL 10 on a 0.6 m axle: 450 -/+ 52.4 mm/s, in 2.5332 mm/s units.
+    let last = d.sips.last().unwrap().1.clone();
     assert!(last.moving, "moving SIP type");
     assert!(last.motors_enabled());
-    let units = RobotModel::Pionat.units();
-    let fw = rig.world.lock().odometry().pose();
-    // The last SIP is at most one cycle old: compare with what the world's encoders integrated by then.
-    let sip_x_mm = f64::from(last.x) * units.dist_mm;
-    let world_x_mm = (fw.0 / units.dist_mm).round().rem_euclid(32768.0) * units.dist_mm;
-    assert!(
-        (sip_x_mm - world_x_mm).abs() < 30.0,
-        "SIP x {sip_x_mm} vs world {world_x_mm}"
-    );
-    let travelled = (odo.pose().x.powi(2) + odo.pose().y.powi(2)).sqrt();
-    assert!((400.0..700.0).contains(&travelled), "odometry travelled {travelled} mm");
-    // Wheel speeds: VEL 200 with RVEL 10 on a 0.6 m axle: 200 -/+ 52.4 mm/s, in 2.5332 mm/s units.
     let l = f64::from(last.left_vel) * units.vel_mm_s;
     let r = f64::from(last.right_vel) * units.vel_mm_s;
-    assert!((l - 147.6).abs() < 4.0 && (r - 252.4).abs() < 4.0, "wheels {l} {r}");
+    assert!((l - 397.6).abs() < 4.0 && (r - 502.4).abs() < 4.0, "wheels {l} {r}");
     // The true motion carries alpha: the truth is 5 % faster than the encoders say.
     let truth = rig.world.truth();
     assert!(
-        (truth.speed * 1000.0 - 1.05 * 200.0).abs() < 1.0,
+        (truth.speed * 1000.0 - 1.05 * 450.0).abs() < 1.0,
         "true speed {}",
         truth.speed
+    );
+    d.client.queue(Command::RotVel(0));
+    d.run_until(Duration::from_secs(2), |_| false).await;
+    d.client.queue(Command::Vel(0));
+    assert!(
+        d.run_until(Duration::from_secs(5), |d| d
+            .sips
+            .last()
+            .is_some_and(|(_, s)| !s.moving))
+            .await,
+        "stopped"
+    );
+    d.run_until(Duration::from_millis(300), |_| false).await;
+    let mut odo = p2os::odometry::Odometry::new(&RobotModel::Pionat.params());
+    let mut wrapped = false;
+    for w in d.sips[..].windows(2) {
+        wrapped |= i32::from(w[0].1.x) - i32::from(w[1].1.x) > 0x4000;
+    }
+    for (_, sip) in &d.sips[start_sip.saturating_sub(1)..] {
+        odo.update(sip.x, sip.y, sip.th);
+    }
+    assert!(wrapped, "the x counter wrapped");
+    let (fx, fy, fth) = rig.world.lock().odometry().pose();
+    let pose = odo.pose();
+    assert!(fx > 2400.0, "drove {fx} mm");
+    assert!(
+        (pose.x - fx).abs() < 0.1 && (pose.y - fy).abs() < 0.1,
+        "client {pose:?} vs firmware {fx} {fy}"
+    );
+    assert!(
+        (pose.turned - fth).abs() < units.angle_rad,
+        "turned {} vs {fth}",
+        pose.turned
+    );
+
+    d.client.queue(Command::Vel(200));
+    assert!(
+        d.run_until(Duration::from_secs(3), |_| rig.world.truth().speed > 0.2)
+            .await,
+        "driving again"
     );
 
     // The client goes silent: the robot must stop after its 2 s watchdog, not before.

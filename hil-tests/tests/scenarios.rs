@@ -217,6 +217,14 @@ fn calibration_data_recover_the_worlds_alpha_beta_and_bias() {
         half.encoder_deg
     );
 
+    // The text `locd calibrate` reads.
+    let text = CalibrationData::Turns(rows.clone()).to_text();
+    let first = text.lines().find(|l| !l.starts_with('#')).unwrap();
+    let nums: Vec<f64> = first.split_whitespace().map(|f| f.parse().unwrap()).collect();
+    assert_eq!(nums, vec![rows[0].encoder_deg, rows[0].measured_deg]);
+    let text = CalibrationData::Tachometer(pairs.clone()).to_text();
+    assert!(text.lines().filter(|l| l.starts_with("left ")).count() == 50);
+
     let still = Scenario::load("stationary").unwrap();
     let Some(CalibrationData::Stationary(m)) = offline::calibration_data(&still, 3) else {
         panic!("stationary data");

@@ -11,7 +11,7 @@ use clap::{Parser, Subcommand};
 use hil_tests::emu::gyro_board::GyroBoard;
 use hil_tests::emu::gyro_serve::serve_gyro_board;
 use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings, RobotModel};
-use hil_tests::offline::{self, CalibrationData};
+use hil_tests::offline;
 use hil_tests::pty::PtyDevice;
 use hil_tests::scenario::{Scenario, BUILTIN};
 use hil_tests::world::{RobotSettings, SharedWorld, World};
@@ -47,8 +47,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
-    /// Run a scenario offline: OUT/measurements.jsonl and OUT/truth.jsonl, plus OUT/<kind>.jsonl for a calibration
-    /// scenario (tachometer.jsonl, turns.jsonl or stationary.jsonl).
+    /// Run a scenario offline: OUT/measurements.jsonl and OUT/truth.jsonl, plus for a calibration scenario the file
+    /// `locd calibrate` reads (tachometer.txt, turns.txt or stationary.jsonl).
     Offline {
         #[arg(long, value_name = "NAME|FILE")]
         scenario: String,
@@ -110,12 +110,7 @@ fn run_offline(name: &str, out: &Path, seed: Option<u64>) -> Result<()> {
         t_path.display()
     );
     if let Some(data) = offline::calibration_data(&scenario, seed) {
-        let kind = match &data {
-            CalibrationData::Tachometer(_) => "tachometer",
-            CalibrationData::Turns(_) => "turns",
-            CalibrationData::Stationary(_) => "stationary",
-        };
-        let path = out.join(format!("{kind}.jsonl"));
+        let path = out.join(data.file_name());
         data.write(&path)
             .with_context(|| format!("writing {}", path.display()))?;
         eprintln!("{}: calibration data -> {}", scenario.name, path.display());
