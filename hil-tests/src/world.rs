@@ -301,7 +301,8 @@ impl World {
 
     /// Steps in increments of at most `max_dt` until the world's time reaches `t`.
     pub fn advance_to(&mut self, t: f64, max_dt: f64) {
-        while self.truth.t < t - 1e-12 {
+        // A remainder below a millionth of a step is the rounding of summed steps, not time to simulate.
+        while self.truth.t < t - max_dt * 1e-6 {
             let dt = (t - self.truth.t).min(max_dt);
             self.step(dt);
         }
@@ -339,7 +340,7 @@ impl SharedWorld {
     }
 
     /// Runs the world in real time: every millisecond it is stepped up to the wall-clock time elapsed since this
-    /// call (in 1 ms steps, so a late tick catches up instead of stretching time). Abort the task to stop it; the
+    /// call (in whole 1 ms steps, so a late tick catches up instead of stretching time). Abort the task to stop it; the
     /// truth file is flushed every second.
     pub fn spawn_realtime(&self) -> tokio::task::JoinHandle<()> {
         let world = self.clone();
@@ -352,8 +353,10 @@ impl SharedWorld {
             loop {
                 tick.tick().await;
                 let elapsed = start.elapsed().as_secs_f64();
+                // Whole steps only, so world time (and the truth records) stays on the millisecond grid.
+                let target = offset + (elapsed / REALTIME_STEP).floor() * REALTIME_STEP;
                 let mut w = world.lock();
-                w.advance_to(offset + elapsed, REALTIME_STEP);
+                w.advance_to(target, REALTIME_STEP);
                 if elapsed >= next_flush {
                     next_flush = elapsed + 1.0;
                     if let Err(e) = w.flush_truth() {

@@ -382,3 +382,145 @@ async fn unplug_and_replug_then_the_client_reconnects_through_the_stale_session(
     assert!(d.run_until(Duration::from_secs(2), |d| d.sips.len() >= 3).await);
     assert_eq!(rig.robot.stats().sessions, 2);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn gyropac_carries_the_true_yaw_rate_and_encoder_packets_the_wheel_counts() {
+    let robot = RobotSettings {
+        beta: 200.0 / 180.0,
+        ..RobotSettings::default()
+    };
+    let rig = rig("gyropac", robot, RobotModel::Pionat);
+    let epoch = Instant::now();
+    let mut d = Driver::new(&rig.link, epoch);
+    assert!(d.run_until(Duration::from_secs(10), |d| d.connected()).await);
+    // An encoder-level 20 deg/s turn is a true 18 deg/s one with beta = 200/180.
+    d.client.queue(Command::Gyro(true));
+    d.client.queue(Command::Encoder(2));
+    d.client.queue(Command::RotVel(20));
+    d.run_until(Duration::from_secs(3), |_| false).await;
+    let from = d.events.len();
+    d.run_until(Duration::from_secs(2), |_| false).await;
+    let (mut readings, mut packets, mut last_encoder) = (Vec::new(), 0, None);
+    for ev in &d.events[from..] {
+        match ev {
+            ClientEvent::Gyro(g) => {
+                packets += 1;
+                readings.extend(g.readings.iter().map(|r| f64::from(r.rate)));
+            }
+            ClientEvent::Encoder(e) => last_encoder = Some(*e),
+            _ => {}
+        }
+    }
+    // Four 25 ms readings per 100 ms SIP cycle.
+    let per_packet = readings.len() as f64 / f64::from(packets);
+    assert!(
+        packets >= 15 && (3.0..=5.0).contains(&per_packet),
+        "{packets} packets, {per_packet} readings each"
+    );
+    // ARIA's conversion: rate = -(reading - 512) * 0.9537 deg/s; the emulator's gyro reads 0.4 deg/s of bias.
+    let mean = readings.iter().sum::<f64>() / readings.len() as f64;
+    let rate = -(mean - 512.0) * hil_tests::emu::robot::GYROPAC_DEG_S_PER_COUNT;
+    assert!((rate - 18.4).abs() < 0.5, "GYROpac rate {rate} deg/s");
+    // ENCODER counts are the cumulative encoder distance in 0.07 mm units: turning in place, equal and opposite.
+    let enc = last_encoder.expect("ENCODER packets");
+    let (l_mm, r_mm) = rig.world.lock().odometry().distances();
+    assert!(enc.left < 0 && enc.right > 0, "{enc:?}");
+    assert!(
+        (f64::from(enc.right) * 0.07 - r_mm).abs() < 30.0,
+        "{enc:?} vs {r_mm} mm"
+    );
+    assert!((f64::from(enc.left) * 0.07 - l_mm).abs() < 30.0, "{enc:?} vs {l_mm} mm");
+}
+
+/// Waits for `cond` with a deadline, polling.
+async fn wait_for(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let end = Instant::now() + limit;
+    while Instant::now() < end {
+        if cond() {
+            return true;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    cond()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn locd_emu_serves_the_robot_and_gyro_links_and_cleans_up_on_sigterm() {
+    let dir = TempDir(std::env::temp_dir().join(format!("hil-locd-emu-{}", std::process::id())));
+    let truth = dir.0.join("truth.jsonl");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_locd-emu"))
+        .arg("--link-dir")
+        .arg(&dir.0)
+        .args(["--scenario", "square", "--robot-model", "p2at", "--truth"])
+        .arg(&truth)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start locd-emu");
+    let robot = dir.0.join("robot");
+    let gyro = dir.0.join("gyro");
+    assert!(
+        wait_for(Duration::from_secs(20), || robot.exists() && gyro.exists()).await,
+        "links appear"
+    );
+
+    let mut d = Driver::new(&robot, Instant::now());
+    assert!(
+        d.run_until(Duration::from_secs(10), |d| d.connected()).await,
+        "handshake with locd-emu"
+    );
+    assert!(d.run_until(Duration::from_secs(3), |d| d.sips.len() >= 5).await);
+    assert!(d
+        .events
+        .iter()
+        .any(|e| matches!(e, ClientEvent::Identified(i) if i.subclass == "p2at")));
+    // The square scenario drives the robot by itself: the firmware odometry in the SIPs moves.
+    assert!(
+        d.run_until(Duration::from_secs(5), |d| d
+            .sips
+            .last()
+            .is_some_and(|(_, s)| s.y != 0 || s.x != 0))
+            .await,
+        "scripted motion shows in the SIPs"
+    );
+    drop(d);
+
+    let pid = rustix::process::Pid::from_raw(child.id() as i32).expect("pid");
+    rustix::process::kill_process(pid, rustix::process::Signal::TERM).expect("SIGTERM");
+    let exited = wait_for(Duration::from_secs(10), || child.try_wait().ok().flatten().is_some()).await;
+    assert!(exited, "exits on SIGTERM");
+    assert!(child.wait().unwrap().success());
+    assert!(!robot.exists() && !gyro.exists(), "links removed");
+    // Ground truth at 100 Hz for as long as it ran (well under a second here).
+    let text = std::fs::read_to_string(&truth).unwrap();
+    let rows: Vec<hil_tests::truth::Truth> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(rows.len() >= 30, "{} truth rows", rows.len());
+    let last = rows.last().unwrap();
+    assert!(
+        (last.t - 0.01 * (rows.len() - 1) as f64).abs() < 1e-6,
+        "100 Hz rows: last at {}",
+        last.t
+    );
+    assert!(last.distance > 0.0, "the square scenario moved the robot");
+}
+
+#[test]
+fn locd_emu_offline_writes_measurements_truth_and_calibration_files() {
+    let dir = TempDir(std::env::temp_dir().join(format!("hil-locd-emu-offline-{}", std::process::id())));
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_locd-emu"))
+        .args(["offline", "--scenario", "tachometer-bench", "--out"])
+        .arg(&dir.0)
+        .stderr(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let tach = std::fs::read_to_string(dir.0.join("tachometer.txt")).unwrap();
+    assert_eq!(tach.lines().filter(|l| l.starts_with("right ")).count(), 50);
+    assert!(dir.0.join("measurements.jsonl").exists() && dir.0.join("truth.jsonl").exists());
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_locd-emu"))
+        .args(["offline", "--scenario", "no-such-scenario", "--out"])
+        .arg(&dir.0)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("no-such-scenario"));
+}
