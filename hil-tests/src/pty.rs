@@ -13,6 +13,8 @@
 use std::io;
 use std::os::fd::{AsFd, OwnedFd};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
 
 use rustix::fs::{Mode, OFlags};
 use rustix::pty::OpenptFlags;
@@ -62,6 +64,30 @@ impl PtyPair {
 pub struct PtyDevice {
     link: PathBuf,
     pair: Option<PtyPair>,
+    write_log: Option<Arc<WriteLog>>,
+}
+
+/// Every chunk an emulator handed to the line, with the monotonic instant its `write` returned. Benchmarks decode
+/// the chunks in order: a frame whose last byte is in a chunk left the device at that chunk's instant, which is the
+/// start of the latency a client sees.
+#[derive(Debug, Default)]
+pub struct WriteLog {
+    writes: Mutex<Vec<(Instant, Vec<u8>)>>,
+}
+
+impl WriteLog {
+    fn record(&self, bytes: &[u8]) {
+        let at = Instant::now();
+        self.writes
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push((at, bytes.to_vec()));
+    }
+
+    /// Takes the chunks recorded so far, oldest first.
+    pub fn take(&self) -> Vec<(Instant, Vec<u8>)> {
+        std::mem::take(&mut *self.writes.lock().unwrap_or_else(|p| p.into_inner()))
+    }
 }
 
 impl PtyDevice {
@@ -71,9 +97,21 @@ impl PtyDevice {
         let mut device = PtyDevice {
             link: dir.join(name),
             pair: None,
+            write_log: None,
         };
         device.recreate()?;
         Ok(device)
+    }
+
+    /// Records every write from now on in `log` (bytes accepted by the pty and when).
+    pub fn log_writes(&mut self, log: Arc<WriteLog>) {
+        self.write_log = Some(log);
+    }
+
+    fn logged(&self, bytes: &[u8]) {
+        if let (Some(log), false) = (&self.write_log, bytes.is_empty()) {
+            log.record(bytes);
+        }
     }
 
     /// The symlink a client opens.
@@ -140,7 +178,10 @@ impl PtyDevice {
         while !data.is_empty() {
             let mut guard = pair.master.writable().await?;
             match guard.try_io(|fd| rustix::io::write(fd.get_ref().as_fd(), data).map_err(io::Error::from)) {
-                Ok(Ok(n)) => data = &data[n..],
+                Ok(Ok(n)) => {
+                    self.logged(&data[..n]);
+                    data = &data[n..];
+                }
                 Ok(Err(e)) => return Err(e),
                 Err(_would_block) => continue,
             }
@@ -154,7 +195,10 @@ impl PtyDevice {
     pub fn try_write(&self, data: &[u8]) -> io::Result<usize> {
         let pair = self.pair()?;
         match rustix::io::write(pair.master.get_ref().as_fd(), data) {
-            Ok(n) => Ok(n),
+            Ok(n) => {
+                self.logged(&data[..n]);
+                Ok(n)
+            }
             Err(rustix::io::Errno::AGAIN) => Ok(0),
             Err(e) => Err(e.into()),
         }
