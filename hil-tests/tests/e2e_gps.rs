@@ -2,7 +2,8 @@
 //! binary fixes that match the world's truth within the emulated error, sees an outage zone as no fix, and is back
 //! after the pty is closed and re-created.
 
-use std::path::PathBuf;
+mod support;
+
 use std::time::{Duration, Instant};
 
 use hil_tests::emu::gps_pty::GpsEmulator;
@@ -11,24 +12,12 @@ use hil_tests::geo_frame::{Datum, GpsZone, GpsZoneKind};
 use hil_tests::geodesy_ref::geodetic_to_local;
 use hil_tests::pty::PtyDevice;
 use hil_tests::world::{RobotSettings, SharedWorld, World};
-use locd::clock::Clock;
 use locd::devices::gps::{run, GpsConfig};
 use locd::devices::status::{DeviceState, DeviceStatus};
-use locd::devices::{DeviceContext, DeviceKind};
+use locd::devices::DeviceKind;
 use locd::measurement::{GpsFix, GpsQuality, Measurement};
-use locd::recorder::RecordTap;
+use support::{device_context, Scratch};
 use tokio::sync::{mpsc, watch};
-use tokio_util::sync::CancellationToken;
-
-fn scratch_dir() -> PathBuf {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .subsec_nanos();
-    let dir = std::env::temp_dir().join(format!("locd-e2e-gps-{}-{nanos}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// Waits (up to `deadline`) for the next fix satisfying `want`, returning it and how long it took.
 async fn next_fix(
@@ -51,33 +40,22 @@ async fn next_fix(
 }
 
 async fn wait_status(rx: &mut watch::Receiver<DeviceStatus>, deadline: Duration, want: impl Fn(&DeviceStatus) -> bool) {
-    tokio::time::timeout(deadline, rx.wait_for(|s| want(s)))
-        .await
-        .expect("status not reached")
-        .expect("status channel");
+    support::wait_status(rx, "as wanted", deadline, want).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn driver_configures_the_emulated_receiver_and_survives_outage_and_replug() {
-    let dir = scratch_dir();
+    let scratch = Scratch::new("gps");
     let datum = Datum::default();
     let world = SharedWorld::new(World::commanded(RobotSettings::default(), 5));
     let clock_task = world.spawn_realtime();
-    let device = PtyDevice::create(&dir, "gps").unwrap();
+    let device = PtyDevice::create(&scratch.dir, "gps").unwrap();
     let link = device.link_path().to_path_buf();
     let receiver = GpsReceiver::new(ReceiverSettings::default(), datum, vec![], 9);
     let (emulator, emulator_task) = GpsEmulator::new(receiver, world.clone(), device).spawn();
 
-    let (tx, mut fixes) = mpsc::channel(1024);
-    let (status_tx, mut status) = watch::channel(DeviceStatus::new(DeviceKind::Gps, ""));
-    let cancel = CancellationToken::new();
-    let ctx = DeviceContext {
-        clock: Clock::new(),
-        measurements: tx,
-        status: status_tx,
-        record: RecordTap::disabled(DeviceKind::Gps),
-        cancel: cancel.clone(),
-    };
+    let (ctx, ends) = device_context(DeviceKind::Gps, &link);
+    let (mut fixes, mut status, cancel) = (ends.measurements, ends.status, ends.cancel);
     let config = GpsConfig {
         path: link.clone(),
         ..GpsConfig::default()
@@ -157,5 +135,4 @@ async fn driver_configures_the_emulated_receiver_and_survives_outage_and_replug(
         .unwrap();
     emulator_task.abort();
     clock_task.abort();
-    let _ = std::fs::remove_dir_all(&dir);
 }

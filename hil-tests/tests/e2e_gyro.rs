@@ -1,29 +1,22 @@
 //! The daemon's gyro task against the emulated ADC board on a real pty, in real time: set-up, 100 Hz samples with
 //! none lost, faults counted exactly, unplug and replug, STOP at shutdown.
 
-use std::path::PathBuf;
+mod support;
+
 use std::time::Duration;
 
 use hil_tests::emu::gyro_board::GyroBoardParams;
 use hil_tests::emu::gyro_pty::GyroEmulator;
 use hil_tests::pty::PtyDevice;
 use hil_tests::world::{RobotSettings, SharedWorld, World};
-use locd::clock::Clock;
 use locd::devices::gyro::{run, GyroConfig};
 use locd::devices::status::{DeviceState, DeviceStatus};
-use locd::devices::{DeviceContext, DeviceKind};
+use locd::devices::DeviceKind;
 use locd::measurement::{GyroRate, Measurement};
-use locd::recorder::RecordTap;
+use support::{device_context, Scratch};
 use tokio::sync::{mpsc, watch};
-use tokio_util::sync::CancellationToken;
 
 const DEADLINE: Duration = Duration::from_secs(15);
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("locd-e2e-gyro-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 async fn samples(rx: &mut mpsc::Receiver<Measurement>, n: usize) -> Vec<GyroRate> {
     let mut out = Vec::with_capacity(n);
@@ -39,29 +32,20 @@ async fn samples(rx: &mut mpsc::Receiver<Measurement>, n: usize) -> Vec<GyroRate
 }
 
 async fn wait_status(status: &mut watch::Receiver<DeviceStatus>, what: &str, f: impl FnMut(&DeviceStatus) -> bool) {
-    let reached = matches!(tokio::time::timeout(DEADLINE, status.wait_for(f)).await, Ok(Ok(_)));
-    assert!(reached, "status never became {what}: {:?}", *status.borrow());
+    support::wait_status(status, what, DEADLINE, f).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn gyro_driver_against_the_emulated_board_on_a_pty() {
-    let dir = temp_dir("main");
+    let scratch = Scratch::new("gyro");
     let world = SharedWorld::new(World::commanded(RobotSettings::default(), 7));
     let world_clock = world.spawn_realtime();
-    let device = PtyDevice::create(&dir, "gyro").unwrap();
+    let device = PtyDevice::create(&scratch.dir, "gyro").unwrap();
     let link = device.link_path().to_path_buf();
     let (emulator, emulator_task) = GyroEmulator::new(GyroBoardParams::default(), world, device).spawn();
 
-    let (tx, mut rx) = mpsc::channel(4096);
-    let (status_tx, mut status) = watch::channel(DeviceStatus::new(DeviceKind::Gyro, ""));
-    let cancel = CancellationToken::new();
-    let ctx = DeviceContext {
-        clock: Clock::new(),
-        measurements: tx,
-        status: status_tx,
-        record: RecordTap::disabled(DeviceKind::Gyro),
-        cancel: cancel.clone(),
-    };
+    let (ctx, ends) = device_context(DeviceKind::Gyro, &link);
+    let (mut rx, mut status, cancel) = (ends.measurements, ends.status, ends.cancel);
     let config = GyroConfig {
         path: link.clone(),
         ..GyroConfig::default()
@@ -135,5 +119,4 @@ async fn gyro_driver_against_the_emulated_board_on_a_pty() {
     }
     emulator_task.abort();
     world_clock.abort();
-    std::fs::remove_dir_all(&dir).ok();
 }

@@ -10,8 +10,6 @@
 //! The bytes-to-measurements step is [`RobotIngest`], a pure struct that `locd replay` runs on a raw recording and
 //! gets the same measurements the live task produced.
 
-#[cfg(test)]
-mod emulator_tests;
 mod ingest;
 mod motion;
 mod session;
