@@ -670,6 +670,7 @@ mod tests {
                 let f = b.faults_mut();
                 f.drop_probability = 0.01;
                 f.corrupt_probability = 0.03;
+                f.noise_probability = 0.05;
             }
             let mut rig = rig(clock);
             let ctx = rig.ctx;
@@ -694,7 +695,10 @@ mod tests {
             let b = board.lock().unwrap().stats();
             rig.cancel.cancel();
             session.await.unwrap();
-            assert!(b.frames_dropped > 10 && b.frames_corrupted > 40, "{b:?}");
+            assert!(
+                b.frames_dropped > 10 && b.frames_corrupted > 40 && b.noise_bursts > 80,
+                "{b:?}"
+            );
             assert_eq!(status.lost, b.frames_dropped + b.frames_corrupted, "{status:?} {b:?}");
             assert_eq!(status.frames, b.frames_sent - b.frames_corrupted);
             eprintln!(
@@ -702,9 +706,10 @@ mod tests {
                 status.frames, status.rejects, status.lost
             );
             // Each corrupted frame is one rejected candidate, unless the flip hit its sync (then it is junk bytes);
-            // a stray sync pattern inside a rejected frame's bytes may add one more now and then.
+            // a stray sync pattern in the noise or in a rejected frame's bytes, or a noise burst that happens to
+            // be a terminated line, adds one now and then. Noise never costs a frame.
             assert!(status.rejects > b.frames_corrupted / 2, "{status:?}");
-            assert!(status.rejects <= b.frames_corrupted + 5, "{status:?}");
+            assert!(status.rejects <= b.frames_corrupted + b.noise_bursts / 10, "{status:?}");
             assert!(count >= status.frames - 5, "every accepted frame became a sample");
             assert_eq!(status.state, DeviceState::Connected);
         });

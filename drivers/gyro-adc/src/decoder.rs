@@ -179,30 +179,34 @@ impl Decoder {
             }
             None => Step::Wait,
             Some(i) => {
-                let text = String::from_utf8_lossy(&rest[..i.min(MAX_LINE_LEN)]).into_owned();
-                if rest[i] == b'\n' {
-                    let parsed = if i > MAX_LINE_LEN + 1 {
-                        None
-                    } else {
-                        Reply::parse(&text).ok()
-                    };
-                    match parsed {
-                        Some(reply) => {
-                            self.stats.replies += 1;
-                            out.push(Event::Reply(reply));
-                        }
-                        None => {
-                            self.stats.bad_lines += 1;
-                            out.push(Event::BadLine(text));
-                        }
-                    }
-                    Step::Consume(i + 1)
-                } else {
+                let terminated = rest[i] == b'\n';
+                let content = if i > 0 && rest[i - 1] == b'\r' { i - 1 } else { i };
+                if content > MAX_LINE_LEN {
+                    // The same verdict as when the bound is passed before the end arrives (chunking must not
+                    // matter): one bad line, shown truncated; a terminating LF goes with it.
+                    let shown = String::from_utf8_lossy(&rest[..MAX_LINE_LEN]).into_owned();
+                    self.stats.bad_lines += 1;
+                    out.push(Event::BadLine(shown));
+                    return Step::Consume(if terminated { i + 1 } else { i });
+                }
+                if !terminated {
                     // Cut short by a byte no line contains: debris (of a rejected frame, typically), not a reply.
                     // A frame may start at that byte, so hunt from it.
                     self.stats.junk_bytes += i as u64;
-                    Step::Consume(i)
+                    return Step::Consume(i);
                 }
+                let text = String::from_utf8_lossy(&rest[..content]).into_owned();
+                match Reply::parse(&text) {
+                    Ok(reply) => {
+                        self.stats.replies += 1;
+                        out.push(Event::Reply(reply));
+                    }
+                    Err(_) => {
+                        self.stats.bad_lines += 1;
+                        out.push(Event::BadLine(text));
+                    }
+                }
+                Step::Consume(i + 1)
             }
         }
     }
@@ -335,6 +339,34 @@ mod tests {
         assert!(matches!(&events[0], Event::BadLine(l) if l.len() == MAX_LINE_LEN));
         assert_eq!(frames_of(&events), vec![(0, 0)]);
         assert_eq!(events[2], Event::Reply(Reply::Ok));
+    }
+
+    #[test]
+    fn overlong_text_gets_one_verdict_however_it_is_chunked() {
+        // Found by the fuzz target: 89 letters ended by a byte no line contains, whole versus in pieces.
+        let mut stream = vec![b'a'; 89];
+        stream.extend([0xA5, 0x02, 0xD8]);
+        let mut whole = Decoder::new();
+        let expected = whole.feed(&stream);
+        assert_eq!(expected, vec![Event::BadLine("a".repeat(MAX_LINE_LEN))]);
+        for step in 1..=31 {
+            let mut d = Decoder::new();
+            let mut events = Vec::new();
+            for chunk in stream.chunks(step) {
+                d.push(chunk, &mut events);
+            }
+            assert_eq!(events, expected, "chunks of {step}");
+            assert_eq!(d.stats(), whole.stats(), "chunks of {step}");
+        }
+    }
+
+    #[test]
+    fn a_line_at_the_bound_is_still_a_line() {
+        let mut d = Decoder::new();
+        let reason = "x".repeat(MAX_LINE_LEN - 4);
+        let events = d.feed(format!("ERR {reason}\r\nERR {reason}y\r\n").as_bytes());
+        assert_eq!(events[0], Event::Reply(Reply::Err(reason.clone())));
+        assert!(matches!(&events[1], Event::BadLine(l) if l.len() == MAX_LINE_LEN));
     }
 
     #[test]

@@ -43,11 +43,11 @@
 //! | `ID?` | identify | `ID,<model>,<bits>,<vref_mV>,<channels>` |
 //! | `RATE <hz>` | sample rate, integer 10 to 1000 Hz; 100 after power-up | `OK`, or `ERR <reason>` out of range |
 //! | `CH <n>` | channels per frame, 1 to the board's channel count; 1 after power-up | `OK` or `ERR <reason>` |
-//! | `START` | start streaming; sequence restarts at 0; board time keeps running | `OK` |
+//! | `START` | start streaming; sequence restarts at 0; board time keeps running; no effect while streaming | `OK` |
 //! | `STOP` | stop streaming; frames already queued are still sent, before or after the `OK` | `OK` |
 //! | anything else | nothing | `ERR <reason>` |
 //!
-//! `RATE` and `CH` may be sent while streaming and take effect at the next sample. A line longer than 64
+//! `RATE` and `CH` may be sent while streaming and take effect within one sample period. A line longer than 64
 //! characters is answered with `ERR line too long`.
 //!
 //! # Board to host: replies
@@ -64,7 +64,9 @@
 //! frame, checks the CRC; on any failure it drops one byte and hunts again, counting the rejection. At a letter it
 //! collects a line up to LF; a terminated line that is no reply is a bad line (counted); text cut short by a byte
 //! no line contains (control or non-ASCII) is junk, and hunting resumes at that byte, so a frame following broken
-//! text is not lost. Bytes that start neither are junk, skipped and counted. Nothing ends the stream.
+//! text is not lost. Bytes that start neither are junk, skipped and counted. Nothing ends the stream. Lost frames are
+//! counted from sequence gaps (modulo 256: more than 255 consecutive losses look like fewer; the board time shows
+//! them); the host forgets the last sequence number when it sends `START`.
 //!
 //! # Conversion
 //!

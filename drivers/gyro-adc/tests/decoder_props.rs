@@ -146,6 +146,29 @@ proptest! {
     }
 
     #[test]
+    fn text_heavy_noise_decodes_identically_in_any_chunking(
+        pieces in prop::collection::vec(prop_oneof![
+            "[A-Za-z ,]{0,120}".prop_map(String::into_bytes),
+            Just(b"\r\n".to_vec()),
+            Just(vec![0xA5]),
+            Just(vec![0xA5, 0x5A]),
+            samples().prop_map(|s| SampleFrame::new(0, Flags(0), 0, &s).unwrap().to_bytes()),
+        ], 0..30),
+        step in 1usize..40,
+    ) {
+        let bytes: Vec<u8> = pieces.concat();
+        let mut whole = Decoder::new();
+        let expected = whole.feed(&bytes);
+        let mut chunked = Decoder::new();
+        let mut events = Vec::new();
+        for chunk in bytes.chunks(step) {
+            chunked.push(chunk, &mut events);
+        }
+        prop_assert_eq!(events, expected);
+        prop_assert_eq!(chunked.stats(), whole.stats());
+    }
+
+    #[test]
     fn arbitrary_bytes_never_panic_and_stay_bounded(chunks in prop::collection::vec(prop::collection::vec(any::<u8>(), 0..64), 0..50)) {
         let mut d = Decoder::new();
         let mut events = Vec::new();

@@ -79,6 +79,8 @@ pub struct BoardFaults {
     pub drop_next: u32,
     /// Corrupt this many of the next frames.
     pub corrupt_next: u32,
+    /// Line noise: 1 to 8 random bytes (any value, so also letters, LF and stray sync bytes) before a frame.
+    pub noise_probability: f64,
     /// The board sends nothing at all (replies and frames are discarded) while set.
     pub silent: bool,
 }
@@ -90,6 +92,8 @@ pub struct BoardStats {
     pub frames_sent: u64,
     pub frames_dropped: u64,
     pub frames_corrupted: u64,
+    /// Bursts of line noise sent.
+    pub noise_bursts: u64,
     /// Samples skipped (fault or UART backlog).
     pub overruns: u64,
     pub commands: u64,
@@ -330,6 +334,13 @@ impl GyroBoard {
             let at = self.rng.random_range(0..bytes.len());
             bytes[at] ^= 1 << self.rng.random_range(0..8);
             self.stats.frames_corrupted += 1;
+        }
+        if self.chance(self.faults.noise_probability) {
+            let n = self.rng.random_range(1..=8);
+            let mut noisy: Vec<u8> = (0..n).map(|_| self.rng.random()).collect();
+            noisy.extend(bytes);
+            bytes = noisy;
+            self.stats.noise_bursts += 1;
         }
         let delay = self.params.latency_s + self.jitter.map_or(0.0, |j| j.sample(&mut self.rng));
         if self.transmit(t + delay, bytes) {
