@@ -36,6 +36,22 @@ pub struct WheelSpeeds {
     pub left: f64,
     /// Right wheel pair, mm/s, forward positive.
     pub right: f64,
+    /// The robot's own dead-reckoned pose from the same SIP, where the driver decoded it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub odometry: Option<WheelOdometry>,
+}
+
+/// The robot's odometric pose as it reports it (raw encoder integration, before any calibration), unwrapped from
+/// the SIP's 15-bit counters.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WheelOdometry {
+    /// Metres since the first SIP of the session, along the robot's odometric x axis (its heading at power-up or
+    /// the last odometry reset).
+    pub x: f64,
+    /// Metres since the first SIP of the session, along the robot's odometric y axis (90° counter-clockwise of x).
+    pub y: f64,
+    /// The robot's heading in its odometric frame, radians in (-π, π], counter-clockwise positive.
+    pub theta: f64,
 }
 
 /// Where a yaw-rate sample came from.
@@ -99,4 +115,33 @@ pub struct GpsFix {
     /// GPS time of the fix, seconds of the GPS week, where the receiver gave it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gps_time: Option<f64>,
+    /// What the receiver itself said about the fix, where it said it (the inputs of `quality`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub receiver: Option<Box<GpsReport>>,
+}
+
+/// The receiver's own account of a fix: solution status, position type and reported errors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct GpsReport {
+    /// NovAtel solution status word (`SOL_COMPUTED`, `INSUFFICIENT_OBS`, ...), OEM logs only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solution_status: Option<String>,
+    /// NovAtel position type (`SINGLE`, `WAAS`, `NARROW_INT`, ...) or `gga-<quality digit>` for NMEA.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_type: Option<String>,
+    /// Reported 1-sigma errors, metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lat_sigma: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lon_sigma: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height_sigma: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hdop: Option<f64>,
+    /// Satellites tracked (in view), as opposed to used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub satellites_tracked: Option<u8>,
+    /// Which logs carried the fix: `oem4`, `oem3` or `nmea`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
 }

@@ -2,8 +2,11 @@
 
 pub mod emu;
 pub mod geo_frame;
+pub mod geodesy_ref;
 pub mod motor_control;
+pub mod offline;
 pub mod pty;
+pub mod scenario;
 pub mod sensors;
 pub mod trajectory;
 pub mod truth;

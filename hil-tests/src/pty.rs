@@ -13,12 +13,16 @@
 use std::io;
 use std::os::fd::{AsFd, OwnedFd};
 use std::path::{Path, PathBuf};
+use std::pin::Pin;
+use std::sync::{Arc, Mutex};
+use std::task::{ready, Context, Poll};
+use std::time::Instant;
 
 use rustix::fs::{Mode, OFlags};
 use rustix::pty::OpenptFlags;
 use rustix::termios::{OptionalActions, QueueSelector};
 use tokio::io::unix::AsyncFd;
-use tokio::io::Interest;
+use tokio::io::{AsyncRead, AsyncWrite, Interest, ReadBuf};
 
 /// One open master/slave pair.
 struct PtyPair {
@@ -62,6 +66,30 @@ impl PtyPair {
 pub struct PtyDevice {
     link: PathBuf,
     pair: Option<PtyPair>,
+    write_log: Option<Arc<WriteLog>>,
+}
+
+/// Every chunk an emulator handed to the line, with the monotonic instant its `write` returned. Benchmarks decode
+/// the chunks in order: a frame whose last byte is in a chunk left the device at that chunk's instant, which is the
+/// start of the latency a client sees.
+#[derive(Debug, Default)]
+pub struct WriteLog {
+    writes: Mutex<Vec<(Instant, Vec<u8>)>>,
+}
+
+impl WriteLog {
+    fn record(&self, bytes: &[u8]) {
+        let at = Instant::now();
+        self.writes
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push((at, bytes.to_vec()));
+    }
+
+    /// Takes the chunks recorded so far, oldest first.
+    pub fn take(&self) -> Vec<(Instant, Vec<u8>)> {
+        std::mem::take(&mut *self.writes.lock().unwrap_or_else(|p| p.into_inner()))
+    }
 }
 
 impl PtyDevice {
@@ -71,9 +99,21 @@ impl PtyDevice {
         let mut device = PtyDevice {
             link: dir.join(name),
             pair: None,
+            write_log: None,
         };
         device.recreate()?;
         Ok(device)
+    }
+
+    /// Records every write from now on in `log` (bytes accepted by the pty and when).
+    pub fn log_writes(&mut self, log: Arc<WriteLog>) {
+        self.write_log = Some(log);
+    }
+
+    fn logged(&self, bytes: &[u8]) {
+        if let (Some(log), false) = (&self.write_log, bytes.is_empty()) {
+            log.record(bytes);
+        }
     }
 
     /// The symlink a client opens.
@@ -140,7 +180,10 @@ impl PtyDevice {
         while !data.is_empty() {
             let mut guard = pair.master.writable().await?;
             match guard.try_io(|fd| rustix::io::write(fd.get_ref().as_fd(), data).map_err(io::Error::from)) {
-                Ok(Ok(n)) => data = &data[n..],
+                Ok(Ok(n)) => {
+                    self.logged(&data[..n]);
+                    data = &data[n..];
+                }
                 Ok(Err(e)) => return Err(e),
                 Err(_would_block) => continue,
             }
@@ -154,7 +197,10 @@ impl PtyDevice {
     pub fn try_write(&self, data: &[u8]) -> io::Result<usize> {
         let pair = self.pair()?;
         match rustix::io::write(pair.master.get_ref().as_fd(), data) {
-            Ok(n) => Ok(n),
+            Ok(n) => {
+                self.logged(&data[..n]);
+                Ok(n)
+            }
             Err(rustix::io::Errno::AGAIN) => Ok(0),
             Err(e) => Err(e.into()),
         }
@@ -173,6 +219,62 @@ impl PtyDevice {
     pub fn slave_termios(&self) -> io::Result<rustix::termios::Termios> {
         let pair = self.pair()?;
         Ok(rustix::termios::tcgetattr(&pair.slave)?)
+    }
+}
+
+impl PtyDevice {
+    /// The master as a tokio byte stream, for emulators written against `AsyncRead + AsyncWrite`. It fails with
+    /// `NotConnected` while the device is unplugged.
+    pub fn stream(&self) -> PtyStream<'_> {
+        PtyStream { device: self }
+    }
+}
+
+/// [`PtyDevice`]'s master as `AsyncRead + AsyncWrite` (borrowed; the device stays the owner).
+pub struct PtyStream<'a> {
+    device: &'a PtyDevice,
+}
+
+impl AsyncRead for PtyStream<'_> {
+    fn poll_read(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
+        let pair = self.device.pair()?;
+        loop {
+            let mut guard = ready!(pair.master.poll_read_ready(cx))?;
+            let unfilled = buf.initialize_unfilled();
+            match guard.try_io(|fd| rustix::io::read(fd.get_ref().as_fd(), &mut *unfilled).map_err(io::Error::from)) {
+                Ok(Ok(n)) => {
+                    buf.advance(n);
+                    return Poll::Ready(Ok(()));
+                }
+                Ok(Err(e)) => return Poll::Ready(Err(e)),
+                Err(_would_block) => continue,
+            }
+        }
+    }
+}
+
+impl AsyncWrite for PtyStream<'_> {
+    fn poll_write(self: Pin<&mut Self>, cx: &mut Context<'_>, data: &[u8]) -> Poll<io::Result<usize>> {
+        let pair = self.device.pair()?;
+        loop {
+            let mut guard = ready!(pair.master.poll_write_ready(cx))?;
+            match guard.try_io(|fd| rustix::io::write(fd.get_ref().as_fd(), data).map_err(io::Error::from)) {
+                Ok(Ok(n)) => {
+                    self.device.logged(&data[..n]);
+                    return Poll::Ready(Ok(n));
+                }
+                Ok(Err(e)) => return Poll::Ready(Err(e)),
+                Err(_would_block) => continue,
+            }
+        }
+    }
+
+    fn poll_flush(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Poll::Ready(Ok(()))
+    }
+
+    fn poll_shutdown(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Poll::Ready(Ok(()))
     }
 }
 
@@ -272,6 +374,32 @@ mod tests {
         .await
         .unwrap();
         assert_eq!(&got, b"hello");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[tokio::test]
+    async fn stream_reads_and_writes_through_tokio_io() {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let dir = temp_dir("stream");
+        let dev = PtyDevice::create(&dir, "dev").unwrap();
+        let mut client = open_client(dev.link_path());
+        let mut stream = dev.stream();
+        stream.write_all(b"ping\r").await.unwrap();
+        let echo = tokio::task::spawn_blocking(move || {
+            let mut b = [0u8; 5];
+            client.read_exact(&mut b).unwrap();
+            client.write_all(b"pong").unwrap();
+            b
+        })
+        .await
+        .unwrap();
+        assert_eq!(&echo, b"ping\r");
+        let mut got = [0u8; 4];
+        tokio::time::timeout(Duration::from_secs(5), stream.read_exact(&mut got))
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(&got, b"pong");
         std::fs::remove_dir_all(&dir).ok();
     }
 

@@ -15,11 +15,14 @@ use crate::config_packet::{ConfigPacket, CONFIG_TYPE};
 use crate::encoder_packet::{EncoderPacket, ENCODER_TYPE};
 use crate::gyropac::{GyroPacket, GYRO_TYPE};
 use crate::identity::{Identity, IDENTITY_TYPE};
-use crate::packet::{Decoder, DecoderStats, Frame};
+use crate::packet::{Decoder, DecoderStats, Frame, STALL_TIMEOUT};
 use crate::sip::StandardSip;
 use crate::Time;
 use std::collections::VecDeque;
 use std::time::Duration;
+
+/// CLOSEs sent to a stale session before the attempt counts as failed.
+pub const MAX_STALE_CLOSES: u32 = 10;
 
 /// Timing and options of a connection.
 #[derive(Clone, Debug, PartialEq)]
@@ -111,9 +114,18 @@ pub enum ClientEvent {
 
 #[derive(Clone, Copy, Debug)]
 enum Phase {
-    Syncing { step: u8, deadline: Time },
-    ClosingStale { quiet_until: Time, last_close: Time },
-    AwaitingConfig { deadline: Time },
+    Syncing {
+        step: u8,
+        deadline: Time,
+    },
+    ClosingStale {
+        quiet_until: Time,
+        last_close: Time,
+        closes: u32,
+    },
+    AwaitingConfig {
+        deadline: Time,
+    },
     Connected,
     Lost,
     Failed,
@@ -126,6 +138,7 @@ pub struct Client {
     config: ClientConfig,
     phase: Phase,
     decoder: Decoder,
+    last_input: Option<Time>,
     attempts: u32,
     last_sip: Time,
     last_transmit: Time,
@@ -142,6 +155,7 @@ impl Client {
             config,
             phase: Phase::Failed,
             decoder: Decoder::new(),
+            last_input: None,
             attempts: 0,
             last_sip: now,
             last_transmit: now,
@@ -181,6 +195,12 @@ impl Client {
 
     /// Bytes read from the robot at `now`.
     pub fn handle_input(&mut self, bytes: &[u8], now: Time) {
+        if self.last_input.is_some_and(|t| now.saturating_sub(t) >= STALL_TIMEOUT) {
+            for frame in self.decoder.flush_stalled() {
+                self.handle_frame(frame, now);
+            }
+        }
+        self.last_input = Some(now);
         self.decoder.push(bytes);
         while let Some(frame) = self.decoder.next_frame() {
             self.handle_frame(frame, now);
@@ -195,6 +215,7 @@ impl Client {
                     self.phase = Phase::ClosingStale {
                         quiet_until: now + self.config.stale_quiet,
                         last_close: now,
+                        closes: 1,
                     };
                     self.events.push_back(ClientEvent::StaleSession);
                 } else if step < 2 && frame.kind == step && frame.payload.is_empty() {
@@ -213,16 +234,28 @@ impl Client {
                 }
                 // Anything else (a late echo of an earlier step, noise of another type) is ignored.
             }
-            Phase::ClosingStale { last_close, .. } => {
+            Phase::ClosingStale {
+                mut last_close,
+                mut closes,
+                ..
+            } => {
                 if StandardSip::is_sip_type(frame.kind) {
-                    let mut last_close = last_close;
                     if now.saturating_sub(last_close) >= self.config.stale_quiet {
-                        self.send(&Command::Close(None));
+                        if closes >= MAX_STALE_CLOSES {
+                            // The SIPs do not stop: count it as a failed attempt rather than closing forever.
+                            self.start_sync(now);
+                            return;
+                        }
+                        // Alternate the manual's bare CLOSE with ARIA's CLOSE 1, in case a firmware wants one.
+                        let arg = (closes % 2 == 1).then_some(1);
+                        self.send(&Command::Close(arg));
                         last_close = now;
+                        closes += 1;
                     }
                     self.phase = Phase::ClosingStale {
                         quiet_until: now + self.config.stale_quiet,
                         last_close,
+                        closes,
                     };
                 }
             }
