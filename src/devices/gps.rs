@@ -112,6 +112,40 @@ impl GpsConfig {
         Ok(out)
     }
 
+    /// Check every value is usable; the error names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = |key: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!(
+                    "gps.{key} must be a positive number of seconds or metres, not {v}"
+                ))
+            }
+        };
+        if !(1.0..=20.0).contains(&self.rate_hz) {
+            return Err(format!("gps.rate_hz must be between 1 and 20, not {}", self.rate_hz));
+        }
+        if self.baud == 0 {
+            return Err("gps.baud must not be 0".into());
+        }
+        positive("max_sigma_good_m", self.max_sigma_good_m)?;
+        positive("max_sigma_degraded_m", self.max_sigma_degraded_m)?;
+        positive("sigma_per_hdop_m", self.sigma_per_hdop_m)?;
+        positive("silence_timeout_s", self.silence_timeout_s)?;
+        positive("command_timeout_s", self.command_timeout_s)?;
+        if self.max_sigma_good_m > self.max_sigma_degraded_m {
+            return Err("gps.max_sigma_good_m must not exceed gps.max_sigma_degraded_m".into());
+        }
+        if self.port_name.is_empty() || !self.port_name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
+            return Err(format!(
+                "gps.port_name {:?} is not a receiver port name",
+                self.port_name
+            ));
+        }
+        self.setup_commands().map(|_| ())
+    }
+
     fn thresholds(&self) -> QualityThresholds {
         QualityThresholds {
             min_satellites: self.min_satellites,
@@ -155,7 +189,7 @@ pub async fn run(config: GpsConfig, ctx: DeviceContext) {
     let mut status = DeviceStatus::new(DeviceKind::Gps, path.clone());
     let mut backoff = Backoff::default();
     let mut connected_before = false;
-    if let Err(e) = config.setup_commands() {
+    if let Err(e) = config.validate() {
         tracing::error!("gps: {e}; not starting");
         status.message = Some(e);
         ctx.status.send_replace(status);
@@ -280,6 +314,8 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
                     rate.add(fix.t);
                     if status.state != DeviceState::Connected {
                         status.state = DeviceState::Connected;
+                        // A problem of an earlier session is over; refusals of this one stay.
+                        status.message = (!refused.is_empty()).then(|| refused.join("; "));
                         tracing::info!("gps {}: receiving fixes", status.path);
                     }
                     status.last_frame = Some(fix.t);

@@ -405,7 +405,7 @@ fn classify_binary(data: &[u8], limits: &FramerLimits) -> Step {
     match data[2] {
         0x12 | 0x13 => {
             let long = data[2] == 0x12;
-            let need = if long { 10 } else { 4 };
+            let need = if long { 10 } else { 6 };
             if data.len() < need {
                 return Step::NeedMore;
             }
@@ -418,7 +418,8 @@ fn classify_binary(data: &[u8], limits: &FramerLimits) -> Step {
                 return reject(FrameKind::Binary);
             }
             let total = header_len + body_len + 4;
-            if total > limits.max_binary {
+            let id = u16::from_le_bytes([data[4], data[5]]);
+            if total > limits.max_binary || (long && !plausible_body_len(id, data[6], body_len)) {
                 return reject(FrameKind::Binary);
             }
             if data.len() < total {
@@ -449,7 +450,8 @@ fn classify_binary(data: &[u8], limits: &FramerLimits) -> Step {
             }
             let message_id = u32::from_le_bytes([data[4], data[5], data[6], data[7]]);
             let total = u32::from_le_bytes([data[8], data[9], data[10], data[11]]) as usize;
-            if !(12..=limits.max_binary).contains(&total) {
+            // POSB (ID 1) is always 88 bytes; other lengths of it are corruption.
+            if !(12..=limits.max_binary).contains(&total) || (message_id == 1 && total != 88) {
                 return reject(FrameKind::Oem3Binary);
             }
             if data.len() < total {
@@ -472,6 +474,24 @@ fn classify_binary(data: &[u8], limits: &FramerLimits) -> Step {
         }
         _ => Step::Junk(1),
     }
+}
+
+/// Body lengths of the logs this crate decodes: a header claiming another length for one of them is corrupt, and
+/// is rejected at once instead of holding the stream back while the claimed bytes arrive. Later firmware may
+/// append fields, so a little more than the documented length is allowed.
+fn plausible_body_len(id: u16, message_type: u8, body_len: usize) -> bool {
+    const APPENDED: usize = 64;
+    let documented = match id {
+        42 => 72,
+        99 => 44,
+        101 => 44,
+        507 => 88,
+        726 => 80,
+        1465 => 126,
+        _ => return true,
+    };
+    // Responses (bit 7) carry the ID of the command they answer, not of a log.
+    message_type & 0x80 != 0 || (documented..=documented + APPENDED).contains(&body_len)
 }
 
 /// What a complete, checksum-terminated text line turned out to be.

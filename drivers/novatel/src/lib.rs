@@ -20,6 +20,7 @@ pub mod framer;
 pub mod header;
 pub mod inspva;
 pub mod message;
+pub mod nmea_encode;
 pub mod nmea_sentences;
 pub mod oem3_pos;
 pub mod time;

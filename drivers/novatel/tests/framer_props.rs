@@ -111,6 +111,34 @@ fn encoded_stream_decodes_completely() {
     }
 }
 
+#[test]
+fn every_single_byte_corruption_costs_at_most_two_items_and_forges_no_checked_frame() {
+    let clean = stream(3);
+    let (good, _) = all(&clean);
+    for at in 0..clean.len() {
+        for flip in [0x01u8, 0x80, 0xFF] {
+            let mut bytes = clean.clone();
+            bytes[at] ^= flip;
+            let (bad, stats) = all(&bytes);
+            for f in &bad {
+                let unchecked = matches!(f.kind(), FrameKind::Prompt | FrameKind::Response);
+                assert!(unchecked || good.contains(f), "byte {at} ^ {flip:#x} forged {f:?}");
+            }
+            assert!(
+                bad.len() + 2 >= good.len(),
+                "byte {at} ^ {flip:#x}: {} of {} frames",
+                bad.len(),
+                good.len()
+            );
+            let touched_checked = bad.len() < good.len();
+            assert!(
+                !touched_checked || stats.rejects() + stats.junk_bytes > 0,
+                "a loss must be counted"
+            );
+        }
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(200))]
 

@@ -10,6 +10,7 @@
 //!   in OEM3 mode and OEM3 names in OEM4 mode, as the real receivers do.
 //! - Rates from 1 to 20 Hz (periods 0.05 s and longer), epochs aligned on the GPS time grid, all logs of one epoch
 //!   carrying the same measurement and header time.
+//! - NMEA through the `novatel` crate's encoders, as a NovAtel prints it (talker GP, quality 1 or 0).
 //! - Position through [`crate::sensors::gps`]'s error model and [`crate::geodesy_ref`]'s conversion; zones degrade
 //!   or remove the fix. GPS time runs from a configurable start, UTC is 18 s behind.
 
@@ -19,6 +20,7 @@ use novatel::command::{Command, Trigger};
 use novatel::encode;
 use novatel::enums::{Datum as DatumId, PositionType, SolutionStatus};
 use novatel::header::{LogFormat, LogHeader};
+use novatel::nmea_sentences::{Gga, Gst, Rmc, Vtg};
 use novatel::oem3_pos::Oem3Pos;
 use serde::{Deserialize, Serialize};
 
@@ -329,10 +331,10 @@ impl GpsReceiver {
             }
             ReceiverLog::Posb => self.oem3_pos(obs, &fix, week, ms).to_posb(),
             ReceiverLog::Posa => format!("{}\r\n", self.oem3_pos(obs, &fix, week, ms).to_posa()).into_bytes(),
-            ReceiverLog::Gga => encode::nmea_sentence(&gga(obs, &fix, utc_of(gps_ms))).into_bytes(),
-            ReceiverLog::Rmc => encode::nmea_sentence(&rmc(obs, &fix, utc_of(gps_ms))).into_bytes(),
-            ReceiverLog::Gst => encode::nmea_sentence(&gst(obs, utc_of(gps_ms))).into_bytes(),
-            ReceiverLog::Vtg => encode::nmea_sentence(&vtg(obs, &fix)).into_bytes(),
+            ReceiverLog::Gga => format!("{}\r\n", gga(obs, &fix, utc_of(gps_ms))).into_bytes(),
+            ReceiverLog::Rmc => format!("{}\r\n", rmc(obs, &fix, utc_of(gps_ms))).into_bytes(),
+            ReceiverLog::Gst => format!("{}\r\n", gst(obs, utc_of(gps_ms))).into_bytes(),
+            ReceiverLog::Vtg => format!("{}\r\n", vtg(obs, &fix)).into_bytes(),
         }
     }
 
@@ -500,76 +502,59 @@ fn civil_from_days(days: i64) -> (i64, u32, u32) {
     (year, month, day)
 }
 
-fn hhmmss(seconds: f64) -> String {
-    let cs = (seconds * 100.0).round() as u64;
-    let (h, m, s) = (cs / 360_000, cs / 6000 % 60, cs % 6000);
-    format!("{h:02}{m:02}{:02}.{:02}", s / 100, s % 100)
-}
-
-fn ddmm(value: f64, degree_digits: usize, pos: char, neg: char) -> String {
-    let hemisphere = if value < 0.0 { neg } else { pos };
-    let v = value.abs();
-    let mut deg = v.floor();
-    let mut minutes = ((v - deg) * 60.0 * 100_000.0).round() / 100_000.0;
-    if minutes >= 60.0 {
-        deg += 1.0;
-        minutes -= 60.0;
-    }
-    format!("{:0w$}{:08.5},{hemisphere}", deg as u32, minutes, w = degree_digits)
-}
-
 fn gga(obs: &GpsObservation, f: &FixValues, utc: UtcTime) -> String {
-    let time = hhmmss(utc.seconds);
-    if obs.regime == GpsRegime::Outage {
-        return format!("GPGGA,{time},,,,,0,{:02},,,M,,M,,", obs.satellites_used);
+    let ok = obs.regime != GpsRegime::Outage;
+    Gga {
+        time: Some(utc.seconds),
+        lat: ok.then_some(f.lat),
+        lon: ok.then_some(f.lon),
+        quality: if ok { 1 } else { 0 },
+        satellites: Some(obs.satellites_used as u32),
+        // HDOP as if the user range error were 1 m.
+        hdop: ok.then_some(obs.reported_sigma.max(0.5) as f32),
+        altitude_msl: ok.then_some(f.height_msl as f32),
+        geoid_separation: ok.then_some(f.undulation as f32),
+        diff_age: None,
     }
-    // HDOP from the reported sigma with a 1 m user range error.
-    format!(
-        "GPGGA,{time},{},{},1,{:02},{:.1},{:.2},M,{:.2},M,,",
-        ddmm(f.lat, 2, 'N', 'S'),
-        ddmm(f.lon, 3, 'E', 'W'),
-        obs.satellites_used,
-        obs.reported_sigma.max(0.5),
-        f.height_msl,
-        f.undulation
-    )
+    .to_sentence("GP")
 }
 
 fn rmc(obs: &GpsObservation, f: &FixValues, utc: UtcTime) -> String {
-    let time = hhmmss(utc.seconds);
-    let date = format!("{:02}{:02}{:02}", utc.day, utc.month, utc.year.rem_euclid(100));
-    if obs.regime == GpsRegime::Outage {
-        return format!("GPRMC,{time},V,,,,,,,{date},,,N");
+    let ok = obs.regime != GpsRegime::Outage;
+    Rmc {
+        time: Some(utc.seconds),
+        date: Some((utc.year as i32, utc.month, utc.day)),
+        valid: ok,
+        lat: ok.then_some(f.lat),
+        lon: ok.then_some(f.lon),
+        speed_knots: ok.then_some((f.speed / novatel::fix::KNOT) as f32),
+        track: ok.then_some(f.track as f32),
     }
-    format!(
-        "GPRMC,{time},A,{},{},{:.3},{:.1},{date},,,A",
-        ddmm(f.lat, 2, 'N', 'S'),
-        ddmm(f.lon, 3, 'E', 'W'),
-        f.speed / novatel::fix::KNOT,
-        f.track
-    )
+    .to_sentence("GP")
 }
 
 fn gst(obs: &GpsObservation, utc: UtcTime) -> String {
-    let s = obs.reported_sigma;
-    format!(
-        "GPGST,{},{:.2},{s:.2},{s:.2},0.0,{s:.2},{s:.2},{:.2}",
-        hhmmss(utc.seconds),
-        s * std::f64::consts::SQRT_2,
-        obs.reported_height_sigma
-    )
+    let s = obs.reported_sigma as f32;
+    Gst {
+        time: Some(utc.seconds),
+        rms: Some(s * std::f32::consts::SQRT_2),
+        semi_major: Some(s),
+        semi_minor: Some(s),
+        orientation: Some(0.0),
+        lat_sigma: Some(s),
+        lon_sigma: Some(s),
+        alt_sigma: Some(obs.reported_height_sigma as f32),
+    }
+    .to_sentence("GP")
 }
 
 fn vtg(obs: &GpsObservation, f: &FixValues) -> String {
-    if obs.regime == GpsRegime::Outage {
-        return "GPVTG,,T,,M,,N,,K,N".into();
+    let ok = obs.regime != GpsRegime::Outage;
+    Vtg {
+        track: ok.then_some(f.track as f32),
+        speed_knots: ok.then_some((f.speed / novatel::fix::KNOT) as f32),
     }
-    format!(
-        "GPVTG,{:.1},T,,M,{:.3},N,{:.3},K,A",
-        f.track,
-        f.speed / novatel::fix::KNOT,
-        f.speed * 3.6
-    )
+    .to_sentence("GP")
 }
 
 #[cfg(test)]
@@ -727,7 +712,5 @@ mod tests {
         let u = utc_of(2400 * 604_800_000);
         assert_eq!((u.year, u.month, u.day), (2026, 1, 3));
         assert_eq!(u.seconds, 86_400.0 - 18.0);
-        assert_eq!(hhmmss(3723.5), "010203.50");
-        assert_eq!(ddmm(-118.5, 3, 'E', 'W'), "11830.00000,W");
     }
 }

@@ -206,3 +206,45 @@ async fn a_silent_receiver_ends_the_session() {
     let took = started.elapsed().as_secs_f64();
     assert!((0.25..2.0).contains(&took), "{took}");
 }
+
+#[test]
+fn defaults_are_valid_and_bad_values_name_their_key() {
+    let c = GpsConfig::default();
+    assert_eq!(c.validate(), Ok(()));
+    let lines: Vec<String> = c
+        .setup_commands()
+        .unwrap()
+        .iter()
+        .map(|c| c.encode(Dialect::Oem4))
+        .collect();
+    assert_eq!(
+        lines,
+        [
+            "UNLOGALL COM1\r\n",
+            "LOG COM1 BESTPOSB ONTIME 0.1\r\n",
+            "LOG COM1 BESTVELB ONTIME 0.1\r\n",
+            "LOG COM1 GPGGA ONTIME 0.1\r\n",
+            "LOG COM1 GPRMC ONTIME 0.1\r\n",
+            "LOG COM1 GPGST ONTIME 0.1\r\n",
+        ]
+    );
+    let bad = GpsConfig {
+        rate_hz: 50.0,
+        ..GpsConfig::default()
+    };
+    assert!(bad.validate().unwrap_err().contains("gps.rate_hz"));
+    let bad = GpsConfig {
+        commands: Some(vec!["LOG COM1 BESTPOSB ONTIME".into()]),
+        ..GpsConfig::default()
+    };
+    assert!(bad.validate().unwrap_err().contains("Missing parameters"));
+    let parsed: GpsConfig = toml::from_str("path = \"/dev/ttyS0\"\nrate_hz = 5.0\n").unwrap();
+    assert_eq!(
+        (parsed.path.to_str(), parsed.rate_hz, parsed.baud),
+        (Some("/dev/ttyS0"), 5.0, 115_200)
+    );
+    assert!(
+        toml::from_str::<GpsConfig>("rate = 5.0\n").is_err(),
+        "unknown keys are refused"
+    );
+}
