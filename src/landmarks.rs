@@ -22,6 +22,9 @@ pub struct Landmark {
     pub label: String,
     /// daemon time of the mark
     pub t: Seconds,
+    /// wall-clock time of the mark, ISO 8601 UTC, where the caller knew it
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time: Option<String>,
     /// the dead-reckoned pose in the local frame
     pub local: PlanarPose,
     /// the global pose (datum frame and WGS-84), when a datum exists
@@ -117,6 +120,7 @@ mod tests {
         Landmark {
             label: label.into(),
             t: 12.5,
+            time: Some("2026-12-12T10:00:00Z".into()),
             local: PlanarPose {
                 x,
                 y: 2.0,

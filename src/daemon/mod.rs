@@ -7,6 +7,7 @@
 //! and syncs its file, the server stops accepting and removes its socket; the process exits 0 within
 //! [`SHUTDOWN_DEADLINE`].
 
+pub mod estimator;
 pub mod fusion_task;
 pub mod systemd;
 mod unwired;

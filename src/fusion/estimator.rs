@@ -352,6 +352,7 @@ impl Estimator {
         Landmark {
             label: label.to_owned(),
             t: pose.t,
+            time: None,
             local: pose.local,
             global: pose.global,
             source: pose.source,
