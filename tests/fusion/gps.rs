@@ -45,6 +45,7 @@ fn run_with_fixes(
                 speed: None,
                 track: None,
                 gps_time: None,
+                receiver: None,
             }));
         }
     }
@@ -189,6 +190,7 @@ fn without_a_bearing_the_heading_is_aligned_from_the_gps_track() {
             speed: None,
             track: None,
             gps_time: None,
+            receiver: None,
         }));
     }
     ms.sort_by(|a, b| a.t().total_cmp(&b.t()));

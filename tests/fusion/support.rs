@@ -191,6 +191,7 @@ pub fn generate(s: &Scenario) -> (Vec<Measurement>, Vec<Truth>) {
                     speed: None,
                     track: None,
                     gps_time: None,
+                    receiver: None,
                 }));
             }
         }
