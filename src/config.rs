@@ -7,16 +7,28 @@
 //! Each section is its owner's config struct (`[server]` is [`ServerConfig`], and so on); a section only has to
 //! implement [`Validate`] to take part.
 
+use crate::devices::gyro::GyroConfig;
+use crate::devices::robot::RobotConfig;
+use crate::fusion::EstimatorConfig;
 use crate::server::ServerConfig;
 use serde::Deserialize;
 use std::fmt;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-/// The whole file.
+/// The whole file. A device section that is absent leaves that device out of the run (state `disabled`).
 #[derive(Clone, Debug, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
+    /// `[robot]`: the Pioneer over P2OS.
+    #[serde(default)]
+    pub robot: Option<RobotConfig>,
+    /// `[gyro]`: the rate gyro's serial ADC board.
+    #[serde(default)]
+    pub gyro: Option<GyroConfig>,
+    /// `[estimator]`: calibration, the Kalman filter, GPS switching, the datum.
+    #[serde(default)]
+    pub estimator: EstimatorConfig,
     /// `[server]`: the pose socket.
     #[serde(default)]
     pub server: ServerConfig,
@@ -135,6 +147,13 @@ impl Checker {
 
 impl Validate for Config {
     fn validate(&self, check: &mut Checker) {
+        if let Some(robot) = &self.robot {
+            check.nested("robot", robot);
+        }
+        if let Some(gyro) = &self.gyro {
+            check.nested("gyro", gyro);
+        }
+        check.nested("estimator", &self.estimator);
         check.nested("server", &self.server);
         check.nested("state", &self.state);
     }
@@ -175,6 +194,29 @@ impl Validate for ServerConfig {
             10_000,
             "requests/s",
         );
+    }
+}
+
+impl Validate for GyroConfig {
+    fn validate(&self, check: &mut Checker) {
+        // GyroConfig::validate names the key first: "gyro.rate_hz 5 outside 10..=1000".
+        if let Err(message) = GyroConfig::validate(self) {
+            let (key, rest) = message.split_once(' ').unwrap_or((message.as_str(), ""));
+            let key = key.strip_prefix("gyro.").unwrap_or(key);
+            check.require(key, false, || rest.trim().to_string());
+        }
+    }
+}
+
+impl Validate for EstimatorConfig {
+    fn validate(&self, check: &mut Checker) {
+        match EstimatorConfig::validate(self) {
+            Ok(()) => {}
+            Err(crate::fusion::config::ConfigError::OutOfRange { key, message }) => {
+                check.require(key, false, || message)
+            }
+            Err(e) => check.require("", false, || e.to_string()),
+        }
     }
 }
 
@@ -357,6 +399,42 @@ mod tests {
         assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("server.tcp")), "{e}");
         let e = err("[server]\nmax_clients = 0\n");
         assert_eq!(e.key.as_deref(), Some("server.max_clients"));
+    }
+
+    #[test]
+    fn device_and_estimator_sections_are_validated_with_their_keys() {
+        let e = err("[robot]\npath = \"/dev/ttyUSB0\"\nbaud = 12\n");
+        assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("robot.baud")), "{e}");
+        let e = err("[gyro]\n\nrate_hz = 5\n");
+        assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("gyro.rate_hz")), "{e}");
+        assert!(e.message.contains("outside"), "{e}");
+        let e = err("[estimator.odometry]\nbeta = -1.0\n");
+        assert_eq!(
+            (e.line, e.key.as_deref()),
+            (Some(2), Some("estimator.odometry.beta")),
+            "{e}"
+        );
+        let e = err("[estimator]\nodometry = { alpha_left = 1.0, alpah_right = 1.0 }\n");
+        assert_eq!(
+            (e.line, e.key.as_deref()),
+            (Some(2), Some("estimator.odometry.alpah_right")),
+            "{e}"
+        );
+        let ok = Config::parse("[robot]\n[gyro]\n[estimator]\n", Path::new("x")).unwrap();
+        assert!(ok.robot.is_some() && ok.gyro.is_some());
+        assert!(Config::parse("", Path::new("x")).unwrap().robot.is_none());
+    }
+
+    #[test]
+    fn the_shipped_configs_are_valid() {
+        for file in ["config/locd.toml", "config/sim.toml"] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+            let config = Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert!(
+                config.robot.is_some() && config.gyro.is_some(),
+                "{file} configures the devices"
+            );
+        }
     }
 
     #[test]

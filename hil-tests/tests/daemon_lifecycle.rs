@@ -36,11 +36,15 @@ impl Scratch {
         self.dir.join("locd.sock")
     }
 
-    /// Writes a config with the server and state sections pointing into the scratch directory, plus `extra`.
+    /// Writes a config with the server and state sections pointing into the scratch directory, the robot and the
+    /// gyro configured on paths where nothing is plugged in, plus `extra`.
     fn config(&self, extra: &str) -> PathBuf {
         let path = self.dir.join("locd.toml");
         let text = format!(
-            "[server]\nsocket = \"{}\"\nmode = 0o600\n\n[state]\ndir = \"{}\"\n{extra}",
+            "[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n\n[server]\nsocket = \"{}\"\nmode = 0o600\n\n\
+             [state]\ndir = \"{}\"\n{extra}",
+            self.dir.join("no-robot").display(),
+            self.dir.join("no-gyro").display(),
             self.socket().display(),
             self.dir.join("state").display()
         );
@@ -188,9 +192,27 @@ fn version_on_connect_errors_keep_the_connection_and_sigterm_exits_cleanly() {
     let pose = c.request("?POSE;");
     assert_eq!(pose["class"], "POSE");
     assert_eq!(pose["source"], "dead_reckoning");
+    assert_eq!(pose["devices"]["robot"], "absent", "{pose}");
+    assert_eq!(pose["devices"]["gps"], "disabled");
+    assert_eq!(pose["degraded"], true);
     let status = c.request("?STATUS;");
     assert_eq!(status["class"], "STATUS");
     assert_eq!(status["clients"], 1);
+    let states: Vec<(&str, &str)> = status["devices"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| (d["device"].as_str().unwrap(), d["state"].as_str().unwrap()))
+        .collect();
+    assert_eq!(
+        states,
+        vec![("robot", "absent"), ("gyro", "absent"), ("gps", "disabled")]
+    );
+    let devices = c.request("?DEVICES;");
+    assert_eq!(
+        devices["devices"][0]["path"],
+        scratch.dir.join("no-robot").display().to_string()
+    );
     let watch = c.request(r#"?WATCH={"enable":true,"json":true}"#);
     assert_eq!(
         (watch["class"].as_str(), watch["json"].as_bool()),
@@ -358,5 +380,34 @@ fn client_commands_talk_to_the_daemon() {
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("is locd running?"));
+    assert_eq!(daemon.stop(rustix::process::Signal::TERM).0.code(), Some(0));
+}
+
+#[test]
+fn marks_survive_a_restart() {
+    let scratch = Scratch::new("marks");
+    let config = scratch.config("");
+    let mut daemon = Daemon::start(&config, &scratch.socket());
+    let mut c = Client::connect(&scratch.socket());
+    c.next().unwrap();
+    let mark = c.request(r#"?MARK={"label":"door 3"}"#);
+    assert_eq!(mark["class"], "MARK", "{mark}");
+    assert_eq!(mark["mark"]["label"], "door 3");
+    assert_eq!(mark["mark"]["local"]["x"], 0.0);
+    assert!(mark["mark"]["time"].is_string());
+    assert_eq!(c.request(r#"?MARK={"label":"dock"}"#)["class"], "MARK");
+    assert_eq!(daemon.stop(rustix::process::Signal::TERM).0.code(), Some(0));
+
+    let mut daemon = Daemon::start(&config, &scratch.socket());
+    let mut c = Client::connect(&scratch.socket());
+    c.next().unwrap();
+    let marks = c.request("?MARKS;");
+    let labels: Vec<&str> = marks["marks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["label"].as_str().unwrap())
+        .collect();
+    assert_eq!(labels, vec!["door 3", "dock"]);
     assert_eq!(daemon.stop(rustix::process::Signal::TERM).0.code(), Some(0));
 }

@@ -7,9 +7,10 @@
 //! and syncs its file, the server stops accepting and removes its socket; the process exits 0 within
 //! [`SHUTDOWN_DEADLINE`].
 
+mod device_tasks;
+pub mod estimator_fusion;
 pub mod fusion_task;
 pub mod systemd;
-mod unwired;
 
 use crate::clock::Clock;
 use crate::config::Config;
@@ -73,11 +74,17 @@ pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
         None => None,
     };
 
+    let fusion = estimator_fusion::EstimatorFusion::new(config.estimator.clone(), &config.state.dir)?;
+
     let (measurements_tx, measurements) = mpsc::channel(MEASUREMENT_QUEUE);
-    let devices: Vec<watch::Receiver<DeviceStatus>> = Vec::new();
+    let device_tasks = device_tasks::spawn(&config, clock, &measurements_tx, recorder.as_ref(), &cancel, &tracker);
+    let devices = device_tasks.statuses.clone();
+    // Only the device tasks send measurements, and only they hold record taps: the fusion task's queue and the
+    // recorder end when the last device task does.
     drop(measurements_tx);
-    // Device tasks hold their taps; the recorder ends when the last one goes.
     drop(recorder);
+    // Kept until exit: nothing drives the robot yet, but the queue is the place a controller would.
+    let _robot_commands = device_tasks.robot_commands;
 
     let health = devices.iter().map(|d| (d.borrow().device, d.borrow().state)).collect();
     let (pose_tx, pose_rx) = watch::channel(Arc::new(PoseSnapshot::initial(health)));
@@ -85,7 +92,7 @@ pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
     let (queries_tx, queries) = mpsc::channel(16);
     let heartbeat = Heartbeat::default();
     let fusion = FusionTask {
-        fusion: unwired::Unwired,
+        fusion,
         measurements,
         queries,
         devices: devices.clone(),
