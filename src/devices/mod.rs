@@ -7,6 +7,7 @@
 
 pub mod backoff;
 pub mod gyro;
+pub mod gps;
 pub mod port;
 pub mod robot;
 pub mod status;

@@ -110,6 +110,7 @@ fn outdoor_run_stays_within_2_percent_through_both_outages_without_jumping() {
     // At the end of each outage (just before GPS returns) the dead-reckoned error is within 2 % of the distance.
     for &(_, end) in &[(40.0, 75.0), (150.0, 185.0)] {
         let e = kf.errors.iter().rev().find(|(t, _)| *t < end).unwrap().1;
+        eprintln!("outdoor: Kalman filter error {e:.2} m at the end of the outage ending at {end} s");
         assert!(
             e <= 0.02 * ev.distance,
             "error {e} m at the end of the outage ending {end}"
@@ -157,5 +158,31 @@ fn sweep_robot_errors() {
             line += &format!(" | {:>5.1} {:>5.1} {:>4.2}", e[0], e[1], e[2]);
         }
         eprintln!("seed {seed}{line}");
+    }
+}
+
+#[test]
+#[ignore = "writes the scenarios' measurement and truth files to $LOCD_EXPORT for `locd eval`"]
+fn export_scenarios() {
+    let dir = std::path::PathBuf::from(std::env::var("LOCD_EXPORT").unwrap());
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut runs: Vec<(String, Scenario)> = indoor_runs()
+        .into_iter()
+        .map(|(name, segs)| (name.split(' ').next().unwrap().to_owned(), indoor(segs, 1)))
+        .collect();
+    runs.push(("outdoor".into(), outdoor()));
+    for (name, s) in runs {
+        let (ms, truth) = generate(&s);
+        let lines = |v: Vec<String>| v.join("\n") + "\n";
+        std::fs::write(
+            dir.join(format!("{name}.jsonl")),
+            lines(ms.iter().map(|m| serde_json::to_string(m).unwrap()).collect()),
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join(format!("{name}.truth.jsonl")),
+            lines(truth.iter().map(|t| serde_json::to_string(t).unwrap()).collect()),
+        )
+        .unwrap();
     }
 }

@@ -243,11 +243,30 @@ async fn streams_wheel_speeds_odometry_and_gyropac_from_a_pionat() {
     assert!(s.rate_hz > 8.0 && s.rate_hz < 12.0, "rate {}", s.rate_hz);
     let mut h = h.stop().await;
     assert!(h.robot_commands(0).contains(&Command::Gyro(true)));
-    let mut chunks = 0;
-    while h.recorded.try_recv().is_ok() {
-        chunks += 1;
+    assert!(h.robot_commands(0).contains(&Command::Sonar(false)));
+    // Replaying the raw recording through a fresh RobotIngest gives exactly what the live task emitted.
+    let mut live = got;
+    while let Ok(m) = h.measurements.try_recv() {
+        live.push(m);
     }
-    assert!(chunks >= wheels.len(), "every read recorded ({chunks} chunks)");
+    let mut chunks = Vec::new();
+    while let Ok(c) = h.recorded.try_recv() {
+        chunks.push(c);
+    }
+    assert!(
+        chunks.len() >= wheels.len(),
+        "every read recorded ({} chunks)",
+        chunks.len()
+    );
+    let mut replay = RobotIngest::new(&RobotConfig {
+        gyropac: true,
+        ..RobotConfig::default()
+    });
+    let mut replayed = Vec::new();
+    for c in &chunks {
+        replay.push(c.t, &c.bytes, &mut replayed);
+    }
+    assert_eq!(replayed, live);
 }
 
 #[tokio::test]
@@ -324,11 +343,14 @@ async fn a_hang_up_is_lost_and_an_absent_port_is_retried_with_backoff() {
     h.wait_status("connected", |s| s.state == DeviceState::Connected).await;
     let lost = h.wait_status("lost", |s| s.state == DeviceState::Lost).await;
     assert!(lost.message.is_some());
-    // Now nothing is plugged in: attempts back off 100, 200, 400, 800 ms... rather than spinning.
+    // Now nothing is plugged in: attempts back off 100, 200, 400, 800 ms, then once a second, rather than spinning.
     let before = h.connects.load(Ordering::SeqCst);
     h.collect(Duration::from_millis(1000)).await;
     let attempts = h.connects.load(Ordering::SeqCst) - before;
     assert!((2..=5).contains(&attempts), "{attempts} open attempts in 1 s");
+    h.collect(Duration::from_millis(3000)).await;
+    let attempts = h.connects.load(Ordering::SeqCst) - before;
+    assert!((5..=8).contains(&attempts), "{attempts} open attempts in 4 s");
     assert_eq!(h.status.borrow().state, DeviceState::Lost);
     // Plugged back in: picked up at the next attempt.
     h.robots.lock().unwrap().push_back(FakeRobot::new("p2at"));
