@@ -6,12 +6,14 @@
 //!   mean over the 100 ms before `t` (what a SIP carries), 10 Hz;
 //! - `{"kind":"gyro","t":0.11,"rate":0.52}`: yaw rate, deg/s, counter-clockwise positive, raw (bias included),
 //!   100 Hz;
-//! - `{"kind":"gps","t":0.2,"lat":..,"lon":..,"sigma":0.8,"quality":"good"}`: WGS-84 degrees, 1-sigma horizontal
-//!   error in metres, quality `good`, `degraded` or `none` (no fix: lat/lon repeat the last output and must not be
-//!   used), 10 Hz.
+//! - `{"kind":"gps","t":0.2,"lat":..,"lon":..,"sigma":0.8,"quality":"good"}`: WGS-84 degrees, the receiver's
+//!   reported 1-sigma error in metres, quality `good`, `degraded` or `none` (no fix: lat/lon repeat the last fix
+//!   and must not be used), 10 Hz.
 //!
 //! The gyro is the emulated QRS14 ([`crate::sensors::gyro::GyroSensor`], set by the scenario's `[gyro]` section,
-//! read through the ADC conversion the driver uses); the GPS is [`SimpleGps`], documented below.
+//! read through the ADC conversion the driver uses); the GPS is the receiver's error model
+//! ([`crate::sensors::gps::GpsErrorModel`], the `[gps.errors]` section) through the reference geodesy, with the
+//! quality a driver would give from what the receiver reports.
 
 use std::io::{self, BufWriter, Write};
 use std::path::Path;
@@ -21,9 +23,10 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::geo_frame::{Datum, GpsZoneKind};
+use crate::geodesy_ref::local_to_geodetic;
 use crate::scenario::{CalibrationSettings, Scenario};
 use crate::sensors::encoders::wheel_speeds;
+use crate::sensors::gps::{GpsErrorModel, GpsObservation, GpsRegime};
 use crate::sensors::gyro::GyroSensor;
 use crate::trajectory::{Segment, Trajectory};
 use crate::truth::Truth;
@@ -71,81 +74,14 @@ impl MeasurementRecord {
     }
 }
 
-/// The GPS of the offline generator: the true position through the datum onto the WGS-84 ellipsoid (local tangent
-/// plane, radii of curvature at the datum: well under a millimetre of error within a few hundred metres) with white
-/// noise of `sigma / sqrt 2` per horizontal axis; in a degraded zone `degraded_sigma`, in an outage no fix.
-/// Documented stand-in for the receiver model, which replaces it once it is in the tree.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SimpleGps {
-    /// Reported and simulated 1-sigma horizontal error with a good fix, metres (the paper's 0.8).
-    pub sigma: f64,
-    /// The same in a degraded zone, metres.
-    pub degraded_sigma: f64,
-}
-
-impl Default for SimpleGps {
-    fn default() -> Self {
-        SimpleGps {
-            sigma: 0.8,
-            degraded_sigma: 5.0,
-        }
-    }
-}
-
-/// WGS-84 semi-major axis, metres.
-const WGS84_A: f64 = 6_378_137.0;
-/// WGS-84 flattening.
-const WGS84_F: f64 = 1.0 / 298.257_223_563;
-
-/// Local frame (x, y metres) to latitude and longitude (degrees) through `datum`, on the tangent plane at the datum.
-pub fn local_to_geodetic(datum: &Datum, x: f64, y: f64) -> (f64, f64) {
-    let b = datum.y_axis_bearing_deg.to_radians();
-    // +y points along the bearing b, +x along b + 90 degrees.
-    let east = x * b.cos() + y * b.sin();
-    let north = -x * b.sin() + y * b.cos();
-    let e2 = WGS84_F * (2.0 - WGS84_F);
-    let lat0 = datum.lat.to_radians();
-    let s = lat0.sin();
-    let w = (1.0 - e2 * s * s).sqrt();
-    let meridian = WGS84_A * (1.0 - e2) / (w * w * w);
-    let normal = WGS84_A / w;
-    (
-        datum.lat + (north / meridian).to_degrees(),
-        datum.lon + (east / (normal * lat0.cos())).to_degrees(),
-    )
-}
-
-struct GpsState {
-    last: (f64, f64),
-}
-
-impl SimpleGps {
-    fn fix(&self, scenario: &Scenario, truth: &Truth, state: &mut GpsState, rng: &mut StdRng) -> MeasurementRecord {
-        let zone = scenario.gps_zone_at(truth.x, truth.y);
-        let (quality, sigma) = match zone {
-            Some(GpsZoneKind::Outage) => {
-                return MeasurementRecord::Gps {
-                    t: truth.t,
-                    lat: state.last.0,
-                    lon: state.last.1,
-                    sigma: 99.0,
-                    quality: GpsQualityRecord::None,
-                }
-            }
-            Some(GpsZoneKind::Degraded) => (GpsQualityRecord::Degraded, self.degraded_sigma),
-            None => (GpsQualityRecord::Good, self.sigma),
-        };
-        let axis = Normal::new(0.0, sigma / std::f64::consts::SQRT_2).expect("finite sigma");
-        let (nx, ny) = (axis.sample(rng), axis.sample(rng));
-        let (lat, lon) = local_to_geodetic(&scenario.datum, truth.x + nx, truth.y + ny);
-        state.last = (lat, lon);
-        MeasurementRecord::Gps {
-            t: truth.t,
-            lat,
-            lon,
-            sigma,
-            quality,
-        }
+/// The driver's verdict on an observation, from what the receiver reports (not from the zone the world knows):
+/// no solution is `none`; few satellites or a large reported error is `degraded`; otherwise `good`, even during a
+/// multipath jump the receiver does not notice.
+fn gps_quality(o: &GpsObservation) -> GpsQualityRecord {
+    match o.regime {
+        GpsRegime::Outage => GpsQualityRecord::None,
+        _ if o.satellites_used < 5 || o.reported_sigma > 2.0 => GpsQualityRecord::Degraded,
+        _ => GpsQualityRecord::Good,
     }
 }
 
@@ -169,11 +105,9 @@ pub fn generate(scenario: &Scenario, seed: u64) -> (Vec<MeasurementRecord>, Vec<
     gyro_params.seed = stream_seed(seed, 1);
     let conversion = gyro_params.electrical;
     let mut gyro = GyroSensor::new(gyro_params);
-    let gps = SimpleGps::default();
-    let mut gps_rng = StdRng::seed_from_u64(stream_seed(seed, 2));
-    let mut gps_state = GpsState {
-        last: (scenario.datum.lat, scenario.datum.lon),
-    };
+    let gps_settings = scenario.gps_receiver_settings().unwrap_or_default();
+    let mut gps = GpsErrorModel::new(gps_settings.errors, stream_seed(seed, 2));
+    let mut last_fix = (scenario.datum.lat, scenario.datum.lon);
     let quantum = scenario.robot.quantization_mm_s;
     let steps = (duration * 1000.0).ceil() as u64;
     let mut measurements = Vec::with_capacity(steps as usize / 7);
@@ -205,11 +139,19 @@ pub fn generate(scenario: &Scenario, seed: u64) -> (Vec<MeasurementRecord>, Vec<
             });
         }
         if k % 100 == 0 {
-            let mut fix = gps.fix(scenario, &now, &mut gps_state, &mut gps_rng);
-            if let MeasurementRecord::Gps { t, .. } = &mut fix {
-                *t = round_time(*t);
+            let o = gps.observe(now.t, now.x, now.y, &scenario.gps_zones);
+            let quality = gps_quality(&o);
+            if quality != GpsQualityRecord::None {
+                let (lat, lon, _) = local_to_geodetic(&scenario.datum, o.x, o.y, o.up_error);
+                last_fix = (lat, lon);
             }
-            measurements.push(fix);
+            measurements.push(MeasurementRecord::Gps {
+                t: round_time(now.t),
+                lat: last_fix.0,
+                lon: last_fix.1,
+                sigma: o.reported_sigma,
+                quality,
+            });
         }
     }
     (measurements, truth)
@@ -429,28 +371,4 @@ pub fn write_json_lines<T: Serialize>(path: &Path, rows: &[T]) -> io::Result<()>
         w.write_all(b"\n")?;
     }
     w.flush()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn local_to_geodetic_moves_north_and_east_by_the_right_angles() {
-        let d = Datum::default();
-        let (lat, lon) = local_to_geodetic(&d, 0.0, 1000.0);
-        // One kilometre north and east at 34 degrees (WGS-84 radii of curvature: 110 923 m and 92 364 m per degree).
-        assert!((lat - d.lat - 0.009_015_29).abs() < 1e-7, "{lat}");
-        assert!((lon - d.lon).abs() < 1e-12);
-        let (lat, lon) = local_to_geodetic(&d, 1000.0, 0.0);
-        assert!((lat - d.lat).abs() < 1e-12);
-        assert!((lon - d.lon - 0.010_826_65).abs() < 1e-7, "{lon}");
-        // With +y pointing east, local +y moves the longitude.
-        let east = Datum {
-            y_axis_bearing_deg: 90.0,
-            ..d
-        };
-        let (lat, lon) = local_to_geodetic(&east, 0.0, 1000.0);
-        assert!((lat - d.lat).abs() < 1e-9 && (lon - d.lon - 0.010_826_65).abs() < 1e-7);
-    }
 }

@@ -11,7 +11,7 @@
 //! beta = 1.1111                 # slip_sigma, slip_tau, turn_slip_sigma, turn_slip_tau, [robot.limits]
 //!
 //! [gyro]                        # emu::gyro_board::GyroBoardParams (sensor settings in [gyro.sensor])
-//! [gps]                         # opaque here: the GPS receiver emulator's settings
+//! [gps]                         # emu::gps_receiver::ReceiverSettings (error model in [gps.errors])
 //!
 //! [datum]                       # geo_frame::Datum
 //! lat = 34.018552
@@ -36,6 +36,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::emu::gps_receiver::ReceiverSettings;
 use crate::emu::gyro_board::GyroBoardParams;
 use crate::geo_frame::{Datum, GpsZone, GpsZoneKind};
 use crate::trajectory::Trajectory;
@@ -90,7 +91,7 @@ pub struct Scenario {
     /// The gyro board's and sensor's settings, kept as written and read by [`Scenario::gyro_board_params`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gyro: Option<toml::Value>,
-    /// The GPS receiver emulator's settings, kept as written.
+    /// The GPS receiver's settings, kept as written and read by [`Scenario::gps_receiver_settings`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gps: Option<toml::Value>,
     #[serde(default)]
@@ -189,6 +190,14 @@ impl Scenario {
         }
     }
 
+    /// The GPS receiver's settings of the `[gps]` section (defaults where absent).
+    pub fn gps_receiver_settings(&self) -> Result<ReceiverSettings, String> {
+        match &self.gps {
+            None => Ok(ReceiverSettings::default()),
+            Some(v) => v.clone().try_into().map_err(|e: toml::de::Error| format!("[gps]: {e}")),
+        }
+    }
+
     /// Whether GPS is lost (outage) or poor (degraded) at a local point; outage wins where zones overlap.
     pub fn gps_zone_at(&self, x: f64, y: f64) -> Option<GpsZoneKind> {
         let mut found = None;
@@ -214,6 +223,7 @@ impl Scenario {
 
     fn validate(&self) -> Result<(), String> {
         self.gyro_board_params()?;
+        self.gps_receiver_settings()?;
         let r = &self.robot;
         let positive = [
             ("robot.axle_m", r.axle_m),

@@ -445,7 +445,7 @@ async fn wait_for(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn locd_emu_serves_the_robot_and_gyro_links_and_cleans_up_on_sigterm() {
+async fn locd_emu_serves_robot_gyro_and_gps_links_and_cleans_up_on_sigterm() {
     let dir = TempDir(std::env::temp_dir().join(format!("hil-locd-emu-{}", std::process::id())));
     let truth = dir.0.join("truth.jsonl");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_locd-emu"))
@@ -458,10 +458,30 @@ async fn locd_emu_serves_the_robot_and_gyro_links_and_cleans_up_on_sigterm() {
         .expect("start locd-emu");
     let robot = dir.0.join("robot");
     let gyro = dir.0.join("gyro");
+    let gps = dir.0.join("gps");
     assert!(
-        wait_for(Duration::from_secs(20), || robot.exists() && gyro.exists()).await,
+        wait_for(Duration::from_secs(20), || robot.exists()
+            && gyro.exists()
+            && gps.exists())
+        .await,
         "links appear"
     );
+
+    // The GPS receiver answers a log request and streams the log.
+    let port = Port::open(&gps).unwrap();
+    port.write(b"LOG COM1 BESTPOSA ONTIME 0.1\r\n").unwrap();
+    let mut text = Vec::new();
+    let end = Instant::now() + Duration::from_secs(10);
+    let mut buf = [0u8; 512];
+    while Instant::now() < end && text.windows(9).filter(|w| w == b"#BESTPOSA").count() < 3 {
+        if let Some(n) = port.read_until(&mut buf, end).await.unwrap() {
+            text.extend_from_slice(&buf[..n]);
+        }
+    }
+    let text = String::from_utf8_lossy(&text);
+    assert!(text.contains("<OK"), "{text}");
+    assert!(text.matches("#BESTPOSA").count() >= 3, "{text}");
+    drop(port);
 
     let mut d = Driver::new(&robot, Instant::now());
     assert!(
@@ -489,7 +509,7 @@ async fn locd_emu_serves_the_robot_and_gyro_links_and_cleans_up_on_sigterm() {
     let exited = wait_for(Duration::from_secs(10), || child.try_wait().ok().flatten().is_some()).await;
     assert!(exited, "exits on SIGTERM");
     assert!(child.wait().unwrap().success());
-    assert!(!robot.exists() && !gyro.exists(), "links removed");
+    assert!(!robot.exists() && !gyro.exists() && !gps.exists(), "links removed");
     // Ground truth at 100 Hz for as long as it ran (well under a second here).
     let text = std::fs::read_to_string(&truth).unwrap();
     let rows: Vec<hil_tests::truth::Truth> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();

@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
+use hil_tests::emu::gps_receiver::GpsReceiver;
 use hil_tests::emu::gyro_board::GyroBoard;
 use hil_tests::emu::gyro_serve::serve_gyro_board;
 use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings, RobotModel};
@@ -15,6 +16,7 @@ use hil_tests::offline;
 use hil_tests::pty::PtyDevice;
 use hil_tests::scenario::{Scenario, BUILTIN};
 use hil_tests::world::{RobotSettings, SharedWorld, World};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -43,6 +45,9 @@ struct Cli {
     /// Do not create DIR/gyro.
     #[arg(long)]
     no_gyro: bool,
+    /// Do not create DIR/gps.
+    #[arg(long)]
+    no_gps: bool,
 }
 
 #[derive(Subcommand, Debug)]
@@ -186,6 +191,30 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
         }))
     };
 
+    let gps_task = if cli.no_gps {
+        None
+    } else {
+        let settings = scenario
+            .as_ref()
+            .map(|s| s.gps_receiver_settings())
+            .transpose()
+            .map_err(anyhow::Error::msg)?
+            .unwrap_or_default();
+        let (datum, zones) = scenario
+            .as_ref()
+            .map(|s| (s.datum, s.gps_zones.clone()))
+            .unwrap_or_default();
+        let dev = PtyDevice::create(&dir, "gps").context("creating the GPS pty")?;
+        eprintln!(
+            "GPS receiver ({:?}): {} -> {}",
+            settings.generation,
+            dev.link_path().display(),
+            dev.pts_path().map(|p| p.display().to_string()).unwrap_or_default()
+        );
+        let receiver = GpsReceiver::new(settings, datum, zones, seed ^ 0x6e55);
+        Some(tokio::spawn(serve_gps(dev, receiver, epoch, world.clone())))
+    };
+
     let scripted = scenario.as_ref().is_some_and(|s| s.trajectory.is_some());
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     let mut status = tokio::time::interval(Duration::from_secs(10));
@@ -214,10 +243,44 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
     clock.abort();
     robot_task.abort();
     let _ = robot_task.await;
-    if let Some(t) = gyro_task {
+    for t in [gyro_task, gps_task].into_iter().flatten() {
         t.abort();
         let _ = t.await;
     }
     world.lock().flush_truth().context("flushing the truth file")?;
     Ok(())
+}
+
+/// Serves the sans-IO NovAtel receiver on its pty: commands in, answers and due logs out, logs made from the
+/// world's truth at the world's time (seconds since `epoch`).
+async fn serve_gps(dev: PtyDevice, mut receiver: GpsReceiver, epoch: tokio::time::Instant, world: SharedWorld) {
+    let mut stream = dev.stream();
+    let mut buf = [0u8; 256];
+    loop {
+        let now = epoch.elapsed().as_secs_f64();
+        let out = receiver.poll(now, &world.truth());
+        if !out.is_empty() {
+            if let Err(e) = stream.write_all(&out).await {
+                tracing::warn!("GPS pty write: {e}");
+            }
+        }
+        // Nothing scheduled: the receiver only waits for commands.
+        let next = receiver.next_due().unwrap_or(now + 1.0).max(now);
+        let wake = epoch + Duration::from_secs_f64(next);
+        tokio::select! {
+            read = stream.read(&mut buf) => match read {
+                Ok(n) => {
+                    let answer = receiver.receive(&buf[..n]);
+                    if let Err(e) = stream.write_all(&answer).await {
+                        tracing::warn!("GPS pty write: {e}");
+                    }
+                }
+                Err(e) => {
+                    tracing::warn!("GPS pty read: {e}");
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                }
+            },
+            _ = tokio::time::sleep_until(wake) => {}
+        }
+    }
 }
