@@ -5,6 +5,7 @@
 //!   Q and R, in steps/s;
 //! - `replay`: [`Estimator::handle`] plus [`Estimator::pose`] for every measurement of a generated 10-minute run
 //!   (100 Hz gyro, 10 Hz SIPs, 10 Hz GPS, with a GPS outage), in measurements/s (target above one million);
+//! - `replay: handle only`: the same without a pose per measurement, isolating the pose's cost;
 //! - `replay with JSON`: the same run through `locd replay`'s own loop, parsing measurement lines and writing pose
 //!   lines, in measurements/s and MB/s of input.
 
@@ -133,6 +134,18 @@ fn replay_throughput(c: &mut Criterion) {
                 last_x = black_box(est.pose()).local.x;
             }
             last_x
+        })
+    });
+
+    // The same without asking for a pose each time: what the filter, dead reckoning and GPS switching cost alone,
+    // apart from the pose's geodetic conversion.
+    group.bench_function("replay: handle only, one pose at the end", |b| {
+        b.iter(|| {
+            let mut est = Estimator::new(EstimatorConfig::default());
+            for m in &stream {
+                est.handle(black_box(m));
+            }
+            black_box(est.pose()).local.x
         })
     });
 
