@@ -78,6 +78,7 @@ fn measurement_stream() -> Vec<Measurement> {
                 speed: Some(v_mm_s * 1e-3),
                 track: None,
                 gps_time: None,
+                receiver: None,
             }));
         }
     }
