@@ -384,7 +384,7 @@ mod tests {
         assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("robot.baud")), "{e}");
         let e = err("[gyro]\n\nrate_hz = 5\n");
         assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("gyro.rate_hz")), "{e}");
-        assert!(e.message.contains("outside"), "{e}");
+        assert!(e.message.contains("out of range"), "{e}");
         let e = err("[estimator.odometry]\nbeta = -1.0\n");
         assert_eq!(
             (e.line, e.key.as_deref()),
