@@ -2,165 +2,12 @@
 //! VERSION on connect, ERROR on bad requests with the connection kept, clean SIGTERM exit, config errors with file,
 //! line and key, and a second daemon on the same socket refused.
 
-use serde_json::Value;
-use std::io::{BufRead, BufReader, Read, Write};
-use std::os::unix::net::UnixStream;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, Instant};
+mod support;
 
-const LOCD: &str = env!("CARGO_BIN_EXE_locd");
-const START_DEADLINE: Duration = Duration::from_secs(20);
-
-static NEXT: AtomicUsize = AtomicUsize::new(0);
-
-/// A scratch directory with a config whose socket and state live inside it.
-struct Scratch {
-    dir: PathBuf,
-}
-
-impl Scratch {
-    fn new(name: &str) -> Scratch {
-        let dir = std::env::temp_dir().join(format!(
-            "locd-e2e-{name}-{}-{}",
-            std::process::id(),
-            NEXT.fetch_add(1, Ordering::Relaxed)
-        ));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Scratch { dir }
-    }
-
-    fn socket(&self) -> PathBuf {
-        self.dir.join("locd.sock")
-    }
-
-    /// Writes a config with the server and state sections pointing into the scratch directory, the robot and the
-    /// gyro configured on paths where nothing is plugged in, plus `extra`.
-    fn config(&self, extra: &str) -> PathBuf {
-        let path = self.dir.join("locd.toml");
-        let text = format!(
-            "[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n\n[server]\nsocket = \"{}\"\nmode = 0o600\n\n\
-             [state]\ndir = \"{}\"\n{extra}",
-            self.dir.join("no-robot").display(),
-            self.dir.join("no-gyro").display(),
-            self.socket().display(),
-            self.dir.join("state").display()
-        );
-        std::fs::write(&path, text).unwrap();
-        path
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.dir);
-    }
-}
-
-/// A running daemon, killed if the test fails before stopping it.
-struct Daemon {
-    child: Option<Child>,
-}
-
-impl Daemon {
-    fn start(config: &Path, socket: &Path) -> Daemon {
-        let child = Command::new(LOCD)
-            .args(["run", "--config"])
-            .arg(config)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("locd starts");
-        let mut daemon = Daemon { child: Some(child) };
-        let deadline = Instant::now() + START_DEADLINE;
-        while UnixStream::connect(socket).is_err() {
-            if let Some(status) = daemon.child.as_mut().unwrap().try_wait().unwrap() {
-                panic!("locd exited before serving: {status}: {}", daemon.stderr());
-            }
-            assert!(
-                Instant::now() < deadline,
-                "locd did not serve {} in time",
-                socket.display()
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        daemon
-    }
-
-    fn pid(&self) -> i32 {
-        self.child.as_ref().unwrap().id() as i32
-    }
-
-    /// Sends `signal` and waits for the exit; returns the status and how long it took.
-    fn stop(&mut self, signal: rustix::process::Signal) -> (ExitStatus, Duration) {
-        let pid = rustix::process::Pid::from_raw(self.pid()).unwrap();
-        let sent = Instant::now();
-        rustix::process::kill_process(pid, signal).unwrap();
-        let child = self.child.as_mut().unwrap();
-        loop {
-            if let Some(status) = child.try_wait().unwrap() {
-                return (status, sent.elapsed());
-            }
-            assert!(sent.elapsed() < Duration::from_secs(10), "locd ignored {signal:?}");
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    }
-
-    fn stderr(&mut self) -> String {
-        let mut text = String::new();
-        if let Some(mut e) = self.child.as_mut().and_then(|c| c.stderr.take()) {
-            let _ = e.read_to_string(&mut text);
-        }
-        text
-    }
-}
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-struct Client {
-    lines: BufReader<UnixStream>,
-    out: UnixStream,
-}
-
-impl Client {
-    fn connect(socket: &Path) -> Client {
-        let s = UnixStream::connect(socket).unwrap();
-        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-        Client {
-            out: s.try_clone().unwrap(),
-            lines: BufReader::new(s),
-        }
-    }
-
-    fn next(&mut self) -> Option<Value> {
-        let mut line = String::new();
-        if self.lines.read_line(&mut line).expect("a line before the read timeout") == 0 {
-            return None;
-        }
-        assert!(line.ends_with("\r\n"), "{line:?}");
-        assert!(!line.contains("null"), "{line}");
-        Some(serde_json::from_str(&line).unwrap())
-    }
-
-    fn send(&mut self, bytes: &[u8]) {
-        self.out.write_all(bytes).unwrap();
-    }
-
-    fn request(&mut self, line: &str) -> Value {
-        self.send(format!("{line}\n").as_bytes());
-        self.next().expect("a reply")
-    }
-}
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::Duration;
+use support::{Client, Daemon, Scratch, LOCD};
 
 #[test]
 fn version_on_connect_errors_keep_the_connection_and_sigterm_exits_cleanly() {
@@ -363,7 +210,7 @@ fn client_commands_talk_to_the_daemon() {
     };
     let (code, stdout, _) = run(&["pose", "--json"]);
     assert_eq!(code, Some(0));
-    let pose: Value = serde_json::from_str(stdout.trim()).unwrap();
+    let pose: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(pose["class"], "POSE");
     let (code, stdout, _) = run(&["pose"]);
     assert_eq!(code, Some(0));

@@ -1,0 +1,353 @@
+//! The hardware-in-the-loop suite: the real `locd` binary against the emulated Pioneer AT and gyro board on ptys,
+//! spoken to only through its socket, its signals and its exit codes. Each test has its own scratch directory,
+//! socket and ptys, waits on conditions, and prints what it measured.
+
+mod support;
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::time::{Duration, Instant};
+
+use hil_tests::world::RobotSettings;
+use rustix::process::Signal;
+use serde_json::Value;
+use support::{wait_blocking, Client, Daemon, EmulatedRobot, Scratch};
+
+/// Starts the emulators and a daemon on them, and waits until both devices are connected.
+fn rig(name: &str) -> (Scratch, EmulatedRobot, Daemon, Client) {
+    let scratch = Scratch::new(name);
+    let emu = EmulatedRobot::start(&scratch.dir, RobotSettings::default());
+    let config = scratch.config(&emu.config());
+    let daemon = Daemon::start(&config, &scratch.socket());
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    for device in ["robot", "gyro"] {
+        c.device_until(device, Duration::from_secs(10), |d| d["state"] == "connected");
+    }
+    (scratch, emu, daemon, c)
+}
+
+#[test]
+fn the_robot_stops_when_the_daemon_hangs_and_is_stopped_before_a_sigterm_exit() {
+    let (_scratch, emu, mut daemon, mut c) = rig("safety");
+
+    // The daemon never drives; something else had the robot moving (a pendant, a previous command), and the
+    // daemon's PULSEs keep its watchdog fed.
+    emu.drive(300.0);
+    wait_blocking(Duration::from_secs(5), || emu.speed() > 0.25).expect("the robot drives");
+
+    // SIGSTOP: the daemon hangs; the robot's watchdog stops it 2 s after the last PULSE (sent at most 500 ms
+    // before the signal).
+    daemon.signal(Signal::STOP);
+    let watchdog = wait_blocking(Duration::from_secs(4), || emu.robot.stats().watchdog_stopped)
+        .expect("the watchdog stops the robot of a hung daemon");
+    let at_rest = wait_blocking(Duration::from_secs(3), || emu.speed().abs() < 1e-6).map(|d| d + watchdog);
+    eprintln!("daemon hung: motors stopped {watchdog:?} after SIGSTOP, robot at rest after {at_rest:?}");
+    assert!(
+        (Duration::from_millis(1400)..Duration::from_millis(2600)).contains(&watchdog),
+        "{watchdog:?}"
+    );
+    assert!(at_rest.is_some(), "still moving at {} m/s", emu.speed());
+    daemon.signal(Signal::CONT);
+    let (robot, took) = c.device_until("robot", Duration::from_secs(5), |d| d["state"] == "connected");
+    eprintln!(
+        "daemon resumed: robot connected {took:?} after SIGCONT ({} reconnects)",
+        robot["reconnects"]
+    );
+
+    // SIGTERM while driving: the daemon commands the stop and closes the session before it exits, so the robot
+    // comes to rest at its deceleration, long before a watchdog would act.
+    emu.drive(300.0);
+    wait_blocking(Duration::from_secs(5), || emu.speed() > 0.25).expect("the robot drives again");
+    let before = emu.robot.stats();
+    let sigterm = Instant::now();
+    let (status, exit) = daemon.stop(Signal::TERM);
+    let after = emu.robot.stats();
+    let rest = wait_blocking(Duration::from_secs(3), || emu.speed().abs() < 1e-6).map(|d| d + sigterm.elapsed());
+    eprintln!("SIGTERM while driving at 0.3 m/s: exit {status} after {exit:?}, robot at rest after {rest:?}");
+    assert_eq!(status.code(), Some(0), "{}", daemon.stderr());
+    assert!(exit < Duration::from_secs(2), "{exit:?}");
+    assert!(after.closes > before.closes, "no CLOSE before exit: {after:?}");
+    assert!(!after.open);
+    let rest = rest.expect("the robot stops after SIGTERM");
+    assert!(rest < Duration::from_millis(1900), "at rest only after {rest:?}");
+    assert_eq!(
+        emu.robot.stats().watchdog_stops,
+        before.watchdog_stops,
+        "stopped by the watchdog, not the daemon"
+    );
+}
+
+/// Unplugs `device`, holds the cable out for a second, replugs it; returns (flagged after, back after replug).
+fn unplug_and_replug(emu: &EmulatedRobot, c: &mut Client, device: &str) -> (Duration, Duration) {
+    let unplugged = Instant::now();
+    emu.block_on(async {
+        match device {
+            "robot" => emu.robot.unplug().await,
+            _ => emu.gyro.unplug().await,
+        }
+    });
+    let (pose, _) = c.ask_until("?POSE;", "POSE", Duration::from_secs(3), |p| {
+        p["devices"][device] == "lost" && p["degraded"] == true
+    });
+    let flagged = unplugged.elapsed();
+    assert_eq!(pose["class"], "POSE");
+    // While it is out, the pose keeps coming from the other device and stays flagged.
+    std::thread::sleep(Duration::from_secs(1).saturating_sub(unplugged.elapsed()));
+    let pose = c.ask("?POSE;", "POSE");
+    assert_eq!(
+        (pose["devices"][device].as_str(), pose["degraded"].as_bool()),
+        (Some("lost"), Some(true)),
+        "{pose}"
+    );
+    emu.block_on(async {
+        match device {
+            "robot" => emu.robot.replug().await,
+            _ => emu.gyro.replug().await,
+        }
+    })
+    .unwrap();
+    let (entry, back) = c.device_until(device, Duration::from_secs(5), |d| {
+        d["state"] == "connected" && d["reconnects"] == 1
+    });
+    let (pose, _) = c.ask_until("?POSE;", "POSE", Duration::from_secs(2), |p| {
+        p["devices"][device] == "connected"
+    });
+    eprintln!(
+        "{device}: unplugged, pose flagged degraded after {flagged:?}; replugged, connected after {back:?} ({} frames); pose {}",
+        entry["frames"], pose["degraded"]
+    );
+    (flagged, back)
+}
+
+#[test]
+fn unplugged_devices_are_flagged_and_back_within_2_s_of_the_replug() {
+    let (_scratch, emu, mut daemon, mut c) = rig("replug");
+    let pose = c.ask("?POSE;", "POSE");
+    assert_eq!(pose["degraded"], false, "{pose}");
+    for device in ["robot", "gyro"] {
+        let (flagged, back) = unplug_and_replug(&emu, &mut c, device);
+        assert!(
+            flagged < Duration::from_millis(1500),
+            "{device} flagged after {flagged:?}"
+        );
+        assert!(back < Duration::from_secs(2), "{device} back after {back:?}");
+    }
+    assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
+}
+
+#[test]
+fn line_noise_and_bit_errors_on_the_gyro_are_counted_and_survived() {
+    let (_scratch, emu, mut daemon, mut c) = rig("noise");
+    let start = c.device("gyro");
+    let frames0 = start["frames"].as_u64().unwrap();
+
+    // Bursts of garbage (1 to 8 random bytes before one frame in five), for 2 s.
+    emu.gyro.set_faults(|f| f.noise_probability = 0.2);
+    let (noisy, _) = c.device_until("gyro", Duration::from_secs(5), |d| d["rejects"].as_u64().unwrap() >= 20);
+    std::thread::sleep(Duration::from_secs(2));
+    // A bit-error rate of 1e-3 on the line: a 13-byte frame (one channel) has a bit flipped with probability
+    // 1 - 0.999^104 = 0.099.
+    emu.gyro.set_faults(|f| {
+        f.noise_probability = 0.0;
+        f.corrupt_probability = 1.0 - 0.999f64.powi(104);
+    });
+    let corrupted_before = emu.gyro.stats().frames_corrupted;
+    let lost_before = c.device("gyro")["lost"].as_u64().unwrap();
+    let (_, _) = c.device_until("gyro", Duration::from_secs(10), |d| {
+        d["lost"].as_u64().unwrap() >= lost_before + 30
+    });
+    emu.gyro.set_faults(|f| f.corrupt_probability = 0.0);
+    let board = emu.gyro.stats();
+    let corrupted = board.frames_corrupted - corrupted_before;
+    let end = c.device("gyro");
+    let lost = end["lost"].as_u64().unwrap() - lost_before;
+    eprintln!(
+        "gyro: noise bursts {} -> {} rejects; BER 1e-3: {corrupted} frames corrupted by the board, {lost} lost by the daemon; \
+         totals {} frames, {} rejects, {} lost",
+        board.noise_bursts, noisy["rejects"], end["frames"], end["rejects"], end["lost"]
+    );
+    assert_eq!(end["state"], "connected", "{end}");
+    assert!(end["frames"].as_u64().unwrap() > frames0 + 300, "{end}");
+    // Every corrupted frame is rejected and shows as one lost sample; a flipped sync or length byte can cost its
+    // neighbour too.
+    assert!(
+        lost >= corrupted.saturating_sub(2) && lost <= 2 * corrupted + 2,
+        "{lost} lost for {corrupted} corrupted"
+    );
+    assert!(end["rejects"].as_u64().unwrap() >= noisy["rejects"].as_u64().unwrap());
+    // The daemon is alive and still streams poses.
+    let pose = c.ask("?POSE;", "POSE");
+    assert_eq!(pose["devices"]["gyro"], "connected");
+    assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
+}
+
+/// A watcher reading POSE lines for `period`: per pose, its arrival and its daemon time.
+fn watch_poses(socket: &std::path::Path, period: Duration) -> Vec<(Instant, f64)> {
+    let s = UnixStream::connect(socket).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut out = s.try_clone().unwrap();
+    out.write_all(b"?WATCH={\"enable\":true,\"pose\":true}\n").unwrap();
+    let mut lines = BufReader::new(s);
+    let mut poses = Vec::new();
+    let end = Instant::now() + period;
+    let mut line = String::new();
+    while Instant::now() < end {
+        line.clear();
+        if lines.read_line(&mut line).unwrap_or(0) == 0 {
+            break;
+        }
+        let v: Value = serde_json::from_str(&line).unwrap();
+        if v["class"] == "POSE" {
+            if let Some(t) = v["t"].as_f64() {
+                poses.push((Instant::now(), t));
+            }
+        }
+    }
+    poses
+}
+
+/// Delay of each pose past the earliest (arrival since the first minus daemon time since the first), sorted, ms.
+fn delays_ms(poses: &[(Instant, f64)]) -> Vec<f64> {
+    let (a0, t0) = poses[0];
+    let raw: Vec<f64> = poses
+        .iter()
+        .map(|(a, t)| (a.duration_since(a0).as_secs_f64() - (t - t0)) * 1e3)
+        .collect();
+    let min = raw.iter().copied().fold(f64::INFINITY, f64::min);
+    let mut d: Vec<f64> = raw.iter().map(|x| x - min).collect();
+    d.sort_by(f64::total_cmp);
+    d
+}
+
+#[test]
+fn two_hundred_watchers_and_bad_clients_do_not_delay_anyone() {
+    let (scratch, _emu, mut daemon, mut c) = rig("clients");
+    let socket = scratch.socket();
+    let period = Duration::from_secs(4);
+
+    // Alone first: the reference latency.
+    let alone = delays_ms(&watch_poses(&socket, Duration::from_secs(2)));
+
+    // A client that never reads, one that sends half a line and waits, one that vanishes mid-request, and a stream
+    // of malformed, oversized and binary requests on another connection.
+    let mut never_reads = UnixStream::connect(&socket).unwrap();
+    never_reads
+        .write_all(b"?WATCH={\"enable\":true,\"json\":true}\n")
+        .unwrap();
+    let mut half_line = UnixStream::connect(&socket).unwrap();
+    half_line.write_all(b"?WATCH={\"enable\":tr").unwrap();
+    let bad = std::thread::spawn({
+        let socket = socket.clone();
+        move || {
+            let mut c = Client::connect(&socket);
+            c.next();
+            let mut oversized = b"?WATCH={\"x\":\"".to_vec();
+            oversized.extend(std::iter::repeat_n(b'z', 3000));
+            oversized.extend(b"\"}\n");
+            let mut errors = 0;
+            for _ in 0..10 {
+                for request in [
+                    &b"?NOSUCH;\n"[..],
+                    &b"?WATCH={\"enable\":\n"[..],
+                    &oversized[..],
+                    &b"\xff\xfe\x00\x01\n"[..],
+                ] {
+                    c.send(request);
+                    if c.next().is_some_and(|r| r["class"] == "ERROR") {
+                        errors += 1;
+                    }
+                }
+                let mut vanishing = UnixStream::connect(&socket).unwrap();
+                let _ = vanishing.write_all(b"?WATCH={\"enable\":true,\"pose\":tr");
+                drop(vanishing);
+                // Slower than the server's flood limit: these clients are malformed, not flooding.
+                std::thread::sleep(Duration::from_millis(150));
+            }
+            errors
+        }
+    });
+
+    // 200 watchers at full rate, and the reference among them.
+    let watchers: Vec<_> = (0..200)
+        .map(|_| {
+            let socket = socket.clone();
+            std::thread::spawn(move || watch_poses(&socket, period).len())
+        })
+        .collect();
+    let loaded = delays_ms(&watch_poses(&socket, period));
+    let counts: Vec<usize> = watchers.into_iter().map(|w| w.join().unwrap()).collect();
+    let errors = bad.join().unwrap();
+    let pct = |d: &[f64], p: f64| d[((d.len() - 1) as f64 * p) as usize];
+    eprintln!(
+        "pose delay alone: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms over {} poses",
+        pct(&alone, 0.5),
+        pct(&alone, 0.99),
+        alone.last().unwrap(),
+        alone.len()
+    );
+    eprintln!(
+        "pose delay with 200 watchers, a non-reader, half lines, vanishing and bad clients: p50 {:.2} ms, p99 {:.2} ms, \
+         max {:.2} ms over {} poses; watchers got {}..{} poses each; {errors} of 40 bad requests answered with ERROR",
+        pct(&loaded, 0.5),
+        pct(&loaded, 0.99),
+        loaded.last().unwrap(),
+        loaded.len(),
+        counts.iter().min().unwrap(),
+        counts.iter().max().unwrap()
+    );
+    assert_eq!(errors, 40);
+    // Poses at the rate the devices make them (100 Hz gyro, 10 Hz SIPs) reach every watcher.
+    assert!(
+        loaded.len() as f64 > 50.0 * period.as_secs_f64(),
+        "{} poses",
+        loaded.len()
+    );
+    assert!(
+        *counts.iter().min().unwrap() as f64 > 0.8 * loaded.len() as f64,
+        "{counts:?}"
+    );
+    assert!(pct(&loaded, 0.99) < 100.0, "p99 delay {:.1} ms", pct(&loaded, 0.99));
+    // The half-line client is still connected and can finish its request.
+    half_line.write_all(b"ue}\n").unwrap();
+    // The daemon still answers, and the non-reader did not stop it.
+    assert_eq!(c.ask("?STATUS;", "STATUS")["class"], "STATUS");
+    drop(never_reads);
+    assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
+}
+
+#[test]
+fn a_second_daemon_on_the_same_serial_ports_does_not_steal_them() {
+    let (_scratch, emu, mut first, mut c) = rig("ports");
+    let other = Scratch::new("ports-second");
+    let config = other.config(&emu.config());
+    let mut second = Daemon::start(&config, &other.socket());
+    let mut c2 = Client::connect(&other.socket());
+    c2.next();
+    let (robot, _) = c2.device_until("robot", Duration::from_secs(5), |d| d["message"].is_string());
+    let gyro = c2.device("gyro");
+    eprintln!(
+        "second daemon: robot {} ({}), gyro {} ({})",
+        robot["state"], robot["message"], gyro["state"], gyro["message"]
+    );
+    assert_ne!(robot["state"], "connected", "{robot}");
+    assert_ne!(gyro["state"], "connected", "{gyro}");
+    assert!(
+        robot["message"]
+            .as_str()
+            .unwrap()
+            .contains(&emu.robot_link.display().to_string()),
+        "{robot}"
+    );
+    // The first keeps both devices, without a reconnect.
+    for device in ["robot", "gyro"] {
+        let d = c.device(device);
+        assert_eq!(
+            (d["state"].as_str(), d["reconnects"].as_u64()),
+            (Some("connected"), Some(0)),
+            "{d}"
+        );
+    }
+    assert_eq!(second.stop(Signal::TERM).0.code(), Some(0));
+    assert_eq!(first.stop(Signal::TERM).0.code(), Some(0));
+}
