@@ -123,8 +123,8 @@ fn unplug_and_replug(emu: &EmulatedRobot, c: &mut Client, device: &str) -> (Dura
 #[test]
 fn unplugged_devices_are_flagged_and_back_within_2_s_of_the_replug() {
     let (_scratch, emu, mut daemon, mut c) = rig("replug");
-    let pose = c.ask("?POSE;", "POSE");
-    assert_eq!(pose["degraded"], false, "{pose}");
+    let (_, first) = c.ask_until("?POSE;", "POSE", Duration::from_secs(10), |p| p["degraded"] == false);
+    eprintln!("first pose with both devices healthy {first:?} after they connected");
     for device in ["robot", "gyro"] {
         let (flagged, back) = unplug_and_replug(&emu, &mut c, device);
         assert!(
@@ -142,12 +142,16 @@ fn line_noise_and_bit_errors_on_the_gyro_are_counted_and_survived() {
     let start = c.device("gyro");
     let frames0 = start["frames"].as_u64().unwrap();
 
-    // Bursts of garbage (1 to 8 random bytes before one frame in five), for 2 s.
+    // Bursts of garbage (1 to 8 random bytes, stray sync bytes and all, before one frame in five) for 50 bursts:
+    // the decoder hunts through them; a burst can at most cost the frame it precedes.
+    let lost0 = start["lost"].as_u64().unwrap();
     emu.gyro.set_faults(|f| f.noise_probability = 0.2);
-    let (noisy, _) = c.device_until("gyro", Duration::from_secs(5), |d| d["rejects"].as_u64().unwrap() >= 20);
-    std::thread::sleep(Duration::from_secs(2));
-    // A bit-error rate of 1e-3 on the line: a 13-byte frame (one channel) has a bit flipped with probability
-    // 1 - 0.999^104 = 0.099.
+    wait_blocking(Duration::from_secs(10), || emu.gyro.stats().noise_bursts >= 50).expect("50 noise bursts");
+    let bursts = emu.gyro.stats().noise_bursts;
+    let noisy = c.device("gyro");
+    let noise_lost = noisy["lost"].as_u64().unwrap() - lost0;
+    assert_eq!(noisy["state"], "connected", "{noisy}");
+    assert!(noise_lost <= bursts / 4, "{noise_lost} frames lost to {bursts} bursts");
     emu.gyro.set_faults(|f| {
         f.noise_probability = 0.0;
         f.corrupt_probability = 1.0 - 0.999f64.powi(104);
@@ -163,9 +167,13 @@ fn line_noise_and_bit_errors_on_the_gyro_are_counted_and_survived() {
     let end = c.device("gyro");
     let lost = end["lost"].as_u64().unwrap() - lost_before;
     eprintln!(
-        "gyro: noise bursts {} -> {} rejects; BER 1e-3: {corrupted} frames corrupted by the board, {lost} lost by the daemon; \
-         totals {} frames, {} rejects, {} lost",
-        board.noise_bursts, noisy["rejects"], end["frames"], end["rejects"], end["lost"]
+        "gyro: {bursts} noise bursts -> {noise_lost} frames lost, {} rejects; BER 1e-3: {corrupted} frames corrupted by \
+         the board, {lost} lost and {} rejected by the daemon; totals {} frames, {} rejects, {} lost",
+        noisy["rejects"],
+        end["rejects"].as_u64().unwrap() - noisy["rejects"].as_u64().unwrap(),
+        end["frames"],
+        end["rejects"],
+        end["lost"]
     );
     assert_eq!(end["state"], "connected", "{end}");
     assert!(end["frames"].as_u64().unwrap() > frames0 + 300, "{end}");
@@ -175,7 +183,11 @@ fn line_noise_and_bit_errors_on_the_gyro_are_counted_and_survived() {
         lost >= corrupted.saturating_sub(2) && lost <= 2 * corrupted + 2,
         "{lost} lost for {corrupted} corrupted"
     );
-    assert!(end["rejects"].as_u64().unwrap() >= noisy["rejects"].as_u64().unwrap());
+    let rejected = end["rejects"].as_u64().unwrap() - noisy["rejects"].as_u64().unwrap();
+    assert!(
+        rejected * 2 >= corrupted,
+        "{rejected} rejects for {corrupted} corrupted frames"
+    );
     // The daemon is alive and still streams poses.
     let pose = c.ask("?POSE;", "POSE");
     assert_eq!(pose["devices"]["gyro"], "connected");
