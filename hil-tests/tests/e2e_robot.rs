@@ -77,21 +77,19 @@ struct Drive {
 impl Drive {
     /// Waits for the next SIP (at most 1 s: they come every 100 ms).
     async fn next_sip(&mut self) -> WheelSpeeds {
-        loop {
-            match tokio::time::timeout(Duration::from_secs(1), self.measurements.recv()).await {
-                Ok(Some(Measurement::Wheels(w))) => {
-                    if let (Some(prev), Some(now)) = (self.sips.last().and_then(|p| p.odometry), w.odometry) {
-                        let mut d = now.theta - prev.theta;
-                        d -= TAU * (d / TAU).round();
-                        self.turned += d;
-                    }
-                    self.sips.push(w.clone());
-                    return w;
+        match tokio::time::timeout(Duration::from_secs(1), self.measurements.recv()).await {
+            Ok(Some(Measurement::Wheels(w))) => {
+                if let (Some(prev), Some(now)) = (self.sips.last().and_then(|p| p.odometry), w.odometry) {
+                    let mut d = now.theta - prev.theta;
+                    d -= TAU * (d / TAU).round();
+                    self.turned += d;
                 }
-                Ok(Some(other)) => panic!("the robot task sent {other:?}"),
-                Ok(None) => panic!("the robot task ended"),
-                Err(_) => panic!("no SIP for a second (after {} SIPs)", self.sips.len()),
+                self.sips.push(w.clone());
+                w
             }
+            Ok(Some(other)) => panic!("the robot task sent {other:?}"),
+            Ok(None) => panic!("the robot task ended"),
+            Err(_) => panic!("no SIP for a second (after {} SIPs)", self.sips.len()),
         }
     }
 
