@@ -55,8 +55,8 @@ fn the_robot_stops_when_the_daemon_hangs_and_is_stopped_before_a_sigterm_exit() 
         robot["reconnects"]
     );
 
-    // SIGTERM while driving: the daemon commands the stop and closes the session before it exits, so the robot
-    // comes to rest at its deceleration, long before a watchdog would act.
+    // SIGTERM while driving: the daemon commands the stop (STOP, VEL 0, RVEL 0) and CLOSEs the session, which
+    // disables the motors, before it exits; the robot is at rest long before a watchdog would act.
     emu.drive(300.0);
     wait_blocking(Duration::from_secs(5), || emu.speed() > 0.25).expect("the robot drives again");
     let before = emu.robot.stats();
@@ -362,4 +362,39 @@ fn a_second_daemon_on_the_same_serial_ports_does_not_steal_them() {
     }
     assert_eq!(second.stop(Signal::TERM).0.code(), Some(0));
     assert_eq!(first.stop(Signal::TERM).0.code(), Some(0));
+}
+
+#[test]
+fn a_gps_on_the_gyro_path_is_refused_and_the_rest_runs() {
+    let scratch = Scratch::new("wrongkind");
+    let emu = EmulatedRobot::start(&scratch.dir, RobotSettings::default());
+    let (gps, gps_link) = emu.spawn_gps(&scratch.dir, "gps-on-gyro-port");
+    let config = scratch.config(&format!(
+        "\n[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n",
+        emu.robot_link.display(),
+        gps_link.display()
+    ));
+    let mut daemon = Daemon::start(&config, &scratch.socket());
+    let mut c = Client::connect(&scratch.socket());
+    c.next();
+    c.device_until("robot", Duration::from_secs(10), |d| d["state"] == "connected");
+    let (gyro, took) = c.device_until("gyro", Duration::from_secs(10), |d| d["message"].is_string());
+    // For the next 3 s of a NovAtel talking on the gyro's port, the gyro never counts as connected and nothing
+    // from it reaches the estimator; the robot carries on.
+    let watched = Instant::now();
+    let mut last = gyro.clone();
+    while watched.elapsed() < Duration::from_secs(3) {
+        last = c.device("gyro");
+        assert_ne!(last["state"], "connected", "{last}");
+        assert_eq!(last["frames"], 0, "{last}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let robot = c.device("robot");
+    eprintln!(
+        "GPS on the gyro path: refused after {took:?}: {} (now {}, {} rejects, {} reconnects); the receiver got {} bytes and sent {}; robot {} at {} Hz",
+        gyro["message"], last["state"], last["rejects"], last["reconnects"], gps.stats().bytes_received, gps.stats().bytes_sent, robot["state"], robot["rate_hz"]
+    );
+    assert_eq!(robot["state"], "connected");
+    assert_eq!(c.ask("?POSE;", "POSE")["devices"]["gyro"], last["state"]);
+    assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
 }

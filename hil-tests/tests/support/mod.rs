@@ -387,4 +387,18 @@ impl EmulatedRobot {
     pub fn speed(&self) -> f64 {
         self.world.truth().speed
     }
+
+    /// The emulated NovAtel receiver, on the same world, at `dir/name` (for a GPS plugged into another's path).
+    pub fn spawn_gps(&self, dir: &Path, name: &str) -> (hil_tests::emu::gps_pty::GpsEmulatorHandle, PathBuf) {
+        use hil_tests::emu::gps_pty::GpsEmulator;
+        use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverSettings};
+        use hil_tests::geo_frame::Datum;
+        use hil_tests::pty::PtyDevice;
+        let _entered = self.runtime.enter();
+        let device = PtyDevice::create(dir, name).unwrap();
+        let link = device.link_path().to_path_buf();
+        let receiver = GpsReceiver::new(ReceiverSettings::default(), Datum::default(), vec![], 9);
+        let (gps, _task) = GpsEmulator::new(receiver, self.world.clone(), device).spawn();
+        (gps, link)
+    }
 }
