@@ -429,6 +429,8 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Session<'_, S> {
         let silence = Duration::from_secs_f64(self.config.silence_timeout_s);
         let mut deadline = tokio::time::Instant::now() + silence;
         let mut rate_window: Option<(Seconds, u64)> = None;
+        let mut reported_overruns = 0;
+        let mut next_overrun_warning = 1;
         loop {
             let (n, t) = match self.read(deadline).await {
                 Read::Data(n, t) => (n, t),
@@ -454,6 +456,17 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Session<'_, S> {
             if last_sample.is_some() {
                 deadline = tokio::time::Instant::now() + silence;
             }
+            let overruns = self.ingest.decoder_stats().overruns;
+            let overran = (overruns > reported_overruns).then(|| {
+                reported_overruns = overruns;
+                let m = format!("the board overran {overruns} times this connection (samples skipped: rate too high?)");
+                // A board that keeps overrunning would flood the log: 1st, 2nd, 4th, 8th... time only.
+                if overruns >= next_overrun_warning {
+                    next_overrun_warning = overruns * 2;
+                    tracing::warn!(device = "gyro", "{m}");
+                }
+                m
+            });
             let frames = self.ingest.frames();
             let window = *rate_window.get_or_insert((t, frames));
             let measured_rate = (t - window.0 >= 2.0).then(|| {
@@ -469,6 +482,9 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Session<'_, S> {
                 }
                 if let Some(r) = measured_rate {
                     s.rate_hz = r;
+                }
+                if overran.is_some() {
+                    s.message = overran;
                 }
             });
         }
@@ -712,6 +728,32 @@ mod tests {
             assert!(status.rejects <= b.frames_corrupted + b.noise_bursts / 10, "{status:?}");
             assert!(count >= status.frames - 5, "every accepted frame became a sample");
             assert_eq!(status.state, DeviceState::Connected);
+        });
+    }
+
+    #[test]
+    fn board_overruns_are_reported_but_are_not_lost_frames() {
+        let clock = Clock::new();
+        paused_runtime().block_on(async {
+            let (port, board, _board_task) = board_on_pipe(GyroBoardParams::default());
+            board.lock().unwrap().faults_mut().overrun_probability = 0.05;
+            let mut rig = rig(clock);
+            let ctx = rig.ctx;
+            let session =
+                tokio::spawn(
+                    async move { run_session(port, &GyroConfig::default(), &ctx, &mut Totals::default()).await },
+                );
+            for _ in 0..500 {
+                rig.measurements.recv().await.unwrap();
+            }
+            let status = rig.status.borrow().clone();
+            let skipped = board.lock().unwrap().stats().overruns;
+            rig.cancel.cancel();
+            session.await.unwrap();
+            assert!(skipped > 10, "{skipped}");
+            assert_eq!(status.lost, 0);
+            let message = status.message.unwrap_or_default();
+            assert!(message.starts_with("the board overran"), "{message}");
         });
     }
 
