@@ -758,6 +758,49 @@ mod tests {
     }
 
     #[test]
+    fn replaying_the_recorded_chunks_gives_the_live_samples_bit_for_bit() {
+        let clock = Clock::new();
+        paused_runtime().block_on(async {
+            let (port, _board, _board_task) = board_on_pipe(GyroBoardParams::default());
+            let mut rig = rig(clock);
+            let (record_tx, mut recorded) = mpsc::unbounded_channel();
+            rig.ctx.record = RecordTap::new(DeviceKind::Gyro, record_tx);
+            let ctx = rig.ctx;
+            let session =
+                tokio::spawn(
+                    async move { run_session(port, &GyroConfig::default(), &ctx, &mut Totals::default()).await },
+                );
+            let mut live = Vec::new();
+            for _ in 0..300 {
+                live.push(gyro(rig.measurements.recv().await.unwrap()));
+            }
+            rig.cancel.cancel();
+            session.await.unwrap();
+            while let Ok(m) = rig.measurements.try_recv() {
+                live.push(gyro(m));
+            }
+
+            let mut replay = GyroIngest::new(Conversion::default(), 0);
+            let mut events = Vec::new();
+            let mut bytes = 0;
+            while let Ok(chunk) = recorded.try_recv() {
+                assert_eq!(chunk.device, DeviceKind::Gyro);
+                bytes += chunk.bytes.len();
+                replay.push(chunk.t, &chunk.bytes, &mut events);
+            }
+            let replayed: Vec<GyroRate> = events
+                .into_iter()
+                .filter_map(|e| match e {
+                    IngestEvent::Rate(r) => Some(r),
+                    _ => None,
+                })
+                .collect();
+            assert!(bytes > 300 * 13);
+            assert_eq!(replayed, live);
+        });
+    }
+
+    #[test]
     fn silence_is_a_lost_board() {
         let clock = Clock::new();
         paused_runtime().block_on(async {
