@@ -38,11 +38,16 @@ pub struct BestPos {
 }
 
 impl BestPos {
+    /// Message ID.
     pub const ID: u16 = 42;
+    /// Message name, without the format suffix.
     pub const NAME: &'static str = "BESTPOS";
+    /// Body length in binary, bytes.
     pub const BINARY_LEN: usize = 72;
+    /// Number of fields of the ASCII body.
     pub const ASCII_FIELDS: usize = 21;
 
+    /// Decode a binary body (bytes after the header, before the CRC).
     pub fn from_binary(body: &[u8]) -> Result<Self, DecodeError> {
         let r = BinReader::new(Self::NAME, body, Self::BINARY_LEN)?;
         Ok(BestPos {
@@ -70,6 +75,7 @@ impl BestPos {
         })
     }
 
+    /// The binary body.
     pub fn to_binary(&self) -> Vec<u8> {
         let mut w = BinWriter::default();
         w.u32(self.solution_status.0)

@@ -34,11 +34,16 @@ pub struct BestUtm {
 }
 
 impl BestUtm {
+    /// Message ID.
     pub const ID: u16 = 726;
+    /// Message name, without the format suffix.
     pub const NAME: &'static str = "BESTUTM";
+    /// Body length in binary, bytes.
     pub const BINARY_LEN: usize = 80;
+    /// Number of fields of the ASCII body.
     pub const ASCII_FIELDS: usize = 23;
 
+    /// Decode a binary body (bytes after the header, before the CRC).
     pub fn from_binary(body: &[u8]) -> Result<Self, DecodeError> {
         let r = BinReader::new(Self::NAME, body, Self::BINARY_LEN)?;
         Ok(BestUtm {
@@ -68,6 +73,7 @@ impl BestUtm {
         })
     }
 
+    /// The binary body.
     pub fn to_binary(&self) -> Vec<u8> {
         let mut w = BinWriter::default();
         w.u32(self.solution_status.0)
@@ -96,6 +102,7 @@ impl BestUtm {
         w.buf
     }
 
+    /// Decode the body text of an ASCII log (`sep` `,`) or of an abbreviated one (`sep` space).
     pub fn from_ascii(body: &str, sep: char) -> Result<Self, DecodeError> {
         let f = AsciiFields::new(Self::NAME, split_fields(body, sep), Self::ASCII_FIELDS)?;
         let letter = f.str(3)?;
@@ -136,6 +143,7 @@ impl BestUtm {
         })
     }
 
+    /// The ASCII body text as the receiver prints it.
     pub fn to_ascii(&self) -> String {
         format!(
             "{},{},{},{},{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.4},{:.4},\"{}\",{:.3},{:.3},{},{},{},{},{},{:02x},{:02x},{:02x}",

@@ -23,11 +23,16 @@ pub struct BestVel {
 }
 
 impl BestVel {
+    /// Message ID.
     pub const ID: u16 = 99;
+    /// Message name, without the format suffix.
     pub const NAME: &'static str = "BESTVEL";
+    /// Body length in binary, bytes.
     pub const BINARY_LEN: usize = 44;
+    /// Number of fields of the ASCII body.
     pub const ASCII_FIELDS: usize = 8;
 
+    /// Decode a binary body (bytes after the header, before the CRC).
     pub fn from_binary(body: &[u8]) -> Result<Self, DecodeError> {
         let r = BinReader::new(Self::NAME, body, Self::BINARY_LEN)?;
         Ok(BestVel {
@@ -42,6 +47,7 @@ impl BestVel {
         })
     }
 
+    /// The binary body.
     pub fn to_binary(&self) -> Vec<u8> {
         let mut w = BinWriter::default();
         w.u32(self.solution_status.0)
@@ -55,6 +61,7 @@ impl BestVel {
         w.buf
     }
 
+    /// Decode the body text of an ASCII log (`sep` `,`) or of an abbreviated one (`sep` space).
     pub fn from_ascii(body: &str, sep: char) -> Result<Self, DecodeError> {
         let f = AsciiFields::new(Self::NAME, split_fields(body, sep), Self::ASCII_FIELDS)?;
         Ok(BestVel {
@@ -69,6 +76,7 @@ impl BestVel {
         })
     }
 
+    /// The ASCII body text as the receiver prints it.
     pub fn to_ascii(&self) -> String {
         format!(
             "{},{},{:.3},{:.3},{:.4},{:.6},{:.4},{:.1}",

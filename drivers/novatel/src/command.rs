@@ -161,6 +161,7 @@ pub struct CommandTracker {
 }
 
 impl CommandTracker {
+    /// A new instance.
     pub fn new(dialect: Dialect, timeout: f64) -> Self {
         CommandTracker {
             dialect,

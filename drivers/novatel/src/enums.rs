@@ -9,7 +9,7 @@ macro_rules! novatel_enum {
         pub struct $name(pub $repr);
 
         impl $name {
-            $($(#[$vdoc])* pub const $const_name: $name = $name($value);)*
+            $($(#[$vdoc])* #[doc = concat!("`", $word, "` (", stringify!($value), ")")] pub const $const_name: $name = $name($value);)*
 
             /// The word NovAtel prints for this value in ASCII logs, if it is one this crate knows.
             pub fn name(self) -> Option<&'static str> {

@@ -60,24 +60,31 @@ impl<'a> BinReader<'a> {
                 want: end,
             })
     }
+    /// Read at a byte offset.
     pub fn u8(&self, at: usize) -> Result<u8, DecodeError> {
         Ok(self.bytes::<1>(at)?[0])
     }
+    /// Read at a byte offset.
     pub fn u16(&self, at: usize) -> Result<u16, DecodeError> {
         Ok(u16::from_le_bytes(self.bytes(at)?))
     }
+    /// Read at a byte offset.
     pub fn u32(&self, at: usize) -> Result<u32, DecodeError> {
         Ok(u32::from_le_bytes(self.bytes(at)?))
     }
+    /// Read at a byte offset.
     pub fn i32(&self, at: usize) -> Result<i32, DecodeError> {
         Ok(i32::from_le_bytes(self.bytes(at)?))
     }
+    /// Read at a byte offset.
     pub fn f32(&self, at: usize) -> Result<f32, DecodeError> {
         Ok(f32::from_le_bytes(self.bytes(at)?))
     }
+    /// Read at a byte offset.
     pub fn f64(&self, at: usize) -> Result<f64, DecodeError> {
         Ok(f64::from_le_bytes(self.bytes(at)?))
     }
+    /// Read four raw bytes at a byte offset.
     pub fn array4(&self, at: usize) -> Result<[u8; 4], DecodeError> {
         self.bytes(at)
     }
@@ -90,30 +97,37 @@ pub struct BinWriter {
 }
 
 impl BinWriter {
+    /// Append little-endian.
     pub fn u8(&mut self, v: u8) -> &mut Self {
         self.buf.push(v);
         self
     }
+    /// Append little-endian.
     pub fn u16(&mut self, v: u16) -> &mut Self {
         self.buf.extend_from_slice(&v.to_le_bytes());
         self
     }
+    /// Append little-endian.
     pub fn u32(&mut self, v: u32) -> &mut Self {
         self.buf.extend_from_slice(&v.to_le_bytes());
         self
     }
+    /// Append little-endian.
     pub fn i32(&mut self, v: i32) -> &mut Self {
         self.buf.extend_from_slice(&v.to_le_bytes());
         self
     }
+    /// Append little-endian.
     pub fn f32(&mut self, v: f32) -> &mut Self {
         self.buf.extend_from_slice(&v.to_le_bytes());
         self
     }
+    /// Append little-endian.
     pub fn f64(&mut self, v: f64) -> &mut Self {
         self.buf.extend_from_slice(&v.to_le_bytes());
         self
     }
+    /// Append raw bytes.
     pub fn bytes(&mut self, v: &[u8]) -> &mut Self {
         self.buf.extend_from_slice(v);
         self
@@ -167,15 +181,19 @@ impl<'a> AsciiFields<'a> {
             field: self.fields.get(index).unwrap_or(&"").to_string(),
         }
     }
+    /// Field `i` as text.
     pub fn str(&self, i: usize) -> Result<&'a str, DecodeError> {
         self.fields.get(i).copied().ok_or_else(|| self.bad(i))
     }
+    /// Field `i` parsed.
     pub fn parse<T: std::str::FromStr>(&self, i: usize) -> Result<T, DecodeError> {
         self.str(i)?.trim().parse().map_err(|_| self.bad(i))
     }
+    /// Field `i` as hexadecimal.
     pub fn hex_u8(&self, i: usize) -> Result<u8, DecodeError> {
         u8::from_str_radix(self.str(i)?, 16).map_err(|_| self.bad(i))
     }
+    /// Field `i` as hexadecimal.
     pub fn hex_u32(&self, i: usize) -> Result<u32, DecodeError> {
         u32::from_str_radix(self.str(i)?, 16).map_err(|_| self.bad(i))
     }
@@ -186,15 +204,19 @@ impl<'a> AsciiFields<'a> {
             .and_then(|s| s.strip_suffix('"'))
             .ok_or_else(|| self.bad(i))
     }
+    /// Field `i` as a solution status word.
     pub fn solution_status(&self, i: usize) -> Result<SolutionStatus, DecodeError> {
         SolutionStatus::from_word(self.str(i)?).ok_or_else(|| self.bad(i))
     }
+    /// Field `i` as a position type word.
     pub fn position_type(&self, i: usize) -> Result<PositionType, DecodeError> {
         PositionType::from_word(self.str(i)?).ok_or_else(|| self.bad(i))
     }
+    /// Field `i` as a datum word.
     pub fn datum(&self, i: usize) -> Result<Datum, DecodeError> {
         Datum::from_word(self.str(i)?).ok_or_else(|| self.bad(i))
     }
+    /// Field `i` as an INS status word.
     pub fn ins_status(&self, i: usize) -> Result<InsStatus, DecodeError> {
         InsStatus::from_word(self.str(i)?).ok_or_else(|| self.bad(i))
     }

@@ -156,6 +156,7 @@ impl FixAssembler {
     /// Seconds without an OEM position after which NMEA fixes are handed out again.
     pub const OEM_PREFERENCE: f64 = 2.0;
 
+    /// A new instance.
     pub fn new() -> Self {
         Self::default()
     }

@@ -37,6 +37,7 @@ pub enum FrameKind {
 }
 
 impl FrameKind {
+    /// Every kind.
     pub const ALL: [FrameKind; 8] = [
         FrameKind::Binary,
         FrameKind::Ascii,
@@ -112,6 +113,7 @@ pub enum Frame {
 }
 
 impl Frame {
+    /// The kind of this frame.
     pub fn kind(&self) -> FrameKind {
         match self {
             Frame::Binary { .. } => FrameKind::Binary,
@@ -225,10 +227,12 @@ pub struct Framer {
 }
 
 impl Framer {
+    /// A new instance.
     pub fn new() -> Self {
         Self::default()
     }
 
+    /// A framer with other size limits.
     pub fn with_limits(limits: FramerLimits) -> Self {
         Framer {
             limits,
@@ -236,6 +240,7 @@ impl Framer {
         }
     }
 
+    /// Counters since the framer was made.
     pub fn stats(&self) -> &FramerStats {
         &self.stats
     }

@@ -25,11 +25,16 @@ pub struct InsPva {
 }
 
 impl InsPva {
+    /// Message ID.
     pub const ID: u16 = 507;
+    /// Message name, without the format suffix.
     pub const NAME: &'static str = "INSPVA";
+    /// Body length in binary, bytes.
     pub const BINARY_LEN: usize = 88;
+    /// Number of fields of the ASCII body.
     pub const ASCII_FIELDS: usize = 12;
 
+    /// Decode a binary body (bytes after the header, before the CRC).
     pub fn from_binary(body: &[u8]) -> Result<Self, DecodeError> {
         let r = BinReader::new(Self::NAME, body, Self::BINARY_LEN)?;
         Ok(InsPva {
@@ -48,6 +53,7 @@ impl InsPva {
         })
     }
 
+    /// The binary body.
     pub fn to_binary(&self) -> Vec<u8> {
         let mut w = BinWriter::default();
         w.u32(self.week)
@@ -65,6 +71,7 @@ impl InsPva {
         w.buf
     }
 
+    /// Decode the body text of an ASCII log (`sep` `,`) or of an abbreviated one (`sep` space).
     pub fn from_ascii(body: &str, sep: char) -> Result<Self, DecodeError> {
         let f = AsciiFields::new(Self::NAME, split_fields(body, sep), Self::ASCII_FIELDS)?;
         Ok(InsPva {
@@ -83,6 +90,7 @@ impl InsPva {
         })
     }
 
+    /// The ASCII body text as the receiver prints it.
     pub fn to_ascii(&self) -> String {
         format!(
             "{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{}",
@@ -126,11 +134,16 @@ pub struct InsPvaX {
 }
 
 impl InsPvaX {
+    /// Message ID.
     pub const ID: u16 = 1465;
+    /// Message name, without the format suffix.
     pub const NAME: &'static str = "INSPVAX";
+    /// Body length in binary, bytes.
     pub const BINARY_LEN: usize = 126;
+    /// Number of fields of the ASCII body.
     pub const ASCII_FIELDS: usize = 23;
 
+    /// Decode a binary body (bytes after the header, before the CRC).
     pub fn from_binary(body: &[u8]) -> Result<Self, DecodeError> {
         let r = BinReader::new(Self::NAME, body, Self::BINARY_LEN)?;
         let mut sigmas = [0f32; 9];
@@ -156,6 +169,7 @@ impl InsPvaX {
         })
     }
 
+    /// The binary body.
     pub fn to_binary(&self) -> Vec<u8> {
         let mut w = BinWriter::default();
         w.u32(self.status.0)
@@ -177,6 +191,7 @@ impl InsPvaX {
         w.buf
     }
 
+    /// Decode the body text of an ASCII log (`sep` `,`) or of an abbreviated one (`sep` space).
     pub fn from_ascii(body: &str, sep: char) -> Result<Self, DecodeError> {
         let f = AsciiFields::new(Self::NAME, split_fields(body, sep), Self::ASCII_FIELDS)?;
         let mut sigmas = [0f32; 9];
@@ -202,6 +217,7 @@ impl InsPvaX {
         })
     }
 
+    /// The ASCII body text as the receiver prints it.
     pub fn to_ascii(&self) -> String {
         let sig: Vec<String> = self.sigmas.iter().map(|s| format!("{s:.4}")).collect();
         format!(

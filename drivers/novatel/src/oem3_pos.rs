@@ -31,8 +31,11 @@ pub struct Oem3Pos {
 }
 
 impl Oem3Pos {
+    /// Message ID.
     pub const ID: u32 = 1;
+    /// Body length in binary, bytes.
     pub const BINARY_LEN: usize = 88;
+    /// Number of fields of the ASCII body.
     pub const ASCII_FIELDS: usize = 11;
 
     /// Decode a whole POSB message (header included; the framer has checked its XOR).

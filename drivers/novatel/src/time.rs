@@ -24,11 +24,16 @@ pub struct TimeLog {
 }
 
 impl TimeLog {
+    /// Message ID.
     pub const ID: u16 = 101;
+    /// Message name, without the format suffix.
     pub const NAME: &'static str = "TIME";
+    /// Body length in binary, bytes.
     pub const BINARY_LEN: usize = 44;
+    /// Number of fields of the ASCII body.
     pub const ASCII_FIELDS: usize = 11;
 
+    /// Decode a binary body (bytes after the header, before the CRC).
     pub fn from_binary(body: &[u8]) -> Result<Self, DecodeError> {
         let r = BinReader::new(Self::NAME, body, Self::BINARY_LEN)?;
         Ok(TimeLog {
@@ -46,6 +51,7 @@ impl TimeLog {
         })
     }
 
+    /// The binary body.
     pub fn to_binary(&self) -> Vec<u8> {
         let mut w = BinWriter::default();
         w.u32(self.clock_status.0)
@@ -62,6 +68,7 @@ impl TimeLog {
         w.buf
     }
 
+    /// Decode the body text of an ASCII log (`sep` `,`) or of an abbreviated one (`sep` space).
     pub fn from_ascii(body: &str, sep: char) -> Result<Self, DecodeError> {
         let f = AsciiFields::new(Self::NAME, split_fields(body, sep), Self::ASCII_FIELDS)?;
         let clock_status = ClockModelStatus::from_word(f.str(0)?).ok_or_else(|| bad(&f, 0))?;
@@ -81,6 +88,7 @@ impl TimeLog {
         })
     }
 
+    /// The ASCII body text as the receiver prints it.
     pub fn to_ascii(&self) -> String {
         format!(
             "{},{:.9e},{:.9e},{:.11},{},{},{},{},{},{},{}",
