@@ -9,7 +9,7 @@
 //!   beta = 200/180. In terms of true wheel speeds the effective axle is `alpha_mean * beta * l`.
 //! - **slip**: each side's ground speed differs from its wheel's surface speed by a random factor `1 + n`, with `n` a
 //!   first-order Gauss-Markov process (`slip_sigma`, `slip_tau`); the effective axle varies the same way during
-//!   turns (`turn_slip_sigma`). Encoders see the wheels, truth follows the ground.
+//!   turns (`turn_slip_sigma`, `turn_slip_tau`). Encoders see the wheels, truth follows the ground.
 //! - **quantization**: the reported speeds are interval means rounded to `quantization_mm_s` (on a Pioneer 1 AT the
 //!   SIP's velocity unit, 2.5332 mm/s).
 //!
@@ -52,6 +52,9 @@ pub struct RobotSettings {
     pub slip_tau: f64,
     /// Standard deviation of the effective-axle variation during turns (fraction).
     pub turn_slip_sigma: f64,
+    /// Correlation time of the effective-axle variation, seconds (short: it changes within a turn, with the floor
+    /// under each wheel).
+    pub turn_slip_tau: f64,
     /// The motor controller's defaults.
     pub limits: MotionLimits,
 }
@@ -68,6 +71,7 @@ impl Default for RobotSettings {
             slip_sigma: 0.0,
             slip_tau: 1.0,
             turn_slip_sigma: 0.0,
+            turn_slip_tau: 1.0,
             limits: MotionLimits::default(),
         }
     }
@@ -251,7 +255,9 @@ impl World {
         let s = self.settings;
         let n_left = self.slip_left.step(s.slip_sigma, s.slip_tau, dt, &mut self.rng);
         let n_right = self.slip_right.step(s.slip_sigma, s.slip_tau, dt, &mut self.rng);
-        let m = self.slip_turn.step(s.turn_slip_sigma, s.slip_tau, dt, &mut self.rng);
+        let m = self
+            .slip_turn
+            .step(s.turn_slip_sigma, s.turn_slip_tau, dt, &mut self.rng);
         let axle = s.effective_axle_m() * (1.0 + m);
         let (v_left, v_right, speed, yaw_rate, enc_left, enc_right);
         match &self.motion {
@@ -295,7 +301,8 @@ impl World {
 
     /// Steps in increments of at most `max_dt` until the world's time reaches `t`.
     pub fn advance_to(&mut self, t: f64, max_dt: f64) {
-        while self.truth.t < t - 1e-12 {
+        // A remainder below a millionth of a step is the rounding of summed steps, not time to simulate.
+        while self.truth.t < t - max_dt * 1e-6 {
             let dt = (t - self.truth.t).min(max_dt);
             self.step(dt);
         }
@@ -333,7 +340,7 @@ impl SharedWorld {
     }
 
     /// Runs the world in real time: every millisecond it is stepped up to the wall-clock time elapsed since this
-    /// call (in 1 ms steps, so a late tick catches up instead of stretching time). Abort the task to stop it; the
+    /// call (in whole 1 ms steps, so a late tick catches up instead of stretching time). Abort the task to stop it; the
     /// truth file is flushed every second.
     pub fn spawn_realtime(&self) -> tokio::task::JoinHandle<()> {
         let world = self.clone();
@@ -346,8 +353,10 @@ impl SharedWorld {
             loop {
                 tick.tick().await;
                 let elapsed = start.elapsed().as_secs_f64();
+                // Whole steps only, so world time (and the truth records) stays on the millisecond grid.
+                let target = offset + (elapsed / REALTIME_STEP).floor() * REALTIME_STEP;
                 let mut w = world.lock();
-                w.advance_to(offset + elapsed, REALTIME_STEP);
+                w.advance_to(target, REALTIME_STEP);
                 if elapsed >= next_flush {
                     next_flush = elapsed + 1.0;
                     if let Err(e) = w.flush_truth() {

@@ -7,7 +7,9 @@
 
 pub mod backoff;
 pub mod gps;
+pub mod gyro;
 pub mod port;
+pub mod robot;
 pub mod status;
 
 use serde::{Deserialize, Serialize};

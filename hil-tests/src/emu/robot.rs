@@ -51,20 +51,19 @@ impl RobotModel {
         }
     }
 
+    /// The model's conversion factors and limits, from the P2OS crate's table (what a client will use).
+    pub fn params(&self) -> p2os::model::ModelParams {
+        p2os::model::ModelParams::lookup_or_generic(self.subclass())
+    }
+
     /// Conversion factors of the SIP fields.
     pub fn units(&self) -> PlatformUnits {
-        match self {
-            RobotModel::Pionat => PlatformUnits::PIONAT,
-            RobotModel::P2at => PlatformUnits::P2AT,
-        }
+        PlatformUnits::from_model(&self.params())
     }
 
     /// VEL2's mm/s per unit.
     pub fn vel2_divisor(&self) -> f64 {
-        match self {
-            RobotModel::Pionat => 4.0,
-            RobotModel::P2at => 20.0,
-        }
+        self.params().vel2_divisor
     }
 }
 

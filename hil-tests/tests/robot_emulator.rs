@@ -1,0 +1,546 @@
+//! The Pioneer AT emulator over a real pty, driven by the P2OS crate's client state machine, as the daemon's driver
+//! drives it: handshake, SIPs at 10 Hz, odometry consistent with the world's encoders, watchdog stop after 2 s of
+//! client silence, CLOSE and a new session, unplug and replug.
+
+use std::os::fd::{AsFd, OwnedFd};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorHandle, RobotEmulatorSettings, RobotModel};
+use hil_tests::pty::PtyDevice;
+use hil_tests::world::{RobotSettings, SharedWorld, World};
+use p2os::client::{Client, ClientConfig, ClientEvent, ClientState};
+use p2os::{Command, StandardSip};
+use rustix::fs::{Mode, OFlags};
+use tokio::io::unix::AsyncFd;
+use tokio::time::Instant;
+
+/// The client's end of the line: the slave opened through the link, as a daemon opens a serial port.
+struct Port {
+    fd: AsyncFd<OwnedFd>,
+}
+
+impl Port {
+    fn open(path: &Path) -> std::io::Result<Port> {
+        let fd = rustix::fs::open(
+            path,
+            OFlags::RDWR | OFlags::NOCTTY | OFlags::NONBLOCK | OFlags::CLOEXEC,
+            Mode::empty(),
+        )?;
+        // SAFETY: the AsyncFd owns the descriptor until it is dropped.
+        let fd = unsafe { AsyncFd::register(fd) }?;
+        Ok(Port { fd })
+    }
+
+    /// Reads what is there, waiting at most until `deadline`; Ok(None) on timeout, Ok(Some(0)) at end of file.
+    async fn read_until(&self, buf: &mut [u8], deadline: Instant) -> std::io::Result<Option<usize>> {
+        loop {
+            let ready = tokio::time::timeout_at(deadline, self.fd.readable()).await;
+            let mut guard = match ready {
+                Err(_) => return Ok(None),
+                Ok(g) => g?,
+            };
+            match guard.try_io(|fd| rustix::io::read(fd.get_ref().as_fd(), &mut *buf).map_err(Into::into)) {
+                Ok(Ok(n)) => return Ok(Some(n)),
+                // A hung-up pty reads as EIO on some paths and 0 on others; both mean the device is gone.
+                Ok(Err(e)) if e.raw_os_error() == Some(5) => return Ok(Some(0)),
+                Ok(Err(e)) => return Err(e),
+                Err(_) => continue,
+            }
+        }
+    }
+
+    fn write(&self, data: &[u8]) -> std::io::Result<()> {
+        let mut rest = data;
+        while !rest.is_empty() {
+            let n = rustix::io::write(self.fd.get_ref().as_fd(), rest)?;
+            rest = &rest[n..];
+        }
+        Ok(())
+    }
+}
+
+/// A client connection under test, with the events it produced and the times of its SIPs.
+struct Driver {
+    client: Client,
+    port: Port,
+    epoch: Instant,
+    /// While true, the client's outgoing bytes are discarded (the client "hangs").
+    mute: bool,
+    sips: Vec<(Duration, StandardSip)>,
+    events: Vec<ClientEvent>,
+    eof: bool,
+    /// When the client last actually wrote to the robot.
+    last_sent: Instant,
+}
+
+impl Driver {
+    fn new(link: &Path, epoch: Instant) -> Driver {
+        let config = ClientConfig {
+            sip_timeout: Duration::from_secs(3),
+            ..ClientConfig::default()
+        };
+        Driver {
+            client: Client::new(config, epoch.elapsed()),
+            port: Port::open(link).expect("open the robot link"),
+            epoch,
+            mute: false,
+            sips: Vec::new(),
+            events: Vec::new(),
+            eof: false,
+            last_sent: Instant::now(),
+        }
+    }
+
+    fn flush(&mut self) {
+        let now = self.epoch.elapsed();
+        while let Some(bytes) = self.client.poll_transmit(now) {
+            if !self.mute {
+                self.port.write(&bytes).expect("write to the robot");
+                self.last_sent = Instant::now();
+            }
+        }
+    }
+
+    /// Runs the connection until `done` holds or `limit` passes; returns whether `done` held.
+    async fn run_until(&mut self, limit: Duration, mut done: impl FnMut(&Driver) -> bool) -> bool {
+        let end = Instant::now() + limit;
+        let mut buf = [0u8; 1024];
+        loop {
+            self.flush();
+            if done(self) {
+                return true;
+            }
+            if Instant::now() >= end || self.eof {
+                return false;
+            }
+            let wake = self
+                .client
+                .poll_timeout()
+                .map(|t| self.epoch + t)
+                .unwrap_or(end)
+                .min(end)
+                .min(Instant::now() + Duration::from_millis(50));
+            match self.port.read_until(&mut buf, wake).await.expect("read from the robot") {
+                Some(0) => self.eof = true,
+                Some(n) => self.client.handle_input(&buf[..n], self.epoch.elapsed()),
+                None => self.client.handle_timeout(self.epoch.elapsed()),
+            }
+            while let Some(ev) = self.client.poll_event() {
+                if let ClientEvent::Sip(sip) = &ev {
+                    self.sips.push((self.epoch.elapsed(), sip.clone()));
+                }
+                self.events.push(ev);
+            }
+        }
+    }
+
+    fn connected(&self) -> bool {
+        self.client.state() == ClientState::Connected
+    }
+}
+
+struct Rig {
+    _dir: TempDir,
+    link: PathBuf,
+    world: SharedWorld,
+    robot: RobotEmulatorHandle,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl Drop for Rig {
+    fn drop(&mut self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+    }
+}
+
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn rig(tag: &str, robot: RobotSettings, model: RobotModel) -> Rig {
+    let dir = std::env::temp_dir().join(format!("hil-robot-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let world = SharedWorld::new(World::commanded(robot, 5));
+    let clock = world.spawn_realtime();
+    let device = PtyDevice::create(&dir, "robot").unwrap();
+    let link = device.link_path().to_path_buf();
+    let settings = RobotEmulatorSettings {
+        model,
+        ..RobotEmulatorSettings::default()
+    };
+    let (handle, task) = RobotEmulator::new(settings, world.clone(), device).spawn();
+    Rig {
+        _dir: TempDir(dir),
+        link,
+        world,
+        robot: handle,
+        tasks: vec![clock, task],
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn handshake_sips_odometry_watchdog_close_and_new_session() {
+    let robot = RobotSettings {
+        alpha_left: 1.05,
+        alpha_right: 1.05,
+        beta: 200.0 / 180.0,
+        ..RobotSettings::default()
+    };
+    let rig = rig("session", robot, RobotModel::Pionat);
+    let epoch = Instant::now();
+    let mut d = Driver::new(&rig.link, epoch);
+
+    // Handshake, with the identity a Pioneer 1 AT gives.
+    assert!(
+        d.run_until(Duration::from_secs(10), |d| d.connected()).await,
+        "connected"
+    );
+    let identity = d
+        .events
+        .iter()
+        .find_map(|e| match e {
+            ClientEvent::Identified(i) => Some(i.clone()),
+            _ => None,
+        })
+        .expect("identity");
+    assert_eq!(identity.class, "Pioneer");
+    assert_eq!(identity.subclass, "pionat");
+    assert!(
+        d.events.iter().any(|e| matches!(e, ClientEvent::Config(_))),
+        "CONFIG answered"
+    );
+
+    // SIPs at 10 Hz.
+    let first = d.sips.len();
+    let t0 = Instant::now();
+    d.run_until(Duration::from_secs(2), |_| false).await;
+    let elapsed = t0.elapsed().as_secs_f64();
+    let count = d.sips.len() - first;
+    let rate = count as f64 / elapsed;
+    assert!(
+        (8.5..=11.5).contains(&rate),
+        "SIP rate {rate:.2} Hz ({count} in {elapsed:.2} s)"
+    );
+
+    // Drive 2.7 m at 450 mm/s, turning slowly for part of it, then stop. On a pionat (0.07 mm per unit) the 15-bit
+    // x counter wraps after 2.29 m: the odometry the client unwraps from every SIP since connecting (the robot was
+    // at rest at the firmware's origin) must equal the emulator's encoder odometry to the counter's resolution.
+    let units = RobotModel::Pionat.units();
+    let start_sip = d.sips.len();
+    d.client.queue(Command::Vel(450));
+    d.run_until(Duration::from_secs(2), |_| false).await;
+    d.client.queue(Command::RotVel(10));
+    d.run_until(Duration::from_secs(2), |_| false).await;
+    // Wheel speeds: VEL 450 with RVEL 10 on a 0.6 m axle: 450 -/+ 52.4 mm/s, in 2.5332 mm/s units.
+    let last = d.sips.last().unwrap().1.clone();
+    assert!(last.moving, "moving SIP type");
+    assert!(last.motors_enabled());
+    let l = f64::from(last.left_vel) * units.vel_mm_s;
+    let r = f64::from(last.right_vel) * units.vel_mm_s;
+    assert!((l - 397.6).abs() < 4.0 && (r - 502.4).abs() < 4.0, "wheels {l} {r}");
+    // The true motion carries alpha: the truth is 5 % faster than the encoders say.
+    let truth = rig.world.truth();
+    assert!(
+        (truth.speed * 1000.0 - 1.05 * 450.0).abs() < 1.0,
+        "true speed {}",
+        truth.speed
+    );
+    d.client.queue(Command::RotVel(0));
+    d.run_until(Duration::from_secs(2), |_| false).await;
+    d.client.queue(Command::Vel(0));
+    assert!(
+        d.run_until(Duration::from_secs(5), |d| d
+            .sips
+            .last()
+            .is_some_and(|(_, s)| !s.moving))
+            .await,
+        "stopped"
+    );
+    d.run_until(Duration::from_millis(300), |_| false).await;
+    let mut odo = p2os::odometry::Odometry::new(&RobotModel::Pionat.params());
+    let mut wrapped = false;
+    for w in d.sips[..].windows(2) {
+        wrapped |= i32::from(w[0].1.x) - i32::from(w[1].1.x) > 0x4000;
+    }
+    for (_, sip) in &d.sips[start_sip.saturating_sub(1)..] {
+        odo.update(sip.x, sip.y, sip.th);
+    }
+    assert!(wrapped, "the x counter wrapped");
+    let (fx, fy, fth) = rig.world.lock().odometry().pose();
+    let pose = odo.pose();
+    assert!(fx > 2400.0, "drove {fx} mm");
+    assert!(
+        (pose.x - fx).abs() < 0.1 && (pose.y - fy).abs() < 0.1,
+        "client {pose:?} vs firmware {fx} {fy}"
+    );
+    assert!(
+        (pose.turned - fth).abs() < units.angle_rad,
+        "turned {} vs {fth}",
+        pose.turned
+    );
+
+    d.client.queue(Command::Vel(200));
+    assert!(
+        d.run_until(Duration::from_secs(3), |_| rig.world.truth().speed > 0.2)
+            .await,
+        "driving again"
+    );
+
+    // The client goes silent: the robot must stop after its 2 s watchdog, not before.
+    d.mute = true;
+    let silent_from = d.last_sent;
+    let stopped = d
+        .run_until(Duration::from_secs(5), |_| rig.robot.stats().watchdog_stopped)
+        .await;
+    let silent_for = silent_from.elapsed().as_secs_f64();
+    assert!(stopped, "watchdog stopped the robot");
+    assert!(
+        (1.9..2.8).contains(&silent_for),
+        "stopped after {silent_for:.2} s of silence"
+    );
+    d.run_until(Duration::from_secs(3), |_| rig.world.truth().speed.abs() < 1e-6)
+        .await;
+    assert!(rig.world.truth().speed.abs() < 1e-6, "robot at rest");
+    assert_eq!(rig.robot.stats().watchdog_stops, 1);
+
+    // The client speaks again: the robot resumes its setpoints.
+    d.mute = false;
+    d.client.queue(Command::Pulse);
+    assert!(
+        d.run_until(Duration::from_secs(5), |_| rig.world.truth().speed > 0.15)
+            .await,
+        "moving again after the watchdog"
+    );
+
+    // CLOSE ends the session and stops the robot; the SIPs stop.
+    d.client.close();
+    d.flush();
+    let closed = tokio::time::timeout(Duration::from_secs(5), async {
+        while rig.robot.stats().closes < 1 {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    })
+    .await;
+    assert!(closed.is_ok(), "CLOSE seen by the robot");
+    let sips_at_close = rig.robot.stats().sips_sent;
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    assert_eq!(rig.robot.stats().sips_sent, sips_at_close, "no SIPs after CLOSE");
+    assert!(!rig.world.lock().controller().enabled());
+    drop(d);
+
+    // A new session on the same line.
+    let mut d2 = Driver::new(&rig.link, epoch);
+    assert!(
+        d2.run_until(Duration::from_secs(10), |d| d.connected()).await,
+        "second session"
+    );
+    assert!(d2.run_until(Duration::from_secs(3), |d| d.sips.len() >= 5).await);
+    assert_eq!(rig.robot.stats().sessions, 2);
+    assert_eq!(rig.robot.stats().rejected_frames, 0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unplug_and_replug_then_the_client_reconnects_through_the_stale_session() {
+    let rig = rig("replug", RobotSettings::default(), RobotModel::P2at);
+    let epoch = Instant::now();
+    let mut d = Driver::new(&rig.link, epoch);
+    assert!(d.run_until(Duration::from_secs(10), |d| d.connected()).await);
+    assert!(d.run_until(Duration::from_secs(2), |d| d.sips.len() >= 3).await);
+    let identity_p2at = d
+        .events
+        .iter()
+        .any(|e| matches!(e, ClientEvent::Identified(i) if i.subclass == "p2at"));
+    assert!(identity_p2at);
+
+    rig.robot.unplug().await;
+    assert!(
+        d.run_until(Duration::from_secs(3), |d| d.eof).await,
+        "client sees the device vanish"
+    );
+    assert!(!rig.link.exists());
+    drop(d);
+
+    let replugged = Instant::now();
+    rig.robot.replug().await.unwrap();
+    // The robot kept its session through the unplug (a robot does not notice a pulled cable), so the new client
+    // finds SIPs streaming during its handshake, closes the stale session and connects.
+    let mut d = Driver::new(&rig.link, epoch);
+    assert!(
+        d.run_until(Duration::from_secs(10), |d| d.connected()).await,
+        "reconnected"
+    );
+    let took = replugged.elapsed().as_secs_f64();
+    assert!(took < 5.0, "reconnect took {took:.2} s");
+    assert!(d.events.iter().any(|e| matches!(e, ClientEvent::StaleSession)));
+    assert!(d.run_until(Duration::from_secs(2), |d| d.sips.len() >= 3).await);
+    assert_eq!(rig.robot.stats().sessions, 2);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn gyropac_carries_the_true_yaw_rate_and_encoder_packets_the_wheel_counts() {
+    let robot = RobotSettings {
+        beta: 200.0 / 180.0,
+        ..RobotSettings::default()
+    };
+    let rig = rig("gyropac", robot, RobotModel::Pionat);
+    let epoch = Instant::now();
+    let mut d = Driver::new(&rig.link, epoch);
+    assert!(d.run_until(Duration::from_secs(10), |d| d.connected()).await);
+    // An encoder-level 20 deg/s turn is a true 18 deg/s one with beta = 200/180.
+    d.client.queue(Command::Gyro(true));
+    d.client.queue(Command::Encoder(2));
+    d.client.queue(Command::RotVel(20));
+    d.run_until(Duration::from_secs(3), |_| false).await;
+    let from = d.events.len();
+    d.run_until(Duration::from_secs(2), |_| false).await;
+    let (mut readings, mut packets, mut last_encoder) = (Vec::new(), 0, None);
+    for ev in &d.events[from..] {
+        match ev {
+            ClientEvent::Gyro(g) => {
+                packets += 1;
+                readings.extend(g.readings.iter().map(|r| f64::from(r.rate)));
+            }
+            ClientEvent::Encoder(e) => last_encoder = Some(*e),
+            _ => {}
+        }
+    }
+    // Four 25 ms readings per 100 ms SIP cycle.
+    let per_packet = readings.len() as f64 / f64::from(packets);
+    assert!(
+        packets >= 15 && (3.0..=5.0).contains(&per_packet),
+        "{packets} packets, {per_packet} readings each"
+    );
+    // ARIA's conversion: rate = -(reading - 512) * 0.9537 deg/s; the emulator's gyro reads 0.4 deg/s of bias.
+    let mean = readings.iter().sum::<f64>() / readings.len() as f64;
+    let rate = -(mean - 512.0) * hil_tests::emu::robot::GYROPAC_DEG_S_PER_COUNT;
+    assert!((rate - 18.4).abs() < 0.5, "GYROpac rate {rate} deg/s");
+    // ENCODER counts are the cumulative encoder distance in 0.07 mm units: turning in place, equal and opposite.
+    let enc = last_encoder.expect("ENCODER packets");
+    let (l_mm, r_mm) = rig.world.lock().odometry().distances();
+    assert!(enc.left < 0 && enc.right > 0, "{enc:?}");
+    assert!(
+        (f64::from(enc.right) * 0.07 - r_mm).abs() < 30.0,
+        "{enc:?} vs {r_mm} mm"
+    );
+    assert!((f64::from(enc.left) * 0.07 - l_mm).abs() < 30.0, "{enc:?} vs {l_mm} mm");
+}
+
+/// Waits for `cond` with a deadline, polling.
+async fn wait_for(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let end = Instant::now() + limit;
+    while Instant::now() < end {
+        if cond() {
+            return true;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    cond()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn locd_emu_serves_robot_gyro_and_gps_links_and_cleans_up_on_sigterm() {
+    let dir = TempDir(std::env::temp_dir().join(format!("hil-locd-emu-{}", std::process::id())));
+    let truth = dir.0.join("truth.jsonl");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_locd-emu"))
+        .arg("--link-dir")
+        .arg(&dir.0)
+        .args(["--scenario", "square", "--robot-model", "p2at", "--truth"])
+        .arg(&truth)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start locd-emu");
+    let robot = dir.0.join("robot");
+    let gyro = dir.0.join("gyro");
+    let gps = dir.0.join("gps");
+    assert!(
+        wait_for(Duration::from_secs(20), || robot.exists()
+            && gyro.exists()
+            && gps.exists())
+        .await,
+        "links appear"
+    );
+
+    // The GPS receiver answers a log request and streams the log.
+    let port = Port::open(&gps).unwrap();
+    port.write(b"LOG COM1 BESTPOSA ONTIME 0.1\r\n").unwrap();
+    let mut text = Vec::new();
+    let end = Instant::now() + Duration::from_secs(10);
+    let mut buf = [0u8; 512];
+    while Instant::now() < end && text.windows(9).filter(|w| w == b"#BESTPOSA").count() < 3 {
+        if let Some(n) = port.read_until(&mut buf, end).await.unwrap() {
+            text.extend_from_slice(&buf[..n]);
+        }
+    }
+    let text = String::from_utf8_lossy(&text);
+    assert!(text.contains("<OK"), "{text}");
+    assert!(text.matches("#BESTPOSA").count() >= 3, "{text}");
+    drop(port);
+
+    let mut d = Driver::new(&robot, Instant::now());
+    assert!(
+        d.run_until(Duration::from_secs(10), |d| d.connected()).await,
+        "handshake with locd-emu"
+    );
+    assert!(d.run_until(Duration::from_secs(3), |d| d.sips.len() >= 5).await);
+    assert!(d
+        .events
+        .iter()
+        .any(|e| matches!(e, ClientEvent::Identified(i) if i.subclass == "p2at")));
+    // The square scenario drives the robot by itself: the firmware odometry in the SIPs moves.
+    assert!(
+        d.run_until(Duration::from_secs(5), |d| d
+            .sips
+            .last()
+            .is_some_and(|(_, s)| s.y != 0 || s.x != 0))
+            .await,
+        "scripted motion shows in the SIPs"
+    );
+    drop(d);
+
+    let pid = rustix::process::Pid::from_raw(child.id() as i32).expect("pid");
+    rustix::process::kill_process(pid, rustix::process::Signal::TERM).expect("SIGTERM");
+    let exited = wait_for(Duration::from_secs(10), || child.try_wait().ok().flatten().is_some()).await;
+    assert!(exited, "exits on SIGTERM");
+    assert!(child.wait().unwrap().success());
+    assert!(!robot.exists() && !gyro.exists() && !gps.exists(), "links removed");
+    // Ground truth at 100 Hz for as long as it ran (well under a second here).
+    let text = std::fs::read_to_string(&truth).unwrap();
+    let rows: Vec<hil_tests::truth::Truth> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(rows.len() >= 30, "{} truth rows", rows.len());
+    let last = rows.last().unwrap();
+    assert!(
+        (last.t - 0.01 * (rows.len() - 1) as f64).abs() < 1e-6,
+        "100 Hz rows: last at {}",
+        last.t
+    );
+    assert!(last.distance > 0.0, "the square scenario moved the robot");
+}
+
+#[test]
+fn locd_emu_offline_writes_measurements_truth_and_calibration_files() {
+    let dir = TempDir(std::env::temp_dir().join(format!("hil-locd-emu-offline-{}", std::process::id())));
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_locd-emu"))
+        .args(["offline", "--scenario", "tachometer-bench", "--out"])
+        .arg(&dir.0)
+        .stderr(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let tach = std::fs::read_to_string(dir.0.join("tachometer.txt")).unwrap();
+    assert_eq!(tach.lines().filter(|l| l.starts_with("right ")).count(), 50);
+    assert!(dir.0.join("measurements.jsonl").exists() && dir.0.join("truth.jsonl").exists());
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_locd-emu"))
+        .args(["offline", "--scenario", "no-such-scenario", "--out"])
+        .arg(&dir.0)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("no-such-scenario"));
+}

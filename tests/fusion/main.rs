@@ -1,0 +1,10 @@
+//! Tests of the estimator as a whole: the filter against an independent implementation, GPS switching, the paper's
+//! experiments in the emulated world, replay determinism and the calibration commands.
+
+mod accuracy;
+mod calibrate;
+mod filter;
+mod gps;
+mod heading;
+mod replay;
+mod support;
