@@ -7,6 +7,7 @@
 //! Each section is its owner's config struct (`[server]` is [`ServerConfig`], and so on); a section only has to
 //! implement [`Validate`] to take part.
 
+use crate::devices::gps::GpsConfig;
 use crate::devices::gyro::GyroConfig;
 use crate::devices::robot::RobotConfig;
 use crate::fusion::EstimatorConfig;
@@ -26,6 +27,9 @@ pub struct Config {
     /// `[gyro]`: the rate gyro's serial ADC board.
     #[serde(default)]
     pub gyro: Option<GyroConfig>,
+    /// `[gps]`: the NovAtel (OEM3 to OEM7) or NMEA receiver.
+    #[serde(default)]
+    pub gps: Option<GpsConfig>,
     /// `[estimator]`: calibration, the Kalman filter, GPS switching, the datum.
     #[serde(default)]
     pub estimator: EstimatorConfig,
@@ -152,6 +156,9 @@ impl Validate for Config {
         }
         if let Some(gyro) = &self.gyro {
             check.nested("gyro", gyro);
+        }
+        if let Some(gps) = &self.gps {
+            check.nested("gps", gps);
         }
         check.nested("estimator", &self.estimator);
         check.nested("server", &self.server);
@@ -408,7 +415,7 @@ mod tests {
             let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
             let config = Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
             assert!(
-                config.robot.is_some() && config.gyro.is_some(),
+                config.robot.is_some() && config.gyro.is_some() && config.gps.is_some(),
                 "{file} configures the devices"
             );
         }

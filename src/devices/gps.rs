@@ -16,6 +16,7 @@ use novatel::command::{Command, CommandOutcome, Dialect, Trigger};
 use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
+use crate::config::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::open_serial;
 use crate::devices::status::{DeviceState, DeviceStatus};
@@ -93,7 +94,7 @@ impl GpsConfig {
         if let Some(lines) = &self.commands {
             return lines
                 .iter()
-                .map(|l| Command::parse(l).map_err(|e| format!("gps command {l:?}: {e}")))
+                .map(|l| Command::parse(l).map_err(|e| format!("{l:?}: {e}")))
                 .collect();
         }
         let port = Some(self.port_name.clone());
@@ -112,38 +113,12 @@ impl GpsConfig {
         Ok(out)
     }
 
-    /// Check every value is usable; the error names the key.
-    pub fn validate(&self) -> Result<(), String> {
-        let positive = |key: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(format!(
-                    "gps.{key} must be a positive number of seconds or metres, not {v}"
-                ))
-            }
-        };
-        if !(1.0..=20.0).contains(&self.rate_hz) {
-            return Err(format!("gps.rate_hz must be between 1 and 20, not {}", self.rate_hz));
-        }
-        if self.baud == 0 {
-            return Err("gps.baud must not be 0".into());
-        }
-        positive("max_sigma_good_m", self.max_sigma_good_m)?;
-        positive("max_sigma_degraded_m", self.max_sigma_degraded_m)?;
-        positive("sigma_per_hdop_m", self.sigma_per_hdop_m)?;
-        positive("silence_timeout_s", self.silence_timeout_s)?;
-        positive("command_timeout_s", self.command_timeout_s)?;
-        if self.max_sigma_good_m > self.max_sigma_degraded_m {
-            return Err("gps.max_sigma_good_m must not exceed gps.max_sigma_degraded_m".into());
-        }
-        if self.port_name.is_empty() || !self.port_name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
-            return Err(format!(
-                "gps.port_name {:?} is not a receiver port name",
-                self.port_name
-            ));
-        }
-        self.setup_commands().map(|_| ())
+    /// The section's problems in one line (`gps.key: problem; ...`), for a task started with an unchecked config.
+    pub fn problems(&self) -> Option<String> {
+        let mut check = Checker::default();
+        self.validate(&mut check);
+        let all: Vec<String> = check.problems().iter().map(|(k, m)| format!("gps.{k}: {m}")).collect();
+        (!all.is_empty()).then(|| all.join("; "))
     }
 
     fn thresholds(&self) -> QualityThresholds {
@@ -168,6 +143,38 @@ impl GpsConfig {
     }
 }
 
+impl Validate for GpsConfig {
+    fn validate(&self, check: &mut Checker) {
+        check.require("path", !self.path.as_os_str().is_empty(), || "must not be empty".into());
+        check.range("baud", self.baud, 50, 4_000_000, "baud");
+        check.range("rate_hz", self.rate_hz, 1.0, 20.0, "Hz");
+        check.range("min_satellites", self.min_satellites, 0, 64, "satellites");
+        check.positive("max_sigma_good_m", self.max_sigma_good_m, "metres");
+        check.positive("max_sigma_degraded_m", self.max_sigma_degraded_m, "metres");
+        check.require(
+            "max_sigma_good_m",
+            self.max_sigma_good_m <= self.max_sigma_degraded_m,
+            || {
+                format!(
+                    "{} must not exceed max_sigma_degraded_m ({})",
+                    self.max_sigma_good_m, self.max_sigma_degraded_m
+                )
+            },
+        );
+        check.positive("sigma_per_hdop_m", self.sigma_per_hdop_m, "metres");
+        check.positive("silence_timeout_s", self.silence_timeout_s, "seconds");
+        check.positive("command_timeout_s", self.command_timeout_s, "seconds");
+        check.require(
+            "port_name",
+            !self.port_name.is_empty() && self.port_name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_'),
+            || format!("{:?} is not a receiver port name (COM1, USB1, ...)", self.port_name),
+        );
+        if let Err(e) = self.setup_commands() {
+            check.require("commands", false, || e);
+        }
+    }
+}
+
 /// Why a session with the receiver ended.
 #[derive(Debug)]
 pub enum SessionEnd {
@@ -189,7 +196,7 @@ pub async fn run(config: GpsConfig, ctx: DeviceContext) {
     let mut status = DeviceStatus::new(DeviceKind::Gps, path.clone());
     let mut backoff = Backoff::default();
     let mut connected_before = false;
-    if let Err(e) = config.validate() {
+    if let Some(e) = config.problems() {
         tracing::error!("gps: {e}; not starting");
         status.message = Some(e);
         ctx.status.send_replace(status);

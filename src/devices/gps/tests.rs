@@ -210,7 +210,7 @@ async fn a_silent_receiver_ends_the_session() {
 #[test]
 fn defaults_are_valid_and_bad_values_name_their_key() {
     let c = GpsConfig::default();
-    assert_eq!(c.validate(), Ok(()));
+    assert_eq!(c.problems(), None);
     let lines: Vec<String> = c
         .setup_commands()
         .unwrap()
@@ -232,12 +232,12 @@ fn defaults_are_valid_and_bad_values_name_their_key() {
         rate_hz: 50.0,
         ..GpsConfig::default()
     };
-    assert!(bad.validate().unwrap_err().contains("gps.rate_hz"));
+    assert!(bad.problems().unwrap().contains("gps.rate_hz"), "{:?}", bad.problems());
     let bad = GpsConfig {
         commands: Some(vec!["LOG COM1 BESTPOSB ONTIME".into()]),
         ..GpsConfig::default()
     };
-    assert!(bad.validate().unwrap_err().contains("Missing parameters"));
+    assert!(bad.problems().unwrap().contains("gps.commands"), "{:?}", bad.problems());
     let parsed: GpsConfig = toml::from_str("path = \"/dev/ttyS0\"\nrate_hz = 5.0\n").unwrap();
     assert_eq!(
         (parsed.path.to_str(), parsed.rate_hz, parsed.baud),
