@@ -76,8 +76,10 @@ pub fn report(what: &What) -> anyhow::Result<String> {
             let b = fit_gyro_bias(&samples).with_context(|| ctx(file))?;
             format!(
                 "# gyro bias = {:.4} deg/s +- {:.4} (standard error), spread {:.4} deg/s, {} samples\n\
-                 # the daemon estimates the bias itself at start-up; this checks the sensor and its noise\n",
-                b.mean, b.mean_sigma, b.spread, b.n
+                 # the daemon estimates the bias itself while standing still at start-up; to trust the gyro from the\n\
+                 # first sample instead (as the paper did), give it the bias:\n\
+                 [estimator.gyro]\ninitial_bias_deg_s = {:.6}\n",
+                b.mean, b.mean_sigma, b.spread, b.n, b.mean
             )
         }
     })

@@ -27,6 +27,10 @@ pub struct Args {
     /// Writes the three traces and the truth as SVG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Leaves out the input's GPS fixes: the indoor runs of Table 1 (the emulator's measurement files carry a fix
+    /// every 0.1 s whatever the scenario).
+    #[arg(long)]
+    pub without_gps: bool,
     /// Spacing of the error-over-time table, seconds.
     #[arg(long, default_value_t = 1.0)]
     pub interval: f64,
@@ -380,9 +384,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         std::fs::read_to_string(&args.truth).with_context(|| format!("{}: cannot read", args.truth.display()))?;
     let truth = read_truth(&truth_text).with_context(|| format!("{}", args.truth.display()))?;
     let f = std::fs::File::open(&args.input).with_context(|| format!("{}: cannot open", args.input.display()))?;
-    let measurements = read_measurements(std::io::BufReader::new(f))
+    let mut measurements = read_measurements(std::io::BufReader::new(f))
         .collect::<anyhow::Result<Vec<_>>>()
         .with_context(|| format!("{}", args.input.display()))?;
+    if args.without_gps {
+        measurements.retain(|m| !matches!(m, Measurement::Gps(_)));
+    }
     let ev = evaluate(&cfg, &measurements, truth, args.interval)?;
     print!("{}", ev.table());
     if let Some(path) = &args.plot {

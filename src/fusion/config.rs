@@ -124,6 +124,10 @@ pub struct GyroConfig {
     /// The bias estimate of a still spell is mixed into the running bias with this weight in (0, 1]: 1 replaces it.
     /// Default 0.5.
     pub zupt_weight: f64,
+    /// A bias known beforehand, deg/s (`locd calibrate gyro-bias`, as the paper measured its 0.4 deg/s): the gyro
+    /// is trusted from the first sample and still stands refined by every still spell. Absent (the default): the
+    /// start-up window estimates it.
+    pub initial_bias_deg_s: Option<f64>,
     /// A gyro silent for longer than this, seconds, is no longer used for heading. Default 0.25 s (kept below
     /// `odometry.max_gap_s` so the switch to odometry loses none of the track).
     pub timeout_s: f64,
@@ -139,6 +143,7 @@ impl Default for GyroConfig {
             still_settle_s: 0.3,
             zupt_window_s: 2.0,
             zupt_weight: 0.5,
+            initial_bias_deg_s: None,
             timeout_s: 0.25,
             wheels_timeout_s: 0.5,
         }
@@ -307,6 +312,14 @@ impl EstimatorConfig {
                 key: "gyro.zupt_weight",
                 message: format!("must be in (0, 1], got {}", g.zupt_weight),
             });
+        }
+        if let Some(b) = g.initial_bias_deg_s {
+            if !(b.is_finite() && b.abs() <= 64.0) {
+                return Err(ConfigError::OutOfRange {
+                    key: "gyro.initial_bias_deg_s",
+                    message: format!("must be within the sensor's +-64 deg/s, got {b}"),
+                });
+            }
         }
         positive("gyro.timeout_s", g.timeout_s)?;
         positive("gyro.wheels_timeout_s", g.wheels_timeout_s)?;

@@ -85,8 +85,12 @@ impl GyroBiasEstimator {
     pub fn new(cfg: &GyroConfig) -> Self {
         GyroBiasEstimator {
             cfg: cfg.clone(),
-            state: GyroBiasState::WaitingForStill,
-            bias: None,
+            state: if cfg.initial_bias_deg_s.is_some() {
+                GyroBiasState::Known
+            } else {
+                GyroBiasState::WaitingForStill
+            },
+            bias: cfg.initial_bias_deg_s,
             spread: None,
             samples: 0,
             restarts: 0,
@@ -235,6 +239,21 @@ mod tests {
         }
         assert_eq!(est.status().state, GyroBiasState::Known);
         assert!((est.bias().unwrap() - 0.4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_configured_bias_is_trusted_at_once_and_refined_while_still() {
+        let mut est = GyroBiasEstimator::new(&GyroConfig {
+            initial_bias_deg_s: Some(0.35),
+            ..cfg()
+        });
+        assert_eq!(est.status().state, GyroBiasState::Known);
+        assert_eq!(est.bias(), Some(0.35));
+        for k in 0..400 {
+            est.on_sample(k as f64 * 0.01, 0.41, Some(true));
+        }
+        assert_eq!(est.status().zupt_updates, 1);
+        assert!((est.bias().unwrap() - 0.38).abs() < 1e-9, "{:?}", est.bias());
     }
 
     #[test]

@@ -7,4 +7,5 @@ mod filter;
 mod gps;
 mod heading;
 mod replay;
+mod scenarios;
 mod support;
