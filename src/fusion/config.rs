@@ -417,6 +417,12 @@ mod tests {
     }
 
     #[test]
+    fn the_documented_example_file_holds_exactly_the_defaults() {
+        let cfg = EstimatorConfig::from_toml_str(include_str!("../../config/estimator.toml")).unwrap();
+        assert_eq!(cfg, EstimatorConfig::default());
+    }
+
+    #[test]
     fn estimator_table_of_a_daemon_config_is_used() {
         let text = "[robot]\nport = \"/dev/ttyS0\"\n[estimator.odometry]\nbeta = 1.11\n[estimator.datum]\nlat = 34.0\nlon = -118.0\n";
         let cfg = EstimatorConfig::from_toml_str(text).unwrap();
