@@ -7,6 +7,7 @@
 //! Each section is its owner's config struct (`[server]` is [`ServerConfig`], and so on); a section only has to
 //! implement [`Validate`] to take part.
 
+use crate::devices::gps::GpsConfig;
 use crate::devices::gyro::GyroConfig;
 use crate::devices::robot::RobotConfig;
 use crate::fusion::EstimatorConfig;
@@ -26,6 +27,9 @@ pub struct Config {
     /// `[gyro]`: the rate gyro's serial ADC board.
     #[serde(default)]
     pub gyro: Option<GyroConfig>,
+    /// `[gps]`: the NovAtel receiver.
+    #[serde(default)]
+    pub gps: Option<GpsConfig>,
     /// `[estimator]`: calibration, the Kalman filter, GPS switching, the datum.
     #[serde(default)]
     pub estimator: EstimatorConfig,
@@ -153,6 +157,9 @@ impl Validate for Config {
         if let Some(gyro) = &self.gyro {
             check.nested("gyro", gyro);
         }
+        if let Some(gps) = &self.gps {
+            check.nested("gps", gps);
+        }
         check.nested("estimator", &self.estimator);
         check.nested("server", &self.server);
         check.nested("state", &self.state);
@@ -197,25 +204,31 @@ impl Validate for ServerConfig {
     }
 }
 
-impl Validate for GyroConfig {
+impl Validate for GpsConfig {
     fn validate(&self, check: &mut Checker) {
-        // GyroConfig::validate names the key first: "gyro.rate_hz 5 outside 10..=1000".
-        if let Err(message) = GyroConfig::validate(self) {
-            let (key, rest) = message.split_once(' ').unwrap_or((message.as_str(), ""));
-            let key = key.strip_prefix("gyro.").unwrap_or(key);
-            check.require(key, false, || rest.trim().to_string());
-        }
-    }
-}
-
-impl Validate for EstimatorConfig {
-    fn validate(&self, check: &mut Checker) {
-        match EstimatorConfig::validate(self) {
-            Ok(()) => {}
-            Err(crate::fusion::config::ConfigError::OutOfRange { key, message }) => {
-                check.require(key, false, || message)
-            }
-            Err(e) => check.require("", false, || e.to_string()),
+        check.require("path", !self.path.as_os_str().is_empty(), || "must not be empty".into());
+        check.range("baud", self.baud, 300, 4_000_000, "baud");
+        check.range("rate_hz", self.rate_hz, 1.0, 20.0, "Hz");
+        check.range("min_satellites", self.min_satellites, 0, 64, "satellites");
+        check.positive("max_sigma_good_m", self.max_sigma_good_m, "metres");
+        check.require(
+            "max_sigma_degraded_m",
+            self.max_sigma_degraded_m >= self.max_sigma_good_m,
+            || {
+                format!(
+                    "{} must be at least max_sigma_good_m ({})",
+                    self.max_sigma_degraded_m, self.max_sigma_good_m
+                )
+            },
+        );
+        check.positive("sigma_per_hdop_m", self.sigma_per_hdop_m, "metres");
+        check.positive("silence_timeout_s", self.silence_timeout_s, "seconds");
+        check.positive("command_timeout_s", self.command_timeout_s, "seconds");
+        check.require("port_name", !self.port_name.trim().is_empty(), || {
+            "must not be empty".into()
+        });
+        if let Err(message) = self.setup_commands() {
+            check.require("commands", false, || message);
         }
     }
 }
@@ -407,7 +420,7 @@ mod tests {
         assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("robot.baud")), "{e}");
         let e = err("[gyro]\n\nrate_hz = 5\n");
         assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("gyro.rate_hz")), "{e}");
-        assert!(e.message.contains("outside"), "{e}");
+        assert!(e.message.contains("out of range"), "{e}");
         let e = err("[estimator.odometry]\nbeta = -1.0\n");
         assert_eq!(
             (e.line, e.key.as_deref()),
@@ -420,8 +433,12 @@ mod tests {
             (Some(2), Some("estimator.odometry.alpah_right")),
             "{e}"
         );
-        let ok = Config::parse("[robot]\n[gyro]\n[estimator]\n", Path::new("x")).unwrap();
-        assert!(ok.robot.is_some() && ok.gyro.is_some());
+        let e = err("[gps]\nrate_hz = 50.0\n");
+        assert_eq!((e.line, e.key.as_deref()), (Some(2), Some("gps.rate_hz")), "{e}");
+        let e = err("[gps]\ncommands = [\"LOG COM1 BESTPOSB ONTIME 0.1\", \"\"]\n");
+        assert_eq!((e.line, e.key.as_deref()), (Some(2), Some("gps.commands")), "{e}");
+        let ok = Config::parse("[robot]\n[gyro]\n[gps]\n[estimator]\n", Path::new("x")).unwrap();
+        assert!(ok.robot.is_some() && ok.gyro.is_some() && ok.gps.is_some());
         assert!(Config::parse("", Path::new("x")).unwrap().robot.is_none());
     }
 

@@ -36,15 +36,16 @@ impl Scratch {
         self.dir.join("locd.sock")
     }
 
-    /// Writes a config with the server and state sections pointing into the scratch directory, the robot and the
-    /// gyro configured on paths where nothing is plugged in, plus `extra`.
+    /// Writes a config with the server and state sections pointing into the scratch directory, the three devices
+    /// configured on paths where nothing is plugged in, plus `extra`.
     fn config(&self, extra: &str) -> PathBuf {
         let path = self.dir.join("locd.toml");
         let text = format!(
-            "[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n\n[server]\nsocket = \"{}\"\nmode = 0o600\n\n\
+            "[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n\n[gps]\npath = \"{}\"\n\n[server]\nsocket = \"{}\"\nmode = 0o600\n\n\
              [state]\ndir = \"{}\"\n{extra}",
             self.dir.join("no-robot").display(),
             self.dir.join("no-gyro").display(),
+            self.dir.join("no-gps").display(),
             self.socket().display(),
             self.dir.join("state").display()
         );
@@ -193,7 +194,7 @@ fn version_on_connect_errors_keep_the_connection_and_sigterm_exits_cleanly() {
     assert_eq!(pose["class"], "POSE");
     assert_eq!(pose["source"], "dead_reckoning");
     assert_eq!(pose["devices"]["robot"], "absent", "{pose}");
-    assert_eq!(pose["devices"]["gps"], "disabled");
+    assert_eq!(pose["devices"]["gps"], "absent");
     assert_eq!(pose["degraded"], true);
     let status = c.request("?STATUS;");
     assert_eq!(status["class"], "STATUS");
@@ -204,10 +205,7 @@ fn version_on_connect_errors_keep_the_connection_and_sigterm_exits_cleanly() {
         .iter()
         .map(|d| (d["device"].as_str().unwrap(), d["state"].as_str().unwrap()))
         .collect();
-    assert_eq!(
-        states,
-        vec![("robot", "absent"), ("gyro", "absent"), ("gps", "disabled")]
-    );
+    assert_eq!(states, vec![("robot", "absent"), ("gyro", "absent"), ("gps", "absent")]);
     let devices = c.request("?DEVICES;");
     assert_eq!(
         devices["devices"][0]["path"],

@@ -5,7 +5,7 @@ use crate::clock::Clock;
 use crate::config::Config;
 use crate::devices::robot::MotionCommand;
 use crate::devices::status::DeviceStatus;
-use crate::devices::{gyro, robot, DeviceContext, DeviceKind};
+use crate::devices::{gps, gyro, robot, DeviceContext, DeviceKind};
 use crate::measurement::Measurement;
 use crate::recorder::{RecordTap, Recorder};
 use tokio::sync::{mpsc, watch};
@@ -64,7 +64,14 @@ pub fn spawn(
         }
         None => statuses.push(disabled(DeviceKind::Gyro)),
     }
-    statuses.push(disabled(DeviceKind::Gps));
+    match &config.gps {
+        Some(gps_config) => {
+            let (ctx, rx) = context(DeviceKind::Gps, &gps_config.path);
+            tracker.spawn(gps::run(gps_config.clone(), ctx));
+            statuses.push(rx);
+        }
+        None => statuses.push(disabled(DeviceKind::Gps)),
+    }
     DeviceTasks {
         statuses,
         robot_commands,

@@ -6,8 +6,8 @@
 //! loss reopens with [`backoff::Backoff`].
 
 pub mod backoff;
-pub mod gyro;
 pub mod gps;
+pub mod gyro;
 pub mod port;
 pub mod robot;
 pub mod status;

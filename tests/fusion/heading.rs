@@ -63,7 +63,14 @@ fn without_a_gyro_calibrated_odometry_alone_turns_by_equation_6() {
 #[test]
 fn bad_input_is_counted_and_never_fatal() {
     let mut est = Estimator::new(config());
-    let wheels = |t: f64, v: f64| Measurement::Wheels(WheelSpeeds { t, left: v, right: v, odometry: None });
+    let wheels = |t: f64, v: f64| {
+        Measurement::Wheels(WheelSpeeds {
+            t,
+            left: v,
+            right: v,
+            odometry: None,
+        })
+    };
     est.handle(&wheels(0.0, 0.0));
     est.handle(&wheels(0.1, f64::NAN));
     est.handle(&Measurement::Gyro(GyroRate {
