@@ -18,6 +18,8 @@ struct Cli {
 enum Command {
     /// Run the daemon.
     Run(cli::run::RunArgs),
+    /// The emulated robot, gyro and GPS with the daemon on them: live pose against truth, then Table 1.
+    Demo(cli::demo::DemoArgs),
     /// Validate a configuration file without starting.
     CheckConfig(cli::run::CheckConfigArgs),
     /// Print the current pose.
@@ -43,6 +45,7 @@ fn main() -> ExitCode {
     cli::init_logging(&cli.log);
     cli::exit(match cli.command {
         Command::Run(a) => cli::run::run(a),
+        Command::Demo(a) => cli::demo::demo(a),
         Command::CheckConfig(a) => cli::run::check_config(a),
         Command::Pose(a) => cli::client::pose(a),
         Command::Watch(a) => cli::client::watch(a),

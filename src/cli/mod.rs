@@ -2,6 +2,7 @@
 
 pub mod calibrate;
 pub mod client;
+pub mod demo;
 pub mod eval;
 pub mod replay;
 pub mod run;

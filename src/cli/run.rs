@@ -23,7 +23,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         .enable_all()
         .build()
         .context("starting the async runtime")?;
-    runtime.block_on(daemon::run(config, RunOptions { record: args.record }))?;
+    runtime.block_on(daemon::run(
+        config,
+        RunOptions {
+            record: args.record,
+            ..RunOptions::default()
+        },
+    ))?;
     // Device tasks that ignored cancellation must not hold the exit back.
     runtime.shutdown_timeout(std::time::Duration::from_millis(200));
     Ok(())

@@ -62,6 +62,8 @@ pub struct FusionTask<F> {
     pub estimator: watch::Sender<EstimatorReport>,
     pub heartbeat: Heartbeat,
     pub clock: Clock,
+    /// Gets a copy of every measurement handled, when set.
+    pub log: Option<mpsc::UnboundedSender<Measurement>>,
 }
 
 impl<F: Fusion> FusionTask<F> {
@@ -84,11 +86,11 @@ impl<F: Fusion> FusionTask<F> {
                         measurements_open = false;
                         continue;
                     };
-                    self.fusion.handle(&m);
+                    self.handle(m);
                     handled += 1;
                     for _ in 1..BATCH {
                         let Ok(m) = self.measurements.try_recv() else { break };
-                        self.fusion.handle(&m);
+                        self.handle(m);
                         handled += 1;
                     }
                     health = self.device_states();
@@ -120,6 +122,13 @@ impl<F: Fusion> FusionTask<F> {
         match self.fusion.flush() {
             Ok(()) => tracing::debug!("estimator state flushed"),
             Err(e) => tracing::error!("flushing estimator state at shutdown failed: {e}"),
+        }
+    }
+
+    fn handle(&mut self, m: Measurement) {
+        self.fusion.handle(&m);
+        if let Some(log) = &self.log {
+            let _ = log.send(m);
         }
     }
 

@@ -39,15 +39,33 @@ const MEASUREMENT_QUEUE: usize = 1024;
 pub struct RunOptions {
     /// `--record DIR`
     pub record: Option<PathBuf>,
+    /// Receives a copy of every measurement the estimator handles, in order (`locd demo` scores the run with it).
+    pub measurement_log: Option<mpsc::UnboundedSender<crate::measurement::Measurement>>,
 }
 
 /// Runs the daemon until SIGTERM or SIGINT. Must be called inside a tokio runtime.
 pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
+    let mut terminate = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    let mut interrupt = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
+    let stop = CancellationToken::new();
+    let on_signal = stop.clone();
+    let signals = tokio::spawn(async move {
+        tokio::select! {
+            _ = terminate.recv() => tracing::info!("SIGTERM: shutting down"),
+            _ = interrupt.recv() => tracing::info!("SIGINT: shutting down"),
+        }
+        on_signal.cancel();
+    });
+    let result = run_until(config, options, stop).await;
+    signals.abort();
+    result
+}
+
+/// Runs the daemon until `stop` is cancelled (the in-process form `locd demo` uses).
+pub async fn run_until(config: Config, options: RunOptions, stop: CancellationToken) -> anyhow::Result<()> {
     let clock = Clock::new();
     let cancel = CancellationToken::new();
     let tracker = TaskTracker::new();
-    let mut terminate = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
-    let mut interrupt = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
 
     let listeners = Listeners::acquire(&config.server).await?;
     tracing::info!(
@@ -100,6 +118,7 @@ pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
         estimator: estimator_tx,
         heartbeat: heartbeat.clone(),
         clock,
+        log: options.measurement_log.clone(),
     };
     tracker.spawn(fusion.run(cancel.clone()));
 
@@ -117,10 +136,7 @@ pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
     systemd::spawn_watchdog(heartbeat, clock, cancel.clone(), &tracker);
     tracing::info!("ready: {}", status_line(&devices, 0));
 
-    tokio::select! {
-        _ = terminate.recv() => tracing::info!("SIGTERM: shutting down"),
-        _ = interrupt.recv() => tracing::info!("SIGINT: shutting down"),
-    }
+    stop.cancelled().await;
     systemd::stopping();
     cancel.cancel();
     tracker.close();

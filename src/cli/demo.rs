@@ -1,0 +1,262 @@
+//! `locd demo [--scenario NAME]`: the whole system on one machine with nothing else installed. The emulated world
+//! drives the Pioneer AT, the gyro board and the NovAtel receiver on pseudo-terminals in this process; the daemon runs
+//! on them exactly as `locd run` would (same tasks, same socket protocol); a client on the socket shows the estimated
+//! pose against ground truth, the GPS state and the devices' health; when the scenario ends, the paper's Table 1 is
+//! computed on the very measurements the daemon handled, and the Figure 4 style plot is written.
+
+use super::eval::{evaluate, read_truth};
+use crate::config::Config;
+use crate::daemon::{self, RunOptions};
+use crate::devices::gps::GpsConfig;
+use crate::devices::gyro::GyroConfig;
+use crate::devices::robot::RobotConfig;
+use crate::fusion::config::DatumConfig;
+use anyhow::Context;
+use hil_tests::emu::gps_pty::GpsEmulator;
+use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverSettings};
+use hil_tests::emu::gyro_pty::GyroEmulator;
+use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings};
+use hil_tests::pty::PtyDevice;
+use hil_tests::scenario::Scenario;
+use hil_tests::truth::Truth;
+use hil_tests::world::{SharedWorld, World};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio_util::sync::CancellationToken;
+
+#[derive(Clone, Debug, clap::Args)]
+pub struct DemoArgs {
+    /// A built-in scenario (`locd-emu list`: square, triangle, loop, out-and-back, corridors, outdoor) or a file.
+    #[arg(long, default_value = "square")]
+    pub scenario: String,
+    /// Where to write the plot of the three techniques against the truth.
+    #[arg(long, default_value = "locd-demo.svg")]
+    pub plot: PathBuf,
+    /// Keep the run's files (device links, socket, truth, landmarks) in this directory instead of a temporary one.
+    #[arg(long)]
+    pub dir: Option<PathBuf>,
+}
+
+pub fn demo(args: DemoArgs) -> anyhow::Result<()> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?
+        .block_on(run(args))
+}
+
+/// The daemon's config for the emulated devices in `dir`, calibrated as the scenario's robot really is (the state
+/// after `locd calibrate`), with the scenario's datum so the global pose is in the truth's frame.
+fn demo_config(scenario: &Scenario, dir: &Path) -> Config {
+    let mut config = Config {
+        robot: Some(RobotConfig {
+            path: dir.join("robot"),
+            ..RobotConfig::default()
+        }),
+        gyro: Some(GyroConfig {
+            path: dir.join("gyro"),
+            ..GyroConfig::default()
+        }),
+        gps: Some(GpsConfig {
+            path: dir.join("gps"),
+            ..GpsConfig::default()
+        }),
+        ..Config::default()
+    };
+    let robot = &scenario.robot;
+    let odometry = &mut config.estimator.odometry;
+    odometry.alpha_left = robot.alpha_left;
+    odometry.alpha_right = robot.alpha_right;
+    odometry.beta = robot.beta;
+    odometry.axle_length_m = robot.axle_m;
+    config.estimator.datum = Some(DatumConfig {
+        lat: scenario.datum.lat,
+        lon: scenario.datum.lon,
+        height: scenario.datum.height,
+        y_axis_bearing_deg: Some(scenario.datum.y_axis_bearing_deg),
+    });
+    config.server.socket = dir.join("locd.sock");
+    config.state.dir = dir.join("state");
+    config
+}
+
+async fn run(args: DemoArgs) -> anyhow::Result<()> {
+    let scenario = Scenario::load(&args.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let trajectory = scenario
+        .trajectory
+        .clone()
+        .with_context(|| format!("scenario {} has no scripted trajectory to drive", scenario.name))?;
+    let dir = match &args.dir {
+        Some(d) => d.clone(),
+        None => std::env::temp_dir().join(format!("locd-demo-{}", std::process::id())),
+    };
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    println!("locd demo: scenario {}: {}", scenario.name, scenario.description);
+    if let Some(d) = scenario.duration() {
+        println!("about {d:.0} s of real time; Ctrl-C ends it early");
+    }
+
+    let truth_path = dir.join("truth.jsonl");
+    let mut world = World::scripted(scenario.robot, trajectory, scenario.seed);
+    world.record_truth(&truth_path).context("opening the truth file")?;
+    let world = SharedWorld::new(world);
+    let world_clock = world.spawn_realtime();
+    let robot_dev = PtyDevice::create(&dir, "robot").context("creating the robot pty")?;
+    let robot_settings = RobotEmulatorSettings {
+        seed: scenario.seed,
+        ..RobotEmulatorSettings::default()
+    };
+    let (_robot, robot_task) = RobotEmulator::new(robot_settings, world.clone(), robot_dev).spawn();
+    let gyro_params = scenario.gyro_board_params().map_err(anyhow::Error::msg)?;
+    let gyro_dev = PtyDevice::create(&dir, "gyro").context("creating the gyro pty")?;
+    let (_gyro, gyro_task) = GyroEmulator::new(gyro_params, world.clone(), gyro_dev).spawn();
+    let receiver_settings: ReceiverSettings = match scenario.gps.clone() {
+        Some(v) => v.try_into().context("the scenario's [gps] settings")?,
+        None => ReceiverSettings::default(),
+    };
+    let receiver = GpsReceiver::new(receiver_settings, scenario.datum, scenario.gps_zones.clone(), scenario.seed);
+    let gps_dev = PtyDevice::create(&dir, "gps").context("creating the GPS pty")?;
+    let (_gps, gps_task) = GpsEmulator::new(receiver, world.clone(), gps_dev).spawn();
+
+    let config = demo_config(&scenario, &dir);
+    let (log_tx, mut log_rx) = tokio::sync::mpsc::unbounded_channel();
+    let stop = CancellationToken::new();
+    let options = RunOptions {
+        measurement_log: Some(log_tx),
+        ..RunOptions::default()
+    };
+    let daemon = tokio::spawn(daemon::run_until(config.clone(), options, stop.clone()));
+
+    let viewed = view(&config.server.socket, &world, &daemon).await;
+    stop.cancel();
+    let daemon_result = daemon.await.context("the daemon task")?;
+    world_clock.abort();
+    for task in [robot_task, gyro_task, gps_task] {
+        task.abort();
+        let _ = task.await;
+    }
+    world.lock().flush_truth().context("flushing the truth file")?;
+    daemon_result?;
+    viewed?;
+
+    let mut measurements = vec![];
+    while let Ok(m) = log_rx.try_recv() {
+        measurements.push(m);
+    }
+    let truth_text = std::fs::read_to_string(&truth_path)?;
+    let truth: Vec<Truth> = read_truth(&truth_text)?;
+    println!("\n{} measurements handled by the daemon; scoring the paper's three techniques on them", measurements.len());
+    let evaluation = evaluate(&config.estimator, &measurements, truth, 1.0)?;
+    let table = evaluation.table();
+    // Table 1; the error over time follows in the plot, not on the terminal.
+    for line in table.lines().take_while(|l| !l.is_empty()) {
+        println!("{line}");
+    }
+    println!("paper's Table 1 (Pioneer AT, indoor runs): simple odometry ~20 %, calibrated ~15 %, Kalman filter 2.6 %");
+    std::fs::write(&args.plot, evaluation.svg()).with_context(|| format!("writing {}", args.plot.display()))?;
+    println!("plot: {}", args.plot.display());
+    if args.dir.is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    Ok(())
+}
+
+/// Watches the daemon's poses until the scenario ends (or Ctrl-C), printing one line a second.
+async fn view(
+    socket: &Path,
+    world: &SharedWorld,
+    daemon: &tokio::task::JoinHandle<anyhow::Result<()>>,
+) -> anyhow::Result<()> {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    let stream = loop {
+        match tokio::net::UnixStream::connect(socket).await {
+            Ok(s) => break s,
+            Err(_) if daemon.is_finished() => anyhow::bail!("the daemon stopped before serving"),
+            Err(e) if tokio::time::Instant::now() > deadline => {
+                return Err(e).with_context(|| format!("connecting to {}", socket.display()))
+            }
+            Err(_) => tokio::time::sleep(Duration::from_millis(20)).await,
+        }
+    };
+    let (read, mut write) = stream.into_split();
+    write.write_all(b"?WATCH={\"enable\":true,\"pose\":true,\"rate\":1}\n").await?;
+    let mut lines = BufReader::new(read).lines();
+    println!(
+        "{:>6}  {:>27}  {:>27}  {:>7}  {:<34} devices",
+        "t s", "estimate x, y m, heading", "truth x, y m, heading", "error m", "position from"
+    );
+    let mut finished = tokio::time::interval(Duration::from_millis(200));
+    loop {
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => return Ok(()),
+            _ = finished.tick() => {
+                if world.lock().finished() {
+                    return Ok(());
+                }
+            }
+            line = lines.next_line() => {
+                let Some(line) = line? else { anyhow::bail!("the daemon closed the connection") };
+                let v: Value = serde_json::from_str(&line)?;
+                if v["class"] == "POSE" {
+                    println!("{}", render(&v, &world.truth()));
+                }
+            }
+        }
+    }
+}
+
+fn render(pose: &Value, truth: &Truth) -> String {
+    let scored = pose.get("global").unwrap_or(&pose["local"]);
+    let x = scored["x"].as_f64().unwrap_or(f64::NAN);
+    let y = scored["y"].as_f64().unwrap_or(f64::NAN);
+    let theta = scored["theta"].as_f64().unwrap_or(f64::NAN);
+    let error = (x - truth.x).hypot(y - truth.y);
+    let source = match (pose["source"].as_str(), pose.get("since_good_fix")) {
+        (Some("gps"), _) => "GPS".to_string(),
+        (_, Some(age)) => format!(
+            "dead reckoning, fix {:.0} s / {:.1} m ago",
+            age["seconds"].as_f64().unwrap_or(f64::NAN),
+            age["metres"].as_f64().unwrap_or(f64::NAN)
+        ),
+        _ => "dead reckoning (no fix yet)".to_string(),
+    };
+    let heading = pose["heading_source"].as_str().unwrap_or("?");
+    let devices = pose["devices"]
+        .as_object()
+        .map(|m| m.iter().map(|(k, s)| format!("{k} {}", s.as_str().unwrap_or("?"))).collect::<Vec<_>>().join(", "))
+        .unwrap_or_default();
+    format!(
+        "{:>6.1}  {:>8.2} {:>8.2} {:>8.1}°  {:>8.2} {:>8.2} {:>8.1}°  {:>7.2}  {:<34} {devices} (heading: {heading})",
+        pose["t"].as_f64().unwrap_or(f64::NAN),
+        x,
+        y,
+        theta.to_degrees(),
+        truth.x,
+        truth.y,
+        truth.theta.to_degrees(),
+        error,
+        source
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn demo_config_is_calibrated_and_valid() {
+        let scenario = Scenario::load("triangle").unwrap();
+        let dir = Path::new("/tmp/x");
+        let config = demo_config(&scenario, dir);
+        assert_eq!(config.estimator.odometry.beta, scenario.robot.beta);
+        assert_eq!(config.estimator.odometry.alpha_left, scenario.robot.alpha_left);
+        assert_eq!(config.robot.unwrap().path, dir.join("robot"));
+        assert_eq!(config.estimator.datum.unwrap().lat, scenario.datum.lat);
+        let mut check = crate::config::Checker::default();
+        crate::config::Validate::validate(&demo_config(&scenario, dir), &mut check);
+        assert!(check.problems().is_empty(), "{:?}", check.problems());
+    }
+}
