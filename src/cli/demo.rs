@@ -11,6 +11,7 @@ use crate::devices::gps::GpsConfig;
 use crate::devices::gyro::GyroConfig;
 use crate::devices::robot::RobotConfig;
 use crate::fusion::config::DatumConfig;
+use crate::measurement::Measurement;
 use anyhow::Context;
 use hil_tests::emu::gps_pty::GpsEmulator;
 use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverSettings};
@@ -117,7 +118,12 @@ async fn run(args: DemoArgs) -> anyhow::Result<()> {
         Some(v) => v.try_into().context("the scenario's [gps] settings")?,
         None => ReceiverSettings::default(),
     };
-    let receiver = GpsReceiver::new(receiver_settings, scenario.datum, scenario.gps_zones.clone(), scenario.seed);
+    let receiver = GpsReceiver::new(
+        receiver_settings,
+        scenario.datum,
+        scenario.gps_zones.clone(),
+        scenario.seed,
+    );
     let gps_dev = PtyDevice::create(&dir, "gps").context("creating the GPS pty")?;
     let (_gps, gps_task) = GpsEmulator::new(receiver, world.clone(), gps_dev).spawn();
 
@@ -148,20 +154,42 @@ async fn run(args: DemoArgs) -> anyhow::Result<()> {
     }
     let truth_text = std::fs::read_to_string(&truth_path)?;
     let truth: Vec<Truth> = read_truth(&truth_text)?;
-    println!("\n{} measurements handled by the daemon; scoring the paper's three techniques on them", measurements.len());
-    let evaluation = evaluate(&config.estimator, &measurements, truth, 1.0)?;
-    let table = evaluation.table();
-    // Table 1; the error over time follows in the plot, not on the terminal.
-    for line in table.lines().take_while(|l| !l.is_empty()) {
-        println!("{line}");
-    }
+    println!(
+        "\n{} measurements handled by the daemon; the paper's three techniques scored on them",
+        measurements.len()
+    );
+    // Table 1 is about dead reckoning: score it without the GPS fixes (the datum still puts every pose in the
+    // truth's frame). With GPS zones in the scenario (the outdoor run), the run with GPS is scored too.
+    let dead_reckoning: Vec<Measurement> = measurements
+        .iter()
+        .filter(|m| !matches!(m, Measurement::Gps(_)))
+        .cloned()
+        .collect();
+    let table1 = evaluate(&config.estimator, &dead_reckoning, truth.clone(), 1.0)?;
+    println!("\nTable 1, dead reckoning (GPS fixes left out):");
+    print_table1(&table1.table());
     println!("paper's Table 1 (Pioneer AT, indoor runs): simple odometry ~20 %, calibrated ~15 %, Kalman filter 2.6 %");
-    std::fs::write(&args.plot, evaluation.svg()).with_context(|| format!("writing {}", args.plot.display()))?;
+    let plotted = if scenario.gps_zones.is_empty() {
+        table1
+    } else {
+        let with_gps = evaluate(&config.estimator, &measurements, truth, 1.0)?;
+        println!("\nwith GPS (switched in while good, dead reckoning through the outages):");
+        print_table1(&with_gps.table());
+        with_gps
+    };
+    std::fs::write(&args.plot, plotted.svg()).with_context(|| format!("writing {}", args.plot.display()))?;
     println!("plot: {}", args.plot.display());
     if args.dir.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }
     Ok(())
+}
+
+/// Table 1 without the error-over-time rows (those are in the plot).
+fn print_table1(table: &str) {
+    for line in table.lines().take_while(|l| !l.is_empty()) {
+        println!("  {line}");
+    }
 }
 
 /// Watches the daemon's poses until the scenario ends (or Ctrl-C), printing one line a second.
@@ -182,7 +210,9 @@ async fn view(
         }
     };
     let (read, mut write) = stream.into_split();
-    write.write_all(b"?WATCH={\"enable\":true,\"pose\":true,\"rate\":1}\n").await?;
+    write
+        .write_all(b"?WATCH={\"enable\":true,\"pose\":true,\"rate\":1}\n")
+        .await?;
     let mut lines = BufReader::new(read).lines();
     println!(
         "{:>6}  {:>27}  {:>27}  {:>7}  {:<34} devices",
@@ -226,7 +256,12 @@ fn render(pose: &Value, truth: &Truth) -> String {
     let heading = pose["heading_source"].as_str().unwrap_or("?");
     let devices = pose["devices"]
         .as_object()
-        .map(|m| m.iter().map(|(k, s)| format!("{k} {}", s.as_str().unwrap_or("?"))).collect::<Vec<_>>().join(", "))
+        .map(|m| {
+            m.iter()
+                .map(|(k, s)| format!("{k} {}", s.as_str().unwrap_or("?")))
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
         .unwrap_or_default();
     format!(
         "{:>6.1}  {:>8.2} {:>8.2} {:>8.1}°  {:>8.2} {:>8.2} {:>8.1}°  {:>7.2}  {:<34} {devices} (heading: {heading})",
