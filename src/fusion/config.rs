@@ -384,8 +384,10 @@ impl EstimatorConfig {
 /// So the daemon's config can hold `[estimator]` as a section: range problems reported against their dotted key.
 impl crate::config::Validate for EstimatorConfig {
     fn validate(&self, check: &mut crate::config::Checker) {
-        if let Err(ConfigError::OutOfRange { key, message }) = EstimatorConfig::validate(self) {
-            check.require(key, false, || message);
+        match EstimatorConfig::validate(self) {
+            Ok(()) => {}
+            Err(ConfigError::OutOfRange { key, message }) => check.require(key, false, || message),
+            Err(e) => check.require("", false, || e.to_string()),
         }
     }
 }
