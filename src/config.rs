@@ -404,8 +404,12 @@ mod tests {
             (Some(2), Some("estimator.odometry.alpah_right")),
             "{e}"
         );
-        let ok = Config::parse("[robot]\n[gyro]\n[estimator]\n", Path::new("x")).unwrap();
-        assert!(ok.robot.is_some() && ok.gyro.is_some());
+        let e = err("[gps]\nrate_hz = 50.0\n");
+        assert_eq!((e.line, e.key.as_deref()), (Some(2), Some("gps.rate_hz")), "{e}");
+        let e = err("[gps]\ncommands = [\"LOG COM1 BESTPOSB ONTIME 0.1\", \"\"]\n");
+        assert_eq!((e.line, e.key.as_deref()), (Some(2), Some("gps.commands")), "{e}");
+        let ok = Config::parse("[robot]\n[gyro]\n[gps]\n[estimator]\n", Path::new("x")).unwrap();
+        assert!(ok.robot.is_some() && ok.gyro.is_some() && ok.gps.is_some());
         assert!(Config::parse("", Path::new("x")).unwrap().robot.is_none());
     }
 
