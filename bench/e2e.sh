@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# End-to-end benchmark of locd, and locd next to gpsd, in one invocation. Prints figures; never fails on them.
+#
+#   bench/e2e.sh [--seconds N] [--only nominal|stress|gpsd|"1 client"|...]
+#
+# Installs Debian's gpsd (not a dependency of the project) if it is missing, builds locd in release mode, and runs
+# the `e2e` bench target (benches/e2e/), which starts target/release/locd against the emulated devices on ptys.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+if ! command -v gpsd >/dev/null 2>&1 && [ ! -x /usr/sbin/gpsd ]; then
+    echo "installing gpsd (Debian package) for the comparison..."
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gpsd gpsd-clients >/dev/null
+fi
+# The Debian package may start its own gpsd through systemd; the benchmark starts its own on a private port.
+
+echo "machine: $(nproc) cores; $(uptime)"
+cargo build --release --bin locd
+cargo bench --bench e2e -- "$@"
+echo "machine after: $(uptime)"

@@ -1,0 +1,426 @@
+//! One case: the emulated devices on ptys, the daemon on them, the watching clients, and the figures.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverSettings};
+use hil_tests::emu::gyro_board::{GyroBoard, GyroBoardParams};
+use hil_tests::emu::gyro_serve::serve_gyro_board;
+use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings};
+use hil_tests::geo_frame::Datum;
+use hil_tests::pty::{PtyDevice, WriteLog};
+use hil_tests::world::{RobotSettings, SharedWorld, World};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio_util::sync::CancellationToken;
+
+use crate::clients::{self, ClientLog};
+use crate::daemon::Daemon;
+use crate::frames::{self, SentFrame};
+use crate::proc_stats;
+use crate::stats::Summary;
+use crate::Case;
+
+/// A temporary directory removed on drop.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    pub fn new(tag: &str) -> anyhow::Result<TempDir> {
+        let dir = std::env::temp_dir().join(format!("locd-bench-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir)?;
+        Ok(TempDir(dir))
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The emulated world and its three devices, running on their own runtime (so the clients' work cannot delay a
+/// device's writes), each device's writes logged.
+pub struct Emulators {
+    runtime: tokio::runtime::Runtime,
+    pub robot: Arc<WriteLog>,
+    pub gyro: Arc<WriteLog>,
+    pub gps: Arc<WriteLog>,
+    /// The origin of the gyro board's and receiver's world time.
+    pub epoch: Instant,
+}
+
+impl Emulators {
+    /// Same devices and settings as `locd-emu` without a scenario (the robot stands until commanded), with the
+    /// SIP cycle of the case; the gyro rate and GPS logs are whatever the daemon commands.
+    pub fn start(dir: &Path, sip_hz: f64) -> anyhow::Result<Emulators> {
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .thread_name("emulators")
+            .enable_all()
+            .build()?;
+        let (robot, gyro, gps) = (
+            Arc::new(WriteLog::default()),
+            Arc::new(WriteLog::default()),
+            Arc::new(WriteLog::default()),
+        );
+        let epoch = tokio::time::Instant::now();
+        runtime.block_on(async {
+            let world = SharedWorld::new(World::commanded(RobotSettings::default(), 1));
+            world.spawn_realtime();
+
+            let mut robot_dev = PtyDevice::create(dir, "robot")?;
+            robot_dev.log_writes(robot.clone());
+            let settings = RobotEmulatorSettings {
+                sip_cycle: Duration::from_secs_f64(1.0 / sip_hz),
+                ..RobotEmulatorSettings::default()
+            };
+            RobotEmulator::new(settings, world.clone(), robot_dev).spawn();
+
+            let mut gyro_dev = PtyDevice::create(dir, "gyro")?;
+            gyro_dev.log_writes(gyro.clone());
+            let board = Arc::new(Mutex::new(GyroBoard::new(GyroBoardParams::default())));
+            let w = world.clone();
+            tokio::spawn(async move {
+                loop {
+                    let w = w.clone();
+                    if let Err(e) = serve_gyro_board(gyro_dev.stream(), board.clone(), epoch, move |_| w.truth()).await
+                    {
+                        eprintln!("gyro emulator: {e}");
+                    }
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                }
+            });
+
+            let mut gps_dev = PtyDevice::create(dir, "gps")?;
+            gps_dev.log_writes(gps.clone());
+            let receiver = GpsReceiver::new(ReceiverSettings::default(), Datum::default(), Vec::new(), 7);
+            tokio::spawn(serve_receiver(gps_dev, receiver, world, epoch));
+            anyhow::Ok(())
+        })?;
+        Ok(Emulators {
+            runtime,
+            robot,
+            gyro,
+            gps,
+            epoch: epoch.into_std(),
+        })
+    }
+
+    pub fn shutdown(self) {
+        self.runtime.shutdown_timeout(Duration::from_secs(1));
+    }
+}
+
+/// The receiver on its pty: commands in, answers and due logs out.
+async fn serve_receiver(device: PtyDevice, mut receiver: GpsReceiver, world: SharedWorld, epoch: tokio::time::Instant) {
+    let mut buf = [0u8; 512];
+    let mut stream = device.stream();
+    loop {
+        let now = epoch.elapsed().as_secs_f64();
+        let out = receiver.poll(now, &world.truth());
+        if !out.is_empty() && stream.write_all(&out).await.is_err() {
+            return;
+        }
+        let next = receiver.next_due().unwrap_or(now + 0.1).max(now);
+        tokio::select! {
+            n = stream.read(&mut buf) => match n {
+                Ok(0) | Err(_) => return,
+                Ok(n) => {
+                    let answer = receiver.receive(&buf[..n]);
+                    if !answer.is_empty() && stream.write_all(&answer).await.is_err() {
+                        return;
+                    }
+                }
+            },
+            _ = tokio::time::sleep_until(epoch + Duration::from_secs_f64(next)) => {}
+        }
+    }
+}
+
+/// The daemon's configuration for the rig.
+fn config(dir: &Path, case: &Case) -> String {
+    let d = dir.display();
+    format!(
+        r#"[server]
+socket = "{d}/locd.sock"
+
+[state]
+dir = "{d}/state"
+
+[robot]
+path = "{d}/robot"
+
+[gyro]
+path = "{d}/gyro"
+rate_hz = {gyro}
+
+[gps]
+path = "{d}/gps"
+rate_hz = {gps}
+"#,
+        gyro = case.gyro_hz,
+        gps = case.gps_hz,
+    )
+}
+
+/// Latency and delivery of one device's frames, over every client.
+#[derive(Debug, Default)]
+pub struct DeviceFigures {
+    pub frames: usize,
+    pub latency: Summary,
+    pub dropped: usize,
+    pub late: usize,
+}
+
+/// Everything one case measured.
+#[derive(Debug)]
+pub struct CaseReport {
+    pub case: Case,
+    pub seconds: f64,
+    pub sync_error: Duration,
+    pub clients_connected: usize,
+    pub clients_cut: usize,
+    pub poses_received: usize,
+    pub cpu_s: f64,
+    pub sched_cpu_s: Option<f64>,
+    pub frames_in: usize,
+    pub vm_hwm_kb: Option<u64>,
+    pub devices: Vec<(&'static str, DeviceFigures)>,
+    pub all: Summary,
+    pub clean_exit: bool,
+}
+
+/// For every frame written in `window`, the first pose each client received that includes it.
+fn figures(
+    frames: &[SentFrame],
+    window: (Instant, Instant),
+    logs: &[ClientLog],
+    origin: Instant,
+    tolerance: Duration,
+    all: &mut Vec<f64>,
+) -> DeviceFigures {
+    let mut out = DeviceFigures::default();
+    let mut samples = Vec::new();
+    let chosen: Vec<usize> = (0..frames.len())
+        .filter(|&i| frames[i].written >= window.0 && frames[i].written <= window.1)
+        .collect();
+    out.frames = chosen.len();
+    for log in logs {
+        let at: Vec<Instant> = log.poses.iter().map(|p| p.at).collect();
+        // The newest measurement time seen so far on this connection, on this process's clock.
+        let mut newest = origin;
+        let reached: Vec<Instant> = log
+            .poses
+            .iter()
+            .map(|p| {
+                newest = newest.max(origin + Duration::from_secs_f64(p.t.max(0.0)));
+                newest
+            })
+            .collect();
+        for &i in &chosen {
+            let f = frames[i];
+            let by_time = reached.partition_point(|r| *r + tolerance < f.included_at);
+            let after_write = at.partition_point(|a| *a < f.written);
+            let j = by_time.max(after_write);
+            let Some(received) = at.get(j) else {
+                out.dropped += 1;
+                continue;
+            };
+            let latency = received.duration_since(f.written).as_secs_f64();
+            samples.push(latency);
+            if frames.get(i + 1).is_some_and(|next| *received > next.written) {
+                out.late += 1;
+            }
+        }
+    }
+    all.extend_from_slice(&samples);
+    out.latency = Summary::of(&mut samples);
+    out
+}
+
+/// Runs one case for `measure` and returns its figures.
+pub fn run_case(locd: &Path, case: &Case, measure: Duration) -> anyhow::Result<CaseReport> {
+    println!(
+        "\n== {} (SIPs {} Hz, gyro {} Hz, GPS {} Hz)",
+        case.name, case.sip_hz, case.gyro_hz, case.gps_hz
+    );
+    let dir = TempDir::new("e2e")?;
+    let emulators = Emulators::start(&dir.0, case.sip_hz)?;
+    let config_path = dir.0.join("locd.toml");
+    std::fs::write(&config_path, config(&dir.0, case))?;
+    std::fs::create_dir_all(dir.0.join("state"))?;
+    let socket = dir.0.join("locd.sock");
+    let mut daemon = Daemon::start(locd, &config_path, &socket, &dir.0.join("locd.log"))?;
+    let pid = daemon.pid();
+
+    let clients_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("clients")
+        .enable_all()
+        .build()?;
+    // The gyro bias is estimated over the first 5 s at rest; the filter runs after that.
+    clients_rt.block_on(wait_for_gyro_filter(&socket, Duration::from_secs(30)))?;
+    let (origin, sync_error) = clients_rt.block_on(clients::daemon_origin(&socket))?;
+
+    let stop = CancellationToken::new();
+    let handles: Vec<_> = (0..case.clients)
+        .map(|_| clients_rt.spawn(clients::watch(socket.clone(), stop.clone())))
+        .collect();
+    std::thread::sleep(Duration::from_secs(1));
+
+    let w0 = Instant::now();
+    let cpu0 = proc_stats::cpu_seconds(pid).context("reading the daemon's /proc stat")?;
+    let sched0 = proc_stats::schedstat_seconds(pid);
+    std::thread::sleep(measure);
+    let w1 = Instant::now();
+    let cpu1 = proc_stats::cpu_seconds(pid).context("reading the daemon's /proc stat")?;
+    let sched1 = proc_stats::schedstat_seconds(pid);
+    // Poses for the window's last frames may still be on their way.
+    std::thread::sleep(Duration::from_millis(500));
+    stop.cancel();
+    let mut logs = Vec::new();
+    let mut cut = 0;
+    for h in handles {
+        match clients_rt.block_on(h) {
+            Ok(Ok(log)) => {
+                cut += usize::from(log.disconnected);
+                logs.push(log);
+            }
+            Ok(Err(e)) => println!("  client failed: {e:#}"),
+            Err(e) => println!("  client task failed: {e}"),
+        }
+    }
+    let vm_hwm_kb = proc_stats::status_kb(pid, "VmHWM:");
+    let clean_exit = daemon.stop()?;
+
+    let robot_log = emulators.robot.take();
+    let gyro_log = emulators.gyro.take();
+    let gps_log = emulators.gps.take();
+    let epoch = emulators.epoch;
+    emulators.shutdown();
+
+    let tolerance = sync_error + Duration::from_micros(100);
+    let mut all = Vec::new();
+    let window = (w0, w1);
+    let device_frames = [
+        ("robot (SIP)", frames::sips(&robot_log)),
+        ("gyro", frames::gyro_frames(&gyro_log, epoch)),
+        ("gps (epoch)", frames::gps_epochs(&gps_log)),
+    ];
+    let mut devices = Vec::new();
+    let mut frames_in = 0;
+    for (name, frames) in &device_frames {
+        let f = figures(frames, window, &logs, origin, tolerance, &mut all);
+        frames_in += f.frames;
+        devices.push((*name, f));
+    }
+    Ok(CaseReport {
+        case: case.clone(),
+        seconds: w1.duration_since(w0).as_secs_f64(),
+        sync_error,
+        clients_connected: logs.len(),
+        clients_cut: cut,
+        poses_received: logs.iter().map(|l| l.poses.len()).sum(),
+        cpu_s: cpu1 - cpu0,
+        sched_cpu_s: sched0.zip(sched1).map(|(a, b)| b - a),
+        frames_in,
+        vm_hwm_kb,
+        devices,
+        all: Summary::of(&mut all),
+        clean_exit,
+    })
+}
+
+/// Waits until `?STATUS;` says the robot and gyro are connected and the heading comes from the gyro filter.
+async fn wait_for_gyro_filter(socket: &Path, limit: Duration) -> anyhow::Result<()> {
+    use tokio::io::AsyncBufReadExt;
+    let deadline = Instant::now() + limit;
+    let stream = tokio::net::UnixStream::connect(socket).await?;
+    let (rx, mut tx) = stream.into_split();
+    let mut lines = tokio::io::BufReader::new(rx).lines();
+    let mut last = String::new();
+    while Instant::now() < deadline {
+        tx.write_all(b"?STATUS;\n").await?;
+        while let Some(line) = lines.next_line().await? {
+            if line.starts_with(r#"{"class":"STATUS""#) {
+                last = line;
+                break;
+            }
+        }
+        let v: serde_json::Value = serde_json::from_str(&last).unwrap_or_default();
+        if v["estimator"]["heading_source"] == "gyro" {
+            return Ok(());
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    anyhow::bail!("the daemon did not reach gyro heading within {limit:?}; last STATUS: {last}")
+}
+
+impl CaseReport {
+    pub fn print(&self) {
+        let c = &self.case;
+        println!(
+            "  {:.1} s measured; {} of {} clients to the end ({} cut off); {} poses received; clock sync +-{:.0} us",
+            self.seconds,
+            self.clients_connected - self.clients_cut,
+            c.clients,
+            self.clients_cut,
+            self.poses_received,
+            self.sync_error.as_secs_f64() * 1e6
+        );
+        for (name, f) in &self.devices {
+            println!(
+                "  {name:12} {:6} frames  latency p50/p99/max {}  dropped {}  late {}",
+                f.frames,
+                f.latency.ms(),
+                f.dropped,
+                f.late
+            );
+        }
+        println!("  all frames   latency p50/p99/max {}", self.all.ms());
+        println!(
+            "  daemon CPU {:.3} s = {:.2} % of one core; {:.1} us per input frame{}",
+            self.cpu_s,
+            100.0 * self.cpu_s / self.seconds,
+            1e6 * self.cpu_s / self.frames_in.max(1) as f64,
+            self.sched_cpu_s
+                .map(|s| format!(
+                    " (schedstat: {:.2} %, {:.1} us/frame)",
+                    100.0 * s / self.seconds,
+                    1e6 * s / self.frames_in.max(1) as f64
+                ))
+                .unwrap_or_default()
+        );
+        println!(
+            "  peak RSS (VmHWM) {}; exit on SIGTERM {}",
+            self.vm_hwm_kb
+                .map(|k| format!("{:.1} MB", k as f64 / 1024.0))
+                .unwrap_or("unknown".into()),
+            if self.clean_exit { "clean" } else { "NOT clean" }
+        );
+    }
+}
+
+/// The summary table of every case.
+pub fn print_table(reports: &[CaseReport]) {
+    println!("\n| case | latency p50 / p99 / max | CPU % of a core | CPU per frame | peak RSS | dropped | late |");
+    println!("|---|---|---|---|---|---|---|");
+    for r in reports {
+        let dropped: usize = r.devices.iter().map(|(_, f)| f.dropped).sum();
+        let late: usize = r.devices.iter().map(|(_, f)| f.late).sum();
+        println!(
+            "| {} | {} | {:.2} % | {:.1} us | {} | {} | {} |",
+            r.case.name,
+            r.all.ms(),
+            100.0 * r.cpu_s / r.seconds,
+            1e6 * r.cpu_s / r.frames_in.max(1) as f64,
+            r.vm_hwm_kb
+                .map(|k| format!("{:.1} MB", k as f64 / 1024.0))
+                .unwrap_or("?".into()),
+            dropped,
+            late
+        );
+    }
+}
