@@ -16,6 +16,5 @@ fi
 # The Debian package may start its own gpsd through systemd; the benchmark starts its own on a private port.
 
 echo "machine: $(nproc) cores; $(uptime)"
-cargo build --release --bin locd
 cargo bench --bench e2e -- "$@"
 echo "machine after: $(uptime)"

@@ -49,6 +49,15 @@ pub struct Comparison {
     pub locd: Side,
 }
 
+/// The counters at the start of the measured window.
+struct WindowStart {
+    at: Instant,
+    gpsd_cpu: f64,
+    gpsd_sched: Option<f64>,
+    locd_cpu: f64,
+    locd_sched: Option<f64>,
+}
+
 struct Gpsd(Child);
 
 impl Drop for Gpsd {
@@ -190,7 +199,7 @@ pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
     );
     let warmup = Duration::from_secs(3);
     let start = Instant::now();
-    let mut window: Option<(Instant, u64, f64, Option<f64>, f64, Option<f64>)> = None;
+    let mut window: Option<WindowStart> = None;
     let mut sentences_in_window = 0usize;
     let mut epoch = 0u64;
     let result = runtime.block_on(async {
@@ -198,17 +207,16 @@ pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
             let due = start + Duration::from_secs_f64(epoch as f64 / EPOCH_HZ);
             tokio::time::sleep_until(due.into()).await;
             if window.is_none() && start.elapsed() >= warmup {
-                window = Some((
-                    Instant::now(),
-                    epoch,
-                    proc_stats::cpu_seconds(gpsd.0.id()).unwrap_or(0.0),
-                    proc_stats::schedstat_seconds(gpsd.0.id()),
-                    proc_stats::cpu_seconds(daemon.pid()).unwrap_or(0.0),
-                    proc_stats::schedstat_seconds(daemon.pid()),
-                ));
+                window = Some(WindowStart {
+                    at: Instant::now(),
+                    gpsd_cpu: proc_stats::cpu_seconds(gpsd.0.id()).unwrap_or(0.0),
+                    gpsd_sched: proc_stats::schedstat_seconds(gpsd.0.id()),
+                    locd_cpu: proc_stats::cpu_seconds(daemon.pid()).unwrap_or(0.0),
+                    locd_sched: proc_stats::schedstat_seconds(daemon.pid()),
+                });
             }
-            if let Some((w0, ..)) = window {
-                if w0.elapsed() >= measure {
+            if let Some(w) = &window {
+                if w.at.elapsed() >= measure {
                     break anyhow::Ok(());
                 }
             }
@@ -216,7 +224,7 @@ pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
             let bytes = receiver.poll(t, &Truth { t, ..Truth::default() });
             let text = String::from_utf8_lossy(&bytes).into_owned();
             for (k, sentence) in text.split_inclusive('\n').enumerate() {
-                let (first, second) = if (epoch + k as u64) % 2 == 0 {
+                let (first, second) = if (epoch + k as u64).is_multiple_of(2) {
                     (&gpsd_pty, &locd_pty)
                 } else {
                     (&locd_pty, &gpsd_pty)
@@ -231,7 +239,13 @@ pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
         }
     });
     result?;
-    let (w0, _, g_cpu0, g_sched0, l_cpu0, l_sched0) = window.context("no measurement window")?;
+    let WindowStart {
+        at: w0,
+        gpsd_cpu: g_cpu0,
+        gpsd_sched: g_sched0,
+        locd_cpu: l_cpu0,
+        locd_sched: l_sched0,
+    } = window.context("no measurement window")?;
     let w1 = Instant::now();
     let g_cpu1 = proc_stats::cpu_seconds(gpsd.0.id()).unwrap_or(0.0);
     let g_sched1 = proc_stats::schedstat_seconds(gpsd.0.id());
