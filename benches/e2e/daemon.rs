@@ -75,3 +75,17 @@ impl Drop for Daemon {
         }
     }
 }
+
+/// Whether this build of locd accepts `config` (`locd check-config`); the error text if not.
+pub fn check_config(locd: &Path, config: &Path) -> Result<(), String> {
+    let out = Command::new(locd)
+        .arg("check-config")
+        .arg(config)
+        .output()
+        .map_err(|e| format!("running {}: {e}", locd.display()))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(String::from_utf8_lossy(&out.stderr).trim().to_string())
+    }
+}

@@ -43,6 +43,8 @@ pub struct Side {
 
 #[derive(Debug)]
 pub struct Comparison {
+    /// Why locd could not read the GPS, if it could not.
+    pub locd_unavailable: Option<String>,
     pub seconds: f64,
     pub sentences: usize,
     pub gpsd: Side,
@@ -150,6 +152,14 @@ pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
     );
     std::fs::write(dir.0.join("locd.toml"), locd_config(&dir.0))?;
     std::fs::create_dir_all(dir.0.join("state"))?;
+    let locd_gps = crate::daemon::check_config(locd, &dir.0.join("locd.toml"));
+    if locd_gps.is_err() {
+        // gpsd is still measured; locd runs without a device so the feed and window are the same.
+        std::fs::write(
+            dir.0.join("locd.toml"),
+            locd_config(&dir.0).split("[gps]").next().unwrap_or_default(),
+        )?;
+    }
     let socket = dir.0.join("locd.sock");
     let mut daemon = Daemon::start(locd, &dir.0.join("locd.toml"), &socket, &dir.0.join("locd.log"))?;
 
@@ -305,6 +315,7 @@ pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
     locd_side.cpu_sched_s = l_sched0.zip(l_sched1).map(|(a, b)| b - a);
     runtime.shutdown_timeout(Duration::from_secs(1));
     Ok(Comparison {
+        locd_unavailable: locd_gps.err(),
         seconds: w1.duration_since(w0).as_secs_f64(),
         sentences: sentences_in_window,
         gpsd: gpsd_side,
@@ -342,7 +353,13 @@ impl Comparison {
             self.sentences,
             self.sentences as f64 / self.seconds
         );
+        if let Some(why) = &self.locd_unavailable {
+            println!("  locd: NOT MEASURED, this build cannot read the GPS: {why}");
+        }
         for (name, s) in [("gpsd", &self.gpsd), ("locd", &self.locd)] {
+            if name == "locd" && self.locd_unavailable.is_some() {
+                continue;
+            }
             println!(
                 "  {name}: {}/{} epochs reported; latency p50/p99/max {}; CPU per 1000 sentences {:.1} ms (stat), {}",
                 s.reported,
@@ -353,6 +370,9 @@ impl Comparison {
                     .map(|c| format!("{:.2} ms (schedstat)", per_1000(c)))
                     .unwrap_or("schedstat unknown".into())
             );
+        }
+        if self.locd_unavailable.is_some() {
+            return;
         }
         let ratio = |a: f64, b: f64| if b > 0.0 { format!("{:.2}", a / b) } else { "n/a".into() };
         println!(

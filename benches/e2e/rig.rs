@@ -139,8 +139,8 @@ async fn serve_receiver(device: PtyDevice, mut receiver: GpsReceiver, world: Sha
     }
 }
 
-/// The daemon's configuration for the rig.
-fn config(dir: &Path, case: &Case) -> String {
+/// The daemon's configuration for the rig, with or without the GPS.
+fn config(dir: &Path, case: &Case, gps: bool) -> String {
     let d = dir.display();
     format!(
         r#"[server]
@@ -155,13 +155,13 @@ path = "{d}/robot"
 [gyro]
 path = "{d}/gyro"
 rate_hz = {gyro}
-
-[gps]
-path = "{d}/gps"
-rate_hz = {gps}
-"#,
+{gps}"#,
         gyro = case.gyro_hz,
-        gps = case.gps_hz,
+        gps = if gps {
+            format!("\n[gps]\npath = \"{d}/gps\"\nrate_hz = {}\n", case.gps_hz)
+        } else {
+            String::new()
+        },
     )
 }
 
@@ -249,7 +249,13 @@ pub fn run_case(locd: &Path, case: &Case, measure: Duration) -> anyhow::Result<C
     let dir = TempDir::new("e2e")?;
     let emulators = Emulators::start(&dir.0, case.sip_hz)?;
     let config_path = dir.0.join("locd.toml");
-    std::fs::write(&config_path, config(&dir.0, case))?;
+    std::fs::write(&config_path, config(&dir.0, case, true))?;
+    let mut with_gps = true;
+    if let Err(e) = crate::daemon::check_config(locd, &config_path) {
+        println!("  this locd does not take a [gps] section ({e}); running robot and gyro only");
+        std::fs::write(&config_path, config(&dir.0, case, false))?;
+        with_gps = false;
+    }
     std::fs::create_dir_all(dir.0.join("state"))?;
     let socket = dir.0.join("locd.sock");
     let mut daemon = Daemon::start(locd, &config_path, &socket, &dir.0.join("locd.log"))?;
@@ -311,7 +317,10 @@ pub fn run_case(locd: &Path, case: &Case, measure: Duration) -> anyhow::Result<C
     ];
     let mut devices = Vec::new();
     let mut frames_in = 0;
-    for (name, frames) in &device_frames {
+    for (name, frames) in device_frames
+        .iter()
+        .filter(|(name, _)| with_gps || !name.starts_with("gps"))
+    {
         let f = figures(frames, window, &logs, origin, tolerance, &mut all);
         frames_in += f.frames;
         devices.push((*name, f));
