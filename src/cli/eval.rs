@@ -145,6 +145,10 @@ pub fn evaluate(
         .map(Measurement::t)
         .fold(f64::NEG_INFINITY, f64::max);
     let distance = truth[truth.partition_point(|s| s.t <= t_end).saturating_sub(1)].distance;
+    anyhow::ensure!(
+        distance > 0.0,
+        "the ground truth shows no travel by the last measurement: Table 1's metric divides by the distance"
+    );
     let mut runs = Vec::new();
     for technique in Technique::ALL {
         let mut est = Estimator::new(technique.config(cfg));
