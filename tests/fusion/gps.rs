@@ -28,7 +28,11 @@ fn config(bearing: Option<f64>) -> EstimatorConfig {
 fn run_with_fixes(
     fix: impl Fn(f64, f64, f64) -> Option<(f64, f64, f64, GpsQuality)>,
 ) -> (Vec<Measurement>, Vec<Truth>) {
-    let (mut ms, truth) = generate(&indoor(vec![wait(6.0), straight(40.0)], 3));
+    // The same world run for every test here: generated once.
+    static BASE: std::sync::OnceLock<(Vec<Measurement>, Vec<Truth>)> = std::sync::OnceLock::new();
+    let (mut ms, truth) = BASE
+        .get_or_init(|| generate(&indoor(vec![wait(6.0), straight(40.0)], 3)))
+        .clone();
     let frame = LocalFrame::new(usc_datum());
     let mut fixes = Vec::new();
     for tr in truth.iter().skip(5).step_by(10) {
