@@ -7,10 +7,10 @@
 //! and syncs its file, the server stops accepting and removes its socket; the process exits 0 within
 //! [`SHUTDOWN_DEADLINE`].
 
-pub mod estimator;
+mod device_tasks;
+pub mod estimator_fusion;
 pub mod fusion_task;
 pub mod systemd;
-mod unwired;
 
 use crate::clock::Clock;
 use crate::config::Config;
@@ -39,15 +39,33 @@ const MEASUREMENT_QUEUE: usize = 1024;
 pub struct RunOptions {
     /// `--record DIR`
     pub record: Option<PathBuf>,
+    /// Receives a copy of every measurement the estimator handles, in order (`locd demo` scores the run with it).
+    pub measurement_log: Option<mpsc::UnboundedSender<crate::measurement::Measurement>>,
 }
 
 /// Runs the daemon until SIGTERM or SIGINT. Must be called inside a tokio runtime.
 pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
+    let mut terminate = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
+    let mut interrupt = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
+    let stop = CancellationToken::new();
+    let on_signal = stop.clone();
+    let signals = tokio::spawn(async move {
+        tokio::select! {
+            _ = terminate.recv() => tracing::info!("SIGTERM: shutting down"),
+            _ = interrupt.recv() => tracing::info!("SIGINT: shutting down"),
+        }
+        on_signal.cancel();
+    });
+    let result = run_until(config, options, stop).await;
+    signals.abort();
+    result
+}
+
+/// Runs the daemon until `stop` is cancelled (the in-process form `locd demo` uses).
+pub async fn run_until(config: Config, options: RunOptions, stop: CancellationToken) -> anyhow::Result<()> {
     let clock = Clock::new();
     let cancel = CancellationToken::new();
     let tracker = TaskTracker::new();
-    let mut terminate = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
-    let mut interrupt = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
 
     let listeners = Listeners::acquire(&config.server).await?;
     tracing::info!(
@@ -74,11 +92,17 @@ pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
         None => None,
     };
 
+    let fusion = estimator_fusion::EstimatorFusion::new(config.estimator.clone(), &config.state.dir)?;
+
     let (measurements_tx, measurements) = mpsc::channel(MEASUREMENT_QUEUE);
-    let devices: Vec<watch::Receiver<DeviceStatus>> = Vec::new();
+    let device_tasks = device_tasks::spawn(&config, clock, &measurements_tx, recorder.as_ref(), &cancel, &tracker);
+    let devices = device_tasks.statuses.clone();
+    // Only the device tasks send measurements, and only they hold record taps: the fusion task's queue and the
+    // recorder end when the last device task does.
     drop(measurements_tx);
-    // Device tasks hold their taps; the recorder ends when the last one goes.
     drop(recorder);
+    // Kept until exit: nothing drives the robot yet, but the queue is the place a controller would.
+    let _robot_commands = device_tasks.robot_commands;
 
     let health = devices.iter().map(|d| (d.borrow().device, d.borrow().state)).collect();
     let (pose_tx, pose_rx) = watch::channel(Arc::new(PoseSnapshot::initial(health)));
@@ -86,7 +110,7 @@ pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
     let (queries_tx, queries) = mpsc::channel(16);
     let heartbeat = Heartbeat::default();
     let fusion = FusionTask {
-        fusion: unwired::Unwired,
+        fusion,
         measurements,
         queries,
         devices: devices.clone(),
@@ -94,6 +118,7 @@ pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
         estimator: estimator_tx,
         heartbeat: heartbeat.clone(),
         clock,
+        log: options.measurement_log.clone(),
     };
     tracker.spawn(fusion.run(cancel.clone()));
 
@@ -111,10 +136,7 @@ pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
     systemd::spawn_watchdog(heartbeat, clock, cancel.clone(), &tracker);
     tracing::info!("ready: {}", status_line(&devices, 0));
 
-    tokio::select! {
-        _ = terminate.recv() => tracing::info!("SIGTERM: shutting down"),
-        _ = interrupt.recv() => tracing::info!("SIGINT: shutting down"),
-    }
+    stop.cancelled().await;
     systemd::stopping();
     cancel.cancel();
     tracker.close();

@@ -16,6 +16,7 @@ use novatel::command::{Command, CommandOutcome, Dialect, Trigger};
 use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
+use crate::config::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::open_serial;
 use crate::devices::status::{DeviceState, DeviceStatus};
@@ -93,7 +94,7 @@ impl GpsConfig {
         if let Some(lines) = &self.commands {
             return lines
                 .iter()
-                .map(|l| Command::parse(l).map_err(|e| format!("gps command {l:?}: {e}")))
+                .map(|l| Command::parse(l).map_err(|e| format!("{l:?}: {e}")))
                 .collect();
         }
         let port = Some(self.port_name.clone());
@@ -110,6 +111,14 @@ impl GpsConfig {
         }
         out.extend([log("GPGGA"), log("GPRMC"), log("GPGST")]);
         Ok(out)
+    }
+
+    /// The section's problems in one line (`gps.key: problem; ...`), for a task started with an unchecked config.
+    pub fn problems(&self) -> Option<String> {
+        let mut check = Checker::default();
+        self.validate(&mut check);
+        let all: Vec<String> = check.problems().iter().map(|(k, m)| format!("gps.{k}: {m}")).collect();
+        (!all.is_empty()).then(|| all.join("; "))
     }
 
     fn thresholds(&self) -> QualityThresholds {
@@ -134,6 +143,38 @@ impl GpsConfig {
     }
 }
 
+impl Validate for GpsConfig {
+    fn validate(&self, check: &mut Checker) {
+        check.require("path", !self.path.as_os_str().is_empty(), || "must not be empty".into());
+        check.range("baud", self.baud, 50, 4_000_000, "baud");
+        check.range("rate_hz", self.rate_hz, 1.0, 20.0, "Hz");
+        check.range("min_satellites", self.min_satellites, 0, 64, "satellites");
+        check.positive("max_sigma_good_m", self.max_sigma_good_m, "metres");
+        check.positive("max_sigma_degraded_m", self.max_sigma_degraded_m, "metres");
+        check.require(
+            "max_sigma_good_m",
+            self.max_sigma_good_m <= self.max_sigma_degraded_m,
+            || {
+                format!(
+                    "{} must not exceed max_sigma_degraded_m ({})",
+                    self.max_sigma_good_m, self.max_sigma_degraded_m
+                )
+            },
+        );
+        check.positive("sigma_per_hdop_m", self.sigma_per_hdop_m, "metres");
+        check.positive("silence_timeout_s", self.silence_timeout_s, "seconds");
+        check.positive("command_timeout_s", self.command_timeout_s, "seconds");
+        check.require(
+            "port_name",
+            !self.port_name.is_empty() && self.port_name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_'),
+            || format!("{:?} is not a receiver port name (COM1, USB1, ...)", self.port_name),
+        );
+        if let Err(e) = self.setup_commands() {
+            check.require("commands", false, || e);
+        }
+    }
+}
+
 /// Why a session with the receiver ended.
 #[derive(Debug)]
 pub enum SessionEnd {
@@ -155,7 +196,7 @@ pub async fn run(config: GpsConfig, ctx: DeviceContext) {
     let mut status = DeviceStatus::new(DeviceKind::Gps, path.clone());
     let mut backoff = Backoff::default();
     let mut connected_before = false;
-    if let Err(e) = config.setup_commands() {
+    if let Some(e) = config.problems() {
         tracing::error!("gps: {e}; not starting");
         status.message = Some(e);
         ctx.status.send_replace(status);
@@ -280,6 +321,8 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
                     rate.add(fix.t);
                     if status.state != DeviceState::Connected {
                         status.state = DeviceState::Connected;
+                        // A problem of an earlier session is over; refusals of this one stay.
+                        status.message = (!refused.is_empty()).then(|| refused.join("; "));
                         tracing::info!("gps {}: receiving fixes", status.path);
                     }
                     status.last_frame = Some(fix.t);
