@@ -74,6 +74,25 @@ impl<F: Fusion> FusionTask<F> {
         let mut health = self.device_states();
         // With no device configured (or all device tasks gone) there is no sender; keep serving the last pose.
         let mut measurements_open = true;
+        // A device changing state re-publishes the pose at once, so its health flags never lag `?STATUS;`.
+        let device_changed = Arc::new(tokio::sync::Notify::new());
+        let watchers: Vec<_> = self
+            .devices
+            .iter()
+            .map(|d| {
+                let (mut d, notify) = (d.clone(), device_changed.clone());
+                tokio::spawn(async move {
+                    let mut state = d.borrow_and_update().state;
+                    while d.changed().await.is_ok() {
+                        let now = d.borrow_and_update().state;
+                        if now != state {
+                            state = now;
+                            notify.notify_one();
+                        }
+                    }
+                })
+            })
+            .collect();
         let mut tick = tokio::time::interval(TICK);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
@@ -97,6 +116,14 @@ impl<F: Fusion> FusionTask<F> {
                     seq += 1;
                     self.publish(seq, &health, &mut track);
                 }
+                _ = device_changed.notified() => {
+                    let now = self.device_states();
+                    if now != health {
+                        health = now;
+                        seq += 1;
+                        self.publish(seq, &health, &mut track);
+                    }
+                }
                 q = self.queries.recv() => {
                     if let Some(q) = q {
                         self.answer(q);
@@ -118,6 +145,9 @@ impl<F: Fusion> FusionTask<F> {
                     });
                 }
             }
+        }
+        for w in watchers {
+            w.abort();
         }
         match self.fusion.flush() {
             Ok(()) => tracing::debug!("estimator state flushed"),
