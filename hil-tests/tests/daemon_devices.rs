@@ -120,6 +120,8 @@ async fn live_devices_stream_poses_and_an_unplugged_gyro_shows_in_status() {
     let child = Command::new(LOCD)
         .args(["run", "--config"])
         .arg(config(&dir))
+        .arg("--record")
+        .arg(dir.join("rec"))
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -204,6 +206,37 @@ async fn live_devices_stream_poses_and_an_unplugged_gyro_shows_in_status() {
     assert_eq!(status.code(), Some(0));
     assert!(sent.elapsed() < Duration::from_secs(2), "{:?}", sent.elapsed());
     assert!(!dir.join("locd.sock").exists());
+
+    // The recording: every byte both devices sent, in arrival order, readable back, ending cleanly.
+    let files: Vec<_> = std::fs::read_dir(dir.join("rec"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let chunks: Vec<_> = locd::recorder::RecordingReader::open(&files[0])
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .expect("a clean shutdown leaves no truncated record");
+    let count = |d| {
+        chunks
+            .iter()
+            .filter(|c| c.device == d)
+            .map(|c| c.bytes.len())
+            .sum::<usize>()
+    };
+    let (robot_bytes, gyro_bytes) = (
+        count(locd::devices::DeviceKind::Robot),
+        count(locd::devices::DeviceKind::Gyro),
+    );
+    assert!(
+        robot_bytes > 50 && gyro_bytes > 200,
+        "robot {robot_bytes} B, gyro {gyro_bytes} B"
+    );
+    assert!(chunks.windows(2).all(|w| w[0].t <= w[1].t), "chunks in time order");
+    eprintln!(
+        "recorded {} chunks: robot {robot_bytes} B, gyro {gyro_bytes} B",
+        chunks.len()
+    );
     clock.abort();
     robot_task.abort();
     gyro_task.abort();
