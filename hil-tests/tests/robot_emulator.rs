@@ -493,9 +493,9 @@ async fn locd_emu_serves_robot_gyro_and_gps_links_and_cleans_up_on_sigterm() {
         .events
         .iter()
         .any(|e| matches!(e, ClientEvent::Identified(i) if i.subclass == "p2at")));
-    // The square scenario drives the robot by itself: the firmware odometry in the SIPs moves.
+    // The square scenario drives the robot by itself after its 6 s at rest: the firmware odometry in the SIPs moves.
     assert!(
-        d.run_until(Duration::from_secs(5), |d| d
+        d.run_until(Duration::from_secs(15), |d| d
             .sips
             .last()
             .is_some_and(|(_, s)| s.y != 0 || s.x != 0))
