@@ -397,10 +397,15 @@ async fn two_hundred_watchers_and_a_stuck_client() {
         worst = worst.max(lat);
         fewest = fewest.min(received);
     }
-    let deadline = Instant::now() + DEADLINE;
+    // The stuck client falls behind once its socket buffer and queue are full (on a loaded machine its task may
+    // have coalesced many poses, so keep the stream going until it does).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut extra = POSES;
     while f.handle.dropped() < 1 {
         assert!(Instant::now() < deadline, "the never-reading client was not dropped");
-        tokio::time::sleep(Duration::from_millis(20)).await;
+        extra += 1;
+        f.publish(extra as f64);
+        tokio::time::sleep(Duration::from_millis(2)).await;
     }
     eprintln!("{WATCHERS} watchers: worst pose latency {worst:?}, fewest poses received {fewest} of {POSES}");
     assert!(worst < Duration::from_millis(1000), "worst latency {worst:?}");
