@@ -343,8 +343,19 @@ impl SharedWorld {
     /// call (in whole 1 ms steps, so a late tick catches up instead of stretching time). Abort the task to stop it; the
     /// truth file is flushed every second.
     pub fn spawn_realtime(&self) -> tokio::task::JoinHandle<()> {
+        self.spawn_realtime_after(std::future::ready(()))
+    }
+
+    /// As [`SharedWorld::spawn_realtime`], but the world stands still (time 0, at rest) until `gate` completes: a
+    /// scripted scenario then starts only when its robot has a client, so the client sees the whole of its opening
+    /// rest (the gyro bias window) however long it took to connect.
+    pub fn spawn_realtime_after<F>(&self, gate: F) -> tokio::task::JoinHandle<()>
+    where
+        F: std::future::Future<Output = ()> + Send + 'static,
+    {
         let world = self.clone();
         tokio::spawn(async move {
+            gate.await;
             let start = tokio::time::Instant::now();
             let offset = world.lock().time();
             let mut tick = tokio::time::interval(Duration::from_millis(1));

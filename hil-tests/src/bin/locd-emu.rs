@@ -48,6 +48,9 @@ struct Cli {
     /// Do not create DIR/gps.
     #[arg(long)]
     no_gps: bool,
+    /// Start a scripted scenario at once instead of when a client first opens the robot.
+    #[arg(long)]
+    no_wait: bool,
 }
 
 #[derive(Subcommand, Debug)]
@@ -140,8 +143,8 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
             .record_truth(path)
             .with_context(|| format!("opening the truth file {}", path.display()))?;
     }
+    let scripted = scenario.as_ref().is_some_and(|s| s.trajectory.is_some());
     let world = SharedWorld::new(world);
-    let clock = world.spawn_realtime();
     let epoch = tokio::time::Instant::now();
 
     let robot_dev = PtyDevice::create(&dir, "robot").context("creating the robot pty")?;
@@ -160,6 +163,18 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
         ..RobotEmulatorSettings::default()
     };
     let (robot, robot_task) = RobotEmulator::new(settings, world.clone(), robot_dev).spawn();
+    let clock = if scripted && !cli.no_wait {
+        eprintln!("scenario waits for a client to open the robot");
+        let robot = robot.clone();
+        world.spawn_realtime_after(async move {
+            while robot.stats().sessions == 0 {
+                tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+            }
+            eprintln!("robot opened: scenario starts");
+        })
+    } else {
+        world.spawn_realtime()
+    };
 
     let gyro_task = if cli.no_gyro {
         None
