@@ -111,13 +111,19 @@ fn socket_activation_is_served_and_left_in_place() {
         .arg(&config)
         .stdout(Stdio::null())
         .stderr(Stdio::piped());
-    // SAFETY: between fork and exec only dup2 runs, which is async-signal-safe; fd 3 is where systemd puts the first
-    // socket, and dup2 leaves the copy without CLOEXEC so it survives both execs.
+    // SAFETY: between fork and exec only dup2 and fcntl run, which are async-signal-safe; fd 3 is where systemd puts
+    // the first socket, without CLOEXEC so it survives both execs.
     unsafe {
         command.pre_exec(move || {
             let mut target = OwnedFd::from_raw_fd(3);
             let source = std::os::fd::BorrowedFd::borrow_raw(raw);
-            let r = rustix::io::dup2(source, &mut target);
+            // If the listener already is fd 3, dup2 is a no-op and its CLOEXEC would stay: clear it either way.
+            let r = if raw == 3 {
+                Ok(())
+            } else {
+                rustix::io::dup2(source, &mut target)
+            }
+            .and_then(|()| rustix::io::fcntl_setfd(&target, rustix::io::FdFlags::empty()));
             std::mem::forget(target);
             r.map_err(std::io::Error::from)
         });
