@@ -27,7 +27,7 @@ pub struct Config {
     /// `[gyro]`: the rate gyro's serial ADC board.
     #[serde(default)]
     pub gyro: Option<GyroConfig>,
-    /// `[gps]`: the NovAtel receiver.
+    /// `[gps]`: the NovAtel (OEM3 to OEM7) or NMEA receiver.
     #[serde(default)]
     pub gps: Option<GpsConfig>,
     /// `[estimator]`: calibration, the Kalman filter, GPS switching, the datum.
@@ -201,35 +201,6 @@ impl Validate for ServerConfig {
             10_000,
             "requests/s",
         );
-    }
-}
-
-impl Validate for GpsConfig {
-    fn validate(&self, check: &mut Checker) {
-        check.require("path", !self.path.as_os_str().is_empty(), || "must not be empty".into());
-        check.range("baud", self.baud, 300, 4_000_000, "baud");
-        check.range("rate_hz", self.rate_hz, 1.0, 20.0, "Hz");
-        check.range("min_satellites", self.min_satellites, 0, 64, "satellites");
-        check.positive("max_sigma_good_m", self.max_sigma_good_m, "metres");
-        check.require(
-            "max_sigma_degraded_m",
-            self.max_sigma_degraded_m >= self.max_sigma_good_m,
-            || {
-                format!(
-                    "{} must be at least max_sigma_good_m ({})",
-                    self.max_sigma_degraded_m, self.max_sigma_good_m
-                )
-            },
-        );
-        check.positive("sigma_per_hdop_m", self.sigma_per_hdop_m, "metres");
-        check.positive("silence_timeout_s", self.silence_timeout_s, "seconds");
-        check.positive("command_timeout_s", self.command_timeout_s, "seconds");
-        check.require("port_name", !self.port_name.trim().is_empty(), || {
-            "must not be empty".into()
-        });
-        if let Err(message) = self.setup_commands() {
-            check.require("commands", false, || message);
-        }
     }
 }
 
@@ -448,7 +419,7 @@ mod tests {
             let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
             let config = Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
             assert!(
-                config.robot.is_some() && config.gyro.is_some(),
+                config.robot.is_some() && config.gyro.is_some() && config.gps.is_some(),
                 "{file} configures the devices"
             );
         }
