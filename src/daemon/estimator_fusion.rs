@@ -89,13 +89,19 @@ impl Fusion for EstimatorFusion {
     }
 
     fn mark(&mut self, label: &str, time: Option<String>) -> Result<MarkReport, String> {
-        let mark = self.estimator.mark(label);
+        let mut mark = self.estimator.mark(label);
+        // Kept with the mark, so ?MARKS shows it after a restart too.
+        mark.time = time.clone();
         self.landmarks.add(mark.clone()).map_err(|e| e.to_string())?;
         Ok(report_of(&mark, time))
     }
 
     fn marks(&self) -> Vec<MarkReport> {
-        self.landmarks.marks().iter().map(|m| report_of(m, None)).collect()
+        self.landmarks
+            .marks()
+            .iter()
+            .map(|m| report_of(m, m.time.clone()))
+            .collect()
     }
 
     fn flush(&mut self) -> Result<(), String> {
