@@ -40,7 +40,7 @@ fn version_on_connect_errors_keep_the_connection_and_sigterm_exits_cleanly() {
     assert_eq!(pose["class"], "POSE");
     assert_eq!(pose["source"], "dead_reckoning");
     assert_eq!(pose["devices"]["robot"], "absent", "{pose}");
-    assert_eq!(pose["devices"]["gps"], "disabled");
+    assert_eq!(pose["devices"]["gps"], "absent");
     assert_eq!(pose["degraded"], true);
     let status = c.request("?STATUS;");
     assert_eq!(status["class"], "STATUS");
@@ -51,10 +51,7 @@ fn version_on_connect_errors_keep_the_connection_and_sigterm_exits_cleanly() {
         .iter()
         .map(|d| (d["device"].as_str().unwrap(), d["state"].as_str().unwrap()))
         .collect();
-    assert_eq!(
-        states,
-        vec![("robot", "absent"), ("gyro", "absent"), ("gps", "disabled")]
-    );
+    assert_eq!(states, vec![("robot", "absent"), ("gyro", "absent"), ("gps", "absent")]);
     let devices = c.request("?DEVICES;");
     assert_eq!(
         devices["devices"][0]["path"],

@@ -17,7 +17,7 @@ use support::{wait_blocking, Client, Daemon, EmulatedRobot, Scratch};
 fn rig(name: &str) -> (Scratch, EmulatedRobot, Daemon, Client) {
     let scratch = Scratch::new(name);
     let emu = EmulatedRobot::start(&scratch.dir, RobotSettings::default());
-    let config = scratch.config(&emu.config());
+    let config = scratch.config_with_devices(&emu.config());
     let daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
     assert_eq!(c.next().unwrap()["class"], "VERSION");
@@ -332,7 +332,7 @@ fn two_hundred_watchers_and_bad_clients_do_not_delay_anyone() {
 fn a_second_daemon_on_the_same_serial_ports_does_not_steal_them() {
     let (_scratch, emu, mut first, mut c) = rig("ports");
     let other = Scratch::new("ports-second");
-    let config = other.config(&emu.config());
+    let config = other.config_with_devices(&emu.config());
     let mut second = Daemon::start(&config, &other.socket());
     let mut c2 = Client::connect(&other.socket());
     c2.next();
@@ -369,7 +369,7 @@ fn a_gps_on_the_gyro_path_is_refused_and_the_rest_runs() {
     let scratch = Scratch::new("wrongkind");
     let emu = EmulatedRobot::start(&scratch.dir, RobotSettings::default());
     let (gps, gps_link) = emu.spawn_gps(&scratch.dir, "gps-on-gyro-port");
-    let config = scratch.config(&format!(
+    let config = scratch.config_with_devices(&format!(
         "\n[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n",
         emu.robot_link.display(),
         gps_link.display()

@@ -62,6 +62,8 @@ pub struct FusionTask<F> {
     pub estimator: watch::Sender<EstimatorReport>,
     pub heartbeat: Heartbeat,
     pub clock: Clock,
+    /// Gets a copy of every measurement handled, when set.
+    pub log: Option<mpsc::UnboundedSender<Measurement>>,
 }
 
 impl<F: Fusion> FusionTask<F> {
@@ -72,6 +74,25 @@ impl<F: Fusion> FusionTask<F> {
         let mut health = self.device_states();
         // With no device configured (or all device tasks gone) there is no sender; keep serving the last pose.
         let mut measurements_open = true;
+        // A device changing state re-publishes the pose at once, so its health flags never lag `?STATUS;`.
+        let device_changed = Arc::new(tokio::sync::Notify::new());
+        let watchers: Vec<_> = self
+            .devices
+            .iter()
+            .map(|d| {
+                let (mut d, notify) = (d.clone(), device_changed.clone());
+                tokio::spawn(async move {
+                    let mut state = d.borrow_and_update().state;
+                    while d.changed().await.is_ok() {
+                        let now = d.borrow_and_update().state;
+                        if now != state {
+                            state = now;
+                            notify.notify_one();
+                        }
+                    }
+                })
+            })
+            .collect();
         let mut tick = tokio::time::interval(TICK);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
@@ -84,16 +105,24 @@ impl<F: Fusion> FusionTask<F> {
                         measurements_open = false;
                         continue;
                     };
-                    self.fusion.handle(&m);
+                    self.handle(m);
                     handled += 1;
                     for _ in 1..BATCH {
                         let Ok(m) = self.measurements.try_recv() else { break };
-                        self.fusion.handle(&m);
+                        self.handle(m);
                         handled += 1;
                     }
                     health = self.device_states();
                     seq += 1;
                     self.publish(seq, &health, &mut track);
+                }
+                _ = device_changed.notified() => {
+                    let now = self.device_states();
+                    if now != health {
+                        health = now;
+                        seq += 1;
+                        self.publish(seq, &health, &mut track);
+                    }
                 }
                 q = self.queries.recv() => {
                     if let Some(q) = q {
@@ -117,9 +146,19 @@ impl<F: Fusion> FusionTask<F> {
                 }
             }
         }
+        for w in watchers {
+            w.abort();
+        }
         match self.fusion.flush() {
             Ok(()) => tracing::debug!("estimator state flushed"),
             Err(e) => tracing::error!("flushing estimator state at shutdown failed: {e}"),
+        }
+    }
+
+    fn handle(&mut self, m: Measurement) {
+        self.fusion.handle(&m);
+        if let Some(log) = &self.log {
+            let _ = log.send(m);
         }
     }
 

@@ -48,11 +48,23 @@ impl Scratch {
         self.dir.join("locd.sock")
     }
 
-    /// Writes a config with the server and state sections pointing into the scratch directory, plus `extra`.
+    /// Writes a config with the server and state sections pointing into the scratch directory, the three devices
+    /// configured on paths where nothing is plugged in, plus `extra`.
     pub fn config(&self, extra: &str) -> PathBuf {
+        self.config_with_devices(&format!(
+            "[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n\n[gps]\npath = \"{}\"\n\n{extra}",
+            self.dir.join("no-robot").display(),
+            self.dir.join("no-gyro").display(),
+            self.dir.join("no-gps").display(),
+        ))
+    }
+
+    /// Writes a config with the server and state sections pointing into the scratch directory, plus `extra` (the
+    /// device sections: a device left out is disabled).
+    pub fn config_with_devices(&self, extra: &str) -> PathBuf {
         let path = self.dir.join("locd.toml");
         let text = format!(
-            "[server]\nsocket = \"{}\"\nmode = 0o600\n\n[state]\ndir = \"{}\"\n{extra}",
+            "[server]\nsocket = \"{}\"\nmode = 0o600\n\n[state]\ndir = \"{}\"\n\n{extra}",
             self.socket().display(),
             self.dir.join("state").display()
         );
@@ -137,10 +149,16 @@ pub struct Daemon {
 
 impl Daemon {
     pub fn start(config: &Path, socket: &Path) -> Daemon {
+        Daemon::start_with(config, socket, &[])
+    }
+
+    /// [`Daemon::start`] with more arguments to `locd run` (`--record DIR`).
+    pub fn start_with(config: &Path, socket: &Path, args: &[&std::ffi::OsStr]) -> Daemon {
         let log = config.with_extension(format!("{}.log", NEXT.fetch_add(1, Ordering::Relaxed)));
         let child = Command::new(LOCD)
             .args(["run", "--config"])
             .arg(config)
+            .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::from(std::fs::File::create(&log).expect("daemon log file")))

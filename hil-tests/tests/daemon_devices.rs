@@ -1,0 +1,81 @@
+//! The real `locd` binary against the emulated robot and gyro board on ptys, spoken to only through its socket and
+//! its exit code: POSE and WATCH streams from live devices, a clean SIGTERM while the devices stream, and the
+//! recording it leaves. (Unplug and replug, with the pose's health flags, are in `hil_daemon.rs`.)
+
+mod support;
+
+use hil_tests::world::RobotSettings;
+use std::time::{Duration, Instant};
+use support::{Client, Daemon, EmulatedRobot, Scratch};
+
+#[test]
+fn live_devices_stream_poses_and_sigterm_leaves_a_clean_recording() {
+    let scratch = Scratch::new("devices");
+    let emu = EmulatedRobot::start(&scratch.dir, RobotSettings::default());
+    let config = scratch.config_with_devices(&emu.config());
+    let record = scratch.path("rec");
+    let mut daemon = Daemon::start_with(&config, &scratch.socket(), &["--record".as_ref(), record.as_os_str()]);
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    let (_, robot_up) = c.device_until("robot", Duration::from_secs(20), |d| d["state"] == "connected");
+    let (_, gyro_up) = c.device_until("gyro", Duration::from_secs(20), |d| d["state"] == "connected");
+    let status = c.ask("?STATUS;", "STATUS");
+    let robot = &status["devices"][0];
+    assert_eq!(robot["identity"]["class"], "Pioneer", "{robot}");
+    assert_eq!(status["devices"][2]["state"], "disabled");
+
+    // The stream: poses from live measurements, time moving forward, robot standing still at the origin.
+    let w = c.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
+    assert_eq!(w["enable"], true);
+    let mut last_t = f64::NEG_INFINITY;
+    let mut poses = 0;
+    let stream_start = Instant::now();
+    while poses < 50 {
+        let p = c.next().expect("the stream goes on");
+        if p["class"] != "POSE" {
+            continue;
+        }
+        let Some(t) = p["t"].as_f64() else { continue };
+        assert!(t >= last_t, "time goes forward: {t} after {last_t}");
+        last_t = t;
+        assert!(p["local"]["x"].as_f64().unwrap().abs() < 1e-6, "{p}");
+        poses += 1;
+    }
+    let rate = poses as f64 / stream_start.elapsed().as_secs_f64();
+    eprintln!("robot up in {robot_up:?}, gyro up in {gyro_up:?}; {rate:.0} poses/s");
+    assert!(rate > 20.0, "{rate:.1} poses/s");
+
+    // SIGTERM while the devices stream: exit 0 within 2 s, socket gone.
+    let (status, took) = daemon.stop(rustix::process::Signal::TERM);
+    assert_eq!(status.code(), Some(0), "{}", daemon.stderr());
+    assert!(took < Duration::from_secs(2), "{took:?}");
+    assert!(!scratch.socket().exists());
+
+    // The recording: every byte both devices sent, in arrival order, readable back, ending cleanly.
+    let files: Vec<_> = std::fs::read_dir(&record).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let chunks: Vec<_> = locd::recorder::RecordingReader::open(&files[0])
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .expect("a clean shutdown leaves no truncated record");
+    let count = |d| {
+        chunks
+            .iter()
+            .filter(|c| c.device == d)
+            .map(|c| c.bytes.len())
+            .sum::<usize>()
+    };
+    let (robot_bytes, gyro_bytes) = (
+        count(locd::devices::DeviceKind::Robot),
+        count(locd::devices::DeviceKind::Gyro),
+    );
+    assert!(
+        robot_bytes > 50 && gyro_bytes > 200,
+        "robot {robot_bytes} B, gyro {gyro_bytes} B"
+    );
+    assert!(chunks.windows(2).all(|w| w[0].t <= w[1].t), "chunks in time order");
+    eprintln!(
+        "recorded {} chunks: robot {robot_bytes} B, gyro {gyro_bytes} B; SIGTERM to exit {took:?}",
+        chunks.len()
+    );
+}
