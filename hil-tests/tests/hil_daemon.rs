@@ -8,6 +8,8 @@ use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::time::{Duration, Instant};
 
+use hil_tests::emu::gps_pty::GpsEmulatorHandle;
+use hil_tests::geo_frame::{GpsZone, GpsZoneKind};
 use hil_tests::world::RobotSettings;
 use rustix::process::Signal;
 use serde_json::Value;
@@ -25,6 +27,116 @@ fn rig(name: &str) -> (Scratch, EmulatedRobot, Daemon, Client) {
         c.device_until(device, Duration::from_secs(10), |d| d["state"] == "connected");
     }
     (scratch, emu, daemon, c)
+}
+
+/// [`rig`] with the emulated NovAtel receiver at `gps` too.
+fn rig_with_gps(name: &str) -> (Scratch, EmulatedRobot, GpsEmulatorHandle, Daemon, Client) {
+    let scratch = Scratch::new(name);
+    let emu = EmulatedRobot::start(&scratch.dir, RobotSettings::default());
+    let (gps, gps_link) = emu.spawn_gps(&scratch.dir, "gps");
+    let config = scratch.config_with_devices(&format!("{}\n[gps]\npath = \"{}\"\n", emu.config(), gps_link.display()));
+    let daemon = Daemon::start(&config, &scratch.socket());
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    for device in ["robot", "gyro", "gps"] {
+        c.device_until(device, Duration::from_secs(15), |d| d["state"] == "connected");
+    }
+    (scratch, emu, gps, daemon, c)
+}
+
+/// The global pose's position in the local frame.
+fn global_xy(pose: &Value) -> (f64, f64) {
+    let local = &pose["global"];
+    match (local["x"].as_f64(), local["y"].as_f64()) {
+        (Some(x), Some(y)) => (x, y),
+        _ => panic!("no global position in {pose}"),
+    }
+}
+
+#[test]
+fn a_gps_outage_switches_to_dead_reckoning_without_a_jump_and_back_with_hysteresis() {
+    let (scratch, emu, gps, mut daemon, mut c) = rig_with_gps("outage");
+    let (_, anchored) = c.ask_until("?POSE;", "POSE", Duration::from_secs(15), |p| p["source"] == "gps");
+    eprintln!("outage: pose on GPS {anchored:?} after the receiver connected");
+
+    // An outage zone over the robot (at rest at the origin): the next fix is no fix.
+    let zone = GpsZone {
+        kind: GpsZoneKind::Outage,
+        polygon: vec![[-50.0, -50.0], [50.0, -50.0], [50.0, 50.0], [-50.0, 50.0]],
+    };
+    // Every pose, as a watcher sees it.
+    let mut w = Client::connect(&scratch.socket());
+    w.next();
+    w.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
+    let mut pose = || loop {
+        let p = w.next().expect("the pose stream goes on");
+        if p["class"] == "POSE" {
+            return p;
+        }
+    };
+    let mut last_on_gps = pose();
+    emu.block_on(gps.set_zones(vec![zone]));
+    let zoned = Instant::now();
+    let on_dr = loop {
+        let p = pose();
+        if p["source"] != "gps" {
+            break p;
+        }
+        last_on_gps = p;
+        assert!(zoned.elapsed() < Duration::from_secs(3), "still on GPS: {last_on_gps}");
+    };
+    let switched = zoned.elapsed();
+    let (x0, y0) = global_xy(&last_on_gps);
+    let (x1, y1) = global_xy(&on_dr);
+    let jump = (x1 - x0).hypot(y1 - y0);
+    assert_eq!(on_dr["source"], "dead_reckoning", "{on_dr}");
+    // Through the outage the pose carries on from the last fix: the robot is still, so is the pose.
+    let mut drift: f64 = 0.0;
+    let through = loop {
+        let p = pose();
+        assert_eq!(p["source"], "dead_reckoning", "{p}");
+        let (x, y) = global_xy(&p);
+        drift = drift.max((x - x1).hypot(y - y1));
+        if zoned.elapsed() > Duration::from_millis(1500) {
+            break p;
+        }
+    };
+
+    // Out of the zone: back on GPS only after the regain hysteresis (3 good fixes over at least 1 s).
+    let (x2, y2) = global_xy(&through);
+    emu.block_on(gps.set_zones(vec![]));
+    let cleared = Instant::now();
+    let back_pose = loop {
+        let p = pose();
+        if p["source"] == "gps" {
+            break p;
+        }
+        assert!(cleared.elapsed() < Duration::from_secs(5), "not back on GPS: {p}");
+    };
+    let back = cleared.elapsed();
+    let (x3, y3) = global_xy(&back_pose);
+    // And it stays there.
+    while cleared.elapsed() < back + Duration::from_millis(700) {
+        let p = pose();
+        assert_eq!(p["source"], "gps", "flapped back: {p}");
+    }
+    eprintln!(
+        "outage: dead reckoning {switched:?} after the zone appeared (GPS period 100 ms), jump at the switch {:.3} m, \
+         largest drift {:.3} m through 1.5 s of outage; back on GPS {back:?} after the zone cleared, re-anchored \
+         {:.2} m away",
+        jump,
+        drift,
+        (x3 - x2).hypot(y3 - y2),
+    );
+    assert!(switched < Duration::from_millis(400), "switched after {switched:?}");
+    assert!(jump < 0.2, "pose jumped {jump:.3} m at the switch");
+    assert!(drift < 0.05, "pose drifted {drift:.3} m at rest");
+    assert!(
+        back >= Duration::from_millis(900),
+        "back on GPS after only {back:?}: no hysteresis"
+    );
+    assert!(back < Duration::from_secs(3), "back on GPS after {back:?}");
+    assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
 }
 
 #[test]
@@ -79,12 +191,18 @@ fn the_robot_stops_when_the_daemon_hangs_and_is_stopped_before_a_sigterm_exit() 
 }
 
 /// Unplugs `device`, holds the cable out for a second, replugs it; returns (flagged after, back after replug).
-fn unplug_and_replug(emu: &EmulatedRobot, c: &mut Client, device: &str) -> (Duration, Duration) {
+fn unplug_and_replug(
+    emu: &EmulatedRobot,
+    gps: &GpsEmulatorHandle,
+    c: &mut Client,
+    device: &str,
+) -> (Duration, Duration) {
     let unplugged = Instant::now();
     emu.block_on(async {
         match device {
             "robot" => emu.robot.unplug().await,
-            _ => emu.gyro.unplug().await,
+            "gyro" => emu.gyro.unplug().await,
+            _ => gps.unplug().await,
         }
     });
     let (pose, _) = c.ask_until("?POSE;", "POSE", Duration::from_secs(3), |p| {
@@ -103,7 +221,8 @@ fn unplug_and_replug(emu: &EmulatedRobot, c: &mut Client, device: &str) -> (Dura
     emu.block_on(async {
         match device {
             "robot" => emu.robot.replug().await,
-            _ => emu.gyro.replug().await,
+            "gyro" => emu.gyro.replug().await,
+            _ => gps.replug().await,
         }
     })
     .unwrap();
@@ -122,11 +241,11 @@ fn unplug_and_replug(emu: &EmulatedRobot, c: &mut Client, device: &str) -> (Dura
 
 #[test]
 fn unplugged_devices_are_flagged_and_back_within_2_s_of_the_replug() {
-    let (_scratch, emu, mut daemon, mut c) = rig("replug");
+    let (_scratch, emu, gps, mut daemon, mut c) = rig_with_gps("replug");
     let (_, first) = c.ask_until("?POSE;", "POSE", Duration::from_secs(10), |p| p["degraded"] == false);
-    eprintln!("first pose with both devices healthy {first:?} after they connected");
-    for device in ["robot", "gyro"] {
-        let (flagged, back) = unplug_and_replug(&emu, &mut c, device);
+    eprintln!("first pose with all three devices healthy {first:?} after they connected");
+    for device in ["robot", "gyro", "gps"] {
+        let (flagged, back) = unplug_and_replug(&emu, &gps, &mut c, device);
         assert!(
             flagged < Duration::from_millis(1500),
             "{device} flagged after {flagged:?}"

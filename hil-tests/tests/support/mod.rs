@@ -279,7 +279,7 @@ impl Client {
             .unwrap_or_else(|| panic!("no {device} in {status}"))
     }
 
-    /// Asks `line` every 20 ms until the reply of `class` satisfies `pred`; the reply and how long it took.
+    /// Asks `line` every 30 ms (well under the server's flood limit) until the reply of `class` satisfies `pred`; the reply and how long it took.
     pub fn ask_until(
         &mut self,
         line: &str,
@@ -301,7 +301,7 @@ impl Client {
         }
     }
 
-    /// Polls `?STATUS;` until `device`'s entry satisfies `pred`; the entry and how long it took.
+    /// Polls `?STATUS;` every 30 ms until `device`'s entry satisfies `pred`; the entry and how long it took.
     pub fn device_until(
         &mut self,
         device: &str,
