@@ -517,3 +517,40 @@ fn a_gps_on_the_gyro_path_is_refused_and_the_rest_runs() {
     assert_eq!(c.ask("?POSE;", "POSE")["devices"]["gyro"], last["state"]);
     assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
 }
+
+#[test]
+fn garbage_bad_checksums_and_a_frame_cut_off_on_the_robot_line_are_counted_and_survived() {
+    let (_scratch, emu, mut daemon, mut c) = rig("robotnoise");
+    let start = c.device("robot");
+    let rejects0 = start["rejects"].as_u64().unwrap();
+    let frames0 = start["frames"].as_u64().unwrap();
+    // Garbage with stray headers; a SIP-sized frame whose checksum is wrong; the first half of a SIP whose rest
+    // never comes (the device stops mid-frame, then carries on with its next packet).
+    let garbage: Vec<u8> = (0..64u32).map(|i| (i.wrapping_mul(0x9e37_79b9) >> 24) as u8).collect();
+    let bad_checksum = vec![0xFA, 0xFB, 0x06, 0x32, 0x10, 0x20, 0x30, 0x00, 0x00];
+    let cut_off = vec![0xFA, 0xFB, 0x30, 0x32, 0x01, 0x02, 0x03];
+    let mut injected = 0;
+    for _ in 0..10 {
+        for burst in [&garbage, &bad_checksum, &cut_off] {
+            emu.block_on(emu.robot.inject(burst.clone()));
+            injected += 1;
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    let (end, _) = c.device_until("robot", Duration::from_secs(3), |d| {
+        d["frames"].as_u64().unwrap() > frames0 + 15
+    });
+    let rejects = end["rejects"].as_u64().unwrap() - rejects0;
+    let frames = end["frames"].as_u64().unwrap() - frames0;
+    eprintln!(
+        "robot line: {injected} bursts (garbage, bad checksums, frames cut off) -> {rejects} rejects counted; {frames} \
+         SIPs decoded meanwhile at {} Hz; state {}, {} reconnects",
+        end["rate_hz"], end["state"], end["reconnects"]
+    );
+    assert_eq!(end["state"], "connected", "{end}");
+    assert_eq!(end["reconnects"], 0, "{end}");
+    // Each bad checksum at least; garbage and a cut-off frame may swallow a real SIP, but not most of them.
+    assert!(rejects >= 10, "{rejects} rejects for {injected} bursts");
+    assert!(end["rate_hz"].as_f64().unwrap() > 7.0, "{end}");
+    assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
+}

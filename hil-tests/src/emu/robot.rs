@@ -159,6 +159,7 @@ pub struct RobotEmulatorStats {
 enum Control {
     Unplug(oneshot::Sender<()>),
     Replug(oneshot::Sender<std::io::Result<()>>),
+    Inject(Vec<u8>, oneshot::Sender<()>),
 }
 
 /// Controls a running robot emulator.
@@ -178,6 +179,15 @@ impl RobotEmulatorHandle {
     pub async fn unplug(&self) {
         let (tx, rx) = oneshot::channel();
         if self.control.send(Control::Unplug(tx)).await.is_ok() {
+            let _ = rx.await;
+        }
+    }
+
+    /// Line trouble: `bytes` go out on the line as they are, between two of the robot's packets (garbage, a frame
+    /// with a bad checksum, the first half of a frame whose rest never comes).
+    pub async fn inject(&self, bytes: Vec<u8>) {
+        let (tx, rx) = oneshot::channel();
+        if self.control.send(Control::Inject(bytes, tx)).await.is_ok() {
             let _ = rx.await;
         }
     }
@@ -277,6 +287,11 @@ impl RobotEmulator {
                     }
                     Some(Control::Replug(done)) => {
                         let _ = done.send(self.device.recreate());
+                    }
+                    Some(Control::Inject(bytes, done)) => {
+                        self.flush_output();
+                        self.write_raw(&bytes);
+                        let _ = done.send(());
                     }
                     None => {}
                 },
@@ -512,18 +527,23 @@ impl RobotEmulator {
 
     fn flush_output(&mut self) {
         while let Some(bytes) = self.session.poll_transmit() {
-            let mut written = 0;
-            if self.device.is_open() {
-                while written < bytes.len() {
-                    match self.device.try_write(&bytes[written..]) {
-                        Ok(0) | Err(_) => break,
-                        Ok(n) => written += n,
-                    }
+            self.write_raw(&bytes);
+        }
+    }
+
+    /// Writes what the line takes now; the rest is dropped and counted, as a UART drops what overflows its buffer.
+    fn write_raw(&mut self, bytes: &[u8]) {
+        let mut written = 0;
+        if self.device.is_open() {
+            while written < bytes.len() {
+                match self.device.try_write(&bytes[written..]) {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => written += n,
                 }
             }
-            if written < bytes.len() {
-                self.stats.lock().unwrap_or_else(|p| p.into_inner()).dropped_bytes += (bytes.len() - written) as u64;
-            }
+        }
+        if written < bytes.len() {
+            self.stats.lock().unwrap_or_else(|p| p.into_inner()).dropped_bytes += (bytes.len() - written) as u64;
         }
     }
 
