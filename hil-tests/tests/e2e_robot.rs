@@ -201,6 +201,7 @@ async fn robot_task_drives_the_emulated_pioneer_on_a_pty() {
     // deg/s² stops within 12.5 degrees, plus a SIP's worth of latency).
     let square_start = Instant::now();
     let sips_before = drive.sips.len();
+    let sent_before = emu.stats().sips_sent;
     for side in 0..4 {
         let from = drive.position();
         let forward = MotionCommand::Velocity {
@@ -228,27 +229,37 @@ async fn robot_task_drives_the_emulated_pioneer_on_a_pty() {
     }
     let square_time = square_start.elapsed().as_secs_f64();
     let square = &drive.sips[sips_before..];
+    // The robot's SIPs up to the one the task read last (at most one more may be on its way).
+    let sent = emu.stats().sips_sent - sent_before;
 
-    // SIPs at 10 Hz, by count over the wall clock and by the task's timestamps.
+    // SIPs at 10 Hz, by count over the wall clock and by the task's timestamps, and every SIP the robot sent
+    // reached the task. (The emulator's 100 ms tick skips a beat when the test process is starved of CPU, as on a
+    // loaded CI machine; the rate bounds allow for that, the count comparison does not allow a single loss.)
     let rate = square.len() as f64 / square_time;
     let span = square.last().unwrap().t - square[0].t;
     let stamped_rate = (square.len() - 1) as f64 / span;
     let max_gap = square.windows(2).map(|w| w[1].t - w[0].t).fold(0.0, f64::max);
     eprintln!(
-        "square: {} SIPs in {square_time:.2} s: {rate:.3} Hz by the wall clock, {stamped_rate:.3} Hz stamped, largest gap {:.0} ms",
+        "square: {} SIPs received of {sent} sent in {square_time:.2} s: {rate:.3} Hz by the wall clock, {stamped_rate:.3} Hz \
+         stamped, largest gap {:.0} ms",
         square.len(),
         max_gap * 1e3
+    );
+    assert!(
+        (sent.saturating_sub(1)..=sent).contains(&(square.len() as u64)),
+        "{} SIPs received of {sent} sent",
+        square.len()
     );
     assert!(
         (25.0..45.0).contains(&square_time),
         "the square took {square_time:.1} s"
     );
-    assert!((9.7..10.3).contains(&rate), "SIP rate {rate:.3} Hz");
+    assert!((9.0..10.3).contains(&rate), "SIP rate {rate:.3} Hz");
     assert!(
-        (9.8..10.2).contains(&stamped_rate),
+        (9.0..10.2).contains(&stamped_rate),
         "stamped SIP rate {stamped_rate:.3} Hz"
     );
-    assert!(max_gap < 0.2, "a {max_gap:.3} s gap between SIPs");
+    assert!(max_gap < 0.6, "a {max_gap:.3} s gap between SIPs");
 
     // The task's odometry equals the emulator's encoder odometry to the SIP's resolution (0.07 mm, 0.0061 rad on a
     // pionat) after 8 m and four turns, through the 15-bit wrap of x and y (2.29 m).
