@@ -13,14 +13,10 @@ use crate::devices::robot::RobotConfig;
 use crate::fusion::config::DatumConfig;
 use crate::measurement::Measurement;
 use anyhow::Context;
-use hil_tests::emu::gps_pty::GpsEmulator;
-use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverSettings};
-use hil_tests::emu::gyro_pty::GyroEmulator;
-use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings};
-use hil_tests::pty::PtyDevice;
+use hil_tests::rig::{Rig, RigOptions};
 use hil_tests::scenario::Scenario;
 use hil_tests::truth::Truth;
-use hil_tests::world::{SharedWorld, World};
+use hil_tests::world::SharedWorld;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -86,10 +82,9 @@ fn demo_config(scenario: &Scenario, dir: &Path) -> Config {
 
 async fn run(args: DemoArgs) -> anyhow::Result<()> {
     let scenario = Scenario::load(&args.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let trajectory = scenario
-        .trajectory
-        .clone()
-        .with_context(|| format!("scenario {} has no scripted trajectory to drive", scenario.name))?;
+    if scenario.trajectory.is_none() {
+        anyhow::bail!("scenario {} has no scripted trajectory to drive", scenario.name);
+    }
     let dir = match &args.dir {
         Some(d) => d.clone(),
         None => std::env::temp_dir().join(format!("locd-demo-{}", std::process::id())),
@@ -101,31 +96,14 @@ async fn run(args: DemoArgs) -> anyhow::Result<()> {
     }
 
     let truth_path = dir.join("truth.jsonl");
-    let mut world = World::scripted(scenario.robot, trajectory, scenario.seed);
-    world.record_truth(&truth_path).context("opening the truth file")?;
-    let world = SharedWorld::new(world);
-    let world_clock = world.spawn_realtime();
-    let robot_dev = PtyDevice::create(&dir, "robot").context("creating the robot pty")?;
-    let robot_settings = RobotEmulatorSettings {
-        seed: scenario.seed,
-        ..RobotEmulatorSettings::default()
-    };
-    let (_robot, robot_task) = RobotEmulator::new(robot_settings, world.clone(), robot_dev).spawn();
-    let gyro_params = scenario.gyro_board_params().map_err(anyhow::Error::msg)?;
-    let gyro_dev = PtyDevice::create(&dir, "gyro").context("creating the gyro pty")?;
-    let (_gyro, gyro_task) = GyroEmulator::new(gyro_params, world.clone(), gyro_dev).spawn();
-    let receiver_settings: ReceiverSettings = match scenario.gps.clone() {
-        Some(v) => v.try_into().context("the scenario's [gps] settings")?,
-        None => ReceiverSettings::default(),
-    };
-    let receiver = GpsReceiver::new(
-        receiver_settings,
-        scenario.datum,
-        scenario.gps_zones.clone(),
-        scenario.seed,
-    );
-    let gps_dev = PtyDevice::create(&dir, "gps").context("creating the GPS pty")?;
-    let (_gps, gps_task) = GpsEmulator::new(receiver, world.clone(), gps_dev).spawn();
+    let rig = Rig::start(
+        &dir,
+        Some(&scenario),
+        RigOptions {
+            truth: Some(truth_path.clone()),
+            ..RigOptions::default()
+        },
+    )?;
 
     let config = demo_config(&scenario, &dir);
     let (log_tx, mut log_rx) = tokio::sync::mpsc::unbounded_channel();
@@ -136,15 +114,10 @@ async fn run(args: DemoArgs) -> anyhow::Result<()> {
     };
     let daemon = tokio::spawn(daemon::run_until(config.clone(), options, stop.clone()));
 
-    let viewed = view(&config.server.socket, &world, &daemon).await;
+    let viewed = view(&config.server.socket, &rig.world, &daemon).await;
     stop.cancel();
     let daemon_result = daemon.await.context("the daemon task")?;
-    world_clock.abort();
-    for task in [robot_task, gyro_task, gps_task] {
-        task.abort();
-        let _ = task.await;
-    }
-    world.lock().flush_truth().context("flushing the truth file")?;
+    rig.stop().await?;
     daemon_result?;
     viewed?;
 

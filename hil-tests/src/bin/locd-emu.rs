@@ -1,22 +1,16 @@
-//! `locd-emu`: the emulated world standalone. Live: the Pioneer AT and the gyro board on pseudo-terminals behind
+//! `locd-emu`: the emulated world standalone. Live: the Pioneer AT, the gyro board and the GPS receiver on pseudo-terminals behind
 //! symlinks in a directory, driven by one simulated world in real time. Offline: a scenario's measurement file,
 //! ground truth and calibration data, written as fast as they can be computed.
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
-use hil_tests::emu::gps_receiver::GpsReceiver;
-use hil_tests::emu::gyro_board::GyroBoard;
-use hil_tests::emu::gyro_serve::serve_gyro_board;
-use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings, RobotModel};
+use hil_tests::emu::robot::RobotModel;
 use hil_tests::offline;
-use hil_tests::pty::PtyDevice;
+use hil_tests::rig::{Rig, RigOptions};
 use hil_tests::scenario::{Scenario, BUILTIN};
-use hil_tests::world::{RobotSettings, SharedWorld, World};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -127,110 +121,23 @@ fn run_offline(name: &str, out: &Path, seed: Option<u64>) -> Result<()> {
 }
 
 async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let scenario = cli.scenario.as_deref().map(Scenario::load).transpose()?;
-    let seed = cli.seed.or(scenario.as_ref().map(|s| s.seed)).unwrap_or(1);
-    let robot_settings = scenario
-        .as_ref()
-        .map(|s| s.robot)
-        .unwrap_or_else(RobotSettings::default);
-    let mut world = match scenario.as_ref().and_then(|s| s.trajectory.clone()) {
-        Some(t) => World::scripted(robot_settings, t, seed),
-        None => World::commanded(robot_settings, seed),
+    let options = RigOptions {
+        robot_model: cli.robot_model,
+        seed: cli.seed,
+        truth: cli.truth.clone(),
+        gyro: !cli.no_gyro,
+        gps: !cli.no_gps,
+        wait_for_open: !cli.no_wait,
     };
-    if let Some(path) = &cli.truth {
-        world
-            .record_truth(path)
-            .with_context(|| format!("opening the truth file {}", path.display()))?;
+    let rig = Rig::start(&dir, scenario.as_ref(), options)?;
+    for d in &rig.devices {
+        eprintln!("{}: {} -> {}", d.name, d.link.display(), d.pts);
     }
-    let scripted = scenario.as_ref().is_some_and(|s| s.trajectory.is_some());
-    let world = SharedWorld::new(world);
-    let epoch = tokio::time::Instant::now();
+    if scenario.as_ref().is_some_and(|s| s.trajectory.is_some()) && !cli.no_wait {
+        eprintln!("the scenario starts when a client opens the robot");
+    }
 
-    let robot_dev = PtyDevice::create(&dir, "robot").context("creating the robot pty")?;
-    eprintln!(
-        "robot ({}): {} -> {}",
-        cli.robot_model.subclass(),
-        robot_dev.link_path().display(),
-        robot_dev
-            .pts_path()
-            .map(|p| p.display().to_string())
-            .unwrap_or_default()
-    );
-    let settings = RobotEmulatorSettings {
-        model: cli.robot_model,
-        seed,
-        ..RobotEmulatorSettings::default()
-    };
-    let (robot, robot_task) = RobotEmulator::new(settings, world.clone(), robot_dev).spawn();
-    let clock = if scripted && !cli.no_wait {
-        eprintln!("scenario waits for a client to open the robot");
-        let robot = robot.clone();
-        world.spawn_realtime_after(async move {
-            while robot.stats().sessions == 0 {
-                tokio::time::sleep(std::time::Duration::from_millis(10)).await;
-            }
-            eprintln!("robot opened: scenario starts");
-        })
-    } else {
-        world.spawn_realtime()
-    };
-
-    let gyro_task = if cli.no_gyro {
-        None
-    } else {
-        let params = scenario
-            .as_ref()
-            .map(|s| s.gyro_board_params())
-            .transpose()
-            .map_err(anyhow::Error::msg)?
-            .unwrap_or_default();
-        let dev = PtyDevice::create(&dir, "gyro").context("creating the gyro pty")?;
-        eprintln!(
-            "gyro board: {} -> {}",
-            dev.link_path().display(),
-            dev.pts_path().map(|p| p.display().to_string()).unwrap_or_default()
-        );
-        let board = Arc::new(Mutex::new(GyroBoard::new(params)));
-        let w = world.clone();
-        Some(tokio::spawn(async move {
-            loop {
-                // With the emulator's own slave fd open the stream does not end; an error is logged and served
-                // again after a pause rather than ending the emulator.
-                let w = w.clone();
-                if let Err(e) = serve_gyro_board(dev.stream(), board.clone(), epoch, move |_| w.truth()).await {
-                    tracing::warn!("gyro board: {e}");
-                }
-                tokio::time::sleep(Duration::from_millis(100)).await;
-            }
-        }))
-    };
-
-    let gps_task = if cli.no_gps {
-        None
-    } else {
-        let settings = scenario
-            .as_ref()
-            .map(|s| s.gps_receiver_settings())
-            .transpose()
-            .map_err(anyhow::Error::msg)?
-            .unwrap_or_default();
-        let (datum, zones) = scenario
-            .as_ref()
-            .map(|s| (s.datum, s.gps_zones.clone()))
-            .unwrap_or_default();
-        let dev = PtyDevice::create(&dir, "gps").context("creating the GPS pty")?;
-        eprintln!(
-            "GPS receiver ({:?}): {} -> {}",
-            settings.generation,
-            dev.link_path().display(),
-            dev.pts_path().map(|p| p.display().to_string()).unwrap_or_default()
-        );
-        let receiver = GpsReceiver::new(settings, datum, zones, seed ^ 0x6e55);
-        Some(tokio::spawn(serve_gps(dev, receiver, epoch, world.clone())))
-    };
-
-    let scripted = scenario.as_ref().is_some_and(|s| s.trajectory.is_some());
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     let mut status = tokio::time::interval(Duration::from_secs(10));
     loop {
@@ -238,15 +145,15 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
             _ = tokio::signal::ctrl_c() => break,
             _ = sigterm.recv() => break,
             _ = status.tick() => {
-                let t = world.truth();
-                let s = robot.stats();
+                let t = rig.world.truth();
+                let s = rig.robot.stats();
                 tracing::info!(
                     "t {:.1} s: x {:.2} y {:.2} m, heading {:.1} deg, {:.1} m travelled; robot: {} sessions, {} SIPs",
                     t.t, t.x, t.y, t.theta.to_degrees(), t.distance, s.sessions, s.sips_sent
                 );
             }
-            _ = tokio::time::sleep(Duration::from_millis(100)), if scripted => {
-                if world.lock().finished() {
+            _ = tokio::time::sleep(Duration::from_millis(100)) => {
+                if rig.finished() {
                     tracing::info!("scenario finished");
                     tokio::time::sleep(Duration::from_secs(1)).await;
                     break;
@@ -254,48 +161,5 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
             }
         }
     }
-    // The tasks own the devices: once aborted and joined, the ptys are closed and the links removed.
-    clock.abort();
-    robot_task.abort();
-    let _ = robot_task.await;
-    for t in [gyro_task, gps_task].into_iter().flatten() {
-        t.abort();
-        let _ = t.await;
-    }
-    world.lock().flush_truth().context("flushing the truth file")?;
-    Ok(())
-}
-
-/// Serves the sans-IO NovAtel receiver on its pty: commands in, answers and due logs out, logs made from the
-/// world's truth at the world's time (seconds since `epoch`).
-async fn serve_gps(dev: PtyDevice, mut receiver: GpsReceiver, epoch: tokio::time::Instant, world: SharedWorld) {
-    let mut stream = dev.stream();
-    let mut buf = [0u8; 256];
-    loop {
-        let now = epoch.elapsed().as_secs_f64();
-        let out = receiver.poll(now, &world.truth());
-        if !out.is_empty() {
-            if let Err(e) = stream.write_all(&out).await {
-                tracing::warn!("GPS pty write: {e}");
-            }
-        }
-        // Nothing scheduled: the receiver only waits for commands.
-        let next = receiver.next_due().unwrap_or(now + 1.0).max(now);
-        let wake = epoch + Duration::from_secs_f64(next);
-        tokio::select! {
-            read = stream.read(&mut buf) => match read {
-                Ok(n) => {
-                    let answer = receiver.receive(&buf[..n]);
-                    if let Err(e) = stream.write_all(&answer).await {
-                        tracing::warn!("GPS pty write: {e}");
-                    }
-                }
-                Err(e) => {
-                    tracing::warn!("GPS pty read: {e}");
-                    tokio::time::sleep(Duration::from_millis(100)).await;
-                }
-            },
-            _ = tokio::time::sleep_until(wake) => {}
-        }
-    }
+    rig.stop().await
 }
