@@ -42,7 +42,8 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    cli::init_logging(&cli.log);
+    let quiet = !matches!(cli.command, Command::Run(_) | Command::CheckConfig(_));
+    cli::init_logging(&cli.log, quiet);
     cli::exit(match cli.command {
         Command::Run(a) => cli::run::run(a),
         Command::Demo(a) => cli::demo::demo(a),

@@ -26,10 +26,14 @@ pub const EXIT_CONFIG: u8 = 78;
 
 /// Logs to stderr: with timestamps on a terminal, without them under systemd (the journal adds its own), no colours
 /// unless stderr is a terminal.
-pub fn init_logging(args: &LogArgs) {
+///
+/// `quiet` commands (the demo with its live view, the offline tools) show only warnings unless `-v` asks for more;
+/// the daemon logs at info.
+pub fn init_logging(args: &LogArgs, quiet: bool) {
     use std::io::IsTerminal;
     use tracing_subscriber::EnvFilter;
     let default = match args.verbose {
+        0 if quiet => "warn",
         0 => "info",
         1 => "debug",
         _ => "trace",
