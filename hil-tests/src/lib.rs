@@ -6,6 +6,7 @@ pub mod geodesy_ref;
 pub mod motor_control;
 pub mod offline;
 pub mod pty;
+pub mod rig;
 pub mod scenario;
 pub mod sensors;
 pub mod trajectory;

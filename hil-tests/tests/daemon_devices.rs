@@ -4,15 +4,14 @@
 
 mod support;
 
-use hil_tests::world::RobotSettings;
 use std::time::{Duration, Instant};
 use support::{Client, Daemon, EmulatedRobot, Scratch};
 
 #[test]
 fn live_devices_stream_poses_and_sigterm_leaves_a_clean_recording() {
     let scratch = Scratch::new("devices");
-    let emu = EmulatedRobot::start(&scratch.dir, RobotSettings::default());
-    let config = scratch.config_with_devices(&emu.config());
+    let emu = EmulatedRobot::start(&scratch.dir, false);
+    let config = scratch.config(&emu.config());
     let record = scratch.path("rec");
     let mut daemon = Daemon::start_with(&config, &scratch.socket(), &["--record".as_ref(), record.as_os_str()]);
     let mut c = Client::connect(&scratch.socket());

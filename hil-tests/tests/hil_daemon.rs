@@ -10,7 +10,6 @@ use std::time::{Duration, Instant};
 
 use hil_tests::emu::gps_pty::GpsEmulatorHandle;
 use hil_tests::geo_frame::{GpsZone, GpsZoneKind};
-use hil_tests::world::RobotSettings;
 use rustix::process::Signal;
 use serde_json::Value;
 use support::{wait_blocking, Client, Daemon, EmulatedRobot, Scratch};
@@ -18,8 +17,8 @@ use support::{wait_blocking, Client, Daemon, EmulatedRobot, Scratch};
 /// Starts the emulators and a daemon on them, and waits until both devices are connected.
 fn rig(name: &str) -> (Scratch, EmulatedRobot, Daemon, Client) {
     let scratch = Scratch::new(name);
-    let emu = EmulatedRobot::start(&scratch.dir, RobotSettings::default());
-    let config = scratch.config_with_devices(&emu.config());
+    let emu = EmulatedRobot::start(&scratch.dir, false);
+    let config = scratch.config(&emu.config());
     let daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
     assert_eq!(c.next().unwrap()["class"], "VERSION");
@@ -30,18 +29,17 @@ fn rig(name: &str) -> (Scratch, EmulatedRobot, Daemon, Client) {
 }
 
 /// [`rig`] with the emulated NovAtel receiver at `gps` too.
-fn rig_with_gps(name: &str) -> (Scratch, EmulatedRobot, GpsEmulatorHandle, Daemon, Client) {
+fn rig_with_gps(name: &str) -> (Scratch, EmulatedRobot, Daemon, Client) {
     let scratch = Scratch::new(name);
-    let emu = EmulatedRobot::start(&scratch.dir, RobotSettings::default());
-    let (gps, gps_link) = emu.spawn_gps(&scratch.dir, "gps");
-    let config = scratch.config_with_devices(&format!("{}\n[gps]\npath = \"{}\"\n", emu.config(), gps_link.display()));
+    let emu = EmulatedRobot::start(&scratch.dir, true);
+    let config = scratch.config(&emu.config());
     let daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
     assert_eq!(c.next().unwrap()["class"], "VERSION");
     for device in ["robot", "gyro", "gps"] {
         c.device_until(device, Duration::from_secs(15), |d| d["state"] == "connected");
     }
-    (scratch, emu, gps, daemon, c)
+    (scratch, emu, daemon, c)
 }
 
 /// The global pose's position in the local frame.
@@ -55,7 +53,8 @@ fn global_xy(pose: &Value) -> (f64, f64) {
 
 #[test]
 fn a_gps_outage_switches_to_dead_reckoning_without_a_jump_and_back_with_hysteresis() {
-    let (scratch, emu, gps, mut daemon, mut c) = rig_with_gps("outage");
+    let (scratch, emu, mut daemon, mut c) = rig_with_gps("outage");
+    let gps = emu.gps();
     let (_, anchored) = c.ask_until("?POSE;", "POSE", Duration::from_secs(15), |p| p["source"] == "gps");
     eprintln!("outage: pose on GPS {anchored:?} after the receiver connected");
 
@@ -151,7 +150,7 @@ fn the_robot_stops_when_the_daemon_hangs_and_is_stopped_before_a_sigterm_exit() 
     // SIGSTOP: the daemon hangs; the robot's watchdog stops it 2 s after the last PULSE (sent at most 500 ms
     // before the signal).
     daemon.signal(Signal::STOP);
-    let watchdog = wait_blocking(Duration::from_secs(4), || emu.robot.stats().watchdog_stopped)
+    let watchdog = wait_blocking(Duration::from_secs(4), || emu.rig.robot.stats().watchdog_stopped)
         .expect("the watchdog stops the robot of a hung daemon");
     let at_rest = wait_blocking(Duration::from_secs(3), || emu.speed().abs() < 1e-6).map(|d| d + watchdog);
     eprintln!("daemon hung: motors stopped {watchdog:?} after SIGSTOP, robot at rest after {at_rest:?}");
@@ -171,10 +170,10 @@ fn the_robot_stops_when_the_daemon_hangs_and_is_stopped_before_a_sigterm_exit() 
     // disables the motors, before it exits; the robot is at rest long before a watchdog would act.
     emu.drive(300.0);
     wait_blocking(Duration::from_secs(5), || emu.speed() > 0.25).expect("the robot drives again");
-    let before = emu.robot.stats();
+    let before = emu.rig.robot.stats();
     let sigterm = Instant::now();
     let (status, exit) = daemon.stop(Signal::TERM);
-    let after = emu.robot.stats();
+    let after = emu.rig.robot.stats();
     let rest = wait_blocking(Duration::from_secs(3), || emu.speed().abs() < 1e-6).map(|d| d + sigterm.elapsed());
     eprintln!("SIGTERM while driving at 0.3 m/s: exit {status} after {exit:?}, robot at rest after {rest:?}");
     assert_eq!(status.code(), Some(0), "{}", daemon.stderr());
@@ -184,7 +183,7 @@ fn the_robot_stops_when_the_daemon_hangs_and_is_stopped_before_a_sigterm_exit() 
     let rest = rest.expect("the robot stops after SIGTERM");
     assert!(rest < Duration::from_millis(1900), "at rest only after {rest:?}");
     assert_eq!(
-        emu.robot.stats().watchdog_stops,
+        emu.rig.robot.stats().watchdog_stops,
         before.watchdog_stops,
         "stopped by the watchdog, not the daemon"
     );
@@ -200,8 +199,8 @@ fn unplug_and_replug(
     let unplugged = Instant::now();
     emu.block_on(async {
         match device {
-            "robot" => emu.robot.unplug().await,
-            "gyro" => emu.gyro.unplug().await,
+            "robot" => emu.rig.robot.unplug().await,
+            "gyro" => emu.gyro().unplug().await,
             _ => gps.unplug().await,
         }
     });
@@ -220,8 +219,8 @@ fn unplug_and_replug(
     );
     emu.block_on(async {
         match device {
-            "robot" => emu.robot.replug().await,
-            "gyro" => emu.gyro.replug().await,
+            "robot" => emu.rig.robot.replug().await,
+            "gyro" => emu.gyro().replug().await,
             _ => gps.replug().await,
         }
     })
@@ -241,11 +240,12 @@ fn unplug_and_replug(
 
 #[test]
 fn unplugged_devices_are_flagged_and_back_within_2_s_of_the_replug() {
-    let (_scratch, emu, gps, mut daemon, mut c) = rig_with_gps("replug");
+    let (_scratch, emu, mut daemon, mut c) = rig_with_gps("replug");
+    let gps = emu.gps();
     let (_, first) = c.ask_until("?POSE;", "POSE", Duration::from_secs(10), |p| p["degraded"] == false);
     eprintln!("first pose with all three devices healthy {first:?} after they connected");
     for device in ["robot", "gyro", "gps"] {
-        let (flagged, back) = unplug_and_replug(&emu, &gps, &mut c, device);
+        let (flagged, back) = unplug_and_replug(&emu, gps, &mut c, device);
         assert!(
             flagged < Duration::from_millis(1500),
             "{device} flagged after {flagged:?}"
@@ -264,24 +264,24 @@ fn line_noise_and_bit_errors_on_the_gyro_are_counted_and_survived() {
     // Bursts of garbage (1 to 8 random bytes, stray sync bytes and all, before one frame in five) for 50 bursts:
     // the decoder hunts through them; a burst can at most cost the frame it precedes.
     let lost0 = start["lost"].as_u64().unwrap();
-    emu.gyro.set_faults(|f| f.noise_probability = 0.2);
-    wait_blocking(Duration::from_secs(10), || emu.gyro.stats().noise_bursts >= 50).expect("50 noise bursts");
-    let bursts = emu.gyro.stats().noise_bursts;
+    emu.gyro().set_faults(|f| f.noise_probability = 0.2);
+    wait_blocking(Duration::from_secs(10), || emu.gyro().stats().noise_bursts >= 50).expect("50 noise bursts");
+    let bursts = emu.gyro().stats().noise_bursts;
     let noisy = c.device("gyro");
     let noise_lost = noisy["lost"].as_u64().unwrap() - lost0;
     assert_eq!(noisy["state"], "connected", "{noisy}");
     assert!(noise_lost <= bursts / 4, "{noise_lost} frames lost to {bursts} bursts");
-    emu.gyro.set_faults(|f| {
+    emu.gyro().set_faults(|f| {
         f.noise_probability = 0.0;
         f.corrupt_probability = 1.0 - 0.999f64.powi(104);
     });
-    let corrupted_before = emu.gyro.stats().frames_corrupted;
+    let corrupted_before = emu.gyro().stats().frames_corrupted;
     let lost_before = c.device("gyro")["lost"].as_u64().unwrap();
     let (_, _) = c.device_until("gyro", Duration::from_secs(10), |d| {
         d["lost"].as_u64().unwrap() >= lost_before + 30
     });
-    emu.gyro.set_faults(|f| f.corrupt_probability = 0.0);
-    let board = emu.gyro.stats();
+    emu.gyro().set_faults(|f| f.corrupt_probability = 0.0);
+    let board = emu.gyro().stats();
     let corrupted = board.frames_corrupted - corrupted_before;
     let end = c.device("gyro");
     let lost = end["lost"].as_u64().unwrap() - lost_before;
@@ -451,7 +451,7 @@ fn two_hundred_watchers_and_bad_clients_do_not_delay_anyone() {
 fn a_second_daemon_on_the_same_serial_ports_does_not_steal_them() {
     let (_scratch, emu, mut first, mut c) = rig("ports");
     let other = Scratch::new("ports-second");
-    let config = other.config_with_devices(&emu.config());
+    let config = other.config(&emu.config());
     let mut second = Daemon::start(&config, &other.socket());
     let mut c2 = Client::connect(&other.socket());
     c2.next();
@@ -467,7 +467,7 @@ fn a_second_daemon_on_the_same_serial_ports_does_not_steal_them() {
         robot["message"]
             .as_str()
             .unwrap()
-            .contains(&emu.robot_link.display().to_string()),
+            .contains(&emu.link("robot").display().to_string()),
         "{robot}"
     );
     // The first keeps both devices, without a reconnect.
@@ -486,11 +486,11 @@ fn a_second_daemon_on_the_same_serial_ports_does_not_steal_them() {
 #[test]
 fn a_gps_on_the_gyro_path_is_refused_and_the_rest_runs() {
     let scratch = Scratch::new("wrongkind");
-    let emu = EmulatedRobot::start(&scratch.dir, RobotSettings::default());
-    let (gps, gps_link) = emu.spawn_gps(&scratch.dir, "gps-on-gyro-port");
-    let config = scratch.config_with_devices(&format!(
+    let emu = EmulatedRobot::start(&scratch.dir, true);
+    let (gps, gps_link) = (emu.gps(), emu.link("gps"));
+    let config = scratch.config(&format!(
         "\n[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n",
-        emu.robot_link.display(),
+        emu.link("robot").display(),
         gps_link.display()
     ));
     let mut daemon = Daemon::start(&config, &scratch.socket());
@@ -532,7 +532,7 @@ fn garbage_bad_checksums_and_a_frame_cut_off_on_the_robot_line_are_counted_and_s
     let mut injected = 0;
     for _ in 0..10 {
         for burst in [&garbage, &bad_checksum, &cut_off] {
-            emu.block_on(emu.robot.inject(burst.clone()));
+            emu.block_on(emu.rig.robot.inject(burst.clone()));
             injected += 1;
             std::thread::sleep(Duration::from_millis(50));
         }

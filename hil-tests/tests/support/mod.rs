@@ -48,11 +48,11 @@ impl Scratch {
         self.dir.join("locd.sock")
     }
 
-    /// Writes a config with the server and state sections pointing into the scratch directory, the three devices
-    /// configured on paths where nothing is plugged in, plus `extra`.
-    pub fn config(&self, extra: &str) -> PathBuf {
-        self.config_with_devices(&format!(
-            "[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n\n[gps]\npath = \"{}\"\n\n{extra}",
+    /// A config with all three devices configured on paths inside the scratch directory where nothing is plugged in
+    /// (so a test never touches a real /dev/ttyUSB*), plus `extra`.
+    pub fn config_with_absent_devices(&self, extra: &str) -> PathBuf {
+        self.config(&format!(
+            "\n[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n\n[gps]\npath = \"{}\"\n{extra}",
             self.dir.join("no-robot").display(),
             self.dir.join("no-gyro").display(),
             self.dir.join("no-gps").display(),
@@ -61,10 +61,10 @@ impl Scratch {
 
     /// Writes a config with the server and state sections pointing into the scratch directory, plus `extra` (the
     /// device sections: a device left out is disabled).
-    pub fn config_with_devices(&self, extra: &str) -> PathBuf {
+    pub fn config(&self, extra: &str) -> PathBuf {
         let path = self.dir.join("locd.toml");
         let text = format!(
-            "[server]\nsocket = \"{}\"\nmode = 0o600\n\n[state]\ndir = \"{}\"\n\n{extra}",
+            "[server]\nsocket = \"{}\"\nmode = 0o600\n\n[state]\ndir = \"{}\"\n{extra}",
             self.socket().display(),
             self.dir.join("state").display()
         );
@@ -337,56 +337,54 @@ pub fn wait_blocking(limit: Duration, mut cond: impl FnMut() -> bool) -> Option<
     }
 }
 
-/// The emulated Pioneer AT and gyro board on ptys in `dir` (links `robot` and `gyro`), on a runtime of their own so
-/// a test can drive the real daemon from plain blocking code.
+/// The emulated robot (`hil_tests::rig::Rig`: the Pioneer AT, the gyro board and, when asked, the NovAtel
+/// receiver on ptys in `dir`, links `robot`, `gyro`, `gps`), on a runtime of its own so a test can drive the real
+/// daemon from plain blocking code.
 pub struct EmulatedRobot {
-    pub world: hil_tests::world::SharedWorld,
-    pub robot: hil_tests::emu::robot::RobotEmulatorHandle,
-    pub gyro: hil_tests::emu::gyro_pty::GyroEmulatorHandle,
-    pub robot_link: PathBuf,
-    pub gyro_link: PathBuf,
+    pub rig: hil_tests::rig::Rig,
     runtime: tokio::runtime::Runtime,
 }
 
 impl EmulatedRobot {
-    pub fn start(dir: &Path, robot: hil_tests::world::RobotSettings) -> EmulatedRobot {
-        use hil_tests::emu::gyro_board::GyroBoardParams;
-        use hil_tests::emu::gyro_pty::GyroEmulator;
-        use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings};
-        use hil_tests::pty::PtyDevice;
-        use hil_tests::world::{SharedWorld, World};
+    pub fn start(dir: &Path, gps: bool) -> EmulatedRobot {
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)
             .enable_all()
             .build()
             .unwrap();
-        let _entered = runtime.enter();
-        let world = SharedWorld::new(World::commanded(robot, 3));
-        // The tasks run until the runtime is dropped with this struct.
-        drop(world.spawn_realtime());
-        let robot_device = PtyDevice::create(dir, "robot").unwrap();
-        let robot_link = robot_device.link_path().to_path_buf();
-        let (robot, _task) = RobotEmulator::new(RobotEmulatorSettings::default(), world.clone(), robot_device).spawn();
-        let gyro_device = PtyDevice::create(dir, "gyro").unwrap();
-        let gyro_link = gyro_device.link_path().to_path_buf();
-        let (gyro, _task) = GyroEmulator::new(GyroBoardParams::default(), world.clone(), gyro_device).spawn();
-        EmulatedRobot {
-            world,
-            robot,
-            gyro,
-            robot_link,
-            gyro_link,
-            runtime,
-        }
+        let options = hil_tests::rig::RigOptions {
+            seed: Some(3),
+            gps,
+            ..hil_tests::rig::RigOptions::default()
+        };
+        let rig = {
+            let _entered = runtime.enter();
+            hil_tests::rig::Rig::start(dir, None, options).expect("the emulated robot starts")
+        };
+        EmulatedRobot { rig, runtime }
     }
 
-    /// The daemon's `[robot]` and `[gyro]` sections for these links.
+    /// The link of device `name`.
+    pub fn link(&self, name: &str) -> PathBuf {
+        let device = self.rig.devices.iter().find(|d| d.name == name);
+        device.unwrap_or_else(|| panic!("no {name} emulated")).link.clone()
+    }
+
+    pub fn gyro(&self) -> &hil_tests::emu::gyro_pty::GyroEmulatorHandle {
+        self.rig.gyro.as_ref().expect("the gyro is emulated")
+    }
+
+    pub fn gps(&self) -> &hil_tests::emu::gps_pty::GpsEmulatorHandle {
+        self.rig.gps.as_ref().expect("the GPS is emulated")
+    }
+
+    /// The daemon's device sections, one per emulated device.
     pub fn config(&self) -> String {
-        format!(
-            "\n[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n",
-            self.robot_link.display(),
-            self.gyro_link.display()
-        )
+        self.rig
+            .devices
+            .iter()
+            .map(|d| format!("\n[{}]\npath = \"{}\"\n", d.name, d.link.display()))
+            .collect()
     }
 
     /// Runs `f` on the emulators' runtime (unplug, replug).
@@ -397,26 +395,12 @@ impl EmulatedRobot {
     /// Sets the robot driving at `mm_s` as if another client had commanded it (the daemon itself never does).
     pub fn drive(&self, mm_s: f64) {
         use hil_tests::motor_control::DriveCommand;
-        let mut world = self.world.lock();
+        let mut world = self.rig.world.lock();
         world.command(DriveCommand::Enable(true));
         world.command(DriveCommand::Vel(mm_s));
     }
 
     pub fn speed(&self) -> f64 {
-        self.world.truth().speed
-    }
-
-    /// The emulated NovAtel receiver, on the same world, at `dir/name` (for a GPS plugged into another's path).
-    pub fn spawn_gps(&self, dir: &Path, name: &str) -> (hil_tests::emu::gps_pty::GpsEmulatorHandle, PathBuf) {
-        use hil_tests::emu::gps_pty::GpsEmulator;
-        use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverSettings};
-        use hil_tests::geo_frame::Datum;
-        use hil_tests::pty::PtyDevice;
-        let _entered = self.runtime.enter();
-        let device = PtyDevice::create(dir, name).unwrap();
-        let link = device.link_path().to_path_buf();
-        let receiver = GpsReceiver::new(ReceiverSettings::default(), Datum::default(), vec![], 9);
-        let (gps, _task) = GpsEmulator::new(receiver, self.world.clone(), device).spawn();
-        (gps, link)
+        self.rig.world.truth().speed
     }
 }
