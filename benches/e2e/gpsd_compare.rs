@@ -153,6 +153,7 @@ pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
     std::fs::write(dir.0.join("locd.toml"), locd_config(&dir.0))?;
     std::fs::create_dir_all(dir.0.join("state"))?;
     let locd_gps = crate::daemon::check_config(locd, &dir.0.join("locd.toml"));
+    let locd_feeds = locd_gps.clone();
     if locd_gps.is_err() {
         // gpsd is still measured; locd runs without a device so the feed and window are the same.
         std::fs::write(
@@ -234,13 +235,17 @@ pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
             let bytes = receiver.poll(t, &Truth { t, ..Truth::default() });
             let text = String::from_utf8_lossy(&bytes).into_owned();
             for (k, sentence) in text.split_inclusive('\n').enumerate() {
-                let (first, second) = if (epoch + k as u64).is_multiple_of(2) {
-                    (&gpsd_pty, &locd_pty)
+                // A pty nobody reads fills up and blocks the writer: without a GPS in locd, only gpsd is fed.
+                let order: &[&PtyDevice] = if locd_feeds.is_err() {
+                    &[&gpsd_pty]
+                } else if (epoch + k as u64).is_multiple_of(2) {
+                    &[&gpsd_pty, &locd_pty]
                 } else {
-                    (&locd_pty, &gpsd_pty)
+                    &[&locd_pty, &gpsd_pty]
                 };
-                first.write_all(sentence.as_bytes()).await?;
-                second.write_all(sentence.as_bytes()).await?;
+                for pty in order {
+                    pty.write_all(sentence.as_bytes()).await?;
+                }
                 if window.is_some() {
                     sentences_in_window += 1;
                 }
