@@ -2,7 +2,7 @@
 //! clients watching the pose, at nominal and stress rates; then, in the same invocation, locd next to Debian's gpsd
 //! on the same NMEA stream.
 //!
-//! Run it through `bench/e2e.sh` (which installs gpsd and builds everything in release mode), or directly:
+//! Run it through `hil-tests/benches/e2e.sh` (which installs gpsd and builds everything in release mode), or directly:
 //! `cargo bench --bench e2e -- [--seconds N] [--only NAME[,NAME..]]`. It prints figures and never fails on them.
 //!
 //! # How latency is measured

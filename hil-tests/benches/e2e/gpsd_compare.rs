@@ -120,7 +120,7 @@ pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
     println!("\n== locd vs gpsd: one NMEA stream (GGA, RMC, GST, VTG at {EPOCH_HZ} Hz) to both");
     let gpsd_bin = Path::new("/usr/sbin/gpsd");
     if !gpsd_bin.exists() {
-        bail!("gpsd is not installed (bench/e2e.sh installs it: apt-get install -y gpsd gpsd-clients)");
+        bail!("gpsd is not installed (hil-tests/benches/e2e.sh installs it: apt-get install -y gpsd gpsd-clients)");
     }
     let dir = TempDir::new("gpsd")?;
     let runtime = tokio::runtime::Builder::new_multi_thread()

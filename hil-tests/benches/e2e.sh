@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # End-to-end benchmark of locd, and locd next to gpsd, in one invocation. Prints figures; never fails on them.
 #
-#   bench/e2e.sh [--seconds N] [--only nominal|stress|gpsd|"1 client"|...]
+#   hil-tests/benches/e2e.sh [--seconds N] [--only nominal|stress|gpsd|"1 client"|...]
 #
 # Installs Debian's gpsd (not a dependency of the project) if it is missing, builds locd in release mode, and runs
-# the `e2e` bench target (benches/e2e/), which starts target/release/locd against the emulated devices on ptys.
+# the `e2e` bench target (hil-tests/benches/e2e/), which starts target/release/locd against the emulated devices on ptys.
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/../.."
 
 if ! command -v gpsd >/dev/null 2>&1 && [ ! -x /usr/sbin/gpsd ]; then
     echo "installing gpsd (Debian package) for the comparison..."
