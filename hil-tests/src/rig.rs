@@ -130,17 +130,18 @@ impl Rig {
             None
         };
 
-        let clock = if scripted && options.wait_for_open {
-            let robot = robot.clone();
-            world.spawn_realtime_after(async move {
+        if scripted && options.wait_for_open {
+            world.lock().hold_script();
+            let (robot, world) = (robot.clone(), world.clone());
+            tasks.push(tokio::spawn(async move {
                 while robot.stats().sessions == 0 {
                     tokio::time::sleep(Duration::from_millis(10)).await;
                 }
+                world.lock().start_script();
                 tracing::info!("robot opened: the scenario starts");
-            })
-        } else {
-            world.spawn_realtime()
-        };
+            }));
+        }
+        let clock = world.spawn_realtime();
         Ok(Rig {
             world,
             robot,

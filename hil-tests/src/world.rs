@@ -117,6 +117,8 @@ const TRUTH_INTERVAL: f64 = 0.01;
 pub struct World {
     settings: RobotSettings,
     motion: Motion,
+    /// World time at which the scripted trajectory's time 0 falls; None while the script is held at its start.
+    script_start: Option<f64>,
     controller: MotorController,
     odometry: FirmwareOdometry,
     truth: Truth,
@@ -145,6 +147,7 @@ impl World {
         World {
             settings,
             motion,
+            script_start: Some(0.0),
             controller: MotorController::new(settings.limits, settings.axle_m * 1000.0),
             odometry: FirmwareOdometry::new(settings.axle_m * 1000.0),
             truth: Truth::default(),
@@ -213,10 +216,26 @@ impl World {
         self.controller.set_watchdog_stopped(stopped);
     }
 
+    /// Holds a scripted trajectory at its start (the robot at rest) while world time runs on, until
+    /// [`World::start_script`]: a live scenario then begins when its robot has a client, so the client sees the whole
+    /// opening rest (the gyro bias window) however long it took to connect.
+    pub fn hold_script(&mut self) {
+        self.script_start = None;
+    }
+
+    /// Starts a held scripted trajectory now (no effect if it is already running).
+    pub fn start_script(&mut self) {
+        if self.script_start.is_none() {
+            self.script_start = Some(self.truth.t);
+        }
+    }
+
     /// Whether the scripted trajectory is over (always false for a commanded world).
     pub fn finished(&self) -> bool {
         match &self.motion {
-            Motion::Scripted(t) => self.truth.t >= t.duration(),
+            Motion::Scripted(t) => self
+                .script_start
+                .is_some_and(|start| self.truth.t - start >= t.duration()),
             Motion::Commanded => false,
         }
     }
@@ -262,7 +281,10 @@ impl World {
         let (v_left, v_right, speed, yaw_rate, enc_left, enc_right);
         match &self.motion {
             Motion::Scripted(traj) => {
-                let (v, w) = traj.mean_rates(self.truth.t, self.truth.t + dt);
+                let (v, w) = match self.script_start {
+                    Some(start) => traj.mean_rates(self.truth.t - start, self.truth.t + dt - start),
+                    None => (0.0, 0.0),
+                };
                 v_left = v - w * axle / 2.0;
                 v_right = v + w * axle / 2.0;
                 speed = v;
@@ -343,19 +365,8 @@ impl SharedWorld {
     /// call (in whole 1 ms steps, so a late tick catches up instead of stretching time). Abort the task to stop it; the
     /// truth file is flushed every second.
     pub fn spawn_realtime(&self) -> tokio::task::JoinHandle<()> {
-        self.spawn_realtime_after(std::future::ready(()))
-    }
-
-    /// As [`SharedWorld::spawn_realtime`], but the world stands still (time 0, at rest) until `gate` completes: a
-    /// scripted scenario then starts only when its robot has a client, so the client sees the whole of its opening
-    /// rest (the gyro bias window) however long it took to connect.
-    pub fn spawn_realtime_after<F>(&self, gate: F) -> tokio::task::JoinHandle<()>
-    where
-        F: std::future::Future<Output = ()> + Send + 'static,
-    {
         let world = self.clone();
         tokio::spawn(async move {
-            gate.await;
             let start = tokio::time::Instant::now();
             let offset = world.lock().time();
             let mut tick = tokio::time::interval(Duration::from_millis(1));
@@ -456,6 +467,29 @@ mod tests {
         assert!((t.theta.to_degrees() - 360.0).abs() < 1e-9);
         assert!((t.distance - 8.0).abs() < 1e-9);
         assert!((w.odometry().heading().to_degrees() - 400.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_held_script_waits_at_rest_then_plays_whole() {
+        let traj = Trajectory {
+            segments: vec![Segment::Straight {
+                distance: 1.0,
+                speed: 0.5,
+            }],
+            limits: ProfileLimits::default(),
+        };
+        let duration = traj.duration();
+        let mut w = World::scripted(RobotSettings::default(), traj, 3);
+        w.hold_script();
+        w.advance_to(5.0, 0.001);
+        assert_eq!((w.truth().distance, w.truth().speed), (0.0, 0.0), "held at rest");
+        assert!(!w.finished());
+        w.start_script();
+        w.advance_to(5.0 + duration - 0.1, 0.001);
+        assert!(!w.finished());
+        w.advance_to(5.0 + duration + 0.01, 0.001);
+        assert!(w.finished());
+        assert!((w.truth().distance - 1.0).abs() < 1e-6, "{:?}", w.truth());
     }
 
     #[test]
