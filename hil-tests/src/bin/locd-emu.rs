@@ -3,14 +3,12 @@
 //! ground truth and calibration data, written as fast as they can be computed.
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use hil_tests::emu::gps_receiver::GpsReceiver;
-use hil_tests::emu::gyro_board::GyroBoard;
-use hil_tests::emu::gyro_serve::serve_gyro_board;
+use hil_tests::emu::gyro_pty::GyroEmulator;
 use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings, RobotModel};
 use hil_tests::offline;
 use hil_tests::pty::PtyDevice;
@@ -176,19 +174,10 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
             dev.link_path().display(),
             dev.pts_path().map(|p| p.display().to_string()).unwrap_or_default()
         );
-        let board = Arc::new(Mutex::new(GyroBoard::new(params)));
-        let w = world.clone();
-        Some(tokio::spawn(async move {
-            loop {
-                // With the emulator's own slave fd open the stream does not end; an error is logged and served
-                // again after a pause rather than ending the emulator.
-                let w = w.clone();
-                if let Err(e) = serve_gyro_board(dev.stream(), board.clone(), epoch, move |_| w.truth()).await {
-                    tracing::warn!("gyro board: {e}");
-                }
-                tokio::time::sleep(Duration::from_millis(100)).await;
-            }
-        }))
+        // The board streams whether or not anyone reads the pty (bytes nobody takes are dropped and counted), so
+        // a client that is absent or slow never stalls the board's clock.
+        let (_gyro, gyro_task) = GyroEmulator::new(params, world.clone(), dev).spawn();
+        Some(gyro_task)
     };
 
     let gps_task = if cli.no_gps {
