@@ -483,6 +483,25 @@ async fn locd_emu_serves_robot_gyro_and_gps_links_and_cleans_up_on_sigterm() {
     assert!(text.matches("#BESTPOSA").count() >= 3, "{text}");
     drop(port);
 
+    // The gyro board identifies itself and streams; then nobody reads it while the robot is driven.
+    let board = Port::open(&gyro).unwrap();
+    let read_board = |board: Port, what: &'static str| async move {
+        board.write(b"ID?\r\nSTART\r\n").unwrap();
+        let mut bytes = Vec::new();
+        let end = Instant::now() + Duration::from_secs(5);
+        let mut buf = [0u8; 512];
+        let id = b"ID,locd-emu";
+        while Instant::now() < end && !(bytes.windows(id.len()).any(|w| w == id) && bytes.len() > 2000) {
+            if let Some(n) = board.read_until(&mut buf, end).await.unwrap() {
+                bytes.extend_from_slice(&buf[..n]);
+            }
+        }
+        assert!(bytes.windows(id.len()).any(|w| w == id), "{what}: no identity");
+        assert!(bytes.len() > 2000, "{what}: {} bytes", bytes.len());
+        board
+    };
+    let board = read_board(board, "first").await;
+
     let mut d = Driver::new(&robot, Instant::now());
     assert!(
         d.run_until(Duration::from_secs(10), |d| d.connected()).await,
@@ -503,6 +522,9 @@ async fn locd_emu_serves_robot_gyro_and_gps_links_and_cleans_up_on_sigterm() {
         "scripted motion shows in the SIPs"
     );
     drop(d);
+    // Seconds of frames nobody read: the board kept its clock (what the pty could not take was dropped) and
+    // answers at once.
+    read_board(board, "after seconds unread").await;
 
     let pid = rustix::process::Pid::from_raw(child.id() as i32).expect("pid");
     rustix::process::kill_process(pid, rustix::process::Signal::TERM).expect("SIGTERM");
