@@ -1,9 +1,11 @@
 //! Raw-byte recording of every device (`locd run --record DIR`), and reading recordings back (`locd replay`).
 //!
-//! Device tasks hold a [`RecordTap`] and call [`RecordTap::record`] with every chunk they read; the recorder task
-//! ([`spawn_recorder`]) appends the chunks with their monotonic timestamps to one file, flushing it at least once a
-//! second, so a crash loses at most the last second. [`RecordingReader`] iterates a file back as [`RecordedChunk`]s.
-//! A disabled tap costs one branch.
+//! Device tasks send each chunk they read to the fusion task together with the measurements decoded from it
+//! ([`crate::devices::DeviceBatch`]); the fusion task hands the chunk to the [`Recorder`] just before handling those
+//! measurements, so the file holds the chunks in the order the estimator saw them. The recorder task
+//! ([`spawn_recorder`]) appends them with their monotonic timestamps to one file, flushing it at least every
+//! [`FLUSH_INTERVAL`], so a crash loses at most that much. [`RecordingReader`] iterates a file back as
+//! [`RecordedChunk`]s.
 //!
 //! File format (docs/recording.md): the 8 bytes `LOCDREC1`, then records back to back, each
 //! `[u8 device][f64 t][u32 len][len bytes]`, little-endian; device 1 robot, 2 gyro, 3 gps; `t` in seconds on the
@@ -25,33 +27,6 @@ pub struct RecordedChunk {
     pub device: DeviceKind,
     pub t: Seconds,
     pub bytes: Vec<u8>,
-}
-
-#[derive(Clone, Debug)]
-pub struct RecordTap {
-    device: DeviceKind,
-    tx: Option<mpsc::UnboundedSender<RecordedChunk>>,
-}
-
-impl RecordTap {
-    pub fn disabled(device: DeviceKind) -> Self {
-        RecordTap { device, tx: None }
-    }
-
-    pub fn new(device: DeviceKind, tx: mpsc::UnboundedSender<RecordedChunk>) -> Self {
-        RecordTap { device, tx: Some(tx) }
-    }
-
-    pub fn record(&self, t: Seconds, bytes: &[u8]) {
-        if let Some(tx) = &self.tx {
-            // The recorder only goes away at shutdown, after the device tasks; nothing to do if it already has.
-            let _ = tx.send(RecordedChunk {
-                device: self.device,
-                t,
-                bytes: bytes.to_vec(),
-            });
-        }
-    }
 }
 
 /// The first bytes of every recording.
@@ -86,16 +61,19 @@ pub fn encode_chunk(chunk: &RecordedChunk, out: &mut Vec<u8>) {
     out.extend_from_slice(&chunk.bytes);
 }
 
-/// A running recorder: make taps from it, then drop it; the recorder task ends once every tap is gone (or shortly
-/// after shutdown), having flushed and synced the file.
+/// A running recorder, held by the fusion task. The recorder task ends once it is dropped (or shortly after
+/// shutdown), having flushed and synced the file.
 pub struct Recorder {
     tx: mpsc::UnboundedSender<RecordedChunk>,
+    /// The recording being written.
     pub path: PathBuf,
 }
 
 impl Recorder {
-    pub fn tap(&self, device: DeviceKind) -> RecordTap {
-        RecordTap::new(device, self.tx.clone())
+    /// Queues `chunk` for the file.
+    pub fn record(&self, chunk: RecordedChunk) {
+        // The writer only goes away at shutdown or after a write error (logged); nothing to do then.
+        let _ = self.tx.send(chunk);
     }
 }
 
@@ -137,7 +115,7 @@ async fn write_recording(
     let mut out = tokio::io::BufWriter::with_capacity(64 * 1024, file);
     let mut flush = tokio::time::interval(FLUSH_INTERVAL);
     let mut encoded = Vec::with_capacity(4096);
-    // After shutdown starts, device tasks get this long to say goodbye before the file is closed.
+    // After shutdown starts, the fusion task gets this long to hand over its last chunks before the file is closed.
     let mut grace: Option<tokio::time::Instant> = None;
     loop {
         let chunk = tokio::select! {
@@ -159,7 +137,7 @@ async fn write_recording(
         encode_chunk(&chunk, &mut encoded);
         out.write_all(&encoded).await?;
     }
-    // Whatever is still queued (device goodbyes) goes in too.
+    // Whatever is still queued goes in too.
     while let Ok(chunk) = rx.try_recv() {
         encoded.clear();
         encode_chunk(&chunk, &mut encoded);
@@ -397,20 +375,14 @@ mod tests {
     }
 
     #[tokio::test]
-    async fn recorder_task_writes_flushes_and_ends_with_its_taps() {
+    async fn recorder_task_writes_flushes_and_ends_with_its_handle() {
         let dir = std::env::temp_dir().join(format!("locd-recorder-{}", std::process::id()));
         let cancel = CancellationToken::new();
         let tracker = TaskTracker::new();
         let recorder = spawn_recorder(&dir, cancel.clone(), &tracker).await.unwrap();
         let path = recorder.path.clone();
-        let robot = recorder.tap(DeviceKind::Robot);
-        let gps = recorder.tap(DeviceKind::Gps);
-        drop(recorder);
-        for c in chunks().iter().filter(|c| c.device != DeviceKind::Gyro) {
-            match c.device {
-                DeviceKind::Robot => robot.record(c.t, &c.bytes),
-                _ => gps.record(c.t, &c.bytes),
-            }
+        for c in chunks().into_iter().filter(|c| c.device != DeviceKind::Gyro) {
+            recorder.record(c);
         }
         // Flushed within the interval while still running (a crash now would lose nothing).
         let deadline = std::time::Instant::now() + Duration::from_secs(5);
@@ -422,7 +394,7 @@ mod tests {
             assert!(std::time::Instant::now() < deadline, "not flushed: {n} chunks on disk");
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
-        drop((robot, gps));
+        drop(recorder);
         tracker.close();
         tokio::time::timeout(Duration::from_secs(5), tracker.wait())
             .await

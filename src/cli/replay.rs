@@ -1,26 +1,34 @@
 //! `locd replay --config FILE INPUT`: the estimator run offline over a measurement file, one pose per line.
 //!
-//! INPUT holds one [`Measurement`] per line as JSON (docs/replay.md). The estimator is driven through an iterator of
-//! measurements, so any other source (a raw-byte recording run through the decoders) plugs into [`replay`].
+//! INPUT is either a raw-byte recording of `locd run --record` (told by its `LOCDREC1` magic; `--config` is then the
+//! daemon's config, whose device sections set up the very decoders the daemon ran, so the poses equal the daemon's
+//! bit for bit) or one [`Measurement`] per line as JSON (docs/replay.md).
 
 use super::load_estimator_config;
+use crate::config::Config;
+use crate::devices::gps::ingest::GpsEvent;
+use crate::devices::gyro::{GyroIngest, IngestEvent};
+use crate::devices::robot::RobotIngest;
+use crate::devices::DeviceKind;
 use crate::fusion::{Estimator, EstimatorConfig, FilterState};
 use crate::measurement::Measurement;
 use crate::pose::Pose;
+use crate::recorder::{RecordedChunk, RecordingError, RecordingReader, MAGIC};
 use anyhow::Context;
 use serde::Serialize;
-use std::io::{BufRead, BufWriter, Write};
-use std::path::PathBuf;
+use std::io::{BufRead, BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Config file: a daemon config with an [estimator] table, or the estimator table alone.
+    /// Config file: the daemon's config for a recording; for a measurement file, a daemon config or the estimator
+    /// table alone.
     #[arg(long)]
     pub config: PathBuf,
     /// Adds the filter's state and covariance to each line (while the filter runs).
     #[arg(long)]
     pub states: bool,
-    /// Measurement file, one JSON object per line; `-` for standard input.
+    /// Recording (`locd run --record`) or measurement file, one JSON object per line; `-` for standard input.
     pub input: PathBuf,
 }
 
@@ -69,13 +77,86 @@ pub fn replay<W: Write>(
     Ok(est)
 }
 
+/// The measurements of a raw-byte recording: each chunk through its device's decoder, set up from `config` as the
+/// daemon's device task sets it up. Chunks of a device the config leaves out are an error.
+pub fn recorded_measurements(
+    config: &Config,
+    chunks: impl IntoIterator<Item = Result<RecordedChunk, RecordingError>>,
+) -> impl Iterator<Item = anyhow::Result<Measurement>> {
+    let mut robot = config.robot.as_ref().map(RobotIngest::new);
+    let mut gyro = config.gyro.as_ref().map(|g| GyroIngest::new(g.conversion, g.channel));
+    let mut gps = config.gps.as_ref().map(|g| g.ingest());
+    let mut events = Vec::new();
+    chunks.into_iter().flat_map(move |chunk| {
+        let decoded: Vec<anyhow::Result<Measurement>> = match chunk {
+            Err(e) => vec![Err(e.into())],
+            Ok(c) => {
+                let mut out = Vec::new();
+                match c.device {
+                    DeviceKind::Robot => robot.as_mut().map(|r| r.push(c.t, &c.bytes, &mut out)),
+                    DeviceKind::Gyro => gyro.as_mut().map(|g| {
+                        events.clear();
+                        g.push(c.t, &c.bytes, &mut events);
+                        out.extend(events.drain(..).filter_map(|e| match e {
+                            IngestEvent::Rate(r) => Some(Measurement::Gyro(r)),
+                            _ => None,
+                        }));
+                    }),
+                    DeviceKind::Gps => gps.as_mut().map(|g| {
+                        out.extend(g.push(c.t, &c.bytes).into_iter().filter_map(|e| match e {
+                            GpsEvent::Fix(f) => Some(Measurement::Gps(f)),
+                            _ => None,
+                        }));
+                    }),
+                }
+                .map_or_else(
+                    || {
+                        vec![Err(anyhow::anyhow!(
+                            "the recording has {} bytes but the config no [{}]",
+                            c.device,
+                            c.device
+                        ))]
+                    },
+                    |()| out.into_iter().map(Ok).collect(),
+                )
+            }
+        };
+        decoded
+    })
+}
+
+/// Whether `path` starts with the recording magic.
+fn is_recording(path: &Path) -> anyhow::Result<bool> {
+    let mut head = [0u8; 8];
+    let mut f = std::fs::File::open(path).with_context(|| format!("{}: cannot open", path.display()))?;
+    let mut got = 0;
+    while got < head.len() {
+        match f.read(&mut head[got..])? {
+            0 => break,
+            n => got += n,
+        }
+    }
+    Ok(got == head.len() && &head == MAGIC)
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let cfg = load_estimator_config(&args.config)?;
     let stdout = std::io::stdout();
     let mut out = BufWriter::new(stdout.lock());
-    let est = if args.input.as_os_str() == "-" {
+    let recording = args.input.as_os_str() != "-" && is_recording(&args.input)?;
+    let est = if recording {
+        let config = Config::load(&args.config)?;
+        let chunks = RecordingReader::open(&args.input)?;
+        replay(
+            config.estimator.clone(),
+            recorded_measurements(&config, chunks),
+            args.states,
+            &mut out,
+        )
+    } else if args.input.as_os_str() == "-" {
+        let cfg = load_estimator_config(&args.config)?;
         replay(cfg, read_measurements(std::io::stdin().lock()), args.states, &mut out)
     } else {
+        let cfg = load_estimator_config(&args.config)?;
         let f = std::fs::File::open(&args.input).with_context(|| format!("{}: cannot open", args.input.display()))?;
         replay(
             cfg,

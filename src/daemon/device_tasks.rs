@@ -1,13 +1,10 @@
-//! Spawning one task per configured device, each with its status channel, its record tap and the shared
-//! measurement queue. Devices left out of the config get a fixed `disabled` status so every report lists all three.
+//! Spawning one task per configured device, each with its status channel and the shared queue to the fusion task. Devices left out of the config get a fixed `disabled` status so every report lists all three.
 
 use crate::clock::Clock;
 use crate::config::Config;
 use crate::devices::robot::MotionCommand;
 use crate::devices::status::DeviceStatus;
-use crate::devices::{gps, gyro, robot, DeviceContext, DeviceKind};
-use crate::measurement::Measurement;
-use crate::recorder::{RecordTap, Recorder};
+use crate::devices::{gps, gyro, robot, DeviceBatch, DeviceContext, DeviceKind};
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
@@ -26,8 +23,8 @@ pub struct DeviceTasks {
 pub fn spawn(
     config: &Config,
     clock: Clock,
-    measurements: &mpsc::Sender<Measurement>,
-    recorder: Option<&Recorder>,
+    measurements: &mpsc::Sender<DeviceBatch>,
+    record: bool,
     cancel: &CancellationToken,
     tracker: &TaskTracker,
 ) -> DeviceTasks {
@@ -37,7 +34,7 @@ pub fn spawn(
             clock,
             measurements: measurements.clone(),
             status,
-            record: recorder.map_or_else(|| RecordTap::disabled(kind), |r| r.tap(kind)),
+            record,
             cancel: cancel.child_token(),
         };
         (ctx, rx)

@@ -1,14 +1,16 @@
-//! The fusion task: the only owner of the estimator. It feeds every measurement to it, publishes the pose (serialized
+//! The fusion task: the only owner of the estimator. It feeds every measurement to it (handing the chunk each batch
+//! was decoded from to the recorder first, so a recording replays in the estimator's order), publishes the pose (serialized
 //! once) on the watch channel, answers landmark requests, and beats a heartbeat the systemd watchdog checks.
 
 use crate::clock::Clock;
 use crate::devices::status::{DeviceState, DeviceStatus};
-use crate::devices::DeviceKind;
+use crate::devices::{DeviceBatch, DeviceKind};
 use crate::measurement::Measurement;
 use crate::pose::Pose;
 use crate::protocol::reply::{EstimatorReport, MarkReport};
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::protocol::tpv::TrackOverGround;
+use crate::recorder::Recorder;
 use crate::server::MarkQuery;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -50,12 +52,12 @@ impl Heartbeat {
 
 /// How often the task turns even with no measurements (heartbeat, device-health changes).
 const TICK: Duration = Duration::from_millis(200);
-/// Measurements handled in one turn before publishing, when they queue up.
+/// Device batches handled in one turn before publishing, when they queue up.
 const BATCH: usize = 64;
 
 pub struct FusionTask<F> {
     pub fusion: F,
-    pub measurements: mpsc::Receiver<Measurement>,
+    pub measurements: mpsc::Receiver<DeviceBatch>,
     pub queries: mpsc::Receiver<MarkQuery>,
     pub devices: Vec<watch::Receiver<DeviceStatus>>,
     pub pose: watch::Sender<Arc<PoseSnapshot>>,
@@ -64,6 +66,8 @@ pub struct FusionTask<F> {
     pub clock: Clock,
     /// Gets a copy of every measurement handled, when set.
     pub log: Option<mpsc::UnboundedSender<Measurement>>,
+    /// `--record`: gets every batch's chunk just before its measurements are handled.
+    pub recorder: Option<Recorder>,
 }
 
 impl<F: Fusion> FusionTask<F> {
@@ -105,12 +109,10 @@ impl<F: Fusion> FusionTask<F> {
                         measurements_open = false;
                         continue;
                     };
-                    self.handle(m);
-                    handled += 1;
+                    handled += self.handle(m);
                     for _ in 1..BATCH {
                         let Ok(m) = self.measurements.try_recv() else { break };
-                        self.handle(m);
-                        handled += 1;
+                        handled += self.handle(m);
                     }
                     health = self.device_states();
                     seq += 1;
@@ -155,11 +157,19 @@ impl<F: Fusion> FusionTask<F> {
         }
     }
 
-    fn handle(&mut self, m: Measurement) {
-        self.fusion.handle(&m);
-        if let Some(log) = &self.log {
-            let _ = log.send(m);
+    /// Records the batch's chunk, then handles its measurements; returns how many.
+    fn handle(&mut self, batch: DeviceBatch) -> u64 {
+        if let (Some(recorder), Some(chunk)) = (&self.recorder, batch.chunk) {
+            recorder.record(chunk);
         }
+        let n = batch.measurements.len() as u64;
+        for m in batch.measurements {
+            self.fusion.handle(&m);
+            if let Some(log) = &self.log {
+                let _ = log.send(m);
+            }
+        }
+        n
     }
 
     fn device_states(&self) -> BTreeMap<DeviceKind, DeviceState> {

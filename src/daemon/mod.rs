@@ -95,12 +95,10 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
     let fusion = estimator_fusion::EstimatorFusion::new(config.estimator.clone(), &config.state.dir)?;
 
     let (measurements_tx, measurements) = mpsc::channel(MEASUREMENT_QUEUE);
-    let device_tasks = device_tasks::spawn(&config, clock, &measurements_tx, recorder.as_ref(), &cancel, &tracker);
+    let device_tasks = device_tasks::spawn(&config, clock, &measurements_tx, recorder.is_some(), &cancel, &tracker);
     let devices = device_tasks.statuses.clone();
-    // Only the device tasks send measurements, and only they hold record taps: the fusion task's queue and the
-    // recorder end when the last device task does.
+    // Only the device tasks send measurements: the fusion task's queue ends when the last device task does.
     drop(measurements_tx);
-    drop(recorder);
     // Kept until exit: nothing drives the robot yet, but the queue is the place a controller would.
     let _robot_commands = device_tasks.robot_commands;
 
@@ -119,6 +117,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         heartbeat: heartbeat.clone(),
         clock,
         log: options.measurement_log.clone(),
+        recorder,
     };
     tracker.spawn(fusion.run(cancel.clone()));
 

@@ -295,6 +295,8 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
             r = tokio::time::timeout(wait, io.read(&mut buf)) => r,
         };
         let now = ctx.clock.now();
+        // Bytes of this read (none when the read timed out), delivered with the fixes decoded from them.
+        let mut read_len = 0;
         let events = match read {
             Err(_) => {
                 let events = ingest.expire(now);
@@ -306,7 +308,7 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
             Ok(Ok(0)) => return SessionEnd::Closed,
             Ok(Err(e)) => return SessionEnd::Io(e),
             Ok(Ok(n)) => {
-                ctx.record.record(now, &buf[..n]);
+                read_len = n;
                 let frames_before = ingest.frames();
                 let events = ingest.push(now, &buf[..n]);
                 if ingest.frames() > frames_before {
@@ -315,6 +317,7 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
                 events
             }
         };
+        let mut fixes = Vec::new();
         for event in events {
             match event {
                 GpsEvent::Fix(fix) => {
@@ -326,9 +329,7 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
                         tracing::info!("gps {}: receiving fixes", status.path);
                     }
                     status.last_frame = Some(fix.t);
-                    if ctx.measurements.send(Measurement::Gps(fix)).await.is_err() {
-                        return SessionEnd::FusionGone;
-                    }
+                    fixes.push(Measurement::Gps(fix));
                 }
                 GpsEvent::Answer(command, outcome) => {
                     let line = command.encode(config.command_dialect());
@@ -348,6 +349,13 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
                     }
                 }
             }
+        }
+        if ctx
+            .deliver(DeviceKind::Gps, now, &buf[..read_len], fixes)
+            .await
+            .is_err()
+        {
+            return SessionEnd::FusionGone;
         }
         if last_status.elapsed() >= Duration::from_millis(200) || status.frames == base.0 {
             last_status = tokio::time::Instant::now();

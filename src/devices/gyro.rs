@@ -13,7 +13,7 @@ use crate::config::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::{open_serial, OpenError};
 use crate::devices::status::DeviceState;
-use crate::devices::DeviceContext;
+use crate::devices::{DeviceContext, DeviceKind};
 use crate::measurement::{GyroRate, GyroSource, Measurement, Seconds};
 use gyro_adc::command::RATE_RANGE_HZ;
 use gyro_adc::{BoardClock, Command, Conversion, Decoder, DecoderStats, Event, Identity, Reply, MAX_CHANNELS};
@@ -400,6 +400,15 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Session<'_, S> {
                 match self.read(deadline).await {
                     Read::Data(n, t) => {
                         self.decode(n, t);
+                        // Set-up replies are no measurements, but a recording holds every byte.
+                        if self
+                            .ctx
+                            .deliver(DeviceKind::Gyro, t, &self.buf[..n], Vec::new())
+                            .await
+                            .is_err()
+                        {
+                            return Err(SessionEnd::Shutdown);
+                        }
                         for event in std::mem::take(&mut self.events) {
                             if let IngestEvent::Reply(reply) = event {
                                 match (&cmd, reply) {
@@ -441,17 +450,24 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Session<'_, S> {
             };
             self.decode(n, t);
             let mut last_sample = None;
+            let mut rates = Vec::new();
             for event in std::mem::take(&mut self.events) {
                 match event {
                     IngestEvent::Rate(rate) => {
                         last_sample = Some(rate.t);
-                        if self.ctx.measurements.send(Measurement::Gyro(rate)).await.is_err() {
-                            return SessionEnd::Shutdown;
-                        }
+                        rates.push(Measurement::Gyro(rate));
                     }
                     IngestEvent::Reply(r) => tracing::debug!(device = "gyro", "unexpected reply `{r}` while streaming"),
                     IngestEvent::BadLine(_) => {}
                 }
+            }
+            if self
+                .ctx
+                .deliver(DeviceKind::Gyro, t, &self.buf[..n], rates)
+                .await
+                .is_err()
+            {
+                return SessionEnd::Shutdown;
             }
             if last_sample.is_some() {
                 deadline = tokio::time::Instant::now() + silence;
@@ -496,7 +512,6 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Session<'_, S> {
     }
 
     fn decode(&mut self, n: usize, t: Seconds) {
-        self.ctx.record.record(t, &self.buf[..n]);
         self.events.clear();
         self.ingest.push(t, &self.buf[..n], &mut self.events);
         for event in &self.events {
@@ -529,7 +544,6 @@ mod tests {
     use crate::clock::Clock;
     use crate::devices::status::DeviceStatus;
     use crate::devices::DeviceKind;
-    use crate::recorder::RecordTap;
     use hil_tests::emu::gyro_board::{GyroBoard, GyroBoardParams};
     use hil_tests::emu::gyro_serve::serve_gyro_board;
     use hil_tests::truth::Truth;
@@ -541,24 +555,27 @@ mod tests {
     struct Rig {
         ctx: DeviceContext,
         measurements: mpsc::Receiver<Measurement>,
+        recorded: mpsc::UnboundedReceiver<crate::recorder::RecordedChunk>,
         status: watch::Receiver<DeviceStatus>,
         cancel: CancellationToken,
     }
 
     fn rig(clock: Clock) -> Rig {
-        let (tx, measurements) = mpsc::channel(1024);
+        let (tx, batches) = mpsc::channel(1024);
+        let (measurements, recorded) = crate::devices::split_batches(batches);
         let (status_tx, status) = watch::channel(DeviceStatus::new(DeviceKind::Gyro, ""));
         let cancel = CancellationToken::new();
         let ctx = DeviceContext {
             clock,
             measurements: tx,
             status: status_tx,
-            record: RecordTap::disabled(DeviceKind::Gyro),
+            record: false,
             cancel: cancel.clone(),
         };
         Rig {
             ctx,
             measurements,
+            recorded,
             status,
             cancel,
         }
@@ -763,8 +780,8 @@ mod tests {
         paused_runtime().block_on(async {
             let (port, _board, _board_task) = board_on_pipe(GyroBoardParams::default());
             let mut rig = rig(clock);
-            let (record_tx, mut recorded) = mpsc::unbounded_channel();
-            rig.ctx.record = RecordTap::new(DeviceKind::Gyro, record_tx);
+            rig.ctx.record = true;
+            let mut recorded = rig.recorded;
             let ctx = rig.ctx;
             let session =
                 tokio::spawn(

@@ -2,8 +2,8 @@
 //!
 //! A task opens its port, runs the device's handshake or set-up, feeds every chunk it reads into the device's sans-IO
 //! codec, stamps what comes out with the daemon clock, sends it to the fusion task as [`crate::measurement::Measurement`]s,
-//! keeps its [`status::DeviceStatus`] current, records raw bytes through a [`crate::recorder::RecordTap`], and on any
-//! loss reopens with [`backoff::Backoff`].
+//! keeps its [`status::DeviceStatus`] current, and on any loss reopens with [`backoff::Backoff`]. Each read goes to the
+//! fusion task as one [`DeviceBatch`]: the chunk (when recording) with the measurements decoded from it.
 
 pub mod backoff;
 pub mod gps;
@@ -42,8 +42,8 @@ impl std::fmt::Display for DeviceKind {
 }
 
 use crate::clock::Clock;
-use crate::measurement::Measurement;
-use crate::recorder::RecordTap;
+use crate::measurement::{Measurement, Seconds};
+use crate::recorder::RecordedChunk;
 use status::DeviceStatus;
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
@@ -53,9 +53,71 @@ use tokio_util::sync::CancellationToken;
 pub struct DeviceContext {
     pub clock: Clock,
     /// To the fusion task. Bounded: a task waits rather than drops when fusion is momentarily behind.
-    pub measurements: mpsc::Sender<Measurement>,
+    pub measurements: mpsc::Sender<DeviceBatch>,
     pub status: watch::Sender<DeviceStatus>,
-    pub record: RecordTap,
+    /// `locd run --record`: every chunk read goes to the fusion task with its measurements, for the recorder.
+    pub record: bool,
     /// Cancelled at shutdown: the task finishes its device's goodbye (the robot: stop and CLOSE) and returns.
     pub cancel: CancellationToken,
+}
+
+/// What one read from a device produced. One message on the one channel to the fusion task, which hands `chunk` to
+/// the recorder just before handling `measurements`: a recording therefore holds the chunks in the very order the
+/// estimator saw their measurements, and replaying it through the same decoders reproduces the daemon's poses.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeviceBatch {
+    /// The bytes read, when recording.
+    pub chunk: Option<RecordedChunk>,
+    pub measurements: Vec<Measurement>,
+}
+
+/// The fusion task has gone (shutdown).
+#[derive(Debug)]
+pub struct FusionGone;
+
+impl DeviceContext {
+    /// Sends what the read of `bytes` at `t` produced. Nothing is sent for a read without measurements unless
+    /// recording (the recording must hold every byte, handshakes included).
+    pub async fn deliver(
+        &self,
+        device: DeviceKind,
+        t: Seconds,
+        bytes: &[u8],
+        measurements: Vec<Measurement>,
+    ) -> Result<(), FusionGone> {
+        if measurements.is_empty() && (!self.record || bytes.is_empty()) {
+            return Ok(());
+        }
+        let chunk = self.record.then(|| RecordedChunk {
+            device,
+            t,
+            bytes: bytes.to_vec(),
+        });
+        self.measurements
+            .send(DeviceBatch { chunk, measurements })
+            .await
+            .map_err(|_| FusionGone)
+    }
+}
+
+/// Test plumbing: splits the batches a device task sends into its measurements and its recorded chunks.
+#[cfg(test)]
+pub(crate) fn split_batches(
+    mut batches: mpsc::Receiver<DeviceBatch>,
+) -> (mpsc::Receiver<Measurement>, mpsc::UnboundedReceiver<RecordedChunk>) {
+    let (mtx, mrx) = mpsc::channel(1024);
+    let (ctx, crx) = mpsc::unbounded_channel();
+    tokio::spawn(async move {
+        while let Some(batch) = batches.recv().await {
+            if let Some(chunk) = batch.chunk {
+                let _ = ctx.send(chunk);
+            }
+            for m in batch.measurements {
+                if mtx.send(m).await.is_err() {
+                    return;
+                }
+            }
+        }
+    });
+    (mrx, crx)
 }

@@ -2,8 +2,8 @@
 
 use super::*;
 use crate::clock::Clock;
+use crate::devices::split_batches;
 use crate::measurement::{GpsFix, GpsQuality};
-use crate::recorder::RecordTap;
 use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverGeneration, ReceiverSettings};
 use hil_tests::geo_frame::{Datum, GpsZone, GpsZoneKind};
 use hil_tests::geodesy_ref::geodetic_to_local;
@@ -52,14 +52,15 @@ struct Harness {
 }
 
 fn harness() -> Harness {
-    let (tx, fixes) = mpsc::channel(1000);
+    let (tx, batches) = mpsc::channel(1000);
+    let (fixes, _) = split_batches(batches);
     let (status_tx, status) = watch::channel(DeviceStatus::new(DeviceKind::Gps, "pipe"));
     Harness {
         ctx: DeviceContext {
             clock: Clock::new(),
             measurements: tx,
             status: status_tx,
-            record: RecordTap::disabled(DeviceKind::Gps),
+            record: false,
             cancel: CancellationToken::new(),
         },
         fixes,

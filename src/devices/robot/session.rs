@@ -4,7 +4,7 @@ use super::ingest::RobotIngest;
 use super::motion::{Motion, MotionCommand};
 use super::RobotConfig;
 use crate::devices::status::DeviceState;
-use crate::devices::DeviceContext;
+use crate::devices::{DeviceContext, DeviceKind};
 use crate::measurement::Seconds;
 use p2os::{Client, ClientConfig, ClientEvent, ClientState, Command, Time};
 use std::collections::VecDeque;
@@ -213,7 +213,6 @@ pub(super) async fn run_session<S: AsyncRead + AsyncWrite + Unpin>(stream: S, sh
                 };
                 let t = ctx.clock.now();
                 let bytes = &buf[..n];
-                ctx.record.record(t, bytes);
                 shared.ingest.push(t, bytes, &mut measurements);
                 client.handle_input(bytes, time(t));
                 let sips = measurements.iter().filter(|m| matches!(m, crate::measurement::Measurement::Wheels(_))).count();
@@ -231,10 +230,8 @@ pub(super) async fn run_session<S: AsyncRead + AsyncWrite + Unpin>(stream: S, sh
                         s.last_frame = Some(t);
                     }
                 });
-                for m in measurements.drain(..) {
-                    // The fusion task only goes away at shutdown; nothing to do if it already has.
-                    let _ = ctx.measurements.send(m).await;
-                }
+                // The fusion task only goes away at shutdown; nothing to do if it already has.
+                let _ = ctx.deliver(DeviceKind::Robot, t, bytes, std::mem::take(&mut measurements)).await;
             }
             cmd = shared.commands.recv(), if shared.commands_open => match cmd {
                 Some(cmd) => shared.motion.set(cmd),

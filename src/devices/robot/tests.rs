@@ -3,10 +3,11 @@
 use super::*;
 use crate::clock::Clock;
 use crate::config::{Checker, Validate};
+use crate::devices::split_batches;
 use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::devices::{DeviceContext, DeviceKind};
 use crate::measurement::{GyroSource, Measurement};
-use crate::recorder::{RecordTap, RecordedChunk};
+use crate::recorder::RecordedChunk;
 use p2os::robot::{RobotEvent, RobotSession};
 use p2os::{Command, ConfigPacket, GyroPacket, GyroReading, Identity, StandardSip};
 use std::collections::VecDeque;
@@ -103,16 +104,16 @@ struct Harness {
 }
 
 fn start(config: RobotConfig, robots: Vec<FakeRobot>) -> Harness {
-    let (mtx, measurements) = mpsc::channel(1024);
+    let (mtx, batches) = mpsc::channel(1024);
+    let (measurements, recorded) = split_batches(batches);
     let (stx, status) = watch::channel(DeviceStatus::new(DeviceKind::Robot, "fake"));
-    let (rtx, recorded) = mpsc::unbounded_channel();
     let (commands, crx) = mpsc::channel(16);
     let cancel = CancellationToken::new();
     let ctx = DeviceContext {
         clock: Clock::new(),
         measurements: mtx,
         status: stx,
-        record: RecordTap::new(DeviceKind::Robot, rtx),
+        record: true,
         cancel: cancel.clone(),
     };
     let queue = Arc::new(Mutex::new(VecDeque::from(robots)));
