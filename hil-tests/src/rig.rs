@@ -77,7 +77,7 @@ impl Rig {
     pub fn start(dir: &Path, scenario: Option<&Scenario>, options: RigOptions) -> anyhow::Result<Rig> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let seed = options.seed.or(scenario.map(|s| s.seed)).unwrap_or(1);
-        let robot_settings = scenario.map(|s| s.robot).unwrap_or_else(RobotSettings::default);
+        let robot_settings = scenario.map(|s| s.robot).unwrap_or_default();
         let trajectory = scenario.and_then(|s| s.trajectory.clone());
         let scripted = trajectory.is_some();
         let mut world = match trajectory {
