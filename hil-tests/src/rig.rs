@@ -7,7 +7,7 @@ use crate::emu::gyro_pty::{GyroEmulator, GyroEmulatorHandle};
 use crate::emu::robot::{RobotEmulator, RobotEmulatorHandle, RobotEmulatorSettings, RobotModel};
 use crate::pty::PtyDevice;
 use crate::scenario::Scenario;
-use crate::world::{RobotSettings, SharedWorld, World};
+use crate::world::{SharedWorld, World};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -17,7 +17,6 @@ use locd::clock::Clock;
 use locd::devices::status::DeviceStatus;
 use locd::devices::{DeviceContext, DeviceKind};
 use locd::measurement::Measurement;
-use locd::recorder::RecordTap;
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 
@@ -85,16 +84,27 @@ pub struct TaskEnds {
     pub cancel: CancellationToken,
 }
 
-/// A [`DeviceContext`] for one device task run in-process, without a recording.
+/// A [`DeviceContext`] for one device task run in-process, without a recording. Must be called inside a tokio
+/// runtime: a forwarding task unpacks the task's batches into measurements.
 pub fn device_context(kind: DeviceKind, path: &Path) -> (DeviceContext, TaskEnds) {
-    let (measurements_tx, measurements) = mpsc::channel(4096);
+    let (measurements_tx, mut batches) = mpsc::channel::<locd::devices::DeviceBatch>(4096);
+    let (forward, measurements) = mpsc::channel(4096);
+    tokio::spawn(async move {
+        while let Some(batch) = batches.recv().await {
+            for m in batch.measurements {
+                if forward.send(m).await.is_err() {
+                    return;
+                }
+            }
+        }
+    });
     let (status_tx, status) = watch::channel(DeviceStatus::new(kind, path.display().to_string()));
     let cancel = CancellationToken::new();
     let ctx = DeviceContext {
         clock: Clock::new(),
         measurements: measurements_tx,
         status: status_tx,
-        record: RecordTap::disabled(kind),
+        record: false,
         cancel: cancel.clone(),
     };
     (
