@@ -25,6 +25,49 @@ static NEXT: AtomicUsize = AtomicUsize::new(0);
 /// A scratch directory unique to this process and call, removed when dropped: tests run in parallel, each in its own.
 pub struct Scratch {
     pub dir: PathBuf,
+    _slot: RigSlot,
+}
+
+/// At most this many tests of one test binary run a daemon and its emulated devices at once: each brings a 1 kHz
+/// world, device emulators and a daemon, and on a 2-core machine eight of them together can starve one daemon's
+/// start-up past the tests' deadlines. The tests still run in parallel, a few at a time.
+const CONCURRENT_RIGS: usize = 3;
+
+static RIGS_RUNNING: std::sync::Mutex<usize> = std::sync::Mutex::new(0);
+static RIG_FREED: std::sync::Condvar = std::sync::Condvar::new();
+
+thread_local! {
+    /// Slots this test's thread holds: a test with two scratch directories (a second daemon) takes only one slot, so
+    /// tests never wait on each other in a circle.
+    static HELD: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+struct RigSlot;
+
+impl RigSlot {
+    fn take() -> RigSlot {
+        if HELD.get() > 0 {
+            HELD.set(HELD.get() + 1);
+            return RigSlot;
+        }
+        HELD.set(1);
+        let mut running = RIGS_RUNNING.lock().unwrap_or_else(|p| p.into_inner());
+        while *running >= CONCURRENT_RIGS {
+            running = RIG_FREED.wait(running).unwrap_or_else(|p| p.into_inner());
+        }
+        *running += 1;
+        RigSlot
+    }
+}
+
+impl Drop for RigSlot {
+    fn drop(&mut self) {
+        HELD.set(HELD.get() - 1);
+        if HELD.get() == 0 {
+            *RIGS_RUNNING.lock().unwrap_or_else(|p| p.into_inner()) -= 1;
+            RIG_FREED.notify_one();
+        }
+    }
 }
 
 impl Scratch {
@@ -34,9 +77,10 @@ impl Scratch {
             std::process::id(),
             NEXT.fetch_add(1, Ordering::Relaxed)
         ));
+        let slot = RigSlot::take();
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        Scratch { dir }
+        Scratch { dir, _slot: slot }
     }
 
     pub fn path(&self, name: &str) -> PathBuf {
