@@ -15,7 +15,7 @@ use crate::config_packet::{ConfigPacket, CONFIG_TYPE};
 use crate::encoder_packet::{EncoderPacket, ENCODER_TYPE};
 use crate::gyropac::{GyroPacket, GYRO_TYPE};
 use crate::identity::{Identity, IDENTITY_TYPE};
-use crate::packet::{Decoder, DecoderStats, Frame, STALL_TIMEOUT};
+use crate::packet::{Decoder, DecoderStats, Frame};
 use crate::sip::StandardSip;
 use crate::Time;
 use std::collections::VecDeque;
@@ -138,7 +138,6 @@ pub struct Client {
     config: ClientConfig,
     phase: Phase,
     decoder: Decoder,
-    last_input: Option<Time>,
     attempts: u32,
     last_sip: Time,
     last_transmit: Time,
@@ -155,7 +154,6 @@ impl Client {
             config,
             phase: Phase::Failed,
             decoder: Decoder::new(),
-            last_input: None,
             attempts: 0,
             last_sip: now,
             last_transmit: now,
@@ -195,13 +193,9 @@ impl Client {
 
     /// Bytes read from the robot at `now`.
     pub fn handle_input(&mut self, bytes: &[u8], now: Time) {
-        if self.last_input.is_some_and(|t| now.saturating_sub(t) >= STALL_TIMEOUT) {
-            for frame in self.decoder.flush_stalled() {
-                self.handle_frame(frame, now);
-            }
+        for frame in self.decoder.push_at(bytes, now) {
+            self.handle_frame(frame, now);
         }
-        self.last_input = Some(now);
-        self.decoder.push(bytes);
         while let Some(frame) = self.decoder.next_frame() {
             self.handle_frame(frame, now);
         }

@@ -98,6 +98,8 @@ pub struct Decoder {
     buf: Vec<u8>,
     start: usize,
     stats: DecoderStats,
+    /// When [`Decoder::push_at`] last received bytes.
+    last_input: Option<crate::Time>,
 }
 
 impl Decoder {
@@ -183,6 +185,20 @@ impl Decoder {
             self.stats.stalled += 1;
         }
         self.skip(1);
+    }
+
+    /// Appends bytes that arrived at `now`, the way every reader of a live line (or a recording of one) should: when
+    /// the line had been quiet for [`STALL_TIMEOUT`] before them, the partial frames held are given up first (as
+    /// [`Decoder::flush_stalled`]) and the complete frames that were behind them are returned; they arrived by the
+    /// previous push and come before the frames these bytes complete, which [`Decoder::next_frame`] then yields.
+    pub fn push_at(&mut self, bytes: &[u8], now: crate::Time) -> Vec<Frame> {
+        let stalled = match self.last_input {
+            Some(last) if now.saturating_sub(last) >= STALL_TIMEOUT => self.flush_stalled(),
+            _ => Vec::new(),
+        };
+        self.last_input = Some(now);
+        self.push(bytes);
+        stalled
     }
 
     /// The line went quiet for [`STALL_TIMEOUT`] with bytes held: gives up on every partial frame among them and

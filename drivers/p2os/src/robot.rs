@@ -14,7 +14,7 @@ use crate::config_packet::ConfigPacket;
 use crate::encoder_packet::EncoderPacket;
 use crate::gyropac::GyroPacket;
 use crate::identity::Identity;
-use crate::packet::{Decoder, DecoderStats, EncodeError, Frame, STALL_TIMEOUT};
+use crate::packet::{Decoder, DecoderStats, EncodeError, Frame};
 use crate::sip::StandardSip;
 use crate::Time;
 use std::collections::VecDeque;
@@ -57,7 +57,6 @@ pub struct RobotSession {
     identity: Identity,
     watchdog: Duration,
     decoder: Decoder,
-    last_input: Option<Time>,
     state: RobotState,
     last_client_packet: Option<Time>,
     motors_enabled: bool,
@@ -76,7 +75,6 @@ impl RobotSession {
             identity,
             watchdog: DEFAULT_WATCHDOG,
             decoder: Decoder::new(),
-            last_input: None,
             state: RobotState::AwaitingSync0,
             last_client_packet: None,
             motors_enabled: false,
@@ -101,13 +99,9 @@ impl RobotSession {
 
     /// Bytes read from the client, at time `now`.
     pub fn handle_input(&mut self, bytes: &[u8], now: Time) {
-        if self.last_input.is_some_and(|t| now.saturating_sub(t) >= STALL_TIMEOUT) {
-            for frame in self.decoder.flush_stalled() {
-                self.handle_frame(frame, now);
-            }
+        for frame in self.decoder.push_at(bytes, now) {
+            self.handle_frame(frame, now);
         }
-        self.last_input = Some(now);
-        self.decoder.push(bytes);
         while let Some(frame) = self.decoder.next_frame() {
             self.handle_frame(frame, now);
         }

@@ -9,7 +9,7 @@ use super::{GyropacConstants, RobotConfig};
 use crate::measurement::{GyroRate, GyroSource, Measurement, Seconds, WheelOdometry, WheelSpeeds};
 use p2os::gyropac::{GyroPacket, GYRO_SAMPLE_PERIOD, GYRO_TYPE};
 use p2os::identity::IDENTITY_TYPE;
-use p2os::packet::{Decoder, DecoderStats, Frame, STALL_TIMEOUT};
+use p2os::packet::{Decoder, DecoderStats, Frame};
 use p2os::{Identity, ModelOverrides, ModelParams, Odometry, StandardSip};
 
 /// Turns chunks of robot bytes, with their arrival times, into measurements.
@@ -56,13 +56,14 @@ impl RobotIngest {
     /// Bytes read from the robot at time `t`; measurements they complete are appended to `out`.
     pub fn push(&mut self, t: Seconds, bytes: &[u8], out: &mut Vec<Measurement>) {
         // A frame that stalled mid-way is given up on, as the client does; the frames behind it arrived by `last_t`.
-        if let Some(last) = self.last_t.filter(|&l| t - l >= STALL_TIMEOUT.as_secs_f64()) {
-            for frame in self.decoder.flush_stalled() {
-                self.frame(last, &frame, out);
-            }
+        let behind_stall = self
+            .decoder
+            .push_at(bytes, std::time::Duration::from_secs_f64(t.max(0.0)));
+        let last = self.last_t.unwrap_or(t);
+        for frame in behind_stall {
+            self.frame(last, &frame, out);
         }
         self.last_t = Some(t);
-        self.decoder.push(bytes);
         while let Some(frame) = self.decoder.next_frame() {
             self.frame(t, &frame, out);
         }
