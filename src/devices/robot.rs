@@ -24,6 +24,7 @@ use crate::devices::backoff::Backoff;
 use crate::devices::port::open_serial;
 use crate::devices::status::DeviceState;
 use crate::devices::DeviceContext;
+use p2os::ModelOverrides;
 use serde::Deserialize;
 use std::future::Future;
 use std::io;
@@ -46,7 +47,7 @@ pub struct RobotConfig {
     /// example `pionat` or `p2at`. Default: the robot's own.
     pub model: Option<String>,
     /// Replacements for single conversion factors of the model. Default: none.
-    pub factors: FactorOverrides,
+    pub factors: ModelOverrides,
     /// Seconds without a SIP after which the robot counts as lost and the port is reopened. Default 1.0.
     pub sip_timeout: f64,
     /// Ask for the CONFIG packet after OPEN (logged: firmware, watchdog, gyro type). Default true.
@@ -66,7 +67,7 @@ impl Default for RobotConfig {
             path: PathBuf::from("/dev/ttyUSB0"),
             baud: 9600,
             model: None,
-            factors: FactorOverrides::default(),
+            factors: ModelOverrides::default(),
             sip_timeout: 1.0,
             request_config: true,
             gyropac: false,
@@ -76,54 +77,18 @@ impl Default for RobotConfig {
     }
 }
 
-/// Per-factor overrides of the model's conversion factors (`[robot.factors]`); absent keys keep the model's value.
-#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct FactorOverrides {
-    /// Radians per heading unit.
-    pub angle_conv: Option<f64>,
-    /// Millimetres per position unit.
-    pub dist_conv: Option<f64>,
-    /// mm/s per wheel velocity unit.
-    pub vel_conv: Option<f64>,
-    /// mm per sonar range unit.
-    pub range_conv: Option<f64>,
-    /// rad/s of rotation per mm/s of half the wheel speed difference.
-    pub diff_conv: Option<f64>,
-    /// mm/s per VEL2 unit.
-    pub vel2_divisor: Option<f64>,
-    /// Commanded translational speed limit, mm/s.
-    pub max_vel: Option<f64>,
-    /// Commanded rotational speed limit, deg/s.
-    pub max_rot_vel: Option<f64>,
-}
-
-impl FactorOverrides {
-    fn to_p2os(self) -> p2os::ModelOverrides {
-        p2os::ModelOverrides {
-            angle_conv: self.angle_conv,
-            dist_conv: self.dist_conv,
-            vel_conv: self.vel_conv,
-            range_conv: self.range_conv,
-            diff_conv: self.diff_conv,
-            vel2_divisor: self.vel2_divisor,
-            max_vel: self.max_vel,
-            max_rot_vel: self.max_rot_vel,
-        }
-    }
-
-    fn values(&self) -> [(&'static str, Option<f64>); 8] {
-        [
-            ("angle_conv", self.angle_conv),
-            ("dist_conv", self.dist_conv),
-            ("vel_conv", self.vel_conv),
-            ("range_conv", self.range_conv),
-            ("diff_conv", self.diff_conv),
-            ("vel2_divisor", self.vel2_divisor),
-            ("max_vel", self.max_vel),
-            ("max_rot_vel", self.max_rot_vel),
-        ]
-    }
+/// Every factor of `[robot.factors]` with its key, for validation.
+fn factor_values(f: &ModelOverrides) -> [(&'static str, Option<f64>); 8] {
+    [
+        ("angle_conv", f.angle_conv),
+        ("dist_conv", f.dist_conv),
+        ("vel_conv", f.vel_conv),
+        ("range_conv", f.range_conv),
+        ("diff_conv", f.diff_conv),
+        ("vel2_divisor", f.vel2_divisor),
+        ("max_vel", f.max_vel),
+        ("max_rot_vel", f.max_rot_vel),
+    ]
 }
 
 /// GYROpac conversion (`[robot.gyropac_constants]`), ARIA's by default:
@@ -167,7 +132,7 @@ impl Validate for RobotConfig {
             });
         }
         check.section("factors", |c| {
-            for (key, value) in self.factors.values() {
+            for (key, value) in factor_values(&self.factors) {
                 if let Some(v) = value {
                     c.positive(key, v, "robot units");
                 }

@@ -145,14 +145,23 @@ impl ModelParams {
 
 /// Per-factor replacements for a model's defaults; `None` keeps the model's value.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Deserialize), serde(deny_unknown_fields))]
 pub struct ModelOverrides {
+    /// Radians per heading unit.
     pub angle_conv: Option<f64>,
+    /// Millimetres per position unit.
     pub dist_conv: Option<f64>,
+    /// mm/s per wheel velocity unit.
     pub vel_conv: Option<f64>,
+    /// mm per sonar range unit.
     pub range_conv: Option<f64>,
+    /// rad/s of rotation per mm/s of half the wheel speed difference.
     pub diff_conv: Option<f64>,
+    /// mm/s per VEL2 unit.
     pub vel2_divisor: Option<f64>,
+    /// Commanded translational speed limit, mm/s.
     pub max_vel: Option<f64>,
+    /// Commanded rotational speed limit, deg/s.
     pub max_rot_vel: Option<f64>,
 }
 

@@ -36,7 +36,7 @@ pub fn gyropac_rate(reading: u16, c: &GyropacConstants) -> f64 {
 impl RobotIngest {
     pub fn new(config: &RobotConfig) -> Self {
         let forced_model = config.model.as_deref().and_then(ModelParams::lookup);
-        let overrides = config.factors.to_p2os();
+        let overrides = config.factors;
         let model = overrides.apply(forced_model.unwrap_or(p2os::model::GENERIC));
         RobotIngest {
             forced_model,
@@ -230,7 +230,7 @@ mod tests {
     fn configured_model_and_factor_override_win() {
         let config = RobotConfig {
             model: Some("p2at".into()),
-            factors: super::super::FactorOverrides {
+            factors: p2os::ModelOverrides {
                 vel_conv: Some(2.0),
                 ..Default::default()
             },
