@@ -1,0 +1,96 @@
+//! GPS outages and a receiver whose position jumps: dead reckoning bridges them without a jump.
+
+use std::time::{Duration, Instant};
+
+use hil_tests::geo_frame::{GpsZone, GpsZoneKind};
+use rustix::process::Signal;
+
+use crate::support::Client;
+use crate::{global_xy, rig_with_gps};
+
+#[test]
+fn a_gps_outage_switches_to_dead_reckoning_without_a_jump_and_back_with_hysteresis() {
+    let (scratch, emu, mut daemon, mut c) = rig_with_gps("outage");
+    let gps = emu.gps();
+    let (_, anchored) = c.ask_until("?POSE;", "POSE", Duration::from_secs(15), |p| p["source"] == "gps");
+    eprintln!("outage: pose on GPS {anchored:?} after the receiver connected");
+
+    // An outage zone over the robot (at rest at the origin): the next fix is no fix.
+    let zone = GpsZone {
+        kind: GpsZoneKind::Outage,
+        polygon: vec![[-50.0, -50.0], [50.0, -50.0], [50.0, 50.0], [-50.0, 50.0]],
+    };
+    // Every pose, as a watcher sees it.
+    let mut w = Client::connect(&scratch.socket());
+    w.next();
+    w.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
+    let mut pose = || loop {
+        let p = w.next().expect("the pose stream goes on");
+        if p["class"] == "POSE" {
+            return p;
+        }
+    };
+    let mut last_on_gps = pose();
+    emu.block_on(gps.set_zones(vec![zone]));
+    let zoned = Instant::now();
+    let on_dr = loop {
+        let p = pose();
+        if p["source"] != "gps" {
+            break p;
+        }
+        last_on_gps = p;
+        assert!(zoned.elapsed() < Duration::from_secs(3), "still on GPS: {last_on_gps}");
+    };
+    let switched = zoned.elapsed();
+    let (x0, y0) = global_xy(&last_on_gps);
+    let (x1, y1) = global_xy(&on_dr);
+    let jump = (x1 - x0).hypot(y1 - y0);
+    assert_eq!(on_dr["source"], "dead_reckoning", "{on_dr}");
+    // Through the outage the pose carries on from the last fix: the robot is still, so is the pose.
+    let mut drift: f64 = 0.0;
+    let through = loop {
+        let p = pose();
+        assert_eq!(p["source"], "dead_reckoning", "{p}");
+        let (x, y) = global_xy(&p);
+        drift = drift.max((x - x1).hypot(y - y1));
+        if zoned.elapsed() > Duration::from_millis(1500) {
+            break p;
+        }
+    };
+
+    // Out of the zone: back on GPS only after the regain hysteresis (3 good fixes over at least 1 s).
+    let (x2, y2) = global_xy(&through);
+    emu.block_on(gps.set_zones(vec![]));
+    let cleared = Instant::now();
+    let back_pose = loop {
+        let p = pose();
+        if p["source"] == "gps" {
+            break p;
+        }
+        assert!(cleared.elapsed() < Duration::from_secs(5), "not back on GPS: {p}");
+    };
+    let back = cleared.elapsed();
+    let (x3, y3) = global_xy(&back_pose);
+    // And it stays there.
+    while cleared.elapsed() < back + Duration::from_millis(700) {
+        let p = pose();
+        assert_eq!(p["source"], "gps", "flapped back: {p}");
+    }
+    eprintln!(
+        "outage: dead reckoning {switched:?} after the zone appeared (GPS period 100 ms), jump at the switch {:.3} m, \
+         largest drift {:.3} m through 1.5 s of outage; back on GPS {back:?} after the zone cleared, re-anchored \
+         {:.2} m away",
+        jump,
+        drift,
+        (x3 - x2).hypot(y3 - y2),
+    );
+    assert!(switched < Duration::from_millis(400), "switched after {switched:?}");
+    assert!(jump < 0.2, "pose jumped {jump:.3} m at the switch");
+    assert!(drift < 0.05, "pose drifted {drift:.3} m at rest");
+    assert!(
+        back >= Duration::from_millis(900),
+        "back on GPS after only {back:?}: no hysteresis"
+    );
+    assert!(back < Duration::from_secs(3), "back on GPS after {back:?}");
+    assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
+}

@@ -1,0 +1,53 @@
+//! The hardware-in-the-loop suite: the real `locd` binary against the emulated Pioneer AT and gyro board on ptys,
+//! spoken to only through its socket, its signals and its exit codes. Each test has its own scratch directory,
+//! socket and ptys, waits on conditions, and prints what it measured.
+
+#[path = "../support/mod.rs"]
+mod support;
+
+mod clients;
+mod device_faults;
+mod gps_outage;
+mod robot_safety;
+
+use std::time::Duration;
+
+use serde_json::Value;
+use support::{Client, Daemon, EmulatedRobot, Scratch};
+
+/// Starts the emulators and a daemon on them, and waits until both devices are connected.
+pub fn rig(name: &str) -> (Scratch, EmulatedRobot, Daemon, Client) {
+    let scratch = Scratch::new(name);
+    let emu = EmulatedRobot::start(&scratch.dir, false);
+    let config = scratch.config(&emu.config());
+    let daemon = Daemon::start(&config, &scratch.socket());
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    for device in ["robot", "gyro"] {
+        c.device_until(device, Duration::from_secs(10), |d| d["state"] == "connected");
+    }
+    (scratch, emu, daemon, c)
+}
+
+/// [`rig`] with the emulated NovAtel receiver at `gps` too.
+pub fn rig_with_gps(name: &str) -> (Scratch, EmulatedRobot, Daemon, Client) {
+    let scratch = Scratch::new(name);
+    let emu = EmulatedRobot::start(&scratch.dir, true);
+    let config = scratch.config(&emu.config());
+    let daemon = Daemon::start(&config, &scratch.socket());
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    for device in ["robot", "gyro", "gps"] {
+        c.device_until(device, Duration::from_secs(15), |d| d["state"] == "connected");
+    }
+    (scratch, emu, daemon, c)
+}
+
+/// The global pose's position in the local frame.
+pub fn global_xy(pose: &Value) -> (f64, f64) {
+    let local = &pose["global"];
+    match (local["x"].as_f64(), local["y"].as_f64()) {
+        (Some(x), Some(y)) => (x, y),
+        _ => panic!("no global position in {pose}"),
+    }
+}
