@@ -1,7 +1,8 @@
 //! BESTPOS (ID 42): the receiver's best position, binary (72-byte body) and ASCII (21 fields).
 
 use crate::enums::{Datum, PositionType, SolutionStatus};
-use crate::fields::{split_fields, station_id_bytes, station_id_text, AsciiFields, BinReader, BinWriter, DecodeError};
+use crate::fields::{split_fields, AsciiFields, BinReader, BinWriter, DecodeError};
+use crate::solution_tail::SolutionTail;
 
 /// The BESTPOS body.
 #[derive(Clone, Debug, PartialEq)]
@@ -21,20 +22,8 @@ pub struct BestPos {
     pub lat_sigma: f32,
     pub lon_sigma: f32,
     pub height_sigma: f32,
-    /// Base station ID, raw (ASCII shows it up to the first NUL).
-    pub station_id: [u8; 4],
-    /// Differential age, seconds.
-    pub diff_age: f32,
-    /// Solution age, seconds.
-    pub solution_age: f32,
-    pub satellites_tracked: u8,
-    pub satellites_in_solution: u8,
-    pub satellites_l1: u8,
-    pub satellites_multi: u8,
-    pub reserved: u8,
-    pub extended_status: u8,
-    pub galileo_beidou_mask: u8,
-    pub gps_glonass_mask: u8,
+    /// Base station, ages, satellite counts and signal masks.
+    pub tail: SolutionTail,
 }
 
 impl BestPos {
@@ -61,17 +50,7 @@ impl BestPos {
             lat_sigma: r.f32(40)?,
             lon_sigma: r.f32(44)?,
             height_sigma: r.f32(48)?,
-            station_id: r.array4(52)?,
-            diff_age: r.f32(56)?,
-            solution_age: r.f32(60)?,
-            satellites_tracked: r.u8(64)?,
-            satellites_in_solution: r.u8(65)?,
-            satellites_l1: r.u8(66)?,
-            satellites_multi: r.u8(67)?,
-            reserved: r.u8(68)?,
-            extended_status: r.u8(69)?,
-            galileo_beidou_mask: r.u8(70)?,
-            gps_glonass_mask: r.u8(71)?,
+            tail: SolutionTail::read(&r, 52)?,
         })
     }
 
@@ -87,18 +66,8 @@ impl BestPos {
             .u32(self.datum.0)
             .f32(self.lat_sigma)
             .f32(self.lon_sigma)
-            .f32(self.height_sigma)
-            .bytes(&self.station_id)
-            .f32(self.diff_age)
-            .f32(self.solution_age)
-            .u8(self.satellites_tracked)
-            .u8(self.satellites_in_solution)
-            .u8(self.satellites_l1)
-            .u8(self.satellites_multi)
-            .u8(self.reserved)
-            .u8(self.extended_status)
-            .u8(self.galileo_beidou_mask)
-            .u8(self.gps_glonass_mask);
+            .f32(self.height_sigma);
+        self.tail.write(&mut w);
         w.buf
     }
 
@@ -116,24 +85,14 @@ impl BestPos {
             lat_sigma: f.parse(7)?,
             lon_sigma: f.parse(8)?,
             height_sigma: f.parse(9)?,
-            station_id: station_id_bytes(f.quoted(10)?),
-            diff_age: f.parse(11)?,
-            solution_age: f.parse(12)?,
-            satellites_tracked: f.parse(13)?,
-            satellites_in_solution: f.parse(14)?,
-            satellites_l1: f.parse(15)?,
-            satellites_multi: f.parse(16)?,
-            reserved: f.parse(17)?,
-            extended_status: f.hex_u8(18)?,
-            galileo_beidou_mask: f.hex_u8(19)?,
-            gps_glonass_mask: f.hex_u8(20)?,
+            tail: SolutionTail::parse(&f, 10)?,
         })
     }
 
     /// The ASCII body text as a receiver prints it (precision of the OEMV/OEM7 firmware).
     pub fn to_ascii(&self) -> String {
         format!(
-            "{},{},{:.11},{:.11},{:.4},{:.4},{},{:.4},{:.4},{:.4},\"{}\",{:.3},{:.3},{},{},{},{},{},{:02x},{:02x},{:02x}",
+            "{},{},{:.11},{:.11},{:.4},{:.4},{},{:.4},{:.4},{:.4},{}",
             self.solution_status,
             self.position_type,
             self.lat,
@@ -144,17 +103,7 @@ impl BestPos {
             self.lat_sigma,
             self.lon_sigma,
             self.height_sigma,
-            station_id_text(&self.station_id),
-            self.diff_age,
-            self.solution_age,
-            self.satellites_tracked,
-            self.satellites_in_solution,
-            self.satellites_l1,
-            self.satellites_multi,
-            self.reserved,
-            self.extended_status,
-            self.galileo_beidou_mask,
-            self.gps_glonass_mask
+            self.tail.to_ascii()
         )
     }
 
@@ -175,8 +124,8 @@ mod tests {
         let p = BestPos::from_ascii(REAL, ',').unwrap();
         assert_eq!(p.position_type, PositionType::SINGLE);
         assert_eq!(p.lat, 32.59535998647);
-        assert_eq!(p.satellites_in_solution, 10);
-        assert_eq!(p.extended_status, 6);
+        assert_eq!(p.tail.satellites_in_solution, 10);
+        assert_eq!(p.tail.extended_status, 6);
         assert_eq!(p.to_ascii(), REAL);
         assert_eq!(BestPos::from_binary(&p.to_binary()).unwrap(), p);
     }

@@ -2,7 +2,8 @@
 //! vendor's own regression capture (NovAtel EDIE's BESTUTMBIN.GPS) can serve as an oracle for the framer.
 
 use crate::enums::{Datum, PositionType, SolutionStatus};
-use crate::fields::{split_fields, station_id_bytes, station_id_text, AsciiFields, BinReader, BinWriter, DecodeError};
+use crate::fields::{split_fields, AsciiFields, BinReader, BinWriter, DecodeError};
+use crate::solution_tail::SolutionTail;
 
 /// The BESTUTM body.
 #[derive(Clone, Debug, PartialEq)]
@@ -20,17 +21,8 @@ pub struct BestUtm {
     pub northing_sigma: f32,
     pub easting_sigma: f32,
     pub height_sigma: f32,
-    pub station_id: [u8; 4],
-    pub diff_age: f32,
-    pub solution_age: f32,
-    pub satellites_tracked: u8,
-    pub satellites_in_solution: u8,
-    pub satellites_l1: u8,
-    pub satellites_multi: u8,
-    pub reserved: u8,
-    pub extended_status: u8,
-    pub galileo_beidou_mask: u8,
-    pub gps_glonass_mask: u8,
+    /// Base station, ages, satellite counts and signal masks.
+    pub tail: SolutionTail,
 }
 
 impl BestUtm {
@@ -59,17 +51,7 @@ impl BestUtm {
             northing_sigma: r.f32(48)?,
             easting_sigma: r.f32(52)?,
             height_sigma: r.f32(56)?,
-            station_id: r.array4(60)?,
-            diff_age: r.f32(64)?,
-            solution_age: r.f32(68)?,
-            satellites_tracked: r.u8(72)?,
-            satellites_in_solution: r.u8(73)?,
-            satellites_l1: r.u8(74)?,
-            satellites_multi: r.u8(75)?,
-            reserved: r.u8(76)?,
-            extended_status: r.u8(77)?,
-            galileo_beidou_mask: r.u8(78)?,
-            gps_glonass_mask: r.u8(79)?,
+            tail: SolutionTail::read(&r, 60)?,
         })
     }
 
@@ -87,18 +69,8 @@ impl BestUtm {
             .u32(self.datum.0)
             .f32(self.northing_sigma)
             .f32(self.easting_sigma)
-            .f32(self.height_sigma)
-            .bytes(&self.station_id)
-            .f32(self.diff_age)
-            .f32(self.solution_age)
-            .u8(self.satellites_tracked)
-            .u8(self.satellites_in_solution)
-            .u8(self.satellites_l1)
-            .u8(self.satellites_multi)
-            .u8(self.reserved)
-            .u8(self.extended_status)
-            .u8(self.galileo_beidou_mask)
-            .u8(self.gps_glonass_mask);
+            .f32(self.height_sigma);
+        self.tail.write(&mut w);
         w.buf
     }
 
@@ -129,24 +101,14 @@ impl BestUtm {
             northing_sigma: f.parse(9)?,
             easting_sigma: f.parse(10)?,
             height_sigma: f.parse(11)?,
-            station_id: station_id_bytes(f.quoted(12)?),
-            diff_age: f.parse(13)?,
-            solution_age: f.parse(14)?,
-            satellites_tracked: f.parse(15)?,
-            satellites_in_solution: f.parse(16)?,
-            satellites_l1: f.parse(17)?,
-            satellites_multi: f.parse(18)?,
-            reserved: f.parse(19)?,
-            extended_status: f.hex_u8(20)?,
-            galileo_beidou_mask: f.hex_u8(21)?,
-            gps_glonass_mask: f.hex_u8(22)?,
+            tail: SolutionTail::parse(&f, 12)?,
         })
     }
 
     /// The ASCII body text as the receiver prints it.
     pub fn to_ascii(&self) -> String {
         format!(
-            "{},{},{},{},{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.4},{:.4},\"{}\",{:.3},{:.3},{},{},{},{},{},{:02x},{:02x},{:02x}",
+            "{},{},{},{},{:.4},{:.4},{:.4},{:.4},{},{:.4},{:.4},{:.4},{}",
             self.solution_status,
             self.position_type,
             self.zone_number,
@@ -159,17 +121,7 @@ impl BestUtm {
             self.northing_sigma,
             self.easting_sigma,
             self.height_sigma,
-            station_id_text(&self.station_id),
-            self.diff_age,
-            self.solution_age,
-            self.satellites_tracked,
-            self.satellites_in_solution,
-            self.satellites_l1,
-            self.satellites_multi,
-            self.reserved,
-            self.extended_status,
-            self.galileo_beidou_mask,
-            self.gps_glonass_mask
+            self.tail.to_ascii()
         )
     }
 }

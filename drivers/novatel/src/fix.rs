@@ -183,10 +183,10 @@ impl FixAssembler {
                         f.height_sigma = Some(p.height_sigma as f64);
                         f.solution_status = Some(p.solution_status);
                         f.position_type = Some(p.position_type);
-                        f.satellites_used = Some(p.satellites_in_solution as u32);
-                        f.satellites_tracked = Some(p.satellites_tracked as u32);
-                        f.diff_age = Some(p.diff_age as f64);
-                        f.solution_age = Some(p.solution_age as f64);
+                        f.satellites_used = Some(p.tail.satellites_in_solution as u32);
+                        f.satellites_tracked = Some(p.tail.satellites_tracked as u32);
+                        f.diff_age = Some(p.tail.diff_age as f64);
+                        f.solution_age = Some(p.tail.solution_age as f64);
                     })
             }
             Message::InsPvaX(h, p) => {

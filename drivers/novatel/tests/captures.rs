@@ -111,7 +111,7 @@ fn every_binary_bestpos_equals_its_ascii_twin() {
         assert_eq!(bp.to_ascii(), ap.to_ascii());
         assert_eq!(bh.to_ascii(), ah.to_ascii());
         assert!((bp.lat - ap.lat).abs() < 1e-11 && (bp.lon - ap.lon).abs() < 1e-11);
-        assert_eq!(bp.satellites_in_solution, ap.satellites_in_solution);
+        assert_eq!(bp.tail.satellites_in_solution, ap.tail.satellites_in_solution);
     }
     // The capture is a real 84 s session at 1 Hz around Auburn, Alabama.
     let first = &bin[0].1;
@@ -150,7 +150,7 @@ fn abbreviated_responses_and_prompts_of_one_each() {
         Message::BestPos(h, p) => {
             assert_eq!(h.milliseconds, 419_927_000);
             assert_eq!(p.lat, 32.59535909141);
-            assert_eq!(p.satellites_in_solution, 12);
+            assert_eq!(p.tail.satellites_in_solution, 12);
         }
         other => panic!("{other:?}"),
     }
@@ -229,9 +229,9 @@ fn edie_capture_decodes_to_novatels_expected_output() {
     assert_eq!(b["easting"].as_f64().unwrap(), ascii_utm.easting);
     assert_eq!(b["height"].as_f64().unwrap(), ascii_utm.height_msl);
     assert_eq!(b["latitude_std_dev"].as_f64().unwrap() as f32, ascii_utm.northing_sigma);
-    assert_eq!(b["num_soln_svs"], ascii_utm.satellites_in_solution);
+    assert_eq!(b["num_soln_svs"], ascii_utm.tail.satellites_in_solution);
     assert_eq!(b["base_id"], "131");
-    assert_eq!(b["ext_sol_stat"], ascii_utm.extended_status);
+    assert_eq!(b["ext_sol_stat"], ascii_utm.tail.extended_status);
 }
 
 use novatel::header::LogHeader;

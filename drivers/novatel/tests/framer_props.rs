@@ -7,6 +7,7 @@ use novatel::encode;
 use novatel::enums::{Datum, PositionType, SolutionStatus};
 use novatel::header::LogFormat;
 use novatel::oem3_pos::Oem3Pos;
+use novatel::solution_tail::SolutionTail;
 use novatel::{decode_frame, Frame, FrameKind, Framer, Message};
 use proptest::prelude::*;
 
@@ -22,17 +23,19 @@ fn bestpos(lat: f64, lon: f64) -> BestPos {
         lat_sigma: 0.8,
         lon_sigma: 0.8,
         height_sigma: 1.6,
-        station_id: [0; 4],
-        diff_age: 0.0,
-        solution_age: 0.0,
-        satellites_tracked: 10,
-        satellites_in_solution: 9,
-        satellites_l1: 9,
-        satellites_multi: 0,
-        reserved: 0,
-        extended_status: 0,
-        galileo_beidou_mask: 0,
-        gps_glonass_mask: 1,
+        tail: SolutionTail {
+            station_id: [0; 4],
+            diff_age: 0.0,
+            solution_age: 0.0,
+            satellites_tracked: 10,
+            satellites_in_solution: 9,
+            satellites_l1: 9,
+            satellites_multi: 0,
+            reserved: 0,
+            extended_status: 0,
+            galileo_beidou_mask: 0,
+            gps_glonass_mask: 1,
+        },
     }
 }
 

@@ -22,6 +22,7 @@ use novatel::enums::{Datum as DatumId, PositionType, SolutionStatus};
 use novatel::header::{LogFormat, LogHeader};
 use novatel::nmea_sentences::{Gga, Gst, Rmc, Vtg};
 use novatel::oem3_pos::Oem3Pos;
+use novatel::solution_tail::SolutionTail;
 use serde::{Deserialize, Serialize};
 
 use crate::geo_frame::{Datum, GpsZone};
@@ -373,17 +374,19 @@ impl GpsReceiver {
             lat_sigma: obs.reported_sigma as f32,
             lon_sigma: obs.reported_sigma as f32,
             height_sigma: obs.reported_height_sigma as f32,
-            station_id: [0; 4],
-            diff_age: 0.0,
-            solution_age: 0.0,
-            satellites_tracked: obs.satellites_tracked,
-            satellites_in_solution: obs.satellites_used,
-            satellites_l1: obs.satellites_used,
-            satellites_multi: 0,
-            reserved: 0,
-            extended_status: 0,
-            galileo_beidou_mask: 0,
-            gps_glonass_mask: 0x01,
+            tail: SolutionTail {
+                station_id: [0; 4],
+                diff_age: 0.0,
+                solution_age: 0.0,
+                satellites_tracked: obs.satellites_tracked,
+                satellites_in_solution: obs.satellites_used,
+                satellites_l1: obs.satellites_used,
+                satellites_multi: 0,
+                reserved: 0,
+                extended_status: 0,
+                galileo_beidou_mask: 0,
+                gps_glonass_mask: 0x01,
+            },
         }
     }
 
