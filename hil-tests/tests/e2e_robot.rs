@@ -161,14 +161,7 @@ async fn robot_task_drives_the_emulated_pioneer_on_a_pty() {
                     muted: muted.clone(),
                     last_write: last_write.clone(),
                 })
-                .map_err(|e| {
-                    let kind = if e.is_missing() {
-                        io::ErrorKind::NotFound
-                    } else {
-                        io::ErrorKind::Other
-                    };
-                    io::Error::new(kind, e.to_string())
-                });
+                .map_err(io::Error::from);
             async move { opened }
         }
     };

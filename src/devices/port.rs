@@ -22,6 +22,19 @@ impl OpenError {
     }
 }
 
+/// For connectors that speak `io::Result`: an absent device is `NotFound`, anything else `Other`, message kept.
+impl From<OpenError> for std::io::Error {
+    fn from(e: OpenError) -> std::io::Error {
+        let kind = if e.is_missing() {
+            std::io::ErrorKind::NotFound
+        } else {
+            std::io::ErrorKind::Other
+        };
+        std::io::Error::new(kind, e.to_string())
+    }
+}
+
+/// Opens `path` raw 8N1 at `baud`, exclusively; an absent path is [`OpenError::Missing`].
 pub fn open_serial(path: &Path, baud: u32) -> Result<SerialStream, OpenError> {
     let shown = path.display().to_string();
     if !path.exists() {

@@ -153,14 +153,7 @@ pub async fn run(config: RobotConfig, ctx: DeviceContext, commands: mpsc::Receiv
     let path = config.path.clone();
     let baud = config.baud;
     run_with(config, ctx, commands, move || {
-        let opened = open_serial(&path, baud).map_err(|e| {
-            let kind = if e.is_missing() {
-                io::ErrorKind::NotFound
-            } else {
-                io::ErrorKind::Other
-            };
-            io::Error::new(kind, e.to_string())
-        });
+        let opened = open_serial(&path, baud).map_err(io::Error::from);
         async move { opened }
     })
     .await
