@@ -1,11 +1,13 @@
 //! The paper's experiments in the emulated world: Table 1 on the four indoor runs, the outdoor run through two GPS
 //! outages, and the gyro bias after the start-up window.
 
-use super::support::{generate, indoor, indoor_runs, straight, turn, usc_datum, wait, GpsSim, Scenario};
+use super::support::{
+    assert_no_jump_into_dead_reckoning, generate, indoor, indoor_runs, straight, turn, usc_datum, wait, GpsSim,
+    Scenario,
+};
 use hil_tests::sensors::gyro::GyroSensorParams;
 use locd::cli::eval::{evaluate, Technique};
 use locd::fusion::{Estimator, EstimatorConfig, GyroBiasState};
-use locd::pose::PoseSource;
 
 /// The configuration a calibration of the emulated robot gives (see calibrate.rs for the procedure).
 fn calibrated() -> EstimatorConfig {
@@ -116,20 +118,7 @@ fn outdoor_run_stays_within_2_percent_through_both_outages_without_jumping() {
             "error {e} m at the end of the outage ending {end}"
         );
     }
-    // No jump when switching to dead reckoning.
-    let mut est = Estimator::new(cfg);
-    let mut prev: Option<locd::pose::Pose> = None;
-    for m in &ms {
-        est.handle(m);
-        let p = est.pose();
-        if let Some(q) = &prev {
-            if q.source == PoseSource::Gps && p.source == PoseSource::DeadReckoning {
-                let (a, b) = (q.global.unwrap().pose, p.global.unwrap().pose);
-                assert!((a.x - b.x).hypot(a.y - b.y) < 0.01, "jump at {}", p.t);
-            }
-        }
-        prev = Some(p);
-    }
+    assert_no_jump_into_dead_reckoning(cfg, &ms);
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //! calibration procedure run first on the emulator's calibration scenarios: the configuration the estimator gets
 //! comes from `locd calibrate`'s fits, not from the world's settings.
 
+use super::support::assert_no_jump_into_dead_reckoning;
 use hil_tests::offline::{calibration_data, generate};
 use hil_tests::scenario::Scenario;
 use locd::calibration::{fit_alpha, fit_beta, fit_gyro_bias, parse_gyro_samples, parse_speed_pairs, parse_turn_pairs};
@@ -9,7 +10,6 @@ use locd::cli::eval::evaluate;
 use locd::fusion::config::DatumConfig;
 use locd::fusion::EstimatorConfig;
 use locd::measurement::Measurement;
-use locd::pose::PoseSource;
 
 fn calibration_text(name: &str) -> String {
     let s = Scenario::load(name).unwrap();
@@ -89,17 +89,5 @@ fn outdoor_scenario_file_stays_within_2_percent_and_never_jumps_at_a_switch() {
     }
     eprintln!("{report}");
     assert!(kf.relative_error(ev.distance) <= 0.02, "{report}");
-    let mut est = locd::fusion::Estimator::new(cfg);
-    let mut prev: Option<locd::pose::Pose> = None;
-    for m in &ms {
-        est.handle(m);
-        let p = est.pose();
-        if let Some(q) = &prev {
-            if q.source == PoseSource::Gps && p.source == PoseSource::DeadReckoning {
-                let (a, b) = (q.global.unwrap().pose, p.global.unwrap().pose);
-                assert!((a.x - b.x).hypot(a.y - b.y) < 0.01, "jump at {}", p.t);
-            }
-        }
-        prev = Some(p);
-    }
+    assert_no_jump_into_dead_reckoning(cfg, &ms);
 }

@@ -210,3 +210,21 @@ pub fn usc_datum() -> Datum {
         y_axis_bearing_deg: 0.0,
     }
 }
+
+/// Runs the estimator over `ms` and fails if the global pose moves by a centimetre or more at any switch from GPS
+/// to dead reckoning: the bridge must start where the GPS track left off.
+pub fn assert_no_jump_into_dead_reckoning(cfg: locd::fusion::EstimatorConfig, ms: &[Measurement]) {
+    let mut est = locd::fusion::Estimator::new(cfg);
+    let mut prev: Option<locd::pose::Pose> = None;
+    for m in ms {
+        est.handle(m);
+        let p = est.pose();
+        if let Some(q) = &prev {
+            if q.source == locd::pose::PoseSource::Gps && p.source == locd::pose::PoseSource::DeadReckoning {
+                let (a, b) = (q.global.unwrap().pose, p.global.unwrap().pose);
+                assert!((a.x - b.x).hypot(a.y - b.y) < 0.01, "jump at {}", p.t);
+            }
+        }
+        prev = Some(p);
+    }
+}
