@@ -20,6 +20,13 @@ pub struct BoardClockConfig {
     pub buckets: usize,
     /// A mapped time later than the frame's receipt by more than this means the board clock jumped: start over.
     pub reset_threshold_s: f64,
+    /// Largest rate difference of the two clocks believed, host seconds per board second minus one. Crystals are
+    /// good to tens of ppm and NTP slews the host by at most 500 ppm: a steeper fit comes from late frames.
+    pub max_rate_error: f64,
+    /// A bucket's minimum this far above the lower hull of all minima is a bucket whose every frame came late
+    /// (a host stall): it is left out of the rate fit. The minima of ordinary buckets lie within tens of
+    /// microseconds of the hull.
+    pub outlier_s: f64,
 }
 
 impl Default for BoardClockConfig {
@@ -28,6 +35,8 @@ impl Default for BoardClockConfig {
             bucket_s: 1.0,
             buckets: 30,
             reset_threshold_s: 0.5,
+            max_rate_error: 1e-3,
+            outlier_s: 1e-3,
         }
     }
 }
@@ -49,6 +58,10 @@ struct Line {
 }
 
 impl Line {
+    fn at(&self, board_s: f64) -> f64 {
+        self.intercept + self.slope * (board_s - self.pivot)
+    }
+
     /// No estimate yet: the first observation lowers it onto itself.
     const FLAT: Line = Line {
         pivot: 0.0,
@@ -160,26 +173,32 @@ impl BoardClock {
     }
 
     /// The rate from a least-squares fit through the minima of the complete buckets (all but the newest, still
-    /// filling one), which averages their scatter; then the line is lowered until no minimum lies below it, so it
-    /// follows the fastest frames rather than the typical ones. Lowering also makes a frame that beats the line
-    /// shift it at once, instead of standing out as one early sample.
+    /// filling one), which averages their scatter, leaving out the minima well above the lower convex hull of them
+    /// all: a bucket whose every frame came late (a host stall of most of a second, a loaded machine catching up)
+    /// would tilt the fit, and its extrapolation would then stamp the next frames tens of milliseconds after they
+    /// could have arrived. The rate is bounded by what clocks can do, for the first few buckets where a late one may
+    /// be on the hull itself. Then the line is lowered until no minimum lies below it, so it follows the fastest
+    /// frames rather than the typical ones; lowering also makes a frame that beats the line shift it at once,
+    /// instead of standing out as one early sample.
     fn refit(&mut self) {
         let complete = self.minima.len().saturating_sub(1);
-        let (pivot, slope) = if complete >= 2 {
-            let points = || self.minima.iter().take(complete);
-            let n = complete as f64;
-            let pivot = points().map(|m| m.board_s).sum::<f64>() / n;
-            let mean_diff = points().map(|m| m.diff_s).sum::<f64>() / n;
-            let (mut sxx, mut sxy) = (0.0, 0.0);
-            for m in points() {
-                let dx = m.board_s - pivot;
-                sxx += dx * dx;
-                sxy += dx * (m.diff_s - mean_diff);
+        let points: Vec<(f64, f64)> = self.minima.iter().take(complete).map(|m| (m.board_s, m.diff_s)).collect();
+        let slope = match lower_hull_line(&points) {
+            Some(hull) => {
+                let inliers: Vec<(f64, f64)> = points
+                    .iter()
+                    .copied()
+                    .filter(|&(x, y)| y - hull.at(x) <= self.config.outlier_s)
+                    .collect();
+                least_squares_slope(&inliers).unwrap_or(hull.slope)
             }
-            (pivot, if sxx > 0.0 { sxy / sxx } else { 0.0 })
-        } else {
             // Too early for a rate: a pure offset.
-            (0.0, 0.0)
+            None => 0.0,
+        };
+        let slope = slope.clamp(-self.config.max_rate_error, self.config.max_rate_error);
+        let pivot = match complete {
+            0 => 0.0,
+            n => points.iter().map(|p| p.0).sum::<f64>() / n as f64,
         };
         let intercept = self
             .minima
@@ -194,8 +213,53 @@ impl BoardClock {
     }
 
     fn diff_at(&self, board_s: f64) -> f64 {
-        self.fit.intercept + self.fit.slope * (board_s - self.fit.pivot)
+        self.fit.at(board_s)
     }
+}
+
+/// The edge of the lower convex hull of `points` (in increasing x) over their mean x: of all lines under every
+/// point, the one highest on average. `None` with fewer than two points.
+fn lower_hull_line(points: &[(f64, f64)]) -> Option<Line> {
+    if points.len() < 2 {
+        return None;
+    }
+    let mut hull: Vec<(f64, f64)> = Vec::with_capacity(points.len());
+    for &p in points {
+        while let [.., a, b] = hull[..] {
+            // b goes when it lies on or above the segment from a to p.
+            if (b.0 - a.0) * (p.1 - a.1) - (b.1 - a.1) * (p.0 - a.0) <= 0.0 {
+                hull.pop();
+            } else {
+                break;
+            }
+        }
+        hull.push(p);
+    }
+    let mean = points.iter().map(|p| p.0).sum::<f64>() / points.len() as f64;
+    let edge = hull.windows(2).find(|w| w[1].0 >= mean).or(hull.windows(2).last())?;
+    let (a, b) = (edge[0], edge[1]);
+    let slope = if b.0 > a.0 { (b.1 - a.1) / (b.0 - a.0) } else { 0.0 };
+    Some(Line {
+        pivot: a.0,
+        intercept: a.1,
+        slope,
+    })
+}
+
+/// The least-squares slope of `points`; `None` with fewer than two distinct x.
+fn least_squares_slope(points: &[(f64, f64)]) -> Option<f64> {
+    if points.len() < 2 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let mx = points.iter().map(|p| p.0).sum::<f64>() / n;
+    let my = points.iter().map(|p| p.1).sum::<f64>() / n;
+    let (mut sxx, mut sxy) = (0.0, 0.0);
+    for &(x, y) in points {
+        sxx += (x - mx) * (x - mx);
+        sxy += (x - mx) * (y - my);
+    }
+    (sxx > 0.0).then(|| sxy / sxx)
 }
 
 #[cfg(test)]
@@ -334,5 +398,63 @@ mod tests {
         assert_eq!(t, 8.0);
         let t2 = clock.map(301 * 10_000 + 10_000_000, 8.012);
         assert!((t2 - 8.01).abs() < 1e-9, "{t2}");
+    }
+}
+
+#[cfg(test)]
+mod stall_tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Exp};
+
+    /// 30 s of 100 Hz frames with a 680 ms host stall starting `stall_at` board seconds in (everything sampled
+    /// meanwhile read at its end), then `lag_s` of a reader lagging 20 ms behind; returns the worst amount by which
+    /// a mapped time was later than the frame's earliest possible arrival, and when.
+    fn worst_ahead(stall_at: f64, lag_s: f64, seed: u64) -> (f64, f64) {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let jitter = Exp::new(1.0 / 0.001).unwrap();
+        let mut clock = BoardClock::default();
+        let mut worst = (0.0, 0.0);
+        for k in 0..3000u64 {
+            let s = k as f64 * 0.01;
+            let t_true = 100.0 + s;
+            let board = (s * 1e6 * (1.0 + 40e-6)).round() as u32;
+            let earliest = t_true + 0.0003;
+            let mut receipt = earliest + jitter.sample(&mut rng);
+            let resume = stall_at + 0.68;
+            if (stall_at..resume).contains(&s) {
+                receipt = receipt.max(100.0 + resume + 0.0005);
+            } else if (resume..resume + lag_s).contains(&s) {
+                receipt += 0.02;
+            }
+            let mapped = clock.map(board, receipt);
+            if mapped - earliest > worst.0 {
+                worst = (mapped - earliest, s);
+            }
+        }
+        worst
+    }
+
+    /// The e2e_gyro flake: a 680 ms host stall plus a second of catching up left a whole bucket of late frames,
+    /// whose minimum tilted the least-squares rate; samples were then stamped up to 11.6 ms (stall at 1.9 s) and
+    /// 5.3 ms (at 3.4 s) after they could have arrived. Now at most the rate bound's worth in the first seconds,
+    /// and nothing beyond the ordinary jitter once a few buckets are in.
+    #[test]
+    fn a_long_host_stall_never_stamps_samples_ahead() {
+        let mut worst_early: f64 = 0.0;
+        let mut worst_later: f64 = 0.0;
+        for stall_at in [0.05, 0.5, 1.1, 1.9, 2.2, 3.4, 7.0, 12.5] {
+            for lag in [0.0, 0.4, 1.0] {
+                let (w, at) = worst_ahead(stall_at, lag, 11);
+                if stall_at < 3.0 {
+                    worst_early = worst_early.max(w);
+                } else {
+                    worst_later = worst_later.max(w);
+                }
+                eprintln!("stall at {stall_at} s, lag {lag} s: worst {:.3} ms ahead at {at:.2} s", w * 1e3);
+            }
+        }
+        assert!(worst_early < 2.5e-3, "{:.3} ms ahead", worst_early * 1e3);
+        assert!(worst_later < 0.5e-3, "{:.3} ms ahead", worst_later * 1e3);
     }
 }
