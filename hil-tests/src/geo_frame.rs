@@ -40,6 +40,9 @@ pub enum GpsZoneKind {
     Degraded,
     /// No fix at all, as between tall buildings.
     Outage,
+    /// Reflections only: the reported position steps by ten to thirty metres every second or so, while the
+    /// receiver reports its nominal sigma and satellite count (it cannot tell).
+    Multipath,
 }
 
 /// A polygon in the local frame (metres) where GPS reception is affected.

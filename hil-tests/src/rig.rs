@@ -4,6 +4,7 @@
 use crate::emu::gps_pty::{GpsEmulator, GpsEmulatorHandle};
 use crate::emu::gps_receiver::GpsReceiver;
 use crate::emu::gyro_pty::{GyroEmulator, GyroEmulatorHandle};
+use crate::emu::line::LineHandle;
 use crate::emu::robot::{RobotEmulator, RobotEmulatorHandle, RobotEmulatorSettings, RobotModel};
 use crate::pty::PtyDevice;
 use crate::scenario::Scenario;
@@ -152,6 +153,16 @@ impl Rig {
             clock,
             tasks,
         })
+    }
+
+    /// The serial line of device `name` (`robot`, `gyro`, `gps`), if emulated.
+    pub fn line(&self, name: &str) -> Option<&LineHandle> {
+        match name {
+            "robot" => Some(self.robot.line()),
+            "gyro" => self.gyro.as_ref().map(|g| g.line()),
+            "gps" => self.gps.as_ref().map(|g| g.line()),
+            _ => None,
+        }
     }
 
     /// Whether a scripted scenario has played to its end.

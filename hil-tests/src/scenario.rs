@@ -198,13 +198,17 @@ impl Scenario {
         }
     }
 
-    /// Whether GPS is lost (outage) or poor (degraded) at a local point; outage wins where zones overlap.
+    /// Whether GPS is lost (outage), poor (degraded) or misled (multipath) at a local point; outage wins where zones
+    /// overlap, then degraded.
     pub fn gps_zone_at(&self, x: f64, y: f64) -> Option<GpsZoneKind> {
         let mut found = None;
         for z in self.gps_zones.iter().filter(|z| z.contains(x, y)) {
             match z.kind {
                 GpsZoneKind::Outage => return Some(GpsZoneKind::Outage),
                 GpsZoneKind::Degraded => found = Some(GpsZoneKind::Degraded),
+                GpsZoneKind::Multipath => {
+                    found.get_or_insert(GpsZoneKind::Multipath);
+                }
             }
         }
         found

@@ -113,11 +113,11 @@ async fn driver_configures_the_emulated_receiver_and_survives_outage_and_replug(
     next_fix(&mut fixes, Duration::from_secs(2), |f| f.quality == GpsQuality::Good).await;
 
     // Unplug and replug: lost, then fixes again within 2 s of the new pty.
-    emulator.unplug().await;
+    emulator.line().unplug().await;
     wait_status(&mut status, Duration::from_secs(3), |s| s.state == DeviceState::Lost).await;
     while fixes.try_recv().is_ok() {}
     tokio::time::sleep(Duration::from_millis(300)).await;
-    emulator.replug().await.unwrap();
+    emulator.line().replug().await.unwrap();
     let replugged = Instant::now();
     let (_, _) = next_fix(&mut fixes, Duration::from_secs(4), |f| f.quality == GpsQuality::Good).await;
     let back = replugged.elapsed();

@@ -100,10 +100,10 @@ async fn gyro_driver_against_the_emulated_board_on_a_pty() {
     }
 
     // Unplug: the driver sees the port close and reports the board lost; replug: it is back on its own.
-    emulator.unplug().await;
+    emulator.line().unplug().await;
     wait_status(&mut status, "lost", |s| s.state == DeviceState::Lost).await;
     tokio::time::sleep(Duration::from_millis(300)).await;
-    emulator.replug().await.unwrap();
+    emulator.line().replug().await.unwrap();
     let replugged = tokio::time::Instant::now();
     wait_status(&mut status, "reconnected", |s| {
         s.state == DeviceState::Connected && s.reconnects == 1

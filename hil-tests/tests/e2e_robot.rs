@@ -386,7 +386,7 @@ async fn robot_task_drives_the_emulated_pioneer_on_a_pty() {
 
     // Unplug: the task reports the robot lost; the cable stays out for 1.5 s (the backoff grows meanwhile); replug:
     // the task is back, streaming SIPs, within 2 s of the new pty.
-    emu.unplug().await;
+    emu.line().unplug().await;
     let unplugged = Instant::now();
     wait_status(&mut ends.status, "lost", Duration::from_secs(3), |s| {
         s.state == DeviceState::Lost
@@ -395,7 +395,7 @@ async fn robot_task_drives_the_emulated_pioneer_on_a_pty() {
     eprintln!("unplug: lost reported after {:?}", unplugged.elapsed());
     tokio::time::sleep(Duration::from_millis(1500).saturating_sub(unplugged.elapsed())).await;
     while drive.measurements.try_recv().is_ok() {}
-    emu.replug().await.unwrap();
+    emu.line().replug().await.unwrap();
     let replugged = Instant::now();
     wait_status(&mut ends.status, "reconnected", Duration::from_secs(5), |s| {
         s.state == DeviceState::Connected && s.reconnects == 1

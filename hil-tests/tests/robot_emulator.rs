@@ -359,7 +359,7 @@ async fn unplug_and_replug_then_the_client_reconnects_through_the_stale_session(
         .any(|e| matches!(e, ClientEvent::Identified(i) if i.subclass == "p2at"));
     assert!(identity_p2at);
 
-    rig.robot.unplug().await;
+    rig.robot.line().unplug().await;
     assert!(
         d.run_until(Duration::from_secs(3), |d| d.eof).await,
         "client sees the device vanish"
@@ -368,7 +368,7 @@ async fn unplug_and_replug_then_the_client_reconnects_through_the_stale_session(
     drop(d);
 
     let replugged = Instant::now();
-    rig.robot.replug().await.unwrap();
+    rig.robot.line().replug().await.unwrap();
     // The robot kept its session through the unplug (a robot does not notice a pulled cable), so the new client
     // finds SIPs streaming during its handshake, closes the stale session and connects.
     let mut d = Driver::new(&rig.link, epoch);

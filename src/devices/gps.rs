@@ -66,6 +66,9 @@ pub struct GpsConfig {
     pub silence_timeout_s: f64,
     /// How long to wait for the answer to each set-up command, seconds. Default 1.0.
     pub command_timeout_s: f64,
+    /// Times an unanswered set-up command is sent again before it counts as unanswered (a receiver still starting
+    /// up hears nothing). Default 3.
+    pub command_retries: u32,
 }
 
 impl Default for GpsConfig {
@@ -84,6 +87,7 @@ impl Default for GpsConfig {
             sigma_per_hdop_m: 1.0,
             silence_timeout_s: 2.0,
             command_timeout_s: 1.0,
+            command_retries: 3,
         }
     }
 }
@@ -174,6 +178,9 @@ impl Validate for GpsConfig {
         }
     }
 }
+
+/// Bytes without a single valid frame after which the status says the port may hold another kind of device.
+const WRONG_DEVICE_BYTES: u64 = 64;
 
 /// Why a session with the receiver ended.
 #[derive(Debug)]
@@ -269,6 +276,10 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
     } else {
         Default::default()
     };
+    // Bytes read this session, for telling a stranger on the port.
+    let mut bytes_in = 0u64;
+    // Attempts of the command in flight (one at a time).
+    let mut attempts = 0u32;
     let mut refused = Vec::new();
     let mut last_alive = tokio::time::Instant::now();
     let mut last_status = tokio::time::Instant::now();
@@ -276,6 +287,7 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
         // One command at a time: send the next once the previous one is answered.
         if ingest.commands_outstanding() == 0 {
             if let Some(c) = pending.pop_front() {
+                attempts += 1;
                 if let Err(e) = io.write_all(c.encode(config.command_dialect()).as_bytes()).await {
                     return SessionEnd::Io(e);
                 }
@@ -309,6 +321,7 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
             Ok(Err(e)) => return SessionEnd::Io(e),
             Ok(Ok(n)) => {
                 read_len = n;
+                bytes_in += n as u64;
                 let frames_before = ingest.frames();
                 let events = ingest.push(now, &buf[..n]);
                 if ingest.frames() > frames_before {
@@ -333,6 +346,15 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
                 }
                 GpsEvent::Answer(command, outcome) => {
                     let line = command.encode(config.command_dialect());
+                    if outcome == CommandOutcome::NoAnswer && attempts <= config.command_retries {
+                        tracing::debug!(
+                            "gps: no answer to `{}` (attempt {attempts}); sending it again",
+                            line.trim()
+                        );
+                        pending.push_front(command);
+                        continue;
+                    }
+                    attempts = 0;
                     match outcome {
                         CommandOutcome::Accepted => tracing::debug!("gps: {} accepted", line.trim()),
                         CommandOutcome::Rejected(why) => {
@@ -364,6 +386,11 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
             status.rate_hz = rate.hz();
             status.counts = ingest.counts();
             status.identity = ingest.identity().clone();
+            if ingest.frames() == 0 && bytes_in >= WRONG_DEVICE_BYTES {
+                status.message = Some(format!(
+                    "{bytes_in} bytes and not one NovAtel or NMEA frame: is another kind of device on this port?"
+                ));
+            }
             ctx.status.send_replace(status.clone());
         }
     }

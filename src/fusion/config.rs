@@ -173,8 +173,8 @@ pub struct GpsConfig {
     pub gate_sigmas: f64,
     /// Added to the gate, metres, for what the covariance does not model. Default 1 m.
     pub gate_margin_m: f64,
-    /// After this many consecutive gated-out fixes of good quality the next one is accepted anyway (the track,
-    /// not the receiver, is wrong). Default 20.
+    /// After this many consecutive gated-out fixes of good quality that agree with each other (within the gate)
+    /// the next one is accepted anyway (the track, not the receiver, is wrong). Default 20.
     pub reset_after_rejections: u32,
     /// Heading alignment from the GPS track (when the datum gives no bearing): the robot must cover at least this
     /// straight-line distance between two good fixes, metres. Default 10 m.

@@ -83,6 +83,9 @@ pub struct GpsSwitch {
     good_streak: u32,
     streak_start: f64,
     gated_streak: u32,
+    /// Where the first fix of the current streak lay relative to the prediction: the streak goes on only while the
+    /// gated fixes agree with each other.
+    streak_miss: Vector2<f64>,
     last_fix_t: Option<f64>,
     last_good: Option<(f64, f64)>,
     align_start: Option<AlignStart>,
@@ -114,6 +117,7 @@ impl GpsSwitch {
             good_streak: 0,
             streak_start: 0.0,
             gated_streak: 0,
+            streak_miss: Vector2::zeros(),
             last_fix_t: None,
             last_good: None,
             align_start: None,
@@ -272,8 +276,15 @@ impl GpsSwitch {
         if self.state != GpsState::NoFix && class != FixClass::Poor {
             let var = fix.sigma * fix.sigma + 0.5 * (self.global.cov[(0, 0)] + self.global.cov[(1, 1)]);
             let gate = self.cfg.gate_sigmas * var.sqrt() + self.cfg.gate_margin_m;
-            let miss = (p - predicted).norm();
+            let miss_vector = p - predicted;
+            let miss = miss_vector.norm();
             if miss > gate {
+                // A track that is wrong puts every fix off by the same offset; multipath throws them about. Only
+                // fixes that agree with the streak's first count towards re-anchoring.
+                if self.gated_streak == 0 || (miss_vector - self.streak_miss).norm() > gate {
+                    self.gated_streak = 0;
+                    self.streak_miss = miss_vector;
+                }
                 self.gated_streak += 1;
                 if self.gated_streak <= self.cfg.reset_after_rejections {
                     self.status.fixes_gated += 1;

@@ -182,7 +182,12 @@ impl BoardClock {
     /// instead of standing out as one early sample.
     fn refit(&mut self) {
         let complete = self.minima.len().saturating_sub(1);
-        let points: Vec<(f64, f64)> = self.minima.iter().take(complete).map(|m| (m.board_s, m.diff_s)).collect();
+        let points: Vec<(f64, f64)> = self
+            .minima
+            .iter()
+            .take(complete)
+            .map(|m| (m.board_s, m.diff_s))
+            .collect();
         let slope = match lower_hull_line(&points) {
             Some(hull) => {
                 let inliers: Vec<(f64, f64)> = points
@@ -451,7 +456,10 @@ mod stall_tests {
                 } else {
                     worst_later = worst_later.max(w);
                 }
-                eprintln!("stall at {stall_at} s, lag {lag} s: worst {:.3} ms ahead at {at:.2} s", w * 1e3);
+                eprintln!(
+                    "stall at {stall_at} s, lag {lag} s: worst {:.3} ms ahead at {at:.2} s",
+                    w * 1e3
+                );
             }
         }
         assert!(worst_early < 2.5e-3, "{:.3} ms ahead", worst_early * 1e3);

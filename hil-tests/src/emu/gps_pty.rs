@@ -8,10 +8,11 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use tokio::sync::{mpsc, oneshot};
+use tokio::sync::mpsc;
 use tokio::time::MissedTickBehavior;
 
 use crate::emu::gps_receiver::GpsReceiver;
+use crate::emu::line::{LineHandle, SerialLine};
 use crate::geo_frame::GpsZone;
 use crate::pty::PtyDevice;
 use crate::world::SharedWorld;
@@ -33,14 +34,14 @@ pub struct GpsEmulatorStats {
 }
 
 enum Control {
-    Unplug(oneshot::Sender<()>),
-    Replug(oneshot::Sender<std::io::Result<()>>),
     Zones(Vec<GpsZone>),
+    Command(String),
 }
 
 /// Controls a running GPS emulator.
 #[derive(Clone)]
 pub struct GpsEmulatorHandle {
+    line: LineHandle,
     control: mpsc::Sender<Control>,
     stats: Arc<Mutex<GpsEmulatorStats>>,
 }
@@ -50,20 +51,16 @@ impl GpsEmulatorHandle {
         self.stats.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
-    /// Pull the cable: the pty and its symlink go away.
-    pub async fn unplug(&self) {
-        let (tx, rx) = oneshot::channel();
-        if self.control.send(Control::Unplug(tx)).await.is_ok() {
-            let _ = rx.await;
-        }
+    /// The serial line: unplug, replug, line faults. The receiver keeps its logging configuration when
+    /// unplugged, as a real one does.
+    pub fn line(&self) -> &LineHandle {
+        &self.line
     }
 
-    /// Plug it back in: a new pty behind the same symlink.
-    pub async fn replug(&self) -> std::io::Result<()> {
-        let (tx, rx) = oneshot::channel();
-        let gone = || std::io::Error::other("gps emulator has stopped");
-        self.control.send(Control::Replug(tx)).await.map_err(|_| gone())?;
-        rx.await.map_err(|_| gone())?
+    /// Runs a command line as if typed at the receiver's console (a saved configuration, another host); its
+    /// answer goes out on the line.
+    pub async fn command(&self, line: &str) {
+        let _ = self.control.send(Control::Command(format!("{line}\r\n"))).await;
     }
 
     /// Replace the zones where reception degrades or fails.
@@ -76,16 +73,19 @@ impl GpsEmulatorHandle {
 pub struct GpsEmulator {
     receiver: GpsReceiver,
     world: SharedWorld,
-    device: PtyDevice,
+    line: SerialLine,
+    handle: LineHandle,
     stats: Arc<Mutex<GpsEmulatorStats>>,
 }
 
 impl GpsEmulator {
     pub fn new(receiver: GpsReceiver, world: SharedWorld, device: PtyDevice) -> GpsEmulator {
+        let (line, handle) = SerialLine::new(device, 0x6e55);
         GpsEmulator {
+            line,
+            handle,
             receiver,
             world,
-            device,
             stats: Arc::default(),
         }
     }
@@ -94,6 +94,7 @@ impl GpsEmulator {
     pub fn spawn(self) -> (GpsEmulatorHandle, tokio::task::JoinHandle<()>) {
         let (tx, rx) = mpsc::channel(4);
         let handle = GpsEmulatorHandle {
+            line: self.handle.clone(),
             control: tx,
             stats: self.stats.clone(),
         };
@@ -106,7 +107,7 @@ impl GpsEmulator {
         let mut buf = [0u8; 512];
         loop {
             tokio::select! {
-                read = self.device.read(&mut buf), if self.device.is_open() => match read {
+                read = self.line.read(&mut buf), if self.line.is_open() => match read {
                     Ok(n) => {
                         self.stats.lock().unwrap_or_else(|p| p.into_inner()).bytes_received += n as u64;
                         let answer = self.receiver.receive(&buf[..n]);
@@ -125,15 +126,13 @@ impl GpsEmulator {
                     let out = self.receiver.poll(t, &truth);
                     self.write(&out);
                 }
+                ctl = self.line.next_control() => self.line.apply(ctl),
                 ctl = control.recv() => match ctl {
-                    Some(Control::Unplug(done)) => {
-                        self.device.close();
-                        let _ = done.send(());
-                    }
-                    Some(Control::Replug(done)) => {
-                        let _ = done.send(self.device.recreate());
-                    }
                     Some(Control::Zones(z)) => self.receiver.set_zones(z),
+                    Some(Control::Command(line)) => {
+                        let answer = self.receiver.receive(line.as_bytes());
+                        self.write(&answer);
+                    }
                     None => return,
                 },
             }
@@ -142,17 +141,9 @@ impl GpsEmulator {
     }
 
     fn write(&mut self, bytes: &[u8]) {
-        let mut written = 0;
-        if self.device.is_open() {
-            while written < bytes.len() {
-                match self.device.try_write(&bytes[written..]) {
-                    Ok(0) | Err(_) => break,
-                    Ok(n) => written += n,
-                }
-            }
-        }
+        let dropped = self.line.write(bytes);
         let mut s = self.stats.lock().unwrap_or_else(|p| p.into_inner());
-        s.bytes_sent += written as u64;
-        s.dropped_bytes += (bytes.len() - written) as u64;
+        s.bytes_sent += bytes.len() as u64 - dropped;
+        s.dropped_bytes += dropped;
     }
 }

@@ -4,23 +4,18 @@
 //! pty cannot take are discarded and counted, so an absent or slow client never stalls the board's clock.
 
 use crate::emu::gyro_board::{BoardFaults, BoardStats, GyroBoard, GyroBoardParams};
+use crate::emu::line::{LineHandle, SerialLine};
 use crate::pty::PtyDevice;
 use crate::world::SharedWorld;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
-use tokio::sync::{mpsc, oneshot};
 use tokio::time::Instant;
-
-enum Control {
-    Unplug(oneshot::Sender<()>),
-    Replug(oneshot::Sender<std::io::Result<()>>),
-}
 
 /// Controls a running gyro emulator and reads what it did.
 #[derive(Clone)]
 pub struct GyroEmulatorHandle {
-    control: mpsc::Sender<Control>,
+    line: LineHandle,
     board: Arc<Mutex<GyroBoard>>,
     dropped_bytes: Arc<AtomicU64>,
 }
@@ -55,20 +50,9 @@ impl GyroEmulatorHandle {
         self.dropped_bytes.load(Ordering::Relaxed)
     }
 
-    /// Pulls the cable: the pty is closed and the link removed (the board itself keeps running).
-    pub async fn unplug(&self) {
-        let (tx, rx) = oneshot::channel();
-        if self.control.send(Control::Unplug(tx)).await.is_ok() {
-            let _ = rx.await;
-        }
-    }
-
-    /// Plugs it back in: a new pty behind the same link.
-    pub async fn replug(&self) -> std::io::Result<()> {
-        let stopped = || std::io::Error::other("gyro emulator has stopped");
-        let (tx, rx) = oneshot::channel();
-        self.control.send(Control::Replug(tx)).await.map_err(|_| stopped())?;
-        rx.await.map_err(|_| stopped())?
+    /// The serial line: unplug, replug, line faults (the board itself keeps running meanwhile).
+    pub fn line(&self) -> &LineHandle {
+        &self.line
     }
 }
 
@@ -76,7 +60,8 @@ impl GyroEmulatorHandle {
 pub struct GyroEmulator {
     board: Arc<Mutex<GyroBoard>>,
     world: SharedWorld,
-    device: PtyDevice,
+    line: SerialLine,
+    handle: LineHandle,
     dropped_bytes: Arc<AtomicU64>,
     epoch: Instant,
 }
@@ -84,10 +69,12 @@ pub struct GyroEmulator {
 impl GyroEmulator {
     /// A board with `params` on `device`, sampling `world`. Board time 0 is now.
     pub fn new(params: GyroBoardParams, world: SharedWorld, device: PtyDevice) -> GyroEmulator {
+        let (line, handle) = SerialLine::new(device, params.seed ^ 0x11e);
         GyroEmulator {
+            line,
+            handle,
             board: Arc::new(Mutex::new(GyroBoard::new(params))),
             world,
-            device,
             dropped_bytes: Arc::default(),
             epoch: Instant::now(),
         }
@@ -95,22 +82,20 @@ impl GyroEmulator {
 
     /// Starts the emulator on the current tokio runtime; it runs until the task is aborted.
     pub fn spawn(self) -> (GyroEmulatorHandle, tokio::task::JoinHandle<()>) {
-        let (tx, rx) = mpsc::channel(4);
         let handle = GyroEmulatorHandle {
-            control: tx,
+            line: self.handle.clone(),
             board: self.board.clone(),
             dropped_bytes: self.dropped_bytes.clone(),
         };
-        (handle, tokio::spawn(self.run(rx)))
+        (handle, tokio::spawn(self.run()))
     }
 
     fn now(&self) -> f64 {
         self.epoch.elapsed().as_secs_f64()
     }
 
-    async fn run(mut self, mut control: mpsc::Receiver<Control>) {
+    async fn run(mut self) {
         let mut buf = [0u8; 256];
-        let mut controlled = true;
         loop {
             let now = self.now();
             let truth = self.world.truth();
@@ -122,7 +107,7 @@ impl GyroEmulator {
             // The world's truth changes even when the board is idle; with nothing scheduled, look again soon.
             let wake = self.epoch + Duration::from_secs_f64(next.unwrap_or(now + 0.1).max(now));
             tokio::select! {
-                read = self.device.read(&mut buf), if self.device.is_open() => match read {
+                read = self.line.read(&mut buf), if self.line.is_open() => match read {
                     Ok(n) => {
                         let now = self.now();
                         self.board.lock().unwrap_or_else(|p| p.into_inner()).receive(now, &buf[..n]);
@@ -135,33 +120,15 @@ impl GyroEmulator {
                     }
                 },
                 _ = tokio::time::sleep_until(wake) => {}
-                ctl = control.recv(), if controlled => match ctl {
-                    Some(Control::Unplug(done)) => {
-                        self.device.close();
-                        let _ = done.send(());
-                    }
-                    Some(Control::Replug(done)) => {
-                        let _ = done.send(self.device.recreate());
-                    }
-                    None => controlled = false,
-                },
+                ctl = self.line.next_control() => self.line.apply(ctl),
             }
         }
     }
 
     fn send(&mut self, bytes: &[u8]) {
-        let mut written = 0;
-        if self.device.is_open() {
-            while written < bytes.len() {
-                match self.device.try_write(&bytes[written..]) {
-                    Ok(0) | Err(_) => break,
-                    Ok(n) => written += n,
-                }
-            }
-        }
-        if written < bytes.len() {
-            self.dropped_bytes
-                .fetch_add((bytes.len() - written) as u64, Ordering::Relaxed);
+        let dropped = self.line.write(bytes);
+        if dropped > 0 {
+            self.dropped_bytes.fetch_add(dropped, Ordering::Relaxed);
         }
     }
 }

@@ -6,4 +6,5 @@ pub mod gps_receiver;
 pub mod gyro_board;
 pub mod gyro_pty;
 pub mod gyro_serve;
+pub mod line;
 pub mod robot;

@@ -24,9 +24,9 @@ use p2os::{
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
-use tokio::sync::{mpsc, oneshot};
 use tokio::time::{Instant, MissedTickBehavior};
 
+use crate::emu::line::{LineHandle, SerialLine};
 use crate::motor_control::DriveCommand;
 use crate::pty::PtyDevice;
 use crate::sensors::encoders::{wheel_speeds, EncoderSnapshot, PlatformUnits};
@@ -156,16 +156,10 @@ pub struct RobotEmulatorStats {
     pub watchdog_stopped: bool,
 }
 
-enum Control {
-    Unplug(oneshot::Sender<()>),
-    Replug(oneshot::Sender<std::io::Result<()>>),
-    Inject(Vec<u8>, oneshot::Sender<()>),
-}
-
 /// Controls a running robot emulator.
 #[derive(Clone)]
 pub struct RobotEmulatorHandle {
-    control: mpsc::Sender<Control>,
+    line: LineHandle,
     stats: Arc<Mutex<RobotEmulatorStats>>,
 }
 
@@ -175,32 +169,10 @@ impl RobotEmulatorHandle {
         self.stats.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
-    /// Pulls the cable: the pty is closed and the link removed.
-    pub async fn unplug(&self) {
-        let (tx, rx) = oneshot::channel();
-        if self.control.send(Control::Unplug(tx)).await.is_ok() {
-            let _ = rx.await;
-        }
-    }
-
-    /// Line trouble: `bytes` go out on the line as they are, between two of the robot's packets (garbage, a frame
-    /// with a bad checksum, the first half of a frame whose rest never comes).
-    pub async fn inject(&self, bytes: Vec<u8>) {
-        let (tx, rx) = oneshot::channel();
-        if self.control.send(Control::Inject(bytes, tx)).await.is_ok() {
-            let _ = rx.await;
-        }
-    }
-
-    /// Plugs it back in: a new pty behind the same link.
-    pub async fn replug(&self) -> std::io::Result<()> {
-        let (tx, rx) = oneshot::channel();
-        self.control
-            .send(Control::Replug(tx))
-            .await
-            .map_err(|_| std::io::Error::other("robot emulator has stopped"))?;
-        rx.await
-            .map_err(|_| std::io::Error::other("robot emulator has stopped"))?
+    /// The serial line: unplug, replug, line faults. Unplugging keeps the robot's session, as a real robot does
+    /// not notice a pulled cable.
+    pub fn line(&self) -> &LineHandle {
+        &self.line
     }
 }
 
@@ -208,7 +180,8 @@ impl RobotEmulatorHandle {
 pub struct RobotEmulator {
     settings: RobotEmulatorSettings,
     world: SharedWorld,
-    device: PtyDevice,
+    line: SerialLine,
+    handle: LineHandle,
     session: RobotSession,
     stats: Arc<Mutex<RobotEmulatorStats>>,
     rng: StdRng,
@@ -223,11 +196,13 @@ impl RobotEmulator {
         let identity = Identity::new(settings.name.clone(), "Pioneer", settings.model.subclass());
         let session = RobotSession::new(identity).with_watchdog(settings.watchdog);
         let last_snapshot = world.lock().encoder_snapshot();
+        let (line, handle) = SerialLine::new(device, settings.seed ^ 0x11e);
         RobotEmulator {
+            line,
+            handle,
             rng: StdRng::seed_from_u64(settings.seed),
             settings,
             world,
-            device,
             session,
             stats: Arc::default(),
             gyro_readings: Vec::new(),
@@ -238,12 +213,11 @@ impl RobotEmulator {
 
     /// Starts the emulator on the current tokio runtime. It runs until the task is aborted.
     pub fn spawn(self) -> (RobotEmulatorHandle, tokio::task::JoinHandle<()>) {
-        let (tx, rx) = mpsc::channel(4);
         let handle = RobotEmulatorHandle {
-            control: tx,
+            line: self.handle.clone(),
             stats: self.stats.clone(),
         };
-        let task = tokio::spawn(self.run(rx));
+        let task = tokio::spawn(self.run());
         (handle, task)
     }
 
@@ -251,7 +225,7 @@ impl RobotEmulator {
         self.epoch.elapsed()
     }
 
-    async fn run(mut self, mut control: mpsc::Receiver<Control>) {
+    async fn run(mut self) {
         let mut sip_tick = tokio::time::interval(self.settings.sip_cycle);
         sip_tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
         let mut gyro_tick = tokio::time::interval(Duration::from_secs_f64(p2os::gyropac::GYRO_SAMPLE_PERIOD));
@@ -264,7 +238,7 @@ impl RobotEmulator {
                 .filter(|_| !self.world.lock().controller().watchdog_stopped())
                 .map(|d| self.epoch + d);
             tokio::select! {
-                read = self.device.read(&mut buf), if self.device.is_open() => match read {
+                read = self.line.read(&mut buf), if self.line.is_open() => match read {
                     Ok(n) => {
                         let now = self.now();
                         self.session.handle_input(&buf[..n], now);
@@ -280,21 +254,7 @@ impl RobotEmulator {
                 _ = sip_tick.tick() => self.sip_cycle(),
                 _ = gyro_tick.tick() => self.sample_gyro(),
                 _ = sleep_until_opt(watchdog_at) => {}
-                ctl = control.recv() => match ctl {
-                    Some(Control::Unplug(done)) => {
-                        self.device.close();
-                        let _ = done.send(());
-                    }
-                    Some(Control::Replug(done)) => {
-                        let _ = done.send(self.device.recreate());
-                    }
-                    Some(Control::Inject(bytes, done)) => {
-                        self.flush_output();
-                        self.write_raw(&bytes);
-                        let _ = done.send(());
-                    }
-                    None => {}
-                },
+                ctl = self.line.next_control() => self.line.apply(ctl),
             }
             self.update_watchdog();
             self.flush_output();
@@ -533,17 +493,9 @@ impl RobotEmulator {
 
     /// Writes what the line takes now; the rest is dropped and counted, as a UART drops what overflows its buffer.
     fn write_raw(&mut self, bytes: &[u8]) {
-        let mut written = 0;
-        if self.device.is_open() {
-            while written < bytes.len() {
-                match self.device.try_write(&bytes[written..]) {
-                    Ok(0) | Err(_) => break,
-                    Ok(n) => written += n,
-                }
-            }
-        }
-        if written < bytes.len() {
-            self.stats.lock().unwrap_or_else(|p| p.into_inner()).dropped_bytes += (bytes.len() - written) as u64;
+        let dropped = self.line.write(bytes);
+        if dropped > 0 {
+            self.stats.lock().unwrap_or_else(|p| p.into_inner()).dropped_bytes += dropped;
         }
     }
 

@@ -7,6 +7,8 @@
 //!   few seconds (some reported with a nominal-looking sigma, as real receivers do), and reported errors that grow
 //!   the longer the receiver stays in the zone.
 //! - In an outage zone: no solution at all.
+//! - In a multipath zone: the position steps by 10 to 30 m every second, reported with the nominal sigma and
+//!   satellite count.
 //!
 //! Seeded, so a run is reproducible.
 
@@ -47,6 +49,11 @@ pub struct GpsErrorSettings {
     pub degraded_sigma_growth_m_per_s: f64,
     /// Largest reported sigma, metres.
     pub max_reported_sigma_m: f64,
+    /// In a multipath zone: the smallest and largest step of the reported position, metres (direction random).
+    pub multipath_min_m: f64,
+    pub multipath_max_m: f64,
+    /// In a multipath zone: how long each step holds, seconds.
+    pub multipath_step_s: f64,
 }
 
 impl Default for GpsErrorSettings {
@@ -65,6 +72,9 @@ impl Default for GpsErrorSettings {
             hidden_jump_share: 0.5,
             degraded_sigma_growth_m_per_s: 0.5,
             max_reported_sigma_m: 15.0,
+            multipath_min_m: 10.0,
+            multipath_max_m: 30.0,
+            multipath_step_s: 1.0,
         }
     }
 }
@@ -75,6 +85,8 @@ pub enum GpsRegime {
     Nominal,
     Degraded,
     Outage,
+    /// Reflected signals only, reported as nominal.
+    Multipath,
 }
 
 /// One epoch's measurement, in the local frame.
@@ -166,6 +178,7 @@ impl GpsErrorModel {
             None => GpsRegime::Nominal,
             Some(GpsZoneKind::Degraded) => GpsRegime::Degraded,
             Some(GpsZoneKind::Outage) => GpsRegime::Outage,
+            Some(GpsZoneKind::Multipath) => GpsRegime::Multipath,
         };
         let s = self.settings.clone();
         let sigma = if regime == GpsRegime::Degraded {
@@ -193,6 +206,19 @@ impl GpsErrorModel {
                     dy: s.jump_m * dir.sin(),
                     until: t + s.jump_duration_s,
                     hidden,
+                });
+            }
+        } else if regime == GpsRegime::Multipath {
+            self.degraded_since = None;
+            if self.jump.is_none_or(|j| t >= j.until) {
+                let dir: f64 = self.rng.random::<f64>() * std::f64::consts::TAU;
+                let size =
+                    s.multipath_min_m + self.rng.random::<f64>() * (s.multipath_max_m - s.multipath_min_m).max(0.0);
+                self.jump = Some(Jump {
+                    dx: size * dir.cos(),
+                    dy: size * dir.sin(),
+                    until: t + s.multipath_step_s,
+                    hidden: true,
                 });
             }
         } else {
@@ -253,6 +279,26 @@ mod tests {
         };
         assert!(lag(1) > 0.95, "lag 0.1 s {}", lag(1));
         assert!(lag(3000) < 0.2, "lag 300 s {}", lag(3000));
+    }
+
+    #[test]
+    fn multipath_zone_steps_the_position_with_a_nominal_report() {
+        let z = [zone(GpsZoneKind::Multipath)];
+        let mut m = GpsErrorModel::new(GpsErrorSettings::default(), 4);
+        let obs: Vec<_> = (0..50).map(|i| m.observe(i as f64 * 0.1, 15.0, 0.0, &z)).collect();
+        for o in &obs {
+            let off = (o.x - 15.0).hypot(o.y);
+            assert!((7.0..33.0).contains(&off), "offset {off}");
+            assert_eq!(
+                (o.regime, o.satellites_used, o.reported_sigma),
+                (GpsRegime::Multipath, 9, 0.8)
+            );
+        }
+        let steps = obs
+            .windows(2)
+            .filter(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y) > 1.0)
+            .count();
+        assert!((3..=5).contains(&steps), "{steps} steps in 5 s");
     }
 
     #[test]

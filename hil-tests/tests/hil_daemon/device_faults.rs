@@ -18,9 +18,9 @@ fn unplug_and_replug(
     let unplugged = Instant::now();
     emu.block_on(async {
         match device {
-            "robot" => emu.rig.robot.unplug().await,
-            "gyro" => emu.gyro().unplug().await,
-            _ => gps.unplug().await,
+            "robot" => emu.rig.robot.line().unplug().await,
+            "gyro" => emu.gyro().line().unplug().await,
+            _ => gps.line().unplug().await,
         }
     });
     let (pose, _) = c.ask_until("?POSE;", "POSE", Duration::from_secs(3), |p| {
@@ -38,9 +38,9 @@ fn unplug_and_replug(
     );
     emu.block_on(async {
         match device {
-            "robot" => emu.rig.robot.replug().await,
-            "gyro" => emu.gyro().replug().await,
-            _ => gps.replug().await,
+            "robot" => emu.rig.robot.line().replug().await,
+            "gyro" => emu.gyro().line().replug().await,
+            _ => gps.line().replug().await,
         }
     })
     .unwrap();
@@ -219,7 +219,7 @@ fn garbage_bad_checksums_and_a_frame_cut_off_on_the_robot_line_are_counted_and_s
     let mut injected = 0;
     for _ in 0..10 {
         for burst in [&garbage, &bad_checksum, &cut_off] {
-            emu.block_on(emu.rig.robot.inject(burst.clone()));
+            emu.rig.robot.line().set_faults(|f| f.inject.extend_from_slice(burst));
             injected += 1;
             std::thread::sleep(Duration::from_millis(50));
         }
@@ -239,5 +239,140 @@ fn garbage_bad_checksums_and_a_frame_cut_off_on_the_robot_line_are_counted_and_s
     // Each bad checksum at least; garbage and a cut-off frame may swallow a real SIP, but not most of them.
     assert!(rejects >= 10, "{rejects} rejects for {injected} bursts");
     assert!(end["rate_hz"].as_f64().unwrap() > 7.0, "{end}");
+    assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
+}
+
+/// `?STATUS;` counters of `device` as numbers: (frames, rejects, reconnects).
+fn counters(c: &mut Client, device: &str) -> (u64, u64, u64) {
+    let d = c.device(device);
+    let n = |k: &str| d[k].as_u64().unwrap_or_else(|| panic!("no {k} in {d}"));
+    (n("frames"), n("rejects"), n("reconnects"))
+}
+
+#[test]
+fn garbage_and_a_bit_error_rate_of_1e_3_on_the_robot_and_gps_lines_are_counted_and_survived() {
+    let (_scratch, emu, mut daemon, mut c) = rig_with_gps("linenoise");
+    c.ask_until("?POSE;", "POSE", Duration::from_secs(10), |p| p["source"] == "gps");
+    let devices = ["robot", "gps"];
+    for (phase, change) in [
+        (
+            "garbage",
+            Box::new(|f: &mut hil_tests::emu::line::LineFaults| {
+                f.garbage_probability = 0.5;
+                f.garbage_max = 32;
+            }) as Box<dyn Fn(&mut _)>,
+        ),
+        (
+            "BER 1e-3",
+            Box::new(|f: &mut hil_tests::emu::line::LineFaults| {
+                f.garbage_probability = 0.0;
+                f.bit_error_rate = 1e-3;
+            }),
+        ),
+    ] {
+        let before: Vec<_> = devices.iter().map(|d| counters(&mut c, d)).collect();
+        let line_before: Vec<_> = devices.iter().map(|d| emu.rig.line(d).unwrap().stats()).collect();
+        for d in devices {
+            emu.rig.line(d).unwrap().set_faults(&change);
+        }
+        // Three seconds of it, the pose served throughout.
+        let start = Instant::now();
+        let mut poses = 0;
+        while start.elapsed() < Duration::from_secs(3) {
+            let p = c.ask("?POSE;", "POSE");
+            assert!(p["global"].is_object() || p["local"].is_object(), "{p}");
+            poses += 1;
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        for d in devices {
+            emu.rig.line(d).unwrap().set_faults(|f| *f = Default::default());
+        }
+        for (i, d) in devices.iter().enumerate() {
+            let (frames0, rejects0, reconnects0) = before[i];
+            let (frames, rejects, reconnects) = counters(&mut c, d);
+            let line = emu.rig.line(d).unwrap().stats();
+            let bursts = line.garbage_bursts - line_before[i].garbage_bursts;
+            let corrupted = line.writes_corrupted - line_before[i].writes_corrupted;
+            let flipped = line.bits_flipped - line_before[i].bits_flipped;
+            let entry = c.device(d);
+            eprintln!(
+                "{d} line, {phase} for 3 s: {bursts} garbage bursts, {flipped} bits flipped in {corrupted} writes -> \
+                 {} rejects counted, {} frames decoded meanwhile; state {}, {} reconnects; {poses} poses served",
+                rejects - rejects0,
+                frames - frames0,
+                entry["state"],
+                reconnects - reconnects0
+            );
+            assert_eq!(entry["state"], "connected", "{entry}");
+            assert_eq!(reconnects, reconnects0, "{entry}");
+            // The robot sends 10 SIPs a second, the receiver 10 epochs of several logs: most get through.
+            assert!(frames - frames0 >= 15, "{d}: only {} frames in 3 s", frames - frames0);
+            let counted = rejects - rejects0;
+            if phase == "garbage" {
+                // Junk between frames is hunted through, not counted as a frame; junk that looks like a header
+                // costs one reject, or the frame it runs into.
+                assert!(bursts >= 5, "{d}: only {bursts} bursts");
+                assert!(counted <= 2 * bursts, "{d}: {counted} rejects for {bursts} bursts");
+            } else {
+                // Every corrupted write holds a frame with a bad checksum: one reject each, give or take a frame a
+                // flipped length byte swallows or splits.
+                assert!(corrupted >= 5, "{d}: only {corrupted} corrupted writes");
+                assert!(
+                    counted >= corrupted / 3,
+                    "{d}: {counted} rejects for {corrupted} corrupted writes"
+                );
+            }
+        }
+    }
+    let pose = c.ask("?POSE;", "POSE");
+    assert_eq!(
+        (pose["devices"]["robot"].as_str(), pose["devices"]["gps"].as_str()),
+        (Some("connected"), Some("connected")),
+        "{pose}"
+    );
+    assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
+}
+
+#[test]
+fn a_device_that_stops_mid_frame_for_good_is_flagged_lost_within_its_silence_timeout() {
+    let (_scratch, emu, mut daemon, mut c) = rig_with_gps("midframe");
+    c.ask_until("?POSE;", "POSE", Duration::from_secs(10), |p| p["degraded"] == false);
+    // The daemon's silence timeouts (defaults): gyro 0.5 s, robot 1 s without a SIP, GPS 2 s without a frame.
+    for (device, timeout) in [("gyro", 0.5), ("robot", 1.0), ("gps", 2.0)] {
+        let line = emu.rig.line(device).unwrap();
+        line.set_faults(|f| f.cut_next_write = true);
+        let cut = wait_blocking(Duration::from_secs(2), || line.stats().cuts == 1).expect("the frame is cut");
+        let cut_at = Instant::now() - cut.min(Duration::from_millis(5));
+        let (pose, _) = c.ask_until("?POSE;", "POSE", Duration::from_secs(5), |p| {
+            p["devices"][device] == "lost" && p["degraded"] == true
+        });
+        let flagged = cut_at.elapsed();
+        // The daemon serves on meanwhile, from the other devices.
+        let status = c.ask("?STATUS;", "STATUS");
+        let others_connected = ["robot", "gyro", "gps"].iter().filter(|d| **d != device).all(|d| {
+            status["devices"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|e| e["device"] == *d && e["state"] == "connected")
+        });
+        // It speaks again: the daemon reconnects.
+        line.set_faults(|f| f.silent = false);
+        let (entry, back) = c.device_until(device, Duration::from_secs(8), |d| d["state"] == "connected");
+        eprintln!(
+            "{device} stopped mid-frame ({} bytes held back): flagged lost and the pose degraded {flagged:?} after the \
+             cut (silence timeout {timeout} s); others connected {others_connected}; speaking again, connected {back:?} \
+             later ({}); pose {}",
+            line.stats().bytes_silenced,
+            entry["message"],
+            pose["source"]
+        );
+        assert!(others_connected, "{status}");
+        assert!(
+            flagged.as_secs_f64() >= timeout * 0.8 && flagged.as_secs_f64() < timeout + 1.0,
+            "{device} flagged after {flagged:?}"
+        );
+        assert!(back < Duration::from_secs(6), "{device} back after {back:?}");
+    }
     assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
 }

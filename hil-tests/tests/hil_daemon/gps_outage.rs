@@ -94,3 +94,78 @@ fn a_gps_outage_switches_to_dead_reckoning_without_a_jump_and_back_with_hysteres
     assert!(back < Duration::from_secs(3), "back on GPS after {back:?}");
     assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
 }
+
+/// The estimator's count of good-looking fixes its gate rejected, from `?STATUS;`.
+fn fixes_gated(c: &mut Client) -> u64 {
+    let status = c.ask("?STATUS;", "STATUS");
+    status["estimator"]["details"]["gps_status"]["fixes_gated"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("no fixes_gated in {status}"))
+}
+
+#[test]
+fn multipath_reported_as_good_does_not_drag_the_pose_and_the_gate_counts_it() {
+    let (scratch, emu, mut daemon, mut c) = rig_with_gps("multipath");
+    let gps = emu.gps();
+    c.ask_until("?POSE;", "POSE", Duration::from_secs(15), |p| p["source"] == "gps");
+    let gated0 = fixes_gated(&mut c);
+    let mut w = Client::connect(&scratch.socket());
+    w.next();
+    w.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
+    let mut pose = || loop {
+        let p = w.next().expect("the pose stream goes on");
+        if p["class"] == "POSE" {
+            return p;
+        }
+    };
+    let before = pose();
+    let (x0, y0) = global_xy(&before);
+    let truth0 = emu.rig.world.truth();
+    // Reflections only, over the robot at rest: fixes 10-30 m off, a new step every second, reported with the
+    // nominal 0.8 m sigma and 9 satellites.
+    let zone = GpsZone {
+        kind: GpsZoneKind::Multipath,
+        polygon: vec![[-50.0, -50.0], [50.0, -50.0], [50.0, 50.0], [-50.0, 50.0]],
+    };
+    emu.block_on(gps.set_zones(vec![zone]));
+    let zoned = Instant::now();
+    let mut dragged: f64 = 0.0;
+    let mut sources = std::collections::BTreeMap::<String, u32>::new();
+    while zoned.elapsed() < Duration::from_secs(5) {
+        let p = pose();
+        let (x, y) = global_xy(&p);
+        let truth = emu.rig.world.truth();
+        let off = ((x - x0) - (truth.x - truth0.x)).hypot((y - y0) - (truth.y - truth0.y));
+        dragged = dragged.max(off);
+        *sources
+            .entry(p["source"].as_str().unwrap_or("?").to_string())
+            .or_default() += 1;
+    }
+    let gated = fixes_gated(&mut c) - gated0;
+    emu.block_on(gps.set_zones(vec![]));
+    let cleared = Instant::now();
+    let back = loop {
+        let p = pose();
+        if p["source"] == "gps" {
+            break p;
+        }
+        assert!(cleared.elapsed() < Duration::from_secs(5), "not back on GPS: {p}");
+    };
+    let back_after = cleared.elapsed();
+    let (x3, y3) = global_xy(&back);
+    eprintln!(
+        "multipath 10-30 m with a good report for 5 s: pose moved at most {dragged:.3} m against truth; {gated} fixes \
+         gated; poses by source {sources:?}; back on GPS {back_after:?} after the zone cleared, {:.2} m from the pose \
+         before",
+        (x3 - x0).hypot(y3 - y0)
+    );
+    assert!(dragged < 1.0, "the pose was dragged {dragged:.2} m");
+    assert!(gated >= 30, "only {gated} of about 50 multipath fixes gated");
+    assert!(back_after < Duration::from_secs(3), "back on GPS after {back_after:?}");
+    assert!(
+        (x3 - x0).hypot(y3 - y0) < 2.0,
+        "re-anchored {:.2} m away",
+        (x3 - x0).hypot(y3 - y0)
+    );
+    assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
+}

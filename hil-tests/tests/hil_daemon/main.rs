@@ -9,6 +9,7 @@ mod clients;
 mod device_faults;
 mod gps_outage;
 mod robot_safety;
+mod startup_faults;
 
 use std::time::Duration;
 

@@ -16,6 +16,8 @@ use tokio::sync::mpsc;
 const WRITE_TIMEOUT: Duration = Duration::from_secs(1);
 /// How long the goodbye (stop and CLOSE) may take at shutdown.
 const GOODBYE_TIMEOUT: Duration = Duration::from_millis(500);
+/// Bytes without a single valid packet after which the status says the port may hold another kind of device.
+const WRONG_DEVICE_BYTES: u64 = 64;
 /// Window over which the SIP rate is measured.
 const RATE_WINDOW: Seconds = 5.0;
 
@@ -104,6 +106,8 @@ pub(super) async fn run_session<S: AsyncRead + AsyncWrite + Unpin>(stream: S, sh
         client.queue(Command::Gyro(true));
     }
     let mut connected = false;
+    // Bytes read this session, for telling a stranger on the port.
+    let mut bytes_in = 0u64;
     let mut buf = vec![0u8; 1024];
     let mut measurements = Vec::new();
     let lost = |connected: bool, reason: String| SessionEnd {
@@ -222,9 +226,16 @@ pub(super) async fn run_session<S: AsyncRead + AsyncWrite + Unpin>(stream: S, sh
                 }
                 let stats = shared.ingest.decoder_stats();
                 let malformed = shared.ingest.malformed();
+                bytes_in += n as u64;
+                let stranger = !connected && stats.frames == 0 && bytes_in >= WRONG_DEVICE_BYTES;
                 ctx.status.send_modify(|s| {
                     s.frames = stats.frames;
                     s.rejects = stats.rejects() + malformed;
+                    if stranger {
+                        s.message = Some(format!(
+                            "{bytes_in} bytes and not one P2OS packet: is another kind of device on this port?"
+                        ));
+                    }
                     if let Some(rate) = rate {
                         s.rate_hz = rate;
                         s.last_frame = Some(t);
