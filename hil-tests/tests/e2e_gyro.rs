@@ -350,8 +350,9 @@ async fn a_minute_at_rest_none_lost_and_the_bias_within_a_hundredth() {
     rig.board.set_faults(|f| {
         f.drop_probability = 0.05;
         f.corrupt_probability = 0.1;
-        f.noise_probability = 0.1;
     });
+    let line0 = rig.board.line().stats();
+    rig.board.line().set_faults(|f| f.garbage_probability = 0.1);
     let drain = |rig: &mut Rig| {
         while let Ok(m) = rig.gyro.measurements.try_recv() {
             assert!(matches!(m, Measurement::Gyro(_)));
@@ -365,9 +366,10 @@ async fn a_minute_at_rest_none_lost_and_the_bias_within_a_hundredth() {
     rig.board.set_faults(|f| {
         f.drop_probability = 0.0;
         f.corrupt_probability = 0.0;
-        f.noise_probability = 0.0;
     });
+    rig.board.line().set_faults(|f| f.garbage_probability = 0.0);
     let b = rig.board.stats();
+    let noise_bursts = rig.board.line().stats().garbage_bursts - line0.garbage_bursts;
     let expected = b.frames_dropped + b.frames_corrupted;
     let mut status_rx = rig.gyro.status.clone();
     support::wait_status(&mut status_rx, "every fault counted", DEADLINE, |s| s.lost >= expected).await;
@@ -379,15 +381,15 @@ async fn a_minute_at_rest_none_lost_and_the_bias_within_a_hundredth() {
     let s = rig.gyro.status.borrow().clone();
     eprintln!(
         "fault burst: {} dropped, {} corrupted, {} noise bursts; driver lost {}, rejects {}",
-        b.frames_dropped, b.frames_corrupted, b.noise_bursts, s.lost, s.rejects
+        b.frames_dropped, b.frames_corrupted, noise_bursts, s.lost, s.rejects
     );
     assert!(
-        b.frames_dropped >= 3 && b.frames_corrupted >= 8 && b.noise_bursts >= 8,
+        b.frames_dropped >= 3 && b.frames_corrupted >= 8 && noise_bursts >= 8,
         "{b:?}"
     );
     assert_eq!(s.lost, expected, "{s:?} {b:?}");
     assert!(s.rejects > b.frames_corrupted / 2, "{s:?} {b:?}");
-    assert!(s.rejects <= b.frames_corrupted + b.noise_bursts / 10 + 1, "{s:?} {b:?}");
+    assert!(s.rejects <= b.frames_corrupted + noise_bursts / 10 + 1, "{s:?} {b:?}");
     assert_eq!(s.state, DeviceState::Connected);
     samples(&mut rig.gyro.measurements, 50).await;
     rig.shutdown().await;

@@ -545,7 +545,8 @@ mod tests {
     use crate::devices::status::DeviceStatus;
     use crate::devices::DeviceKind;
     use hil_tests::emu::gyro_board::{GyroBoard, GyroBoardParams};
-    use hil_tests::emu::gyro_serve::serve_gyro_board;
+    use hil_tests::emu::gyro_serve::serve_gyro_board_on_line;
+    use hil_tests::emu::line::{LineFaultInjector, SharedLineFaults};
     use hil_tests::truth::Truth;
     use std::sync::{Arc, Mutex};
     use tokio::sync::{mpsc, watch};
@@ -597,7 +598,27 @@ mod tests {
 
     type ServedBoard = (Arc<Mutex<GyroBoard>>, tokio::task::JoinHandle<()>);
 
-    /// A board served on one end of an in-memory pipe; the other end is the driver's port.
+    /// A board served on one end of an in-memory pipe, through a line-fault injector; the other end is the
+    /// driver's port.
+    fn board_on_faulty_pipe(
+        params: GyroBoardParams,
+    ) -> (
+        tokio::io::DuplexStream,
+        Arc<Mutex<GyroBoard>>,
+        SharedLineFaults,
+        tokio::task::JoinHandle<()>,
+    ) {
+        let (driver_end, board_end) = tokio::io::duplex(4096);
+        let board = Arc::new(Mutex::new(GyroBoard::new(params)));
+        let line = LineFaultInjector::shared(9);
+        let (served, faults) = (board.clone(), line.clone());
+        let task = tokio::spawn(async move {
+            let _ = serve_gyro_board_on_line(board_end, served, faults, Instant::now(), at_rest).await;
+        });
+        (driver_end, board, line, task)
+    }
+
+    /// [`board_on_faulty_pipe`] for tests that need no line faults.
     fn board_on_pipe(
         params: GyroBoardParams,
     ) -> (
@@ -605,13 +626,8 @@ mod tests {
         Arc<Mutex<GyroBoard>>,
         tokio::task::JoinHandle<()>,
     ) {
-        let (driver_end, board_end) = tokio::io::duplex(4096);
-        let board = Arc::new(Mutex::new(GyroBoard::new(params)));
-        let served = board.clone();
-        let task = tokio::spawn(async move {
-            let _ = serve_gyro_board(board_end, served, Instant::now(), at_rest).await;
-        });
-        (driver_end, board, task)
+        let (port, board, _, task) = board_on_faulty_pipe(params);
+        (port, board, task)
     }
 
     fn gyro(m: Measurement) -> GyroRate {
@@ -697,14 +713,14 @@ mod tests {
     fn dropped_and_corrupted_frames_are_counted() {
         let clock = Clock::new();
         paused_runtime().block_on(async {
-            let (port, board, _board_task) = board_on_pipe(GyroBoardParams::default());
+            let (port, board, line, _board_task) = board_on_faulty_pipe(GyroBoardParams::default());
             {
                 let mut b = board.lock().unwrap();
                 let f = b.faults_mut();
                 f.drop_probability = 0.01;
                 f.corrupt_probability = 0.03;
-                f.noise_probability = 0.05;
             }
+            line.lock().unwrap().set(|f| f.garbage_probability = 0.05);
             let mut rig = rig(clock);
             let ctx = rig.ctx;
             let config = GyroConfig::default();
@@ -719,21 +735,27 @@ mod tests {
                     break;
                 }
             }
-            // Quiet the board and let what is on the wire arrive, so both sides have seen the same frames.
-            board.lock().unwrap().faults_mut().silent = true;
+            // Quiet the line and let what is on the wire arrive, so both sides have seen the same frames.
+            line.lock().unwrap().set(|f| f.silent = true);
             let mut measurements = rig.measurements;
             tokio::spawn(async move { while measurements.recv().await.is_some() {} });
             tokio::time::sleep(Duration::from_millis(100)).await;
             let status = rig.status.borrow().clone();
             let b = board.lock().unwrap().stats();
+            let l = line.lock().unwrap().stats();
             rig.cancel.cancel();
             session.await.unwrap();
             assert!(
-                b.frames_dropped > 10 && b.frames_corrupted > 40 && b.noise_bursts > 80,
-                "{b:?}"
+                b.frames_dropped > 10 && b.frames_corrupted > 40 && l.garbage_bursts > 80,
+                "{b:?} {l:?}"
+            );
+            // The frames silenced at the end never reached the driver.
+            let silenced = b.frames_sent - status.frames - b.frames_corrupted;
+            assert!(
+                silenced <= 12,
+                "{silenced} frames swallowed by the silence: {b:?} {l:?}"
             );
             assert_eq!(status.lost, b.frames_dropped + b.frames_corrupted, "{status:?} {b:?}");
-            assert_eq!(status.frames, b.frames_sent - b.frames_corrupted);
             eprintln!(
                 "faults: {b:?}; driver: frames {} rejects {} lost {}",
                 status.frames, status.rejects, status.lost
@@ -742,7 +764,10 @@ mod tests {
             // a stray sync pattern in the noise or in a rejected frame's bytes, or a noise burst that happens to
             // be a terminated line, adds one now and then. Noise never costs a frame.
             assert!(status.rejects > b.frames_corrupted / 2, "{status:?}");
-            assert!(status.rejects <= b.frames_corrupted + b.noise_bursts / 10, "{status:?}");
+            assert!(
+                status.rejects <= b.frames_corrupted + l.garbage_bursts / 10,
+                "{status:?}"
+            );
             assert!(count >= status.frames - 5, "every accepted frame became a sample");
             assert_eq!(status.state, DeviceState::Connected);
         });
@@ -821,7 +846,7 @@ mod tests {
     fn silence_is_a_lost_board() {
         let clock = Clock::new();
         paused_runtime().block_on(async {
-            let (port, board, _board_task) = board_on_pipe(GyroBoardParams::default());
+            let (port, _board, line, _board_task) = board_on_faulty_pipe(GyroBoardParams::default());
             let mut rig = rig(clock);
             let ctx = rig.ctx;
             let session =
@@ -832,7 +857,7 @@ mod tests {
                 rig.measurements.recv().await.unwrap();
             }
             let silenced = Instant::now();
-            board.lock().unwrap().faults_mut().silent = true;
+            line.lock().unwrap().set(|f| f.silent = true);
             let end = session.await.unwrap();
             assert_eq!(end, SessionEnd::Lost("no frame for 0.5 s".into()));
             let after = silenced.elapsed().as_secs_f64();

@@ -24,8 +24,8 @@ pub struct BoardClockConfig {
     /// good to tens of ppm and NTP slews the host by at most 500 ppm: a steeper fit comes from late frames.
     pub max_rate_error: f64,
     /// A bucket's minimum this far above the lower hull of all minima is a bucket whose every frame came late
-    /// (a host stall): it is left out of the rate fit. The minima of ordinary buckets lie within tens of
-    /// microseconds of the hull.
+    /// (a host stall): it is left out of the rate fit. The minima of ordinary buckets lie within a millisecond of
+    /// the hull even when receipts are quantised to USB frames.
     pub outlier_s: f64,
 }
 
@@ -36,7 +36,7 @@ impl Default for BoardClockConfig {
             buckets: 30,
             reset_threshold_s: 0.5,
             max_rate_error: 1e-3,
-            outlier_s: 1e-3,
+            outlier_s: 5e-3,
         }
     }
 }

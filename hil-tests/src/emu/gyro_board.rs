@@ -4,7 +4,7 @@
 //! It behaves as the protocol of the `gyro_adc` crate says a board does, with what real boards add: its own
 //! crystal (an offset and a rate error against world time), a UART that takes time per byte, a transmit latency
 //! that jitters (USB adapters buffer), overruns when the UART falls behind, and faults on demand (dropped frames,
-//! corrupted bytes, silence).
+//! corrupted bytes).
 
 use crate::sensors::gyro::{GyroSensor, GyroSensorParams};
 use crate::truth::Truth;
@@ -65,7 +65,9 @@ impl Default for GyroBoardParams {
     }
 }
 
-/// Misbehaviour on demand. Probabilities apply to each frame; the `*_next` counts to the next frames.
+/// The board's own misbehaviour on demand, what needs its frame boundaries and sequence numbers. Probabilities
+/// apply to each frame; the `*_next` counts to the next frames. Faults of the line itself (garbage, bit errors,
+/// silence) are [`crate::emu::line`]'s, the same for every device.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BoardFaults {
@@ -79,21 +81,15 @@ pub struct BoardFaults {
     pub drop_next: u32,
     /// Corrupt this many of the next frames.
     pub corrupt_next: u32,
-    /// Line noise: 1 to 8 random bytes (any value, so also letters, LF and stray sync bytes) before a frame.
-    pub noise_probability: f64,
-    /// The board sends nothing at all (replies and frames are discarded) while set.
-    pub silent: bool,
 }
 
 /// What the board did, for tests to compare with what the driver saw.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct BoardStats {
-    /// Frames put on the wire, corrupted ones included (not those swallowed while silent).
+    /// Frames put on the wire, corrupted ones included.
     pub frames_sent: u64,
     pub frames_dropped: u64,
     pub frames_corrupted: u64,
-    /// Bursts of line noise sent.
-    pub noise_bursts: u64,
     /// Samples skipped (fault or UART backlog).
     pub overruns: u64,
     pub commands: u64,
@@ -211,8 +207,7 @@ impl GyroBoard {
             if matches!(reply, Reply::Err(_)) {
                 self.stats.refused += 1;
             }
-            // A silenced board swallows its replies too: to the host it is simply not answering.
-            let _ = self.transmit(now, reply.to_bytes());
+            self.transmit(now, reply.to_bytes());
         }
     }
 
@@ -254,16 +249,11 @@ impl GyroBoard {
     }
 
     /// Queues bytes that are ready at `ready`: they leave the UART after whatever is ahead of them, at the baud rate.
-    /// Returns false when the board is silenced and the bytes are discarded.
-    fn transmit(&mut self, ready: f64, bytes: Vec<u8>) -> bool {
-        if self.faults.silent {
-            return false;
-        }
+    fn transmit(&mut self, ready: f64, bytes: Vec<u8>) {
         let start = ready.max(self.uart_free_at);
         let done = start + bytes.len() as f64 * 10.0 / f64::from(self.params.baud);
         self.uart_free_at = done;
         self.outbox.push_back((done, bytes));
-        true
     }
 
     fn backlog(&self) -> usize {
@@ -335,17 +325,9 @@ impl GyroBoard {
             bytes[at] ^= 1 << self.rng.random_range(0..8);
             self.stats.frames_corrupted += 1;
         }
-        if self.chance(self.faults.noise_probability) {
-            let n = self.rng.random_range(1..=8);
-            let mut noisy: Vec<u8> = (0..n).map(|_| self.rng.random()).collect();
-            noisy.extend(bytes);
-            bytes = noisy;
-            self.stats.noise_bursts += 1;
-        }
         let delay = self.params.latency_s + self.jitter.map_or(0.0, |j| j.sample(&mut self.rng));
-        if self.transmit(t + delay, bytes) {
-            self.stats.frames_sent += 1;
-        }
+        self.transmit(t + delay, bytes);
+        self.stats.frames_sent += 1;
     }
 
     fn chance(&mut self, p: f64) -> bool {
@@ -486,17 +468,5 @@ mod tests {
         assert!(board.stats().overruns > 1000, "{:?}", board.stats());
         assert!(d.stats().overruns > 100);
         assert_eq!(d.stats().lost_frames, 0);
-    }
-
-    #[test]
-    fn silence_on_demand() {
-        let mut board = GyroBoard::new(GyroBoardParams::default());
-        board.receive(0.0, b"START\r\n");
-        assert!(!board.poll(0.5, &at_rest()).is_empty());
-        board.faults_mut().silent = true;
-        board.poll(0.6, &at_rest());
-        assert!(board.poll(1.5, &at_rest()).is_empty());
-        board.faults_mut().silent = false;
-        assert!(!board.poll(1.6, &at_rest()).is_empty());
     }
 }

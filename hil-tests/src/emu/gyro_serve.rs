@@ -1,6 +1,7 @@
 //! Serving a [`GyroBoard`] on any byte stream: the one async loop shared by the pty device and in-process tests.
 
 use crate::emu::gyro_board::GyroBoard;
+use crate::emu::line::{LineFaultInjector, SharedLineFaults};
 use crate::truth::Truth;
 use std::sync::{Arc, Mutex};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
@@ -14,6 +15,22 @@ use tokio::time::Instant;
 pub async fn serve_gyro_board<S, F>(
     io: S,
     board: Arc<Mutex<GyroBoard>>,
+    epoch: Instant,
+    truth: F,
+) -> std::io::Result<()>
+where
+    S: AsyncRead + AsyncWrite + Unpin,
+    F: FnMut(f64) -> Truth,
+{
+    serve_gyro_board_on_line(io, board, LineFaultInjector::shared(0), epoch, truth).await
+}
+
+/// [`serve_gyro_board`] with line faults: everything the board writes goes through `line` (garbage, bit errors,
+/// silence), and what the host writes is ignored while `line` is deaf.
+pub async fn serve_gyro_board_on_line<S, F>(
+    io: S,
+    board: Arc<Mutex<GyroBoard>>,
+    line: SharedLineFaults,
     epoch: Instant,
     mut truth: F,
 ) -> std::io::Result<()>
@@ -30,6 +47,7 @@ where
             let out = b.poll(now, &truth(now));
             (out, b.next_event_time())
         };
+        let out = line.lock().unwrap_or_else(|e| e.into_inner()).apply(&out);
         if !out.is_empty() {
             tx.write_all(&out).await?;
         }
@@ -40,6 +58,10 @@ where
                 let n = read?;
                 if n == 0 {
                     return Ok(());
+                }
+                let heard = line.lock().unwrap_or_else(|e| e.into_inner()).hears(std::time::Instant::now(), n);
+                if !heard {
+                    continue;
                 }
                 let now = epoch.elapsed().as_secs_f64();
                 board.lock().unwrap_or_else(|e| e.into_inner()).receive(now, &buf[..n]);

@@ -79,7 +79,15 @@ pub struct LineFaultInjector {
     bits_to_next_error: Option<u64>,
 }
 
+/// An injector shared between the device's loop and whoever sets its faults.
+pub type SharedLineFaults = Arc<Mutex<LineFaultInjector>>;
+
 impl LineFaultInjector {
+    /// A fault-free injector shared behind a mutex, for a device served on something other than a pty.
+    pub fn shared(seed: u64) -> SharedLineFaults {
+        Arc::new(Mutex::new(LineFaultInjector::new(seed)))
+    }
+
     pub fn new(seed: u64) -> Self {
         LineFaultInjector {
             faults: LineFaults::default(),

@@ -83,17 +83,17 @@ fn line_noise_and_bit_errors_on_the_gyro_are_counted_and_survived() {
     // Bursts of garbage (1 to 8 random bytes, stray sync bytes and all, before one frame in five) for 50 bursts:
     // the decoder hunts through them; a burst can at most cost the frame it precedes.
     let lost0 = start["lost"].as_u64().unwrap();
-    emu.gyro().set_faults(|f| f.noise_probability = 0.2);
-    wait_blocking(Duration::from_secs(10), || emu.gyro().stats().noise_bursts >= 50).expect("50 noise bursts");
-    let bursts = emu.gyro().stats().noise_bursts;
+    let line = emu.gyro().line();
+    line.set_faults(|f| f.garbage_probability = 0.2);
+    wait_blocking(Duration::from_secs(10), || line.stats().garbage_bursts >= 50).expect("50 noise bursts");
+    line.set_faults(|f| f.garbage_probability = 0.0);
+    let bursts = line.stats().garbage_bursts;
     let noisy = c.device("gyro");
     let noise_lost = noisy["lost"].as_u64().unwrap() - lost0;
     assert_eq!(noisy["state"], "connected", "{noisy}");
     assert!(noise_lost <= bursts / 4, "{noise_lost} frames lost to {bursts} bursts");
-    emu.gyro().set_faults(|f| {
-        f.noise_probability = 0.0;
-        f.corrupt_probability = 1.0 - 0.999f64.powi(104);
-    });
+    emu.gyro()
+        .set_faults(|f| f.corrupt_probability = 1.0 - 0.999f64.powi(104));
     let corrupted_before = emu.gyro().stats().frames_corrupted;
     let lost_before = c.device("gyro")["lost"].as_u64().unwrap();
     let (_, _) = c.device_until("gyro", Duration::from_secs(10), |d| {
