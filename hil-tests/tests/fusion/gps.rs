@@ -172,6 +172,34 @@ fn a_multipath_jump_of_good_quality_does_not_drag_the_pose() {
 }
 
 #[test]
+fn multipath_stepping_for_longer_than_the_re_anchor_streak_does_not_drag_the_pose() {
+    // 5 s of good-looking fixes 12 to 24 m off, a new offset every second: 50 gated fixes in a row, more than the
+    // 20 after which a consistent disagreement re-anchors, but never 20 that agree with each other.
+    let offsets = [(12.0, 0.0), (0.0, -18.0), (-24.0, 3.0), (9.0, 15.0), (-14.0, -10.0)];
+    let (ms, truth) = run_with_fixes(|t, x, y| {
+        let (dx, dy) = if (25.0..30.0).contains(&t) {
+            offsets[(t - 25.0) as usize]
+        } else {
+            (0.0, 0.0)
+        };
+        Some((x + dx, y + dy, 0.8, GpsQuality::Good))
+    });
+    let (ps, est) = poses(config(Some(0.0)), &ms);
+    let worst = ps
+        .iter()
+        .filter(|p| p.t > 20.0)
+        .map(|p| {
+            let tr = truth[((p.t / 0.01).round() as usize).min(truth.len() - 1)];
+            let (x, y) = global_xy(p);
+            (x - tr.x).hypot(y - tr.y)
+        })
+        .fold(0.0, f64::max);
+    assert!(worst < 0.5, "dragged {worst:.2} m");
+    assert_eq!(est.status().gps.fixes_gated, 50);
+    assert_eq!(est.status().gps.state, GpsState::Good);
+}
+
+#[test]
 fn without_a_bearing_the_heading_is_aligned_from_the_gps_track() {
     // The world's +y is 30 deg east of north; the estimator knows only the origin.
     let (ms, truth) = generate(&indoor(vec![wait(6.0), straight(30.0)], 5));
