@@ -241,7 +241,11 @@ impl GpsSwitch {
         if class == FixClass::Poor {
             self.status.fixes_poor += 1;
         }
-        if self.frame.is_none() {
+        // Every fix after the one that placed the frame is gated, before GPS is first good too: otherwise a
+        // corrupted fix that decodes (NMEA's XOR checksum lets some through) can complete the first regain streak
+        // and anchor the pose hundreds of kilometres away.
+        let placed_frame = self.frame.is_none();
+        if placed_frame {
             if class != FixClass::Good {
                 return;
             }
@@ -273,7 +277,7 @@ impl GpsSwitch {
         // Where dead reckoning puts the robot at the fix's time, in the global frame.
         let predicted = xy(&self.global.pose) - Rotation2::new(self.delta) * (xy(&dr.now) - xy(&dr.at_fix));
         let mut reset = false;
-        if self.state != GpsState::NoFix && class != FixClass::Poor {
+        if !placed_frame && class != FixClass::Poor {
             let var = fix.sigma * fix.sigma + 0.5 * (self.global.cov[(0, 0)] + self.global.cov[(1, 1)]);
             let gate = self.cfg.gate_sigmas * var.sqrt() + self.cfg.gate_margin_m;
             let miss_vector = p - predicted;

@@ -249,3 +249,58 @@ fn defaults_are_valid_and_bad_values_name_their_key() {
         "unknown keys are refused"
     );
 }
+
+/// Ten minutes of the receiver's binary logs and NMEA through a line with bit errors (1e-3, and 1e-2 for a
+/// harsher test of the checksums), decoded and handed to the estimator: nothing panics, every accepted fix is a
+/// place near the truth or is gated, and the pose stays finite. NMEA's 8-bit XOR lets two flips of the same bit
+/// position through, so some corrupted sentences do decode.
+#[test]
+fn bit_errors_on_the_line_never_break_the_decoder_or_the_estimator() {
+    use crate::fusion::{Estimator, EstimatorConfig};
+    use hil_tests::emu::line::LineFaultInjector;
+    for (ber, seed) in [(1e-3, 1u64), (1e-2, 2)] {
+        let mut receiver = GpsReceiver::new(ReceiverSettings::default(), Datum::default(), Vec::new(), seed);
+        receiver.receive(
+            b"LOG COM1 BESTPOSB ONTIME 0.1\r\nLOG COM1 BESTVELB ONTIME 0.1\r\nLOG COM1 GPGGA ONTIME 0.1\r\n\
+              LOG COM1 GPRMC ONTIME 0.1\r\nLOG COM1 GPGST ONTIME 0.1\r\n",
+        );
+        let mut line = LineFaultInjector::new(seed);
+        line.set(|f| f.bit_error_rate = ber);
+        let mut ingest = GpsConfig::default().ingest();
+        let mut estimator = Estimator::new(EstimatorConfig::default());
+        let mut fixes = 0;
+        for step in 0..120_000u64 {
+            let t = step as f64 * 0.005;
+            let bytes = line.apply(&receiver.poll(t, &Truth { t, ..Truth::default() }));
+            for event in ingest.push(t, &bytes) {
+                if let GpsEvent::Fix(fix) = event {
+                    fixes += 1;
+                    estimator.handle(&Measurement::Gps(fix));
+                }
+            }
+            if step % 200 == 0 {
+                let pose = estimator.pose();
+                if let Some(g) = pose.global {
+                    assert!(g.pose.x.is_finite() && g.pose.y.is_finite(), "{pose:?}");
+                }
+            }
+        }
+        let pose = estimator.pose().global.expect("a global pose from the fixes").pose;
+        eprintln!(
+            "BER {ber}: {} bits flipped, {fixes} fixes, {} frames, {} rejects; pose ({:.2}, {:.2}); {:?}",
+            line.stats().bits_flipped,
+            ingest.frames(),
+            ingest.rejects(),
+            pose.x,
+            pose.y,
+            estimator.status().gps
+        );
+        assert!(ingest.rejects() > 0);
+        assert!(
+            pose.x.hypot(pose.y) < 5.0,
+            "the pose wandered to ({}, {})",
+            pose.x,
+            pose.y
+        );
+    }
+}
