@@ -388,7 +388,7 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
             status.identity = ingest.identity().clone();
             if ingest.frames() == 0 && bytes_in >= WRONG_DEVICE_BYTES {
                 status.message = Some(format!(
-                    "{bytes_in} bytes and not one NovAtel or NMEA frame: is another kind of device on this port?"
+                    "{bytes_in} bytes and not one NovAtel or NMEA frame: is another kind of device on this port (or the wrong baud rate)?"
                 ));
             }
             ctx.status.send_replace(status.clone());

@@ -250,8 +250,14 @@ where
                     SessionEnd::Refused(m) => m,
                 };
                 tracing::warn!(device = "gyro", "{message}; reconnecting");
+                // A board that never streamed was not lost: it is still being connected to.
+                let ever_streamed = totals.sessions_streamed > 0;
                 ctx.status.send_modify(|s| {
-                    s.state = DeviceState::Lost;
+                    s.state = if ever_streamed {
+                        DeviceState::Lost
+                    } else {
+                        DeviceState::Connecting
+                    };
                     s.message = Some(message);
                     s.rate_hz = 0.0;
                 });

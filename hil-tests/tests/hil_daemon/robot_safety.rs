@@ -42,6 +42,8 @@ fn the_robot_stops_when_the_daemon_hangs_and_is_stopped_before_a_sigterm_exit() 
     let before = emu.rig.robot.stats();
     let sigterm = Instant::now();
     let (status, exit) = daemon.stop(Signal::TERM);
+    // The CLOSE left before the exit; the emulator may take a moment on a loaded machine to read it.
+    wait_blocking(Duration::from_secs(1), || emu.rig.robot.stats().closes > before.closes);
     let after = emu.rig.robot.stats();
     let rest = wait_blocking(Duration::from_secs(3), || emu.speed().abs() < 1e-6).map(|d| d + sigterm.elapsed());
     eprintln!("SIGTERM while driving at 0.3 m/s: exit {status} after {exit:?}, robot at rest after {rest:?}");

@@ -233,7 +233,7 @@ pub(super) async fn run_session<S: AsyncRead + AsyncWrite + Unpin>(stream: S, sh
                     s.rejects = stats.rejects() + malformed;
                     if stranger {
                         s.message = Some(format!(
-                            "{bytes_in} bytes and not one P2OS packet: is another kind of device on this port?"
+                            "{bytes_in} bytes and not one P2OS packet: is another kind of device on this port (or the wrong baud rate)?"
                         ));
                     }
                     if let Some(rate) = rate {
