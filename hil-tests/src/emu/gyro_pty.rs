@@ -7,7 +7,6 @@ use crate::emu::gyro_board::{BoardFaults, BoardStats, GyroBoard, GyroBoardParams
 use crate::emu::line::{LineHandle, SerialLine};
 use crate::pty::PtyDevice;
 use crate::world::SharedWorld;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 use tokio::time::Instant;
@@ -17,7 +16,6 @@ use tokio::time::Instant;
 pub struct GyroEmulatorHandle {
     line: LineHandle,
     board: Arc<Mutex<GyroBoard>>,
-    dropped_bytes: Arc<AtomicU64>,
 }
 
 impl GyroEmulatorHandle {
@@ -40,14 +38,15 @@ impl GyroEmulatorHandle {
         self.board().sensor().true_bias_dps()
     }
 
-    /// Changes the board's faults (drop, corrupt, overrun, silence) while it runs.
+    /// Changes the board's own faults (dropped, corrupted, overrun frames) while it runs; the line's are on
+    /// [`GyroEmulatorHandle::line`].
     pub fn set_faults(&self, change: impl FnOnce(&mut BoardFaults)) {
         change(self.board().faults_mut());
     }
 
     /// Bytes the pty could not take (no client reading, or unplugged).
     pub fn dropped_bytes(&self) -> u64 {
-        self.dropped_bytes.load(Ordering::Relaxed)
+        self.line.stats().bytes_dropped
     }
 
     /// The serial line: unplug, replug, line faults (the board itself keeps running meanwhile).
@@ -62,7 +61,6 @@ pub struct GyroEmulator {
     world: SharedWorld,
     line: SerialLine,
     handle: LineHandle,
-    dropped_bytes: Arc<AtomicU64>,
     epoch: Instant,
 }
 
@@ -75,7 +73,6 @@ impl GyroEmulator {
             handle,
             board: Arc::new(Mutex::new(GyroBoard::new(params))),
             world,
-            dropped_bytes: Arc::default(),
             epoch: Instant::now(),
         }
     }
@@ -85,7 +82,6 @@ impl GyroEmulator {
         let handle = GyroEmulatorHandle {
             line: self.handle.clone(),
             board: self.board.clone(),
-            dropped_bytes: self.dropped_bytes.clone(),
         };
         (handle, tokio::spawn(self.run()))
     }
@@ -126,9 +122,7 @@ impl GyroEmulator {
     }
 
     fn send(&mut self, bytes: &[u8]) {
-        let dropped = self.line.write(bytes);
-        if dropped > 0 {
-            self.dropped_bytes.fetch_add(dropped, Ordering::Relaxed);
-        }
+        // What the line cannot take is dropped and counted in its stats.
+        self.line.write(bytes);
     }
 }
