@@ -33,23 +33,39 @@ pub fn geodetic_to_ecef(g: &Geodetic) -> Vector3<f64> {
     )
 }
 
-/// ECEF (metres) to geodetic, by fixed-point iteration on the latitude (converges to 1e-15 rad in a few steps
-/// anywhere near the Earth's surface; the height formula holds at the poles).
+/// ECEF (metres) to geodetic by Bowring's formula (1976), applied twice. Each application takes the latitude from
+/// the parametric latitude of the previous one without any trigonometry (tangents, sines and cosines come from square
+/// roots), so the cost is a few square roots and two `atan2`. From 1 km below the surface to 100 km above it the
+/// second application is at the limit of double precision (the tests compare it with a fixed-point iteration to
+/// 1e-15 rad).
+/// The daemon converts every pose it publishes, which is why this is not a loop to convergence.
 pub fn ecef_to_geodetic(e: &Vector3<f64>) -> Geodetic {
+    let b = WGS84_A * (1.0 - WGS84_F);
+    // Second eccentricity squared.
+    let ep2 = WGS84_E2 / (1.0 - WGS84_E2);
     let p = e.x.hypot(e.y);
     let lon = e.y.atan2(e.x);
-    let mut lat = e.z.atan2(p * (1.0 - WGS84_E2));
-    for _ in 0..10 {
-        let n = prime_vertical_radius(lat);
-        let h = p * lat.cos() + e.z * lat.sin() - WGS84_A * (1.0 - WGS84_E2 * lat.sin().powi(2)).sqrt();
-        let next = e.z.atan2(p * (1.0 - WGS84_E2 * n / (n + h)));
-        let done = (next - lat).abs() < 1e-15;
-        lat = next;
-        if done {
-            break;
-        }
+    // tan(parametric latitude) = num / den; the first guess is that of a point on the ellipsoid.
+    let (mut num, mut den) = (e.z * WGS84_A, p * b);
+    let (mut lat_num, mut lat_den) = (e.z, p);
+    for _ in 0..2 {
+        let r = (num * num + den * den).sqrt();
+        let (sin_u, cos_u) = if r > 0.0 { (num / r, den / r) } else { (0.0, 1.0) };
+        lat_num = e.z + ep2 * b * sin_u * sin_u * sin_u;
+        lat_den = p - WGS84_E2 * WGS84_A * cos_u * cos_u * cos_u;
+        // tan(parametric latitude) = (1 - f) tan(latitude).
+        num = (1.0 - WGS84_F) * lat_num;
+        den = lat_den;
     }
-    let h = p * lat.cos() + e.z * lat.sin() - WGS84_A * (1.0 - WGS84_E2 * lat.sin().powi(2)).sqrt();
+    let lat = lat_num.atan2(lat_den);
+    let r = (lat_num * lat_num + lat_den * lat_den).sqrt();
+    let (sin_lat, cos_lat) = if r > 0.0 {
+        (lat_num / r, lat_den / r)
+    } else {
+        (0.0, 1.0)
+    };
+    // This form of the height holds at the poles too (where p = 0).
+    let h = p * cos_lat + e.z * sin_lat - WGS84_A * (1.0 - WGS84_E2 * sin_lat * sin_lat).sqrt();
     Geodetic {
         lat: lat.to_degrees(),
         lon: lon.to_degrees(),
@@ -76,6 +92,10 @@ pub struct LocalFrame {
     origin_ecef: Vector3<f64>,
     /// Rows: local x, y, z axes expressed in ECEF.
     ecef_to_local: Matrix3<f64>,
+    /// Columns: the same axes (the transpose, kept so a conversion does not transpose).
+    local_to_ecef: Matrix3<f64>,
+    /// Gaussian mean radius of curvature at the origin plus the origin's height, metres.
+    mean_radius: f64,
 }
 
 impl LocalFrame {
@@ -87,10 +107,14 @@ impl LocalFrame {
         let b = datum.y_axis_bearing_deg.to_radians();
         let y_axis = east * b.sin() + north * b.cos();
         let x_axis = east * b.cos() - north * b.sin();
+        let ecef_to_local = Matrix3::from_rows(&[x_axis.transpose(), y_axis.transpose(), up.transpose()]);
+        let w2 = 1.0 - WGS84_E2 * lat.sin().powi(2);
         LocalFrame {
             datum,
             origin_ecef: geodetic_to_ecef(&datum.origin),
-            ecef_to_local: Matrix3::from_rows(&[x_axis.transpose(), y_axis.transpose(), up.transpose()]),
+            ecef_to_local,
+            local_to_ecef: ecef_to_local.transpose(),
+            mean_radius: WGS84_A * (1.0 - WGS84_E2).sqrt() / w2 + datum.origin.height,
         }
     }
 
@@ -105,7 +129,7 @@ impl LocalFrame {
 
     /// Local (x, y, z) metres to geodetic.
     pub fn to_geodetic(&self, local: &Vector3<f64>) -> Geodetic {
-        ecef_to_geodetic(&(self.origin_ecef + self.ecef_to_local.transpose() * local))
+        ecef_to_geodetic(&(self.origin_ecef + self.local_to_ecef * local))
     }
 
     /// The geodetic position of the planar point (x, y) at the datum's height: the point of the plane dropped onto
@@ -114,16 +138,13 @@ impl LocalFrame {
     /// the surface as d^2 / (2 R), with R the Gaussian mean radius at the origin, which puts the point within a few
     /// centimetres of the surface at 10 km, and the normal's tilt there (1.6e-3 rad) turns that into micrometres.
     pub fn to_geodetic_at_datum_height(&self, x: f64, y: f64) -> Geodetic {
-        let o = &self.datum.origin;
-        let lat = o.lat.to_radians();
-        let w2 = 1.0 - WGS84_E2 * lat.sin().powi(2);
-        let r = WGS84_A * (1.0 - WGS84_E2).sqrt() / w2 + o.height;
+        let r = self.mean_radius;
         let z = r - (r * r - x * x - y * y).max(0.0).sqrt();
         let g = self.to_geodetic(&Vector3::new(x, y, -z));
         Geodetic {
             lat: g.lat,
             lon: g.lon,
-            height: o.height,
+            height: self.datum.origin.height,
         }
     }
 }
@@ -172,6 +193,48 @@ mod tests {
         let s = b * aa * (sigma - ds);
         let az = (u2.cos() * lambda.sin()).atan2(u1.cos() * u2.sin() - u1.sin() * u2.cos() * lambda.cos());
         (s, az)
+    }
+
+    /// The fixed-point iteration on the latitude, run to 1e-15 rad: the reference for Bowring's formula.
+    fn ecef_to_geodetic_iterated(e: &Vector3<f64>) -> Geodetic {
+        let p = e.x.hypot(e.y);
+        let mut lat = e.z.atan2(p * (1.0 - WGS84_E2));
+        let height = |lat: f64| p * lat.cos() + e.z * lat.sin() - WGS84_A * (1.0 - WGS84_E2 * lat.sin().powi(2)).sqrt();
+        for _ in 0..20 {
+            let n = prime_vertical_radius(lat);
+            let next = e.z.atan2(p * (1.0 - WGS84_E2 * n / (n + height(lat))));
+            let done = (next - lat).abs() < 1e-15;
+            lat = next;
+            if done {
+                break;
+            }
+        }
+        Geodetic {
+            lat: lat.to_degrees(),
+            lon: e.y.atan2(e.x).to_degrees(),
+            height: height(lat),
+        }
+    }
+
+    #[test]
+    fn bowring_equals_the_iteration_to_the_limit_of_double_precision() {
+        let (mut worst_lat, mut worst_h) = (0.0f64, 0.0f64);
+        for i in 0..=180 {
+            let lat = -90.0 + i as f64;
+            for lon in [-179.9, -118.289507, 0.0, 33.3, 180.0] {
+                for h in [-1000.0, -10.0, 0.0, 60.0, 1000.0, 10_000.0, 100_000.0] {
+                    let e = geodetic_to_ecef(&Geodetic { lat, lon, height: h });
+                    let (fast, reference) = (ecef_to_geodetic(&e), ecef_to_geodetic_iterated(&e));
+                    assert_eq!(fast.lon, reference.lon);
+                    worst_lat = worst_lat.max((fast.lat - reference.lat).abs());
+                    worst_h = worst_h.max((fast.height - reference.height).abs());
+                }
+            }
+        }
+        // A double near 90 degrees resolves 1.4e-14 deg (1.6 nm), a height of 6.4e6 m (an ECEF coordinate) 9.3e-10 m; one
+        // application of the formula alone is 100 times worse.
+        assert!(worst_lat < 5e-14, "latitude differs by up to {worst_lat} deg");
+        assert!(worst_h < 1e-8, "height differs by up to {worst_h} m");
     }
 
     fn usc() -> Datum {
