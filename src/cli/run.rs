@@ -18,8 +18,10 @@ pub struct RunArgs {
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let config = Config::load(&args.config)?;
     tracing::info!("locd {} with {}", env!("CARGO_PKG_VERSION"), args.config.display());
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+    // One thread: the daemon's work per frame is microseconds, and on a multi-thread runtime each frame's chain of
+    // wake-ups (device task, fusion task, client tasks) crossed threads, unparking idle workers, which cost more than
+    // the work itself (docs/benchmarks.md). File I/O goes to tokio's blocking pool as before.
+    let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("starting the async runtime")?;

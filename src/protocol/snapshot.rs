@@ -1,4 +1,5 @@
-//! The unit the fusion task publishes on the pose `watch` channel: one pose, serialized once for every client.
+//! The unit the fusion task publishes on the pose `watch` channel: one pose, serialized at most once for every
+//! client.
 
 use super::reply::{PoseReply, Reply};
 use super::tpv::TpvReply;
@@ -8,10 +9,12 @@ use crate::devices::DeviceKind;
 use crate::pose::Pose;
 use bytes::Bytes;
 use std::collections::BTreeMap;
+use std::sync::OnceLock;
 use std::time::SystemTime;
 
-/// The latest pose and its two wire forms. Shared as `Arc<PoseSnapshot>`; the lines are `Bytes`, so handing one to
-/// a hundred clients copies no data.
+/// The latest pose and its two wire forms. Shared as `Arc<PoseSnapshot>`. Each line is built by the first client
+/// that sends it and then shared (`Bytes`, so handing it to a hundred clients copies no data); a form nobody
+/// watches is never built, and a pose superseded before any client wanted it costs no serialization.
 #[derive(Clone, Debug)]
 pub struct PoseSnapshot {
     pub pose: Pose,
@@ -19,10 +22,12 @@ pub struct PoseSnapshot {
     pub devices: BTreeMap<DeviceKind, DeviceState>,
     /// Increases by one per published pose (0 is the initial, empty pose).
     pub seq: u64,
-    /// The POSE line.
-    pub pose_line: Bytes,
-    /// The gpsd TPV line.
-    pub tpv_line: Bytes,
+    /// ISO 8601 UTC time of the pose, when the wall clock gave one.
+    time: Option<String>,
+    /// Track over ground for the TPV line, degrees.
+    track: Option<f64>,
+    pose_line: OnceLock<Bytes>,
+    tpv_line: OnceLock<Bytes>,
 }
 
 impl PoseSnapshot {
@@ -34,20 +39,60 @@ impl PoseSnapshot {
         wall: Option<SystemTime>,
         track: Option<f64>,
     ) -> Self {
-        let time = wall.and_then(iso8601_utc);
-        let pose_line = Reply::Pose(PoseReply::new(&pose, time.clone(), &devices)).to_line();
-        let tpv_line = Reply::Tpv(TpvReply::new("locd", &pose, time, track)).to_line();
         PoseSnapshot {
             pose,
             devices,
             seq,
-            pose_line,
-            tpv_line,
+            time: wall.and_then(iso8601_utc),
+            track,
+            pose_line: OnceLock::new(),
+            tpv_line: OnceLock::new(),
         }
     }
 
     /// The pose before any measurement: everything unknown, all devices as given.
     pub fn initial(devices: BTreeMap<DeviceKind, DeviceState>) -> Self {
         PoseSnapshot::new(0, Pose::default(), devices, None, None)
+    }
+
+    /// The POSE line.
+    pub fn pose_line(&self) -> Bytes {
+        self.pose_line
+            .get_or_init(|| Reply::Pose(PoseReply::new(&self.pose, self.time.clone(), &self.devices)).to_line())
+            .clone()
+    }
+
+    /// The gpsd TPV line.
+    pub fn tpv_line(&self) -> Bytes {
+        self.tpv_line
+            .get_or_init(|| Reply::Tpv(TpvReply::new("locd", &self.pose, self.time.clone(), self.track)).to_line())
+            .clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_line_is_built_once_and_shared() {
+        let pose = Pose {
+            t: 12.5,
+            ..Pose::default()
+        };
+        let snapshot = PoseSnapshot::new(3, pose, BTreeMap::new(), Some(SystemTime::UNIX_EPOCH), None);
+        let first = snapshot.pose_line();
+        let second = snapshot.pose_line();
+        // The same allocation: the second client got the first one's bytes, not a new serialization.
+        assert_eq!(first.as_ptr(), second.as_ptr());
+        let text = std::str::from_utf8(&first).unwrap();
+        assert!(
+            text.starts_with(r#"{"class":"POSE""#) && text.ends_with("\r\n"),
+            "{text}"
+        );
+        assert!(text.contains(r#""t":12.5"#), "{text}");
+        let tpv = snapshot.tpv_line();
+        assert_eq!(tpv.as_ptr(), snapshot.tpv_line().as_ptr());
+        assert!(std::str::from_utf8(&tpv).unwrap().starts_with(r#"{"class":"TPV""#));
     }
 }

@@ -205,10 +205,10 @@ impl Connection<'_> {
         let snapshot = self.pose.borrow_and_update().clone();
         self.last_sent = Some(Instant::now());
         if self.watch.pose {
-            self.send(snapshot.pose_line.clone())?;
+            self.send(snapshot.pose_line())?;
         }
         if self.watch.tpv {
-            self.send(snapshot.tpv_line.clone())?;
+            self.send(snapshot.tpv_line())?;
         }
         Ok(())
     }
@@ -259,7 +259,7 @@ impl Connection<'_> {
         let sources = &self.shared.sources;
         Ok(match request {
             Request::Version => Reply::version().to_line(),
-            Request::Pose => sources.pose.borrow().pose_line.clone(),
+            Request::Pose => sources.pose.borrow().pose_line(),
             Request::Watch(change) => {
                 let was = self.watch;
                 if let Some(change) = change {
