@@ -1,16 +1,17 @@
-//! One client connection: a reader/dispatcher task and its own writer task.
+//! One client connection: a reader/dispatcher task and its own writer task, which also streams the pose.
 
 use super::line_reader::{Incoming, LineReader};
 use super::{MarkQuery, Shared};
 use crate::protocol::reply::{DeviceReport, DeviceSummary, DevicesReply, MarksReply, Reply, StatusReply, WatchReply};
 use crate::protocol::request::{parse_request, Request, RequestError, WatchState};
+use crate::protocol::snapshot::PoseSnapshot;
 use crate::protocol::MAX_REQUEST_LEN;
 use bytes::Bytes;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::io::{AsyncRead, AsyncWrite, AsyncWriteExt};
-use tokio::sync::{mpsc, oneshot, OwnedSemaphorePermit, Semaphore};
+use tokio::sync::{mpsc, oneshot, watch, OwnedSemaphorePermit, Semaphore};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
@@ -74,19 +75,20 @@ where
     let _permit = permit;
     shared.clients.fetch_add(1, Ordering::Relaxed);
     let (read_half, write_half) = tokio::io::split(stream);
-    let (out, queue) = mpsc::channel::<Bytes>(shared.limits.queue);
-    let mut writer = tokio::spawn(write_lines(
-        write_half,
+    let (out, queue) = mpsc::channel::<Outgoing>(shared.limits.queue);
+    let writer = Writer {
+        w: write_half,
         queue,
-        shared.limits.write_timeout,
-        cancel.clone(),
-    ));
+        pose: shared.sources.pose.clone(),
+        watch: WatchState::default(),
+        last_sent: None,
+        timeout: shared.limits.write_timeout,
+    };
+    let mut writer = tokio::spawn(writer.run(cancel.clone()));
     let mut conn = Connection {
         shared: &shared,
         out,
         watch: WatchState::default(),
-        pose: shared.sources.pose.clone(),
-        last_sent: None,
         flood: TokenBucket::new(shared.limits.requests_per_second),
     };
     let end = tokio::select! {
@@ -115,83 +117,92 @@ where
     shared.clients.fetch_sub(1, Ordering::Relaxed);
 }
 
-/// Writes queued lines, each within `timeout`; the first failure or timeout ends the connection.
-async fn write_lines<W: AsyncWrite + Unpin>(
-    mut w: W,
-    mut queue: mpsc::Receiver<Bytes>,
-    timeout: Duration,
-    stop: CancellationToken,
-) -> WriteEnd {
-    let end = loop {
-        let line = tokio::select! {
-            biased;
-            _ = stop.cancelled() => break WriteEnd::Stopped,
-            line = queue.recv() => match line {
-                Some(line) => line,
-                None => break WriteEnd::Done,
-            },
-        };
-        match tokio::time::timeout(timeout, w.write_all(&line)).await {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => break WriteEnd::Failed(e),
-            Err(_) => {
-                tracing::info!("client write timed out after {timeout:?}: disconnecting it");
-                break WriteEnd::TimedOut;
-            }
-        }
-    };
-    if matches!(end, WriteEnd::Done) {
-        let _ = tokio::time::timeout(timeout, w.shutdown()).await;
-    }
-    end
+/// What the reader hands its writer, in order.
+#[derive(Debug)]
+enum Outgoing {
+    /// A reply line.
+    Line(Bytes),
+    /// The client's streaming options changed (queued after the WATCH reply, so the reply goes out first).
+    Watch(WatchState),
 }
 
-struct Connection<'a> {
-    shared: &'a Shared,
-    out: mpsc::Sender<Bytes>,
+/// The client's writer: reply lines from the reader's queue, and the pose stream, which it takes from the watch
+/// channel itself so that a published pose costs one task wake-up and one write per watching client. Every write
+/// must finish within `timeout`; the first failure or timeout ends the connection.
+struct Writer<W> {
+    w: W,
+    queue: mpsc::Receiver<Outgoing>,
+    pose: watch::Receiver<Arc<PoseSnapshot>>,
     watch: WatchState,
-    pose: tokio::sync::watch::Receiver<Arc<crate::protocol::snapshot::PoseSnapshot>>,
     last_sent: Option<Instant>,
-    flood: TokenBucket,
+    timeout: Duration,
 }
 
-impl Connection<'_> {
-    async fn run<R: AsyncRead + Unpin>(&mut self, read_half: R, cancel: &CancellationToken) -> End {
-        let mut reader = LineReader::new(read_half, MAX_REQUEST_LEN + 2);
-        if let Err(end) = self.send(Reply::version().to_line()) {
-            return end;
-        }
+impl<W: AsyncWrite + Unpin> Writer<W> {
+    async fn run(mut self, stop: CancellationToken) -> WriteEnd {
         // A rate-limited watcher with a pose waiting for its slot.
         let mut due: Option<Instant> = None;
-        loop {
+        let end = loop {
             let watching = self.watch.enabled();
             let step = tokio::select! {
                 biased;
-                _ = cancel.cancelled() => return End::Shutdown,
-                incoming = reader.next() => match incoming {
-                    Ok(incoming) => self.incoming(incoming).await,
-                    Err(e) => Err(End::ReadError(e)),
+                _ = stop.cancelled() => break WriteEnd::Stopped,
+                out = self.queue.recv() => match out {
+                    None => break WriteEnd::Done,
+                    Some(Outgoing::Line(line)) => self.write(&line).await,
+                    Some(Outgoing::Watch(state)) => self.rewatch(state).await,
                 },
                 changed = self.pose.changed(), if watching && due.is_none() => match changed {
                     Ok(()) => match self.rate_slot() {
-                        Some(at) => { due = Some(at); Ok(()) }
-                        None => self.stream_latest(),
+                        Some(at) => {
+                            due = Some(at);
+                            Ok(())
+                        }
+                        None => self.stream_latest().await,
                     },
                     // The fusion task is gone: the daemon is shutting down.
-                    Err(_) => Err(End::Shutdown),
+                    Err(_) => break WriteEnd::Stopped,
                 },
                 _ = sleep_until_some(due), if due.is_some() => {
                     due = None;
-                    self.stream_latest()
+                    self.stream_latest().await
                 },
             };
             if let Err(end) = step {
-                return end;
+                break end;
             }
             if !self.watch.enabled() {
                 due = None;
             }
+        };
+        if matches!(end, WriteEnd::Done) {
+            let _ = tokio::time::timeout(self.timeout, self.w.shutdown()).await;
         }
+        end
+    }
+
+    async fn write(&mut self, line: &[u8]) -> Result<(), WriteEnd> {
+        match tokio::time::timeout(self.timeout, self.w.write_all(line)).await {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(e)) => Err(WriteEnd::Failed(e)),
+            Err(_) => {
+                tracing::info!("client write timed out after {:?}: disconnecting it", self.timeout);
+                Err(WriteEnd::TimedOut)
+            }
+        }
+    }
+
+    /// New streaming options; a stream that starts begins with the current pose, like gpsd, rather than waiting
+    /// for the next update.
+    async fn rewatch(&mut self, state: WatchState) -> Result<(), WriteEnd> {
+        let was = std::mem::replace(&mut self.watch, state);
+        if state.enabled() && !was.enabled() {
+            if self.pose.borrow().seq > 0 {
+                return self.stream_latest().await;
+            }
+            self.pose.borrow_and_update();
+        }
+        Ok(())
     }
 
     /// When the next streamed object may go out, if not now.
@@ -201,21 +212,54 @@ impl Connection<'_> {
         (next > Instant::now()).then_some(next)
     }
 
-    fn stream_latest(&mut self) -> Result<(), End> {
+    async fn stream_latest(&mut self) -> Result<(), WriteEnd> {
         let snapshot = self.pose.borrow_and_update().clone();
         self.last_sent = Some(Instant::now());
         if self.watch.pose {
-            self.send(snapshot.pose_line())?;
+            self.write(&snapshot.pose_line()).await?;
         }
         if self.watch.tpv {
-            self.send(snapshot.tpv_line())?;
+            self.write(&snapshot.tpv_line()).await?;
         }
         Ok(())
+    }
+}
+
+struct Connection<'a> {
+    shared: &'a Shared,
+    out: mpsc::Sender<Outgoing>,
+    watch: WatchState,
+    flood: TokenBucket,
+}
+
+impl Connection<'_> {
+    async fn run<R: AsyncRead + Unpin>(&mut self, read_half: R, cancel: &CancellationToken) -> End {
+        let mut reader = LineReader::new(read_half, MAX_REQUEST_LEN + 2);
+        if let Err(end) = self.send(Reply::version().to_line()) {
+            return end;
+        }
+        loop {
+            let step = tokio::select! {
+                biased;
+                _ = cancel.cancelled() => return End::Shutdown,
+                incoming = reader.next() => match incoming {
+                    Ok(incoming) => self.incoming(incoming).await,
+                    Err(e) => Err(End::ReadError(e)),
+                },
+            };
+            if let Err(end) = step {
+                return end;
+            }
+        }
     }
 
     /// Queues a line for the writer; a full queue means the client is not keeping up.
     fn send(&self, line: Bytes) -> Result<(), End> {
-        self.out.try_send(line).map_err(|e| match e {
+        self.queue(Outgoing::Line(line))
+    }
+
+    fn queue(&self, out: Outgoing) -> Result<(), End> {
+        self.out.try_send(out).map_err(|e| match e {
             mpsc::error::TrySendError::Full(_) => End::FellBehind,
             mpsc::error::TrySendError::Closed(_) => End::Writer(WriteEnd::Done),
         })
@@ -272,15 +316,9 @@ impl Connection<'_> {
                     rate: self.watch.rate,
                 })
                 .to_line();
-                if self.watch.enabled() && !was.enabled() {
-                    // Start from the current pose, like gpsd, rather than waiting for the next update.
+                if self.watch != was {
                     self.send(reply)?;
-                    let current_seq = self.pose.borrow().seq;
-                    if current_seq > 0 {
-                        self.stream_latest()?;
-                    } else {
-                        self.pose.borrow_and_update();
-                    }
+                    self.queue(Outgoing::Watch(self.watch))?;
                     return Ok(Bytes::new());
                 }
                 reply

@@ -1,9 +1,12 @@
 //! The pose socket server: a Unix socket (and optionally a loopback TCP port for gpsd clients), one task per client.
 //!
-//! Nothing here ever waits for a client. The fusion task publishes each pose once, serialized, on a `watch` channel;
-//! each client task picks up the newest snapshot when it is ready (a slow client skips poses rather than queueing
-//! them), hands lines to its own writer task through a short queue, and is disconnected if the queue overflows or a
-//! write does not finish within the write timeout. A client that sends more requests than the flood limit is cut off.
+//! Nothing here ever waits for a client. The fusion task publishes each pose on a `watch` channel; its lines are
+//! serialized once, by the first client that sends them, and shared. Each client has a reader task, which answers
+//! requests and queues the replies, and a writer task, which writes those replies and, while the client watches,
+//! picks up the newest snapshot itself whenever it is ready (a slow client skips poses rather than queueing them):
+//! a published pose costs one wake-up and one write per watching client. A client is disconnected if its reply queue
+//! overflows or a write does not finish within the write timeout; one that sends more requests than the flood limit
+//! is cut off.
 
 mod client;
 pub mod line_reader;

@@ -347,8 +347,8 @@ async fn client_cap() {
 /// successor promptly, and the stuck client is dropped instead of delaying anyone.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_hundred_watchers_and_a_stuck_client() {
-    // A generous write timeout: the stuck client must be caught by its queue overflowing, and a watcher on a loaded
-    // CI machine must not be mistaken for a stuck one.
+    // A generous write timeout: the stuck client is caught by it once its socket buffer is full, and a watcher on a
+    // loaded CI machine must not be mistaken for a stuck one.
     let mut f = Fixture::start(|c| c.write_timeout_ms = 3000).await;
     const WATCHERS: usize = 200;
     const POSES: usize = 300;
@@ -397,8 +397,8 @@ async fn two_hundred_watchers_and_a_stuck_client() {
         worst = worst.max(lat);
         fewest = fewest.min(received);
     }
-    // The stuck client falls behind once its socket buffer and queue are full (on a loaded machine its task may
-    // have coalesced many poses, so keep the stream going until it does).
+    // The stuck client is cut off once its socket buffer is full and a write has waited out the timeout (on a loaded
+    // machine its writer may have coalesced many poses, so keep the stream going until it is).
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut extra = POSES;
     while f.handle.dropped() < 1 {
