@@ -142,11 +142,14 @@ impl<W: AsyncWrite + Unpin> Writer<W> {
     async fn run(mut self, stop: CancellationToken) -> WriteEnd {
         // A rate-limited watcher with a pose waiting for its slot.
         let mut due: Option<Instant> = None;
+        // Made once: a fresh `cancelled()` per turn locks the token's tree for every pose written.
+        let stopped = stop.cancelled();
+        tokio::pin!(stopped);
         let end = loop {
             let watching = self.watch.enabled();
             let step = tokio::select! {
                 biased;
-                _ = stop.cancelled() => break WriteEnd::Stopped,
+                _ = &mut stopped => break WriteEnd::Stopped,
                 out = self.queue.recv() => match out {
                     None => break WriteEnd::Done,
                     Some(Outgoing::Line(line)) => self.write(&line).await,
