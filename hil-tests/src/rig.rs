@@ -5,11 +5,12 @@ use crate::emu::gps_pty::{GpsEmulator, GpsEmulatorHandle};
 use crate::emu::gps_receiver::GpsReceiver;
 use crate::emu::gyro_pty::{GyroEmulator, GyroEmulatorHandle};
 use crate::emu::robot::{RobotEmulator, RobotEmulatorHandle, RobotEmulatorSettings, RobotModel};
-use crate::pty::PtyDevice;
+use crate::pty::{PtyDevice, WriteLog};
 use crate::scenario::Scenario;
 use crate::world::{SharedWorld, World};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 use tokio::task::JoinHandle;
 
@@ -26,6 +27,11 @@ pub struct RigOptions {
     /// Hold a scripted scenario at its start until a client opens the robot, so the client sees the whole opening
     /// rest (the gyro bias window) however long it took to connect.
     pub wait_for_open: bool,
+    /// The robot's SIP cycle; the emulator's default when None.
+    pub sip_cycle: Option<Duration>,
+    /// Keep every chunk each device writes with the instant its write returned ([`RigDevice::writes`]), for
+    /// latency measurements.
+    pub log_writes: bool,
 }
 
 impl Default for RigOptions {
@@ -37,6 +43,8 @@ impl Default for RigOptions {
             gyro: true,
             gps: true,
             wait_for_open: true,
+            sip_cycle: None,
+            log_writes: false,
         }
     }
 }
@@ -47,6 +55,8 @@ pub struct RigDevice {
     pub name: &'static str,
     pub link: PathBuf,
     pub pts: String,
+    /// Its writes, when [`RigOptions::log_writes`] is set.
+    pub writes: Option<Arc<WriteLog>>,
 }
 
 /// A running emulated robot; [`Rig::stop`] closes its ptys and removes the links.
@@ -61,12 +71,22 @@ pub struct Rig {
     tasks: Vec<JoinHandle<()>>,
 }
 
-fn create_device(dir: &Path, name: &'static str, devices: &mut Vec<RigDevice>) -> anyhow::Result<PtyDevice> {
-    let dev = PtyDevice::create(dir, name).with_context(|| format!("creating the {name} pty"))?;
+fn create_device(
+    dir: &Path,
+    name: &'static str,
+    log_writes: bool,
+    devices: &mut Vec<RigDevice>,
+) -> anyhow::Result<PtyDevice> {
+    let mut dev = PtyDevice::create(dir, name).with_context(|| format!("creating the {name} pty"))?;
+    let writes = log_writes.then(|| Arc::new(WriteLog::default()));
+    if let Some(log) = &writes {
+        dev.log_writes(log.clone());
+    }
     devices.push(RigDevice {
         name,
         link: dev.link_path().to_path_buf(),
         pts: dev.pts_path().map(|p| p.display().to_string()).unwrap_or_default(),
+        writes,
     });
     Ok(dev)
 }
@@ -93,11 +113,13 @@ impl Rig {
         let mut devices = Vec::new();
         let mut tasks = Vec::new();
 
-        let robot_dev = create_device(dir, "robot", &mut devices)?;
+        let robot_dev = create_device(dir, "robot", options.log_writes, &mut devices)?;
+        let defaults = RobotEmulatorSettings::default();
         let settings = RobotEmulatorSettings {
             model: options.robot_model,
             seed,
-            ..RobotEmulatorSettings::default()
+            sip_cycle: options.sip_cycle.unwrap_or(defaults.sip_cycle),
+            ..defaults
         };
         let (robot, robot_task) = RobotEmulator::new(settings, world.clone(), robot_dev).spawn();
         tasks.push(robot_task);
@@ -107,7 +129,7 @@ impl Rig {
                 .map(|s| s.gyro_board_params())
                 .transpose()
                 .map_err(anyhow::Error::msg)?;
-            let dev = create_device(dir, "gyro", &mut devices)?;
+            let dev = create_device(dir, "gyro", options.log_writes, &mut devices)?;
             let (handle, task) = GyroEmulator::new(params.unwrap_or_default(), world.clone(), dev).spawn();
             tasks.push(task);
             Some(handle)
@@ -122,7 +144,7 @@ impl Rig {
                 .map_err(anyhow::Error::msg)?;
             let (datum, zones) = scenario.map(|s| (s.datum, s.gps_zones.clone())).unwrap_or_default();
             let receiver = GpsReceiver::new(settings.unwrap_or_default(), datum, zones, seed ^ 0x6e55);
-            let dev = create_device(dir, "gps", &mut devices)?;
+            let dev = create_device(dir, "gps", options.log_writes, &mut devices)?;
             let (handle, task) = GpsEmulator::new(receiver, world.clone(), dev).spawn();
             tasks.push(task);
             Some(handle)

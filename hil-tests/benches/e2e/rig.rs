@@ -1,18 +1,11 @@
 //! One case: the emulated devices on ptys, the daemon on them, the watching clients, and the figures.
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverSettings};
-use hil_tests::emu::gyro_board::{GyroBoard, GyroBoardParams};
-use hil_tests::emu::gyro_serve::serve_gyro_board;
-use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings};
-use hil_tests::geo_frame::Datum;
-use hil_tests::pty::{PtyDevice, WriteLog};
-use hil_tests::world::{RobotSettings, SharedWorld, World};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use hil_tests::rig::{Rig, RigOptions};
+use tokio::io::AsyncWriteExt;
 use tokio_util::sync::CancellationToken;
 
 use crate::clients::{self, ClientLog};
@@ -40,102 +33,54 @@ impl Drop for TempDir {
     }
 }
 
-/// The emulated world and its three devices, running on their own runtime (so the clients' work cannot delay a
-/// device's writes), each device's writes logged.
+/// The emulated robot of `locd-emu` ([`Rig`]: world, Pioneer AT, gyro board and NovAtel receiver, no scenario, so
+/// the robot stands until commanded) with the SIP cycle of the case and every device's writes logged, on a runtime
+/// of its own so that the clients' work cannot delay a device's writes. The gyro rate and GPS logs are whatever the
+/// daemon commands.
 pub struct Emulators {
     runtime: tokio::runtime::Runtime,
-    pub robot: Arc<WriteLog>,
-    pub gyro: Arc<WriteLog>,
-    pub gps: Arc<WriteLog>,
-    /// The origin of the gyro board's and receiver's world time.
+    rig: Rig,
+    /// An instant before any device wrote: the origin for the gyro board-clock mapping of [`frames::gyro_frames`].
     pub epoch: Instant,
 }
 
 impl Emulators {
-    /// Same devices and settings as `locd-emu` without a scenario (the robot stands until commanded), with the
-    /// SIP cycle of the case; the gyro rate and GPS logs are whatever the daemon commands.
     pub fn start(dir: &Path, sip_hz: f64) -> anyhow::Result<Emulators> {
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .thread_name("emulators")
             .enable_all()
             .build()?;
-        let (robot, gyro, gps) = (
-            Arc::new(WriteLog::default()),
-            Arc::new(WriteLog::default()),
-            Arc::new(WriteLog::default()),
-        );
-        let epoch = tokio::time::Instant::now();
-        runtime.block_on(async {
-            let world = SharedWorld::new(World::commanded(RobotSettings::default(), 1));
-            world.spawn_realtime();
+        let epoch = Instant::now();
+        let options = RigOptions {
+            sip_cycle: Some(Duration::from_secs_f64(1.0 / sip_hz)),
+            log_writes: true,
+            ..RigOptions::default()
+        };
+        let rig = {
+            let _entered = runtime.enter();
+            Rig::start(dir, None, options)?
+        };
+        Ok(Emulators { runtime, rig, epoch })
+    }
 
-            let mut robot_dev = PtyDevice::create(dir, "robot")?;
-            robot_dev.log_writes(robot.clone());
-            let settings = RobotEmulatorSettings {
-                sip_cycle: Duration::from_secs_f64(1.0 / sip_hz),
-                ..RobotEmulatorSettings::default()
-            };
-            RobotEmulator::new(settings, world.clone(), robot_dev).spawn();
-
-            let mut gyro_dev = PtyDevice::create(dir, "gyro")?;
-            gyro_dev.log_writes(gyro.clone());
-            let board = Arc::new(Mutex::new(GyroBoard::new(GyroBoardParams::default())));
-            let w = world.clone();
-            tokio::spawn(async move {
-                loop {
-                    let w = w.clone();
-                    if let Err(e) = serve_gyro_board(gyro_dev.stream(), board.clone(), epoch, move |_| w.truth()).await
-                    {
-                        eprintln!("gyro emulator: {e}");
-                    }
-                    tokio::time::sleep(Duration::from_millis(100)).await;
-                }
-            });
-
-            let mut gps_dev = PtyDevice::create(dir, "gps")?;
-            gps_dev.log_writes(gps.clone());
-            let receiver = GpsReceiver::new(ReceiverSettings::default(), Datum::default(), Vec::new(), 7);
-            tokio::spawn(serve_receiver(gps_dev, receiver, world, epoch));
-            anyhow::Ok(())
-        })?;
-        Ok(Emulators {
-            runtime,
-            robot,
-            gyro,
-            gps,
-            epoch: epoch.into_std(),
-        })
+    /// Everything device `name` wrote so far, with the instants its writes returned.
+    pub fn take_writes(&self, name: &str) -> Vec<(Instant, Vec<u8>)> {
+        self.rig
+            .devices
+            .iter()
+            .find(|d| d.name == name)
+            .and_then(|d| d.writes.as_ref())
+            .map(|w| w.take())
+            .unwrap_or_default()
     }
 
     pub fn shutdown(self) {
-        self.runtime.shutdown_timeout(Duration::from_secs(1));
-    }
-}
-
-/// The receiver on its pty: commands in, answers and due logs out.
-async fn serve_receiver(device: PtyDevice, mut receiver: GpsReceiver, world: SharedWorld, epoch: tokio::time::Instant) {
-    let mut buf = [0u8; 512];
-    let mut stream = device.stream();
-    loop {
-        let now = epoch.elapsed().as_secs_f64();
-        let out = receiver.poll(now, &world.truth());
-        if !out.is_empty() && stream.write_all(&out).await.is_err() {
-            return;
+        let Emulators { runtime, rig, .. } = self;
+        if let Err(e) = runtime.block_on(rig.stop()) {
+            println!("  stopping the emulators: {e:#}");
         }
-        let next = receiver.next_due().unwrap_or(now + 0.1).max(now);
-        tokio::select! {
-            n = stream.read(&mut buf) => match n {
-                Ok(0) | Err(_) => return,
-                Ok(n) => {
-                    let answer = receiver.receive(&buf[..n]);
-                    if !answer.is_empty() && stream.write_all(&answer).await.is_err() {
-                        return;
-                    }
-                }
-            },
-            _ = tokio::time::sleep_until(epoch + Duration::from_secs_f64(next)) => {}
-        }
+        runtime.shutdown_timeout(Duration::from_secs(1));
     }
 }
 
@@ -301,9 +246,9 @@ pub fn run_case(locd: &Path, case: &Case, measure: Duration) -> anyhow::Result<C
     let vm_hwm_kb = proc_stats::status_kb(pid, "VmHWM:");
     let clean_exit = daemon.stop()?;
 
-    let robot_log = emulators.robot.take();
-    let gyro_log = emulators.gyro.take();
-    let gps_log = emulators.gps.take();
+    let robot_log = emulators.take_writes("robot");
+    let gyro_log = emulators.take_writes("gyro");
+    let gps_log = emulators.take_writes("gps");
     let epoch = emulators.epoch;
     emulators.shutdown();
 

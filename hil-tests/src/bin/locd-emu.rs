@@ -129,6 +129,7 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
         gyro: !cli.no_gyro,
         gps: !cli.no_gps,
         wait_for_open: !cli.no_wait,
+        ..RigOptions::default()
     };
     let rig = Rig::start(&dir, scenario.as_ref(), options)?;
     for d in &rig.devices {
