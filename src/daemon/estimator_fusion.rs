@@ -2,11 +2,11 @@
 
 use super::fusion_task::Fusion;
 use crate::fusion::{Estimator, EstimatorConfig};
-use crate::landmarks::{Landmark, LandmarkStore};
+use crate::landmarks::LandmarkStore;
 use crate::measurement::Measurement;
 use crate::pose::Pose;
 use crate::protocol::finite;
-use crate::protocol::reply::{EstimatorReport, FixAgeReport, GlobalReport, MarkReport, PlanarReport};
+use crate::protocol::reply::{EstimatorReport, FixAgeReport, MarkReport};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -29,17 +29,6 @@ impl EstimatorFusion {
             estimator: Estimator::new(config),
             landmarks,
         })
-    }
-}
-
-fn report_of(mark: &Landmark, time: Option<String>) -> MarkReport {
-    MarkReport {
-        label: mark.label.clone(),
-        t: finite(mark.t),
-        time,
-        local: PlanarReport::from(&mark.local),
-        global: mark.global.as_ref().map(GlobalReport::from),
-        source: mark.source,
     }
 }
 
@@ -91,17 +80,13 @@ impl Fusion for EstimatorFusion {
     fn mark(&mut self, label: &str, time: Option<String>) -> Result<MarkReport, String> {
         let mut mark = self.estimator.mark(label);
         // Kept with the mark, so ?MARKS shows it after a restart too.
-        mark.time = time.clone();
+        mark.time = time;
         self.landmarks.add(mark.clone()).map_err(|e| e.to_string())?;
-        Ok(report_of(&mark, time))
+        Ok(MarkReport::from(&mark))
     }
 
     fn marks(&self) -> Vec<MarkReport> {
-        self.landmarks
-            .marks()
-            .iter()
-            .map(|m| report_of(m, m.time.clone()))
-            .collect()
+        self.landmarks.marks().iter().map(MarkReport::from).collect()
     }
 
     fn flush(&mut self) -> Result<(), String> {

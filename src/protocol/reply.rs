@@ -6,6 +6,7 @@
 use super::{finite, PROTO_MAJOR, PROTO_MINOR};
 use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::devices::DeviceKind;
+use crate::landmarks::Landmark;
 use crate::pose::{FixAge, GlobalPose, HeadingSource, PlanarPose, Pose, PoseSource};
 use bytes::Bytes;
 use serde::Serialize;
@@ -348,6 +349,19 @@ pub struct MarkReport {
     pub global: Option<GlobalReport>,
     /// Where the global position came from when it was marked.
     pub source: PoseSource,
+}
+
+impl From<&Landmark> for MarkReport {
+    fn from(m: &Landmark) -> Self {
+        MarkReport {
+            label: m.label.clone(),
+            t: finite(m.t),
+            time: m.time.clone(),
+            local: PlanarReport::from(&m.local),
+            global: m.global.as_ref().map(GlobalReport::from),
+            source: m.source,
+        }
+    }
 }
 
 /// `?MARK={...}`: the mark just stored.
