@@ -78,6 +78,8 @@ impl<F: Fusion> FusionTask<F> {
         let mut health = self.device_states();
         // With no device configured (or all device tasks gone) there is no sender; keep serving the last pose.
         let mut measurements_open = true;
+        // The estimator's report only changes when it handles measurements; `None` until the first report.
+        let mut reported: Option<u64> = None;
         // A device changing state re-publishes the pose at once, so its health flags never lag `?STATUS;`.
         let device_changed = Arc::new(tokio::sync::Notify::new());
         let watchers: Vec<_> = self
@@ -138,13 +140,16 @@ impl<F: Fusion> FusionTask<F> {
                         seq += 1;
                         self.publish(seq, &health, &mut track);
                     }
-                    let mut report = self.fusion.report();
-                    report.measurements = handled;
-                    self.estimator.send_if_modified(|old| {
-                        let changed = *old != report;
-                        *old = report;
-                        changed
-                    });
+                    if reported != Some(handled) {
+                        reported = Some(handled);
+                        let mut report = self.fusion.report();
+                        report.measurements = handled;
+                        self.estimator.send_if_modified(|old| {
+                            let changed = *old != report;
+                            *old = report;
+                            changed
+                        });
+                    }
                 }
             }
         }
