@@ -489,9 +489,7 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Session<'_, S> {
                 rate_window = Some((t, frames));
                 (frames - window.1) as f64 / (t - window.0)
             });
-            // Counters are read with `borrow` (`?STATUS;`); only a state change notifies, so a frame does not also
-            // wake the fusion task's device watcher.
-            self.ctx.status.send_if_modified(|s| {
+            self.ctx.status.send_modify(|s| {
                 s.frames = totals.frames + frames;
                 s.rejects = totals.rejects + self.ingest.rejects();
                 s.lost = totals.lost + self.ingest.lost();
@@ -504,7 +502,6 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Session<'_, S> {
                 if overran.is_some() {
                     s.message = overran;
                 }
-                false
             });
         }
     }

@@ -222,16 +222,13 @@ pub(super) async fn run_session<S: AsyncRead + AsyncWrite + Unpin>(stream: S, sh
                 }
                 let stats = shared.ingest.decoder_stats();
                 let malformed = shared.ingest.malformed();
-                // Counters are read with `borrow` (`?STATUS;`); only a state change notifies, so a SIP does not also
-                // wake the fusion task's device watcher.
-                ctx.status.send_if_modified(|s| {
+                ctx.status.send_modify(|s| {
                     s.frames = stats.frames;
                     s.rejects = stats.rejects() + malformed;
                     if let Some(rate) = rate {
                         s.rate_hz = rate;
                         s.last_frame = Some(t);
                     }
-                    false
                 });
                 // The fusion task only goes away at shutdown; nothing to do if it already has.
                 let _ = ctx.deliver(DeviceKind::Robot, t, bytes, std::mem::take(&mut measurements)).await;
