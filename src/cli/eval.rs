@@ -108,7 +108,49 @@ impl Run {
     }
 }
 
-fn truth_at(truth: &[Truth], t: f64) -> (f64, f64) {
+/// A track's position error against the ground truth, accumulated pose by pose: Table 1's final error, and the
+/// largest and root-mean-square error on the way. `locd eval`, `locd demo` and the end-to-end accuracy tests score
+/// with it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TrackScore {
+    /// Error of the latest position added, metres.
+    pub final_error: f64,
+    /// Largest error of any position added, metres.
+    pub max_error: f64,
+    sum_squares: f64,
+    /// Positions added.
+    pub samples: usize,
+}
+
+impl TrackScore {
+    /// Scores the position (x, y) at time `t` against `truth` (sorted by time, `t` on the truth's clock); returns
+    /// its error in metres.
+    pub fn add(&mut self, truth: &[Truth], t: f64, x: f64, y: f64) -> f64 {
+        let (tx, ty) = truth_at(truth, t);
+        let error = (x - tx).hypot(y - ty);
+        self.final_error = error;
+        self.max_error = self.max_error.max(error);
+        self.sum_squares += error * error;
+        self.samples += 1;
+        error
+    }
+
+    /// Root-mean-square error over the positions added, metres (0 with none).
+    pub fn rms_error(&self) -> f64 {
+        if self.samples == 0 {
+            return 0.0;
+        }
+        (self.sum_squares / self.samples as f64).sqrt()
+    }
+}
+
+/// The true distance travelled by time `t` (the last record at or before it), metres; `truth` sorted by time.
+pub fn distance_at(truth: &[Truth], t: f64) -> f64 {
+    truth[truth.partition_point(|s| s.t <= t).saturating_sub(1)].distance
+}
+
+/// The true position at time `t`, interpolated between the records around it; `truth` sorted by time, not empty.
+pub fn truth_at(truth: &[Truth], t: f64) -> (f64, f64) {
     let i = truth.partition_point(|s| s.t < t);
     if i == 0 {
         return (truth[0].x, truth[0].y);
@@ -144,7 +186,7 @@ pub fn evaluate(
         .iter()
         .map(Measurement::t)
         .fold(f64::NEG_INFINITY, f64::max);
-    let distance = truth[truth.partition_point(|s| s.t <= t_end).saturating_sub(1)].distance;
+    let distance = distance_at(&truth, t_end);
     anyhow::ensure!(
         distance > 0.0,
         "the ground truth shows no travel by the last measurement: Table 1's metric divides by the distance"
@@ -161,17 +203,18 @@ pub fn evaluate(
         };
         let (mut next_track, mut next_error) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
         let mut source = PoseSource::DeadReckoning;
+        let mut score = TrackScore::default();
         for m in measurements {
             est.handle(m);
             let p = est.pose();
             let (x, y) = scored_xy(&p);
+            let error = score.add(&truth, p.t, x, y);
             if p.t >= next_track {
                 run.track.push((p.t, x, y));
                 next_track = p.t + 0.1;
             }
             if p.t >= next_error {
-                let (tx, ty) = truth_at(&truth, p.t);
-                run.errors.push((p.t, (x - tx).hypot(y - ty)));
+                run.errors.push((p.t, error));
                 next_error = p.t + interval;
             }
             if p.source != source {
@@ -181,8 +224,7 @@ pub fn evaluate(
         }
         let p = est.pose();
         let (x, y) = scored_xy(&p);
-        let (tx, ty) = truth_at(&truth, p.t);
-        run.final_error = (x - tx).hypot(y - ty);
+        run.final_error = score.final_error;
         run.track.push((p.t, x, y));
         runs.push(run);
     }

@@ -5,6 +5,7 @@
 #[path = "../support/mod.rs"]
 mod support;
 
+mod accuracy;
 mod clients;
 mod device_faults;
 mod gps_outage;

@@ -401,21 +401,45 @@ pub struct EmulatedRobot {
 
 impl EmulatedRobot {
     pub fn start(dir: &Path, gps: bool) -> EmulatedRobot {
-        let runtime = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .unwrap();
         let options = hil_tests::rig::RigOptions {
             seed: Some(3),
             gps,
             ..hil_tests::rig::RigOptions::default()
         };
+        EmulatedRobot::start_rig(dir, None, options)
+    }
+
+    /// The robot driving a scripted scenario (held at its start until a client opens the robot, unless `options`
+    /// say otherwise).
+    pub fn start_scenario(
+        dir: &Path,
+        scenario: &hil_tests::scenario::Scenario,
+        options: hil_tests::rig::RigOptions,
+    ) -> EmulatedRobot {
+        EmulatedRobot::start_rig(dir, Some(scenario), options)
+    }
+
+    fn start_rig(
+        dir: &Path,
+        scenario: Option<&hil_tests::scenario::Scenario>,
+        options: hil_tests::rig::RigOptions,
+    ) -> EmulatedRobot {
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .unwrap();
         let rig = {
             let _entered = runtime.enter();
-            hil_tests::rig::Rig::start(dir, None, options).expect("the emulated robot starts")
+            hil_tests::rig::Rig::start(dir, scenario, options).expect("the emulated robot starts")
         };
         EmulatedRobot { rig, runtime }
+    }
+
+    /// Stops the world and its devices and flushes the truth file.
+    pub fn stop(self) {
+        let EmulatedRobot { rig, runtime } = self;
+        runtime.block_on(rig.stop()).expect("the emulated robot stops cleanly");
     }
 
     /// The link of device `name`.

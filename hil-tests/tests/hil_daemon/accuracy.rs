@@ -1,0 +1,671 @@
+//! Accuracy through the daemon: each of the paper's runs (the four indoor runs of Figure 4 and the outdoor run of
+//! Figure 5) driven by the emulated world on ptys, the real daemon on them with the calibrated `config/sim.toml`
+//! estimator and `--record`, a client watching every pose. Each run is scored against the world's ground truth and
+//! held under a bound; then `locd replay` on the daemon's own recording must give every streamed pose again, bit for
+//! bit.
+//!
+//! The five runs take up to five minutes of real time each, so they run at once, in one test whose name sorts first
+//! in this binary: libtest starts it before the others, which then run beside it.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use hil_tests::rig::RigOptions;
+use hil_tests::scenario::Scenario;
+use hil_tests::truth::Truth;
+use locd::cli::eval::{distance_at, evaluate, read_truth, Technique, TrackScore};
+use locd::config::Config;
+use locd::measurement::Measurement;
+use locd::recorder::RecordingReader;
+use rustix::process::Signal;
+use serde_json::Value;
+
+use crate::support::{Client, Daemon, EmulatedRobot, Scratch, LOCD};
+
+/// What a run must stay within. Set from the figures measured on this 2-core machine (hil-tests/README.md,
+/// "Accuracy through the daemon": triangle 1.04 %, loop 1.23 %, out-and-back 0.81 %, corridors 1.79 %; outdoor
+/// 1.06 % final, 6.8 m max, 1.1 m rms) with a margin of about half again or more: each run is one draw of the
+/// world's random slip (stepped in real time, so no two runs draw alike) and, outdoors, of the receiver's wandering
+/// error and multipath jumps; the indoor bounds stay at or below the paper's 2.6 %.
+struct Bound {
+    scenario: &'static str,
+    /// Table 1's metric for the daemon's pose: final position error over distance travelled.
+    final_over_distance: f64,
+    /// Outdoor only: the global pose's largest and root-mean-square error over the run, metres. The largest comes
+    /// from the receiver, on GPS, right after an outage (its degraded zones wander by 2.5 m and jump by 6 m).
+    max_error_m: Option<f64>,
+    rms_error_m: Option<f64>,
+}
+
+const BOUNDS: [Bound; 5] = [
+    Bound {
+        scenario: "triangle",
+        final_over_distance: 0.02,
+        max_error_m: None,
+        rms_error_m: None,
+    },
+    Bound {
+        scenario: "loop",
+        final_over_distance: 0.02,
+        max_error_m: None,
+        rms_error_m: None,
+    },
+    Bound {
+        scenario: "out-and-back",
+        final_over_distance: 0.015,
+        max_error_m: None,
+        rms_error_m: None,
+    },
+    Bound {
+        scenario: "corridors",
+        final_over_distance: 0.026,
+        max_error_m: None,
+        rms_error_m: None,
+    },
+    // The issue's target for the outdoor run: within 2 % of distance through both outages.
+    Bound {
+        scenario: "outdoor",
+        final_over_distance: 0.02,
+        max_error_m: Some(10.0),
+        rms_error_m: Some(2.5),
+    },
+];
+
+/// Largest error of the global pose while dead reckoning through an outage, metres (measured 0.86 and 1.16 m over
+/// 5.6 and 5.8 m bridged).
+const OUTAGE_MAX_ERROR_M: f64 = 2.5;
+
+/// One pose as the watching client received it.
+struct Streamed {
+    pose: Value,
+    /// World time when the client had it (the truth's clock).
+    world_t: f64,
+}
+
+/// One stretch of dead reckoning between GPS anchors, as the daemon's global pose went through it.
+#[derive(Debug)]
+struct Outage {
+    /// World time the pose left GPS and came back to it, seconds.
+    from: f64,
+    to: f64,
+    /// Largest `since_good_fix.metres` during it: the distance bridged.
+    bridged_m: f64,
+    /// Largest error against the truth during it, metres.
+    max_error_m: f64,
+    /// The global pose's step at the switch to dead reckoning, less the truth's own motion, metres.
+    jump_m: f64,
+    /// The correction when GPS came back (the error dead reckoning had built up), metres.
+    reanchor_m: f64,
+}
+
+/// How the streamed poses compared with `locd replay` on the recording.
+#[derive(Debug, Default)]
+struct ReplayMatch {
+    replayed: usize,
+    streamed: usize,
+    /// Streamed poses equal to the last replayed pose of their time.
+    equal_last: usize,
+    /// Equal to an earlier replayed pose of the same time (a late measurement handled in a later batch).
+    equal_earlier: usize,
+    unmatched: usize,
+    first_unmatched: Option<String>,
+}
+
+/// Everything one run measured.
+struct RunReport {
+    scenario: &'static str,
+    distance_m: f64,
+    score: TrackScore,
+    /// The same split by the pose's source (outdoors): on GPS, dead reckoning.
+    on_gps: TrackScore,
+    dead_reckoning: TrackScore,
+    /// The paper's three techniques on the measurements the daemon handled: (simple, calibrated, Kalman) final
+    /// errors over distance.
+    table1: [f64; 3],
+    outages: Vec<Outage>,
+    replay: ReplayMatch,
+    /// Daemon clock to world clock, seconds.
+    offset_s: f64,
+    daemon_cpu_s: f64,
+    wall_s: f64,
+}
+
+#[test]
+fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
+    // Scratch directories (each holding a rig slot) are made here: this thread's slot covers all five runs, so they
+    // start together instead of queueing behind the binary's three-rig cap.
+    // LOCD_ACCURACY_ONLY=NAME runs one scenario (while working on it).
+    let only = std::env::var("LOCD_ACCURACY_ONLY").ok();
+    let bounds: Vec<&Bound> = BOUNDS
+        .iter()
+        .filter(|b| only.as_deref().is_none_or(|o| o == b.scenario))
+        .collect();
+    let scratches: Vec<Scratch> = bounds.iter().map(|b| Scratch::new(b.scenario)).collect();
+    let cpu_before = cpu_seconds("self");
+    let started = Instant::now();
+    let results: Vec<std::thread::Result<RunReport>> = std::thread::scope(|s| {
+        let handles: Vec<_> = bounds
+            .iter()
+            .zip(&scratches)
+            .map(|(b, scratch)| s.spawn(move || run_scenario(b.scenario, scratch)))
+            .collect();
+        handles.into_iter().map(|h| h.join()).collect()
+    });
+    let wall = started.elapsed();
+    let cpu = cpu_seconds("self") - cpu_before;
+
+    let mut reports = Vec::new();
+    let mut panics = Vec::new();
+    for (b, r) in bounds.iter().zip(results) {
+        match r {
+            Ok(report) => reports.push(report),
+            Err(p) => panics.push((b.scenario, p)),
+        }
+    }
+    let daemons_cpu: f64 = reports.iter().map(|r| r.daemon_cpu_s).sum();
+    eprintln!(
+        "accuracy: {} runs in {:.0} s; this process (the emulated worlds and devices, the clients, plus any test \
+         beside it) used {cpu:.1} s of CPU ({:.0} % of one core), the daemons {daemons_cpu:.1} s ({:.0} %)",
+        BOUNDS.len(),
+        wall.as_secs_f64(),
+        100.0 * cpu / wall.as_secs_f64(),
+        100.0 * daemons_cpu / wall.as_secs_f64(),
+    );
+    for r in &reports {
+        print_report(r);
+    }
+    if let Some((scenario, panic)) = panics.into_iter().next() {
+        eprintln!("accuracy: the {scenario} run failed");
+        std::panic::resume_unwind(panic);
+    }
+
+    for (b, r) in bounds.iter().zip(&reports) {
+        let m = &r.replay;
+        assert!(
+            m.unmatched == 0 && m.streamed > 100,
+            "{}: {} of {} streamed poses not equal to any replayed pose of their time; first: {}",
+            r.scenario,
+            m.unmatched,
+            m.streamed,
+            m.first_unmatched.as_deref().unwrap_or("-")
+        );
+        let relative = r.score.final_error / r.distance_m;
+        assert!(
+            relative <= b.final_over_distance,
+            "{}: final error {:.3} m over {:.2} m = {:.2} %, bound {:.1} %",
+            r.scenario,
+            r.score.final_error,
+            r.distance_m,
+            100.0 * relative,
+            100.0 * b.final_over_distance
+        );
+        if let Some(max) = b.max_error_m {
+            assert!(
+                r.score.max_error <= max,
+                "{}: max error {:.2} m",
+                r.scenario,
+                r.score.max_error
+            );
+        }
+        if let Some(rms) = b.rms_error_m {
+            assert!(
+                r.score.rms_error() <= rms,
+                "{}: rms error {:.2} m",
+                r.scenario,
+                r.score.rms_error()
+            );
+        }
+        // The paper's ordering on the daemon's own measurements (indoors; outdoors GPS anchors all three alike).
+        if b.max_error_m.is_none() {
+            assert!(
+                r.table1[0] > r.table1[1] && r.table1[1] > r.table1[2],
+                "{}: not simple > calibrated > Kalman: {:?}",
+                r.scenario,
+                r.table1
+            );
+        }
+        // The Kalman filter scored offline on the daemon's own measurements is the daemon's pose again.
+        assert!(
+            (r.table1[2] * r.distance_m - r.score.final_error).abs() < 0.01,
+            "{}: offline Kalman filter {:.3} m, daemon {:.3} m",
+            r.scenario,
+            r.table1[2] * r.distance_m,
+            r.score.final_error
+        );
+    }
+    let Some(outdoor) = reports.iter().find(|r| r.scenario == "outdoor") else {
+        return;
+    };
+    assert_eq!(outdoor.outages.len(), 2, "outdoor: {:?}", outdoor.outages);
+    for o in &outdoor.outages {
+        assert!(
+            o.jump_m < 0.05,
+            "outdoor: the pose jumped at a switch to dead reckoning: {o:?}"
+        );
+        assert!(o.bridged_m > 2.0, "outdoor: the outage bridged too little: {o:?}");
+        assert!(
+            o.max_error_m < OUTAGE_MAX_ERROR_M,
+            "outdoor: dead reckoning drifted through the outage: {o:?}"
+        );
+    }
+}
+
+fn print_report(r: &RunReport) {
+    eprintln!(
+        "accuracy: {}: {:.2} m travelled; daemon final error {:.3} m = {:.2} % of distance, max {:.3} m, rms {:.3} m \
+         over {} poses; Table 1 on its measurements: simple {:.2} %, calibrated {:.2} %, Kalman {:.2} %; daemon \
+         CPU {:.1} s over {:.0} s; daemon clock + {:.3} s = world clock",
+        r.scenario,
+        r.distance_m,
+        r.score.final_error,
+        100.0 * r.score.final_error / r.distance_m,
+        r.score.max_error,
+        r.score.rms_error(),
+        r.score.samples,
+        100.0 * r.table1[0],
+        100.0 * r.table1[1],
+        100.0 * r.table1[2],
+        r.daemon_cpu_s,
+        r.wall_s,
+        r.offset_s,
+    );
+    if r.on_gps.samples > 0 {
+        eprintln!(
+            "accuracy: {}: on GPS {} poses, max error {:.3} m, rms {:.3} m; dead reckoning {} poses, max {:.3} m, \
+             rms {:.3} m",
+            r.scenario,
+            r.on_gps.samples,
+            r.on_gps.max_error,
+            r.on_gps.rms_error(),
+            r.dead_reckoning.samples,
+            r.dead_reckoning.max_error,
+            r.dead_reckoning.rms_error()
+        );
+    }
+    for o in &r.outages {
+        eprintln!(
+            "accuracy: {}: dead reckoning from {:.1} s to {:.1} s, {:.2} m bridged, max error {:.3} m, jump at the \
+             switch {:.4} m, re-anchored by {:.3} m",
+            r.scenario, o.from, o.to, o.bridged_m, o.max_error_m, o.jump_m, o.reanchor_m
+        );
+    }
+    let m = &r.replay;
+    eprintln!(
+        "accuracy: {}: replay of the recording: {} poses; {} of {} streamed poses equal bit for bit (the last \
+         replayed pose of their time: {}, an earlier one of the same time: {}), unmatched {}",
+        r.scenario,
+        m.replayed,
+        m.equal_last + m.equal_earlier,
+        m.streamed,
+        m.equal_last,
+        m.equal_earlier,
+        m.unmatched
+    );
+}
+
+/// The daemon's config: `config/sim.toml` (the calibrated estimator) with the devices on the rig's links, the socket
+/// and state in `dir`, no TCP listener, no GPS indoors, and for the outdoor run the scenario's datum.
+fn daemon_config(dir: &Path, emu: &EmulatedRobot, scenario: &Scenario) -> PathBuf {
+    let sim = concat!(env!("CARGO_MANIFEST_DIR"), "/config/sim.toml");
+    let mut config: toml::Table = std::fs::read_to_string(sim).unwrap().parse().unwrap();
+    for device in ["robot", "gyro", "gps"] {
+        match emu.rig.devices.iter().find(|d| d.name == device) {
+            Some(d) => {
+                let section = config[device].as_table_mut().unwrap();
+                section.insert("path".into(), d.link.display().to_string().into());
+            }
+            None => {
+                config.remove(device);
+            }
+        }
+    }
+    let server = config["server"].as_table_mut().unwrap();
+    server.insert("socket".into(), dir.join("locd.sock").display().to_string().into());
+    server.insert("mode".into(), 0o600.into());
+    server.remove("tcp");
+    let state = config["state"].as_table_mut().unwrap();
+    state.insert("dir".into(), dir.join("state").display().to_string().into());
+    if !scenario.gps_zones.is_empty() && emu.rig.gps.is_some() {
+        let d = scenario.datum;
+        let mut datum = toml::Table::new();
+        datum.insert("lat".into(), d.lat.into());
+        datum.insert("lon".into(), d.lon.into());
+        datum.insert("height".into(), d.height.into());
+        datum.insert("y_axis_bearing_deg".into(), d.y_axis_bearing_deg.into());
+        let estimator = config["estimator"].as_table_mut().unwrap();
+        estimator.insert("datum".into(), datum.into());
+    }
+    let path = dir.join("locd.toml");
+    std::fs::write(&path, toml::to_string(&config).unwrap()).unwrap();
+    path
+}
+
+/// CPU time (user + system) of `/proc/<pid>`, seconds (the kernel counts in USER_HZ, 100 per second).
+fn cpu_seconds(pid: &str) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // Fields after the command name (which may hold spaces) start at the state, field 3; utime and stime are 14, 15.
+    let after = stat.rsplit_once(')').map(|(_, rest)| rest).unwrap_or("");
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(0.0);
+    (ticks(11) + ticks(12)) / 100.0
+}
+
+/// The scored position of a streamed pose: the global pose where there is one (the truth is in the datum's frame),
+/// else the local one (indoors the local frame is the truth's: origin at the start, facing +y).
+fn scored_xy(pose: &Value) -> Option<(f64, f64)> {
+    let p = pose.get("global").unwrap_or(&pose["local"]);
+    Some((p["x"].as_f64()?, p["y"].as_f64()?))
+}
+
+fn run_scenario(name: &'static str, scratch: &Scratch) -> RunReport {
+    let started = Instant::now();
+    let scenario = Scenario::load(name).unwrap();
+    let script = scenario.duration().expect("a scripted scenario");
+    let outdoor = !scenario.gps_zones.is_empty() && name == "outdoor";
+    let truth_path = scratch.path("truth.jsonl");
+    let options = RigOptions {
+        truth: Some(truth_path.clone()),
+        gps: outdoor,
+        ..RigOptions::default()
+    };
+    let emu = EmulatedRobot::start_scenario(&scratch.dir, &scenario, options);
+    let config = daemon_config(&scratch.dir, &emu, &scenario);
+    let recordings = scratch.path("rec");
+    let mut daemon = Daemon::start_with(
+        &config,
+        &scratch.socket(),
+        &["--record".as_ref(), recordings.as_os_str()],
+    );
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    c.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
+
+    // Every pose until a second of world time after the scenario's end (the robot then stands still).
+    let deadline = Instant::now() + Duration::from_secs_f64(script + 90.0);
+    let mut streamed = Vec::new();
+    let mut ended_at = None;
+    loop {
+        let pose = c.next().expect("the pose stream goes on");
+        if pose["class"] != "POSE" {
+            continue;
+        }
+        let (world_t, finished) = {
+            let world = emu.rig.world.lock();
+            (world.time(), world.finished())
+        };
+        streamed.push(Streamed { pose, world_t });
+        if finished && world_t > *ended_at.get_or_insert(world_t) + 1.0 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{name}: the {script:.0} s scenario did not end in time"
+        );
+    }
+    let daemon_cpu_s = cpu_seconds(&daemon.pid().to_string());
+    let (status, _) = daemon.stop(Signal::TERM);
+    assert_eq!(status.code(), Some(0), "{name}: {}", daemon.stderr());
+    emu.stop();
+
+    let mut truth = read_truth(&std::fs::read_to_string(&truth_path).unwrap()).unwrap();
+    truth.sort_by(|a, b| a.t.total_cmp(&b.t));
+    let recording = only_file(&recordings);
+
+    // The daemon's clock started after the world's: the offset is the smallest lead of the world's clock at a pose's
+    // receipt over the pose's time (its newest measurement's read), which the delivery latency only adds to.
+    let measured: Vec<&Streamed> = streamed
+        .iter()
+        .filter(|s| s.pose["t"].as_f64().unwrap_or(0.0) > 0.0)
+        .collect();
+    let offset_s = measured
+        .iter()
+        .map(|s| s.world_t - s.pose["t"].as_f64().unwrap())
+        .fold(f64::INFINITY, f64::min);
+    let mut score = TrackScore::default();
+    let (mut on_gps, mut dead_reckoning) = (TrackScore::default(), TrackScore::default());
+    for s in &measured {
+        let (x, y) = scored_xy(&s.pose).unwrap_or_else(|| panic!("{name}: no position in {}", s.pose));
+        let t = s.pose["t"].as_f64().unwrap() + offset_s;
+        score.add(&truth, t, x, y);
+        let by_source = if s.pose["source"] == "gps" {
+            &mut on_gps
+        } else {
+            &mut dead_reckoning
+        };
+        by_source.add(&truth, t, x, y);
+    }
+    let last_t = measured.last().expect("poses").pose["t"].as_f64().unwrap();
+    let distance_m = distance_at(&truth, last_t + offset_s);
+    let outages = outages(&measured, &truth, offset_s);
+    let replay = compare_with_replay(&config, &recording, &streamed);
+    let table1 = table1_on_recording(&config, &recording, &truth, offset_s);
+
+    RunReport {
+        scenario: name,
+        distance_m,
+        score,
+        on_gps,
+        dead_reckoning,
+        table1,
+        outages,
+        replay,
+        offset_s,
+        daemon_cpu_s,
+        wall_s: started.elapsed().as_secs_f64(),
+    }
+}
+
+fn only_file(dir: &Path) -> PathBuf {
+    let files: Vec<PathBuf> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "one recording expected in {}: {files:?}", dir.display());
+    files.into_iter().next().unwrap()
+}
+
+/// The dead-reckoning stretches of the global pose after it first had GPS.
+fn outages(poses: &[&Streamed], truth: &[Truth], offset_s: f64) -> Vec<Outage> {
+    let mut out: Vec<Outage> = Vec::new();
+    let mut had_gps = false;
+    let mut previous: Option<&Streamed> = None;
+    for s in poses {
+        let on_gps = s.pose["source"] == "gps";
+        let t = s.pose["t"].as_f64().unwrap() + offset_s;
+        let Some((x, y)) = scored_xy(&s.pose) else { continue };
+        let (tx, ty) = locd::cli::eval::truth_at(truth, t);
+        let error = (x - tx).hypot(y - ty);
+        if let Some(p) = previous.filter(|_| had_gps) {
+            let was_on_gps = p.pose["source"] == "gps";
+            let (px, py) = scored_xy(&p.pose).unwrap();
+            let pt = p.pose["t"].as_f64().unwrap() + offset_s;
+            let (ptx, pty) = locd::cli::eval::truth_at(truth, pt);
+            let step = (x - px).hypot(y - py);
+            let true_step = (tx - ptx).hypot(ty - pty);
+            if was_on_gps && !on_gps {
+                out.push(Outage {
+                    from: t,
+                    to: f64::NAN,
+                    bridged_m: 0.0,
+                    max_error_m: error,
+                    jump_m: (step - true_step).max(0.0),
+                    reanchor_m: f64::NAN,
+                });
+            } else if !on_gps {
+                if let Some(o) = out.last_mut().filter(|o| o.to.is_nan()) {
+                    o.max_error_m = o.max_error_m.max(error);
+                    let bridged = s.pose["since_good_fix"]["metres"].as_f64().unwrap_or(0.0);
+                    o.bridged_m = o.bridged_m.max(bridged);
+                }
+            } else if !was_on_gps {
+                if let Some(o) = out.last_mut().filter(|o| o.to.is_nan()) {
+                    o.to = t;
+                    o.reanchor_m = step;
+                }
+            }
+        }
+        had_gps |= on_gps;
+        previous = Some(s);
+    }
+    out
+}
+
+/// Runs the paper's three techniques (`locd eval`'s, `locd demo`'s scoring) on the measurements decoded from the
+/// daemon's recording, with the truth moved onto the daemon's clock.
+fn table1_on_recording(config: &Path, recording: &Path, truth: &[Truth], offset_s: f64) -> [f64; 3] {
+    let config = Config::load(config).unwrap();
+    let chunks = RecordingReader::open(recording).unwrap();
+    let measurements: Vec<Measurement> = locd::cli::replay::recorded_measurements(&config, chunks)
+        .collect::<anyhow::Result<_>>()
+        .unwrap();
+    let on_daemon_clock = truth
+        .iter()
+        .map(|s| Truth {
+            t: s.t - offset_s,
+            ..*s
+        })
+        .collect();
+    let ev = evaluate(&config.estimator, &measurements, on_daemon_clock, 1.0).unwrap();
+    let relative = |technique: Technique| {
+        let run = ev.runs.iter().find(|r| r.technique == technique).unwrap();
+        run.relative_error(ev.distance)
+    };
+    [
+        relative(Technique::SimpleOdometry),
+        relative(Technique::CalibratedOdometry),
+        relative(Technique::KalmanFilter),
+    ]
+}
+
+/// One value of a pose, compared exactly: a number by its bits.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+enum Field {
+    Number(u64),
+    Text(String),
+    Absent,
+}
+
+impl Field {
+    fn of(v: &Value) -> Field {
+        match v {
+            Value::Number(n) => n.as_f64().map_or(Field::Absent, |f| Field::Number(f.to_bits())),
+            Value::String(s) => Field::Text(s.clone()),
+            _ => Field::Absent,
+        }
+    }
+}
+
+impl std::fmt::Display for Field {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Field::Number(bits) => write!(f, "{:?}", f64::from_bits(*bits)),
+            Field::Text(s) => write!(f, "{s:?}"),
+            Field::Absent => write!(f, "absent"),
+        }
+    }
+}
+
+/// The values a streamed POSE and a replayed pose line share, in one order, `t` first. The shapes differ only in
+/// the global pose (the POSE flattens its planar fields beside lat and lon, replay nests them under `pose`) and in
+/// what the POSE adds (class, wall time, device health); a value that is not finite the POSE leaves out and replay
+/// writes as null, both absent here.
+fn pose_fields(pose: &Value, global_nested: bool) -> Vec<(String, Field)> {
+    let mut fields = vec![("t".to_string(), Field::of(&pose["t"]))];
+    let global = &pose["global"];
+    let global_planar = if global_nested { &global["pose"] } else { global };
+    for (prefix, p) in [("local", &pose["local"]), ("global", global_planar)] {
+        for k in ["x", "y", "theta"] {
+            fields.push((format!("{prefix}.{k}"), Field::of(&p[k])));
+        }
+        for i in 0..9 {
+            fields.push((format!("{prefix}.cov[{i}]"), Field::of(&p["cov"][i])));
+        }
+    }
+    for (name, v) in [
+        ("global.lat", &global["lat"]),
+        ("global.lon", &global["lon"]),
+        ("global.height", &global["height"]),
+        ("since_good_fix.seconds", &pose["since_good_fix"]["seconds"]),
+        ("since_good_fix.metres", &pose["since_good_fix"]["metres"]),
+        ("speed", &pose["speed"]),
+        ("yaw_rate", &pose["yaw_rate"]),
+        ("distance", &pose["distance"]),
+        ("source", &pose["source"]),
+        ("heading_source", &pose["heading_source"]),
+    ] {
+        fields.push((name.to_string(), Field::of(v)));
+    }
+    fields
+}
+
+/// Runs `locd replay` on the recording and finds each streamed pose among the replayed poses of the same time.
+///
+/// The daemon publishes once per turn of its fusion loop, after up to 64 device batches, so the stream is a subset
+/// of the replay's one-pose-per-measurement output; a pose's `t` is its newest measurement's, which a late
+/// measurement (older than one already handled) does not move, so a time can have several replayed poses.
+fn compare_with_replay(config: &Path, recording: &Path, streamed: &[Streamed]) -> ReplayMatch {
+    let out = Command::new(LOCD)
+        .args(["replay", "--config"])
+        .arg(config)
+        .arg(recording)
+        .output()
+        .expect("locd replay runs");
+    assert!(
+        out.status.success(),
+        "locd replay: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let replayed: Vec<Vec<(String, Field)>> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| pose_fields(&serde_json::from_str(l).unwrap(), true))
+        .collect();
+    let mut by_time: HashMap<Field, Vec<usize>> = HashMap::new();
+    for (i, p) in replayed.iter().enumerate() {
+        by_time.entry(p[0].1.clone()).or_default().push(i);
+    }
+    let mut m = ReplayMatch {
+        replayed: replayed.len(),
+        ..ReplayMatch::default()
+    };
+    let mut from = 0;
+    for s in streamed {
+        let fields = pose_fields(&s.pose, false);
+        if s.pose["t"].as_f64().is_none_or(|t| t <= 0.0) {
+            continue; // before the first measurement
+        }
+        m.streamed += 1;
+        let candidates: Vec<usize> = by_time
+            .get(&fields[0].1)
+            .into_iter()
+            .flatten()
+            .copied()
+            .filter(|&i| i >= from)
+            .collect();
+        match candidates.iter().rposition(|&i| replayed[i] == fields) {
+            Some(k) => {
+                if k + 1 == candidates.len() {
+                    m.equal_last += 1;
+                } else {
+                    m.equal_earlier += 1;
+                }
+                from = candidates[k];
+            }
+            None => {
+                m.unmatched += 1;
+                if m.first_unmatched.is_none() {
+                    let differing: Vec<String> = match candidates.last() {
+                        Some(&i) => fields
+                            .iter()
+                            .zip(&replayed[i])
+                            .filter(|(a, b)| a != b)
+                            .map(|(a, b)| format!("{}: streamed {} replayed {}", a.0, a.1, b.1))
+                            .collect(),
+                        None => vec!["no replayed pose at this time".into()],
+                    };
+                    m.first_unmatched = Some(format!("{} ({})", s.pose, differing.join("; ")));
+                }
+            }
+        }
+    }
+    m
+}
