@@ -15,9 +15,10 @@ use std::time::{Duration, Instant};
 use hil_tests::rig::RigOptions;
 use hil_tests::scenario::Scenario;
 use hil_tests::truth::Truth;
-use locd::cli::eval::{distance_at, evaluate, read_truth, Technique, TrackScore};
+use locd::cli::eval::{distance_at, evaluate, read_truth, truth_at, Technique, TrackScore};
 use locd::config::Config;
-use locd::measurement::Measurement;
+use locd::geodesy::{Datum, Geodetic, LocalFrame};
+use locd::measurement::{GpsQuality, Measurement};
 use locd::recorder::RecordingReader;
 use rustix::process::Signal;
 use serde_json::Value;
@@ -25,16 +26,17 @@ use serde_json::Value;
 use crate::support::{Client, Daemon, EmulatedRobot, Scratch, LOCD};
 
 /// What a run must stay within. Set from the figures measured on this 2-core machine (hil-tests/README.md,
-/// "Accuracy through the daemon": triangle 1.04 %, loop 1.23 %, out-and-back 0.81 %, corridors 1.79 %; outdoor
-/// 1.06 % final, 6.8 m max, 1.1 m rms) with a margin of about half again or more: each run is one draw of the
-/// world's random slip (stepped in real time, so no two runs draw alike) and, outdoors, of the receiver's wandering
-/// error and multipath jumps; the indoor bounds stay at or below the paper's 2.6 %.
+/// "Accuracy through the daemon": triangle 1.02-1.04 %, loop 1.23 %, out-and-back 0.81-0.85 %, corridors
+/// 1.79-1.80 %; outdoor 1.06-1.24 % final, 6.8-7.7 m max, 1.1-1.2 m rms) with a margin of about half again or more:
+/// each run is one draw of the world's random slip (stepped in real time, so no two runs draw alike) and, outdoors,
+/// of the receiver's wandering error and multipath jumps; the indoor bounds stay at or below the paper's 2.6 %.
 struct Bound {
     scenario: &'static str,
     /// Table 1's metric for the daemon's pose: final position error over distance travelled.
     final_over_distance: f64,
     /// Outdoor only: the global pose's largest and root-mean-square error over the run, metres. The largest comes
-    /// from the receiver, on GPS, right after an outage (its degraded zones wander by 2.5 m and jump by 6 m).
+    /// from the receiver: the pose, back on GPS after the second outage, anchors on a fix the receiver reports
+    /// good (sigma 0.8 m) in the middle of a multipath jump (6 m, on a 2.5 m wander near the outage).
     max_error_m: Option<f64>,
     rms_error_m: Option<f64>,
 }
@@ -68,13 +70,13 @@ const BOUNDS: [Bound; 5] = [
     Bound {
         scenario: "outdoor",
         final_over_distance: 0.02,
-        max_error_m: Some(10.0),
+        max_error_m: Some(12.0),
         rms_error_m: Some(2.5),
     },
 ];
 
-/// Largest error of the global pose while dead reckoning through an outage, metres (measured 0.86 and 1.16 m over
-/// 5.6 and 5.8 m bridged).
+/// Largest error of the global pose while dead reckoning, metres (measured 0.85-0.86 m and 1.16-1.64 m through the
+/// two outages, 5.5-5.8 m bridged each; it includes the error of the fix the outage started from).
 const OUTAGE_MAX_ERROR_M: f64 = 2.5;
 
 /// One pose as the watching client received it.
@@ -124,6 +126,10 @@ struct RunReport {
     /// The paper's three techniques on the measurements the daemon handled: (simple, calibrated, Kalman) final
     /// errors over distance.
     table1: [f64; 3],
+    /// See [`Offline::worst_good_fix`].
+    worst_good_fix: Option<(f64, f64, f64)>,
+    /// World time of the daemon pose's largest error, seconds.
+    worst_at: f64,
     outages: Vec<Outage>,
     replay: ReplayMatch,
     /// Daemon clock to world clock, seconds.
@@ -238,6 +244,19 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
     let Some(outdoor) = reports.iter().find(|r| r.scenario == "outdoor") else {
         return;
     };
+    // On GPS the pose is never further off than the worst fix the receiver called good (plus the motion between a
+    // fix and the poses dead-reckoned on from it); through the outages dead reckoning stays close.
+    let (_, worst_fix, _) = outdoor.worst_good_fix.expect("outdoor: good fixes");
+    assert!(
+        outdoor.on_gps.max_error <= worst_fix + 0.5,
+        "outdoor: on GPS {:.2} m off, the worst good fix {worst_fix:.2} m",
+        outdoor.on_gps.max_error
+    );
+    assert!(
+        outdoor.dead_reckoning.max_error <= OUTAGE_MAX_ERROR_M,
+        "outdoor: dead reckoning {:.2} m off",
+        outdoor.dead_reckoning.max_error
+    );
     assert_eq!(outdoor.outages.len(), 2, "outdoor: {:?}", outdoor.outages);
     for o in &outdoor.outages {
         assert!(
@@ -273,15 +292,23 @@ fn print_report(r: &RunReport) {
     );
     if r.on_gps.samples > 0 {
         eprintln!(
-            "accuracy: {}: on GPS {} poses, max error {:.3} m, rms {:.3} m; dead reckoning {} poses, max {:.3} m, \
-             rms {:.3} m",
+            "accuracy: {}: largest error at {:.1} s; on GPS {} poses, max error {:.3} m, rms {:.3} m; dead \
+             reckoning {} poses, max {:.3} m, rms {:.3} m",
             r.scenario,
+            r.worst_at,
             r.on_gps.samples,
             r.on_gps.max_error,
             r.on_gps.rms_error(),
             r.dead_reckoning.samples,
             r.dead_reckoning.max_error,
             r.dead_reckoning.rms_error()
+        );
+    }
+    if let Some((t, error, sigma)) = r.worst_good_fix {
+        eprintln!(
+            "accuracy: {}: the receiver's worst fix reported good: {error:.3} m off at {t:.1} s (reported sigma \
+             {sigma:.2} m)",
+            r.scenario
         );
     }
     for o in &r.outages {
@@ -425,10 +452,14 @@ fn run_scenario(name: &'static str, scratch: &Scratch) -> RunReport {
         .fold(f64::INFINITY, f64::min);
     let mut score = TrackScore::default();
     let (mut on_gps, mut dead_reckoning) = (TrackScore::default(), TrackScore::default());
+    let mut worst = (0.0, 0.0);
     for s in &measured {
         let (x, y) = scored_xy(&s.pose).unwrap_or_else(|| panic!("{name}: no position in {}", s.pose));
         let t = s.pose["t"].as_f64().unwrap() + offset_s;
-        score.add(&truth, t, x, y);
+        let error = score.add(&truth, t, x, y);
+        if error > worst.1 {
+            worst = (t, error);
+        }
         let by_source = if s.pose["source"] == "gps" {
             &mut on_gps
         } else {
@@ -440,7 +471,7 @@ fn run_scenario(name: &'static str, scratch: &Scratch) -> RunReport {
     let distance_m = distance_at(&truth, last_t + offset_s);
     let outages = outages(&measured, &truth, offset_s);
     let replay = compare_with_replay(&config, &recording, &streamed);
-    let table1 = table1_on_recording(&config, &recording, &truth, offset_s);
+    let offline = score_recording(&config, &recording, &truth, offset_s);
 
     RunReport {
         scenario: name,
@@ -448,7 +479,9 @@ fn run_scenario(name: &'static str, scratch: &Scratch) -> RunReport {
         score,
         on_gps,
         dead_reckoning,
-        table1,
+        table1: offline.table1,
+        worst_good_fix: offline.worst_good_fix,
+        worst_at: worst.0,
         outages,
         replay,
         offset_s,
@@ -472,13 +505,13 @@ fn outages(poses: &[&Streamed], truth: &[Truth], offset_s: f64) -> Vec<Outage> {
         let on_gps = s.pose["source"] == "gps";
         let t = s.pose["t"].as_f64().unwrap() + offset_s;
         let Some((x, y)) = scored_xy(&s.pose) else { continue };
-        let (tx, ty) = locd::cli::eval::truth_at(truth, t);
+        let (tx, ty) = truth_at(truth, t);
         let error = (x - tx).hypot(y - ty);
         if let Some(p) = previous.filter(|_| had_gps) {
             let was_on_gps = p.pose["source"] == "gps";
             let (px, py) = scored_xy(&p.pose).unwrap();
             let pt = p.pose["t"].as_f64().unwrap() + offset_s;
-            let (ptx, pty) = locd::cli::eval::truth_at(truth, pt);
+            let (ptx, pty) = truth_at(truth, pt);
             let step = (x - px).hypot(y - py);
             let true_step = (tx - ptx).hypot(ty - pty);
             if was_on_gps && !on_gps {
@@ -509,9 +542,17 @@ fn outages(poses: &[&Streamed], truth: &[Truth], offset_s: f64) -> Vec<Outage> {
     out
 }
 
-/// Runs the paper's three techniques (`locd eval`'s, `locd demo`'s scoring) on the measurements decoded from the
-/// daemon's recording, with the truth moved onto the daemon's clock.
-fn table1_on_recording(config: &Path, recording: &Path, truth: &[Truth], offset_s: f64) -> [f64; 3] {
+/// The measurements decoded from the daemon's recording, scored offline.
+struct Offline {
+    /// The paper's three techniques (`locd eval`'s, `locd demo`'s scoring), with the truth moved onto the daemon's
+    /// clock: (simple, calibrated, Kalman) final errors over distance.
+    table1: [f64; 3],
+    /// With a datum: the receiver's worst fix among those it reported good enough to anchor on (quality good,
+    /// sigma within `gps.good_sigma_m`): (world time s, error m, reported sigma m).
+    worst_good_fix: Option<(f64, f64, f64)>,
+}
+
+fn score_recording(config: &Path, recording: &Path, truth: &[Truth], offset_s: f64) -> Offline {
     let config = Config::load(config).unwrap();
     let chunks = RecordingReader::open(recording).unwrap();
     let measurements: Vec<Measurement> = locd::cli::replay::recorded_measurements(&config, chunks)
@@ -529,11 +570,42 @@ fn table1_on_recording(config: &Path, recording: &Path, truth: &[Truth], offset_
         let run = ev.runs.iter().find(|r| r.technique == technique).unwrap();
         run.relative_error(ev.distance)
     };
-    [
-        relative(Technique::SimpleOdometry),
-        relative(Technique::CalibratedOdometry),
-        relative(Technique::KalmanFilter),
-    ]
+    let worst_good_fix = config.estimator.datum.as_ref().and_then(|d| {
+        let frame = LocalFrame::new(Datum {
+            origin: Geodetic {
+                lat: d.lat,
+                lon: d.lon,
+                height: d.height,
+            },
+            y_axis_bearing_deg: d.y_axis_bearing_deg.unwrap_or(0.0),
+        });
+        let good_sigma = config.estimator.gps.good_sigma_m;
+        measurements
+            .iter()
+            .filter_map(|m| match m {
+                Measurement::Gps(f) if f.quality == GpsQuality::Good && f.sigma <= good_sigma => Some(f),
+                _ => None,
+            })
+            .map(|f| {
+                let local = frame.to_local(&Geodetic {
+                    lat: f.lat,
+                    lon: f.lon,
+                    height: f.height.unwrap_or(d.height),
+                });
+                let t = f.t + offset_s;
+                let (tx, ty) = truth_at(truth, t);
+                (t, (local.x - tx).hypot(local.y - ty), f.sigma)
+            })
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    });
+    Offline {
+        table1: [
+            relative(Technique::SimpleOdometry),
+            relative(Technique::CalibratedOdometry),
+            relative(Technique::KalmanFilter),
+        ],
+        worst_good_fix,
+    }
 }
 
 /// One value of a pose, compared exactly: a number by its bits.
