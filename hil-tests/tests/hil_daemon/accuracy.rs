@@ -27,7 +27,7 @@ use crate::support::{Client, Daemon, EmulatedRobot, Scratch, LOCD};
 
 /// What a run must stay within. Set from the figures measured on this 2-core machine (hil-tests/README.md,
 /// "Accuracy through the daemon": triangle 1.02-1.04 %, loop 1.23 %, out-and-back 0.81-0.85 %, corridors
-/// 1.79-1.80 %; outdoor 1.06-1.24 % final, 6.8-7.7 m max, 1.1-1.2 m rms) with a margin of about half again or more:
+/// 1.79-1.80 %; outdoor 0.71-1.24 % final, 2.6-7.7 m max, 1.1-1.2 m rms) with a margin of about half again or more:
 /// each run is one draw of the world's random slip (stepped in real time, so no two runs draw alike) and, outdoors,
 /// of the receiver's wandering error and multipath jumps; the indoor bounds stay at or below the paper's 2.6 %.
 struct Bound {
