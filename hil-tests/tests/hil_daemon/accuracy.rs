@@ -32,6 +32,8 @@ use crate::support::{Client, Daemon, EmulatedRobot, Scratch, LOCD};
 /// of the receiver's wandering error and multipath jumps; the indoor bounds stay at or below the paper's 2.6 %.
 struct Bound {
     scenario: &'static str,
+    /// Outdoors: the GPS receiver is emulated and the daemon has the scenario's datum.
+    gps: bool,
     /// Table 1's metric for the daemon's pose: final position error over distance travelled.
     final_over_distance: f64,
     /// Outdoor only: the global pose's largest and root-mean-square error over the run, metres. The largest comes
@@ -44,24 +46,28 @@ struct Bound {
 const BOUNDS: [Bound; 5] = [
     Bound {
         scenario: "triangle",
+        gps: false,
         final_over_distance: 0.02,
         max_error_m: None,
         rms_error_m: None,
     },
     Bound {
         scenario: "loop",
+        gps: false,
         final_over_distance: 0.02,
         max_error_m: None,
         rms_error_m: None,
     },
     Bound {
         scenario: "out-and-back",
+        gps: false,
         final_over_distance: 0.015,
         max_error_m: None,
         rms_error_m: None,
     },
     Bound {
         scenario: "corridors",
+        gps: false,
         final_over_distance: 0.026,
         max_error_m: None,
         rms_error_m: None,
@@ -69,6 +75,7 @@ const BOUNDS: [Bound; 5] = [
     // The issue's target for the outdoor run: within 2 % of distance through both outages.
     Bound {
         scenario: "outdoor",
+        gps: true,
         final_over_distance: 0.02,
         max_error_m: Some(12.0),
         rms_error_m: Some(2.5),
@@ -155,7 +162,7 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
         let handles: Vec<_> = bounds
             .iter()
             .zip(&scratches)
-            .map(|(b, scratch)| s.spawn(move || run_scenario(b.scenario, scratch)))
+            .map(|(&b, scratch)| s.spawn(move || run_scenario(b, scratch)))
             .collect();
         handles.into_iter().map(|h| h.join()).collect()
     });
@@ -174,7 +181,7 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
     eprintln!(
         "accuracy: {} runs in {:.0} s; this process (the emulated worlds and devices, the clients, plus any test \
          beside it) used {cpu:.1} s of CPU ({:.0} % of one core), the daemons {daemons_cpu:.1} s ({:.0} %)",
-        BOUNDS.len(),
+        bounds.len(),
         wall.as_secs_f64(),
         100.0 * cpu / wall.as_secs_f64(),
         100.0 * daemons_cpu / wall.as_secs_f64(),
@@ -224,7 +231,7 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
             );
         }
         // The paper's ordering on the daemon's own measurements (indoors; outdoors GPS anchors all three alike).
-        if b.max_error_m.is_none() {
+        if !b.gps {
             assert!(
                 r.table1[0] > r.table1[1] && r.table1[1] > r.table1[2],
                 "{}: not simple > calibrated > Kalman: {:?}",
@@ -354,7 +361,7 @@ fn daemon_config(dir: &Path, emu: &EmulatedRobot, scenario: &Scenario) -> PathBu
     server.remove("tcp");
     let state = config["state"].as_table_mut().unwrap();
     state.insert("dir".into(), dir.join("state").display().to_string().into());
-    if !scenario.gps_zones.is_empty() && emu.rig.gps.is_some() {
+    if emu.rig.gps.is_some() {
         let d = scenario.datum;
         let mut datum = toml::Table::new();
         datum.insert("lat".into(), d.lat.into());
@@ -386,15 +393,15 @@ fn scored_xy(pose: &Value) -> Option<(f64, f64)> {
     Some((p["x"].as_f64()?, p["y"].as_f64()?))
 }
 
-fn run_scenario(name: &'static str, scratch: &Scratch) -> RunReport {
+fn run_scenario(bound: &Bound, scratch: &Scratch) -> RunReport {
     let started = Instant::now();
+    let name = bound.scenario;
     let scenario = Scenario::load(name).unwrap();
     let script = scenario.duration().expect("a scripted scenario");
-    let outdoor = !scenario.gps_zones.is_empty() && name == "outdoor";
     let truth_path = scratch.path("truth.jsonl");
     let options = RigOptions {
         truth: Some(truth_path.clone()),
-        gps: outdoor,
+        gps: bound.gps,
         ..RigOptions::default()
     };
     let emu = EmulatedRobot::start_scenario(&scratch.dir, &scenario, options);
