@@ -26,8 +26,8 @@ use serde_json::Value;
 use crate::support::{Client, Daemon, EmulatedRobot, Scratch, LOCD};
 
 /// What a run must stay within. Set from the figures measured on this 2-core machine (hil-tests/README.md,
-/// "Accuracy through the daemon": triangle 1.02-1.04 %, loop 1.23 %, out-and-back 0.81-0.85 %, corridors
-/// 1.79-1.80 %; outdoor 0.71-1.24 % final, 2.6-7.7 m max, 1.1-1.2 m rms) with a margin of about half again or more:
+/// "Accuracy through the daemon": triangle 1.02-1.04 %, loop 1.21-1.23 %, out-and-back 0.81-0.85 %, corridors
+/// 1.78-1.80 %; outdoor 0.71-1.24 % final, 2.6-7.7 m max, 1.1-1.2 m rms) with a margin of about half again or more:
 /// each run is one draw of the world's random slip (stepped in real time, so no two runs draw alike) and, outdoors,
 /// of the receiver's wandering error and multipath jumps; the indoor bounds stay at or below the paper's 2.6 %.
 struct Bound {
@@ -83,7 +83,7 @@ const BOUNDS: [Bound; 5] = [
 ];
 
 /// Largest error of the global pose while dead reckoning, metres (measured 0.85-0.86 m and 1.16-1.64 m through the
-/// two outages, 5.5-5.8 m bridged each; it includes the error of the fix the outage started from).
+/// two outages, 5.5-6.2 m bridged each; it includes the error of the fix the outage started from).
 const OUTAGE_MAX_ERROR_M: f64 = 2.5;
 
 /// One pose as the watching client received it.
@@ -447,16 +447,20 @@ fn run_scenario(bound: &Bound, scratch: &Scratch) -> RunReport {
     truth.sort_by(|a, b| a.t.total_cmp(&b.t));
     let recording = only_file(&recordings);
 
-    // The daemon's clock started after the world's: the offset is the smallest lead of the world's clock at a pose's
-    // receipt over the pose's time (its newest measurement's read), which the delivery latency only adds to.
+    // The daemon's clock started just after the world's. The offset is the median lead of the world's clock at a
+    // pose's receipt over the pose's time (its newest measurement's read): that adds the delivery latency (a few
+    // ms), and the median ignores the moments when the world's stepping task ran late (its clock then lags by tens
+    // of ms, which made the smallest lead negative). At 0.4 m/s a few ms are a few mm.
     let measured: Vec<&Streamed> = streamed
         .iter()
         .filter(|s| s.pose["t"].as_f64().unwrap_or(0.0) > 0.0)
         .collect();
-    let offset_s = measured
+    let mut leads: Vec<f64> = measured
         .iter()
         .map(|s| s.world_t - s.pose["t"].as_f64().unwrap())
-        .fold(f64::INFINITY, f64::min);
+        .collect();
+    leads.sort_by(f64::total_cmp);
+    let offset_s = leads[leads.len() / 2];
     let mut score = TrackScore::default();
     let (mut on_gps, mut dead_reckoning) = (TrackScore::default(), TrackScore::default());
     let mut worst = (0.0, 0.0);
