@@ -1,6 +1,6 @@
 //! The real `locd` binary against the emulated robot and gyro board on ptys, spoken to only through its socket and
 //! its exit code: POSE and WATCH streams from live devices, a clean SIGTERM while the devices stream, and the
-//! recording it leaves. (Unplug and replug, with the pose's health flags, are in `hil_daemon.rs`.)
+//! recording it leaves. (Unplug and replug, with the pose's health flags, are in the `hil` suite.)
 
 mod support;
 

@@ -440,7 +440,7 @@ mod stall_tests {
         worst
     }
 
-    /// The e2e_gyro flake: a 680 ms host stall plus a second of catching up left a whole bucket of late frames,
+    /// The gyro task test flake: a 680 ms host stall plus a second of catching up left a whole bucket of late frames,
     /// whose minimum tilted the least-squares rate; samples were then stamped up to 11.6 ms (stall at 1.9 s) and
     /// 5.3 ms (at 3.4 s) after they could have arrived. Now at most the rate bound's worth in the first seconds,
     /// and nothing beyond the ordinary jitter once a few buckets are in.

@@ -1,6 +1,9 @@
-//! The hardware-in-the-loop suite: the real `locd` binary against the emulated Pioneer AT and gyro board on ptys,
-//! spoken to only through its socket, its signals and its exit codes. Each test has its own scratch directory,
-//! socket and ptys, waits on conditions, and prints what it measured.
+//! The hardware-in-the-loop suite, one test binary so its tests overlap: the real `locd` binary against the emulated
+//! Pioneer AT, gyro board and NovAtel receiver on ptys, spoken to only through its socket, its signals and its exit
+//! codes (accuracy, clients, device and start-up faults, GPS outages, the robot's safety), and each device task
+//! in-process against its emulator (`robot_task`, `gyro_task`, `gps_task`). Each test has its own scratch
+//! directory, socket and ptys, waits on conditions, and prints what it measured. The accuracy runs take five
+//! minutes of real time; their test sorts first, so the others run beside it.
 
 #[path = "../support/mod.rs"]
 mod support;
@@ -9,7 +12,10 @@ mod accuracy;
 mod clients;
 mod device_faults;
 mod gps_outage;
+mod gps_task;
+mod gyro_task;
 mod robot_safety;
+mod robot_task;
 mod startup_faults;
 
 use std::time::Duration;

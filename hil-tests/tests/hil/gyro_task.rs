@@ -3,12 +3,11 @@
 //! with the estimator's bias estimate judged against the emulator's truth; and the Pioneer's GYROpac reading the
 //! same world's turn as the ADC board.
 
-mod support;
-
 use std::time::Duration;
 
 use std::sync::{Arc, Mutex};
 
+use crate::support::{device_context, Scratch, TaskEnds};
 use hil_tests::emu::gyro_board::GyroBoardParams;
 use hil_tests::emu::gyro_pty::{GyroEmulator, GyroEmulatorHandle};
 use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings, GYROPAC_DEG_S_PER_COUNT};
@@ -23,7 +22,6 @@ use locd::devices::DeviceKind;
 use locd::fusion::{Estimator, EstimatorConfig, GyroBiasState, GyroBiasStatus};
 use locd::measurement::{GyroRate, GyroSource, Measurement};
 use p2os::gyropac::GYRO_SAMPLE_PERIOD;
-use support::{device_context, Scratch, TaskEnds};
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 
@@ -43,7 +41,7 @@ async fn samples(rx: &mut mpsc::Receiver<Measurement>, n: usize) -> Vec<GyroRate
 }
 
 async fn wait_status(status: &mut watch::Receiver<DeviceStatus>, what: &str, f: impl FnMut(&DeviceStatus) -> bool) {
-    support::wait_status(status, what, DEADLINE, f).await;
+    crate::support::wait_status(status, what, DEADLINE, f).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -192,7 +190,7 @@ impl Rig {
                 sampled.lock().unwrap().push((clock.now(), t));
             }
         }));
-        support::wait_status(&mut robot.status, "robot connected", DEADLINE, |s| {
+        crate::support::wait_status(&mut robot.status, "robot connected", DEADLINE, |s| {
             s.state == DeviceState::Connected
         })
         .await;
@@ -372,7 +370,7 @@ async fn a_minute_at_rest_none_lost_and_the_bias_within_a_hundredth() {
     let noise_bursts = rig.board.line().stats().garbage_bursts - line0.garbage_bursts;
     let expected = b.frames_dropped + b.frames_corrupted;
     let mut status_rx = rig.gyro.status.clone();
-    support::wait_status(&mut status_rx, "every fault counted", DEADLINE, |s| s.lost >= expected).await;
+    crate::support::wait_status(&mut status_rx, "every fault counted", DEADLINE, |s| s.lost >= expected).await;
     let after_burst = tokio::time::Instant::now() + Duration::from_millis(500);
     while tokio::time::Instant::now() < after_burst {
         drain(&mut rig);

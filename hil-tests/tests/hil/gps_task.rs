@@ -2,10 +2,9 @@
 //! binary fixes that match the world's truth within the emulated error, sees an outage zone as no fix, and is back
 //! after the pty is closed and re-created.
 
-mod support;
-
 use std::time::{Duration, Instant};
 
+use crate::support::{device_context, Scratch};
 use hil_tests::emu::gps_pty::GpsEmulator;
 use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverSettings};
 use hil_tests::geo_frame::{Datum, GpsZone, GpsZoneKind};
@@ -16,7 +15,6 @@ use locd::devices::gps::{run, GpsConfig};
 use locd::devices::status::{DeviceState, DeviceStatus};
 use locd::devices::DeviceKind;
 use locd::measurement::{GpsFix, GpsQuality, Measurement};
-use support::{device_context, Scratch};
 use tokio::sync::{mpsc, watch};
 
 /// Waits (up to `deadline`) for the next fix satisfying `want`, returning it and how long it took.
@@ -40,7 +38,7 @@ async fn next_fix(
 }
 
 async fn wait_status(rx: &mut watch::Receiver<DeviceStatus>, deadline: Duration, want: impl Fn(&DeviceStatus) -> bool) {
-    support::wait_status(rx, "as wanted", deadline, want).await;
+    crate::support::wait_status(rx, "as wanted", deadline, want).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

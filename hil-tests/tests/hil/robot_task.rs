@@ -4,8 +4,6 @@
 //! (and the truth through alpha and beta), the robot's 2 s watchdog when the task's writes stop reaching the line,
 //! recovery after the pty is closed and re-created, and STOP and CLOSE at shutdown.
 
-mod support;
-
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use std::io;
 use std::path::PathBuf;
@@ -15,6 +13,7 @@ use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 use std::time::{Duration, Instant};
 
+use crate::support::{device_context, wait_status, wait_until, Scratch};
 use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings, RobotModel};
 use hil_tests::pty::PtyDevice;
 use hil_tests::world::{RobotSettings, SharedWorld, World};
@@ -23,7 +22,6 @@ use locd::devices::robot::{run_with, MotionCommand, RobotConfig};
 use locd::devices::status::DeviceState;
 use locd::devices::DeviceKind;
 use locd::measurement::{Measurement, WheelSpeeds};
-use support::{device_context, wait_status, wait_until, Scratch};
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::sync::mpsc;
 
