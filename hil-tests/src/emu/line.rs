@@ -8,14 +8,16 @@
 //! - bit errors: every bit written flips with a given probability (a bit-error rate);
 //! - a cut: half of the next write goes out, then the device is silent for good, its port still open;
 //! - silence: nothing written goes out while set;
-//! - deafness: what the client writes is ignored until a given instant (a device slow to come up).
+//! - deafness: what the client writes is ignored until a given instant (a device slow to come up);
+//! - slowness: until a given instant, what the client writes reaches the device only after a delay, so every
+//!   answer comes that much late (a device still busy booting, a slow firmware).
 //!
 //! Bytes the pty does not take at once are dropped, as a UART drops what nobody reads, so a device never stalls
 //! on an absent client.
 
 use std::io;
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -39,6 +41,10 @@ pub struct LineFaults {
     pub silent: bool,
     /// What the client writes is ignored until then.
     pub deaf_until: Option<Instant>,
+    /// Until then, what the client writes reaches the device [`LineFaults::input_delay`] late.
+    pub slow_until: Option<Instant>,
+    /// How late input reaches the device while it is slow.
+    pub input_delay: Duration,
     /// Bytes to send as they are ahead of the next write (a frame with a bad checksum, half a frame...).
     pub inject: Vec<u8>,
 }
@@ -65,6 +71,8 @@ pub struct LineFaultStats {
     pub bytes_silenced: u64,
     /// Client bytes ignored while deaf.
     pub input_ignored: u64,
+    /// Client bytes handed to the device late while it was slow.
+    pub input_delayed: u64,
     /// Bytes the pty did not take (nobody reading, or unplugged).
     pub bytes_dropped: u64,
 }
@@ -121,6 +129,17 @@ impl LineFaultInjector {
             self.stats.input_ignored += bytes as u64;
         }
         !deaf
+    }
+
+    /// When client bytes arriving at `now` reach the device: `now`, or later while it is slow (counted).
+    pub fn hand_over_at(&mut self, now: Instant, bytes: usize) -> Instant {
+        match self.faults.slow_until {
+            Some(until) if now < until => {
+                self.stats.input_delayed += bytes as u64;
+                now + self.faults.input_delay
+            }
+            _ => now,
+        }
     }
 
     /// What goes out on the line for a write of `bytes`.
@@ -256,6 +275,9 @@ pub struct SerialLine {
     /// Behind an async mutex so the emulator can wait for a control while a read of the same line is pending.
     control: tokio::sync::Mutex<Option<mpsc::Receiver<PlugControl>>>,
     injector: Arc<Mutex<LineFaultInjector>>,
+    /// Input read from the pty but not yet handed to the device (slowness), with when it is due. Kept here, not in
+    /// the read future, so a read cancelled by the emulator's `select!` loses nothing.
+    held: Mutex<Option<(Instant, Vec<u8>)>>,
 }
 
 impl SerialLine {
@@ -272,6 +294,7 @@ impl SerialLine {
                 device,
                 control: tokio::sync::Mutex::new(Some(rx)),
                 injector,
+                held: Mutex::new(None),
             },
             handle,
         )
@@ -292,12 +315,42 @@ impl SerialLine {
     }
 
     /// Waits for bytes from the client that the device hears (those arriving while it is deaf are dropped).
+    /// Cancel-safe: input held back by slowness stays held until a later read hands it over.
     pub async fn read(&self, buf: &mut [u8]) -> io::Result<usize> {
         loop {
+            let due = self
+                .held
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .as_ref()
+                .map(|(due, _)| *due);
+            if let Some(due) = due {
+                tokio::time::sleep_until(due.into()).await;
+                let mut held = self.held.lock().unwrap_or_else(|p| p.into_inner());
+                if let Some((_, bytes)) = held.as_mut() {
+                    let n = bytes.len().min(buf.len());
+                    buf[..n].copy_from_slice(&bytes[..n]);
+                    bytes.drain(..n);
+                    if bytes.is_empty() {
+                        *held = None;
+                    }
+                    return Ok(n);
+                }
+                continue;
+            }
             let n = self.device.read(buf).await?;
-            if self.injector().hears(Instant::now(), n) {
+            let now = Instant::now();
+            let due = {
+                let mut injector = self.injector();
+                if !injector.hears(now, n) {
+                    continue;
+                }
+                injector.hand_over_at(now, n)
+            };
+            if due <= now {
                 return Ok(n);
             }
+            *self.held.lock().unwrap_or_else(|p| p.into_inner()) = Some((due, buf[..n].to_vec()));
         }
     }
 
@@ -398,6 +451,20 @@ mod tests {
         assert_eq!(line.apply(b"x").len(), 0);
         line.set(|f| f.silent = false);
         assert_eq!(line.apply(b"back"), b"back");
+    }
+
+    #[test]
+    fn slow_input_is_handed_over_late_until_an_instant() {
+        let mut inj = LineFaultInjector::new(1);
+        let t0 = Instant::now();
+        inj.set(|f| {
+            f.slow_until = Some(t0 + Duration::from_secs(1));
+            f.input_delay = Duration::from_millis(300);
+        });
+        assert_eq!(inj.hand_over_at(t0, 5), t0 + Duration::from_millis(300));
+        let later = t0 + Duration::from_secs(2);
+        assert_eq!(inj.hand_over_at(later, 7), later);
+        assert_eq!(inj.stats().input_delayed, 5);
     }
 
     #[test]

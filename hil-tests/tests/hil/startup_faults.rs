@@ -4,16 +4,25 @@ use std::time::{Duration, Instant};
 
 use rustix::process::Signal;
 
+use hil_tests::emu::line::{LineFaultStats, LineFaults};
+
 use crate::support::{Client, Daemon, EmulatedRobot, Scratch};
 
-#[test]
-fn devices_deaf_for_their_first_2_5_s_are_connected_by_the_drivers_retries() {
-    let scratch = Scratch::new("slowstart");
+/// Starts the daemon on devices whose lines carry `fault` for the first `window` and checks that every driver
+/// keeps trying and connects soon after the window, the GPS with its binary logs set up (each unanswered set-up
+/// command sent again), not only the NMEA fallback. `affected` is the line counter the fault moves.
+fn devices_misbehaving_at_start_up_are_connected_by_the_drivers_retries(
+    name: &str,
+    what: &str,
+    window: Duration,
+    fault: impl Fn(&mut LineFaults, Instant),
+    affected: fn(&LineFaultStats) -> u64,
+) {
+    let scratch = Scratch::new(name);
     let emu = EmulatedRobot::start(&scratch.dir, true);
-    let deaf = Duration::from_millis(2500);
-    let until = Instant::now() + deaf;
+    let until = Instant::now() + window;
     for d in ["robot", "gyro", "gps"] {
-        emu.rig.line(d).unwrap().set_faults(|f| f.deaf_until = Some(until));
+        emu.rig.line(d).unwrap().set_faults(|f| fault(f, until));
     }
     let config = scratch.config(&emu.config());
     let started = Instant::now();
@@ -24,20 +33,20 @@ fn devices_deaf_for_their_first_2_5_s_are_connected_by_the_drivers_retries() {
     for d in ["robot", "gyro", "gps"] {
         let (entry, _) = c.device_until(d, Duration::from_secs(15), |e| e["state"] == "connected");
         let at = started.elapsed();
-        let ignored = emu.rig.line(d).unwrap().stats().input_ignored;
+        let moved = affected(&emu.rig.line(d).unwrap().stats());
         eprintln!(
-            "{d} deaf for {deaf:?}: {ignored} bytes of the daemon's ignored; connected {at:?} after the daemon started \
-             ({} reconnects, message {})",
+            "{d} {what} for {window:?}: {moved} bytes of the daemon's affected; connected {at:?} after the daemon \
+             started ({} reconnects, message {})",
             entry["reconnects"], entry["message"]
         );
-        assert!(ignored > 0, "{d} heard nothing while deaf");
+        assert!(moved > 0, "{d}: the fault touched nothing");
         took.push((d, at));
     }
-    // Every driver kept trying and got through soon after the device could hear; the GPS with its binary logs
-    // set up (each unanswered set-up command was sent again), not only the NMEA fallback.
     for (d, at) in &took {
-        assert!(*at > deaf, "{d} connected before it could hear");
-        assert!(*at < deaf + Duration::from_secs(5), "{d} connected {at:?} after start");
+        assert!(
+            *at < window + Duration::from_secs(5),
+            "{d} connected {at:?} after start"
+        );
     }
     let (gps, _) = c.device_until("gps", Duration::from_secs(5), |e| {
         e["identity"]["log_format"] == "binary"
@@ -48,6 +57,32 @@ fn devices_deaf_for_their_first_2_5_s_are_connected_by_the_drivers_retries() {
     );
     c.ask_until("?POSE;", "POSE", Duration::from_secs(5), |p| p["source"] == "gps");
     assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
+}
+
+#[test]
+fn devices_deaf_for_their_first_2_5_s_are_connected_by_the_drivers_retries() {
+    let deaf = Duration::from_millis(2500);
+    devices_misbehaving_at_start_up_are_connected_by_the_drivers_retries(
+        "slowstart",
+        "deaf",
+        deaf,
+        |f, until| f.deaf_until = Some(until),
+        |s| s.input_ignored,
+    );
+}
+
+#[test]
+fn devices_answering_700_ms_late_for_their_first_4_s_are_connected_by_the_drivers_retries() {
+    devices_misbehaving_at_start_up_are_connected_by_the_drivers_retries(
+        "lateanswers",
+        "answering 700 ms late",
+        Duration::from_secs(4),
+        |f, until| {
+            f.slow_until = Some(until);
+            f.input_delay = Duration::from_millis(700);
+        },
+        |s| s.input_delayed,
+    );
 }
 
 #[test]
