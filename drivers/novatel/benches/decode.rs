@@ -11,7 +11,7 @@ use std::hint::black_box;
 use std::path::Path;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use novatel::{decode_frame, encode, Frame, Framer, Message};
+use novatel::{decode_frame_ref, encode, Frame, Framer, Message};
 
 /// Bytes per `push`: about what one read of a 115200-baud port returns under load.
 const READ_CHUNK: usize = 256;
@@ -56,15 +56,15 @@ fn lines_starting(text: &[u8], prefix: &str) -> (Vec<u8>, usize) {
     (out, lines.len())
 }
 
-/// Frames the stream and decodes every frame; returns (frames, frames that decoded, BESTPOS among them).
+/// Frames the stream and decodes every frame as the daemon does (NMEA borrowed from the framer's buffer); returns (frames, frames that decoded, BESTPOS among them).
 fn framing_and_decoding(stream: &[u8]) -> (usize, usize, usize) {
     let mut framer = Framer::new();
     let (mut frames, mut decoded, mut bestpos) = (0, 0, 0);
     for chunk in stream.chunks(READ_CHUNK) {
         framer.push(black_box(chunk));
-        while let Some(frame) = framer.next_frame() {
+        while let Some(frame) = framer.next_frame_ref() {
             frames += 1;
-            if let Ok(message) = decode_frame(&frame) {
+            if let Ok(message) = decode_frame_ref(&frame) {
                 decoded += 1;
                 bestpos += usize::from(matches!(black_box(&message), Message::BestPos(..)));
             }

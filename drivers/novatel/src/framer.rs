@@ -112,6 +112,34 @@ pub enum Frame {
     },
 }
 
+/// A checked item as [`Framer::next_frame_ref`] hands it out: an NMEA sentence borrowed from the framer's buffer
+/// (the commonest item on a port, framed without allocating), any other kind owned.
+#[derive(Clone, Debug, PartialEq)]
+pub enum FrameRef<'a> {
+    /// NMEA sentence, checksum checked, from `$` to the checksum digits, without line end.
+    Nmea(&'a str),
+    /// Any other kind (never [`Frame::Nmea`]).
+    Frame(Frame),
+}
+
+impl FrameRef<'_> {
+    /// The kind of this frame.
+    pub fn kind(&self) -> FrameKind {
+        match self {
+            FrameRef::Nmea(_) => FrameKind::Nmea,
+            FrameRef::Frame(f) => f.kind(),
+        }
+    }
+
+    /// The owned frame.
+    pub fn into_owned(self) -> Frame {
+        match self {
+            FrameRef::Nmea(s) => Frame::Nmea(s.to_string()),
+            FrameRef::Frame(f) => f,
+        }
+    }
+}
+
 impl Frame {
     /// The kind of this frame.
     pub fn kind(&self) -> FrameKind {
@@ -204,6 +232,11 @@ enum Step {
         len: usize,
         frame: Frame,
     },
+    /// An NMEA sentence: `content` bytes of text, `len` with its line end.
+    Nmea {
+        len: usize,
+        content: usize,
+    },
     /// A body line of an abbreviated log.
     AbbreviatedBody {
         len: usize,
@@ -290,6 +323,12 @@ impl Framer {
 
     /// The next complete frame, or None until more bytes arrive.
     pub fn next_frame(&mut self) -> Option<Frame> {
+        self.next_frame_ref().map(FrameRef::into_owned)
+    }
+
+    /// The next complete frame, an NMEA sentence borrowed from the buffer until the next call, or None until more
+    /// bytes arrive.
+    pub fn next_frame_ref(&mut self) -> Option<FrameRef<'_>> {
         loop {
             let data = &self.buf[self.start..];
             // Line ends between items are not junk; skipping them first lets an abbreviated log's next line show.
@@ -305,7 +344,7 @@ impl Framer {
                 match (data.first(), data.get(1)) {
                     (Some(b'<'), None) => return None,
                     (Some(b'<'), Some(b' ')) => {}
-                    _ => return self.take_pending(),
+                    _ => return self.take_pending().map(FrameRef::Frame),
                 }
             }
             match classify(data, &self.limits) {
@@ -325,7 +364,15 @@ impl Framer {
                 Step::Frame { len, frame } => {
                     self.start += len;
                     self.stats.frames[frame.kind().index()] += 1;
-                    return Some(frame);
+                    return Some(FrameRef::Frame(frame));
+                }
+                Step::Nmea { len, content } => {
+                    let at = self.start;
+                    self.start += len;
+                    self.stats.frames[FrameKind::Nmea.index()] += 1;
+                    // The line was checked to be printable ASCII when it was classified.
+                    let text = std::str::from_utf8(&self.buf[at..at + content]).unwrap_or("");
+                    return Some(FrameRef::Nmea(text));
                 }
                 Step::AbbreviatedHeader { len, header } => {
                     self.start += len;
@@ -502,6 +549,8 @@ fn plausible_body_len(id: u16, message_type: u8, body_len: usize) -> bool {
 /// What a complete, checksum-terminated text line turned out to be.
 enum LineVerdict {
     Frame(Frame),
+    /// The whole line is an NMEA sentence.
+    Nmea,
     BadChecksum(FrameKind),
     Malformed(FrameKind),
 }
@@ -519,6 +568,7 @@ fn classify_line(data: &[u8], limits: &FramerLimits, kind: FrameKind, judge: fn(
             let text = std::str::from_utf8(&data[..content]).unwrap_or("");
             match judge(text) {
                 LineVerdict::Frame(frame) => Step::Frame { len, frame },
+                LineVerdict::Nmea => Step::Nmea { len, content },
                 // A rejected line may hold the start of another item that collided with it: resume there.
                 LineVerdict::BadChecksum(kind) => Step::Reject {
                     len: next_start_within(&data[..content]).unwrap_or(len),
@@ -623,7 +673,7 @@ fn dollar_line(text: &str) -> LineVerdict {
             fields: inner[name.len()..].trim_start_matches(',').to_string(),
         })
     } else {
-        LineVerdict::Frame(Frame::Nmea(text.to_string()))
+        LineVerdict::Nmea
     }
 }
 

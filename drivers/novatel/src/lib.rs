@@ -27,5 +27,5 @@ pub mod solution_tail;
 pub mod time;
 
 pub use fix::{Fix, FixAssembler, FixSource};
-pub use framer::{Frame, FrameKind, Framer, FramerStats, Response};
-pub use message::{decode_frame, Message};
+pub use framer::{Frame, FrameKind, FrameRef, Framer, FramerStats, Response};
+pub use message::{decode_frame, decode_frame_ref, Message};

@@ -5,7 +5,7 @@ use crate::bestpos::BestPos;
 use crate::bestutm::BestUtm;
 use crate::bestvel::BestVel;
 use crate::fields::{BinReader, DecodeError};
-use crate::framer::{Frame, Response};
+use crate::framer::{Frame, FrameRef, Response};
 use crate::header::{LogFormat, LogHeader};
 use crate::inspva::{InsPva, InsPvaX};
 use crate::nmea_sentences::{self, NmeaMessage};
@@ -78,6 +78,15 @@ pub fn decode_frame(frame: &Frame) -> Result<Message, DecodeError> {
         } else {
             Message::OtherOem3(name.clone())
         }),
+    }
+}
+
+/// Decode one frame as [`Framer::next_frame_ref`](crate::framer::Framer::next_frame_ref) hands it out; an NMEA
+/// sentence is decoded in place.
+pub fn decode_frame_ref(frame: &FrameRef<'_>) -> Result<Message, DecodeError> {
+    match frame {
+        FrameRef::Nmea(s) => Ok(Message::Nmea(nmea_sentences::decode(s)?)),
+        FrameRef::Frame(f) => decode_frame(f),
     }
 }
 

@@ -1,18 +1,17 @@
-//! NMEA sentences from a NovAtel (or any) receiver, decoded through the `nmea` crate's stateless
-//! [`nmea::parse_str`], with our own handling of the crate's known failures on real receiver output:
+//! NMEA sentences from a NovAtel (or any) receiver: GGA, RMC, GSA, GST, VTG, ZDA and GSV decoded field by field
+//! in place, without allocating (the sentence is split lazily and an error is built only when one is reported).
+//! Real receiver output that general-purpose NMEA parsers refuse is read as the receiver meant it:
 //!
-//! - GGA fix quality 9 (NovAtel's value for an SBAS/WAAS fix) makes the crate reject the whole sentence: we keep
-//!   the raw quality digit ourselves and hand the crate the sentence with quality 2 (differential), re-checksummed.
-//! - GSV elevation or azimuth written with a decimal point (`00.`, `0.`) makes the crate drop all four satellites of
-//!   the sentence: we cut the fraction before parsing.
-//! - Proprietary sentences (`$P...`) give the crate a parse error instead of "unsupported": we never pass them.
-//! - Sentence types we do not use (GLL, GBS, TXT, ...) are not parsed at all, so their failures cannot cost us.
-//! - The crate's stateful `Nmea` parser panics past 58 satellites; it is never used. Epochs are merged in
-//!   [`crate::fix`].
+//! - GGA fix quality 9 (NovAtel's value for an SBAS/WAAS fix) is kept as the raw digit.
+//! - GSV elevation or azimuth written with a decimal point (`00.`, `0.`, NovAtel) does not cost the satellites:
+//!   only the PRNs are read from a GSV.
+//! - Proprietary sentences (`$P...`) and sentence types we do not use (GLL, GBS, TXT, ...) are named, not parsed,
+//!   so their quirks cannot cost us.
+//!
+//! Epochs are merged in [`crate::fix`].
 
 use crate::crc32::xor8;
 use crate::fields::DecodeError;
-use chrono::Timelike;
 
 /// GGA: position fix.
 #[derive(Clone, Debug, PartialEq)]
@@ -117,156 +116,262 @@ pub enum NmeaMessage {
 
 /// Decode one checksum-checked sentence as the framer hands it out (`$GPGGA,...*hh`, no line end).
 pub fn decode(sentence: &str) -> Result<NmeaMessage, DecodeError> {
-    let err = |reason: String| DecodeError::Nmea {
+    decode_fields(sentence).map_err(|problem| DecodeError::Nmea {
         sentence: sentence.chars().take(12).collect(),
-        reason,
-    };
-    let Some(inner) = sentence
+        reason: problem.to_string(),
+    })
+}
+
+/// What was wrong with a sentence; turned into a [`DecodeError`] only when reported.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Problem {
+    /// No leading `$` or no `*` before the checksum.
+    Envelope,
+    /// The address is not two talker letters and three type letters.
+    Address,
+    /// A field of this name is not what the sentence type allows.
+    Field(&'static str),
+}
+
+impl std::fmt::Display for Problem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Problem::Envelope => f.write_str("no $ or checksum"),
+            Problem::Address => f.write_str("address is not talker and sentence type"),
+            Problem::Field(name) => write!(f, "bad {name}"),
+        }
+    }
+}
+
+fn decode_fields(sentence: &str) -> Result<NmeaMessage, Problem> {
+    let inner = sentence
         .strip_prefix('$')
         .and_then(|s| s.rsplit_once('*'))
         .map(|(i, _)| i)
-    else {
-        return Err(err("no $ or checksum".into()));
-    };
-    let address = inner.split(',').next().unwrap_or("");
+        .ok_or(Problem::Envelope)?;
+    let mut fields = Fields(inner.split(','));
+    let address = fields.field();
     if address.starts_with('P') {
         return Ok(NmeaMessage::Proprietary(address.to_string()));
     }
-    if address.len() != 5 || !address.is_ascii() {
-        return Err(err(format!("address {address:?}")));
+    if address.len() != 5 || !address.bytes().all(|b| b.is_ascii_alphanumeric()) {
+        return Err(Problem::Address);
     }
-    let kind = &address[2..];
-    let fields: Vec<&str> = inner.split(',').collect();
-    let parse = |text: &str| -> Result<nmea::ParseResult, DecodeError> {
-        nmea::parse_str(text).map_err(|e| err(format!("{e:?}")))
-    };
-    match kind {
-        "GGA" => {
-            let quality = fields
-                .get(6)
-                .and_then(|q| q.parse::<u8>().ok())
+    let f = &mut fields;
+    Ok(match &address[2..] {
+        "GGA" => NmeaMessage::Gga(Gga {
+            time: f.time_of_day()?,
+            lat: f.coordinate(2, 'N', 'S', "latitude")?,
+            lon: f.coordinate(3, 'E', 'W', "longitude")?,
+            quality: f
+                .number::<u8>("fix quality")?
                 .filter(|q| *q <= 9)
-                .ok_or_else(|| err("fix quality".into()))?;
-            let diff_age = fields.get(13).and_then(|a| a.parse().ok());
-            let text = if quality == 9 {
-                with_field(&fields, 6, "2")
-            } else {
-                sentence.to_string()
+                .ok_or(Problem::Field("fix quality"))?,
+            satellites: f.number("satellites")?,
+            hdop: f.number("hdop")?,
+            altitude_msl: f.number_then_unit("altitude")?,
+            geoid_separation: f.number_then_unit("geoid separation")?,
+            diff_age: f.field().parse().ok(),
+        }),
+        "RMC" => {
+            let time = f.time_of_day()?;
+            let valid = match f.field() {
+                "A" | "D" => true,
+                "V" => false,
+                _ => return Err(Problem::Field("status")),
             };
-            match parse(&text)? {
-                nmea::ParseResult::GGA(g) => Ok(NmeaMessage::Gga(Gga {
-                    time: g.fix_time.map(seconds_of_day),
-                    lat: g.latitude,
-                    lon: g.longitude,
-                    quality,
-                    satellites: g.fix_satellites,
-                    hdop: g.hdop,
-                    altitude_msl: g.altitude,
-                    geoid_separation: g.geoid_separation,
-                    diff_age,
-                })),
-                other => Err(err(format!("unexpected {other:?}"))),
-            }
+            NmeaMessage::Rmc(Rmc {
+                time,
+                valid,
+                lat: f.coordinate(2, 'N', 'S', "latitude")?,
+                lon: f.coordinate(3, 'E', 'W', "longitude")?,
+                speed_knots: f.number("speed")?,
+                track: f.number("track")?,
+                date: f.date()?,
+            })
         }
-        "RMC" => match parse(sentence)? {
-            nmea::ParseResult::RMC(r) => Ok(NmeaMessage::Rmc(Rmc {
-                time: r.fix_time.map(seconds_of_day),
-                date: r.fix_date.map(|d| {
-                    use chrono::Datelike;
-                    (d.year(), d.month(), d.day())
-                }),
-                valid: r.status_of_fix == nmea::sentences::rmc::RmcStatusOfFix::Autonomous
-                    || r.status_of_fix == nmea::sentences::rmc::RmcStatusOfFix::Differential,
-                lat: r.lat,
-                lon: r.lon,
-                speed_knots: r.speed_over_ground,
-                track: r.true_course,
-            })),
-            other => Err(err(format!("unexpected {other:?}"))),
-        },
-        "GSA" => match parse(sentence)? {
-            nmea::ParseResult::GSA(g) => Ok(NmeaMessage::Gsa(Gsa {
-                fix_mode: match g.mode2 {
-                    nmea::sentences::gsa::GsaMode2::NoFix => 1,
-                    nmea::sentences::gsa::GsaMode2::Fix2D => 2,
-                    nmea::sentences::gsa::GsaMode2::Fix3D => 3,
-                },
-                prns: g.fix_sats_prn.iter().copied().collect(),
-                pdop: g.pdop,
-                hdop: g.hdop,
-                vdop: g.vdop,
-            })),
-            other => Err(err(format!("unexpected {other:?}"))),
-        },
-        "GST" => match parse(sentence)? {
-            nmea::ParseResult::GST(g) => Ok(NmeaMessage::Gst(Gst {
-                time: g.time.map(seconds_of_day),
-                rms: g.rms_sd,
-                semi_major: g.ellipse_semi_major_sd,
-                semi_minor: g.ellipse_semi_minor_sd,
-                orientation: g.err_ellipse_orientation,
-                lat_sigma: g.lat_sd,
-                lon_sigma: g.long_sd,
-                alt_sigma: g.alt_sd,
-            })),
-            other => Err(err(format!("unexpected {other:?}"))),
-        },
-        "VTG" => match parse(sentence)? {
-            nmea::ParseResult::VTG(v) => Ok(NmeaMessage::Vtg(Vtg {
-                track: v.true_course,
-                speed_knots: v.speed_over_ground,
-            })),
-            other => Err(err(format!("unexpected {other:?}"))),
-        },
-        "ZDA" => match parse(sentence)? {
-            nmea::ParseResult::ZDA(z) => Ok(NmeaMessage::Zda(Zda {
-                time: z.utc_time.map(seconds_of_day),
-                day: z.day,
-                month: z.month,
-                year: z.year,
-            })),
-            other => Err(err(format!("unexpected {other:?}"))),
-        },
+        "GSA" => {
+            if !matches!(f.field(), "M" | "A") {
+                return Err(Problem::Field("selection mode"));
+            }
+            let fix_mode = match f.field() {
+                "1" => 1,
+                "2" => 2,
+                "3" => 3,
+                _ => return Err(Problem::Field("fix mode")),
+            };
+            let mut prns = Vec::new();
+            for _ in 0..12 {
+                prns.extend(f.number::<u32>("satellite")?);
+            }
+            NmeaMessage::Gsa(Gsa {
+                fix_mode,
+                prns,
+                pdop: f.number("pdop")?,
+                hdop: f.number("hdop")?,
+                vdop: f.number("vdop")?,
+            })
+        }
+        "GST" => NmeaMessage::Gst(Gst {
+            time: f.time_of_day()?,
+            rms: f.number("rms")?,
+            semi_major: f.number("semi-major axis")?,
+            semi_minor: f.number("semi-minor axis")?,
+            orientation: f.number("orientation")?,
+            lat_sigma: f.number("latitude sigma")?,
+            lon_sigma: f.number("longitude sigma")?,
+            alt_sigma: f.number("altitude sigma")?,
+        }),
+        "VTG" => {
+            let track = f.number_then_unit("track")?;
+            f.field();
+            f.field();
+            NmeaMessage::Vtg(Vtg {
+                track,
+                speed_knots: f.number("speed")?,
+            })
+        }
+        "ZDA" => NmeaMessage::Zda(Zda {
+            time: f.time_of_day()?,
+            day: f.number("day")?,
+            month: f.number("month")?,
+            year: f.number("year")?,
+        }),
         "GSV" => {
-            let mut patched: Vec<String> = fields.iter().map(|f| f.to_string()).collect();
-            // Elevation and azimuth of each satellite block: fields 5, 6 then every 4th.
-            for (i, f) in patched.iter_mut().enumerate().skip(4) {
-                if (i - 4) % 4 == 1 || (i - 4) % 4 == 2 {
-                    if let Some((whole, _)) = f.split_once('.') {
-                        *f = if whole.is_empty() {
-                            "0".into()
-                        } else {
-                            whole.to_string()
-                        };
-                    }
+            let mut count = |name| f.number::<u16>(name)?.ok_or(Problem::Field(name));
+            let sentences = count("sentence count")?;
+            let sentence = count("sentence number")?;
+            let satellites_in_view = count("satellites in view")?;
+            // Up to four blocks of PRN, elevation, azimuth, SNR; a block needs all four fields (a lone field after
+            // the last block is NMEA 4.10's signal ID) and ends the list when its PRN is empty.
+            let mut prns = Vec::new();
+            for _ in 0..4 {
+                let prn = f.field();
+                let rest = [f.field_opt(), f.field_opt(), f.field_opt()];
+                match prn.parse::<u32>() {
+                    Ok(prn_number) if digits(prn) && rest.iter().all(Option::is_some) => prns.push(prn_number),
+                    _ => break,
                 }
             }
-            let inner = patched.join(",");
-            let text = format!("${inner}*{:02X}", xor8(inner.as_bytes()));
-            match parse(&text)? {
-                nmea::ParseResult::GSV(g) => Ok(NmeaMessage::Gsv(Gsv {
-                    sentences: g.number_of_sentences,
-                    sentence: g.sentence_num,
-                    satellites_in_view: g.sats_in_view,
-                    prns: g.sats_info.iter().flatten().map(|s| s.prn()).collect(),
-                })),
-                other => Err(err(format!("unexpected {other:?}"))),
-            }
+            NmeaMessage::Gsv(Gsv {
+                sentences,
+                sentence,
+                satellites_in_view,
+                prns,
+            })
         }
-        _ => Ok(NmeaMessage::Other(kind.to_string())),
+        kind => NmeaMessage::Other(kind.to_string()),
+    })
+}
+
+/// The comma-separated fields of a sentence, taken one at a time; a missing field reads as empty.
+struct Fields<'a>(std::str::Split<'a, char>);
+
+impl<'a> Fields<'a> {
+    fn field(&mut self) -> &'a str {
+        self.0.next().unwrap_or("")
+    }
+
+    fn field_opt(&mut self) -> Option<&'a str> {
+        self.0.next()
+    }
+
+    /// An optional number: empty is absent, anything else must parse.
+    fn number<T: std::str::FromStr>(&mut self, name: &'static str) -> Result<Option<T>, Problem> {
+        match self.field() {
+            "" => Ok(None),
+            text => text.parse().map(Some).map_err(|_| Problem::Field(name)),
+        }
+    }
+
+    /// A number followed by its unit field (`M` for metres, `T` for true), which is skipped.
+    fn number_then_unit<T: std::str::FromStr>(&mut self, name: &'static str) -> Result<Option<T>, Problem> {
+        let value = self.number(name)?;
+        self.field();
+        Ok(value)
+    }
+
+    /// `hhmmss.sss` as UTC seconds of the day, rounded to the nanosecond.
+    fn time_of_day(&mut self) -> Result<Option<f64>, Problem> {
+        let text = self.field();
+        if text.is_empty() {
+            return Ok(None);
+        }
+        let bad = Problem::Field("time");
+        let (Some(h), Some(m), Some(s)) = (text.get(..2), text.get(2..4), text.get(4..)) else {
+            return Err(bad);
+        };
+        let (h, m): (u32, u32) = match (digits(h).then(|| h.parse()), digits(m).then(|| m.parse())) {
+            (Some(Ok(h)), Some(Ok(m))) if h < 24 && m < 60 => (h, m),
+            _ => return Err(bad),
+        };
+        let s: f64 = s.parse().map_err(|_| bad)?;
+        if !(0.0..60.0).contains(&s) {
+            return Err(bad);
+        }
+        let nanos = (s.fract() * 1e9).round();
+        Ok(Some((h * 3600 + m * 60 + s.trunc() as u32) as f64 + nanos * 1e-9))
+    }
+
+    /// `ddmm.mmmm` (latitude, `degree_digits` 2) or `dddmm.mmmm` (longitude, 3) and its hemisphere field, as
+    /// signed degrees; absent when both fields are empty.
+    fn coordinate(
+        &mut self,
+        degree_digits: usize,
+        positive: char,
+        negative: char,
+        name: &'static str,
+    ) -> Result<Option<f64>, Problem> {
+        let (text, hemisphere) = (self.field(), self.field());
+        if text.is_empty() && hemisphere.is_empty() {
+            return Ok(None);
+        }
+        let bad = Problem::Field(name);
+        let (Some(d), Some(m)) = (text.get(..degree_digits), text.get(degree_digits..)) else {
+            return Err(bad);
+        };
+        let degrees: u8 = digits(d).then(|| d.parse().ok()).flatten().ok_or(bad)?;
+        let minutes: f64 = m.parse().map_err(|_| bad)?;
+        let value = f64::from(degrees) + minutes / 60.0;
+        let mut sign = hemisphere.chars();
+        match (sign.next(), sign.next()) {
+            (Some(c), None) if c == positive => Ok(Some(value)),
+            (Some(c), None) if c == negative => Ok(Some(-value)),
+            _ => Err(bad),
+        }
+    }
+
+    /// `ddmmyy` as (year, month, day); two-digit years from 83 are 19xx (NMEA 0183 dates from 1983), others 20xx.
+    fn date(&mut self) -> Result<Option<(i32, u32, u32)>, Problem> {
+        let text = self.field();
+        if text.is_empty() {
+            return Ok(None);
+        }
+        let bad = Problem::Field("date");
+        if text.len() != 6 || !digits(text) {
+            return Err(bad);
+        }
+        let two = |at: usize| text[at..at + 2].parse::<u32>().map_err(|_| bad);
+        let (day, month, yy) = (two(0)?, two(2)?, two(4)? as i32);
+        let year = if yy >= 83 { 1900 + yy } else { 2000 + yy };
+        let leap = year % 4 == 0 && (year % 100 != 0 || year % 400 == 0);
+        let days = match month {
+            2 if leap => 29,
+            2 => 28,
+            4 | 6 | 9 | 11 => 30,
+            1..=12 => 31,
+            _ => return Err(bad),
+        };
+        if !(1..=days).contains(&day) {
+            return Err(bad);
+        }
+        Ok(Some((year, month, day)))
     }
 }
 
-/// The sentence with one field replaced and its checksum recomputed.
-fn with_field(fields: &[&str], index: usize, value: &str) -> String {
-    let mut f: Vec<&str> = fields.to_vec();
-    f[index] = value;
-    let inner = f.join(",");
-    format!("${inner}*{:02X}", xor8(inner.as_bytes()))
-}
-
-fn seconds_of_day(t: chrono::NaiveTime) -> f64 {
-    t.num_seconds_from_midnight() as f64 + t.nanosecond() as f64 * 1e-9
+/// One or more ASCII digits and nothing else (`str::parse` would also take a sign).
+fn digits(text: &str) -> bool {
+    !text.is_empty() && text.bytes().all(|b| b.is_ascii_digit())
 }
 
 /// `$` + body + `*hh`: a sentence with its checksum, for the emulator's side.

@@ -6,7 +6,7 @@ use novatel::command::{Command, CommandOutcome, CommandTracker, Dialect};
 use novatel::enums::{PositionType, SolutionStatus};
 use novatel::fix::{Fix, FixAssembler, FixSource};
 use novatel::framer::{FrameKind, Framer};
-use novatel::message::{decode_frame, Message};
+use novatel::message::{decode_frame_ref, Message};
 use std::collections::BTreeMap;
 
 use crate::measurement::{GpsFix, GpsQuality, GpsReport, Seconds};
@@ -73,12 +73,15 @@ impl GpsIngest {
     /// Decode one chunk read at `t`; `t` also expires commands left unanswered.
     pub fn push(&mut self, t: Seconds, bytes: &[u8]) -> Vec<GpsEvent> {
         let mut events = Vec::new();
-        for frame in self.framer.feed(bytes) {
+        self.framer.push(bytes);
+        // NMEA sentences are decoded in place, borrowed from the framer's buffer.
+        while let Some(frame) = self.framer.next_frame_ref() {
             self.last_frame = Some(t);
-            let message = match decode_frame(&frame) {
+            let kind = frame.kind();
+            let message = match decode_frame_ref(&frame) {
                 Ok(m) => m,
                 Err(_) => {
-                    *self.decode_errors.entry(frame.kind().name()).or_default() += 1;
+                    *self.decode_errors.entry(kind.name()).or_default() += 1;
                     continue;
                 }
             };
