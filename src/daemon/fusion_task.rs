@@ -50,7 +50,10 @@ impl Heartbeat {
     }
 }
 
-/// How often the task turns even with no measurements (heartbeat, device-health changes).
+/// How long the task waits for work before it turns anyway (heartbeat, device-health changes), and how often the
+/// estimator's report is refreshed. The wait starts afresh at every turn, so a streaming daemon wakes only for its
+/// devices: a fixed 200 ms interval cost two wake-ups (the timer wheel's cascade, then the tick) per tick, a fifth
+/// of the wake-ups of a 10 Hz NMEA receiver.
 const TICK: Duration = Duration::from_millis(200);
 /// Device batches handled in one turn before publishing, when they queue up.
 const BATCH: usize = 64;
@@ -99,8 +102,7 @@ impl<F: Fusion> FusionTask<F> {
                 })
             })
             .collect();
-        let mut tick = tokio::time::interval(TICK);
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut last_report = tokio::time::Instant::now();
         loop {
             self.heartbeat.beat(&self.clock);
             tokio::select! {
@@ -119,6 +121,10 @@ impl<F: Fusion> FusionTask<F> {
                     health = self.device_states();
                     seq += 1;
                     self.publish(seq, &health, &mut track);
+                    if last_report.elapsed() >= TICK {
+                        last_report = tokio::time::Instant::now();
+                        self.refresh_report(handled, &mut reported);
+                    }
                 }
                 _ = device_changed.notified() => {
                     let now = self.device_states();
@@ -133,23 +139,16 @@ impl<F: Fusion> FusionTask<F> {
                         self.answer(q);
                     }
                 }
-                _ = tick.tick() => {
+                // A fresh timer each turn, dropped (and so never woken) when work comes first.
+                _ = tokio::time::sleep(TICK) => {
                     let now = self.device_states();
                     if now != health {
                         health = now;
                         seq += 1;
                         self.publish(seq, &health, &mut track);
                     }
-                    if reported != Some(handled) {
-                        reported = Some(handled);
-                        let mut report = self.fusion.report();
-                        report.measurements = handled;
-                        self.estimator.send_if_modified(|old| {
-                            let changed = *old != report;
-                            *old = report;
-                            changed
-                        });
-                    }
+                    last_report = tokio::time::Instant::now();
+                    self.refresh_report(handled, &mut reported);
                 }
             }
         }
@@ -160,6 +159,22 @@ impl<F: Fusion> FusionTask<F> {
             Ok(()) => tracing::debug!("estimator state flushed"),
             Err(e) => tracing::error!("flushing estimator state at shutdown failed: {e}"),
         }
+    }
+
+    /// Rebuilds the estimator's report if measurements were handled since the last one (`reported` is the count
+    /// at that report).
+    fn refresh_report(&self, handled: u64, reported: &mut Option<u64>) {
+        if *reported == Some(handled) {
+            return;
+        }
+        *reported = Some(handled);
+        let mut report = self.fusion.report();
+        report.measurements = handled;
+        self.estimator.send_if_modified(|old| {
+            let changed = *old != report;
+            *old = report;
+            changed
+        });
     }
 
     /// Records the batch's chunk, then handles its measurements; returns how many.
