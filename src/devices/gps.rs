@@ -372,12 +372,18 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
                 }
             }
         }
+        let delivered_fix = !fixes.is_empty();
         if ctx
             .deliver(DeviceKind::Gps, now, &buf[..read_len], fixes)
             .await
             .is_err()
         {
             return SessionEnd::FusionGone;
+        }
+        if delivered_fix {
+            // Let the fusion task and the clients' writers turn the fix into a pose on the wire before this task
+            // sets up its next read (the daemon runs on one thread; the read finds the port drained anyway).
+            tokio::task::yield_now().await;
         }
         if last_status.elapsed() >= Duration::from_millis(200) || status.frames == base.0 {
             last_status = tokio::time::Instant::now();
