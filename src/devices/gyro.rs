@@ -551,7 +551,7 @@ mod tests {
     use crate::devices::status::DeviceStatus;
     use crate::devices::DeviceKind;
     use hil_tests::emu::gyro_board::{GyroBoard, GyroBoardParams};
-    use hil_tests::emu::gyro_serve::serve_gyro_board_on_line;
+    use hil_tests::emu::gyro_serve::serve_gyro_board;
     use hil_tests::emu::line::{LineFaultInjector, SharedLineFaults};
     use hil_tests::truth::Truth;
     use std::sync::{Arc, Mutex};
@@ -619,7 +619,7 @@ mod tests {
         let line = LineFaultInjector::shared(9);
         let (served, faults) = (board.clone(), line.clone());
         let task = tokio::spawn(async move {
-            let _ = serve_gyro_board_on_line(board_end, served, faults, Instant::now(), at_rest).await;
+            let _ = serve_gyro_board(board_end, served, faults, Instant::now(), at_rest).await;
         });
         (driver_end, board, line, task)
     }

@@ -23,6 +23,46 @@ pub struct ClientLog {
     pub disconnected: bool,
 }
 
+impl ClientLog {
+    /// Which of this client's poses first includes a frame: `origin` puts the poses' daemon times on this
+    /// process's clock, within `tolerance` (the clock sync error and rounding).
+    pub fn matcher(&self, origin: Instant, tolerance: Duration) -> PoseMatcher<'_> {
+        // The newest daemon time seen so far on this connection, on this process's clock.
+        let mut newest = origin;
+        let reached = self
+            .poses
+            .iter()
+            .map(|p| {
+                newest = newest.max(origin + Duration::from_secs_f64(p.t.max(0.0)));
+                newest
+            })
+            .collect();
+        PoseMatcher {
+            poses: &self.poses,
+            reached,
+            tolerance,
+        }
+    }
+}
+
+/// A client's poses indexed for [`PoseMatcher::receipt`].
+pub struct PoseMatcher<'a> {
+    poses: &'a [Received],
+    reached: Vec<Instant>,
+    tolerance: Duration,
+}
+
+impl PoseMatcher<'_> {
+    /// When the client received the first pose that includes a frame written at `written` whose daemon time is
+    /// `included_at` (on this process's clock): the first pose whose time has reached it, received after the write.
+    /// `None` if no pose did.
+    pub fn receipt(&self, written: Instant, included_at: Instant) -> Option<Instant> {
+        let by_time = self.reached.partition_point(|r| *r + self.tolerance < included_at);
+        let after_write = self.poses.partition_point(|p| p.at < written);
+        self.poses.get(by_time.max(after_write)).map(|p| p.at)
+    }
+}
+
 /// The `"t":` member of a POSE line, without a full JSON parse (the benchmark must not slow the clients down).
 fn pose_t(line: &[u8]) -> Option<f64> {
     if !line.starts_with(br#"{"class":"POSE""#) {

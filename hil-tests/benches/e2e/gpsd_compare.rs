@@ -21,11 +21,11 @@ use hil_tests::pty::{PtyDevice, WriteLog};
 use hil_tests::truth::Truth;
 use tokio_util::sync::CancellationToken;
 
+use crate::case::TempDir;
 use crate::clients;
 use crate::daemon::Daemon;
 use crate::frames;
 use crate::proc_stats;
-use crate::rig::TempDir;
 use crate::stats::Summary;
 
 /// Epoch rate of the comparison: the nominal GPS rate.
@@ -296,23 +296,12 @@ pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
     let epochs = frames::gps_epochs(&locd_log.take());
     let tolerance = sync_error + Duration::from_micros(100);
     let mut samples = Vec::new();
-    let mut newest = origin;
-    let reached: Vec<Instant> = locd_poses
-        .poses
-        .iter()
-        .map(|p| {
-            newest = newest.max(origin + Duration::from_secs_f64(p.t.max(0.0)));
-            newest
-        })
-        .collect();
+    let matcher = locd_poses.matcher(origin, tolerance);
     for e in epochs.iter().filter(|e| e.written >= w0 && e.written <= w1) {
         locd_side.epochs += 1;
-        let j = reached
-            .partition_point(|r| *r + tolerance < e.included_at)
-            .max(locd_poses.poses.partition_point(|p| p.at < e.written));
-        if let Some(p) = locd_poses.poses.get(j) {
+        if let Some(received) = matcher.receipt(e.written, e.included_at) {
             locd_side.reported += 1;
-            samples.push(p.at.duration_since(e.written).as_secs_f64());
+            samples.push(received.duration_since(e.written).as_secs_f64());
         }
     }
     locd_side.latency = Summary::of(&mut samples);

@@ -19,12 +19,12 @@
 //! - dropped: a frame no pose ever included, at a client that stayed to the end;
 //! - late: a frame whose pose arrived after the same device's next frame had been written.
 
+mod case;
 mod clients;
 mod daemon;
 mod frames;
 mod gpsd_compare;
 mod proc_stats;
-mod rig;
 mod stats;
 
 use std::time::Duration;
@@ -109,7 +109,7 @@ fn main() {
     println!("load before: {}", proc_stats::loadavg());
     let mut reports = Vec::new();
     for case in CASES.iter().filter(|c| wanted(&o, c.name)) {
-        match rig::run_case(&locd, case, Duration::from_secs_f64(o.seconds)) {
+        match case::run_case(&locd, case, Duration::from_secs_f64(o.seconds)) {
             Ok(r) => {
                 r.print();
                 reports.push(r);
@@ -118,7 +118,7 @@ fn main() {
         }
     }
     if !reports.is_empty() {
-        rig::print_table(&reports);
+        case::print_table(&reports);
     }
     if wanted(&o, "gpsd") {
         match gpsd_compare::run(&locd, Duration::from_secs_f64(o.seconds)) {

@@ -1,33 +1,20 @@
 //! Serving a [`GyroBoard`] on any byte stream: the one async loop shared by the pty device and in-process tests.
 
 use crate::emu::gyro_board::GyroBoard;
-use crate::emu::line::{LineFaultInjector, SharedLineFaults};
+use crate::emu::line::SharedLineFaults;
 use crate::truth::Truth;
 use std::sync::{Arc, Mutex};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::time::Instant;
 
-/// Runs `board` on `io` until the peer closes it (read returns 0) or an I/O error, returning that error.
+/// Runs `board` on `io` until the peer closes it (read returns 0) or an I/O error, returning that error. Everything
+/// the board writes goes through `line` (garbage, bit errors, silence), and what the host writes is ignored while
+/// `line` is deaf.
 ///
 /// World time is seconds since `epoch` on tokio's clock (so a test with paused time runs the board in simulated
 /// time); `truth` gives the world's true state at a world time. The board sits behind a mutex so the caller can
 /// change its faults and read its sensor while it runs; the lock is never held across an await.
 pub async fn serve_gyro_board<S, F>(
-    io: S,
-    board: Arc<Mutex<GyroBoard>>,
-    epoch: Instant,
-    truth: F,
-) -> std::io::Result<()>
-where
-    S: AsyncRead + AsyncWrite + Unpin,
-    F: FnMut(f64) -> Truth,
-{
-    serve_gyro_board_on_line(io, board, LineFaultInjector::shared(0), epoch, truth).await
-}
-
-/// [`serve_gyro_board`] with line faults: everything the board writes goes through `line` (garbage, bit errors,
-/// silence), and what the host writes is ignored while `line` is deaf.
-pub async fn serve_gyro_board_on_line<S, F>(
     io: S,
     board: Arc<Mutex<GyroBoard>>,
     line: SharedLineFaults,

@@ -91,7 +91,7 @@ pub struct LineFaultInjector {
 pub type SharedLineFaults = Arc<Mutex<LineFaultInjector>>;
 
 impl LineFaultInjector {
-    /// A fault-free injector shared behind a mutex, for a device served on something other than a pty.
+    /// A fault-free injector shared behind a mutex: the device's loop applies it, its handle changes it.
     pub fn shared(seed: u64) -> SharedLineFaults {
         Arc::new(Mutex::new(LineFaultInjector::new(seed)))
     }
@@ -284,7 +284,7 @@ impl SerialLine {
     /// A line on `device`, its faults seeded with `seed`, and the handle that controls it.
     pub fn new(device: PtyDevice, seed: u64) -> (SerialLine, LineHandle) {
         let (tx, rx) = mpsc::channel(4);
-        let injector = Arc::new(Mutex::new(LineFaultInjector::new(seed)));
+        let injector = LineFaultInjector::shared(seed);
         let handle = LineHandle {
             control: tx,
             injector: injector.clone(),

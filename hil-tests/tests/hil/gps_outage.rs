@@ -4,6 +4,7 @@ use std::time::{Duration, Instant};
 
 use hil_tests::geo_frame::{GpsZone, GpsZoneKind};
 use rustix::process::Signal;
+use serde_json::Value;
 
 use crate::support::Client;
 use crate::{global_xy, rig_with_gps};
@@ -21,15 +22,8 @@ fn a_gps_outage_switches_to_dead_reckoning_without_a_jump_and_back_with_hysteres
         polygon: vec![[-50.0, -50.0], [50.0, -50.0], [50.0, 50.0], [-50.0, 50.0]],
     };
     // Every pose, as a watcher sees it.
-    let mut w = Client::connect(&scratch.socket());
-    w.next();
-    w.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
-    let mut pose = || loop {
-        let p = w.next().expect("the pose stream goes on");
-        if p["class"] == "POSE" {
-            return p;
-        }
-    };
+    let mut w = pose_watcher(&scratch.socket());
+    let mut pose = || next_pose(&mut w);
     let mut last_on_gps = pose();
     emu.block_on(gps.set_zones(vec![zone]));
     let zoned = Instant::now();
@@ -61,18 +55,11 @@ fn a_gps_outage_switches_to_dead_reckoning_without_a_jump_and_back_with_hysteres
     // Out of the zone: back on GPS only after the regain hysteresis (3 good fixes over at least 1 s).
     let (x2, y2) = global_xy(&through);
     emu.block_on(gps.set_zones(vec![]));
-    let cleared = Instant::now();
-    let back_pose = loop {
-        let p = pose();
-        if p["source"] == "gps" {
-            break p;
-        }
-        assert!(cleared.elapsed() < Duration::from_secs(5), "not back on GPS: {p}");
-    };
-    let back = cleared.elapsed();
+    let (back_pose, back) = first_pose_on_gps(&mut pose, Duration::from_secs(5));
     let (x3, y3) = global_xy(&back_pose);
     // And it stays there.
-    while cleared.elapsed() < back + Duration::from_millis(700) {
+    let on_gps = Instant::now();
+    while on_gps.elapsed() < Duration::from_millis(700) {
         let p = pose();
         assert_eq!(p["source"], "gps", "flapped back: {p}");
     }
@@ -95,6 +82,36 @@ fn a_gps_outage_switches_to_dead_reckoning_without_a_jump_and_back_with_hysteres
     assert_eq!(daemon.stop(Signal::TERM).0.code(), Some(0));
 }
 
+/// A client watching every pose.
+fn pose_watcher(socket: &std::path::Path) -> Client {
+    let mut w = Client::connect(socket);
+    w.next();
+    w.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
+    w
+}
+
+/// The next POSE on a [`pose_watcher`].
+fn next_pose(w: &mut Client) -> Value {
+    loop {
+        let p = w.next().expect("the pose stream goes on");
+        if p["class"] == "POSE" {
+            return p;
+        }
+    }
+}
+
+/// Reads poses until one is on GPS, failing after `limit`; that pose and how long it took.
+fn first_pose_on_gps(pose: &mut impl FnMut() -> Value, limit: Duration) -> (Value, Duration) {
+    let start = Instant::now();
+    loop {
+        let p = pose();
+        if p["source"] == "gps" {
+            return (p, start.elapsed());
+        }
+        assert!(start.elapsed() < limit, "not back on GPS: {p}");
+    }
+}
+
 /// The estimator's count of good-looking fixes its gate rejected, from `?STATUS;`.
 fn fixes_gated(c: &mut Client) -> u64 {
     let status = c.ask("?STATUS;", "STATUS");
@@ -109,15 +126,8 @@ fn multipath_reported_as_good_does_not_drag_the_pose_and_the_gate_counts_it() {
     let gps = emu.gps();
     c.ask_until("?POSE;", "POSE", Duration::from_secs(15), |p| p["source"] == "gps");
     let gated0 = fixes_gated(&mut c);
-    let mut w = Client::connect(&scratch.socket());
-    w.next();
-    w.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
-    let mut pose = || loop {
-        let p = w.next().expect("the pose stream goes on");
-        if p["class"] == "POSE" {
-            return p;
-        }
-    };
+    let mut w = pose_watcher(&scratch.socket());
+    let mut pose = || next_pose(&mut w);
     let before = pose();
     let (x0, y0) = global_xy(&before);
     let truth0 = emu.rig.world.truth();
@@ -143,15 +153,7 @@ fn multipath_reported_as_good_does_not_drag_the_pose_and_the_gate_counts_it() {
     }
     let gated = fixes_gated(&mut c) - gated0;
     emu.block_on(gps.set_zones(vec![]));
-    let cleared = Instant::now();
-    let back = loop {
-        let p = pose();
-        if p["source"] == "gps" {
-            break p;
-        }
-        assert!(cleared.elapsed() < Duration::from_secs(5), "not back on GPS: {p}");
-    };
-    let back_after = cleared.elapsed();
+    let (back, back_after) = first_pose_on_gps(&mut pose, Duration::from_secs(5));
     let (x3, y3) = global_xy(&back);
     eprintln!(
         "multipath 10-30 m with a good report for 5 s: pose moved at most {dragged:.3} m against truth; {gated} fixes \

@@ -153,29 +153,16 @@ fn figures(
         .collect();
     out.frames = chosen.len();
     for log in logs {
-        let at: Vec<Instant> = log.poses.iter().map(|p| p.at).collect();
-        // The newest measurement time seen so far on this connection, on this process's clock.
-        let mut newest = origin;
-        let reached: Vec<Instant> = log
-            .poses
-            .iter()
-            .map(|p| {
-                newest = newest.max(origin + Duration::from_secs_f64(p.t.max(0.0)));
-                newest
-            })
-            .collect();
+        let matcher = log.matcher(origin, tolerance);
         for &i in &chosen {
             let f = frames[i];
-            let by_time = reached.partition_point(|r| *r + tolerance < f.included_at);
-            let after_write = at.partition_point(|a| *a < f.written);
-            let j = by_time.max(after_write);
-            let Some(received) = at.get(j) else {
+            let Some(received) = matcher.receipt(f.written, f.included_at) else {
                 out.dropped += 1;
                 continue;
             };
             let latency = received.duration_since(f.written).as_secs_f64();
             samples.push(latency);
-            if frames.get(i + 1).is_some_and(|next| *received > next.written) {
+            if frames.get(i + 1).is_some_and(|next| received > next.written) {
                 out.late += 1;
             }
         }
