@@ -19,7 +19,7 @@ use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use crate::config::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::open_serial;
-use crate::devices::status::{DeviceState, DeviceStatus};
+use crate::devices::status::{wrong_device_message, DeviceState, DeviceStatus};
 use crate::devices::{DeviceContext, DeviceKind};
 use crate::measurement::Measurement;
 use ingest::{GpsEvent, GpsIngest, QualityThresholds};
@@ -178,9 +178,6 @@ impl Validate for GpsConfig {
         }
     }
 }
-
-/// Bytes without a single valid frame after which the status says the port may hold another kind of device.
-const WRONG_DEVICE_BYTES: u64 = 64;
 
 /// Why a session with the receiver ended.
 #[derive(Debug)]
@@ -392,10 +389,8 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
             status.rate_hz = rate.hz();
             status.counts = ingest.counts();
             status.identity = ingest.identity().clone();
-            if ingest.frames() == 0 && bytes_in >= WRONG_DEVICE_BYTES {
-                status.message = Some(format!(
-                    "{bytes_in} bytes and not one NovAtel or NMEA frame: is another kind of device on this port (or the wrong baud rate)?"
-                ));
+            if let Some(message) = wrong_device_message(bytes_in, ingest.frames(), "NovAtel or NMEA frame") {
+                status.message = Some(message);
             }
             ctx.status.send_replace(status.clone());
         }

@@ -5,6 +5,19 @@ use crate::measurement::Seconds;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
+/// Bytes without a single valid frame after which a device task says its port may hold another kind of device.
+pub const WRONG_DEVICE_BYTES: u64 = 64;
+
+/// The status message of a port that gave `bytes_in` bytes and not one `expected` (`frames` is 0), once that is
+/// enough bytes to say so; `None` otherwise.
+pub fn wrong_device_message(bytes_in: u64, frames: u64, expected: &str) -> Option<String> {
+    (frames == 0 && bytes_in >= WRONG_DEVICE_BYTES).then(|| {
+        format!(
+            "{bytes_in} bytes and not one {expected}: is another kind of device on this port (or the wrong baud rate)?"
+        )
+    })
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum DeviceState {

@@ -3,7 +3,7 @@
 use super::ingest::RobotIngest;
 use super::motion::{Motion, MotionCommand};
 use super::RobotConfig;
-use crate::devices::status::DeviceState;
+use crate::devices::status::{wrong_device_message, DeviceState};
 use crate::devices::{DeviceContext, DeviceKind};
 use crate::measurement::Seconds;
 use p2os::{Client, ClientConfig, ClientEvent, ClientState, Command, Time};
@@ -16,8 +16,6 @@ use tokio::sync::mpsc;
 const WRITE_TIMEOUT: Duration = Duration::from_secs(1);
 /// How long the goodbye (stop and CLOSE) may take at shutdown.
 const GOODBYE_TIMEOUT: Duration = Duration::from_millis(500);
-/// Bytes without a single valid packet after which the status says the port may hold another kind of device.
-const WRONG_DEVICE_BYTES: u64 = 64;
 /// Window over which the SIP rate is measured.
 const RATE_WINDOW: Seconds = 5.0;
 
@@ -227,14 +225,16 @@ pub(super) async fn run_session<S: AsyncRead + AsyncWrite + Unpin>(stream: S, sh
                 let stats = shared.ingest.decoder_stats();
                 let malformed = shared.ingest.malformed();
                 bytes_in += n as u64;
-                let stranger = !connected && stats.frames == 0 && bytes_in >= WRONG_DEVICE_BYTES;
+                let stranger = if connected {
+                    None
+                } else {
+                    wrong_device_message(bytes_in, stats.frames, "P2OS packet")
+                };
                 ctx.status.send_modify(|s| {
                     s.frames = stats.frames;
                     s.rejects = stats.rejects() + malformed;
-                    if stranger {
-                        s.message = Some(format!(
-                            "{bytes_in} bytes and not one P2OS packet: is another kind of device on this port (or the wrong baud rate)?"
-                        ));
+                    if stranger.is_some() {
+                        s.message = stranger;
                     }
                     if let Some(rate) = rate {
                         s.rate_hz = rate;
