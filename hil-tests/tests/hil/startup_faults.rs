@@ -10,11 +10,13 @@ use crate::support::{Client, Daemon, EmulatedRobot, Scratch};
 
 /// Starts the daemon on devices whose lines carry `fault` for the first `window` and checks that every driver
 /// keeps trying and connects soon after the window, the GPS with its binary logs set up (each unanswered set-up
-/// command sent again), not only the NMEA fallback. `affected` is the line counter the fault moves.
+/// command sent again), not only the NMEA fallback. `affected` is the line counter the fault moves; `mute` says the
+/// fault lets nothing through during the window, so no device can connect before it ends.
 fn devices_misbehaving_at_start_up_are_connected_by_the_drivers_retries(
     name: &str,
     what: &str,
     window: Duration,
+    mute: bool,
     fault: impl Fn(&mut LineFaults, Instant),
     affected: fn(&LineFaultStats) -> u64,
 ) {
@@ -43,6 +45,7 @@ fn devices_misbehaving_at_start_up_are_connected_by_the_drivers_retries(
         took.push((d, at));
     }
     for (d, at) in &took {
+        assert!(!mute || *at > window, "{d} connected before it could hear");
         assert!(
             *at < window + Duration::from_secs(5),
             "{d} connected {at:?} after start"
@@ -66,6 +69,7 @@ fn devices_deaf_for_their_first_2_5_s_are_connected_by_the_drivers_retries() {
         "slowstart",
         "deaf",
         deaf,
+        true,
         |f, until| f.deaf_until = Some(until),
         |s| s.input_ignored,
     );
@@ -77,6 +81,7 @@ fn devices_answering_700_ms_late_for_their_first_4_s_are_connected_by_the_driver
         "lateanswers",
         "answering 700 ms late",
         Duration::from_secs(4),
+        false,
         |f, until| {
             f.slow_until = Some(until);
             f.input_delay = Duration::from_millis(700);
