@@ -87,9 +87,20 @@ pub fn recorded_measurements(
     let mut gyro = config.gyro.as_ref().map(|g| GyroIngest::new(g.conversion, g.channel));
     let mut gps = config.gps.as_ref().map(|g| g.ingest());
     let mut events = Vec::new();
+    let (gyro_config, gps_config) = (config.gyro.clone(), config.gps.clone());
     chunks.into_iter().flat_map(move |chunk| {
         let decoded: Vec<anyhow::Result<Measurement>> = match chunk {
             Err(e) => vec![Err(e.into())],
+            // A new session of the gyro or GPS task (`DeviceContext::start_session`): its decoders start afresh,
+            // as the task's did. The robot task keeps its decoder across reconnects, and so does replay.
+            Ok(c) if c.bytes.is_empty() => {
+                match c.device {
+                    DeviceKind::Robot => {}
+                    DeviceKind::Gyro => gyro = gyro_config.as_ref().map(|g| GyroIngest::new(g.conversion, g.channel)),
+                    DeviceKind::Gps => gps = gps_config.as_ref().map(|g| g.ingest()),
+                }
+                Vec::new()
+            }
             Ok(c) => {
                 let mut out = Vec::new();
                 match c.device {
@@ -177,4 +188,61 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "replay done"
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gyro_adc::frame::{Flags, SampleFrame};
+
+    /// `n` gyro frames 10 ms apart, one chunk each: board clock from `board_us`, daemon time from `t0`.
+    fn gyro_chunks(board_us: u32, t0: f64, n: u32) -> Vec<RecordedChunk> {
+        (0..n)
+            .map(|i| RecordedChunk {
+                device: DeviceKind::Gyro,
+                t: t0 + 0.01 * f64::from(i),
+                bytes: SampleFrame::new(
+                    i as u8,
+                    Flags::new(false, false),
+                    board_us + 10_000 * i,
+                    &[2048 + i as u16 % 7],
+                )
+                .unwrap()
+                .to_bytes(),
+            })
+            .collect()
+    }
+
+    /// The (time, rate) bits of the gyro measurements replay decodes from `chunks`.
+    fn rates(config: &Config, chunks: Vec<RecordedChunk>) -> Vec<(u64, u64)> {
+        recorded_measurements(config, chunks.into_iter().map(Ok))
+            .map(|m| match m.unwrap() {
+                Measurement::Gyro(g) => (g.t.to_bits(), g.rate.to_bits()),
+                other => panic!("not a gyro rate: {other:?}"),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_session_marker_starts_the_gyro_decoding_afresh_as_the_task_does() {
+        let config = Config::parse("[gyro]\n", Path::new("test.toml")).unwrap();
+        // A session, then, 6 s later, a reconnection to a board whose clock stood still meanwhile (powered off).
+        let first = gyro_chunks(5_000_000, 1.0, 300);
+        let second = gyro_chunks(8_000_000, 10.0, 300);
+        let marker = RecordedChunk {
+            device: DeviceKind::Gyro,
+            t: 9.9,
+            bytes: Vec::new(),
+        };
+        let fresh = rates(&config, second.clone());
+        assert_eq!(fresh.len(), 300);
+        let marked = rates(
+            &config,
+            first.iter().cloned().chain([marker]).chain(second.clone()).collect(),
+        );
+        assert_eq!(marked[marked.len() - fresh.len()..], fresh[..]);
+        // Without the marker the old board clock maps the new session's samples elsewhere.
+        let unmarked = rates(&config, first.into_iter().chain(second).collect());
+        assert_ne!(unmarked[unmarked.len() - fresh.len()..], fresh[..]);
+    }
 }

@@ -218,8 +218,12 @@ pub async fn run(config: GpsConfig, ctx: DeviceContext) {
                 }
                 connected_before = true;
                 ctx.status.send_replace(status.clone());
+                // Fresh decoders for every connection; the recording says so, for replay.
                 let mut ingest = config.ingest();
-                let end = session(port, &config, &ctx, &mut ingest, &mut status).await;
+                let end = match ctx.start_session(DeviceKind::Gps, ctx.clock.now()).await {
+                    Ok(()) => session(port, &config, &ctx, &mut ingest, &mut status).await,
+                    Err(_) => SessionEnd::FusionGone,
+                };
                 match &end {
                     SessionEnd::Cancelled | SessionEnd::FusionGone => {
                         status.state = DeviceState::Lost;

@@ -314,6 +314,10 @@ where
         s.state = DeviceState::Connecting;
         s.message = None;
     });
+    // Fresh decoders and board clock for every connection (the board may have been reset); the recording says so.
+    if ctx.start_session(DeviceKind::Gyro, ctx.clock.now()).await.is_err() {
+        return SessionEnd::Shutdown;
+    }
     let mut session = Session {
         io,
         config,

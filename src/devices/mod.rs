@@ -100,6 +100,29 @@ impl DeviceContext {
     }
 }
 
+impl DeviceContext {
+    /// Marks in the recording (when recording) that this device's task starts a new session at `t` with fresh
+    /// decoders, as the gyro and GPS tasks do at each (re)connection: an empty chunk, on which `locd replay` starts
+    /// that device's decoders afresh too, so a run with reconnects replays exactly.
+    pub async fn start_session(&self, device: DeviceKind, t: Seconds) -> Result<(), FusionGone> {
+        if !self.record {
+            return Ok(());
+        }
+        let chunk = RecordedChunk {
+            device,
+            t,
+            bytes: Vec::new(),
+        };
+        self.measurements
+            .send(DeviceBatch {
+                chunk: Some(chunk),
+                measurements: Vec::new(),
+            })
+            .await
+            .map_err(|_| FusionGone)
+    }
+}
+
 /// Test plumbing: splits the batches a device task sends into its measurements and its recorded chunks.
 #[cfg(test)]
 pub(crate) fn split_batches(
