@@ -1,24 +1,22 @@
-//! The daemon's configuration file (TOML): loading, and errors that name the file, line and key.
+//! The daemon's configuration file (TOML): its sections, loading, and writing one back.
 //!
-//! Two kinds of mistakes stop start-up, both reported as `FILE:LINE:COLUMN: KEY: what is wrong`:
-//! - what serde finds while deserializing: syntax errors, unknown keys (every section denies them), wrong types;
-//! - what [`Validate`] finds afterwards: values of the right type but out of range or inconsistent.
-//!
-//! Each section is its owner's config struct (`[server]` is [`ServerConfig`], and so on); a section only has to
-//! implement [`Validate`] to take part.
+//! Each section is its owner's config struct (`[server]` is [`ServerConfig`], and so on) and implements
+//! [`Validate`]; errors name the file, line and key ([`crate::validation`]). A config serializes to a file that
+//! loads back as the same config, so tests and the demo build theirs as values ([`emulated::EmulatedConfig`]).
+
+pub mod emulated;
 
 use crate::devices::gps::GpsConfig;
 use crate::devices::gyro::GyroConfig;
 use crate::devices::robot::RobotConfig;
 use crate::fusion::EstimatorConfig;
 use crate::server::ServerConfig;
-use serde::Deserialize;
-use std::fmt;
-use std::ops::Range;
+use crate::validation::{load_toml, parse_toml, Checker, ConfigError, Validate};
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The whole file. A device section that is absent leaves that device out of the run (state `disabled`).
-#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
     /// `[robot]`: the Pioneer over P2OS.
@@ -42,7 +40,7 @@ pub struct Config {
 }
 
 /// `[state]`
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StateConfig {
     /// Directory for landmarks and other state that survives restarts (systemd's StateDirectory).
@@ -54,98 +52,6 @@ impl Default for StateConfig {
         StateConfig {
             dir: PathBuf::from("/var/lib/locd"),
         }
-    }
-}
-
-/// A configuration problem, located in its file.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ConfigError {
-    pub file: PathBuf,
-    /// 1-based; absent when the problem is not in the text (the file could not be read).
-    pub line: Option<usize>,
-    /// 1-based, in characters.
-    pub column: Option<usize>,
-    /// Dotted key path, for example `server.mode`.
-    pub key: Option<String>,
-    pub message: String,
-}
-
-impl fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}", self.file.display())?;
-        if let Some(line) = self.line {
-            write!(f, ":{line}")?;
-            if let Some(column) = self.column {
-                write!(f, ":{column}")?;
-            }
-        }
-        if let Some(key) = &self.key {
-            write!(f, ": {key}")?;
-        }
-        write!(f, ": {}", self.message)
-    }
-}
-
-impl std::error::Error for ConfigError {}
-
-/// Range and consistency checks a config section runs after deserializing.
-pub trait Validate {
-    /// Reports every problem through `check` (keys relative to this section).
-    fn validate(&self, check: &mut Checker);
-}
-
-/// Collects validation problems with their dotted key paths.
-#[derive(Debug, Default)]
-pub struct Checker {
-    prefix: Vec<String>,
-    problems: Vec<(String, String)>,
-}
-
-impl Checker {
-    /// Runs `f` with keys prefixed by `name` (a section or sub-table).
-    pub fn section(&mut self, name: &str, f: impl FnOnce(&mut Checker)) {
-        self.prefix.push(name.to_string());
-        f(self);
-        self.prefix.pop();
-    }
-
-    /// Validates a nested section.
-    pub fn nested(&mut self, name: &str, section: &dyn Validate) {
-        self.section(name, |c| section.validate(c));
-    }
-
-    /// Reports `message` against `key` unless `ok`.
-    pub fn require(&mut self, key: &str, ok: bool, message: impl FnOnce() -> String) {
-        if !ok {
-            let path = self
-                .prefix
-                .iter()
-                .map(String::as_str)
-                .chain([key])
-                .collect::<Vec<_>>()
-                .join(".");
-            self.problems.push((path, message()));
-        }
-    }
-
-    /// `value` must lie in `range` (inclusive); `unit` is shown in the message.
-    pub fn range<T: PartialOrd + fmt::Display + Copy>(&mut self, key: &str, value: T, min: T, max: T, unit: &str) {
-        // Written so that NaN fails too.
-        let inside = value >= min && value <= max;
-        self.require(key, inside, || {
-            format!("{value} is out of range: must be {min} to {max} {unit}")
-        });
-    }
-
-    /// `value` must be finite and strictly positive.
-    pub fn positive(&mut self, key: &str, value: f64, unit: &str) {
-        self.require(key, value.is_finite() && value > 0.0, || {
-            format!("{value} is out of range: must be a positive number of {unit}")
-        });
-    }
-
-    pub fn problems(&self) -> &[(String, String)] {
-        &self.problems
     }
 }
 
@@ -213,117 +119,24 @@ impl Validate for StateConfig {
 impl Config {
     /// Reads, deserializes and validates `path`.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            file: path.to_path_buf(),
-            line: None,
-            column: None,
-            key: None,
-            message: format!("cannot read: {e}"),
-        })?;
-        Config::parse(&text, path)
+        load_toml(path)
     }
 
     /// Deserializes and validates `text`, reporting problems against `file`.
     pub fn parse(text: &str, file: &Path) -> Result<Config, ConfigError> {
-        let config: Config = toml::from_str(text).map_err(|e| serde_error(text, file, &e))?;
-        let mut check = Checker::default();
-        config.validate(&mut check);
-        if let Some((key, message)) = check.problems().first() {
-            let span = locate_key(text, key);
-            let (line, column) = span.map(|s| line_column(text, s.start)).unzip();
-            return Err(ConfigError {
-                file: file.to_path_buf(),
-                line,
-                column,
-                key: Some(key.clone()),
-                message: message.clone(),
-            });
-        }
-        Ok(config)
+        parse_toml(text, file)
     }
-}
 
-fn serde_error(text: &str, file: &Path, e: &toml::de::Error) -> ConfigError {
-    let span = e.span();
-    let (line, column) = span.clone().map(|s| line_column(text, s.start)).unzip();
-    // The key path toml knows is only printed when the error has no source text attached.
-    let mut bare = e.clone();
-    bare.set_input(None);
-    let rendered = bare.to_string();
-    let mut key = rendered
-        .lines()
-        .find_map(|l| l.strip_prefix("in `").and_then(|k| k.strip_suffix('`')))
-        .map(str::to_string);
-    let message = e.message().trim().to_string();
-    // For an unknown key the path is its table; name the key itself.
-    if let Some(unknown) = message
-        .strip_prefix("unknown field `")
-        .and_then(|m| m.split('`').next())
-    {
-        key = Some(match key {
-            Some(table) if !table.is_empty() => format!("{table}.{unknown}"),
-            _ => unknown.to_string(),
-        });
+    /// The file [`Config::load`] reads back as this config.
+    pub fn to_toml(&self) -> String {
+        // Every section is plain tables, numbers, strings and arrays, which TOML holds.
+        toml::to_string(self).expect("a config serializes to TOML")
     }
-    if key.is_none() {
-        key = span.and_then(|s| key_at(text, s));
-    }
-    ConfigError {
-        file: file.to_path_buf(),
-        line,
-        column,
-        key,
-        message,
-    }
-}
 
-/// 1-based line and column (in characters) of byte `offset`.
-fn line_column(text: &str, offset: usize) -> (usize, usize) {
-    let offset = offset.min(text.len());
-    let before = text.get(..offset).unwrap_or(text);
-    let line = before.matches('\n').count() + 1;
-    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
-    (line, before[line_start..].chars().count() + 1)
-}
-
-/// The dotted key whose entry covers `span`, from the parsed document.
-fn key_at(text: &str, span: Range<usize>) -> Option<String> {
-    let root = toml::de::DeTable::parse(text).ok()?;
-    let mut path = vec![];
-    let mut table = root.get_ref();
-    'descend: loop {
-        for (k, v) in table.iter() {
-            let covers = |r: Range<usize>| r.start <= span.start && span.end <= r.end;
-            if covers(k.span()) || covers(v.span()) {
-                path.push(k.get_ref().to_string());
-                if let toml::de::DeValue::Table(t) = v.get_ref() {
-                    if !covers(k.span()) {
-                        table = t;
-                        continue 'descend;
-                    }
-                }
-                break 'descend;
-            }
-        }
-        break;
+    /// Writes [`Config::to_toml`] to `path`.
+    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        std::fs::write(path, self.to_toml())
     }
-    (!path.is_empty()).then(|| path.join("."))
-}
-
-/// Where the dotted `key` is written in `text` (its last segment, or the nearest table that exists).
-fn locate_key(text: &str, key: &str) -> Option<Range<usize>> {
-    let root = toml::de::DeTable::parse(text).ok()?;
-    let mut table = root.get_ref();
-    let mut found = None;
-    for segment in key.split('.') {
-        let (k, v) = table.iter().find(|(k, _)| k.get_ref().as_ref() == segment)?;
-        found = Some(k.span());
-        match v.get_ref() {
-            toml::de::DeValue::Table(t) => table = t,
-            _ => break,
-        }
-    }
-    found
 }
 
 #[cfg(test)]

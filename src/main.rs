@@ -19,6 +19,7 @@ enum Command {
     /// Run the daemon.
     Run(cli::run::RunArgs),
     /// The emulated robot, gyro and GPS with the daemon on them: live pose against truth, then Table 1.
+    #[cfg(feature = "emulator")]
     Demo(cli::demo::DemoArgs),
     /// Validate a configuration file without starting.
     CheckConfig(cli::run::CheckConfigArgs),
@@ -46,6 +47,7 @@ fn main() -> ExitCode {
     cli::init_logging(&cli.log, quiet);
     cli::exit(match cli.command {
         Command::Run(a) => cli::run::run(a),
+        #[cfg(feature = "emulator")]
         Command::Demo(a) => cli::demo::demo(a),
         Command::CheckConfig(a) => cli::run::check_config(a),
         Command::Pose(a) => cli::client::pose(a),

@@ -1,36 +1,8 @@
-//! How the emulated world's local frame sits on the Earth, and where GPS suffers: set by the scenario, read by the
-//! GPS emulator. The conversion code belongs to the GPS emulator and is independent of the daemon's geodesy, so the
-//! one can check the other.
+//! Where GPS suffers in the emulated world: zones of the local frame, set by the scenario, read by the GPS emulator.
+//! How the frame sits on the Earth is the scenario's [`locd_types::Datum`]; the conversion code belongs to the GPS
+//! emulator ([`crate::geodesy_ref`]) and is independent of the daemon's geodesy, so the one can check the other.
 
 use serde::{Deserialize, Serialize};
-
-/// The geodetic origin of the local frame and the frame's orientation.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Datum {
-    /// WGS-84 latitude of the local origin, degrees.
-    pub lat: f64,
-    /// WGS-84 longitude of the local origin, degrees.
-    pub lon: f64,
-    /// Height of the local origin above the WGS-84 ellipsoid, metres.
-    #[serde(default)]
-    pub height: f64,
-    /// Direction of the local +y axis (the robot's heading at start), degrees clockwise from true north.
-    #[serde(default)]
-    pub y_axis_bearing_deg: f64,
-}
-
-impl Default for Datum {
-    /// Point o of the paper's Table 2 (USC campus), local +y due north.
-    fn default() -> Self {
-        Datum {
-            lat: 34.018552,
-            lon: -118.289507,
-            height: 60.0,
-            y_axis_bearing_deg: 0.0,
-        }
-    }
-}
 
 /// What a zone does to the receiver.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

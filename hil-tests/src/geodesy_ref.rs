@@ -6,7 +6,7 @@
 //! The local frame is the paper's: +y along the robot's heading at start, `y_axis_bearing_deg` clockwise from true
 //! north; +x 90 degrees clockwise of +y (to the robot's right at start); up along the ellipsoid normal at the origin.
 
-use crate::geo_frame::Datum;
+use locd_types::Datum;
 
 /// WGS-84 semi-major axis, metres.
 pub const WGS84_A: f64 = 6_378_137.0;
@@ -62,7 +62,7 @@ fn enu_axes(lat_deg: f64, lon_deg: f64) -> [[f64; 3]; 3] {
 
 /// East and north components of the local x and y unit vectors.
 fn local_axes(datum: &Datum) -> ([f64; 2], [f64; 2]) {
-    let b = datum.y_axis_bearing_deg.to_radians();
+    let b = datum.bearing_deg_or_north().to_radians();
     // +y points along the bearing; +x is 90 degrees clockwise of it.
     ([b.cos(), -b.sin()], [b.sin(), b.cos()])
 }
@@ -92,7 +92,7 @@ pub fn geodetic_to_local(datum: &Datum, lat: f64, lon: f64, height: f64) -> (f64
 
 /// Bearing (degrees clockwise from true north, 0..360) of the local direction (dx, dy).
 pub fn local_bearing(datum: &Datum, dx: f64, dy: f64) -> f64 {
-    (datum.y_axis_bearing_deg + dx.atan2(dy).to_degrees()).rem_euclid(360.0)
+    (datum.bearing_deg_or_north() + dx.atan2(dy).to_degrees()).rem_euclid(360.0)
 }
 
 #[cfg(test)]
@@ -112,7 +112,7 @@ mod tests {
     #[test]
     fn round_trip_within_10_km_to_a_tenth_of_a_millimetre() {
         let datum = Datum {
-            y_axis_bearing_deg: 30.0,
+            y_axis_bearing_deg: Some(30.0),
             ..Datum::default()
         };
         for &(x, y, up) in &[
@@ -134,7 +134,7 @@ mod tests {
     fn axes_follow_the_bearing() {
         // With +y due east, a step along +y moves east (longitude grows) and +x points south.
         let datum = Datum {
-            y_axis_bearing_deg: 90.0,
+            y_axis_bearing_deg: Some(90.0),
             ..Datum::default()
         };
         let (lat, lon, _) = local_to_geodetic(&datum, 0.0, 100.0, 0.0);

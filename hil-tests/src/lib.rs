@@ -10,5 +10,4 @@ pub mod rig;
 pub mod scenario;
 pub mod sensors;
 pub mod trajectory;
-pub mod truth;
 pub mod world;

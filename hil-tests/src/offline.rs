@@ -15,7 +15,7 @@
 //! ([`crate::sensors::gps::GpsErrorModel`], the `[gps.errors]` section) through the reference geodesy, with the
 //! quality a driver would give from what the receiver reports.
 
-use std::io::{self, BufWriter, Write};
+use std::io;
 use std::path::Path;
 
 use rand::rngs::StdRng;
@@ -29,59 +29,17 @@ use crate::sensors::encoders::wheel_speeds;
 use crate::sensors::gps::{GpsErrorModel, GpsObservation, GpsRegime};
 use crate::sensors::gyro::GyroSensor;
 use crate::trajectory::{Segment, Trajectory};
-use crate::truth::Truth;
 use crate::world::World;
-
-/// GPS solution quality in a measurement line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum GpsQualityRecord {
-    Good,
-    Degraded,
-    None,
-}
-
-/// One line of a measurement file.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum MeasurementRecord {
-    Wheels {
-        t: f64,
-        left: f64,
-        right: f64,
-    },
-    Gyro {
-        t: f64,
-        rate: f64,
-    },
-    Gps {
-        t: f64,
-        lat: f64,
-        lon: f64,
-        sigma: f64,
-        quality: GpsQualityRecord,
-    },
-}
-
-impl MeasurementRecord {
-    /// Seconds.
-    pub fn t(&self) -> f64 {
-        match self {
-            MeasurementRecord::Wheels { t, .. }
-            | MeasurementRecord::Gyro { t, .. }
-            | MeasurementRecord::Gps { t, .. } => *t,
-        }
-    }
-}
+use locd_types::{GpsFix, GpsQuality, GyroRate, GyroSource, Measurement, Truth, WheelSpeeds};
 
 /// The driver's verdict on an observation, from what the receiver reports (not from the zone the world knows):
 /// no solution is `none`; few satellites or a large reported error is `degraded`; otherwise `good`, even during a
 /// multipath jump the receiver does not notice.
-fn gps_quality(o: &GpsObservation) -> GpsQualityRecord {
+fn gps_quality(o: &GpsObservation) -> GpsQuality {
     match o.regime {
-        GpsRegime::Outage => GpsQualityRecord::None,
-        _ if o.satellites_used < 5 || o.reported_sigma > 2.0 => GpsQualityRecord::Degraded,
-        _ => GpsQualityRecord::Good,
+        GpsRegime::Outage => GpsQuality::None,
+        _ if o.satellites_used < 5 || o.reported_sigma > 2.0 => GpsQuality::Degraded,
+        _ => GpsQuality::Good,
     }
 }
 
@@ -96,7 +54,7 @@ fn stream_seed(seed: u64, stream: u64) -> u64 {
 /// Runs `scenario` offline: measurements (wheels 10 Hz, gyro 100 Hz, GPS 10 Hz) and ground truth at 100 Hz.
 /// Deterministic in `seed`. A scenario without a trajectory (or a tachometer bench) gives a robot at rest for
 /// [`TAIL`] seconds.
-pub fn generate(scenario: &Scenario, seed: u64) -> (Vec<MeasurementRecord>, Vec<Truth>) {
+pub fn generate(scenario: &Scenario, seed: u64) -> (Vec<Measurement>, Vec<Truth>) {
     let trajectory = scenario.trajectory.clone().unwrap_or_default();
     let duration = trajectory.duration() + TAIL;
     let mut world = World::scripted(scenario.robot, trajectory, seed);
@@ -121,18 +79,21 @@ pub fn generate(scenario: &Scenario, seed: u64) -> (Vec<MeasurementRecord>, Vec<
             let snapshot = world.encoder_snapshot();
             let speeds = wheel_speeds(&last_snapshot, &snapshot, quantum);
             last_snapshot = snapshot;
-            measurements.push(MeasurementRecord::Wheels {
+            measurements.push(Measurement::Wheels(WheelSpeeds {
                 t: round_time(now.t),
                 left: speeds.left,
                 right: speeds.right,
-            });
+                odometry: None,
+            }));
         }
         if k % 10 == 0 {
             let counts = gyro.sample(now.t, now.yaw_rate);
-            measurements.push(MeasurementRecord::Gyro {
+            measurements.push(Measurement::Gyro(GyroRate {
                 t: round_time(now.t),
                 rate: conversion.reading(counts).dps,
-            });
+                saturated: false,
+                source: GyroSource::Adc,
+            }));
             truth.push(Truth {
                 t: round_time(now.t),
                 ..now
@@ -141,17 +102,23 @@ pub fn generate(scenario: &Scenario, seed: u64) -> (Vec<MeasurementRecord>, Vec<
         if k % 100 == 0 {
             let o = gps.observe(now.t, now.x, now.y, &scenario.gps_zones);
             let quality = gps_quality(&o);
-            if quality != GpsQualityRecord::None {
+            if quality != GpsQuality::None {
                 let (lat, lon, _) = local_to_geodetic(&scenario.datum, o.x, o.y, o.up_error);
                 last_fix = (lat, lon);
             }
-            measurements.push(MeasurementRecord::Gps {
+            measurements.push(Measurement::Gps(GpsFix {
                 t: round_time(now.t),
                 lat: last_fix.0,
                 lon: last_fix.1,
                 sigma: o.reported_sigma,
                 quality,
-            });
+                height: None,
+                satellites: None,
+                speed: None,
+                track: None,
+                gps_time: None,
+                receiver: None,
+            }));
         }
     }
     (measurements, truth)
@@ -197,7 +164,7 @@ pub enum CalibrationData {
     Tachometer(Vec<TachometerPair>),
     Turns(Vec<MeasuredTurn>),
     /// The measurement lines of the still spell (gyro and wheels).
-    Stationary(Vec<MeasurementRecord>),
+    Stationary(Vec<Measurement>),
 }
 
 impl CalibrationData {
@@ -345,7 +312,7 @@ fn measured_turns(scenario: &Scenario, noise_deg: f64, seed: u64) -> Vec<Measure
             let predicted_rad: f64 = measurements
                 .iter()
                 .filter_map(|m| match *m {
-                    MeasurementRecord::Wheels { t, left, right } if t > start && t - 0.1 < end => {
+                    Measurement::Wheels(WheelSpeeds { t, left, right, .. }) if t > start && t - 0.1 < end => {
                         Some((right - left) / 1000.0 * 0.1 / axle)
                     }
                     _ => None,
@@ -361,14 +328,4 @@ fn measured_turns(scenario: &Scenario, noise_deg: f64, seed: u64) -> Vec<Measure
             }
         })
         .collect()
-}
-
-/// Writes one JSON object per line.
-pub fn write_json_lines<T: Serialize>(path: &Path, rows: &[T]) -> io::Result<()> {
-    let mut w = BufWriter::new(std::fs::File::create(path)?);
-    for row in rows {
-        serde_json::to_writer(&mut w, row)?;
-        w.write_all(b"\n")?;
-    }
-    w.flush()
 }

@@ -13,7 +13,7 @@
 //! [gyro]                        # emu::gyro_board::GyroBoardParams (sensor settings in [gyro.sensor])
 //! [gps]                         # emu::gps_receiver::ReceiverSettings (error model in [gps.errors])
 //!
-//! [datum]                       # geo_frame::Datum
+//! [datum]                       # locd_types::Datum
 //! lat = 34.018552
 //! lon = -118.289507
 //!
@@ -38,7 +38,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::emu::gps_receiver::ReceiverSettings;
 use crate::emu::gyro_board::GyroBoardParams;
-use crate::geo_frame::{Datum, GpsZone, GpsZoneKind};
+use crate::geo_frame::{GpsZone, GpsZoneKind};
+use locd_types::Datum;
 use crate::trajectory::Trajectory;
 use crate::world::RobotSettings;
 

@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use crate::motor_control::{DriveCommand, MotionLimits, MotorController};
 use crate::sensors::encoders::{EncoderSnapshot, FirmwareOdometry};
 use crate::trajectory::Trajectory;
-use crate::truth::Truth;
+use locd_types::Truth;
 
 /// The robot's geometry and errors: the `[robot]` section of a scenario.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

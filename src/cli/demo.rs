@@ -4,19 +4,17 @@
 //! pose against ground truth, the GPS state and the devices' health; when the scenario ends, the paper's Table 1 is
 //! computed on the very measurements the daemon handled, and the Figure 4 style plot is written.
 
-use super::eval::{evaluate, read_truth};
+use crate::config::emulated::EmulatedConfig;
 use crate::config::Config;
 use crate::daemon::{self, RunOptions};
-use crate::devices::gps::GpsConfig;
-use crate::devices::gyro::GyroConfig;
-use crate::devices::robot::RobotConfig;
-use crate::fusion::config::DatumConfig;
 use crate::measurement::Measurement;
+use crate::offline::eval::evaluate;
 use anyhow::Context;
 use hil_tests::rig::{Rig, RigOptions};
 use hil_tests::scenario::Scenario;
-use hil_tests::truth::Truth;
 use hil_tests::world::SharedWorld;
+use locd_types::json_lines::read_truth;
+use locd_types::Truth;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -47,37 +45,13 @@ pub fn demo(args: DemoArgs) -> anyhow::Result<()> {
 
 /// The daemon's config for the emulated devices in `dir`, calibrated as the scenario's robot really is (the state
 /// after `locd calibrate`), with the scenario's datum so the global pose is in the truth's frame.
-fn demo_config(scenario: &Scenario, dir: &Path) -> Config {
-    let mut config = Config {
-        robot: Some(RobotConfig {
-            path: dir.join("robot"),
-            ..RobotConfig::default()
-        }),
-        gyro: Some(GyroConfig {
-            path: dir.join("gyro"),
-            ..GyroConfig::default()
-        }),
-        gps: Some(GpsConfig {
-            path: dir.join("gps"),
-            ..GpsConfig::default()
-        }),
-        ..Config::default()
-    };
+fn demo_config<'a>(scenario: &Scenario, links: impl IntoIterator<Item = (&'a str, &'a Path)>, dir: &Path) -> Config {
     let robot = &scenario.robot;
-    let odometry = &mut config.estimator.odometry;
-    odometry.alpha_left = robot.alpha_left;
-    odometry.alpha_right = robot.alpha_right;
-    odometry.beta = robot.beta;
-    odometry.axle_length_m = robot.axle_m;
-    config.estimator.datum = Some(DatumConfig {
-        lat: scenario.datum.lat,
-        lon: scenario.datum.lon,
-        height: scenario.datum.height,
-        y_axis_bearing_deg: Some(scenario.datum.y_axis_bearing_deg),
-    });
-    config.server.socket = dir.join("locd.sock");
-    config.state.dir = dir.join("state");
-    config
+    EmulatedConfig::new(Config::default(), dir)
+        .links(links)
+        .calibrated(robot.alpha_left, robot.alpha_right, robot.beta, robot.axle_m)
+        .world_datum(scenario.datum)
+        .build()
 }
 
 async fn run(args: DemoArgs) -> anyhow::Result<()> {
@@ -105,7 +79,8 @@ async fn run(args: DemoArgs) -> anyhow::Result<()> {
         },
     )?;
 
-    let config = demo_config(&scenario, &dir);
+    let links = rig.devices.iter().map(|d| (d.name, d.link.as_path()));
+    let config = demo_config(&scenario, links, &dir);
     let (log_tx, mut log_rx) = tokio::sync::mpsc::unbounded_channel();
     let stop = CancellationToken::new();
     let options = RunOptions {
@@ -253,18 +228,21 @@ fn render(pose: &Value, truth: &Truth) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::validation::{Checker, Validate};
 
     #[test]
     fn demo_config_is_calibrated_and_valid() {
         let scenario = Scenario::load("triangle").unwrap();
         let dir = Path::new("/tmp/x");
-        let config = demo_config(&scenario, dir);
+        let (robot, gyro, gps) = (dir.join("robot"), dir.join("gyro"), dir.join("gps"));
+        let links = [("robot", robot.as_path()), ("gyro", gyro.as_path()), ("gps", gps.as_path())];
+        let config = demo_config(&scenario, links, dir);
         assert_eq!(config.estimator.odometry.beta, scenario.robot.beta);
         assert_eq!(config.estimator.odometry.alpha_left, scenario.robot.alpha_left);
-        assert_eq!(config.robot.unwrap().path, dir.join("robot"));
+        assert_eq!(config.robot.as_ref().unwrap().path, dir.join("robot"));
         assert_eq!(config.estimator.datum.unwrap().lat, scenario.datum.lat);
-        let mut check = crate::config::Checker::default();
-        crate::config::Validate::validate(&demo_config(&scenario, dir), &mut check);
+        let mut check = Checker::default();
+        config.validate(&mut check);
         assert!(check.problems().is_empty(), "{:?}", check.problems());
     }
 }

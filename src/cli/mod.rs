@@ -2,15 +2,13 @@
 
 pub mod calibrate;
 pub mod client;
+#[cfg(feature = "emulator")]
 pub mod demo;
 pub mod eval;
 pub mod replay;
 pub mod run;
 
-use crate::config::ConfigError;
-use crate::fusion::EstimatorConfig;
-use anyhow::Context;
-use std::path::Path;
+use crate::validation::ConfigError;
 use std::process::ExitCode;
 
 /// Global options.
@@ -54,23 +52,18 @@ pub fn init_logging(args: &LogArgs, quiet: bool) {
     let _ = result;
 }
 
-/// Turns a subcommand's result into the process exit status, printing the error.
+/// Turns a subcommand's result into the process exit status, printing the error: [`EXIT_CONFIG`] for a
+/// configuration error wherever it arose (`run`, `check-config` and the offline tools alike).
 pub fn exit(result: anyhow::Result<()>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("locd: {e:#}");
-            if e.downcast_ref::<ConfigError>().is_some() {
+            if e.chain().any(|cause| cause.is::<ConfigError>()) {
                 ExitCode::from(EXIT_CONFIG)
             } else {
                 ExitCode::FAILURE
             }
         }
     }
-}
-
-/// Loads an estimator configuration: the `[estimator]` table of a daemon config, or a file holding only it.
-pub fn load_estimator_config(path: &Path) -> anyhow::Result<EstimatorConfig> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    EstimatorConfig::from_toml_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }

@@ -16,7 +16,7 @@ use novatel::command::{Command, CommandOutcome, Dialect, Trigger};
 use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
-use crate::config::{Checker, Validate};
+use crate::validation::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::open_serial;
 use crate::devices::status::{wrong_device_message, DeviceState, DeviceStatus};

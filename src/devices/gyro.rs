@@ -9,7 +9,7 @@
 //! The per-chunk decoding is [`GyroIngest`], pure and clock-free, so replaying a raw recording gives the very
 //! samples the live task produced.
 
-use crate::config::{Checker, Validate};
+use crate::validation::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::{open_serial, OpenError};
 use crate::devices::status::DeviceState;

@@ -19,13 +19,13 @@ mod tests;
 pub use ingest::{gyropac_rate, RobotIngest};
 pub use motion::MotionCommand;
 
-use crate::config::{Checker, Validate};
+use crate::validation::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::open_serial;
 use crate::devices::status::DeviceState;
 use crate::devices::DeviceContext;
 use p2os::ModelOverrides;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::future::Future;
 use std::io;
 use std::path::PathBuf;
@@ -36,7 +36,7 @@ use tokio::sync::mpsc;
 const MISSING_RETRY_MAX: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// The `[robot]` section of the daemon's config.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobotConfig {
     /// Serial device of the robot. Default `/dev/ttyUSB0`.
@@ -96,7 +96,7 @@ fn factor_values(f: &ModelOverrides) -> [(&'static str, Option<f64>); 8] {
 ///
 /// The centre is the nominal rest value; the real rest value drifts with temperature, and that bias is the
 /// estimator's to remove, so the rates are emitted relative to this fixed centre.
-#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct GyropacConstants {
     /// Volts per ADC count. Default 5.0 / 1023 (10 bits over 0-5 V).

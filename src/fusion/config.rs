@@ -4,34 +4,28 @@
 //! Everything else is SI with the unit in the key's name where it is not obvious. Every field has a default, so an
 //! empty table is a valid configuration for a nominal Pioneer AT with the paper's filter.
 
-use serde::Deserialize;
-use thiserror::Error;
-
-/// A configuration value that is out of range, named by its key.
-#[derive(Debug, Error, PartialEq)]
-pub enum ConfigError {
-    #[error("estimator.{key}: {message}")]
-    OutOfRange { key: &'static str, message: String },
-    #[error("{0}")]
-    Parse(String),
-}
+use crate::validation::{parse_toml, Checker, ConfigError, Validate};
+use locd_types::Datum;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 /// The whole estimator configuration.
-#[derive(Clone, Debug, PartialEq, Deserialize, Default)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
     pub odometry: OdometryConfig,
     pub kalman: KalmanConfig,
-    pub gyro: GyroConfig,
-    pub gps: GpsConfig,
+    pub gyro: GyroBiasConfig,
+    pub gps: GpsSwitchConfig,
     pub pose_noise: PoseNoiseConfig,
     /// Geodetic origin and orientation of the local frame. Absent: taken from the first good fix, with the
     /// orientation aligned from the GPS track.
-    pub datum: Option<DatumConfig>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub datum: Option<Datum>,
 }
 
 /// Calibrated odometry, paper section 2.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OdometryConfig {
     /// Encoder-to-true speed factor of the left wheel pair (paper's alpha; `locd calibrate alpha`). Default 1.
@@ -83,7 +77,7 @@ impl Default for OdometryConfig {
 ///
 /// The paper's step is one SIP period, 0.1 s. We step the filter on every gyro sample, so Q is scaled by
 /// dt / `q_reference_step_s` (the process noise is a random walk: its variance grows with time, not with steps).
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct KalmanConfig {
     /// Diagonal of Q per reference step: [(mm/s)^2, (mm/s)^2, (rad/s)^2]. Default the paper's [1.92, 1.92, 1e-4].
@@ -108,9 +102,9 @@ impl Default for KalmanConfig {
 }
 
 /// The gyro and its bias (issue 3, "Bias").
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct GyroConfig {
+pub struct GyroBiasConfig {
     /// Use the gyro at all. Default true; false runs calibrated odometry only.
     pub enabled: bool,
     /// Length of the start-up bias window, seconds, during which the wheels must report standing still. Default 5 s.
@@ -135,9 +129,9 @@ pub struct GyroConfig {
     pub wheels_timeout_s: f64,
 }
 
-impl Default for GyroConfig {
+impl Default for GyroBiasConfig {
     fn default() -> Self {
-        GyroConfig {
+        GyroBiasConfig {
             enabled: true,
             bias_window_s: 5.0,
             still_settle_s: 0.3,
@@ -151,9 +145,9 @@ impl Default for GyroConfig {
 }
 
 /// GPS switching in time (paper section 4.2) with hysteresis, gating and heading alignment.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct GpsConfig {
+pub struct GpsSwitchConfig {
     /// A fix of quality `good` with 1-sigma at or below this, metres, counts towards (re)gaining GPS. Default 2 m
     /// (the paper's receiver gives 0.8 m).
     pub good_sigma_m: f64,
@@ -183,9 +177,9 @@ pub struct GpsConfig {
     pub align_max_turn_deg: f64,
 }
 
-impl Default for GpsConfig {
+impl Default for GpsSwitchConfig {
     fn default() -> Self {
-        GpsConfig {
+        GpsSwitchConfig {
             good_sigma_m: 2.0,
             lost_sigma_m: 3.0,
             min_satellites: 4,
@@ -203,7 +197,7 @@ impl Default for GpsConfig {
 
 /// How fast the dead-reckoned pose's covariance grows (the filter's own P covers only the rates over one step; the
 /// pose error is dominated by what calibration left, so it is modelled as random walks in distance and time).
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PoseNoiseConfig {
     /// Along-track error per square root of distance, m/sqrt(m). Default 0.02 (20 cm after 100 m).
@@ -230,178 +224,159 @@ impl Default for PoseNoiseConfig {
     }
 }
 
-/// The geodetic anchor of the local frame.
-#[derive(Clone, Copy, Debug, PartialEq, Deserialize, serde::Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct DatumConfig {
-    /// WGS-84 latitude of the local origin, degrees.
-    pub lat: f64,
-    /// WGS-84 longitude of the local origin, degrees.
-    pub lon: f64,
-    /// Height of the origin above the WGS-84 ellipsoid, metres. Default 0.
+/// A TOML document holding the estimator's settings: a daemon config, whose `[estimator]` table they are (its other
+/// sections are the daemon's business and not looked at), or a file holding only them.
+#[derive(Deserialize)]
+struct DaemonConfigDocument {
     #[serde(default)]
-    pub height: f64,
-    /// Bearing of the local +y axis (the robot's heading at start), degrees clockwise from true north. Absent: the
-    /// bearing is aligned from the GPS track.
-    #[serde(default)]
-    pub y_axis_bearing_deg: Option<f64>,
+    estimator: EstimatorConfig,
+}
+
+impl Validate for DaemonConfigDocument {
+    fn validate(&self, check: &mut Checker) {
+        check.nested("estimator", &self.estimator);
+    }
 }
 
 impl EstimatorConfig {
     /// Parses a TOML document: its `[estimator]` table if it has one (the daemon's config), else the whole document
-    /// (a file holding only the estimator's settings).
-    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
-        let cfg: EstimatorConfig = match table.get("estimator") {
-            Some(v) => v
-                .clone()
-                .try_into()
-                .map_err(|e: toml::de::Error| ConfigError::Parse(e.to_string()))?,
-            None => toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?,
-        };
-        cfg.validate()?;
-        Ok(cfg)
+    /// (a file holding only the estimator's settings). Errors name `file`, the line and the key as written.
+    pub fn parse(text: &str, file: &Path) -> Result<Self, ConfigError> {
+        let daemon_config = toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key("estimator"));
+        if daemon_config {
+            parse_toml::<DaemonConfigDocument>(text, file).map(|d| d.estimator)
+        } else {
+            parse_toml(text, file)
+        }
     }
 
-    /// Checks every value's range; the error names the key.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        fn positive(key: &'static str, v: f64) -> Result<(), ConfigError> {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(ConfigError::OutOfRange {
-                    key,
-                    message: format!("must be a finite number > 0, got {v}"),
-                })
-            }
-        }
-        fn non_negative(key: &'static str, v: f64) -> Result<(), ConfigError> {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(ConfigError::OutOfRange {
-                    key,
-                    message: format!("must be a finite number >= 0, got {v}"),
-                })
-            }
-        }
-        let o = &self.odometry;
-        positive("odometry.alpha_left", o.alpha_left)?;
-        positive("odometry.alpha_right", o.alpha_right)?;
-        positive("odometry.beta", o.beta)?;
-        positive("odometry.axle_length_m", o.axle_length_m)?;
-        non_negative("odometry.still_speed_mm_s", o.still_speed_mm_s)?;
-        positive("odometry.max_gap_s", o.max_gap_s)?;
-        let k = &self.kalman;
-        for v in k.q {
-            non_negative("kalman.q", v)?;
-        }
-        for v in k.r {
-            positive("kalman.r", v)?;
-        }
-        for v in k.p0 {
-            positive("kalman.p0", v)?;
-        }
-        positive("kalman.q_reference_step_s", k.q_reference_step_s)?;
-        let g = &self.gyro;
-        positive("gyro.bias_window_s", g.bias_window_s)?;
-        non_negative("gyro.still_settle_s", g.still_settle_s)?;
-        positive("gyro.zupt_window_s", g.zupt_window_s)?;
-        if !(g.zupt_weight > 0.0 && g.zupt_weight <= 1.0) {
-            return Err(ConfigError::OutOfRange {
-                key: "gyro.zupt_weight",
-                message: format!("must be in (0, 1], got {}", g.zupt_weight),
-            });
-        }
-        if let Some(b) = g.initial_bias_deg_s {
-            if !(b.is_finite() && b.abs() <= 64.0) {
-                return Err(ConfigError::OutOfRange {
-                    key: "gyro.initial_bias_deg_s",
-                    message: format!("must be within the sensor's +-64 deg/s, got {b}"),
-                });
-            }
-        }
-        positive("gyro.timeout_s", g.timeout_s)?;
-        positive("gyro.wheels_timeout_s", g.wheels_timeout_s)?;
-        let s = &self.gps;
-        positive("gps.good_sigma_m", s.good_sigma_m)?;
-        positive("gps.lost_sigma_m", s.lost_sigma_m)?;
-        if s.lost_sigma_m < s.good_sigma_m {
-            return Err(ConfigError::OutOfRange {
-                key: "gps.lost_sigma_m",
-                message: format!(
-                    "must be >= gps.good_sigma_m ({}), got {}",
-                    s.good_sigma_m, s.lost_sigma_m
-                ),
-            });
-        }
-        if s.regain_fixes == 0 {
-            return Err(ConfigError::OutOfRange {
-                key: "gps.regain_fixes",
-                message: "must be >= 1".into(),
-            });
-        }
-        non_negative("gps.regain_min_s", s.regain_min_s)?;
-        positive("gps.fix_timeout_s", s.fix_timeout_s)?;
-        positive("gps.gate_sigmas", s.gate_sigmas)?;
-        non_negative("gps.gate_margin_m", s.gate_margin_m)?;
-        positive("gps.align_min_distance_m", s.align_min_distance_m)?;
-        positive("gps.align_max_turn_deg", s.align_max_turn_deg)?;
-        let n = &self.pose_noise;
-        non_negative("pose_noise.distance_sigma_per_sqrt_m", n.distance_sigma_per_sqrt_m)?;
-        non_negative(
-            "pose_noise.gyro_heading_sigma_per_sqrt_s",
-            n.gyro_heading_sigma_per_sqrt_s,
-        )?;
-        non_negative(
-            "pose_noise.odometry_heading_sigma_per_sqrt_m",
-            n.odometry_heading_sigma_per_sqrt_m,
-        )?;
-        non_negative(
-            "pose_noise.odometry_heading_sigma_per_sqrt_rad",
-            n.odometry_heading_sigma_per_sqrt_rad,
-        )?;
-        positive("pose_noise.unaligned_heading_var", n.unaligned_heading_var)?;
-        if let Some(d) = &self.datum {
-            if !(d.lat.is_finite() && d.lat.abs() <= 90.0) {
-                return Err(ConfigError::OutOfRange {
-                    key: "datum.lat",
-                    message: format!("must be in [-90, 90], got {}", d.lat),
-                });
-            }
-            if !(d.lon.is_finite() && d.lon.abs() <= 180.0) {
-                return Err(ConfigError::OutOfRange {
-                    key: "datum.lon",
-                    message: format!("must be in [-180, 180], got {}", d.lon),
-                });
-            }
-            if !d.height.is_finite() {
-                return Err(ConfigError::OutOfRange {
-                    key: "datum.height",
-                    message: "must be finite".into(),
-                });
-            }
-            if let Some(b) = d.y_axis_bearing_deg {
-                if !b.is_finite() {
-                    return Err(ConfigError::OutOfRange {
-                        key: "datum.y_axis_bearing_deg",
-                        message: "must be finite".into(),
-                    });
-                }
-            }
-        }
-        Ok(())
+    /// Reads `path` and [`EstimatorConfig::parse`]s it.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::unreadable(path, &e))?;
+        EstimatorConfig::parse(&text, path)
     }
 }
 
-/// So the daemon's config can hold `[estimator]` as a section: range problems reported against their dotted key.
-impl crate::config::Validate for EstimatorConfig {
-    fn validate(&self, check: &mut crate::config::Checker) {
-        match EstimatorConfig::validate(self) {
-            Ok(()) => {}
-            Err(ConfigError::OutOfRange { key, message }) => check.require(key, false, || message),
-            Err(e) => check.require("", false, || e.to_string()),
+/// `value` must be finite and above zero.
+fn positive(check: &mut Checker, key: &str, value: f64) {
+    check.require(key, value.is_finite() && value > 0.0, || {
+        format!("must be a finite number > 0, got {value}")
+    });
+}
+
+/// `value` must be finite and not below zero.
+fn non_negative(check: &mut Checker, key: &str, value: f64) {
+    check.require(key, value.is_finite() && value >= 0.0, || {
+        format!("must be a finite number >= 0, got {value}")
+    });
+}
+
+impl Validate for EstimatorConfig {
+    fn validate(&self, check: &mut Checker) {
+        check.nested("odometry", &self.odometry);
+        check.nested("kalman", &self.kalman);
+        check.nested("gyro", &self.gyro);
+        check.nested("gps", &self.gps);
+        check.nested("pose_noise", &self.pose_noise);
+        if let Some(datum) = &self.datum {
+            check.section("datum", |check| validate_datum(datum, check));
         }
+    }
+}
+
+impl Validate for OdometryConfig {
+    fn validate(&self, check: &mut Checker) {
+        positive(check, "alpha_left", self.alpha_left);
+        positive(check, "alpha_right", self.alpha_right);
+        positive(check, "beta", self.beta);
+        positive(check, "axle_length_m", self.axle_length_m);
+        non_negative(check, "still_speed_mm_s", self.still_speed_mm_s);
+        positive(check, "max_gap_s", self.max_gap_s);
+    }
+}
+
+impl Validate for KalmanConfig {
+    fn validate(&self, check: &mut Checker) {
+        for v in self.q {
+            non_negative(check, "q", v);
+        }
+        for v in self.r {
+            positive(check, "r", v);
+        }
+        for v in self.p0 {
+            positive(check, "p0", v);
+        }
+        positive(check, "q_reference_step_s", self.q_reference_step_s);
+    }
+}
+
+impl Validate for GyroBiasConfig {
+    fn validate(&self, check: &mut Checker) {
+        positive(check, "bias_window_s", self.bias_window_s);
+        non_negative(check, "still_settle_s", self.still_settle_s);
+        positive(check, "zupt_window_s", self.zupt_window_s);
+        check.require("zupt_weight", self.zupt_weight > 0.0 && self.zupt_weight <= 1.0, || {
+            format!("must be in (0, 1], got {}", self.zupt_weight)
+        });
+        if let Some(b) = self.initial_bias_deg_s {
+            check.require("initial_bias_deg_s", b.is_finite() && b.abs() <= 64.0, || {
+                format!("must be within the sensor's +-64 deg/s, got {b}")
+            });
+        }
+        positive(check, "timeout_s", self.timeout_s);
+        positive(check, "wheels_timeout_s", self.wheels_timeout_s);
+    }
+}
+
+impl Validate for GpsSwitchConfig {
+    fn validate(&self, check: &mut Checker) {
+        positive(check, "good_sigma_m", self.good_sigma_m);
+        positive(check, "lost_sigma_m", self.lost_sigma_m);
+        check.require("lost_sigma_m", self.lost_sigma_m >= self.good_sigma_m, || {
+            format!(
+                "must be >= gps.good_sigma_m ({}), got {}",
+                self.good_sigma_m, self.lost_sigma_m
+            )
+        });
+        check.require("regain_fixes", self.regain_fixes >= 1, || "must be >= 1".into());
+        non_negative(check, "regain_min_s", self.regain_min_s);
+        positive(check, "fix_timeout_s", self.fix_timeout_s);
+        positive(check, "gate_sigmas", self.gate_sigmas);
+        non_negative(check, "gate_margin_m", self.gate_margin_m);
+        positive(check, "align_min_distance_m", self.align_min_distance_m);
+        positive(check, "align_max_turn_deg", self.align_max_turn_deg);
+    }
+}
+
+impl Validate for PoseNoiseConfig {
+    fn validate(&self, check: &mut Checker) {
+        non_negative(check, "distance_sigma_per_sqrt_m", self.distance_sigma_per_sqrt_m);
+        non_negative(check, "gyro_heading_sigma_per_sqrt_s", self.gyro_heading_sigma_per_sqrt_s);
+        non_negative(
+            check,
+            "odometry_heading_sigma_per_sqrt_m",
+            self.odometry_heading_sigma_per_sqrt_m,
+        );
+        non_negative(
+            check,
+            "odometry_heading_sigma_per_sqrt_rad",
+            self.odometry_heading_sigma_per_sqrt_rad,
+        );
+        positive(check, "unaligned_heading_var", self.unaligned_heading_var);
+    }
+}
+
+/// The datum's ranges (`[estimator.datum]`; the type is shared with the emulated world, which checks its own).
+fn validate_datum(d: &Datum, check: &mut Checker) {
+    check.require("lat", d.lat.is_finite() && d.lat.abs() <= 90.0, || {
+        format!("must be in [-90, 90], got {}", d.lat)
+    });
+    check.require("lon", d.lon.is_finite() && d.lon.abs() <= 180.0, || {
+        format!("must be in [-180, 180], got {}", d.lon)
+    });
+    check.require("height", d.height.is_finite(), || "must be finite".into());
+    if let Some(b) = d.y_axis_bearing_deg {
+        check.require("y_axis_bearing_deg", b.is_finite(), || "must be finite".into());
     }
 }
 
@@ -409,9 +384,13 @@ impl crate::config::Validate for EstimatorConfig {
 mod tests {
     use super::*;
 
+    fn parse(text: &str) -> Result<EstimatorConfig, ConfigError> {
+        EstimatorConfig::parse(text, Path::new("test.toml"))
+    }
+
     #[test]
     fn empty_document_gives_the_papers_filter() {
-        let cfg = EstimatorConfig::from_toml_str("").unwrap();
+        let cfg = parse("").unwrap();
         assert_eq!(cfg.kalman.q, [1.92, 1.92, 1e-4]);
         assert_eq!(cfg.kalman.r, [0.832, 0.832, 1e-6]);
         assert_eq!(cfg.gyro.bias_window_s, 5.0);
@@ -420,30 +399,37 @@ mod tests {
 
     #[test]
     fn the_documented_example_file_holds_exactly_the_defaults() {
-        let cfg = EstimatorConfig::from_toml_str(include_str!("../../config/estimator.toml")).unwrap();
+        let cfg = parse(include_str!("../../config/estimator.toml")).unwrap();
         assert_eq!(cfg, EstimatorConfig::default());
     }
 
     #[test]
     fn estimator_table_of_a_daemon_config_is_used() {
         let text = "[robot]\nport = \"/dev/ttyS0\"\n[estimator.odometry]\nbeta = 1.11\n[estimator.datum]\nlat = 34.0\nlon = -118.0\n";
-        let cfg = EstimatorConfig::from_toml_str(text).unwrap();
+        let cfg = parse(text).unwrap();
         assert_eq!(cfg.odometry.beta, 1.11);
         assert_eq!(cfg.datum.unwrap().y_axis_bearing_deg, None);
     }
 
     #[test]
-    fn unknown_keys_and_bad_ranges_are_errors_naming_the_key() {
-        let e = EstimatorConfig::from_toml_str("[odometry]\nbetta = 1.0\n").unwrap_err();
-        assert!(e.to_string().contains("betta"), "{e}");
-        let e = EstimatorConfig::from_toml_str("[odometry]\nbeta = -1.0\n").unwrap_err();
+    fn unknown_keys_and_bad_ranges_are_errors_naming_file_line_and_key() {
+        let e = parse("[odometry]\nbetta = 1.0\n").unwrap_err();
+        assert_eq!((e.line, e.key.as_deref()), (Some(2), Some("odometry.betta")), "{e}");
+        let e = parse("[odometry]\nbeta = -1.0\n").unwrap_err();
         assert_eq!(
             e.to_string(),
-            "estimator.odometry.beta: must be a finite number > 0, got -1"
+            "test.toml:2:1: odometry.beta: must be a finite number > 0, got -1"
         );
-        let e = EstimatorConfig::from_toml_str("[gps]\ngood_sigma_m = 5.0\nlost_sigma_m = 3.0\n").unwrap_err();
-        assert!(e.to_string().starts_with("estimator.gps.lost_sigma_m"), "{e}");
-        let mut check = crate::config::Checker::default();
+        let e = parse("[robot]\n[estimator.odometry]\n\nbeta = -1.0\n").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "test.toml:4:1: estimator.odometry.beta: must be a finite number > 0, got -1"
+        );
+        let e = parse("[gps]\ngood_sigma_m = 5.0\nlost_sigma_m = 3.0\n").unwrap_err();
+        assert!(e.to_string().starts_with("test.toml:3:1: gps.lost_sigma_m: must be >="), "{e}");
+        let e = parse("[estimator.datum]\nlat = 91.0\nlon = 0.0\n").unwrap_err();
+        assert_eq!((e.line, e.key.as_deref()), (Some(2), Some("estimator.datum.lat")), "{e}");
+        let mut check = Checker::default();
         let bad = EstimatorConfig {
             odometry: OdometryConfig {
                 axle_length_m: 0.0,
@@ -453,5 +439,33 @@ mod tests {
         };
         check.nested("estimator", &bad);
         assert_eq!(check.problems()[0].0, "estimator.odometry.axle_length_m");
+    }
+
+    #[test]
+    fn every_problem_is_reported_not_only_the_first() {
+        let mut check = Checker::default();
+        let bad = EstimatorConfig {
+            gyro: GyroBiasConfig {
+                zupt_weight: 0.0,
+                initial_bias_deg_s: Some(70.0),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        bad.validate(&mut check);
+        let keys: Vec<_> = check.problems().iter().map(|(k, _)| k.as_str()).collect();
+        assert_eq!(keys, ["gyro.zupt_weight", "gyro.initial_bias_deg_s"]);
+    }
+
+    #[test]
+    fn serializes_to_toml_that_parses_back_to_the_same_config() {
+        let cfg = EstimatorConfig {
+            datum: Some(Datum {
+                y_axis_bearing_deg: Some(12.5),
+                ..Datum::default()
+            }),
+            ..Default::default()
+        };
+        assert_eq!(parse(&toml::to_string(&cfg).unwrap()).unwrap(), cfg);
     }
 }

@@ -12,7 +12,7 @@
 //! steps in between and through an outage. Without a configured bearing, the rotation between the dead-reckoning
 //! frame and the datum frame is aligned from the GPS track over a straight stretch.
 
-use super::config::{DatumConfig, GpsConfig, PoseNoiseConfig};
+use super::config::{GpsSwitchConfig, PoseNoiseConfig};
 use super::dead_reckoning::{CovariantPose, Step};
 use super::odometry::{heading_of, Pose2};
 use crate::geodesy::{Datum, Geodetic, LocalFrame};
@@ -71,7 +71,7 @@ struct AlignStart {
 /// The switch and the global pose it maintains.
 #[derive(Clone, Debug)]
 pub struct GpsSwitch {
-    cfg: GpsConfig,
+    cfg: GpsSwitchConfig,
     noise: PoseNoiseConfig,
     frame: Option<LocalFrame>,
     height_known: bool,
@@ -104,7 +104,7 @@ pub struct DeadReckoningAt {
 }
 
 impl GpsSwitch {
-    pub fn new(cfg: &GpsConfig, noise: &PoseNoiseConfig, datum: Option<&DatumConfig>) -> Self {
+    pub fn new(cfg: &GpsSwitchConfig, noise: &PoseNoiseConfig, datum: Option<&locd_types::Datum>) -> Self {
         let mut s = GpsSwitch {
             cfg: cfg.clone(),
             noise: noise.clone(),

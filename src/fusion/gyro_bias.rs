@@ -6,7 +6,7 @@
 //! not used: the chassis rocks after stopping, and a SIP reports the start of motion up to one SIP period after the
 //! gyro already sees it.
 
-use super::config::GyroConfig;
+use super::config::GyroBiasConfig;
 use serde::Serialize;
 use std::collections::VecDeque;
 
@@ -71,7 +71,7 @@ impl StillSpell {
 /// The bias estimator. Feed it every raw gyro sample with whether the robot stands still right now.
 #[derive(Clone, Debug)]
 pub struct GyroBiasEstimator {
-    cfg: GyroConfig,
+    cfg: GyroBiasConfig,
     state: GyroBiasState,
     bias: Option<f64>,
     spread: Option<f64>,
@@ -82,7 +82,7 @@ pub struct GyroBiasEstimator {
 }
 
 impl GyroBiasEstimator {
-    pub fn new(cfg: &GyroConfig) -> Self {
+    pub fn new(cfg: &GyroBiasConfig) -> Self {
         GyroBiasEstimator {
             cfg: cfg.clone(),
             state: if cfg.initial_bias_deg_s.is_some() {
@@ -196,8 +196,8 @@ mod tests {
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
 
-    fn cfg() -> GyroConfig {
-        GyroConfig::default()
+    fn cfg() -> GyroBiasConfig {
+        GyroBiasConfig::default()
     }
 
     #[test]
@@ -243,7 +243,7 @@ mod tests {
 
     #[test]
     fn a_configured_bias_is_trusted_at_once_and_refined_while_still() {
-        let mut est = GyroBiasEstimator::new(&GyroConfig {
+        let mut est = GyroBiasEstimator::new(&GyroBiasConfig {
             initial_bias_deg_s: Some(0.35),
             ..cfg()
         });

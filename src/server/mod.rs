@@ -16,7 +16,7 @@ use crate::clock::Clock;
 use crate::devices::status::DeviceStatus;
 use crate::protocol::reply::{EstimatorReport, MarkReport};
 use crate::protocol::snapshot::PoseSnapshot;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -29,7 +29,7 @@ use tokio_util::task::TaskTracker;
 pub use listener::{ListenError, Listeners};
 
 /// The `[server]` section of the config file.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServerConfig {
     /// Path of the Unix socket (used when systemd does not pass one in).

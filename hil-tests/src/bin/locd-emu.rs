@@ -11,6 +11,7 @@ use hil_tests::emu::robot::RobotModel;
 use hil_tests::offline;
 use hil_tests::rig::{Rig, RigOptions};
 use hil_tests::scenario::{Scenario, BUILTIN};
+use locd_types::json_lines::write_json_lines;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -101,8 +102,8 @@ fn run_offline(name: &str, out: &Path, seed: Option<u64>) -> Result<()> {
     let (measurements, truth) = offline::generate(&scenario, seed);
     let m_path = out.join("measurements.jsonl");
     let t_path = out.join("truth.jsonl");
-    offline::write_json_lines(&m_path, &measurements).with_context(|| format!("writing {}", m_path.display()))?;
-    offline::write_json_lines(&t_path, &truth).with_context(|| format!("writing {}", t_path.display()))?;
+    write_json_lines(&m_path, &measurements).with_context(|| format!("writing {}", m_path.display()))?;
+    write_json_lines(&t_path, &truth).with_context(|| format!("writing {}", t_path.display()))?;
     eprintln!(
         "{}: {} measurements -> {}, {} truth rows -> {}",
         scenario.name,

@@ -25,10 +25,11 @@ use novatel::oem3_pos::Oem3Pos;
 use novatel::solution_tail::SolutionTail;
 use serde::{Deserialize, Serialize};
 
-use crate::geo_frame::{Datum, GpsZone};
+use crate::geo_frame::GpsZone;
+use locd_types::civil::civil_from_days;
+use locd_types::{Datum, Truth};
 use crate::geodesy_ref::{local_bearing, local_to_geodetic};
 use crate::sensors::gps::{GpsErrorModel, GpsErrorSettings, GpsObservation, GpsRegime};
-use crate::truth::Truth;
 
 /// GPS minus UTC, seconds (since 2017).
 pub const LEAP_SECONDS: f64 = 18.0;
@@ -489,20 +490,6 @@ pub fn utc_of(gps_ms: u64) -> UtcTime {
         day,
         seconds: ms_of_day as f64 / 1000.0,
     }
-}
-
-/// Proleptic Gregorian date of a day count since 1970-01-01 (the 400-year era arithmetic).
-fn civil_from_days(days: i64) -> (i64, u32, u32) {
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    let year = yoe + era * 400 + if month <= 2 { 1 } else { 0 };
-    (year, month, day)
 }
 
 fn gga(obs: &GpsObservation, f: &FixValues, utc: UtcTime) -> String {

@@ -7,7 +7,7 @@
 //! corrupted bytes).
 
 use crate::sensors::gyro::{GyroSensor, GyroSensorParams};
-use crate::truth::Truth;
+use locd_types::Truth;
 use gyro_adc::{command::RATE_RANGE_HZ, Command, Flags, Identity, Line, LineReader, Reply, SampleFrame};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};

@@ -2,7 +2,7 @@
 
 use crate::emu::gyro_board::GyroBoard;
 use crate::emu::line::SharedLineFaults;
-use crate::truth::Truth;
+use locd_types::Truth;
 use std::sync::{Arc, Mutex};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::time::Instant;

@@ -2,7 +2,7 @@
 
 use super::*;
 use crate::clock::Clock;
-use crate::config::{Checker, Validate};
+use crate::validation::{Checker, Validate};
 use crate::devices::split_batches;
 use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::devices::{DeviceContext, DeviceKind};

@@ -1,0 +1,5 @@
+//! The estimator away from the devices: replaying recordings and measurement files, and scoring the paper's three
+//! techniques against ground truth. `locd replay` and `locd eval` print what these compute.
+
+pub mod eval;
+pub mod replay;
