@@ -13,10 +13,11 @@ use std::hint::black_box;
 use std::io::Write;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use locd::cli::replay::{read_measurements, replay};
 use locd::fusion::kalman::{LinearKalman, PaperModel};
 use locd::fusion::{Estimator, EstimatorConfig};
 use locd::measurement::{GpsFix, GpsQuality, GyroRate, GyroSource, Measurement, WheelSpeeds};
+use locd::offline::replay::replay;
+use locd_types::json_lines::read_measurements;
 use nalgebra::{SMatrix, SVector};
 
 /// Seconds of the generated run.

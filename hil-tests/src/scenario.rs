@@ -39,9 +39,9 @@ use serde::{Deserialize, Serialize};
 use crate::emu::gps_receiver::ReceiverSettings;
 use crate::emu::gyro_board::GyroBoardParams;
 use crate::geo_frame::{GpsZone, GpsZoneKind};
-use locd_types::Datum;
 use crate::trajectory::Trajectory;
 use crate::world::RobotSettings;
+use locd_types::Datum;
 
 /// Which calibration data a scenario produces.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -11,7 +11,7 @@ use support::{Client, Daemon, EmulatedRobot, Scratch};
 fn live_devices_stream_poses_and_sigterm_leaves_a_clean_recording() {
     let scratch = Scratch::new("devices");
     let emu = EmulatedRobot::start(&scratch.dir, false);
-    let config = scratch.config(&emu.config());
+    let config = scratch.config_for(&emu);
     let record = scratch.path("rec");
     let mut daemon = Daemon::start_with(&config, &scratch.socket(), &["--record".as_ref(), record.as_os_str()]);
     let mut c = Client::connect(&scratch.socket());

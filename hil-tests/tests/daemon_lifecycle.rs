@@ -12,7 +12,7 @@ use support::{Client, Daemon, Scratch, LOCD};
 #[test]
 fn version_on_connect_errors_keep_the_connection_and_sigterm_exits_cleanly() {
     let scratch = Scratch::new("lifecycle");
-    let config = scratch.config_with_absent_devices("");
+    let config = scratch.config_with_absent_devices();
     let mut daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
     let version = c.next().unwrap();
@@ -79,7 +79,7 @@ fn version_on_connect_errors_keep_the_connection_and_sigterm_exits_cleanly() {
 #[test]
 fn sigint_exits_cleanly_too() {
     let scratch = Scratch::new("sigint");
-    let mut daemon = Daemon::start(&scratch.config_with_absent_devices(""), &scratch.socket());
+    let mut daemon = Daemon::start(&scratch.config_with_absent_devices(), &scratch.socket());
     let (status, took) = daemon.stop(rustix::process::Signal::INT);
     assert_eq!(status.code(), Some(0));
     assert!(took < Duration::from_secs(2), "{took:?}");
@@ -89,7 +89,7 @@ fn sigint_exits_cleanly_too() {
 #[test]
 fn a_second_daemon_on_the_same_socket_fails_clearly() {
     let scratch = Scratch::new("second");
-    let config = scratch.config_with_absent_devices("");
+    let config = scratch.config_with_absent_devices();
     let mut first = Daemon::start(&config, &scratch.socket());
     let second = Command::new(LOCD)
         .args(["run", "--config"])
@@ -110,7 +110,7 @@ fn a_second_daemon_on_the_same_socket_fails_clearly() {
 #[test]
 fn a_stale_socket_from_a_crash_is_replaced() {
     let scratch = Scratch::new("stale");
-    let config = scratch.config_with_absent_devices("");
+    let config = scratch.config_with_absent_devices();
     let mut crashed = Daemon::start(&config, &scratch.socket());
     crashed.stop(rustix::process::Signal::KILL);
     assert!(scratch.socket().exists(), "SIGKILL leaves the socket behind");
@@ -172,7 +172,7 @@ fn config_errors_name_file_line_and_key() {
 #[test]
 fn check_config_validates_without_starting() {
     let scratch = Scratch::new("check");
-    let good = scratch.config_with_absent_devices("");
+    let good = scratch.config_with_absent_devices();
     let out = Command::new(LOCD).arg("check-config").arg(&good).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains(": ok"));
@@ -191,7 +191,7 @@ fn check_config_validates_without_starting() {
 #[test]
 fn client_commands_talk_to_the_daemon() {
     let scratch = Scratch::new("clients");
-    let mut daemon = Daemon::start(&scratch.config_with_absent_devices(""), &scratch.socket());
+    let mut daemon = Daemon::start(&scratch.config_with_absent_devices(), &scratch.socket());
     let run = |args: &[&str]| {
         let out = Command::new(LOCD)
             .args(args)
@@ -230,7 +230,7 @@ fn client_commands_talk_to_the_daemon() {
 #[test]
 fn marks_survive_a_restart() {
     let scratch = Scratch::new("marks");
-    let config = scratch.config_with_absent_devices("");
+    let config = scratch.config_with_absent_devices();
     let mut daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
     c.next().unwrap();

@@ -11,10 +11,10 @@ use std::time::Duration;
 
 use hil_tests::emu::gps_pty::GpsEmulator;
 use hil_tests::emu::gps_receiver::{utc_of, GpsReceiver, ReceiverSettings};
-use hil_tests::geo_frame::Datum;
 use hil_tests::geodesy_ref::geodetic_to_local;
 use hil_tests::pty::PtyDevice;
 use hil_tests::world::{RobotSettings, SharedWorld, World};
+use locd_types::Datum;
 
 fn scratch_dir() -> PathBuf {
     let nanos = std::time::SystemTime::now()

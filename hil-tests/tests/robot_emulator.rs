@@ -534,7 +534,7 @@ async fn locd_emu_serves_robot_gyro_and_gps_links_and_cleans_up_on_sigterm() {
     assert!(!robot.exists() && !gyro.exists() && !gps.exists(), "links removed");
     // Ground truth at 100 Hz for as long as it ran (well under a second here).
     let text = std::fs::read_to_string(&truth).unwrap();
-    let rows: Vec<hil_tests::truth::Truth> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let rows: Vec<locd_types::Truth> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert!(rows.len() >= 30, "{} truth rows", rows.len());
     let last = rows.last().unwrap();
     assert!(

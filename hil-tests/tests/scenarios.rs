@@ -3,9 +3,9 @@
 //! errors give dead reckoning the paper's error levels.
 
 use hil_tests::geo_frame::GpsZoneKind;
-use hil_tests::offline::{self, CalibrationData, GpsQualityRecord, MeasurementRecord, Side};
+use hil_tests::offline::{self, CalibrationData, Side};
 use hil_tests::scenario::{builtin_names, Scenario};
-use hil_tests::truth::Truth;
+use locd_types::{GpsFix, GpsQuality, GyroRate, Measurement, Truth, WheelSpeeds};
 
 fn run_truth(s: &Scenario) -> Vec<Truth> {
     offline::generate(s, s.seed).1
@@ -121,14 +121,14 @@ fn outdoor_passes_table_2_points_and_loses_gps_near_a_b_and_c_d() {
     let mut back_lost = 0;
     let mut degraded = 0;
     for rec in &m {
-        if let MeasurementRecord::Gps { t: time, quality, .. } = rec {
+        if let Measurement::Gps(GpsFix { t: time, quality, .. }) = rec {
             let r = truth_at(*time);
             match quality {
-                GpsQualityRecord::None if r.y > 6.0 && r.y < 9.0 && r.x > 0.0 => out_lost += 1,
-                GpsQualityRecord::None if r.y > 5.0 && r.y < 8.5 && r.x < -0.5 => back_lost += 1,
-                GpsQualityRecord::None => panic!("fix lost away from a-b and c-d at {:?}", r),
-                GpsQualityRecord::Degraded => degraded += 1,
-                GpsQualityRecord::Good => {}
+                GpsQuality::None if r.y > 6.0 && r.y < 9.0 && r.x > 0.0 => out_lost += 1,
+                GpsQuality::None if r.y > 5.0 && r.y < 8.5 && r.x < -0.5 => back_lost += 1,
+                GpsQuality::None => panic!("fix lost away from a-b and c-d at {:?}", r),
+                GpsQuality::Degraded => degraded += 1,
+                GpsQuality::Good => {}
             }
         }
     }
@@ -145,10 +145,10 @@ fn measurement_streams_have_their_rates_and_are_deterministic() {
     let s = Scenario::load("square").unwrap();
     let (m, t) = offline::generate(&s, 11);
     let dur = s.duration().unwrap() + 1.0;
-    let count = |f: fn(&MeasurementRecord) -> bool| m.iter().filter(|r| f(r)).count() as f64;
-    let wheels = count(|r| matches!(r, MeasurementRecord::Wheels { .. }));
-    let gyro = count(|r| matches!(r, MeasurementRecord::Gyro { .. }));
-    let gps = count(|r| matches!(r, MeasurementRecord::Gps { .. }));
+    let count = |f: fn(&Measurement) -> bool| m.iter().filter(|r| f(r)).count() as f64;
+    let wheels = count(|r| matches!(r, Measurement::Wheels(_)));
+    let gyro = count(|r| matches!(r, Measurement::Gyro(_)));
+    let gps = count(|r| matches!(r, Measurement::Gps(_)));
     assert!((wheels / dur - 10.0).abs() < 0.2, "{wheels}");
     assert!((gyro / dur - 100.0).abs() < 1.0, "{gyro}");
     assert!((gps / dur - 10.0).abs() < 0.2, "{gps}");
@@ -157,11 +157,12 @@ fn measurement_streams_have_their_rates_and_are_deterministic() {
     assert_eq!(offline::generate(&s, 11).0, m, "same seed, same file");
     assert_ne!(offline::generate(&s, 12).0, m);
     // The wire format of a line.
-    let line = serde_json::to_string(&MeasurementRecord::Wheels {
+    let line = serde_json::to_string(&Measurement::Wheels(WheelSpeeds {
         t: 0.1,
         left: 152.0,
         right: 148.0,
-    })
+        odometry: None,
+    }))
     .unwrap();
     assert_eq!(line, r#"{"kind":"wheels","t":0.1,"left":152.0,"right":148.0}"#);
 }
@@ -232,7 +233,7 @@ fn calibration_data_recover_the_worlds_alpha_beta_and_bias() {
     let rates: Vec<f64> = m
         .iter()
         .filter_map(|r| match r {
-            MeasurementRecord::Gyro { rate, .. } => Some(*rate),
+            Measurement::Gyro(GyroRate { rate, .. }) => Some(*rate),
             _ => None,
         })
         .collect();
@@ -245,7 +246,7 @@ fn calibration_data_recover_the_worlds_alpha_beta_and_bias() {
 /// rate from the encoder speeds over `beta * axle` or from the gyro (bias removed); final position error over the
 /// true distance.
 fn dr_error(
-    m: &[MeasurementRecord],
+    m: &[Measurement],
     truth: &[Truth],
     alpha: (f64, f64),
     beta: f64,
@@ -258,8 +259,8 @@ fn dr_error(
     let mut w_odo = 0.0;
     let mut gyro_last_t = 0.0;
     for rec in m {
-        match *rec {
-            MeasurementRecord::Wheels { t, left, right } => {
+        match rec {
+            &Measurement::Wheels(WheelSpeeds { t, left, right, .. }) => {
                 let dt = t - last_t;
                 // Speeds reported at t are the means over the interval ending at t.
                 v = (alpha.0 * left + alpha.1 * right) / 2000.0;
@@ -274,13 +275,13 @@ fn dr_error(
                 y += v * dt * th.cos();
                 last_t = t;
             }
-            MeasurementRecord::Gyro { t, rate } => {
+            &Measurement::Gyro(GyroRate { t, rate, .. }) => {
                 if let Some(b) = gyro_bias {
                     th += (rate - b).to_radians() * (t - gyro_last_t);
                 }
                 gyro_last_t = t;
             }
-            MeasurementRecord::Gps { .. } => {}
+            Measurement::Gps(_) => {}
         }
     }
     let _ = (v, w_odo);

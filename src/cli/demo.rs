@@ -235,7 +235,11 @@ mod tests {
         let scenario = Scenario::load("triangle").unwrap();
         let dir = Path::new("/tmp/x");
         let (robot, gyro, gps) = (dir.join("robot"), dir.join("gyro"), dir.join("gps"));
-        let links = [("robot", robot.as_path()), ("gyro", gyro.as_path()), ("gps", gps.as_path())];
+        let links = [
+            ("robot", robot.as_path()),
+            ("gyro", gyro.as_path()),
+            ("gps", gps.as_path()),
+        ];
         let config = demo_config(&scenario, links, dir);
         assert_eq!(config.estimator.odometry.beta, scenario.robot.beta);
         assert_eq!(config.estimator.odometry.alpha_left, scenario.robot.alpha_left);

@@ -27,8 +27,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let stdout = std::io::stdout();
     let mut out = BufWriter::new(stdout.lock());
     let stdin = args.input.as_os_str() == "-";
-    let recording = !stdin
-        && is_recording(&args.input).with_context(|| format!("{}: cannot open", args.input.display()))?;
+    let recording =
+        !stdin && is_recording(&args.input).with_context(|| format!("{}: cannot open", args.input.display()))?;
     let est = if recording {
         let config = Config::load(&args.config)?;
         let chunks = RecordingReader::open(&args.input)?;

@@ -129,7 +129,10 @@ mod tests {
     fn a_run_in_one_directory_round_trips_through_its_file() {
         let dir = Path::new("/tmp/locd-emulated-config");
         let config = EmulatedConfig::new(Config::default(), dir)
-            .links([("robot", dir.join("robot").as_path()), ("gps", dir.join("gps").as_path())])
+            .links([
+                ("robot", dir.join("robot").as_path()),
+                ("gps", dir.join("gps").as_path()),
+            ])
             .links([("truth", dir.join("truth").as_path())])
             .world_datum(Datum::default())
             .calibrated(1.06, 1.07, 1.12, 0.6)
@@ -156,7 +159,9 @@ mod tests {
             Path::new("x"),
         )
         .unwrap();
-        let config = EmulatedConfig::new(base, Path::new("/tmp/r")).gyro("/tmp/r/gyro").build();
+        let config = EmulatedConfig::new(base, Path::new("/tmp/r"))
+            .gyro("/tmp/r/gyro")
+            .build();
         let gyro = config.gyro.as_ref().unwrap();
         assert_eq!((gyro.rate_hz, gyro.path.as_path()), (200, Path::new("/tmp/r/gyro")));
         assert_eq!(config.server.tcp, None);

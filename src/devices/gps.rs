@@ -16,12 +16,12 @@ use novatel::command::{Command, CommandOutcome, Dialect, Trigger};
 use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
-use crate::validation::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::open_serial;
 use crate::devices::status::{wrong_device_message, DeviceState, DeviceStatus};
 use crate::devices::{DeviceContext, DeviceKind};
 use crate::measurement::Measurement;
+use crate::validation::{Checker, Validate};
 use ingest::{GpsEvent, GpsIngest, QualityThresholds};
 
 /// Which command dialect the receiver speaks.

@@ -9,12 +9,12 @@
 //! The per-chunk decoding is [`GyroIngest`], pure and clock-free, so replaying a raw recording gives the very
 //! samples the live task produced.
 
-use crate::validation::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::{open_serial, OpenError};
 use crate::devices::status::DeviceState;
 use crate::devices::{DeviceContext, DeviceKind};
 use crate::measurement::{GyroRate, GyroSource, Measurement, Seconds};
+use crate::validation::{Checker, Validate};
 use gyro_adc::command::RATE_RANGE_HZ;
 use gyro_adc::{BoardClock, Command, Conversion, Decoder, DecoderStats, Event, Identity, Reply, MAX_CHANNELS};
 use serde::{Deserialize, Serialize};
@@ -557,7 +557,7 @@ mod tests {
     use hil_tests::emu::gyro_board::{GyroBoard, GyroBoardParams};
     use hil_tests::emu::gyro_serve::serve_gyro_board;
     use hil_tests::emu::line::{LineFaultInjector, SharedLineFaults};
-    use hil_tests::truth::Truth;
+    use locd_types::Truth;
     use std::sync::{Arc, Mutex};
     use tokio::sync::{mpsc, watch};
     use tokio::time::Instant;

@@ -19,11 +19,11 @@ mod tests;
 pub use ingest::{gyropac_rate, RobotIngest};
 pub use motion::MotionCommand;
 
-use crate::validation::{Checker, Validate};
 use crate::devices::backoff::Backoff;
 use crate::devices::port::open_serial;
 use crate::devices::status::DeviceState;
 use crate::devices::DeviceContext;
+use crate::validation::{Checker, Validate};
 use p2os::ModelOverrides;
 use serde::{Deserialize, Serialize};
 use std::future::Future;

@@ -351,7 +351,11 @@ impl Validate for GpsSwitchConfig {
 impl Validate for PoseNoiseConfig {
     fn validate(&self, check: &mut Checker) {
         non_negative(check, "distance_sigma_per_sqrt_m", self.distance_sigma_per_sqrt_m);
-        non_negative(check, "gyro_heading_sigma_per_sqrt_s", self.gyro_heading_sigma_per_sqrt_s);
+        non_negative(
+            check,
+            "gyro_heading_sigma_per_sqrt_s",
+            self.gyro_heading_sigma_per_sqrt_s,
+        );
         non_negative(
             check,
             "odometry_heading_sigma_per_sqrt_m",
@@ -426,9 +430,16 @@ mod tests {
             "test.toml:4:1: estimator.odometry.beta: must be a finite number > 0, got -1"
         );
         let e = parse("[gps]\ngood_sigma_m = 5.0\nlost_sigma_m = 3.0\n").unwrap_err();
-        assert!(e.to_string().starts_with("test.toml:3:1: gps.lost_sigma_m: must be >="), "{e}");
+        assert!(
+            e.to_string().starts_with("test.toml:3:1: gps.lost_sigma_m: must be >="),
+            "{e}"
+        );
         let e = parse("[estimator.datum]\nlat = 91.0\nlon = 0.0\n").unwrap_err();
-        assert_eq!((e.line, e.key.as_deref()), (Some(2), Some("estimator.datum.lat")), "{e}");
+        assert_eq!(
+            (e.line, e.key.as_deref()),
+            (Some(2), Some("estimator.datum.lat")),
+            "{e}"
+        );
         let mut check = Checker::default();
         let bad = EstimatorConfig {
             odometry: OdometryConfig {

@@ -173,7 +173,7 @@ pub fn evaluate(
     if measurements.is_empty() {
         return Err(EvalError::NoMeasurements);
     }
-    if !(interval > 0.0) {
+    if interval.is_nan() || interval <= 0.0 {
         return Err(EvalError::Interval);
     }
     truth.sort_by(|a, b| a.t.total_cmp(&b.t));
@@ -182,7 +182,7 @@ pub fn evaluate(
         .map(Measurement::t)
         .fold(f64::NEG_INFINITY, f64::max);
     let distance = distance_at(&truth, t_end);
-    if !(distance > 0.0) {
+    if distance.is_nan() || distance <= 0.0 {
         return Err(EvalError::NoTravel);
     }
     let mut runs = Vec::new();

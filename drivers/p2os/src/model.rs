@@ -145,7 +145,11 @@ impl ModelParams {
 
 /// Per-factor replacements for a model's defaults; `None` keeps the model's value.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(deny_unknown_fields))]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(deny_unknown_fields)
+)]
 pub struct ModelOverrides {
     /// Radians per heading unit.
     pub angle_conv: Option<f64>,

@@ -42,7 +42,11 @@ mod tests {
         for d in 1..40_000 {
             let cur = civil_from_days(d);
             if cur.2 == 1 {
-                assert_eq!(cur.1, prev.1 % 12 + 1, "month rolls over at day {d}: {prev:?} -> {cur:?}");
+                assert_eq!(
+                    cur.1,
+                    prev.1 % 12 + 1,
+                    "month rolls over at day {d}: {prev:?} -> {cur:?}"
+                );
                 assert!(prev.2 >= 28);
             } else {
                 assert_eq!(cur, (prev.0, prev.1, prev.2 + 1));

@@ -58,7 +58,10 @@ mod tests {
         let d: Datum = serde_json::from_str(r#"{"lat":1.5,"lon":-2.0}"#).unwrap();
         assert_eq!((d.height, d.y_axis_bearing_deg), (0.0, None));
         assert_eq!(d.bearing_deg_or_north(), 0.0);
-        assert_eq!(serde_json::to_string(&d).unwrap(), r#"{"lat":1.5,"lon":-2.0,"height":0.0}"#);
+        assert_eq!(
+            serde_json::to_string(&d).unwrap(),
+            r#"{"lat":1.5,"lon":-2.0,"height":0.0}"#
+        );
         let known = Datum {
             y_axis_bearing_deg: Some(30.0),
             ..d

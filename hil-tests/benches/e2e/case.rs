@@ -5,6 +5,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use hil_tests::rig::{Rig, RigOptions};
+use locd::config::emulated::EmulatedConfig;
+use locd::config::Config;
 use tokio::io::AsyncWriteExt;
 use tokio_util::sync::CancellationToken;
 
@@ -85,29 +87,17 @@ impl Emulators {
 }
 
 /// The daemon's configuration for the rig, with or without the GPS.
-fn config(dir: &Path, case: &Case, gps: bool) -> String {
-    let d = dir.display();
-    format!(
-        r#"[server]
-socket = "{d}/locd.sock"
-
-[state]
-dir = "{d}/state"
-
-[robot]
-path = "{d}/robot"
-
-[gyro]
-path = "{d}/gyro"
-rate_hz = {gyro}
-{gps}"#,
-        gyro = case.gyro_hz,
-        gps = if gps {
-            format!("\n[gps]\npath = \"{d}/gps\"\nrate_hz = {}\n", case.gps_hz)
-        } else {
-            String::new()
-        },
-    )
+fn config(dir: &Path, case: &Case, gps: bool) -> EmulatedConfig {
+    let config = EmulatedConfig::new(Config::default(), dir)
+        .robot(dir.join("robot"))
+        .gyro(dir.join("gyro"))
+        .with(|c| c.gyro.as_mut().expect("the gyro is configured").rate_hz = case.gyro_hz);
+    if !gps {
+        return config;
+    }
+    config
+        .gps(dir.join("gps"))
+        .with(|c| c.gps.as_mut().expect("the GPS is configured").rate_hz = case.gps_hz)
 }
 
 /// Latency and delivery of one device's frames, over every client.
@@ -181,11 +171,11 @@ pub fn run_case(locd: &Path, case: &Case, measure: Duration) -> anyhow::Result<C
     let dir = TempDir::new("e2e")?;
     let emulators = Emulators::start(&dir.0, case.sip_hz)?;
     let config_path = dir.0.join("locd.toml");
-    std::fs::write(&config_path, config(&dir.0, case, true))?;
+    config(&dir.0, case, true).write(&config_path)?;
     let mut with_gps = true;
     if let Err(e) = crate::daemon::check_config(locd, &config_path) {
         println!("  this locd does not take a [gps] section ({e}); running robot and gyro only");
-        std::fs::write(&config_path, config(&dir.0, case, false))?;
+        config(&dir.0, case, false).write(&config_path)?;
         with_gps = false;
     }
     std::fs::create_dir_all(dir.0.join("state"))?;

@@ -16,9 +16,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverSettings};
-use hil_tests::geo_frame::Datum;
 use hil_tests::pty::{PtyDevice, WriteLog};
-use hil_tests::truth::Truth;
+use locd::config::emulated::EmulatedConfig;
+use locd::config::Config;
+use locd_types::Datum;
+use locd_types::Truth;
 use tokio_util::sync::CancellationToken;
 
 use crate::case::TempDir;
@@ -99,21 +101,16 @@ fn free_tcp_port() -> anyhow::Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
-fn locd_config(dir: &Path) -> String {
-    let d = dir.display();
-    format!(
-        r#"[server]
-socket = "{d}/locd.sock"
-
-[state]
-dir = "{d}/state"
-
-[gps]
-path = "{d}/gps-locd"
-# NMEA as it comes: the stream is the same for both daemons, so locd must not reconfigure the receiver.
-setup = false
-"#
-    )
+/// locd's configuration: the receiver on its own pty, or no device when this locd takes no `[gps]` section.
+fn locd_config(dir: &Path, gps: bool) -> EmulatedConfig {
+    let config = EmulatedConfig::new(Config::default(), dir);
+    if !gps {
+        return config;
+    }
+    // NMEA as it comes: the stream is the same for both daemons, so locd must not reconfigure the receiver.
+    config
+        .gps(dir.join("gps-locd"))
+        .with(|c| c.gps.as_mut().expect("the GPS is configured").setup = false)
 }
 
 pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
@@ -150,16 +147,13 @@ pub fn run(locd: &Path, measure: Duration) -> anyhow::Result<Comparison> {
             .spawn()
             .context("starting gpsd")?,
     );
-    std::fs::write(dir.0.join("locd.toml"), locd_config(&dir.0))?;
+    locd_config(&dir.0, true).write(&dir.0.join("locd.toml"))?;
     std::fs::create_dir_all(dir.0.join("state"))?;
     let locd_gps = crate::daemon::check_config(locd, &dir.0.join("locd.toml"));
     let locd_feeds = locd_gps.clone();
     if locd_gps.is_err() {
         // gpsd is still measured; locd runs without a device so the feed and window are the same.
-        std::fs::write(
-            dir.0.join("locd.toml"),
-            locd_config(&dir.0).split("[gps]").next().unwrap_or_default(),
-        )?;
+        locd_config(&dir.0, false).write(&dir.0.join("locd.toml"))?;
     }
     let socket = dir.0.join("locd.sock");
     let mut daemon = Daemon::start(locd, &dir.0.join("locd.toml"), &socket, &dir.0.join("locd.log"))?;

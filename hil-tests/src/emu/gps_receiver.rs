@@ -26,10 +26,10 @@ use novatel::solution_tail::SolutionTail;
 use serde::{Deserialize, Serialize};
 
 use crate::geo_frame::GpsZone;
-use locd_types::civil::civil_from_days;
-use locd_types::{Datum, Truth};
 use crate::geodesy_ref::{local_bearing, local_to_geodetic};
 use crate::sensors::gps::{GpsErrorModel, GpsErrorSettings, GpsObservation, GpsRegime};
+use locd_types::civil::civil_from_days;
+use locd_types::{Datum, Truth};
 
 /// GPS minus UTC, seconds (since 2017).
 pub const LEAP_SECONDS: f64 = 18.0;

@@ -7,8 +7,8 @@
 //! corrupted bytes).
 
 use crate::sensors::gyro::{GyroSensor, GyroSensorParams};
-use locd_types::Truth;
 use gyro_adc::{command::RATE_RANGE_HZ, Command, Flags, Identity, Line, LineReader, Reply, SampleFrame};
+use locd_types::Truth;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Exp};

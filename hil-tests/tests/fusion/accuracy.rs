@@ -6,13 +6,14 @@ use super::support::{
     Scenario,
 };
 use hil_tests::sensors::gyro::GyroSensorParams;
-use locd::cli::eval::{evaluate, Technique};
 use locd::fusion::{Estimator, EstimatorConfig, GyroBiasState};
+use locd::offline::eval::{evaluate, Technique};
 
 /// The configuration a calibration of the emulated robot gives (see calibrate.rs for the procedure).
 fn calibrated() -> EstimatorConfig {
-    EstimatorConfig::from_toml_str(
+    EstimatorConfig::parse(
         "[odometry]\nalpha_left = 1.12\nalpha_right = 1.12\nbeta = 1.1111\naxle_length_m = 0.6\n",
+        std::path::Path::new("calibrated.toml"),
     )
     .unwrap()
 }
@@ -92,7 +93,7 @@ fn outdoor_run_stays_within_2_percent_through_both_outages_without_jumping() {
     let (ms, truth) = generate(&outdoor());
     let mut cfg = calibrated();
     let d = usc_datum();
-    cfg.datum = Some(locd::fusion::config::DatumConfig {
+    cfg.datum = Some(locd_types::Datum {
         lat: d.origin.lat,
         lon: d.origin.lon,
         height: d.origin.height,

@@ -2,11 +2,11 @@
 //! through it, gated multipath jumps, and heading alignment from the GPS track.
 
 use super::support::{generate, indoor, straight, usc_datum, wait};
-use hil_tests::truth::Truth;
 use locd::fusion::{Estimator, EstimatorConfig, GpsState};
 use locd::geodesy::LocalFrame;
 use locd::measurement::{GpsFix, GpsQuality, Measurement};
 use locd::pose::{Pose, PoseSource};
+use locd_types::Truth;
 
 fn config(bearing: Option<f64>) -> EstimatorConfig {
     let mut cfg = EstimatorConfig::default();
@@ -14,7 +14,7 @@ fn config(bearing: Option<f64>) -> EstimatorConfig {
     cfg.odometry.alpha_right = 1.12;
     cfg.odometry.beta = 200.0 / 180.0;
     let d = usc_datum();
-    cfg.datum = Some(locd::fusion::config::DatumConfig {
+    cfg.datum = Some(locd_types::Datum {
         lat: d.origin.lat,
         lon: d.origin.lon,
         height: d.origin.height,

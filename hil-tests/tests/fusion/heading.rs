@@ -7,7 +7,8 @@ use locd::measurement::{GyroRate, GyroSource, Measurement, WheelSpeeds};
 use locd::pose::HeadingSource;
 
 fn config() -> EstimatorConfig {
-    EstimatorConfig::from_toml_str("[odometry]\nalpha_left = 1.12\nalpha_right = 1.12\nbeta = 1.1111\n").unwrap()
+    let text = "[odometry]\nalpha_left = 1.12\nalpha_right = 1.12\nbeta = 1.1111\n";
+    EstimatorConfig::parse(text, std::path::Path::new("heading.toml")).unwrap()
 }
 
 #[test]

@@ -1,8 +1,9 @@
 //! Replay: bit-for-bit determinism, in the library and through the binary.
 
 use super::support::{generate, indoor, indoor_runs};
-use locd::cli::replay::{read_measurements, replay};
 use locd::fusion::EstimatorConfig;
+use locd::offline::replay::replay;
+use locd_types::json_lines::read_measurements;
 use std::io::Write;
 
 fn measurement_file() -> String {
@@ -19,7 +20,7 @@ fn measurement_file() -> String {
 fn replay_is_deterministic_bit_for_bit_and_the_binary_agrees() {
     let text = measurement_file();
     let cfg_text = "[odometry]\nalpha_left = 1.12\nalpha_right = 1.12\nbeta = 1.1111\n";
-    let cfg = EstimatorConfig::from_toml_str(cfg_text).unwrap();
+    let cfg = EstimatorConfig::parse(cfg_text, std::path::Path::new("est.toml")).unwrap();
     let run = |states: bool| {
         let mut out = Vec::new();
         replay(cfg.clone(), read_measurements(text.as_bytes()), states, &mut out).unwrap();

@@ -6,10 +6,9 @@ use super::support::assert_no_jump_into_dead_reckoning;
 use hil_tests::offline::{calibration_data, generate};
 use hil_tests::scenario::Scenario;
 use locd::calibration::{fit_alpha, fit_beta, fit_gyro_bias, parse_gyro_samples, parse_speed_pairs, parse_turn_pairs};
-use locd::cli::eval::evaluate;
-use locd::fusion::config::DatumConfig;
 use locd::fusion::EstimatorConfig;
 use locd::measurement::Measurement;
+use locd::offline::eval::evaluate;
 
 fn calibration_text(name: &str) -> String {
     let s = Scenario::load(name).unwrap();
@@ -35,14 +34,9 @@ fn calibrated_config() -> EstimatorConfig {
     cfg
 }
 
-fn run(name: &str) -> (Scenario, Vec<Measurement>, Vec<hil_tests::truth::Truth>) {
+fn run(name: &str) -> (Scenario, Vec<Measurement>, Vec<locd_types::Truth>) {
     let s = Scenario::load(name).unwrap();
-    let (records, truth) = generate(&s, s.seed);
-    // The emulator's measurement lines are the replay format: read them as `locd replay` does.
-    let ms = records
-        .iter()
-        .map(|r| serde_json::from_value(serde_json::to_value(r).unwrap()).unwrap())
-        .collect();
+    let (ms, truth) = generate(&s, s.seed);
     (s, ms, truth)
 }
 
@@ -69,12 +63,7 @@ fn indoor_scenario_files_reproduce_table_1() {
 fn outdoor_scenario_file_stays_within_2_percent_and_never_jumps_at_a_switch() {
     let mut cfg = calibrated_config();
     let (s, ms, truth) = run("outdoor");
-    cfg.datum = Some(DatumConfig {
-        lat: s.datum.lat,
-        lon: s.datum.lon,
-        height: s.datum.height,
-        y_axis_bearing_deg: Some(s.datum.y_axis_bearing_deg),
-    });
+    cfg.datum = Some(s.datum.with_known_bearing());
     let ev = evaluate(&cfg, &ms, truth, 0.5).unwrap();
     let kf = &ev.runs[2];
     let lost: Vec<f64> = kf.switches.iter().filter(|w| !w.3).map(|w| w.0).collect();

@@ -5,10 +5,10 @@
 use hil_tests::sensors::encoders::wheel_speeds;
 use hil_tests::sensors::gyro::{GyroSensor, GyroSensorParams};
 use hil_tests::trajectory::{ProfileLimits, Segment, Trajectory};
-use hil_tests::truth::Truth;
 use hil_tests::world::{RobotSettings, World};
 use locd::geodesy::{Datum, Geodetic, LocalFrame};
 use locd::measurement::{GpsFix, GpsQuality, GyroRate, GyroSource, Measurement, WheelSpeeds};
+use locd_types::Truth;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};

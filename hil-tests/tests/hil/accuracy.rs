@@ -14,12 +14,15 @@ use std::time::{Duration, Instant};
 
 use hil_tests::rig::RigOptions;
 use hil_tests::scenario::Scenario;
-use hil_tests::truth::Truth;
-use locd::cli::eval::{distance_at, evaluate, read_truth, truth_at, Technique, TrackScore};
+use locd::config::emulated::EmulatedConfig;
 use locd::config::Config;
 use locd::geodesy::{Datum, Geodetic, LocalFrame};
 use locd::measurement::{GpsQuality, Measurement};
+use locd::offline::eval::{distance_at, evaluate, truth_at, Technique, TrackScore};
+use locd::offline::replay::recorded_measurements;
 use locd::recorder::RecordingReader;
+use locd_types::json_lines::read_truth;
+use locd_types::Truth;
 use rustix::process::Signal;
 use serde_json::Value;
 
@@ -342,37 +345,13 @@ fn print_report(r: &RunReport) {
 /// The daemon's config: `config/sim.toml` (the calibrated estimator) with the devices on the rig's links, the socket
 /// and state in `dir`, no TCP listener, no GPS indoors, and for the outdoor run the scenario's datum.
 fn daemon_config(dir: &Path, emu: &EmulatedRobot, scenario: &Scenario) -> PathBuf {
-    let sim = concat!(env!("CARGO_MANIFEST_DIR"), "/config/sim.toml");
-    let mut config: toml::Table = std::fs::read_to_string(sim).unwrap().parse().unwrap();
-    for device in ["robot", "gyro", "gps"] {
-        match emu.rig.devices.iter().find(|d| d.name == device) {
-            Some(d) => {
-                let section = config[device].as_table_mut().unwrap();
-                section.insert("path".into(), d.link.display().to_string().into());
-            }
-            None => {
-                config.remove(device);
-            }
-        }
-    }
-    let server = config["server"].as_table_mut().unwrap();
-    server.insert("socket".into(), dir.join("locd.sock").display().to_string().into());
-    server.insert("mode".into(), 0o600.into());
-    server.remove("tcp");
-    let state = config["state"].as_table_mut().unwrap();
-    state.insert("dir".into(), dir.join("state").display().to_string().into());
+    let sim = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/config/sim.toml"))).unwrap();
+    let mut config = EmulatedConfig::new(sim, dir).links(emu.links());
     if emu.rig.gps.is_some() {
-        let d = scenario.datum;
-        let mut datum = toml::Table::new();
-        datum.insert("lat".into(), d.lat.into());
-        datum.insert("lon".into(), d.lon.into());
-        datum.insert("height".into(), d.height.into());
-        datum.insert("y_axis_bearing_deg".into(), d.y_axis_bearing_deg.into());
-        let estimator = config["estimator"].as_table_mut().unwrap();
-        estimator.insert("datum".into(), datum.into());
+        config = config.world_datum(scenario.datum);
     }
     let path = dir.join("locd.toml");
-    std::fs::write(&path, toml::to_string(&config).unwrap()).unwrap();
+    config.write(&path).unwrap();
     path
 }
 
@@ -566,8 +545,8 @@ struct Offline {
 fn score_recording(config: &Path, recording: &Path, truth: &[Truth], offset_s: f64) -> Offline {
     let config = Config::load(config).unwrap();
     let chunks = RecordingReader::open(recording).unwrap();
-    let measurements: Vec<Measurement> = locd::cli::replay::recorded_measurements(&config, chunks)
-        .collect::<anyhow::Result<_>>()
+    let measurements: Vec<Measurement> = recorded_measurements(&config, chunks)
+        .collect::<Result<_, _>>()
         .unwrap();
     let on_daemon_clock = truth
         .iter()

@@ -138,7 +138,7 @@ fn line_noise_and_bit_errors_on_the_gyro_are_counted_and_survived() {
 fn a_second_daemon_on_the_same_serial_ports_does_not_steal_them() {
     let (_scratch, emu, mut first, mut c) = rig("ports");
     let other = Scratch::new("ports-second");
-    let config = other.config(&emu.config());
+    let config = other.config_for(&emu);
     let mut second = Daemon::start(&config, &other.socket());
     let mut c2 = Client::connect(&other.socket());
     c2.next();
@@ -175,11 +175,7 @@ fn a_gps_on_the_gyro_path_is_refused_and_the_rest_runs() {
     let scratch = Scratch::new("wrongkind");
     let emu = EmulatedRobot::start(&scratch.dir, true);
     let (gps, gps_link) = (emu.gps(), emu.link("gps"));
-    let config = scratch.config(&format!(
-        "\n[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n",
-        emu.link("robot").display(),
-        gps_link.display()
-    ));
+    let config = scratch.write_config(scratch.emulated_config().robot(emu.link("robot")).gyro(&gps_link));
     let mut daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
     c.next();

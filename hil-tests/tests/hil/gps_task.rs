@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use crate::support::{device_context, Scratch};
 use hil_tests::emu::gps_pty::GpsEmulator;
 use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverSettings};
-use hil_tests::geo_frame::{Datum, GpsZone, GpsZoneKind};
+use hil_tests::geo_frame::{GpsZone, GpsZoneKind};
 use hil_tests::geodesy_ref::geodetic_to_local;
 use hil_tests::pty::PtyDevice;
 use hil_tests::world::{RobotSettings, SharedWorld, World};
@@ -15,6 +15,7 @@ use locd::devices::gps::{run, GpsConfig};
 use locd::devices::status::{DeviceState, DeviceStatus};
 use locd::devices::DeviceKind;
 use locd::measurement::{GpsFix, GpsQuality, Measurement};
+use locd_types::Datum;
 use tokio::sync::{mpsc, watch};
 
 /// Waits (up to `deadline`) for the next fix satisfying `want`, returning it and how long it took.

@@ -27,7 +27,7 @@ use support::{Client, Daemon, EmulatedRobot, Scratch};
 pub fn rig(name: &str) -> (Scratch, EmulatedRobot, Daemon, Client) {
     let scratch = Scratch::new(name);
     let emu = EmulatedRobot::start(&scratch.dir, false);
-    let config = scratch.config(&emu.config());
+    let config = scratch.config_for(&emu);
     let daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
     assert_eq!(c.next().unwrap()["class"], "VERSION");
@@ -41,7 +41,7 @@ pub fn rig(name: &str) -> (Scratch, EmulatedRobot, Daemon, Client) {
 pub fn rig_with_gps(name: &str) -> (Scratch, EmulatedRobot, Daemon, Client) {
     let scratch = Scratch::new(name);
     let emu = EmulatedRobot::start(&scratch.dir, true);
-    let config = scratch.config(&emu.config());
+    let config = scratch.config_for(&emu);
     let daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
     assert_eq!(c.next().unwrap()["class"], "VERSION");

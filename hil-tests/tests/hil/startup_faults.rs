@@ -26,7 +26,7 @@ fn devices_misbehaving_at_start_up_are_connected_by_the_drivers_retries(
     for d in ["robot", "gyro", "gps"] {
         emu.rig.line(d).unwrap().set_faults(|f| fault(f, until));
     }
-    let config = scratch.config(&emu.config());
+    let config = scratch.config_for(&emu);
     let started = Instant::now();
     let mut daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
@@ -99,11 +99,7 @@ fn a_gyro_board_on_the_gps_path_and_a_gps_on_the_robot_path_are_refused_and_the_
         emu.gps().command("LOG COM1 BESTPOSB ONTIME 0.1").await;
         emu.gps().command("LOG COM1 GPGGA ONTIME 0.2").await;
     });
-    let config = scratch.config(&format!(
-        "\n[robot]\npath = \"{}\"\n\n[gps]\npath = \"{}\"\n",
-        emu.link("gps").display(),
-        emu.link("gyro").display()
-    ));
+    let config = scratch.write_config(scratch.emulated_config().robot(emu.link("gps")).gps(emu.link("gyro")));
     let mut daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
     c.next();

@@ -14,6 +14,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use locd::clock::Clock;
+use locd::config::emulated::EmulatedConfig;
+use locd::config::Config;
 use locd::devices::status::DeviceStatus;
 use locd::devices::{DeviceContext, DeviceKind};
 use locd::measurement::Measurement;
@@ -91,28 +93,30 @@ impl Scratch {
         self.dir.join("locd.sock")
     }
 
-    /// A config with all three devices configured on paths inside the scratch directory where nothing is plugged in
-    /// (so a test never touches a real /dev/ttyUSB*), plus `extra`.
-    pub fn config_with_absent_devices(&self, extra: &str) -> PathBuf {
-        self.config(&format!(
-            "\n[robot]\npath = \"{}\"\n\n[gyro]\npath = \"{}\"\n\n[gps]\npath = \"{}\"\n{extra}",
-            self.dir.join("no-robot").display(),
-            self.dir.join("no-gyro").display(),
-            self.dir.join("no-gps").display(),
-        ))
+    /// A config with the socket and state in the scratch directory and no device yet (a device left out is
+    /// disabled).
+    pub fn emulated_config(&self) -> EmulatedConfig {
+        EmulatedConfig::new(Config::default(), &self.dir)
     }
 
-    /// Writes a config with the server and state sections pointing into the scratch directory, plus `extra` (the
-    /// device sections: a device left out is disabled).
-    pub fn config(&self, extra: &str) -> PathBuf {
+    /// Writes `config` as the scratch directory's `locd.toml`.
+    pub fn write_config(&self, config: EmulatedConfig) -> PathBuf {
         let path = self.dir.join("locd.toml");
-        let text = format!(
-            "[server]\nsocket = \"{}\"\nmode = 0o600\n\n[state]\ndir = \"{}\"\n{extra}",
-            self.socket().display(),
-            self.dir.join("state").display()
-        );
-        std::fs::write(&path, text).unwrap();
+        config.write(&path).unwrap();
         path
+    }
+
+    /// A config with every device of `emu` on its link.
+    pub fn config_for(&self, emu: &EmulatedRobot) -> PathBuf {
+        self.write_config(self.emulated_config().links(emu.links()))
+    }
+
+    /// A config with all three devices configured on paths inside the scratch directory where nothing is plugged in
+    /// (so a test never touches a real /dev/ttyUSB*).
+    pub fn config_with_absent_devices(&self) -> PathBuf {
+        let config = self.emulated_config();
+        let config = config.robot(self.dir.join("no-robot")).gyro(self.dir.join("no-gyro"));
+        self.write_config(config.gps(self.dir.join("no-gps")))
     }
 }
 
@@ -465,13 +469,9 @@ impl EmulatedRobot {
         self.rig.gps.as_ref().expect("the GPS is emulated")
     }
 
-    /// The daemon's device sections, one per emulated device.
-    pub fn config(&self) -> String {
-        self.rig
-            .devices
-            .iter()
-            .map(|d| format!("\n[{}]\npath = \"{}\"\n", d.name, d.link.display()))
-            .collect()
+    /// Each emulated device's name and link.
+    pub fn links(&self) -> impl Iterator<Item = (&str, &Path)> {
+        self.rig.devices.iter().map(|d| (d.name, d.link.as_path()))
     }
 
     /// Runs `f` on the emulators' runtime (unplug, replug).

@@ -2,12 +2,12 @@
 
 use super::*;
 use crate::clock::Clock;
-use crate::validation::{Checker, Validate};
 use crate::devices::split_batches;
 use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::devices::{DeviceContext, DeviceKind};
 use crate::measurement::{GyroSource, Measurement};
 use crate::recorder::RecordedChunk;
+use crate::validation::{Checker, Validate};
 use p2os::robot::{RobotEvent, RobotSession};
 use p2os::{Command, ConfigPacket, GyroPacket, GyroReading, Identity, StandardSip};
 use std::collections::VecDeque;
