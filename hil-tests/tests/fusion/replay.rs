@@ -84,3 +84,78 @@ fn replay_is_deterministic_bit_for_bit_and_the_binary_agrees() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `locd replay` and `locd eval` report a bad config as `run` and `check-config` do: file, line and key, and exit
+/// status 78 (EX_CONFIG); a bad input file is another failure (status 1).
+#[test]
+fn the_offline_tools_name_a_config_errors_file_line_and_key_and_exit_78() {
+    let dir = std::env::temp_dir().join(format!("locd-offline-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (input, truth) = (dir.join("in.jsonl"), dir.join("truth.jsonl"));
+    std::fs::write(&input, measurement_file()).unwrap();
+    std::fs::write(&truth, "").unwrap();
+    let locd = |args: &[&std::ffi::OsStr]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_locd"))
+            .args(args)
+            .output()
+            .unwrap();
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    for (name, text, expected) in [
+        (
+            "estimator.toml",
+            "[odometry]\n\nbeta = -1.0\n",
+            "estimator.toml:3:1: odometry.beta: must be",
+        ),
+        (
+            "locd.toml",
+            "[server]\n[estimator.gps]\nlost_sigma_m = 0.5\n",
+            "locd.toml:3:1: estimator.gps.lost_sigma_m: must be",
+        ),
+        (
+            "typo.toml",
+            "[odometry]\nbetta = 1.0\n",
+            "typo.toml:2:1: odometry.betta: unknown field",
+        ),
+    ] {
+        let config = dir.join(name);
+        std::fs::write(&config, text).unwrap();
+        let (status, stderr) = locd(&[
+            "replay".as_ref(),
+            "--config".as_ref(),
+            config.as_os_str(),
+            input.as_os_str(),
+        ]);
+        assert_eq!(status, Some(78), "replay: {stderr}");
+        assert!(
+            stderr.contains(&format!("{}", dir.join(expected).display())),
+            "replay: {stderr}"
+        );
+        let (status, stderr) = locd(&[
+            "eval".as_ref(),
+            "--config".as_ref(),
+            config.as_os_str(),
+            "--truth".as_ref(),
+            truth.as_os_str(),
+            input.as_os_str(),
+        ]);
+        assert_eq!(status, Some(78), "eval: {stderr}");
+        assert!(
+            stderr.contains(&format!("{}", dir.join(expected).display())),
+            "eval: {stderr}"
+        );
+    }
+    // A good config with an input that is not a measurement file: not a config error.
+    let config = dir.join("good.toml");
+    std::fs::write(&config, "[odometry]\nbeta = 1.1\n").unwrap();
+    std::fs::write(&input, "{\"kind\":\"wheels\"}\n").unwrap();
+    let (status, stderr) = locd(&[
+        "replay".as_ref(),
+        "--config".as_ref(),
+        config.as_os_str(),
+        input.as_os_str(),
+    ]);
+    assert_eq!(status, Some(1), "{stderr}");
+    assert!(stderr.contains("line 1: not a measurement"), "{stderr}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
