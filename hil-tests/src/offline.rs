@@ -106,19 +106,13 @@ pub fn generate(scenario: &Scenario, seed: u64) -> (Vec<Measurement>, Vec<Truth>
                 let (lat, lon, _) = local_to_geodetic(&scenario.datum, o.x, o.y, o.up_error);
                 last_fix = (lat, lon);
             }
-            measurements.push(Measurement::Gps(GpsFix {
-                t: round_time(now.t),
-                lat: last_fix.0,
-                lon: last_fix.1,
-                sigma: o.reported_sigma,
+            measurements.push(Measurement::Gps(GpsFix::position(
+                round_time(now.t),
+                last_fix.0,
+                last_fix.1,
+                o.reported_sigma,
                 quality,
-                height: None,
-                satellites: None,
-                speed: None,
-                track: None,
-                gps_time: None,
-                receiver: None,
-            }));
+            )));
         }
     }
     (measurements, truth)

@@ -127,6 +127,26 @@ pub struct GpsFix {
     pub receiver: Option<Box<GpsReport>>,
 }
 
+impl GpsFix {
+    /// A fix of a position, its sigma and the driver's verdict alone: what a line of the emulator's measurement
+    /// files holds.
+    pub fn position(t: Seconds, lat: f64, lon: f64, sigma: f64, quality: GpsQuality) -> GpsFix {
+        GpsFix {
+            t,
+            lat,
+            lon,
+            sigma,
+            quality,
+            height: None,
+            satellites: None,
+            speed: None,
+            track: None,
+            gps_time: None,
+            receiver: None,
+        }
+    }
+}
+
 /// The receiver's own account of a fix: solution status, position type and reported errors.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 pub struct GpsReport {

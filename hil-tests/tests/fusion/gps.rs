@@ -211,19 +211,13 @@ fn without_a_bearing_the_heading_is_aligned_from_the_gps_track() {
     let mut ms = ms;
     for tr in truth.iter().skip(5).step_by(10) {
         let g = world.to_geodetic_at_datum_height(tr.x, tr.y);
-        ms.push(Measurement::Gps(GpsFix {
-            t: tr.t,
-            lat: g.lat,
-            lon: g.lon,
-            sigma: 0.3,
-            quality: GpsQuality::Good,
-            height: None,
-            satellites: None,
-            speed: None,
-            track: None,
-            gps_time: None,
-            receiver: None,
-        }));
+        ms.push(Measurement::Gps(GpsFix::position(
+            tr.t,
+            g.lat,
+            g.lon,
+            0.3,
+            GpsQuality::Good,
+        )));
     }
     ms.sort_by(|a, b| a.t().total_cmp(&b.t()));
     let (ps, est) = poses(config(None), &ms);

@@ -120,30 +120,26 @@ fn the_offline_tools_name_a_config_errors_file_line_and_key_and_exit_78() {
     ] {
         let config = dir.join(name);
         std::fs::write(&config, text).unwrap();
-        let (status, stderr) = locd(&[
+        let replay = [
             "replay".as_ref(),
             "--config".as_ref(),
             config.as_os_str(),
             input.as_os_str(),
-        ]);
-        assert_eq!(status, Some(78), "replay: {stderr}");
-        assert!(
-            stderr.contains(&format!("{}", dir.join(expected).display())),
-            "replay: {stderr}"
-        );
-        let (status, stderr) = locd(&[
+        ];
+        let eval = [
             "eval".as_ref(),
             "--config".as_ref(),
             config.as_os_str(),
             "--truth".as_ref(),
             truth.as_os_str(),
             input.as_os_str(),
-        ]);
-        assert_eq!(status, Some(78), "eval: {stderr}");
-        assert!(
-            stderr.contains(&format!("{}", dir.join(expected).display())),
-            "eval: {stderr}"
-        );
+        ];
+        for args in [&replay[..], &eval[..]] {
+            let (status, stderr) = locd(args);
+            assert_eq!(status, Some(78), "{args:?}: {stderr}");
+            let located = format!("{}", dir.join(expected).display());
+            assert!(stderr.contains(&located), "{args:?}: {stderr}");
+        }
     }
     // A good config with an input that is not a measurement file: not a config error.
     let config = dir.join("good.toml");
