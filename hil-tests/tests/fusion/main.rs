@@ -4,6 +4,7 @@
 mod accuracy;
 mod calibrate;
 mod filter;
+mod golden;
 mod gps;
 mod heading;
 mod replay;
