@@ -9,6 +9,9 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use locd::config::emulated::EmulatedConfig;
+use locd::config::Config;
+
 const LOCD: &str = env!("CARGO_BIN_EXE_locd");
 
 fn scratch(name: &str) -> PathBuf {
@@ -18,15 +21,14 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
+/// A config with no device, the state in `dir`, and a socket path of its own that socket activation must override.
 fn write_config(dir: &std::path::Path) -> PathBuf {
-    let config = dir.join("locd.toml");
-    let text = format!(
-        "[server]\nsocket = \"{}\"\n[state]\ndir = \"{}\"\n",
-        dir.join("configured.sock").display(),
-        dir.join("state").display()
-    );
-    std::fs::write(&config, text).unwrap();
-    config
+    let path = dir.join("locd.toml");
+    EmulatedConfig::new(Config::default(), dir)
+        .with(|c| c.server.socket = dir.join("configured.sock"))
+        .write(&path)
+        .unwrap();
+    path
 }
 
 fn terminate(child: &mut Child) -> (Option<i32>, Duration) {
