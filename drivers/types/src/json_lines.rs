@@ -100,7 +100,7 @@ mod tests {
 
     #[test]
     fn the_emulators_measurement_lines_keep_their_shape() {
-        // What `locd-emu offline` has always written: no default fields spelled out.
+        // What `locd-emu offline` writes: no default field spelled out.
         for line in [
             r#"{"kind":"wheels","t":0.1,"left":152.0,"right":148.0}"#,
             r#"{"kind":"gyro","t":0.11,"rate":0.52}"#,
