@@ -1,9 +1,11 @@
 //! The daemon's single monotonic clock: seconds since start-up as f64.
 //!
-//! Only the async shell reads it; the estimator and the protocol crates are handed times.
+//! Only the async shell reads it; the estimator and the protocol crates are handed times. It reads tokio's clock,
+//! which is the system's monotonic clock in the daemon and the simulated one in a test runtime with paused time, so
+//! in-process tests run minutes of device time in a moment with every device task on this one clock.
 
 use crate::measurement::Seconds;
-use std::time::Instant;
+use tokio::time::Instant;
 
 #[derive(Clone, Copy, Debug)]
 pub struct Clock {
@@ -11,17 +13,19 @@ pub struct Clock {
 }
 
 impl Clock {
+    /// A clock starting now. A test that pauses time makes its clock before the runtime, so the paused clock never
+    /// reads before the start.
     pub fn new() -> Self {
         Clock { start: Instant::now() }
     }
 
     pub fn now(&self) -> Seconds {
-        self.start.elapsed().as_secs_f64()
+        Instant::now().saturating_duration_since(self.start).as_secs_f64()
     }
 
-    /// The clock's reading for an instant taken elsewhere (for example at a read's completion).
-    pub fn at(&self, instant: Instant) -> Seconds {
-        instant.saturating_duration_since(self.start).as_secs_f64()
+    /// The instant of the clock's reading `t`, for sleeping until a deadline given in daemon time.
+    pub fn instant(&self, t: Seconds) -> Instant {
+        self.start + std::time::Duration::from_secs_f64(t.max(0.0))
     }
 }
 

@@ -9,6 +9,7 @@ pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod daemon;
+pub mod device_kind;
 pub mod devices;
 pub mod fusion;
 pub mod geodesy;

@@ -11,7 +11,7 @@
 //! `[u8 device][f64 t][u32 len][len bytes]`, little-endian; device 1 robot, 2 gyro, 3 gps; `t` in seconds on the
 //! daemon's monotonic clock, stored as the exact f64 the device task used, so a replay sees bit-identical times.
 
-use crate::devices::DeviceKind;
+use crate::device_kind::DeviceKind;
 use crate::measurement::Seconds;
 use std::io::{self, Read};
 use std::path::{Path, PathBuf};

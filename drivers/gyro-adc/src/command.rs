@@ -15,6 +15,13 @@ pub const DEFAULT_RATE_HZ: u16 = 100;
 /// Channels per frame after power-up.
 pub const DEFAULT_CHANNELS: u8 = 1;
 
+/// A line's wire bytes: its text and the terminator.
+fn terminated(line: &impl fmt::Display) -> Vec<u8> {
+    let mut out = line.to_string().into_bytes();
+    out.extend_from_slice(LINE_END);
+    out
+}
+
 /// A host-to-board command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Command {
@@ -47,9 +54,7 @@ impl Command {
 
     /// The command's wire bytes, terminator included.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut out = self.text().into_bytes();
-        out.extend_from_slice(LINE_END);
-        out
+        terminated(self)
     }
 
     /// Parses one command line (terminator already removed).
@@ -118,9 +123,7 @@ impl Reply {
 
     /// The reply's wire bytes, terminator included.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut out = self.text().into_bytes();
-        out.extend_from_slice(LINE_END);
-        out
+        terminated(self)
     }
 
     /// Parses one reply line (terminator already removed).

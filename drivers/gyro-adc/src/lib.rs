@@ -89,6 +89,7 @@ pub mod crc;
 pub mod decoder;
 pub mod frame;
 pub mod line;
+pub mod setup;
 
 pub use board_clock::{BoardClock, BoardClockConfig};
 pub use command::{Command, Identity, ParseError, Reply};
@@ -96,3 +97,4 @@ pub use conversion::{Conversion, ConversionError, RateReading};
 pub use decoder::{Decoder, DecoderStats, Event, MAX_LINE_LEN};
 pub use frame::{Flags, FrameError, SampleFrame, MAX_CHANNELS, MAX_FRAME_LEN};
 pub use line::{Line, LineReader};
+pub use setup::{Setup, SetupConfig, SetupError, SetupEvent};
