@@ -23,6 +23,7 @@ pub mod message;
 pub mod nmea_encode;
 pub mod nmea_sentences;
 pub mod oem3_pos;
+pub mod setup;
 pub mod solution_tail;
 pub mod time;
 
