@@ -21,6 +21,14 @@ use crate::Time;
 use std::collections::VecDeque;
 use std::time::Duration;
 
+/// Every frame that `bytes`, read at `now`, completes: first those behind a partial frame given up on as stalled,
+/// then the rest, in order. Both ends of a connection read their input this way.
+pub(crate) fn complete_frames(decoder: &mut Decoder, bytes: &[u8], now: Time) -> Vec<Frame> {
+    let mut frames = decoder.push_at(bytes, now);
+    frames.extend(std::iter::from_fn(|| decoder.next_frame()));
+    frames
+}
+
 /// CLOSEs sent to a stale session before the attempt counts as failed.
 pub const MAX_STALE_CLOSES: u32 = 10;
 
@@ -193,10 +201,7 @@ impl Client {
 
     /// Bytes read from the robot at `now`.
     pub fn handle_input(&mut self, bytes: &[u8], now: Time) {
-        for frame in self.decoder.push_at(bytes, now) {
-            self.handle_frame(frame, now);
-        }
-        while let Some(frame) = self.decoder.next_frame() {
+        for frame in complete_frames(&mut self.decoder, bytes, now) {
             self.handle_frame(frame, now);
         }
     }

@@ -9,6 +9,7 @@
 //! that restarts its handshake into a session that is still open is keeping it alive (SYNC0 = PULSE) until its
 //! SYNC2 closes it.
 
+use crate::client::complete_frames;
 use crate::command::{Command, CommandError, CommandPhase, EncoderMode};
 use crate::config_packet::ConfigPacket;
 use crate::encoder_packet::EncoderPacket;
@@ -99,10 +100,7 @@ impl RobotSession {
 
     /// Bytes read from the client, at time `now`.
     pub fn handle_input(&mut self, bytes: &[u8], now: Time) {
-        for frame in self.decoder.push_at(bytes, now) {
-            self.handle_frame(frame, now);
-        }
-        while let Some(frame) = self.decoder.next_frame() {
+        for frame in complete_frames(&mut self.decoder, bytes, now) {
             self.handle_frame(frame, now);
         }
     }
