@@ -5,23 +5,26 @@
 //! binary at 10 Hz with NMEA GGA, RMC and GST as a fallback for receivers that refuse the binary logs), checks the
 //! answer to every command and warns about each one refused, then hands every fix to the fusion task with a
 //! quality verdict. A 0-byte read, an I/O error or silence (no valid frame for `silence_timeout_s`) marks the
-//! receiver lost; it is reopened with backoff. Decoding lives in [`ingest::GpsIngest`], shared with replay.
+//! receiver lost; the supervisor reopens it. The set-up is the sans-IO [`novatel::setup::Setup`]; decoding lives in
+//! [`ingest::GpsIngest`], shared with replay.
 
 pub mod ingest;
 
+use std::future::Future;
+use std::io;
 use std::path::PathBuf;
-use std::time::Duration;
 
-use novatel::command::{Command, CommandOutcome, Dialect, Trigger};
+use novatel::command::{Command, Dialect, Trigger};
+use novatel::setup::{Setup, SetupConfig, SetupEvent};
 use serde::{Deserialize, Serialize};
-use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio::io::{AsyncRead, AsyncWrite};
 
 use crate::config::{Checker, Validate};
-use crate::devices::backoff::Backoff;
-use crate::devices::port::open_serial;
-use crate::devices::status::{wrong_device_message, DeviceState, DeviceStatus};
+use crate::devices::port::serial_opener;
+use crate::devices::status::wrong_device_message;
+use crate::devices::supervisor::{self, supervise, Counts, DeviceSession, Link, LinkError, SessionEnd};
 use crate::devices::{DeviceContext, DeviceKind};
-use crate::measurement::Measurement;
+use crate::measurement::{Measurement, Seconds};
 use ingest::{GpsEvent, GpsIngest, QualityThresholds};
 
 /// Which command dialect the receiver speaks.
@@ -143,7 +146,7 @@ impl GpsConfig {
 
     /// A decoder with this config's thresholds.
     pub fn ingest(&self) -> GpsIngest {
-        GpsIngest::new(self.thresholds(), self.command_dialect(), self.command_timeout_s)
+        GpsIngest::new(self.thresholds())
     }
 }
 
@@ -179,155 +182,106 @@ impl Validate for GpsConfig {
     }
 }
 
-/// Why a session with the receiver ended.
-#[derive(Debug)]
-pub enum SessionEnd {
-    /// Shutdown was requested.
-    Cancelled,
-    /// The port returned end of file (the device went away).
-    Closed,
-    /// A read or write failed.
-    Io(std::io::Error),
-    /// No valid frame within the silence timeout.
-    Silent,
-    /// The fusion task is gone.
-    FusionGone,
-}
-
 /// Runs the GPS device until shutdown: open, set up, stream fixes, and on any loss reopen with backoff.
 pub async fn run(config: GpsConfig, ctx: DeviceContext) {
-    let path = config.path.display().to_string();
-    let mut status = DeviceStatus::new(DeviceKind::Gps, path.clone());
-    let mut backoff = Backoff::default();
-    let mut connected_before = false;
-    if let Some(e) = config.problems() {
-        tracing::error!("gps: {e}; not starting");
-        status.message = Some(e);
-        ctx.status.send_replace(status);
-        return;
-    }
-    loop {
-        if ctx.cancel.is_cancelled() {
-            return;
-        }
-        match open_serial(&config.path, config.baud) {
-            Ok(port) => {
-                status.state = DeviceState::Connecting;
-                if connected_before {
-                    status.reconnects += 1;
-                }
-                connected_before = true;
-                ctx.status.send_replace(status.clone());
-                // Fresh decoders for every connection; the recording says so, for replay.
-                let mut ingest = config.ingest();
-                let end = match ctx.start_session(DeviceKind::Gps, ctx.clock.now()).await {
-                    Ok(()) => session(port, &config, &ctx, &mut ingest, &mut status).await,
-                    Err(_) => SessionEnd::FusionGone,
-                };
-                match &end {
-                    SessionEnd::Cancelled | SessionEnd::FusionGone => {
-                        status.state = DeviceState::Lost;
-                        ctx.status.send_replace(status);
-                        return;
-                    }
-                    other => {
-                        tracing::warn!("gps {path}: receiver lost ({other:?}); reconnecting");
-                        status.message = Some(format!("lost: {other:?}"));
-                    }
-                }
-                if ingest.fixes() > 0 {
-                    backoff.reset();
-                }
-                status.state = DeviceState::Lost;
-                ctx.status.send_replace(status.clone());
-            }
-            Err(e) => {
-                if !e.is_missing() {
-                    tracing::warn!("gps: {e}");
-                }
-                if status.state != DeviceState::Lost {
-                    status.state = DeviceState::Absent;
-                }
-                status.message = Some(e.to_string());
-                ctx.status.send_replace(status.clone());
-            }
-        }
-        tokio::select! {
-            _ = ctx.cancel.cancelled() => return,
-            _ = tokio::time::sleep(backoff.next_delay()) => {}
-        }
+    let open = serial_opener(config.path.clone(), config.baud);
+    run_with(config, ctx, open).await
+}
+
+/// [`run`] over whatever `open` opens (the serial port, an in-memory pipe in tests). A `NotFound` error means the
+/// receiver is absent.
+pub async fn run_with<S, O, F>(config: GpsConfig, ctx: DeviceContext, open: O)
+where
+    S: AsyncRead + AsyncWrite + Unpin,
+    O: FnMut() -> F,
+    F: Future<Output = io::Result<S>>,
+{
+    supervise(&ctx, config.problems(), open, &mut Gps { config: &config }).await
+}
+
+/// The receiver's side of the supervised task.
+struct Gps<'a> {
+    config: &'a GpsConfig,
+}
+
+impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Gps<'_> {
+    type Lost = LinkError;
+    const KIND: DeviceKind = DeviceKind::Gps;
+    const FRESH_DECODERS: bool = true;
+
+    async fn run_session(&mut self, port: S, link: &mut Link<'_>) -> SessionEnd<LinkError> {
+        session(port, self.config, link).await
     }
 }
 
-/// One session on an open port (any byte stream, so tests can use an in-memory pipe): set-up, then fixes until the
-/// receiver is lost or shutdown. Counters accumulate in `status` (the caller's, across sessions).
+/// How often the counters are published while frames flow, seconds.
+const STATUS_INTERVAL: Seconds = 0.2;
+
+/// One session on an open port (any byte stream, so tests can use an in-memory pipe): set-up (the sans-IO
+/// [`Setup`]), then fixes until the receiver is lost or shutdown.
 pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
     mut io: S,
     config: &GpsConfig,
-    ctx: &DeviceContext,
-    ingest: &mut GpsIngest,
-    status: &mut DeviceStatus,
-) -> SessionEnd {
-    let base = (status.frames, status.rejects);
-    let silence = Duration::from_secs_f64(config.silence_timeout_s.max(0.05));
+    link: &mut Link<'_>,
+) -> SessionEnd<LinkError> {
+    let silence = config.silence_timeout_s.max(0.05);
+    let mut ingest = config.ingest();
     let mut buf = vec![0u8; 4096];
-    let mut rate = RateMeter::default();
-    let mut pending: std::collections::VecDeque<Command> = if config.setup {
-        config.setup_commands().unwrap_or_default().into()
+    let commands = if config.setup {
+        config.setup_commands().unwrap_or_default()
     } else {
-        Default::default()
+        Vec::new()
     };
+    let dialect = config.command_dialect();
+    let setup_config = SetupConfig {
+        dialect,
+        answer_timeout: config.command_timeout_s,
+        retries: config.command_retries,
+    };
+    let mut setup = Setup::new(commands, setup_config);
+    let line = |c: &Command| c.encode(dialect).trim().to_string();
     // Bytes read this session, for telling a stranger on the port.
     let mut bytes_in = 0u64;
-    // Attempts of the command in flight (one at a time).
-    let mut attempts = 0u32;
     let mut refused = Vec::new();
-    let mut last_alive = tokio::time::Instant::now();
-    let mut last_status = tokio::time::Instant::now();
+    let mut last_alive = link.now();
+    let mut last_status = last_alive;
+    let mut published_frames = 0;
     loop {
-        // One command at a time: send the next once the previous one is answered.
-        if ingest.commands_outstanding() == 0 {
-            if let Some(c) = pending.pop_front() {
-                attempts += 1;
-                if let Err(e) = io.write_all(c.encode(config.command_dialect()).as_bytes()).await {
-                    return SessionEnd::Io(e);
-                }
-                ingest.command_sent(c, ctx.clock.now());
-                // The receiver is quiet while it is being set up: give it the command timeout too.
-                last_alive = tokio::time::Instant::now();
+        if let Some(command) = setup.poll_transmit(link.now()) {
+            if let Err(e) = supervisor::write(&mut io, command.as_bytes()).await {
+                return SessionEnd::Lost(e);
             }
+            // The receiver is quiet while it is being set up: give it the command timeout too.
+            last_alive = link.now();
         }
-        let wait = if ingest.commands_outstanding() > 0 {
-            silence.min(Duration::from_secs_f64(config.command_timeout_s.max(0.01)))
+        let wait = if setup.is_waiting() {
+            silence.min(config.command_timeout_s.max(0.01))
         } else {
             silence
         };
-        let deadline = last_alive + silence.max(wait);
-        let read = tokio::select! {
-            _ = ctx.cancel.cancelled() => return SessionEnd::Cancelled,
-            r = tokio::time::timeout(wait, io.read(&mut buf)) => r,
-        };
-        let now = ctx.clock.now();
+        let read = link.read(&mut io, &mut buf, Some(link.now() + wait)).await;
+        let now = link.now();
         // Bytes of this read (none when the read timed out), delivered with the fixes decoded from them.
         let mut read_len = 0;
         let events = match read {
-            Err(_) => {
-                let events = ingest.expire(now);
-                if events.is_empty() && tokio::time::Instant::now() >= deadline {
-                    return SessionEnd::Silent;
+            Err(end) => return end,
+            Ok(None) => {
+                if setup.poll_timeout().is_some_and(|t| t <= now) {
+                    setup.handle_timeout(now);
+                } else if now >= last_alive + silence {
+                    return SessionEnd::Lost(LinkError::Silent(silence));
                 }
-                events
+                Vec::new()
             }
-            Ok(Ok(0)) => return SessionEnd::Closed,
-            Ok(Err(e)) => return SessionEnd::Io(e),
-            Ok(Ok(n)) => {
+            Ok(Some(n)) => {
                 read_len = n;
                 bytes_in += n as u64;
                 let frames_before = ingest.frames();
                 let events = ingest.push(now, &buf[..n]);
                 if ingest.frames() > frames_before {
-                    last_alive = tokio::time::Instant::now();
+                    last_alive = now;
                 }
+                setup.handle_timeout(now);
                 events
             }
         };
@@ -335,92 +289,69 @@ pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
         for event in events {
             match event {
                 GpsEvent::Fix(fix) => {
-                    rate.add(fix.t);
-                    if status.state != DeviceState::Connected {
-                        status.state = DeviceState::Connected;
+                    link.frame_at(fix.t);
+                    if !link.is_connected() {
                         // A problem of an earlier session is over; refusals of this one stay.
-                        status.message = (!refused.is_empty()).then(|| refused.join("; "));
-                        tracing::info!("gps {}: receiving fixes", status.path);
+                        let message = (!refused.is_empty()).then(|| refused.join("; "));
+                        link.connected(|s| s.message = message);
+                        tracing::info!("gps {}: receiving fixes", config.path.display());
                     }
-                    status.last_frame = Some(fix.t);
                     fixes.push(Measurement::Gps(fix));
                 }
-                GpsEvent::Answer(command, outcome) => {
-                    let line = command.encode(config.command_dialect());
-                    if outcome == CommandOutcome::NoAnswer && attempts <= config.command_retries {
-                        tracing::debug!(
-                            "gps: no answer to `{}` (attempt {attempts}); sending it again",
-                            line.trim()
-                        );
-                        pending.push_front(command);
-                        continue;
-                    }
-                    attempts = 0;
-                    match outcome {
-                        CommandOutcome::Accepted => tracing::debug!("gps: {} accepted", line.trim()),
-                        CommandOutcome::Rejected(why) => {
-                            tracing::warn!("gps: receiver refused `{}`: {why}", line.trim());
-                            refused.push(format!("`{}` refused: {why}", line.trim()));
-                        }
-                        CommandOutcome::NoAnswer => {
-                            tracing::warn!("gps: no answer to `{}`", line.trim());
-                            refused.push(format!("`{}` unanswered", line.trim()));
-                        }
-                    }
-                    if pending.is_empty() && ingest.commands_outstanding() == 0 && !refused.is_empty() {
-                        status.message = Some(refused.join("; "));
-                    }
+                GpsEvent::Answer(message) => setup.handle_message(&message, now),
+            }
+        }
+        let mut answered = false;
+        while let Some(event) = setup.poll_event() {
+            match event {
+                SetupEvent::Resending { command, attempt } => {
+                    tracing::debug!(
+                        "gps: no answer to `{}` (attempt {attempt}); sending it again",
+                        line(&command)
+                    );
+                }
+                SetupEvent::Accepted(command) => tracing::debug!("gps: {} accepted", line(&command)),
+                SetupEvent::Refused { command, reason } => {
+                    tracing::warn!("gps: receiver refused `{}`: {reason}", line(&command));
+                    refused.push(format!("`{}` refused: {reason}", line(&command)));
+                    answered = true;
+                }
+                SetupEvent::Unanswered(command) => {
+                    tracing::warn!("gps: no answer to `{}`", line(&command));
+                    refused.push(format!("`{}` unanswered", line(&command)));
+                    answered = true;
                 }
             }
         }
+        if answered && setup.is_finished() {
+            let message = refused.join("; ");
+            link.ctx.status.send_modify(|s| s.message = Some(message));
+        }
         let delivered_fix = !fixes.is_empty();
-        if ctx
-            .deliver(DeviceKind::Gps, now, &buf[..read_len], fixes)
-            .await
-            .is_err()
-        {
-            return SessionEnd::FusionGone;
+        if link.deliver(now, &buf[..read_len], fixes).await.is_err() {
+            return SessionEnd::Shutdown;
         }
         if delivered_fix {
             // Let the fusion task and the clients' writers turn the fix into a pose on the wire before this task
             // sets up its next read (the daemon runs on one thread; the read finds the port drained anyway).
             tokio::task::yield_now().await;
         }
-        if last_status.elapsed() >= Duration::from_millis(200) || status.frames == base.0 {
-            last_status = tokio::time::Instant::now();
-            status.frames = base.0 + ingest.frames();
-            status.rejects = base.1 + ingest.rejects();
-            status.rate_hz = rate.hz();
-            status.counts = ingest.counts();
-            status.identity = ingest.identity().clone();
-            if let Some(message) = wrong_device_message(bytes_in, ingest.frames(), "NovAtel or NMEA frame") {
-                status.message = Some(message);
-            }
-            ctx.status.send_replace(status.clone());
-        }
-    }
-}
-
-/// Fix rate over the last few seconds.
-#[derive(Debug, Default)]
-struct RateMeter {
-    times: std::collections::VecDeque<f64>,
-}
-
-impl RateMeter {
-    const WINDOW: f64 = 3.0;
-
-    fn add(&mut self, t: f64) {
-        self.times.push_back(t);
-        while self.times.front().is_some_and(|f| t - f > Self::WINDOW) {
-            self.times.pop_front();
-        }
-    }
-
-    fn hz(&self) -> f64 {
-        match (self.times.front(), self.times.back()) {
-            (Some(a), Some(b)) if b > a => (self.times.len() - 1) as f64 / (b - a),
-            _ => 0.0,
+        if now - last_status >= STATUS_INTERVAL || published_frames == 0 {
+            last_status = now;
+            published_frames = ingest.frames();
+            let counts = Counts {
+                frames: ingest.frames(),
+                rejects: ingest.rejects(),
+                lost: 0,
+            };
+            let stranger = wrong_device_message(bytes_in, ingest.frames(), "NovAtel or NMEA frame");
+            link.publish(counts, |s| {
+                s.counts = ingest.counts();
+                s.identity = ingest.identity().clone();
+                if stranger.is_some() {
+                    s.message = stranger;
+                }
+            });
         }
     }
 }

@@ -1,8 +1,10 @@
 //! The device tasks: one per serial device, each the only owner of its port.
 //!
-//! A task opens its port, runs the device's handshake or set-up, feeds every chunk it reads into the device's sans-IO
-//! codec, stamps what comes out with the daemon clock, sends it to the fusion task as [`crate::measurement::Measurement`]s,
-//! keeps its [`status::DeviceStatus`] current, and on any loss reopens with [`backoff::Backoff`]. Each read goes to the
+//! Every task is [`supervisor::supervise`] over the device's opener and its [`supervisor::DeviceSession`]: the
+//! supervisor opens the port, keeps the shared part of the [`status::DeviceStatus`] current and on any loss reopens
+//! with [`backoff::Backoff`]; the session runs the device's handshake or set-up (a sans-IO state machine of its
+//! driver crate), feeds every chunk it reads into the device's sans-IO codec, and stamps what comes out with the
+//! daemon clock as [`crate::measurement::Measurement`]s for the fusion task. Each read goes to the
 //! fusion task as one [`DeviceBatch`]: the chunk (when recording) with the measurements decoded from it.
 
 pub mod backoff;
@@ -11,35 +13,9 @@ pub mod gyro;
 pub mod port;
 pub mod robot;
 pub mod status;
+pub mod supervisor;
 
-use serde::{Deserialize, Serialize};
-
-/// The three devices of the paper's robot.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DeviceKind {
-    Robot,
-    Gyro,
-    Gps,
-}
-
-impl DeviceKind {
-    pub const ALL: [DeviceKind; 3] = [DeviceKind::Robot, DeviceKind::Gyro, DeviceKind::Gps];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            DeviceKind::Robot => "robot",
-            DeviceKind::Gyro => "gyro",
-            DeviceKind::Gps => "gps",
-        }
-    }
-}
-
-impl std::fmt::Display for DeviceKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
+pub use crate::device_kind::DeviceKind;
 
 use crate::clock::Clock;
 use crate::measurement::{Measurement, Seconds};

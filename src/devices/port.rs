@@ -4,7 +4,8 @@
 //! plus an flock, so a second daemon on the same port fails with a clear error instead of sharing it.
 //! Modem lines are never touched: they fail with ENOTTY on ptys and most USB adapters ignore them.
 
-use std::path::Path;
+use std::io;
+use std::path::{Path, PathBuf};
 use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};
 
 #[derive(Debug, thiserror::Error)]
@@ -47,4 +48,9 @@ pub fn open_serial(path: &Path, baud: u32) -> Result<SerialStream, OpenError> {
         .flow_control(FlowControl::None)
         .open_native_async()
         .map_err(|source| OpenError::Open { path: shown, source })
+}
+
+/// A device task's opener for the serial port `path`: [`open_serial`], an absent port as `io::ErrorKind::NotFound`.
+pub fn serial_opener(path: PathBuf, baud: u32) -> impl FnMut() -> std::future::Ready<io::Result<SerialStream>> {
+    move || std::future::ready(open_serial(&path, baud).map_err(io::Error::from))
 }

@@ -4,7 +4,7 @@
 //! turns every SIP into a [`Measurement::Wheels`](crate::measurement::Measurement) (and, when enabled, every
 //! GYROpac into [`Measurement::Gyro`](crate::measurement::Measurement)), sends the motion commands the daemon queues
 //! (re-sent every 500 ms as ARIA does), keeps the robot's watchdog fed with PULSEs, and on any loss (end of file,
-//! an I/O error, SIP silence) reopens the port with [`Backoff`]. On cancellation it commands zero velocity, STOP and
+//! an I/O error, SIP silence) the supervisor reopens the port. On cancellation it commands zero velocity, STOP and
 //! CLOSE, flushes, and releases the port.
 //!
 //! The bytes-to-measurements step is [`RobotIngest`], a pure struct that `locd replay` runs on a raw recording and
@@ -18,11 +18,11 @@ mod tests;
 
 pub use ingest::{gyropac_rate, RobotIngest};
 pub use motion::MotionCommand;
+pub use session::RobotLost;
 
 use crate::config::{Checker, Validate};
-use crate::devices::backoff::Backoff;
-use crate::devices::port::open_serial;
-use crate::devices::status::DeviceState;
+use crate::devices::port::serial_opener;
+use crate::devices::supervisor::supervise;
 use crate::devices::DeviceContext;
 use p2os::ModelOverrides;
 use serde::Deserialize;
@@ -31,9 +31,6 @@ use std::io;
 use std::path::PathBuf;
 use tokio::io::{AsyncRead, AsyncWrite};
 use tokio::sync::mpsc;
-
-/// Longest wait between looks for a device that is absent (other failures back off to the `Backoff` maximum).
-const MISSING_RETRY_MAX: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// The `[robot]` section of the daemon's config.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -150,13 +147,8 @@ impl Validate for RobotConfig {
 
 /// Runs the robot task on the configured serial port until `ctx.cancel` fires.
 pub async fn run(config: RobotConfig, ctx: DeviceContext, commands: mpsc::Receiver<MotionCommand>) {
-    let path = config.path.clone();
-    let baud = config.baud;
-    run_with(config, ctx, commands, move || {
-        let opened = open_serial(&path, baud).map_err(io::Error::from);
-        async move { opened }
-    })
-    .await
+    let open = serial_opener(config.path.clone(), config.baud);
+    run_with(config, ctx, commands, open).await
 }
 
 /// Runs the robot task over whatever `connect` opens (the serial port, a TCP bridge to a simulator, an in-memory
@@ -165,77 +157,12 @@ pub async fn run_with<S, F, C>(
     config: RobotConfig,
     ctx: DeviceContext,
     mut commands: mpsc::Receiver<MotionCommand>,
-    mut connect: C,
+    connect: C,
 ) where
     S: AsyncRead + AsyncWrite + Unpin,
     F: Future<Output = io::Result<S>>,
     C: FnMut() -> F,
 {
-    let shown = config.path.display().to_string();
-    let mut backoff = Backoff::default();
-    let mut shared = session::Shared::new(&config, &ctx, &mut commands);
-    loop {
-        if ctx.cancel.is_cancelled() {
-            return;
-        }
-        let mut missing = false;
-        match connect().await {
-            Ok(stream) => {
-                tracing::debug!(path = %shown, "robot port open");
-                ctx.status.send_modify(|s| {
-                    s.state = DeviceState::Connecting;
-                    s.message = None;
-                });
-                let end = session::run_session(stream, &mut shared).await;
-                if end.connected {
-                    backoff.reset();
-                }
-                let ever_connected = shared.ever_connected;
-                match end.reason {
-                    None => {
-                        tracing::info!("robot: stopped and closed");
-                        return;
-                    }
-                    Some(reason) => {
-                        tracing::warn!(path = %shown, "robot lost: {reason}");
-                        ctx.status.send_modify(|s| {
-                            s.state = if ever_connected {
-                                DeviceState::Lost
-                            } else {
-                                DeviceState::Connecting
-                            };
-                            s.message = Some(reason);
-                        });
-                    }
-                }
-            }
-            Err(e) => {
-                let ever_connected = shared.ever_connected;
-                missing = e.kind() == io::ErrorKind::NotFound;
-                if missing {
-                    tracing::debug!(path = %shown, "robot port absent: {e}");
-                } else {
-                    tracing::warn!(path = %shown, "robot port: {e}");
-                }
-                ctx.status.send_modify(|s| {
-                    if missing && !ever_connected {
-                        s.state = DeviceState::Absent;
-                    } else if ever_connected {
-                        s.state = DeviceState::Lost;
-                    }
-                    s.message = Some(e.to_string());
-                });
-            }
-        }
-        let mut delay = backoff.next_delay();
-        if missing {
-            // Looking for an absent device costs one stat, so look at least every second: a replugged robot is
-            // back within about a second however long it was away.
-            delay = delay.min(MISSING_RETRY_MAX);
-        }
-        tokio::select! {
-            _ = ctx.cancel.cancelled() => return,
-            _ = tokio::time::sleep(delay) => {}
-        }
-    }
+    let mut robot = session::Robot::new(&config, &mut commands);
+    supervise(&ctx, None, connect, &mut robot).await
 }

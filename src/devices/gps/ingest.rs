@@ -1,8 +1,7 @@
 //! The GPS driver's decoding, as a pure struct: chunks of port bytes and their arrival times in, GPS fixes with a
-//! quality verdict and command answers out. The live task and the replay of raw recordings both use it, so a
+//! quality verdict and the receiver's answers to commands out. The live task and the replay of raw recordings both use it, so a
 //! recording decodes exactly as it did live.
 
-use novatel::command::{Command, CommandOutcome, CommandTracker, Dialect};
 use novatel::enums::{PositionType, SolutionStatus};
 use novatel::fix::{Fix, FixAssembler, FixSource};
 use novatel::framer::{FrameKind, Framer};
@@ -28,8 +27,8 @@ pub struct QualityThresholds {
 #[derive(Clone, Debug, PartialEq)]
 pub enum GpsEvent {
     Fix(GpsFix),
-    /// The receiver answered (or did not answer) a command sent through [`GpsIngest::command_sent`].
-    Answer(Command, CommandOutcome),
+    /// A command answer or prompt, for the set-up ([`novatel::setup::Setup::handle_message`]).
+    Answer(Message),
 }
 
 /// The decoder. See the module documentation.
@@ -38,7 +37,6 @@ pub struct GpsIngest {
     thresholds: QualityThresholds,
     framer: Framer,
     assembler: FixAssembler,
-    tracker: CommandTracker,
     decode_errors: BTreeMap<&'static str, u64>,
     /// Generation and formats seen, for the device's identity.
     identity: BTreeMap<String, String>,
@@ -47,12 +45,11 @@ pub struct GpsIngest {
 }
 
 impl GpsIngest {
-    pub fn new(thresholds: QualityThresholds, dialect: Dialect, command_timeout: f64) -> Self {
+    pub fn new(thresholds: QualityThresholds) -> Self {
         GpsIngest {
             thresholds,
             framer: Framer::new(),
             assembler: FixAssembler::new(),
-            tracker: CommandTracker::new(dialect, command_timeout),
             decode_errors: BTreeMap::new(),
             identity: BTreeMap::new(),
             fixes: 0,
@@ -60,17 +57,7 @@ impl GpsIngest {
         }
     }
 
-    /// Note a command written at `t`, so its answer can be matched.
-    pub fn command_sent(&mut self, command: Command, t: Seconds) {
-        self.tracker.sent(command, t);
-    }
-
-    /// Commands still waiting for an answer.
-    pub fn commands_outstanding(&self) -> usize {
-        self.tracker.outstanding()
-    }
-
-    /// Decode one chunk read at `t`; `t` also expires commands left unanswered.
+    /// Decode one chunk read at `t`.
     pub fn push(&mut self, t: Seconds, bytes: &[u8]) -> Vec<GpsEvent> {
         let mut events = Vec::new();
         self.framer.push(bytes);
@@ -86,25 +73,15 @@ impl GpsIngest {
                 }
             };
             self.note_identity(&message);
-            if let Some((c, o)) = self.tracker.on_message(&message) {
-                events.push(GpsEvent::Answer(c, o));
+            if matches!(message, Message::Response(..) | Message::Prompt(_)) {
+                events.push(GpsEvent::Answer(message.clone()));
             }
             for fix in self.assembler.push(&message, t) {
                 self.fixes += 1;
                 events.push(GpsEvent::Fix(self.measurement(&fix, t)));
             }
         }
-        events.extend(self.expire(t));
         events
-    }
-
-    /// Commands unanswered by `t`.
-    pub fn expire(&mut self, t: Seconds) -> Vec<GpsEvent> {
-        self.tracker
-            .expire(t)
-            .into_iter()
-            .map(|(c, o)| GpsEvent::Answer(c, o))
-            .collect()
     }
 
     fn note_identity(&mut self, message: &Message) {
@@ -310,7 +287,7 @@ mod tests {
             "/drivers/novatel/tests/data/gavlab/ParsingData.GPS"
         ))
         .unwrap();
-        let mut ingest = GpsIngest::new(th(), Dialect::Oem4, 1.0);
+        let mut ingest = GpsIngest::new(th());
         let mut fixes = Vec::new();
         for (i, chunk) in bytes.chunks(333).enumerate() {
             for e in ingest.push(i as f64 * 0.01, chunk) {

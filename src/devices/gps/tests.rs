@@ -3,6 +3,9 @@
 use super::*;
 use crate::clock::Clock;
 use crate::devices::split_batches;
+use crate::devices::status::DeviceStatus;
+use std::time::Duration;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use crate::measurement::{GpsFix, GpsQuality};
 use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverGeneration, ReceiverSettings};
 use hil_tests::geo_frame::{Datum, GpsZone, GpsZoneKind};
@@ -69,7 +72,11 @@ fn harness() -> Harness {
 }
 
 /// Runs a session for `seconds` against `receiver` and returns its end, the fixes, and the final status.
-async fn run_for(config: GpsConfig, receiver: GpsReceiver, seconds: f64) -> (SessionEnd, Vec<GpsFix>, DeviceStatus) {
+async fn run_for(
+    config: GpsConfig,
+    receiver: GpsReceiver,
+    seconds: f64,
+) -> (SessionEnd<LinkError>, Vec<GpsFix>, DeviceStatus) {
     let (ours, theirs) = tokio::io::duplex(64 * 1024);
     let emulator = tokio::spawn(emulate(theirs, receiver));
     let mut h = harness();
@@ -78,16 +85,14 @@ async fn run_for(config: GpsConfig, receiver: GpsReceiver, seconds: f64) -> (Ses
         tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
         cancel.cancel();
     });
-    let mut ingest = config.ingest();
-    let mut status = DeviceStatus::new(DeviceKind::Gps, "pipe");
-    let end = session(ours, &config, &h.ctx, &mut ingest, &mut status).await;
+    let end = session(ours, &config, &mut Link::first(&h.ctx, DeviceKind::Gps)).await;
     stopper.abort();
     emulator.abort();
     let mut fixes = Vec::new();
     while let Ok(Measurement::Gps(f)) = h.fixes.try_recv() {
         fixes.push(f);
     }
-    let _ = h.status.borrow_and_update();
+    let status = h.status.borrow_and_update().clone();
     (end, fixes, status)
 }
 
@@ -107,7 +112,7 @@ fn world_time(f: &GpsFix) -> f64 {
 #[tokio::test]
 async fn sets_up_the_receiver_and_streams_10_hz_binary_fixes_that_match_truth() {
     let (end, fixes, status) = run_for(GpsConfig::default(), receiver(ReceiverGeneration::Oem4, vec![]), 2.5).await;
-    assert!(matches!(end, SessionEnd::Cancelled), "{end:?}");
+    assert!(matches!(end, SessionEnd::Shutdown), "{end:?}");
     assert!(fixes.len() >= 15, "{} fixes", fixes.len());
     // NMEA is only the fallback: every fix came from the binary logs.
     assert!(fixes
@@ -202,7 +207,7 @@ async fn a_silent_receiver_ends_the_session() {
     };
     let started = std::time::Instant::now();
     let (end, fixes, _) = run_for(config, receiver(ReceiverGeneration::Oem4, vec![]), 5.0).await;
-    assert!(matches!(end, SessionEnd::Silent), "{end:?}");
+    assert!(matches!(end, SessionEnd::Lost(LinkError::Silent(_))), "{end:?}");
     assert!(fixes.is_empty());
     let took = started.elapsed().as_secs_f64();
     assert!((0.25..2.0).contains(&took), "{took}");
