@@ -5,6 +5,8 @@ use crate::config::Config;
 use crate::devices::robot::MotionCommand;
 use crate::devices::status::DeviceStatus;
 use crate::devices::{gps, gyro, robot, DeviceBatch, DeviceContext, DeviceKind};
+use std::future::Future;
+use std::path::Path;
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
@@ -20,6 +22,45 @@ pub struct DeviceTasks {
     pub robot_commands: Option<mpsc::Sender<MotionCommand>>,
 }
 
+/// What every device task is started with.
+struct Spawner<'a> {
+    clock: Clock,
+    measurements: &'a mpsc::Sender<DeviceBatch>,
+    record: bool,
+    cancel: &'a CancellationToken,
+    tracker: &'a TaskTracker,
+}
+
+impl Spawner<'_> {
+    /// Spawns `task` with its config `section` for the device `kind` (a fixed `disabled` status when the device is
+    /// not configured).
+    fn device<C: Clone, F>(
+        &self,
+        kind: DeviceKind,
+        section: Option<&C>,
+        path: fn(&C) -> &Path,
+        task: impl FnOnce(C, DeviceContext) -> F,
+    ) -> watch::Receiver<DeviceStatus>
+    where
+        F: Future<Output = ()> + Send + 'static,
+    {
+        let Some(section) = section else {
+            return watch::channel(DeviceStatus::disabled(kind)).1;
+        };
+        let path = path(section);
+        let (status, rx) = watch::channel(DeviceStatus::new(kind, path.display().to_string()));
+        let ctx = DeviceContext {
+            clock: self.clock,
+            measurements: self.measurements.clone(),
+            status,
+            record: self.record,
+            cancel: self.cancel.child_token(),
+        };
+        self.tracker.spawn(task(section.clone(), ctx));
+        rx
+    }
+}
+
 pub fn spawn(
     config: &Config,
     clock: Clock,
@@ -28,49 +69,28 @@ pub fn spawn(
     cancel: &CancellationToken,
     tracker: &TaskTracker,
 ) -> DeviceTasks {
-    let context = |kind: DeviceKind, path: &std::path::Path| {
-        let (status, rx) = watch::channel(DeviceStatus::new(kind, path.display().to_string()));
-        let ctx = DeviceContext {
-            clock,
-            measurements: measurements.clone(),
-            status,
-            record,
-            cancel: cancel.child_token(),
-        };
-        (ctx, rx)
+    let spawner = Spawner {
+        clock,
+        measurements,
+        record,
+        cancel,
+        tracker,
     };
-    let disabled = |kind| watch::channel(DeviceStatus::disabled(kind)).1;
-    let mut statuses = Vec::new();
     let mut robot_commands = None;
-
-    match &config.robot {
-        Some(robot_config) => {
-            let (ctx, rx) = context(DeviceKind::Robot, &robot_config.path);
+    let robot = spawner.device(
+        DeviceKind::Robot,
+        config.robot.as_ref(),
+        |c| &c.path,
+        |c, ctx| {
             let (tx, commands) = mpsc::channel(MOTION_QUEUE);
-            tracker.spawn(robot::run(robot_config.clone(), ctx, commands));
             robot_commands = Some(tx);
-            statuses.push(rx);
-        }
-        None => statuses.push(disabled(DeviceKind::Robot)),
-    }
-    match &config.gyro {
-        Some(gyro_config) => {
-            let (ctx, rx) = context(DeviceKind::Gyro, &gyro_config.path);
-            tracker.spawn(gyro::run(gyro_config.clone(), ctx));
-            statuses.push(rx);
-        }
-        None => statuses.push(disabled(DeviceKind::Gyro)),
-    }
-    match &config.gps {
-        Some(gps_config) => {
-            let (ctx, rx) = context(DeviceKind::Gps, &gps_config.path);
-            tracker.spawn(gps::run(gps_config.clone(), ctx));
-            statuses.push(rx);
-        }
-        None => statuses.push(disabled(DeviceKind::Gps)),
-    }
+            robot::run(c, ctx, commands)
+        },
+    );
+    let gyro = spawner.device(DeviceKind::Gyro, config.gyro.as_ref(), |c| &c.path, gyro::run);
+    let gps = spawner.device(DeviceKind::Gps, config.gps.as_ref(), |c| &c.path, gps::run);
     DeviceTasks {
-        statuses,
+        statuses: vec![robot, gyro, gps],
         robot_commands,
     }
 }

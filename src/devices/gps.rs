@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncRead, AsyncWrite};
 
 use crate::config::{Checker, Validate};
-use crate::devices::port::serial_opener;
+use crate::devices::port::{check_port, serial_opener};
 use crate::devices::status::wrong_device_message;
 use crate::devices::supervisor::{self, supervise, Counts, DeviceSession, Link, LinkError, SessionEnd};
 use crate::devices::{DeviceContext, DeviceKind};
@@ -152,8 +152,7 @@ impl GpsConfig {
 
 impl Validate for GpsConfig {
     fn validate(&self, check: &mut Checker) {
-        check.require("path", !self.path.as_os_str().is_empty(), || "must not be empty".into());
-        check.range("baud", self.baud, 50, 4_000_000, "baud");
+        check_port(check, &self.path, self.baud, 50);
         check.range("rate_hz", self.rate_hz, 1.0, 20.0, "Hz");
         check.range("min_satellites", self.min_satellites, 0, 64, "satellites");
         check.positive("max_sigma_good_m", self.max_sigma_good_m, "metres");
@@ -209,152 +208,145 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Gps<'_> {
     const KIND: DeviceKind = DeviceKind::Gps;
     const FRESH_DECODERS: bool = true;
 
-    async fn run_session(&mut self, port: S, link: &mut Link<'_>) -> SessionEnd<LinkError> {
-        session(port, self.config, link).await
+    /// One session on an open port (any byte stream, so tests can use an in-memory pipe): set-up (the sans-IO
+    /// [`Setup`]), then fixes until the receiver is lost or shutdown.
+    async fn run_session(&mut self, mut io: S, link: &mut Link<'_>) -> SessionEnd<LinkError> {
+        let config = self.config;
+        let silence = config.silence_timeout_s.max(0.05);
+        let mut ingest = config.ingest();
+        let mut buf = vec![0u8; 4096];
+        let commands = if config.setup {
+            config.setup_commands().unwrap_or_default()
+        } else {
+            Vec::new()
+        };
+        let dialect = config.command_dialect();
+        let setup_config = SetupConfig {
+            dialect,
+            answer_timeout: config.command_timeout_s,
+            retries: config.command_retries,
+        };
+        let mut setup = Setup::new(commands, setup_config);
+        let line = |c: &Command| c.encode(dialect).trim().to_string();
+        // Bytes read this session, for telling a stranger on the port.
+        let mut bytes_in = 0u64;
+        let mut refused = Vec::new();
+        let mut last_alive = link.now();
+        let mut last_status = last_alive;
+        let mut published_frames = 0;
+        loop {
+            if let Some(command) = setup.poll_transmit(link.now()) {
+                if let Err(e) = supervisor::write(&mut io, command.as_bytes()).await {
+                    return SessionEnd::Lost(e);
+                }
+                // The receiver is quiet while it is being set up: give it the command timeout too.
+                last_alive = link.now();
+            }
+            let wait = if setup.is_waiting() {
+                silence.min(config.command_timeout_s.max(0.01))
+            } else {
+                silence
+            };
+            let read = link.read(&mut io, &mut buf, Some(link.now() + wait)).await;
+            let now = link.now();
+            // Bytes of this read (none when the read timed out), delivered with the fixes decoded from them.
+            let mut read_len = 0;
+            let events = match read {
+                Err(end) => return end,
+                Ok(None) => {
+                    if setup.poll_timeout().is_some_and(|t| t <= now) {
+                        setup.handle_timeout(now);
+                    } else if now >= last_alive + silence {
+                        return SessionEnd::Lost(LinkError::Silent(silence));
+                    }
+                    Vec::new()
+                }
+                Ok(Some(n)) => {
+                    read_len = n;
+                    bytes_in += n as u64;
+                    let frames_before = ingest.frames();
+                    let events = ingest.push(now, &buf[..n]);
+                    if ingest.frames() > frames_before {
+                        last_alive = now;
+                    }
+                    setup.handle_timeout(now);
+                    events
+                }
+            };
+            let mut fixes = Vec::new();
+            for event in events {
+                match event {
+                    GpsEvent::Fix(fix) => {
+                        link.frame_at(fix.t);
+                        if !link.is_connected() {
+                            // A problem of an earlier session is over; refusals of this one stay.
+                            let message = (!refused.is_empty()).then(|| refused.join("; "));
+                            link.connected(|s| s.message = message);
+                            tracing::info!("gps {}: receiving fixes", config.path.display());
+                        }
+                        fixes.push(Measurement::Gps(fix));
+                    }
+                    GpsEvent::Answer(message) => setup.handle_message(&message, now),
+                }
+            }
+            let mut answered = false;
+            while let Some(event) = setup.poll_event() {
+                match event {
+                    SetupEvent::Resending { command, attempt } => {
+                        tracing::debug!(
+                            "gps: no answer to `{}` (attempt {attempt}); sending it again",
+                            line(&command)
+                        );
+                    }
+                    SetupEvent::Accepted(command) => tracing::debug!("gps: {} accepted", line(&command)),
+                    SetupEvent::Refused { command, reason } => {
+                        tracing::warn!("gps: receiver refused `{}`: {reason}", line(&command));
+                        refused.push(format!("`{}` refused: {reason}", line(&command)));
+                        answered = true;
+                    }
+                    SetupEvent::Unanswered(command) => {
+                        tracing::warn!("gps: no answer to `{}`", line(&command));
+                        refused.push(format!("`{}` unanswered", line(&command)));
+                        answered = true;
+                    }
+                }
+            }
+            if answered && setup.is_finished() {
+                let message = refused.join("; ");
+                link.ctx.status.send_modify(|s| s.message = Some(message));
+            }
+            let delivered_fix = !fixes.is_empty();
+            if link.deliver(now, &buf[..read_len], fixes).await.is_err() {
+                return SessionEnd::Shutdown;
+            }
+            if delivered_fix {
+                // Let the fusion task and the clients' writers turn the fix into a pose on the wire before this task
+                // sets up its next read (the daemon runs on one thread; the read finds the port drained anyway).
+                tokio::task::yield_now().await;
+            }
+            if now - last_status >= STATUS_INTERVAL || published_frames == 0 {
+                last_status = now;
+                published_frames = ingest.frames();
+                let counts = Counts {
+                    frames: ingest.frames(),
+                    rejects: ingest.rejects(),
+                    lost: 0,
+                };
+                let stranger = wrong_device_message(bytes_in, ingest.frames(), "NovAtel or NMEA frame");
+                link.publish(counts, |s| {
+                    s.counts = ingest.counts();
+                    s.identity = ingest.identity().clone();
+                    if stranger.is_some() {
+                        s.message = stranger;
+                    }
+                });
+            }
+        }
     }
 }
 
 /// How often the counters are published while frames flow, seconds.
 const STATUS_INTERVAL: Seconds = 0.2;
-
-/// One session on an open port (any byte stream, so tests can use an in-memory pipe): set-up (the sans-IO
-/// [`Setup`]), then fixes until the receiver is lost or shutdown.
-pub async fn session<S: AsyncRead + AsyncWrite + Unpin>(
-    mut io: S,
-    config: &GpsConfig,
-    link: &mut Link<'_>,
-) -> SessionEnd<LinkError> {
-    let silence = config.silence_timeout_s.max(0.05);
-    let mut ingest = config.ingest();
-    let mut buf = vec![0u8; 4096];
-    let commands = if config.setup {
-        config.setup_commands().unwrap_or_default()
-    } else {
-        Vec::new()
-    };
-    let dialect = config.command_dialect();
-    let setup_config = SetupConfig {
-        dialect,
-        answer_timeout: config.command_timeout_s,
-        retries: config.command_retries,
-    };
-    let mut setup = Setup::new(commands, setup_config);
-    let line = |c: &Command| c.encode(dialect).trim().to_string();
-    // Bytes read this session, for telling a stranger on the port.
-    let mut bytes_in = 0u64;
-    let mut refused = Vec::new();
-    let mut last_alive = link.now();
-    let mut last_status = last_alive;
-    let mut published_frames = 0;
-    loop {
-        if let Some(command) = setup.poll_transmit(link.now()) {
-            if let Err(e) = supervisor::write(&mut io, command.as_bytes()).await {
-                return SessionEnd::Lost(e);
-            }
-            // The receiver is quiet while it is being set up: give it the command timeout too.
-            last_alive = link.now();
-        }
-        let wait = if setup.is_waiting() {
-            silence.min(config.command_timeout_s.max(0.01))
-        } else {
-            silence
-        };
-        let read = link.read(&mut io, &mut buf, Some(link.now() + wait)).await;
-        let now = link.now();
-        // Bytes of this read (none when the read timed out), delivered with the fixes decoded from them.
-        let mut read_len = 0;
-        let events = match read {
-            Err(end) => return end,
-            Ok(None) => {
-                if setup.poll_timeout().is_some_and(|t| t <= now) {
-                    setup.handle_timeout(now);
-                } else if now >= last_alive + silence {
-                    return SessionEnd::Lost(LinkError::Silent(silence));
-                }
-                Vec::new()
-            }
-            Ok(Some(n)) => {
-                read_len = n;
-                bytes_in += n as u64;
-                let frames_before = ingest.frames();
-                let events = ingest.push(now, &buf[..n]);
-                if ingest.frames() > frames_before {
-                    last_alive = now;
-                }
-                setup.handle_timeout(now);
-                events
-            }
-        };
-        let mut fixes = Vec::new();
-        for event in events {
-            match event {
-                GpsEvent::Fix(fix) => {
-                    link.frame_at(fix.t);
-                    if !link.is_connected() {
-                        // A problem of an earlier session is over; refusals of this one stay.
-                        let message = (!refused.is_empty()).then(|| refused.join("; "));
-                        link.connected(|s| s.message = message);
-                        tracing::info!("gps {}: receiving fixes", config.path.display());
-                    }
-                    fixes.push(Measurement::Gps(fix));
-                }
-                GpsEvent::Answer(message) => setup.handle_message(&message, now),
-            }
-        }
-        let mut answered = false;
-        while let Some(event) = setup.poll_event() {
-            match event {
-                SetupEvent::Resending { command, attempt } => {
-                    tracing::debug!(
-                        "gps: no answer to `{}` (attempt {attempt}); sending it again",
-                        line(&command)
-                    );
-                }
-                SetupEvent::Accepted(command) => tracing::debug!("gps: {} accepted", line(&command)),
-                SetupEvent::Refused { command, reason } => {
-                    tracing::warn!("gps: receiver refused `{}`: {reason}", line(&command));
-                    refused.push(format!("`{}` refused: {reason}", line(&command)));
-                    answered = true;
-                }
-                SetupEvent::Unanswered(command) => {
-                    tracing::warn!("gps: no answer to `{}`", line(&command));
-                    refused.push(format!("`{}` unanswered", line(&command)));
-                    answered = true;
-                }
-            }
-        }
-        if answered && setup.is_finished() {
-            let message = refused.join("; ");
-            link.ctx.status.send_modify(|s| s.message = Some(message));
-        }
-        let delivered_fix = !fixes.is_empty();
-        if link.deliver(now, &buf[..read_len], fixes).await.is_err() {
-            return SessionEnd::Shutdown;
-        }
-        if delivered_fix {
-            // Let the fusion task and the clients' writers turn the fix into a pose on the wire before this task
-            // sets up its next read (the daemon runs on one thread; the read finds the port drained anyway).
-            tokio::task::yield_now().await;
-        }
-        if now - last_status >= STATUS_INTERVAL || published_frames == 0 {
-            last_status = now;
-            published_frames = ingest.frames();
-            let counts = Counts {
-                frames: ingest.frames(),
-                rejects: ingest.rejects(),
-                lost: 0,
-            };
-            let stranger = wrong_device_message(bytes_in, ingest.frames(), "NovAtel or NMEA frame");
-            link.publish(counts, |s| {
-                s.counts = ingest.counts();
-                s.identity = ingest.identity().clone();
-                if stranger.is_some() {
-                    s.message = stranger;
-                }
-            });
-        }
-    }
-}
 
 #[cfg(test)]
 mod tests;

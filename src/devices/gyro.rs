@@ -19,7 +19,7 @@ pub use ingest::{GyroIngest, IngestEvent};
 pub use session::GyroLost;
 
 use crate::config::{Checker, Validate};
-use crate::devices::port::serial_opener;
+use crate::devices::port::{check_port, serial_opener};
 use crate::devices::supervisor::supervise;
 use crate::devices::DeviceContext;
 use gyro_adc::command::RATE_RANGE_HZ;
@@ -73,8 +73,7 @@ impl Default for GyroConfig {
 
 impl Validate for GyroConfig {
     fn validate(&self, check: &mut Checker) {
-        check.require("path", !self.path.as_os_str().is_empty(), || "must not be empty".into());
-        check.range("baud", self.baud, 50, 4_000_000, "baud");
+        check_port(check, &self.path, self.baud, 50);
         check.range(
             "rate_hz",
             self.rate_hz,

@@ -4,6 +4,7 @@
 //! plus an flock, so a second daemon on the same port fails with a clear error instead of sharing it.
 //! Modem lines are never touched: they fail with ENOTTY on ptys and most USB adapters ignore them.
 
+use crate::config::Checker;
 use std::io;
 use std::path::{Path, PathBuf};
 use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};
@@ -53,4 +54,10 @@ pub fn open_serial(path: &Path, baud: u32) -> Result<SerialStream, OpenError> {
 /// A device task's opener for the serial port `path`: [`open_serial`], an absent port as `io::ErrorKind::NotFound`.
 pub fn serial_opener(path: PathBuf, baud: u32) -> impl FnMut() -> std::future::Ready<io::Result<SerialStream>> {
     move || std::future::ready(open_serial(&path, baud).map_err(io::Error::from))
+}
+
+/// Checks a device section's `path` (not empty) and `baud` (from `lowest_baud` up to 4 Mbaud).
+pub fn check_port(check: &mut Checker, path: &Path, baud: u32, lowest_baud: u32) {
+    check.require("path", !path.as_os_str().is_empty(), || "must not be empty".into());
+    check.range("baud", baud, lowest_baud, 4_000_000, "baud");
 }

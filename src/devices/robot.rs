@@ -21,7 +21,7 @@ pub use motion::MotionCommand;
 pub use session::RobotLost;
 
 use crate::config::{Checker, Validate};
-use crate::devices::port::serial_opener;
+use crate::devices::port::{check_port, serial_opener};
 use crate::devices::supervisor::supervise;
 use crate::devices::DeviceContext;
 use p2os::ModelOverrides;
@@ -119,8 +119,7 @@ impl Default for GyropacConstants {
 
 impl Validate for RobotConfig {
     fn validate(&self, check: &mut Checker) {
-        check.require("path", !self.path.as_os_str().is_empty(), || "must not be empty".into());
-        check.range("baud", self.baud, 300, 4_000_000, "baud");
+        check_port(check, &self.path, self.baud, 300);
         check.range("sip_timeout", self.sip_timeout, 0.05, 60.0, "s");
         if let Some(m) = &self.model {
             check.require("model", p2os::ModelParams::lookup(m).is_some(), || {

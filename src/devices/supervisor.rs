@@ -267,7 +267,8 @@ where
     let mut ever_connected = false;
     while !ctx.cancel.is_cancelled() {
         let mut missing = false;
-        match open().await {
+        // Why the device is down, and its state unless an earlier session was up (then it is lost).
+        let (message, never_up) = match open().await {
             Ok(port) => {
                 tracing::debug!(device = %kind, "port open");
                 let mut link = Link::new(ctx, kind, D::FRESH_DECODERS, ever_connected);
@@ -280,22 +281,12 @@ where
                 if link.connected {
                     backoff.reset();
                 }
-                match end {
-                    SessionEnd::Shutdown => return,
-                    SessionEnd::Lost(reason) => {
-                        tracing::warn!(device = %kind, "lost: {reason}; reconnecting");
-                        ctx.status.send_modify(|s| {
-                            // A device that never came up was not lost: it is still being connected to.
-                            s.state = if ever_connected {
-                                DeviceState::Lost
-                            } else {
-                                DeviceState::Connecting
-                            };
-                            s.message = Some(reason.to_string());
-                            s.rate_hz = 0.0;
-                        });
-                    }
-                }
+                let SessionEnd::Lost(reason) = end else {
+                    return;
+                };
+                tracing::warn!(device = %kind, "lost: {reason}; reconnecting");
+                // A device that never came up was not lost: it is still being connected to.
+                (reason.to_string(), DeviceState::Connecting)
             }
             Err(e) => {
                 missing = e.kind() == io::ErrorKind::NotFound;
@@ -304,16 +295,14 @@ where
                 } else {
                     tracing::warn!(device = %kind, "port: {e}");
                 }
-                ctx.status.send_modify(|s| {
-                    s.state = if ever_connected {
-                        DeviceState::Lost
-                    } else {
-                        DeviceState::Absent
-                    };
-                    s.message = Some(e.to_string());
-                });
+                (e.to_string(), DeviceState::Absent)
             }
-        }
+        };
+        ctx.status.send_modify(|s| {
+            s.state = if ever_connected { DeviceState::Lost } else { never_up };
+            s.message = Some(message);
+            s.rate_hz = 0.0;
+        });
         let mut delay = backoff.next_delay();
         if missing {
             delay = delay.min(MISSING_RETRY_MAX);

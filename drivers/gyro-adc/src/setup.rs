@@ -49,7 +49,10 @@ pub enum SetupError {
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum SetupEvent {
     /// `command` went unanswered and is sent again, as attempt `attempt` (2 for the first resend).
-    Resending { command: Command, attempt: u32 },
+    Resending {
+        command: Command,
+        attempt: u32,
+    },
     /// `START` is about to go out: frames of the new stream restart at sequence 0, so the host's decoder must
     /// forget the old stream's sequence now (nothing of the old stream follows the reply to `STOP`).
     Starting,
@@ -60,11 +63,7 @@ pub enum SetupEvent {
 
 #[derive(Clone, Debug)]
 enum Phase {
-    Awaiting {
-        step: usize,
-        attempt: u32,
-        deadline: Time,
-    },
+    Awaiting { step: usize, attempt: u32, deadline: Time },
     Done,
     Failed,
 }
@@ -293,7 +292,9 @@ mod tests {
                 timeout: ms(500)
             })]
         );
-        let SetupEvent::Failed(e) = &failed[0] else { unreachable!() };
+        let SetupEvent::Failed(e) = &failed[0] else {
+            unreachable!()
+        };
         assert_eq!(e.to_string(), "no reply to `STOP` after 4 attempts of 0.5 s");
         assert!(s.is_finished());
         assert_eq!(sent(&mut s), []);
@@ -323,7 +324,10 @@ mod tests {
             command: Command::SetChannels(2),
             reason: "2 channels: this board has 1".into(),
         };
-        assert_eq!(refused.to_string(), "board refused `CH 2`: 2 channels: this board has 1");
+        assert_eq!(
+            refused.to_string(),
+            "board refused `CH 2`: 2 channels: this board has 1"
+        );
         assert_eq!(events(&mut s), [SetupEvent::Failed(refused)]);
         assert!(s.is_finished());
         s.handle_timeout(ms(10_000));

@@ -29,10 +29,16 @@ pub struct SetupConfig {
 #[derive(Clone, Debug, PartialEq)]
 pub enum SetupEvent {
     /// `command` went unanswered on attempt `attempt` and is sent again.
-    Resending { command: Command, attempt: u32 },
+    Resending {
+        command: Command,
+        attempt: u32,
+    },
     Accepted(Command),
     /// The receiver's reason, e.g. `Message is invalid for this model`.
-    Refused { command: Command, reason: String },
+    Refused {
+        command: Command,
+        reason: String,
+    },
     /// No answer to any attempt.
     Unanswered(Command),
 }
@@ -169,7 +175,10 @@ mod tests {
         s.handle_message(&OK, 0.2);
         assert_eq!(events(&mut s), [SetupEvent::Accepted(Command::UnlogAll { port: None })]);
         assert_eq!(s.poll_timeout(), None);
-        assert_eq!(s.poll_transmit(0.2).as_deref(), Some("LOG COM1 BESTPOSB ONTIME 0.1\r\n"));
+        assert_eq!(
+            s.poll_transmit(0.2).as_deref(),
+            Some("LOG COM1 BESTPOSB ONTIME 0.1\r\n")
+        );
         // Logs and prompts are no answers in the OEM4 dialect.
         s.handle_message(&Message::Prompt("COM1".into()), 0.3);
         assert!(s.is_waiting());
@@ -211,7 +220,10 @@ mod tests {
         }
         s.handle_timeout(3.0);
         assert_eq!(events(&mut s), [SetupEvent::Unanswered(unlog)]);
-        assert_eq!(s.poll_transmit(3.0).as_deref(), Some("LOG COM1 BESTPOSB ONTIME 0.1\r\n"));
+        assert_eq!(
+            s.poll_transmit(3.0).as_deref(),
+            Some("LOG COM1 BESTPOSB ONTIME 0.1\r\n")
+        );
         // The attempts start again for the next command: an answer on its second attempt is accepted.
         s.handle_timeout(4.0);
         assert!(matches!(events(&mut s)[..], [SetupEvent::Resending { attempt: 1, .. }]));

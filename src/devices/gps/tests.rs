@@ -4,14 +4,14 @@ use super::*;
 use crate::clock::Clock;
 use crate::devices::split_batches;
 use crate::devices::status::DeviceStatus;
-use std::time::Duration;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use crate::measurement::{GpsFix, GpsQuality};
 use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverGeneration, ReceiverSettings};
 use hil_tests::geo_frame::{Datum, GpsZone, GpsZoneKind};
 use hil_tests::geodesy_ref::geodetic_to_local;
 use hil_tests::truth::Truth;
+use std::time::Duration;
 use tokio::io::DuplexStream;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 
@@ -85,7 +85,9 @@ async fn run_for(
         tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
         cancel.cancel();
     });
-    let end = session(ours, &config, &mut Link::first(&h.ctx, DeviceKind::Gps)).await;
+    let end = Gps { config: &config }
+        .run_session(ours, &mut Link::first(&h.ctx, DeviceKind::Gps))
+        .await;
     stopper.abort();
     emulator.abort();
     let mut fixes = Vec::new();

@@ -93,4 +93,3 @@ impl GyroIngest {
         self.clock.host_per_board()
     }
 }
-

@@ -39,8 +39,28 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Gyro<'_> {
     // The board may have been reset between connections: a fresh decoder and board clock each time.
     const FRESH_DECODERS: bool = true;
 
-    async fn run_session(&mut self, port: S, link: &mut Link<'_>) -> SessionEnd<GyroLost> {
-        run_session(port, self.config, link).await
+    /// One connection on an open stream: set-up, then streaming until loss or shutdown.
+    async fn run_session(&mut self, io: S, link: &mut Link<'_>) -> SessionEnd<GyroLost> {
+        let config = self.config;
+        let mut session = Session {
+            io,
+            config,
+            ingest: GyroIngest::new(config.conversion, config.channel),
+            events: Vec::new(),
+            buf: vec![0u8; 4096],
+            bad_lines_logged: 0,
+        };
+        let end = match session.set_up(link).await {
+            Ok(identity) => {
+                session.publish_identity(link, &identity);
+                session.stream(link).await
+            }
+            Err(end) => end,
+        };
+        if matches!(end, SessionEnd::Shutdown) {
+            session.say_goodbye().await;
+        }
+        end
     }
 }
 
@@ -56,32 +76,6 @@ struct Session<'a, S> {
     events: Vec<IngestEvent>,
     buf: Vec<u8>,
     bad_lines_logged: u32,
-}
-
-/// One connection on an open stream: set-up, then streaming until loss or shutdown.
-pub(super) async fn run_session<S>(io: S, config: &GyroConfig, link: &mut Link<'_>) -> SessionEnd<GyroLost>
-where
-    S: AsyncRead + AsyncWrite + Unpin,
-{
-    let mut session = Session {
-        io,
-        config,
-        ingest: GyroIngest::new(config.conversion, config.channel),
-        events: Vec::new(),
-        buf: vec![0u8; 4096],
-        bad_lines_logged: 0,
-    };
-    let end = match session.set_up(link).await {
-        Ok(identity) => {
-            session.publish_identity(link, &identity);
-            session.stream(link).await
-        }
-        Err(end) => end,
-    };
-    if matches!(end, SessionEnd::Shutdown) {
-        session.say_goodbye().await;
-    }
-    end
 }
 
 impl<S: AsyncRead + AsyncWrite + Unpin> Session<'_, S> {
@@ -219,7 +213,11 @@ impl<S: AsyncRead + AsyncWrite + Unpin> Session<'_, S> {
 
     /// Best effort on shutdown: leave the board quiet for the next client.
     async fn say_goodbye(&mut self) {
-        let _ = tokio::time::timeout(GOODBYE_TIMEOUT, supervisor::write(&mut self.io, &Command::Stop.to_bytes())).await;
+        let _ = tokio::time::timeout(
+            GOODBYE_TIMEOUT,
+            supervisor::write(&mut self.io, &Command::Stop.to_bytes()),
+        )
+        .await;
     }
 
     fn decode(&mut self, n: usize, t: Seconds) {

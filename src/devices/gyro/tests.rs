@@ -1,21 +1,21 @@
 //! The gyro task in process against the emulated ADC board over in-memory pipes, in paused (simulated) time.
 
-use super::session::run_session;
+use super::session::Gyro;
 use super::*;
 use crate::clock::Clock;
 use crate::devices::port::OpenError;
 use crate::devices::status::{DeviceState, DeviceStatus};
-use crate::devices::supervisor::{Link, LinkError, SessionEnd};
+use crate::devices::supervisor::{DeviceSession, Link, LinkError, SessionEnd};
 use crate::devices::DeviceKind;
 use crate::measurement::{GyroRate, GyroSource, Measurement};
 use gyro_adc::{Reply, SetupError};
-use std::time::Duration;
-use tokio::io::AsyncReadExt;
 use hil_tests::emu::gyro_board::{GyroBoard, GyroBoardParams};
 use hil_tests::emu::gyro_serve::serve_gyro_board;
 use hil_tests::emu::line::{LineFaultInjector, SharedLineFaults};
 use hil_tests::truth::Truth;
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::io::AsyncReadExt;
 use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
@@ -49,14 +49,16 @@ fn rig(clock: Clock) -> Rig {
     }
 }
 
-/// Simulated time: minutes of board time run in a moment. The daemon clock is made before the runtime, so
-/// tokio's paused clock never reads before the daemon's start.
-fn paused_runtime() -> tokio::runtime::Runtime {
+/// Runs `test` with a fresh rig in simulated time: minutes of board time run in a moment. The daemon clock is made
+/// before the runtime, so tokio's paused clock never reads before the daemon's start.
+fn in_paused_time<F: std::future::Future<Output = ()>>(test: impl FnOnce(Rig) -> F) {
+    let clock = Clock::new();
     tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .start_paused(true)
         .build()
         .unwrap()
+        .block_on(async move { test(rig(clock)).await })
 }
 
 fn at_rest(t: f64) -> Truth {
@@ -97,6 +99,19 @@ fn board_on_pipe(
     (port, board, task)
 }
 
+/// One session on `port`, run as the supervisor's first would be.
+fn spawn_session(
+    port: tokio::io::DuplexStream,
+    config: GyroConfig,
+    ctx: DeviceContext,
+) -> tokio::task::JoinHandle<SessionEnd<GyroLost>> {
+    tokio::spawn(async move {
+        Gyro::new(&config)
+            .run_session(port, &mut Link::first(&ctx, DeviceKind::Gyro))
+            .await
+    })
+}
+
 /// Why a session was lost, as the status says it.
 fn reason(end: SessionEnd<GyroLost>) -> String {
     match end {
@@ -114,14 +129,9 @@ fn gyro(m: Measurement) -> GyroRate {
 
 #[test]
 fn streams_100_hz_for_a_minute_with_none_lost() {
-    let clock = Clock::new();
-    paused_runtime().block_on(async {
+    in_paused_time(|mut rig| async move {
         let (port, board, _board_task) = board_on_pipe(GyroBoardParams::default());
-        let mut rig = rig(clock);
-        let ctx = rig.ctx;
-        let session = tokio::spawn(async move {
-            run_session(port, &GyroConfig::default(), &mut Link::first(&ctx, DeviceKind::Gyro)).await
-        });
+        let session = spawn_session(port, GyroConfig::default(), rig.ctx);
         let mut samples = Vec::new();
         while let Some(m) = rig.measurements.recv().await {
             let g = gyro(m);
@@ -185,8 +195,7 @@ fn streams_100_hz_for_a_minute_with_none_lost() {
 
 #[test]
 fn dropped_and_corrupted_frames_are_counted() {
-    let clock = Clock::new();
-    paused_runtime().block_on(async {
+    in_paused_time(|mut rig| async move {
         let (port, board, line, _board_task) = board_on_faulty_pipe(GyroBoardParams::default());
         {
             let mut b = board.lock().unwrap();
@@ -195,10 +204,7 @@ fn dropped_and_corrupted_frames_are_counted() {
             f.corrupt_probability = 0.03;
         }
         line.lock().unwrap().set(|f| f.garbage_probability = 0.05);
-        let mut rig = rig(clock);
-        let ctx = rig.ctx;
-        let config = GyroConfig::default();
-        let session = tokio::spawn(async move { run_session(port, &config, &mut Link::first(&ctx, DeviceKind::Gyro)).await });
+        let session = spawn_session(port, GyroConfig::default(), rig.ctx);
         let mut count = 0u64;
         let mut first = None;
         while let Some(m) = rig.measurements.recv().await {
@@ -249,16 +255,10 @@ fn dropped_and_corrupted_frames_are_counted() {
 
 #[test]
 fn board_overruns_are_reported_but_are_not_lost_frames() {
-    let clock = Clock::new();
-    paused_runtime().block_on(async {
+    in_paused_time(|mut rig| async move {
         let (port, board, _board_task) = board_on_pipe(GyroBoardParams::default());
         board.lock().unwrap().faults_mut().overrun_probability = 0.05;
-        let mut rig = rig(clock);
-        let ctx = rig.ctx;
-        let session =
-            tokio::spawn(
-                async move { run_session(port, &GyroConfig::default(), &mut Link::first(&ctx, DeviceKind::Gyro)).await },
-            );
+        let session = spawn_session(port, GyroConfig::default(), rig.ctx);
         for _ in 0..500 {
             rig.measurements.recv().await.unwrap();
         }
@@ -275,17 +275,11 @@ fn board_overruns_are_reported_but_are_not_lost_frames() {
 
 #[test]
 fn replaying_the_recorded_chunks_gives_the_live_samples_bit_for_bit() {
-    let clock = Clock::new();
-    paused_runtime().block_on(async {
+    in_paused_time(|mut rig| async move {
         let (port, _board, _board_task) = board_on_pipe(GyroBoardParams::default());
-        let mut rig = rig(clock);
         rig.ctx.record = true;
         let mut recorded = rig.recorded;
-        let ctx = rig.ctx;
-        let session =
-            tokio::spawn(
-                async move { run_session(port, &GyroConfig::default(), &mut Link::first(&ctx, DeviceKind::Gyro)).await },
-            );
+        let session = spawn_session(port, GyroConfig::default(), rig.ctx);
         let mut live = Vec::new();
         for _ in 0..300 {
             live.push(gyro(rig.measurements.recv().await.unwrap()));
@@ -318,22 +312,19 @@ fn replaying_the_recorded_chunks_gives_the_live_samples_bit_for_bit() {
 
 #[test]
 fn silence_is_a_lost_board() {
-    let clock = Clock::new();
-    paused_runtime().block_on(async {
+    in_paused_time(|mut rig| async move {
         let (port, _board, line, _board_task) = board_on_faulty_pipe(GyroBoardParams::default());
-        let mut rig = rig(clock);
-        let ctx = rig.ctx;
-        let session =
-            tokio::spawn(
-                async move { run_session(port, &GyroConfig::default(), &mut Link::first(&ctx, DeviceKind::Gyro)).await },
-            );
+        let session = spawn_session(port, GyroConfig::default(), rig.ctx);
         for _ in 0..200 {
             rig.measurements.recv().await.unwrap();
         }
         let silenced = Instant::now();
         line.lock().unwrap().set(|f| f.silent = true);
         let end = session.await.unwrap();
-        assert!(matches!(end, SessionEnd::Lost(GyroLost::Link(LinkError::Silent(_)))), "{end:?}");
+        assert!(
+            matches!(end, SessionEnd::Lost(GyroLost::Link(LinkError::Silent(_)))),
+            "{end:?}"
+        );
         assert_eq!(reason(end), "no frame for 0.5 s");
         let after = silenced.elapsed().as_secs_f64();
         assert!((0.49..0.52).contains(&after), "lost after {after} s");
@@ -342,16 +333,19 @@ fn silence_is_a_lost_board() {
 
 #[test]
 fn a_refused_setting_ends_the_connection_with_the_reason() {
-    let clock = Clock::new();
-    paused_runtime().block_on(async {
+    in_paused_time(|rig| async move {
         let (port, _board, _board_task) = board_on_pipe(GyroBoardParams::default());
-        let rig = rig(clock);
         let config = GyroConfig {
             channels: 6,
             ..GyroConfig::default()
         };
-        let end = run_session(port, &config, &mut Link::first(&rig.ctx, DeviceKind::Gyro)).await;
-        assert!(matches!(end, SessionEnd::Lost(GyroLost::Setup(SetupError::Refused { .. }))), "{end:?}");
+        let end = Gyro::new(&config)
+            .run_session(port, &mut Link::first(&rig.ctx, DeviceKind::Gyro))
+            .await;
+        assert!(
+            matches!(end, SessionEnd::Lost(GyroLost::Setup(SetupError::Refused { .. }))),
+            "{end:?}"
+        );
         assert_eq!(reason(end), "board refused `CH 6`: 6 channels: this board has 1..4");
         let status = rig.status.borrow().clone();
         assert_eq!(status.state, DeviceState::Connecting);
@@ -360,12 +354,12 @@ fn a_refused_setting_ends_the_connection_with_the_reason() {
 
 #[test]
 fn a_mute_port_is_given_up_after_the_retries() {
-    let clock = Clock::new();
-    paused_runtime().block_on(async {
+    in_paused_time(|rig| async move {
         let (port, mut other_end) = tokio::io::duplex(4096);
-        let rig = rig(clock);
         let started = Instant::now();
-        let end = run_session(port, &GyroConfig::default(), &mut Link::first(&rig.ctx, DeviceKind::Gyro)).await;
+        let end = Gyro::new(&GyroConfig::default())
+            .run_session(port, &mut Link::first(&rig.ctx, DeviceKind::Gyro))
+            .await;
         assert_eq!(reason(end), "no reply to `STOP` after 4 attempts of 0.5 s");
         assert!((started.elapsed().as_secs_f64() - 2.0).abs() < 0.01);
         let mut sent = vec![0u8; 64];
@@ -376,9 +370,7 @@ fn a_mute_port_is_given_up_after_the_retries() {
 
 #[test]
 fn reconnects_with_backoff_after_the_port_vanishes() {
-    let clock = Clock::new();
-    paused_runtime().block_on(async {
-        let mut rig = rig(clock);
+    in_paused_time(|mut rig| async move {
         let boards: Arc<Mutex<Vec<ServedBoard>>> = Arc::default();
         let opened = boards.clone();
         let mut attempts = 0;

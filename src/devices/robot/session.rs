@@ -72,141 +72,134 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Robot<'_> {
     const KIND: DeviceKind = DeviceKind::Robot;
     const FRESH_DECODERS: bool = false;
 
-    async fn run_session(&mut self, port: S, link: &mut Link<'_>) -> SessionEnd<RobotLost> {
-        run_session(port, self, link).await
-    }
-}
-
-/// Runs one connection over `stream` until it is lost or the daemon shuts down.
-async fn run_session<S: AsyncRead + AsyncWrite + Unpin>(
-    stream: S,
-    robot: &mut Robot<'_>,
-    link: &mut Link<'_>,
-) -> SessionEnd<RobotLost> {
-    let (mut rd, mut wr) = tokio::io::split(stream);
-    let mut client = Client::new(robot.client_config(), time(link.now()));
-    if !robot.config.sonar {
-        client.queue(Command::Sonar(false));
-    }
-    if robot.config.gyropac {
-        client.queue(Command::Gyro(true));
-    }
-    // Bytes read this session, for telling a stranger on the port.
-    let mut bytes_in = 0u64;
-    let mut buf = vec![0u8; 1024];
-    let mut measurements = Vec::new();
-    let lost = |reason: RobotLost| SessionEnd::Lost(reason);
-    loop {
-        let now = time(link.now());
-        // Reads can keep the select below busy past a deadline; never let that delay a PULSE or the loss check.
-        if client.poll_timeout().is_some_and(|t| t <= now) {
-            client.handle_timeout(now);
+    /// Runs one connection over `stream` until it is lost or the daemon shuts down.
+    async fn run_session(&mut self, stream: S, link: &mut Link<'_>) -> SessionEnd<RobotLost> {
+        let robot = self;
+        let (mut rd, mut wr) = tokio::io::split(stream);
+        let mut client = Client::new(robot.client_config(), time(link.now()));
+        if !robot.config.sonar {
+            client.queue(Command::Sonar(false));
         }
-        if client.state() == ClientState::Connected {
-            for cmd in robot.motion.poll(now, robot.ingest.model()) {
-                client.queue(cmd);
+        if robot.config.gyropac {
+            client.queue(Command::Gyro(true));
+        }
+        // Bytes read this session, for telling a stranger on the port.
+        let mut bytes_in = 0u64;
+        let mut buf = vec![0u8; 1024];
+        let mut measurements = Vec::new();
+        let lost = |reason: RobotLost| SessionEnd::Lost(reason);
+        loop {
+            let now = time(link.now());
+            // Reads can keep the select below busy past a deadline; never let that delay a PULSE or the loss check.
+            if client.poll_timeout().is_some_and(|t| t <= now) {
+                client.handle_timeout(now);
             }
-        }
-        if let Err(e) = write_all(&mut wr, &mut client, now).await {
-            return lost(e.into());
-        }
-        while let Some(event) = client.poll_event() {
-            match event {
-                ClientEvent::Identified(id) => {
-                    let model = robot.ingest.model().subclass;
-                    tracing::info!(name = %id.name, class = %id.class, subclass = %id.subclass, model, "robot identified");
-                    link.ctx.status.send_modify(|s| {
-                        s.identity.insert("name".into(), id.name.clone());
-                        s.identity.insert("class".into(), id.class.clone());
-                        s.identity.insert("subclass".into(), id.subclass.clone());
-                        s.identity.insert("model".into(), model.into());
-                    });
+            if client.state() == ClientState::Connected {
+                for cmd in robot.motion.poll(now, robot.ingest.model()) {
+                    client.queue(cmd);
                 }
-                ClientEvent::StaleSession => tracing::info!("robot: closing a previous session that is still open"),
-                ClientEvent::Config(c) => {
-                    tracing::info!(
-                        firmware = c.firmware_version.as_deref().unwrap_or("?"),
-                        watchdog_ms = c.watchdog_ms,
-                        sip_cycle_ms = c.sip_cycle_ms,
-                        gyro_type = c.gyro_type,
-                        "robot configuration"
-                    );
-                    if robot.config.gyropac && c.gyro_type.is_some_and(|g| g != 1) {
-                        tracing::warn!(
-                            gyro_type = c.gyro_type,
-                            "robot: gyropac is enabled but the robot reports no analog gyro"
-                        );
-                    }
-                    if let Some(fw) = &c.firmware_version {
+            }
+            if let Err(e) = write_all(&mut wr, &mut client, now).await {
+                return lost(e.into());
+            }
+            while let Some(event) = client.poll_event() {
+                match event {
+                    ClientEvent::Identified(id) => {
+                        let model = robot.ingest.model().subclass;
+                        tracing::info!(name = %id.name, class = %id.class, subclass = %id.subclass, model, "robot identified");
                         link.ctx.status.send_modify(|s| {
-                            s.identity.insert("firmware".into(), fw.clone());
+                            s.identity.insert("name".into(), id.name.clone());
+                            s.identity.insert("class".into(), id.class.clone());
+                            s.identity.insert("subclass".into(), id.subclass.clone());
+                            s.identity.insert("model".into(), model.into());
                         });
                     }
-                }
-                ClientEvent::ConfigTimeout => tracing::debug!("robot: no CONFIG packet; going on without it"),
-                ClientEvent::Connected => {
-                    robot.motion.session_started();
-                    tracing::info!("robot connected");
-                    link.connected(|_| {});
-                }
-                ClientEvent::Malformed { kind, error } => tracing::debug!(kind, "robot: malformed packet: {error}"),
-                ClientEvent::Lost { silent_for } => return lost(RobotLost::NoSip(silent_for)),
-                ClientEvent::HandshakeFailed { attempts } => return lost(RobotLost::Handshake(attempts)),
-                ClientEvent::Sip(_) | ClientEvent::Encoder(_) | ClientEvent::Gyro(_) | ClientEvent::Other(_) => {}
-            }
-        }
-        let wake = [
-            client.poll_timeout(),
-            robot.motion.deadline().filter(|_| link.is_connected()),
-        ]
-        .into_iter()
-        .flatten()
-        .min();
-        let until = wake.map(|w| w.as_secs_f64());
-        tokio::select! {
-            biased;
-            read = link.read(&mut rd, &mut buf, until) => match read {
-                Ok(Some(n)) => {
-                    let t = link.now();
-                    let bytes = &buf[..n];
-                    robot.ingest.push(t, bytes, &mut measurements);
-                    client.handle_input(bytes, time(t));
-                    for m in &measurements {
-                        if matches!(m, Measurement::Wheels(_)) {
-                            link.frame_at(t);
+                    ClientEvent::StaleSession => tracing::info!("robot: closing a previous session that is still open"),
+                    ClientEvent::Config(c) => {
+                        tracing::info!(
+                            firmware = c.firmware_version.as_deref().unwrap_or("?"),
+                            watchdog_ms = c.watchdog_ms,
+                            sip_cycle_ms = c.sip_cycle_ms,
+                            gyro_type = c.gyro_type,
+                            "robot configuration"
+                        );
+                        if robot.config.gyropac && c.gyro_type.is_some_and(|g| g != 1) {
+                            tracing::warn!(
+                                gyro_type = c.gyro_type,
+                                "robot: gyropac is enabled but the robot reports no analog gyro"
+                            );
+                        }
+                        if let Some(fw) = &c.firmware_version {
+                            link.ctx.status.send_modify(|s| {
+                                s.identity.insert("firmware".into(), fw.clone());
+                            });
                         }
                     }
-                    let stats = robot.ingest.decoder_stats();
-                    bytes_in += n as u64;
-                    let stranger = if link.is_connected() {
-                        None
-                    } else {
-                        wrong_device_message(bytes_in, stats.frames, "P2OS packet")
-                    };
-                    let counts = Counts {
-                        frames: stats.frames,
-                        rejects: stats.rejects() + robot.ingest.malformed(),
-                        lost: 0,
-                    };
-                    link.publish(counts, |s| {
-                        if stranger.is_some() {
-                            s.message = stranger;
+                    ClientEvent::ConfigTimeout => tracing::debug!("robot: no CONFIG packet; going on without it"),
+                    ClientEvent::Connected => {
+                        robot.motion.session_started();
+                        tracing::info!("robot connected");
+                        link.connected(|_| {});
+                    }
+                    ClientEvent::Malformed { kind, error } => tracing::debug!(kind, "robot: malformed packet: {error}"),
+                    ClientEvent::Lost { silent_for } => return lost(RobotLost::NoSip(silent_for)),
+                    ClientEvent::HandshakeFailed { attempts } => return lost(RobotLost::Handshake(attempts)),
+                    ClientEvent::Sip(_) | ClientEvent::Encoder(_) | ClientEvent::Gyro(_) | ClientEvent::Other(_) => {}
+                }
+            }
+            let wake = [
+                client.poll_timeout(),
+                robot.motion.deadline().filter(|_| link.is_connected()),
+            ]
+            .into_iter()
+            .flatten()
+            .min();
+            let until = wake.map(|w| w.as_secs_f64());
+            tokio::select! {
+                biased;
+                read = link.read(&mut rd, &mut buf, until) => match read {
+                    Ok(Some(n)) => {
+                        let t = link.now();
+                        let bytes = &buf[..n];
+                        robot.ingest.push(t, bytes, &mut measurements);
+                        client.handle_input(bytes, time(t));
+                        for m in &measurements {
+                            if matches!(m, Measurement::Wheels(_)) {
+                                link.frame_at(t);
+                            }
                         }
-                    });
-                    // The fusion task only goes away at shutdown; nothing to do if it already has.
-                    let _ = link.deliver(t, bytes, std::mem::take(&mut measurements)).await;
-                }
-                Ok(None) => client.handle_timeout(time(link.now())),
-                Err(SessionEnd::Shutdown) => {
-                    say_goodbye(&mut wr, &mut client, link).await;
-                    return SessionEnd::Shutdown;
-                }
-                Err(end) => return end.widen(),
-            },
-            cmd = robot.commands.recv(), if robot.commands_open => match cmd {
-                Some(cmd) => robot.motion.set(cmd),
-                None => robot.commands_open = false,
-            },
+                        let stats = robot.ingest.decoder_stats();
+                        bytes_in += n as u64;
+                        let stranger = if link.is_connected() {
+                            None
+                        } else {
+                            wrong_device_message(bytes_in, stats.frames, "P2OS packet")
+                        };
+                        let counts = Counts {
+                            frames: stats.frames,
+                            rejects: stats.rejects() + robot.ingest.malformed(),
+                            lost: 0,
+                        };
+                        link.publish(counts, |s| {
+                            if stranger.is_some() {
+                                s.message = stranger;
+                            }
+                        });
+                        // The fusion task only goes away at shutdown; nothing to do if it already has.
+                        let _ = link.deliver(t, bytes, std::mem::take(&mut measurements)).await;
+                    }
+                    Ok(None) => client.handle_timeout(time(link.now())),
+                    Err(SessionEnd::Shutdown) => {
+                        say_goodbye(&mut wr, &mut client, link).await;
+                        return SessionEnd::Shutdown;
+                    }
+                    Err(end) => return end.widen(),
+                },
+                cmd = robot.commands.recv(), if robot.commands_open => match cmd {
+                    Some(cmd) => robot.motion.set(cmd),
+                    None => robot.commands_open = false,
+                },
+            }
         }
     }
 }
