@@ -95,13 +95,27 @@ impl Default for GpsConfig {
     }
 }
 
+/// A configured set-up command that is no command.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{line:?}: {reason}")]
+pub struct BadCommand {
+    pub line: String,
+    /// What the command parser says is wrong.
+    pub reason: String,
+}
+
 impl GpsConfig {
     /// The set-up commands: the configured ones, or the defaults for the dialect.
-    pub fn setup_commands(&self) -> Result<Vec<Command>, String> {
+    pub fn setup_commands(&self) -> Result<Vec<Command>, BadCommand> {
         if let Some(lines) = &self.commands {
             return lines
                 .iter()
-                .map(|l| Command::parse(l).map_err(|e| format!("{l:?}: {e}")))
+                .map(|l| {
+                    Command::parse(l).map_err(|reason| BadCommand {
+                        line: l.clone(),
+                        reason,
+                    })
+                })
                 .collect();
         }
         let port = Some(self.port_name.clone());
@@ -176,7 +190,7 @@ impl Validate for GpsConfig {
             || format!("{:?} is not a receiver port name (COM1, USB1, ...)", self.port_name),
         );
         if let Err(e) = self.setup_commands() {
-            check.require("commands", false, || e);
+            check.require("commands", false, || e.to_string());
         }
     }
 }

@@ -78,8 +78,9 @@ impl DeviceContext {
 
 impl DeviceContext {
     /// Marks in the recording (when recording) that this device's task starts a new session at `t` with fresh
-    /// decoders, as the gyro and GPS tasks do at each (re)connection: an empty chunk, on which `locd replay` starts
-    /// that device's decoders afresh too, so a run with reconnects replays exactly.
+    /// decoders, as the supervisor does at each (re)connection of a device whose decoders start afresh (the gyro and
+    /// the GPS): an empty chunk, on which `locd replay` starts that device's decoders afresh too, so a run with
+    /// reconnects replays exactly.
     pub async fn start_session(&self, device: DeviceKind, t: Seconds) -> Result<(), FusionGone> {
         if !self.record {
             return Ok(());

@@ -87,7 +87,6 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Robot<'_> {
         let mut bytes_in = 0u64;
         let mut buf = vec![0u8; 1024];
         let mut measurements = Vec::new();
-        let lost = |reason: RobotLost| SessionEnd::Lost(reason);
         loop {
             let now = time(link.now());
             // Reads can keep the select below busy past a deadline; never let that delay a PULSE or the loss check.
@@ -100,7 +99,7 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Robot<'_> {
                 }
             }
             if let Err(e) = write_all(&mut wr, &mut client, now).await {
-                return lost(e.into());
+                return SessionEnd::Lost(e.into());
             }
             while let Some(event) = client.poll_event() {
                 match event {
@@ -142,8 +141,10 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Robot<'_> {
                         link.connected(|_| {});
                     }
                     ClientEvent::Malformed { kind, error } => tracing::debug!(kind, "robot: malformed packet: {error}"),
-                    ClientEvent::Lost { silent_for } => return lost(RobotLost::NoSip(silent_for)),
-                    ClientEvent::HandshakeFailed { attempts } => return lost(RobotLost::Handshake(attempts)),
+                    ClientEvent::Lost { silent_for } => return SessionEnd::Lost(RobotLost::NoSip(silent_for)),
+                    ClientEvent::HandshakeFailed { attempts } => {
+                        return SessionEnd::Lost(RobotLost::Handshake(attempts))
+                    }
                     ClientEvent::Sip(_) | ClientEvent::Encoder(_) | ClientEvent::Gyro(_) | ClientEvent::Other(_) => {}
                 }
             }
