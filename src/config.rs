@@ -10,6 +10,7 @@ use crate::devices::gps::GpsConfig;
 use crate::devices::gyro::GyroConfig;
 use crate::devices::robot::RobotConfig;
 use crate::fusion::EstimatorConfig;
+use crate::navigation::NavigationConfig;
 use crate::server::ServerConfig;
 use crate::validation::{load_toml, parse_toml, Checker, ConfigError, Validate};
 use serde::{Deserialize, Serialize};
@@ -37,6 +38,9 @@ pub struct Config {
     /// `[state]`: where persistent state (landmarks) lives.
     #[serde(default)]
     pub state: StateConfig,
+    /// `[navigation]`: limits, gains, obstacle avoidance and safety of driving routes. Absent: locd never drives.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub navigation: Option<NavigationConfig>,
 }
 
 /// `[state]`
@@ -69,6 +73,9 @@ impl Validate for Config {
         check.nested("estimator", &self.estimator);
         check.nested("server", &self.server);
         check.nested("state", &self.state);
+        if let Some(navigation) = &self.navigation {
+            check.nested("navigation", navigation);
+        }
     }
 }
 
@@ -215,6 +222,12 @@ mod tests {
         assert_eq!(
             (e.line, e.key.as_deref()),
             (Some(2), Some("estimator.odometry.alpah_right")),
+            "{e}"
+        );
+        let e = err("[navigation.avoidance]\nstop_distance_m = 0.0\n");
+        assert_eq!(
+            (e.line, e.key.as_deref()),
+            (Some(2), Some("navigation.avoidance.stop_distance_m")),
             "{e}"
         );
         let e = err("[gps]\nrate_hz = 50.0\n");

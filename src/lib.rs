@@ -15,6 +15,7 @@ pub mod fusion;
 pub mod geodesy;
 pub mod landmarks;
 pub mod measurement;
+pub mod navigation;
 pub mod offline;
 pub mod pose;
 pub mod protocol;

@@ -123,23 +123,33 @@ pub fn parse_toml<T: DeserializeOwned + Validate>(text: &str, file: &Path) -> Re
     let mut check = Checker::default();
     value.validate(&mut check);
     if let Some((key, message)) = check.problems().first() {
-        let span = locate_key(text, key);
-        let (line, column) = span.map(|s| line_column(text, s.start)).unzip();
-        return Err(ConfigError {
-            file: file.to_path_buf(),
-            line,
-            column,
-            key: Some(key.clone()),
-            message: message.clone(),
-        });
+        return Err(error_at(text, file, key, message.clone()));
     }
     Ok(value)
 }
 
+/// A problem with the dotted `key` of the TOML document `text`, located where the key is written. A key segment
+/// `name[i]` is entry `i` (from 0) of the array `name`, such as an array of tables.
+pub fn error_at(text: &str, file: &Path, key: &str, message: String) -> ConfigError {
+    let span = locate_key(text, key);
+    let (line, column) = span.map(|s| line_column(text, s.start)).unzip();
+    ConfigError {
+        file: file.to_path_buf(),
+        line,
+        column,
+        key: Some(key.to_string()),
+        message,
+    }
+}
+
 /// Reads `path` and [`parse_toml`]s it.
 pub fn load_toml<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ConfigError::unreadable(path, &e))?;
-    parse_toml(&text, path)
+    parse_toml(&load_toml_text(path)?, path)
+}
+
+/// The text of the configuration file `path`.
+pub fn load_toml_text(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|e| ConfigError::unreadable(path, &e))
 }
 
 fn serde_error(text: &str, file: &Path, e: &toml::de::Error) -> ConfigError {
@@ -215,9 +225,25 @@ fn locate_key(text: &str, key: &str) -> Option<Range<usize>> {
     let mut table = root.get_ref();
     let mut found = None;
     for segment in key.split('.') {
-        let (k, v) = table.iter().find(|(k, _)| k.get_ref().as_ref() == segment)?;
+        let (name, index) = match segment.strip_suffix(']').and_then(|s| s.split_once('[')) {
+            Some((name, i)) => (name, i.parse::<usize>().ok()),
+            None => (segment, None),
+        };
+        let Some((k, v)) = table.iter().find(|(k, _)| k.get_ref().as_ref() == name) else {
+            break;
+        };
         found = Some(k.span());
-        match v.get_ref() {
+        let mut value = v;
+        if let (Some(i), toml::de::DeValue::Array(items)) = (index, v.get_ref()) {
+            match items.get(i) {
+                Some(item) => {
+                    found = Some(item.span());
+                    value = item;
+                }
+                None => break,
+            }
+        }
+        match value.get_ref() {
             toml::de::DeValue::Table(t) => table = t,
             _ => break,
         }

@@ -1,0 +1,525 @@
+//! The navigator in a closed loop with a simulated robot: a kinematic unicycle integrating the commands, an
+//! estimator stand-in whose global pose is GPS-anchored inside GPS windows and drifts by dead reckoning outside
+//! them, and a sonar ring ranging a disc obstacle with a 30 degree cone, a few discs fired per step.
+
+use super::avoidance::{AvoidanceState, DiscPose, SonarReading};
+use super::config::NavigationConfig;
+use super::navigator::{ControllerKind, NavEvent, NavInput, NavState, Navigator};
+use super::safety::AbortReason;
+use super::steering::VelocityCommand;
+use super::waypoint::{LatLon, LocalPoint, Waypoint};
+use crate::geodesy::{Datum, Geodetic, LocalFrame};
+use crate::pose::{GlobalPose, PlanarPose, Pose, PoseSource};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+const DT: f64 = 0.1;
+/// P2-AT body, metres: half its length and half its width.
+const HALF_LENGTH: f64 = 0.313;
+const HALF_WIDTH: f64 = 0.2525;
+/// Estimate error inside GPS windows (uniform per axis), metres.
+const GPS_NOISE_M: f64 = 0.2;
+/// Dead-reckoning drift outside GPS windows, metres per metre travelled.
+const DRIFT_PER_M: f64 = 0.02;
+
+/// The P2-AT's 16 sonar discs (specs/p2os.md section 3), metres and radians.
+fn p2at_discs() -> Vec<DiscPose> {
+    let front = [
+        (147.0, 136.0, 90.0),
+        (193.0, 119.0, 50.0),
+        (227.0, 79.0, 30.0),
+        (245.0, 27.0, 10.0),
+    ];
+    let rear = [
+        (-144.0, -136.0, -90.0),
+        (-189.0, -119.0, -130.0),
+        (-223.0, -79.0, -150.0),
+        (-241.0, -27.0, -170.0),
+    ];
+    let disc = |(x, y, th): (f64, f64, f64)| DiscPose {
+        x_m: x / 1000.0,
+        y_m: y / 1000.0,
+        theta_rad: th.to_radians(),
+    };
+    let mirror = |(x, y, th): (f64, f64, f64)| (x, -y, -th);
+    let mut discs: Vec<DiscPose> = front.iter().copied().map(disc).collect();
+    discs.extend(front.iter().rev().copied().map(mirror).map(disc));
+    discs.extend(rear.iter().copied().map(disc));
+    discs.extend(rear.iter().rev().copied().map(mirror).map(disc));
+    discs
+}
+
+/// A disc obstacle (a person, a post): centre and radius in the local frame, metres.
+#[derive(Clone, Copy)]
+struct Disc {
+    x: f64,
+    y: f64,
+    r: f64,
+}
+
+struct World {
+    frame: LocalFrame,
+    truth: PlanarPose,
+    /// Estimate error of the global pose, and the drift of the local (dead-reckoning) pose.
+    global_error: (f64, f64),
+    local_error: (f64, f64),
+    gps: bool,
+    obstacle: Option<Disc>,
+    discs: Vec<DiscPose>,
+    next_disc: usize,
+    rng: StdRng,
+    t: f64,
+}
+
+impl World {
+    fn new(seed: u64, obstacle: Option<Disc>) -> World {
+        World {
+            frame: LocalFrame::new(datum()),
+            truth: PlanarPose::default(),
+            global_error: (0.0, 0.0),
+            local_error: (0.0, 0.0),
+            gps: true,
+            obstacle,
+            discs: p2at_discs(),
+            next_disc: 0,
+            rng: StdRng::seed_from_u64(seed),
+            t: 0.0,
+        }
+    }
+
+    fn step(&mut self, c: VelocityCommand) {
+        let d = c.speed_mps * DT;
+        self.truth.x -= d * self.truth.theta.sin();
+        self.truth.y += d * self.truth.theta.cos();
+        self.truth.theta += c.turn_rate_rad_s * DT;
+        self.local_error.0 += DRIFT_PER_M * d;
+        if self.gps {
+            self.global_error = (
+                self.rng.random_range(-GPS_NOISE_M..GPS_NOISE_M),
+                self.rng.random_range(-GPS_NOISE_M..GPS_NOISE_M),
+            );
+        } else {
+            self.global_error.0 += DRIFT_PER_M * d;
+            self.global_error.1 -= DRIFT_PER_M * d;
+        }
+        self.t += DT;
+    }
+
+    fn pose(&self, sigma_m: f64) -> Pose {
+        let cov = [sigma_m * sigma_m, 0.0, 0.0, 0.0, sigma_m * sigma_m, 0.0, 0.0, 0.0, 1e-4];
+        let global = PlanarPose {
+            x: self.truth.x + self.global_error.0,
+            y: self.truth.y + self.global_error.1,
+            theta: self.truth.theta,
+            cov,
+        };
+        let g = self.frame.to_geodetic_at_datum_height(global.x, global.y);
+        Pose {
+            t: self.t,
+            local: PlanarPose {
+                x: self.truth.x + self.local_error.0,
+                y: self.truth.y + self.local_error.1,
+                ..global
+            },
+            global: Some(GlobalPose {
+                pose: global,
+                lat: g.lat,
+                lon: g.lon,
+                height: None,
+            }),
+            source: if self.gps {
+                PoseSource::Gps
+            } else {
+                PoseSource::DeadReckoning
+            },
+            ..Pose::default()
+        }
+    }
+
+    /// Three discs fire per step; each ranges the obstacle over its 30 degree cone.
+    fn sonar(&mut self) -> Vec<SonarReading> {
+        let mut out = Vec::new();
+        for _ in 0..3 {
+            let disc = self.discs[self.next_disc];
+            self.next_disc = (self.next_disc + 1) % self.discs.len();
+            let range = self.obstacle.and_then(|o| self.range(disc, o)).unwrap_or(5.0);
+            let noise = self.rng.random_range(-0.01..0.01);
+            out.push(SonarReading {
+                range_m: range + noise,
+                disc,
+            });
+        }
+        out
+    }
+
+    fn range(&self, disc: DiscPose, o: Disc) -> Option<f64> {
+        let th = self.truth.theta;
+        let (f, l) = ((-th.sin(), th.cos()), (-th.cos(), -th.sin()));
+        let px = self.truth.x + disc.x_m * f.0 + disc.y_m * l.0;
+        let py = self.truth.y + disc.x_m * f.1 + disc.y_m * l.1;
+        (-6..=6)
+            .filter_map(|i| {
+                let a = disc.theta_rad + (i as f64 * 2.5).to_radians();
+                let (dx, dy) = (a.cos() * f.0 + a.sin() * l.0, a.cos() * f.1 + a.sin() * l.1);
+                let (cx, cy) = (o.x - px, o.y - py);
+                let along = cx * dx + cy * dy;
+                let miss2 = cx * cx + cy * cy - along * along;
+                (along > 0.0 && miss2 <= o.r * o.r).then(|| along - (o.r * o.r - miss2).sqrt())
+            })
+            .min_by(f64::total_cmp)
+            .filter(|&r| r < 5.0)
+    }
+
+    /// Distance between the body's rectangle and the obstacle, metres.
+    fn clearance(&self, o: Disc) -> f64 {
+        let th = self.truth.theta;
+        let (dx, dy) = (o.x - self.truth.x, o.y - self.truth.y);
+        let (fx, ly) = (dx * -th.sin() + dy * th.cos(), dx * -th.cos() + dy * -th.sin());
+        let ex = (fx.abs() - HALF_LENGTH).max(0.0);
+        let ey = (ly.abs() - HALF_WIDTH).max(0.0);
+        ex.hypot(ey) - o.r
+    }
+}
+
+fn datum() -> Datum {
+    Datum {
+        origin: Geodetic {
+            lat: 34.018552,
+            lon: -118.289507,
+            height: 60.0,
+        },
+        y_axis_bearing_deg: 20.0,
+    }
+}
+
+fn local(label: &str, x: f64, y: f64, tolerance_m: f64) -> Waypoint {
+    Waypoint {
+        label: label.into(),
+        geodetic: None,
+        local: Some(LocalPoint { x, y }),
+        tolerance_m,
+    }
+}
+
+fn geodetic(label: &str, x: f64, y: f64, tolerance_m: f64) -> Waypoint {
+    let g = LocalFrame::new(datum()).to_geodetic_at_datum_height(x, y);
+    Waypoint {
+        label: label.into(),
+        geodetic: Some(LatLon { lat: g.lat, lon: g.lon }),
+        local: None,
+        tolerance_m,
+    }
+}
+
+/// What a run saw.
+struct Run {
+    events: Vec<NavEvent>,
+    commands: Vec<VelocityCommand>,
+    /// Truth distance to the waypoint at each arrival.
+    arrivals: Vec<(String, f64)>,
+    min_clearance: f64,
+    /// Clearance when the robot first stood still with the avoidance layer stopped.
+    stop_clearance: Option<f64>,
+    avoidance_states: Vec<AvoidanceState>,
+    final_state: NavState,
+}
+
+fn run(route: Vec<Waypoint>, world: &mut World, gps_windows: &[(f64, f64)], max_t: f64) -> Run {
+    let cfg = NavigationConfig::default();
+    let mut nav = Navigator::new(cfg);
+    let points: Vec<(String, LocalPoint)> = route
+        .iter()
+        .map(|w| (w.label.clone(), w.target(Some(&world.frame)).unwrap().local))
+        .collect();
+    nav.start(route).unwrap();
+    let mut r = Run {
+        events: Vec::new(),
+        commands: Vec::new(),
+        arrivals: Vec::new(),
+        min_clearance: f64::INFINITY,
+        stop_clearance: None,
+        avoidance_states: Vec::new(),
+        final_state: NavState::Idle,
+    };
+    while world.t < max_t {
+        world.gps = gps_windows.iter().any(|&(a, b)| world.t >= a && world.t < b);
+        let pose = world.pose(if world.gps { 0.3 } else { 0.5 });
+        let sonar = world.sonar();
+        let out = nav.update(&NavInput {
+            t: world.t,
+            pose: &pose,
+            datum: Some(datum()),
+            sonar: &sonar,
+        });
+        for e in &out.events {
+            if let NavEvent::Arrived { label, .. } = e {
+                let (_, p) = points.iter().find(|(l, _)| l == label).unwrap();
+                let d = (world.truth.x - p.x).hypot(world.truth.y - p.y);
+                r.arrivals.push((label.clone(), d));
+            }
+        }
+        let done = out.events.iter().any(|e| matches!(e, NavEvent::RouteComplete { .. }));
+        r.events.extend(out.events);
+        r.commands.push(out.command);
+        let state = nav.status().avoidance;
+        if r.avoidance_states.last() != Some(&state) {
+            r.avoidance_states.push(state);
+        }
+        if let Some(o) = world.obstacle {
+            r.min_clearance = r.min_clearance.min(world.clearance(o));
+            if matches!(state, AvoidanceState::Stopped { .. }) && out.command.speed_mps == 0.0 {
+                r.stop_clearance.get_or_insert(world.clearance(o));
+            }
+        }
+        world.step(out.command);
+        if done {
+            break;
+        }
+    }
+    r.final_state = nav.status().state;
+    r
+}
+
+/// Every change of the command within the limits, and the command itself within them.
+fn assert_limits_kept(commands: &[VelocityCommand], cfg: &NavigationConfig) {
+    let eps = 1e-9;
+    for (i, w) in commands.windows(2).enumerate() {
+        let (a, b) = (w[0], w[1]);
+        let dv = b.speed_mps - a.speed_mps;
+        assert!(
+            dv <= cfg.max_accel_mps2 * DT + eps && -dv <= cfg.max_decel_mps2 * DT + eps,
+            "step {i}: speed {a:?} -> {b:?}"
+        );
+        let dw = (b.turn_rate_rad_s - a.turn_rate_rad_s).abs();
+        assert!(
+            dw <= cfg.max_turn_accel_rad_s2 * DT + eps,
+            "step {i}: turn {a:?} -> {b:?}"
+        );
+        assert!(b.speed_mps >= 0.0 && b.speed_mps <= cfg.max_speed_mps + eps, "{b:?}");
+        assert!(b.turn_rate_rad_s.abs() <= cfg.max_turn_rate_rad_s + eps, "{b:?}");
+    }
+}
+
+#[test]
+fn drives_a_route_through_gps_outages_switching_controllers_without_a_step() {
+    let cfg = NavigationConfig::default();
+    for seed in 1..=5 {
+        let mut world = World::new(seed, None);
+        // Out along +y, across, and back; GPS lost twice on the way (the paper's a-b and c-d).
+        let route = vec![
+            geodetic("B", 0.0, 40.0, 1.0),
+            local("C", 15.0, 40.0, 1.0),
+            Waypoint {
+                local: Some(LocalPoint { x: 0.0, y: 0.0 }),
+                ..geodetic("A", 0.0, 0.0, 1.0)
+            },
+        ];
+        let r = run(route, &mut world, &[(0.0, 40.0), (70.0, 150.0), (190.0, 1e9)], 600.0);
+        assert_eq!(r.final_state, NavState::Arrived, "seed {seed}: {:?}", r.events.last());
+        let labels: Vec<&str> = r.arrivals.iter().map(|(l, _)| l.as_str()).collect();
+        assert_eq!(labels, ["B", "C", "A"], "seed {seed}");
+        for (label, d) in &r.arrivals {
+            // Within the tolerance by the pose steered on; by the truth, the estimate's error on top: GPS noise, or
+            // the drift of an outage of up to 40 m.
+            assert!(
+                *d <= 1.0 + 0.3 + 40.0 * DRIFT_PER_M * 2f64.sqrt(),
+                "seed {seed}: {label} at {d} m"
+            );
+        }
+        let switches: Vec<_> = r
+            .events
+            .iter()
+            .filter_map(|e| match e {
+                NavEvent::ControllerSwitch { t, to, x, y, lat, .. } => Some((*t, *to, *x, *y, lat.is_some())),
+                _ => None,
+            })
+            .collect();
+        let kinds: Vec<ControllerKind> = switches.iter().map(|s| s.1).collect();
+        use ControllerKind::{DeadReckoning as Dr, Gps};
+        assert_eq!(kinds, [Dr, Gps, Dr, Gps], "seed {seed}");
+        for (t, _, x, y, has_lat) in &switches {
+            assert!(
+                [40.0, 70.0, 150.0, 190.0].iter().any(|w| (t - w).abs() < DT + 1e-9),
+                "switch at {t}"
+            );
+            assert!(x.is_finite() && y.is_finite() && *has_lat);
+        }
+        assert_limits_kept(&r.commands, &cfg);
+        // The robot was moving at full speed through at least one switch: the limiter had something to smooth.
+        assert!(r.commands.iter().any(|c| c.speed_mps > 0.39));
+    }
+}
+
+#[test]
+fn stops_before_a_disc_in_the_path_goes_around_it_and_arrives() {
+    let cfg = NavigationConfig::default();
+    for seed in 1..=5 {
+        // A person 0.3 m in radius standing on the line to B, slightly off it so the bypass side depends on the echo.
+        let person = Disc {
+            x: 0.05 * (seed as f64 - 3.0),
+            y: 12.0,
+            r: 0.3,
+        };
+        let mut world = World::new(seed, Some(person));
+        let r = run(vec![local("B", 0.0, 25.0, 0.8)], &mut world, &[(0.0, 1e9)], 300.0);
+        assert_eq!(
+            r.final_state,
+            NavState::Arrived,
+            "seed {seed}: {:?}",
+            r.avoidance_states
+        );
+        assert!(r.arrivals[0].1 <= 0.8 + 0.3, "seed {seed}: {:?}", r.arrivals);
+        let stop = r.stop_clearance.expect("the robot stopped for the person");
+        assert!(stop >= 0.3, "seed {seed}: stopped {stop} m from the person");
+        assert!(
+            r.min_clearance >= 0.3,
+            "seed {seed}: passed {} m from the person",
+            r.min_clearance
+        );
+        let kinds: Vec<&str> = r
+            .avoidance_states
+            .iter()
+            .map(|s| match s {
+                AvoidanceState::Clear => "clear",
+                AvoidanceState::Slowing { .. } => "slowing",
+                AvoidanceState::Stopped { .. } => "stopped",
+                AvoidanceState::Following { .. } => "following",
+            })
+            .collect();
+        let first = |k: &str| kinds.iter().position(|s| *s == k).unwrap_or(usize::MAX);
+        assert!(
+            first("slowing") < first("stopped") && first("stopped") < first("following"),
+            "seed {seed}: {kinds:?}"
+        );
+        assert_eq!(kinds.last(), Some(&"clear"), "seed {seed}");
+        assert_limits_kept(&r.commands, &cfg);
+    }
+}
+
+#[test]
+fn a_stale_or_uncertain_pose_aborts_and_the_robot_decelerates_to_a_stop() {
+    let cfg = NavigationConfig::default();
+    for (case, sigma_after, freeze) in [("uncertain", 3.5, false), ("stale", 0.3, true)] {
+        let mut world = World::new(1, None);
+        let mut nav = Navigator::new(cfg.clone());
+        nav.start(vec![local("far", 0.0, 100.0, 1.0)]).unwrap();
+        let mut frozen = None;
+        let mut commands = Vec::new();
+        let mut aborted = None;
+        while world.t < 30.0 {
+            // From step 100 (10 s) on.
+            let late = commands.len() >= 100;
+            let mut pose = world.pose(if late { sigma_after } else { 0.3 });
+            if late && freeze {
+                pose = frozen.get_or_insert(pose).clone();
+            }
+            let out = nav.update(&NavInput {
+                t: world.t,
+                pose: &pose,
+                datum: Some(datum()),
+                sonar: &[],
+            });
+            for e in out.events {
+                if let NavEvent::Aborted { t, reason, message } = e {
+                    aborted.get_or_insert((t, reason, message));
+                }
+            }
+            commands.push(out.command);
+            world.step(out.command);
+        }
+        let (t, reason, message) = aborted.unwrap_or_else(|| panic!("{case}: no abort"));
+        match case {
+            "uncertain" => {
+                assert!((t - 10.0).abs() < 1e-6, "{case} at {t}");
+                assert_eq!(
+                    reason,
+                    AbortReason::PositionUncertain {
+                        sigma_m: 3.5,
+                        limit_m: 3.0
+                    }
+                );
+            }
+            _ => {
+                // The first update more than max_pose_age_s after the last pose.
+                assert!(t > 10.5 && t < 10.6 + 1e-6, "{case} at {t}");
+                assert!(matches!(reason, AbortReason::PoseStale { .. }), "{reason:?}");
+            }
+        }
+        assert!(message.contains("limit"), "{message}");
+        assert!(commands[90].speed_mps > 0.39, "{case}: moving before");
+        assert_eq!(*commands.last().unwrap(), VelocityCommand::STOP, "{case}");
+        assert_limits_kept(&commands, &cfg);
+        assert!(matches!(nav.status().state, NavState::Aborted { .. }));
+        assert_eq!(nav.status().controller, None);
+    }
+}
+
+#[test]
+fn stop_aborts_bad_waypoints_are_refused_and_a_missing_datum_aborts() {
+    let cfg = NavigationConfig::default();
+    let mut nav = Navigator::new(cfg);
+    assert!(nav.start(vec![]).is_err());
+    let mut bad = local("x", 1.0, 2.0, 0.0);
+    assert_eq!(
+        nav.start(vec![local("ok", 0.0, 1.0, 1.0), bad.clone()])
+            .unwrap_err()
+            .to_string(),
+        "waypoint 1: tolerance_m 0 must be a positive number of metres"
+    );
+    bad.tolerance_m = 1.0;
+    bad.local = Some(LocalPoint { x: f64::NAN, y: 0.0 });
+    assert!(nav.start(vec![bad]).is_err());
+    let world = World::new(1, None);
+    let pose = world.pose(0.3);
+    nav.start(vec![geodetic("g", 0.0, 10.0, 1.0)]).unwrap();
+    let input = NavInput {
+        t: 0.0,
+        pose: &pose,
+        datum: Some(datum()),
+        sonar: &[],
+    };
+    assert!(nav.update(&input).events.is_empty());
+    assert_eq!(nav.status().state, NavState::Driving);
+    let w = nav.status().waypoint.unwrap();
+    assert!(
+        (w.distance_m.unwrap() - 10.0).abs() < 0.5 && (w.bearing_deg.unwrap() - 20.0).abs() < 3.0,
+        "{w:?}"
+    );
+    nav.stop(0.1);
+    let out = nav.update(&NavInput { t: 0.1, ..input });
+    assert!(matches!(
+        &out.events[..],
+        [NavEvent::Aborted {
+            reason: AbortReason::Stopped,
+            ..
+        }]
+    ));
+    // A waypoint given by latitude and longitude only, on a run without a datum: nothing to steer on, abort.
+    let mut nav = Navigator::new(NavigationConfig::default());
+    nav.start(vec![geodetic("g", 0.0, 10.0, 1.0)]).unwrap();
+    let no_datum = Pose {
+        global: None,
+        ..pose.clone()
+    };
+    let out = nav.update(&NavInput {
+        t: 0.0,
+        pose: &no_datum,
+        datum: None,
+        sonar: &[],
+    });
+    assert!(
+        matches!(
+            &out.events[..],
+            [NavEvent::Aborted {
+                reason: AbortReason::NoTarget { .. },
+                ..
+            }]
+        ),
+        "{:?}",
+        out.events
+    );
+    let json = serde_json::to_value(nav.status()).unwrap();
+    assert_eq!(json["state"], "aborted");
+    assert_eq!(json["reason"]["kind"], "no_target");
+    assert_eq!(json["avoidance"]["state"], "clear");
+}

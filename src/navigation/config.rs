@@ -1,0 +1,267 @@
+//! The `[navigation]` table: limits of the commanded motion, controller gains, obstacle avoidance distances and the
+//! safety limits under which the robot may move. Every field has a default suited to a Pioneer AT at the paper's
+//! walking pace (about 4 cm per 0.1 s step), so an empty table is a valid configuration.
+
+use crate::validation::{Checker, Validate};
+use serde::{Deserialize, Serialize};
+
+/// The whole navigation configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NavigationConfig {
+    /// Top forward speed commanded, m/s. Default 0.4 (the paper's 4 cm per 0.1 s).
+    pub max_speed_mps: f64,
+    /// Largest increase of the forward speed, m/s^2. Default 0.3.
+    pub max_accel_mps2: f64,
+    /// Largest decrease of the forward speed, m/s^2, also when stopping for an obstacle or an abort. Default 0.8.
+    pub max_decel_mps2: f64,
+    /// Top turn rate commanded, rad/s. Default 0.8.
+    pub max_turn_rate_rad_s: f64,
+    /// Largest change of the turn rate, rad/s^2. Default 2.0.
+    pub max_turn_accel_rad_s2: f64,
+    /// Forward speed per metre of distance to the waypoint (the P gain on distance), 1/s. Default 0.5.
+    pub distance_gain_per_s: f64,
+    /// Turn rate per radian of heading error (the P gain on heading), 1/s. Default 1.5.
+    pub heading_gain_per_s: f64,
+    /// A heading error beyond this turns the robot in place, rad; below it the forward speed falls with the cosine
+    /// of the error. Default 1.0.
+    pub turn_in_place_rad: f64,
+    /// Arrival tolerance of a waypoint given without one (GOTO), metres. Default 1.0.
+    pub default_tolerance_m: f64,
+    /// `[navigation.avoidance]`
+    pub avoidance: AvoidanceConfig,
+    /// `[navigation.safety]`
+    pub safety: SafetyConfig,
+}
+
+impl Default for NavigationConfig {
+    fn default() -> Self {
+        NavigationConfig {
+            max_speed_mps: 0.4,
+            max_accel_mps2: 0.3,
+            max_decel_mps2: 0.8,
+            max_turn_rate_rad_s: 0.8,
+            max_turn_accel_rad_s2: 2.0,
+            distance_gain_per_s: 0.5,
+            heading_gain_per_s: 1.5,
+            turn_in_place_rad: 1.0,
+            default_tolerance_m: 1.0,
+            avoidance: AvoidanceConfig::default(),
+            safety: SafetyConfig::default(),
+        }
+    }
+}
+
+/// `[navigation.avoidance]`: the sonar layer under the controllers.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AvoidanceConfig {
+    /// Something in the corridor ahead closer than this slows the robot, metres from the front of the sonar ring.
+    /// Default 1.2.
+    pub slow_distance_m: f64,
+    /// Something in the corridor ahead closer than this stops the robot and starts the bypass, metres. Default 0.6:
+    /// the ring's front is 7 cm behind a P2-AT's bumper, a disc fires about every half second, and what remains
+    /// keeps 0.3 m between the body and an obstacle.
+    pub stop_distance_m: f64,
+    /// Forward speed at the stop distance; it rises linearly to the top speed at the slow distance, m/s. Default 0.15.
+    pub slow_speed_mps: f64,
+    /// Half the width of the corridor searched ahead: half the robot's width and a margin, metres. Default 0.4
+    /// (a P2-AT is 0.505 m wide).
+    pub corridor_half_width_m: f64,
+    /// Forward speed while following an obstacle's edge, m/s. Default 0.2.
+    pub bypass_speed_mps: f64,
+    /// Distance kept between the robot's centre line and the obstacle's edge while following it, metres. Default 0.7
+    /// (a P2-AT's side is 0.25 m from its centre line).
+    pub follow_distance_m: f64,
+    /// The bearing to the waypoint counts as clear when nothing lies in the corridor along it this far (or to the
+    /// waypoint, if nearer), metres. Default 2.0.
+    pub clear_distance_m: f64,
+    /// Echoes at or beyond this range are no echo, metres. Default 4.3 (ARIA's SonarMaxRange for a P2-AT).
+    pub sonar_max_range_m: f64,
+    /// A disc's echo is forgotten after this long without a new reading from it, seconds. The firmware fires one
+    /// disc at a time, so this must cover a whole ring cycle. Default 1.0.
+    pub sonar_memory_s: f64,
+}
+
+impl Default for AvoidanceConfig {
+    fn default() -> Self {
+        AvoidanceConfig {
+            slow_distance_m: 1.2,
+            stop_distance_m: 0.6,
+            slow_speed_mps: 0.15,
+            corridor_half_width_m: 0.4,
+            bypass_speed_mps: 0.2,
+            follow_distance_m: 0.7,
+            clear_distance_m: 2.0,
+            sonar_max_range_m: 4.3,
+            sonar_memory_s: 1.0,
+        }
+    }
+}
+
+/// `[navigation.safety]`: when the robot must not move.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SafetyConfig {
+    /// A pose older than this stops the robot and aborts the route, seconds. Default 0.5.
+    pub max_pose_age_s: f64,
+    /// A 1-sigma position uncertainty (the semi-major axis of the pose covariance's position ellipse) above this
+    /// stops the robot and aborts the route, metres. Default 3.0.
+    pub max_position_sigma_m: f64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        SafetyConfig {
+            max_pose_age_s: 0.5,
+            max_position_sigma_m: 3.0,
+        }
+    }
+}
+
+impl Validate for NavigationConfig {
+    fn validate(&self, check: &mut Checker) {
+        check.range("max_speed_mps", self.max_speed_mps, 0.01, 2.0, "m/s");
+        check.range("max_accel_mps2", self.max_accel_mps2, 0.01, 5.0, "m/s^2");
+        check.range("max_decel_mps2", self.max_decel_mps2, 0.01, 5.0, "m/s^2");
+        check.range("max_turn_rate_rad_s", self.max_turn_rate_rad_s, 0.01, 6.0, "rad/s");
+        check.range(
+            "max_turn_accel_rad_s2",
+            self.max_turn_accel_rad_s2,
+            0.01,
+            20.0,
+            "rad/s^2",
+        );
+        check.range("distance_gain_per_s", self.distance_gain_per_s, 0.01, 10.0, "1/s");
+        check.range("heading_gain_per_s", self.heading_gain_per_s, 0.01, 20.0, "1/s");
+        check.range(
+            "turn_in_place_rad",
+            self.turn_in_place_rad,
+            0.05,
+            std::f64::consts::PI,
+            "rad",
+        );
+        check.range("default_tolerance_m", self.default_tolerance_m, 0.05, 100.0, "m");
+        check.nested("avoidance", &self.avoidance);
+        check.nested("safety", &self.safety);
+        let a = &self.avoidance;
+        check.require(
+            "avoidance.slow_speed_mps",
+            a.slow_speed_mps <= self.max_speed_mps,
+            || {
+                format!(
+                    "{} m/s is above max_speed_mps ({} m/s)",
+                    a.slow_speed_mps, self.max_speed_mps
+                )
+            },
+        );
+        check.require(
+            "avoidance.bypass_speed_mps",
+            a.bypass_speed_mps <= self.max_speed_mps,
+            || {
+                format!(
+                    "{} m/s is above max_speed_mps ({} m/s)",
+                    a.bypass_speed_mps, self.max_speed_mps
+                )
+            },
+        );
+    }
+}
+
+impl Validate for AvoidanceConfig {
+    fn validate(&self, check: &mut Checker) {
+        check.range("stop_distance_m", self.stop_distance_m, 0.05, 5.0, "m");
+        check.range("slow_distance_m", self.slow_distance_m, 0.05, 5.0, "m");
+        check.require("stop_distance_m", self.stop_distance_m < self.slow_distance_m, || {
+            format!(
+                "{} m must be less than slow_distance_m ({} m)",
+                self.stop_distance_m, self.slow_distance_m
+            )
+        });
+        check.range("slow_speed_mps", self.slow_speed_mps, 0.01, 2.0, "m/s");
+        check.range("corridor_half_width_m", self.corridor_half_width_m, 0.05, 3.0, "m");
+        check.range("bypass_speed_mps", self.bypass_speed_mps, 0.01, 2.0, "m/s");
+        check.range("follow_distance_m", self.follow_distance_m, 0.05, 5.0, "m");
+        check.range("clear_distance_m", self.clear_distance_m, 0.1, 10.0, "m");
+        check.range("sonar_max_range_m", self.sonar_max_range_m, 0.5, 10.0, "m");
+        check.require(
+            "sonar_max_range_m",
+            self.sonar_max_range_m > self.slow_distance_m,
+            || {
+                format!(
+                    "{} m must be greater than slow_distance_m ({} m)",
+                    self.sonar_max_range_m, self.slow_distance_m
+                )
+            },
+        );
+        check.range("sonar_memory_s", self.sonar_memory_s, 0.05, 10.0, "s");
+    }
+}
+
+impl Validate for SafetyConfig {
+    fn validate(&self, check: &mut Checker) {
+        check.range("max_pose_age_s", self.max_pose_age_s, 0.01, 10.0, "s");
+        check.range("max_position_sigma_m", self.max_position_sigma_m, 0.01, 1000.0, "m");
+    }
+}
+
+impl NavigationConfig {
+    /// The same configuration with the top speed and turn rate capped at what the robot model allows (mm/s and
+    /// deg/s, as [`p2os::model::ModelParams`] gives them).
+    pub fn within_model(&self, model: &p2os::model::ModelParams) -> NavigationConfig {
+        NavigationConfig {
+            max_speed_mps: self.max_speed_mps.min(model.max_vel / 1000.0),
+            max_turn_rate_rad_s: self.max_turn_rate_rad_s.min(model.max_rot_vel.to_radians()),
+            ..self.clone()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::validation::parse_toml;
+    use std::path::Path;
+
+    #[test]
+    fn an_empty_table_is_the_defaults_and_bad_values_name_their_key() {
+        let c: NavigationConfig = parse_toml("", Path::new("n.toml")).unwrap();
+        assert_eq!(c, NavigationConfig::default());
+        let e = parse_toml::<NavigationConfig>(
+            "max_speed_mps = 0.3\n[avoidance]\nstop_distance_m = 1.5\n",
+            Path::new("n.toml"),
+        )
+        .unwrap_err();
+        assert_eq!(
+            (e.line, e.key.as_deref()),
+            (Some(3), Some("avoidance.stop_distance_m")),
+            "{e}"
+        );
+        let e =
+            parse_toml::<NavigationConfig>("[safety]\nmax_position_sigma_m = -1\n", Path::new("n.toml")).unwrap_err();
+        assert_eq!(
+            (e.line, e.key.as_deref()),
+            (Some(2), Some("safety.max_position_sigma_m")),
+            "{e}"
+        );
+        let e = parse_toml::<NavigationConfig>("max_speed_mps = 0.1\n", Path::new("n.toml")).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("avoidance.slow_speed_mps"), "{e}");
+    }
+
+    #[test]
+    fn the_robot_model_caps_speed_and_turn_rate() {
+        let fast = NavigationConfig {
+            max_speed_mps: 1.5,
+            max_turn_rate_rad_s: 3.0,
+            ..NavigationConfig::default()
+        };
+        let pionat = p2os::model::ModelParams::lookup("pionat").unwrap();
+        let capped = fast.within_model(&pionat);
+        assert!((capped.max_speed_mps - 0.5).abs() < 1e-12);
+        assert!((capped.max_turn_rate_rad_s - 100f64.to_radians()).abs() < 1e-12);
+        assert_eq!(
+            NavigationConfig::default().within_model(&pionat),
+            NavigationConfig::default()
+        );
+    }
+}
