@@ -264,4 +264,22 @@ mod tests {
             NavigationConfig::default()
         );
     }
+
+    #[test]
+    fn the_shipped_configs_document_the_defaults() {
+        for file in ["config/locd.toml", "config/sim.toml"] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+            let text = std::fs::read_to_string(&path).unwrap();
+            let start = text
+                .find("# [navigation]\n")
+                .unwrap_or_else(|| panic!("{file} documents [navigation]"));
+            let uncommented: String = text[start..]
+                .lines()
+                .map(|l| l.strip_prefix("# ").or_else(|| l.strip_prefix('#')).unwrap_or(l))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            let config: crate::config::Config = parse_toml(&uncommented, &path).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(config.navigation, Some(NavigationConfig::default()), "{file}");
+        }
+    }
 }
