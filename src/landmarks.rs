@@ -4,6 +4,9 @@
 //! The store is one JSON file, `marks.json`, rewritten whole on every change: written to `marks.json.tmp`, synced,
 //! renamed over the old file, and the directory synced, so a crash leaves either the old or the new set, never a
 //! torn one. Marking a label again replaces its earlier mark.
+//!
+//! The store does blocking file I/O; the daemon keeps it off its runtime thread
+//! ([`crate::daemon::landmark_writer`]).
 
 use crate::measurement::Seconds;
 use crate::pose::{GlobalPose, PlanarPose, PoseSource};
@@ -52,6 +55,14 @@ pub fn validate_label(label: &str) -> Result<(), LandmarkError> {
     Ok(())
 }
 
+/// Where marks are kept. [`LandmarkStore`] is the one the daemon uses; a test may stand in a slow or failing one.
+pub trait MarkStore: Send + 'static {
+    /// Adds a mark (replacing one of the same label); once this returns `Ok`, the mark survives a crash.
+    fn add(&mut self, mark: Landmark) -> Result<(), LandmarkError>;
+    /// Every stored mark, oldest first.
+    fn marks(&self) -> &[Landmark];
+}
+
 /// The persisted set of marks.
 #[derive(Debug)]
 pub struct LandmarkStore {
@@ -76,21 +87,6 @@ impl LandmarkStore {
         Ok(LandmarkStore { dir, marks })
     }
 
-    pub fn marks(&self) -> &[Landmark] {
-        &self.marks
-    }
-
-    /// Adds a mark (replacing one of the same label) and persists the set before returning.
-    pub fn add(&mut self, mark: Landmark) -> Result<(), LandmarkError> {
-        validate_label(&mark.label)?;
-        let mut next = self.marks.clone();
-        next.retain(|m| m.label != mark.label);
-        next.push(mark);
-        self.persist(&next)?;
-        self.marks = next;
-        Ok(())
-    }
-
     fn persist(&self, marks: &[Landmark]) -> Result<(), LandmarkError> {
         let tmp = self.dir.join("marks.json.tmp");
         let path = self.dir.join("marks.json");
@@ -109,6 +105,23 @@ impl LandmarkStore {
             .and_then(|d| d.sync_all())
             .map_err(io(&self.dir))?;
         Ok(())
+    }
+}
+
+impl MarkStore for LandmarkStore {
+    /// Persists the new set (written, synced, renamed, directory synced) before returning.
+    fn add(&mut self, mark: Landmark) -> Result<(), LandmarkError> {
+        validate_label(&mark.label)?;
+        let mut next = self.marks.clone();
+        next.retain(|m| m.label != mark.label);
+        next.push(mark);
+        self.persist(&next)?;
+        self.marks = next;
+        Ok(())
+    }
+
+    fn marks(&self) -> &[Landmark] {
+        &self.marks
     }
 }
 

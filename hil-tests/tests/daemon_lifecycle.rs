@@ -229,6 +229,16 @@ fn client_commands_talk_to_the_daemon() {
 
 #[test]
 fn marks_survive_a_restart() {
+    marks_survive_a_stop_by(rustix::process::Signal::TERM);
+}
+
+#[test]
+fn acknowledged_marks_survive_kill_9() {
+    marks_survive_a_stop_by(rustix::process::Signal::KILL);
+}
+
+/// Two marks, answered, then the daemon stopped by `signal` and started again: both are there, in order.
+fn marks_survive_a_stop_by(signal: rustix::process::Signal) {
     let scratch = Scratch::new("marks");
     let config = scratch.config_with_absent_devices("");
     let mut daemon = Daemon::start(&config, &scratch.socket());
@@ -240,7 +250,10 @@ fn marks_survive_a_restart() {
     assert_eq!(mark["mark"]["local"]["x"], 0.0);
     assert!(mark["mark"]["time"].is_string());
     assert_eq!(c.request(r#"?MARK={"label":"dock"}"#)["class"], "MARK");
-    assert_eq!(daemon.stop(rustix::process::Signal::TERM).0.code(), Some(0));
+    let stopped = daemon.stop(signal).0;
+    if signal == rustix::process::Signal::TERM {
+        assert_eq!(stopped.code(), Some(0));
+    }
 
     let mut daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());

@@ -169,7 +169,7 @@ fn print_table1(table: &str) {
 async fn view(
     socket: &Path,
     world: &SharedWorld,
-    daemon: &tokio::task::JoinHandle<anyhow::Result<()>>,
+    daemon: &tokio::task::JoinHandle<Result<(), daemon::RunError>>,
 ) -> anyhow::Result<()> {
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
     let stream = loop {

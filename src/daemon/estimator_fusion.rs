@@ -1,34 +1,23 @@
-//! The real estimator behind the fusion task: [`Estimator`] for poses, [`LandmarkStore`] for marks.
+//! The real estimator behind the fusion task.
 
 use super::fusion_task::Fusion;
 use crate::fusion::{Estimator, EstimatorConfig};
-use crate::landmarks::LandmarkStore;
+use crate::landmarks::Landmark;
 use crate::measurement::Measurement;
 use crate::pose::Pose;
 use crate::protocol::finite;
-use crate::protocol::reply::{EstimatorReport, FixAgeReport, MarkReport};
+use crate::protocol::reply::{EstimatorReport, FixAgeReport};
 use std::collections::BTreeMap;
-use std::path::Path;
 
 pub struct EstimatorFusion {
     estimator: Estimator,
-    landmarks: LandmarkStore,
 }
 
 impl EstimatorFusion {
-    /// Opens (and loads) the landmark store in `state_dir`; fails if it is unusable, so start-up says so at once.
-    pub fn new(config: EstimatorConfig, state_dir: &Path) -> anyhow::Result<Self> {
-        let landmarks =
-            LandmarkStore::open(state_dir).map_err(|e| anyhow::anyhow!("landmarks in {}: {e}", state_dir.display()))?;
-        tracing::info!(
-            "{} landmark(s) loaded from {}",
-            landmarks.marks().len(),
-            state_dir.display()
-        );
-        Ok(EstimatorFusion {
+    pub fn new(config: EstimatorConfig) -> Self {
+        EstimatorFusion {
             estimator: Estimator::new(config),
-            landmarks,
-        })
+        }
     }
 }
 
@@ -77,20 +66,7 @@ impl Fusion for EstimatorFusion {
         }
     }
 
-    fn mark(&mut self, label: &str, time: Option<String>) -> Result<MarkReport, String> {
-        let mut mark = self.estimator.mark(label);
-        // Kept with the mark, so ?MARKS shows it after a restart too.
-        mark.time = time;
-        self.landmarks.add(mark.clone()).map_err(|e| e.to_string())?;
-        Ok(MarkReport::from(&mark))
-    }
-
-    fn marks(&self) -> Vec<MarkReport> {
-        self.landmarks.marks().iter().map(MarkReport::from).collect()
-    }
-
-    fn flush(&mut self) -> Result<(), String> {
-        // Every mark is persisted (written, synced, renamed) before ?MARK is answered; nothing is pending.
-        Ok(())
+    fn mark(&self, label: &str) -> Landmark {
+        self.estimator.mark(label)
     }
 }

@@ -3,24 +3,27 @@
 //!
 //! Start-up order: the socket first (so a second daemon fails before touching any device), then the recorder, the
 //! device tasks, the fusion task and the server; READY goes to systemd once all are up. SIGTERM or SIGINT cancels one
-//! token: the robot task commands zero velocity and CLOSE, the fusion task flushes landmarks, the recorder flushes
-//! and syncs its file, the server stops accepting and removes its socket; the process exits 0 within
+//! token: the robot task commands zero velocity and CLOSE, the landmark writer finishes the marks queued, the recorder
+//! flushes and syncs its file, the server stops accepting and removes its socket; the process exits 0 within
 //! [`SHUTDOWN_DEADLINE`].
 
 mod device_tasks;
 pub mod estimator_fusion;
 pub mod fusion_task;
+pub mod landmark_writer;
 pub mod systemd;
 
 use crate::clock::Clock;
 use crate::config::Config;
 use crate::devices::status::{DeviceState, DeviceStatus};
+use crate::landmarks::{LandmarkError, LandmarkStore, MarkStore};
 use crate::protocol::reply::EstimatorReport;
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::recorder::spawn_recorder;
-use crate::server::{self, Listeners, ServerSources};
-use anyhow::Context;
+use crate::server::{self, ListenError, Listeners, ServerSources};
 use fusion_task::{FusionTask, Heartbeat};
+use landmark_writer::LandmarkWriter;
+use std::io;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
@@ -34,6 +37,28 @@ pub const SHUTDOWN_DEADLINE: Duration = Duration::from_millis(1500);
 /// Measurements queued from the device tasks to the fusion task (a second of gyro at 100 Hz, ten times over).
 const MEASUREMENT_QUEUE: usize = 1024;
 
+/// Why the daemon could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("installing the {signal} handler")]
+    Signal {
+        signal: &'static str,
+        #[source]
+        source: io::Error,
+    },
+    #[error(transparent)]
+    Listen(#[from] ListenError),
+    #[error("starting the recording in {dir}")]
+    Recorder {
+        dir: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    /// The landmark store in the state directory is unusable; start-up says so at once.
+    #[error("landmarks in {dir}: {error}")]
+    Landmarks { dir: PathBuf, error: LandmarkError },
+}
+
 /// Options of `locd run` beyond the config file.
 #[derive(Clone, Debug, Default)]
 pub struct RunOptions {
@@ -44,9 +69,10 @@ pub struct RunOptions {
 }
 
 /// Runs the daemon until SIGTERM or SIGINT. Must be called inside a tokio runtime.
-pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
-    let mut terminate = signal(SignalKind::terminate()).context("installing the SIGTERM handler")?;
-    let mut interrupt = signal(SignalKind::interrupt()).context("installing the SIGINT handler")?;
+pub async fn run(config: Config, options: RunOptions) -> Result<(), RunError> {
+    let handler = |signal| move |source| RunError::Signal { signal, source };
+    let mut terminate = signal(SignalKind::terminate()).map_err(handler("SIGTERM"))?;
+    let mut interrupt = signal(SignalKind::interrupt()).map_err(handler("SIGINT"))?;
     let stop = CancellationToken::new();
     let on_signal = stop.clone();
     let signals = tokio::spawn(async move {
@@ -62,7 +88,7 @@ pub async fn run(config: Config, options: RunOptions) -> anyhow::Result<()> {
 }
 
 /// Runs the daemon until `stop` is cancelled (the in-process form `locd demo` uses).
-pub async fn run_until(config: Config, options: RunOptions, stop: CancellationToken) -> anyhow::Result<()> {
+pub async fn run_until(config: Config, options: RunOptions, stop: CancellationToken) -> Result<(), RunError> {
     let clock = Clock::new();
     let cancel = CancellationToken::new();
     let tracker = TaskTracker::new();
@@ -83,16 +109,30 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
 
     let recorder = match &options.record {
         Some(dir) => {
-            let recorder = spawn_recorder(dir, cancel.clone(), &tracker)
-                .await
-                .with_context(|| format!("starting the recording in {}", dir.display()))?;
+            let recorder =
+                spawn_recorder(dir, cancel.clone(), &tracker)
+                    .await
+                    .map_err(|source| RunError::Recorder {
+                        dir: dir.clone(),
+                        source,
+                    })?;
             tracing::info!("recording every device byte to {}", recorder.path.display());
             Some(recorder)
         }
         None => None,
     };
 
-    let fusion = estimator_fusion::EstimatorFusion::new(config.estimator.clone(), &config.state.dir)?;
+    let state_dir = &config.state.dir;
+    let store = LandmarkStore::open(state_dir).map_err(|error| RunError::Landmarks {
+        dir: state_dir.clone(),
+        error,
+    })?;
+    tracing::info!(
+        "{} landmark(s) loaded from {}",
+        store.marks().len(),
+        state_dir.display()
+    );
+    let landmarks = LandmarkWriter::spawn(store, &tracker);
 
     let (measurements_tx, measurements) = mpsc::channel(MEASUREMENT_QUEUE);
     let device_tasks = device_tasks::spawn(&config, clock, &measurements_tx, recorder.is_some(), &cancel, &tracker);
@@ -108,7 +148,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
     let (queries_tx, queries) = mpsc::channel(16);
     let heartbeat = Heartbeat::default();
     let fusion = FusionTask {
-        fusion,
+        fusion: estimator_fusion::EstimatorFusion::new(config.estimator.clone()),
         measurements,
         queries,
         devices: devices.clone(),
@@ -118,6 +158,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         clock,
         log: options.measurement_log.clone(),
         recorder,
+        landmarks,
     };
     tracker.spawn(fusion.run(cancel.clone()));
 

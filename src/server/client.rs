@@ -353,31 +353,41 @@ impl Connection<'_> {
                 };
                 match ask(&sources.marks, query, rx).await {
                     Ok(Ok(mark)) => Reply::Mark(crate::protocol::reply::MarkReply { mark }).to_line(),
-                    Ok(Err(message)) => Reply::error(format!("mark not stored: {message}")).to_line(),
-                    Err(message) => Reply::error(message).to_line(),
+                    Ok(Err(e)) => Reply::error(format!("mark not stored: {e}")).to_line(),
+                    Err(e) => Reply::error(e.to_string()).to_line(),
                 }
             }
             Request::Marks => {
                 let (tx, rx) = oneshot::channel();
                 match ask(&sources.marks, MarkQuery::List { reply: tx }, rx).await {
                     Ok(marks) => Reply::Marks(MarksReply { marks }).to_line(),
-                    Err(message) => Reply::error(message).to_line(),
+                    Err(e) => Reply::error(e.to_string()).to_line(),
                 }
             }
         })
     }
 }
 
-async fn ask<T>(to: &mpsc::Sender<MarkQuery>, query: MarkQuery, reply: oneshot::Receiver<T>) -> Result<T, String> {
-    let unavailable = || "landmarks are unavailable (the estimator is not running)".to_string();
+/// Why a landmark request got no answer from the estimator's task.
+#[derive(Debug, thiserror::Error)]
+enum AskError {
+    #[error("the estimator is busy; try again")]
+    Busy,
+    #[error("landmarks are unavailable (the estimator is not running)")]
+    Unavailable,
+    #[error("the estimator did not answer in time")]
+    NoAnswer,
+}
+
+async fn ask<T>(to: &mpsc::Sender<MarkQuery>, query: MarkQuery, reply: oneshot::Receiver<T>) -> Result<T, AskError> {
     tokio::time::timeout(MARK_TIMEOUT, to.send(query))
         .await
-        .map_err(|_| "the estimator is busy; try again".to_string())?
-        .map_err(|_| unavailable())?;
+        .map_err(|_| AskError::Busy)?
+        .map_err(|_| AskError::Unavailable)?;
     tokio::time::timeout(MARK_TIMEOUT, reply)
         .await
-        .map_err(|_| "the estimator did not answer in time".to_string())?
-        .map_err(|_| unavailable())
+        .map_err(|_| AskError::NoAnswer)?
+        .map_err(|_| AskError::Unavailable)
 }
 
 async fn sleep_until_some(at: Option<Instant>) {

@@ -14,6 +14,7 @@ pub mod listener;
 
 use crate::clock::Clock;
 use crate::devices::status::DeviceStatus;
+use crate::landmarks::LandmarkError;
 use crate::protocol::reply::{EstimatorReport, MarkReport};
 use crate::protocol::snapshot::PoseSnapshot;
 use serde::Deserialize;
@@ -62,16 +63,30 @@ impl Default for ServerConfig {
     }
 }
 
-/// A landmark request handed to the task that owns the estimator and the landmark store.
+/// A landmark request handed to the task that owns the estimator (which hands marks on to the landmark store).
 #[derive(Debug)]
 pub enum MarkQuery {
-    /// Mark the current pose under `label`; the reply is the stored mark or why it could not be stored.
+    /// Mark the current pose under `label`; the reply, sent once the mark is durable, is the stored mark or why it
+    /// could not be stored.
     Mark {
         label: String,
-        reply: oneshot::Sender<Result<MarkReport, String>>,
+        reply: oneshot::Sender<Result<MarkReport, MarkError>>,
     },
     /// Every stored mark, oldest first.
     List { reply: oneshot::Sender<Vec<MarkReport>> },
+}
+
+/// Why a mark was not stored.
+#[derive(Debug, thiserror::Error)]
+pub enum MarkError {
+    #[error(transparent)]
+    Store(#[from] LandmarkError),
+    /// The store's queue is full: marks are arriving faster than the disk takes them.
+    #[error("the landmark store is busy; try again")]
+    StoreBusy,
+    /// The store's task has ended (shutdown, or it failed).
+    #[error("the landmark store has stopped")]
+    StoreStopped,
 }
 
 /// Where the server reads what it serves. Everything is a channel: the server never locks the estimator.
