@@ -8,8 +8,22 @@
 //! absent for [`FixAssembler::OEM_PREFERENCE`] seconds of the caller's clock.
 
 use crate::enums::{PositionType, SolutionStatus};
+use crate::header::LogHeader;
 use crate::message::Message;
 use crate::nmea_sentences::NmeaMessage;
+
+/// What BESTPOS and INSPVAX both report of an epoch's position.
+struct OemPosition {
+    /// Whether the receiver computed a position (the coordinates are kept only then).
+    valid: bool,
+    lat: f64,
+    lon: f64,
+    height_msl: f64,
+    undulation: f32,
+    /// 1-sigma latitude, longitude and height errors, metres.
+    sigmas: [f32; 3],
+    position_type: PositionType,
+}
 
 /// Where a fix came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -165,50 +179,39 @@ impl FixAssembler {
     pub fn push(&mut self, message: &Message, t: f64) -> Vec<Fix> {
         match message {
             Message::BestPos(h, p) => {
-                self.last_oem_position = Some(t);
-                self.oem
-                    .add(Some(EpochKey::Gps(h.week, h.milliseconds)), PART_POSITION, |f| {
-                        f.source = Some(FixSource::Oem4);
-                        f.gps_week = Some(h.week);
-                        f.gps_seconds = Some(h.seconds());
-                        let valid =
-                            p.solution_status == SolutionStatus::SOL_COMPUTED && p.position_type != PositionType::NONE;
-                        f.valid = valid;
-                        f.lat = valid.then_some(p.lat);
-                        f.lon = valid.then_some(p.lon);
-                        f.height_msl = valid.then_some(p.height_msl);
-                        f.undulation = Some(p.undulation as f64);
-                        f.lat_sigma = Some(p.lat_sigma as f64);
-                        f.lon_sigma = Some(p.lon_sigma as f64);
-                        f.height_sigma = Some(p.height_sigma as f64);
-                        f.solution_status = Some(p.solution_status);
-                        f.position_type = Some(p.position_type);
-                        f.satellites_used = Some(p.tail.satellites_in_solution as u32);
-                        f.satellites_tracked = Some(p.tail.satellites_tracked as u32);
-                        f.diff_age = Some(p.tail.diff_age as f64);
-                        f.solution_age = Some(p.tail.solution_age as f64);
-                    })
+                let valid = p.solution_status == SolutionStatus::SOL_COMPUTED && p.position_type != PositionType::NONE;
+                let position = OemPosition {
+                    valid,
+                    lat: p.lat,
+                    lon: p.lon,
+                    height_msl: p.height_msl,
+                    undulation: p.undulation,
+                    sigmas: [p.lat_sigma, p.lon_sigma, p.height_sigma],
+                    position_type: p.position_type,
+                };
+                self.push_oem_position(h, t, position, |f| {
+                    f.solution_status = Some(p.solution_status);
+                    f.satellites_used = Some(p.tail.satellites_in_solution as u32);
+                    f.satellites_tracked = Some(p.tail.satellites_tracked as u32);
+                    f.diff_age = Some(p.tail.diff_age as f64);
+                    f.solution_age = Some(p.tail.solution_age as f64);
+                })
             }
             Message::InsPvaX(h, p) => {
-                self.last_oem_position = Some(t);
-                self.oem
-                    .add(Some(EpochKey::Gps(h.week, h.milliseconds)), PART_POSITION, |f| {
-                        f.source = Some(FixSource::Oem4);
-                        f.gps_week = Some(h.week);
-                        f.gps_seconds = Some(h.seconds());
-                        f.valid = p.position_type != PositionType::NONE;
-                        f.lat = f.valid.then_some(p.lat);
-                        f.lon = f.valid.then_some(p.lon);
-                        f.height_msl = f.valid.then_some(p.height_msl);
-                        f.undulation = Some(p.undulation as f64);
-                        f.lat_sigma = Some(p.sigmas[0] as f64);
-                        f.lon_sigma = Some(p.sigmas[1] as f64);
-                        f.height_sigma = Some(p.sigmas[2] as f64);
-                        f.position_type = Some(p.position_type);
-                        f.speed = Some(p.north_velocity.hypot(p.east_velocity));
-                        f.track = Some(p.east_velocity.atan2(p.north_velocity).to_degrees().rem_euclid(360.0));
-                        f.vertical_speed = Some(p.up_velocity);
-                    })
+                let position = OemPosition {
+                    valid: p.position_type != PositionType::NONE,
+                    lat: p.lat,
+                    lon: p.lon,
+                    height_msl: p.height_msl,
+                    undulation: p.undulation,
+                    sigmas: [p.sigmas[0], p.sigmas[1], p.sigmas[2]],
+                    position_type: p.position_type,
+                };
+                self.push_oem_position(h, t, position, |f| {
+                    f.speed = Some(p.north_velocity.hypot(p.east_velocity));
+                    f.track = Some(p.east_velocity.atan2(p.north_velocity).to_degrees().rem_euclid(360.0));
+                    f.vertical_speed = Some(p.up_velocity);
+                })
             }
             Message::BestVel(h, v) => self
                 .oem
@@ -251,6 +254,36 @@ impl FixAssembler {
             }
             _ => Vec::new(),
         }
+    }
+
+    /// An OEM4+ position log with header `h`, seen at `t`: the part every such log reports from `position`, the
+    /// rest from `more`.
+    fn push_oem_position(
+        &mut self,
+        h: &LogHeader,
+        t: f64,
+        position: OemPosition,
+        more: impl FnOnce(&mut Fix),
+    ) -> Vec<Fix> {
+        self.last_oem_position = Some(t);
+        self.oem
+            .add(Some(EpochKey::Gps(h.week, h.milliseconds)), PART_POSITION, |f| {
+                let valid = position.valid;
+                f.source = Some(FixSource::Oem4);
+                f.gps_week = Some(h.week);
+                f.gps_seconds = Some(h.seconds());
+                f.valid = valid;
+                f.lat = valid.then_some(position.lat);
+                f.lon = valid.then_some(position.lon);
+                f.height_msl = valid.then_some(position.height_msl);
+                f.undulation = Some(position.undulation as f64);
+                let [lat_sigma, lon_sigma, height_sigma] = position.sigmas.map(f64::from);
+                f.lat_sigma = Some(lat_sigma);
+                f.lon_sigma = Some(lon_sigma);
+                f.height_sigma = Some(height_sigma);
+                f.position_type = Some(position.position_type);
+                more(f);
+            })
     }
 
     fn push_nmea(&mut self, n: &NmeaMessage) -> Vec<Fix> {

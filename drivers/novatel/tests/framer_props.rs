@@ -68,18 +68,19 @@ fn stream(epochs: u32) -> Vec<u8> {
             encode::nmea_sentence("GPGGA,101010.00,3400.0000,N,11800.0000,W,1,09,0.9,100.5,M,-33.2,M,,").bytes(),
         );
         out.extend(b"<OK\r\n[COM1]");
+        // The epoch's position again, in the OEM3 logs.
         let o3 = Oem3Pos {
             week: 2300,
             seconds: ms as f64 / 1000.0,
             lat: p.lat,
             lon: p.lon,
-            height_msl: 100.5,
-            undulation: -33.25,
-            datum: Datum::WGS84,
-            lat_sigma: 0.8,
-            lon_sigma: 0.8,
-            height_sigma: 1.6,
-            solution_status: SolutionStatus::SOL_COMPUTED,
+            height_msl: p.height_msl,
+            undulation: f64::from(p.undulation),
+            datum: p.datum,
+            lat_sigma: f64::from(p.lat_sigma),
+            lon_sigma: f64::from(p.lon_sigma),
+            height_sigma: f64::from(p.height_sigma),
+            solution_status: p.solution_status,
         };
         out.extend(o3.to_posb());
         out.extend(format!("{}\r\n", o3.to_posa()).bytes());
