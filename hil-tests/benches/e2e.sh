@@ -5,6 +5,8 @@
 #
 # Installs Debian's gpsd (not a dependency of the project) if it is missing, builds locd in release mode, and runs
 # the `e2e` bench target (hil-tests/benches/e2e/), which starts target/release/locd against the emulated devices on ptys.
+# For a load-independent figure of the daemon's cost per NMEA sentence, hil-tests/benches/nmea_instructions.py counts
+# its instructions under callgrind.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 

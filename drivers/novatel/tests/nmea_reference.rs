@@ -1,7 +1,8 @@
 //! Our in-place NMEA decoding against a general-purpose parser: every sentence of every NMEA capture (gpsd's Telit
 //! HE910, u-blox ZED-F9P and iSync logs) and of the crate's own encoder decodes to what the `nmea` crate makes of
 //! it, with the receiver quirks the crate refuses (NovAtel's GGA quality 9, GSV elevations with a decimal point)
-//! patched before it parses them. The reference is this crate's earlier decoder, kept here as the oracle.
+//! patched before it parses them. The reference decodes with the `nmea` crate, the design card's parser;
+//! docs/benchmarks.md gives the measurement by which the daemon decodes in place instead.
 
 use chrono::Timelike;
 use novatel::crc32::xor8;
