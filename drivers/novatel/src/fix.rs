@@ -207,10 +207,11 @@ impl FixAssembler {
                     sigmas: [p.sigmas[0], p.sigmas[1], p.sigmas[2]],
                     position_type: p.position_type,
                 };
+                let m = &p.motion;
                 self.push_oem_position(h, t, position, |f| {
-                    f.speed = Some(p.north_velocity.hypot(p.east_velocity));
-                    f.track = Some(p.east_velocity.atan2(p.north_velocity).to_degrees().rem_euclid(360.0));
-                    f.vertical_speed = Some(p.up_velocity);
+                    f.speed = Some(m.north_velocity.hypot(m.east_velocity));
+                    f.track = Some(m.east_velocity.atan2(m.north_velocity).to_degrees().rem_euclid(360.0));
+                    f.vertical_speed = Some(m.up_velocity);
                 })
             }
             Message::BestVel(h, v) => self

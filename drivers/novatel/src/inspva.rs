@@ -14,14 +14,90 @@ pub struct InsPva {
     pub lon: f64,
     /// Ellipsoidal height, metres.
     pub height: f64,
+    pub motion: InsMotion,
+    pub status: InsStatus,
+}
+
+/// The velocity and attitude INSPVA and INSPVAX both carry, in the same order and, in binary, at the same offset. One
+/// type, so the two logs cannot drift apart in how they read or write it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct InsMotion {
+    /// Metres per second.
     pub north_velocity: f64,
     pub east_velocity: f64,
     pub up_velocity: f64,
+    /// Degrees.
     pub roll: f64,
     pub pitch: f64,
     /// Degrees clockwise from north.
     pub azimuth: f64,
-    pub status: InsStatus,
+}
+
+impl InsMotion {
+    /// Number of fields in an ASCII body.
+    const ASCII_FIELDS: usize = 6;
+
+    /// The six values in the logs' order.
+    fn from_values([north_velocity, east_velocity, up_velocity, roll, pitch, azimuth]: [f64; 6]) -> Self {
+        InsMotion {
+            north_velocity,
+            east_velocity,
+            up_velocity,
+            roll,
+            pitch,
+            azimuth,
+        }
+    }
+
+    fn values(&self) -> [f64; 6] {
+        [
+            self.north_velocity,
+            self.east_velocity,
+            self.up_velocity,
+            self.roll,
+            self.pitch,
+            self.azimuth,
+        ]
+    }
+
+    /// Reads the block from a binary body of either log (eight bytes a value from byte 36).
+    fn read(r: &BinReader) -> Result<Self, DecodeError> {
+        let mut values = [0.0; 6];
+        for (i, v) in values.iter_mut().enumerate() {
+            *v = r.f64(36 + 8 * i)?;
+        }
+        Ok(Self::from_values(values))
+    }
+
+    fn write(&self, w: &mut BinWriter) {
+        for v in self.values() {
+            w.f64(v);
+        }
+    }
+
+    /// Reads the block from ASCII field `first` on.
+    fn parse(f: &AsciiFields, first: usize) -> Result<Self, DecodeError> {
+        let mut values = [0.0; 6];
+        for (i, v) in values.iter_mut().enumerate() {
+            *v = f.parse(first + i)?;
+        }
+        Ok(Self::from_values(values))
+    }
+
+    /// The block's ASCII fields, velocities with `velocity_decimals` decimals, attitude with nine, as each log prints
+    /// them.
+    fn print(&self, velocity_decimals: usize) -> String {
+        format!(
+            "{:.p$},{:.p$},{:.p$},{:.9},{:.9},{:.9}",
+            self.north_velocity,
+            self.east_velocity,
+            self.up_velocity,
+            self.roll,
+            self.pitch,
+            self.azimuth,
+            p = velocity_decimals
+        )
+    }
 }
 
 impl InsPva {
@@ -43,12 +119,7 @@ impl InsPva {
             lat: r.f64(12)?,
             lon: r.f64(20)?,
             height: r.f64(28)?,
-            north_velocity: r.f64(36)?,
-            east_velocity: r.f64(44)?,
-            up_velocity: r.f64(52)?,
-            roll: r.f64(60)?,
-            pitch: r.f64(68)?,
-            azimuth: r.f64(76)?,
+            motion: InsMotion::read(&r)?,
             status: InsStatus(r.u32(84)?),
         })
     }
@@ -60,14 +131,9 @@ impl InsPva {
             .f64(self.seconds)
             .f64(self.lat)
             .f64(self.lon)
-            .f64(self.height)
-            .f64(self.north_velocity)
-            .f64(self.east_velocity)
-            .f64(self.up_velocity)
-            .f64(self.roll)
-            .f64(self.pitch)
-            .f64(self.azimuth)
-            .u32(self.status.0);
+            .f64(self.height);
+        self.motion.write(&mut w);
+        w.u32(self.status.0);
         w.buf
     }
 
@@ -80,31 +146,21 @@ impl InsPva {
             lat: f.parse(2)?,
             lon: f.parse(3)?,
             height: f.parse(4)?,
-            north_velocity: f.parse(5)?,
-            east_velocity: f.parse(6)?,
-            up_velocity: f.parse(7)?,
-            roll: f.parse(8)?,
-            pitch: f.parse(9)?,
-            azimuth: f.parse(10)?,
-            status: f.ins_status(11)?,
+            motion: InsMotion::parse(&f, 5)?,
+            status: f.ins_status(5 + InsMotion::ASCII_FIELDS)?,
         })
     }
 
     /// The ASCII body text as the receiver prints it.
     pub fn to_ascii(&self) -> String {
         format!(
-            "{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{}",
+            "{},{:.9},{:.9},{:.9},{:.9},{},{}",
             self.week,
             self.seconds,
             self.lat,
             self.lon,
             self.height,
-            self.north_velocity,
-            self.east_velocity,
-            self.up_velocity,
-            self.roll,
-            self.pitch,
-            self.azimuth,
+            self.motion.print(9),
             self.status
         )
     }
@@ -120,12 +176,7 @@ pub struct InsPvaX {
     /// Height above mean sea level, metres.
     pub height_msl: f64,
     pub undulation: f32,
-    pub north_velocity: f64,
-    pub east_velocity: f64,
-    pub up_velocity: f64,
-    pub roll: f64,
-    pub pitch: f64,
-    pub azimuth: f64,
+    pub motion: InsMotion,
     /// 1-sigma: lat, lon, height (m), north, east, up velocity (m/s), roll, pitch, azimuth (deg).
     pub sigmas: [f32; 9],
     pub extended_status: u32,
@@ -157,12 +208,7 @@ impl InsPvaX {
             lon: r.f64(16)?,
             height_msl: r.f64(24)?,
             undulation: r.f32(32)?,
-            north_velocity: r.f64(36)?,
-            east_velocity: r.f64(44)?,
-            up_velocity: r.f64(52)?,
-            roll: r.f64(60)?,
-            pitch: r.f64(68)?,
-            azimuth: r.f64(76)?,
+            motion: InsMotion::read(&r)?,
             sigmas,
             extended_status: r.u32(120)?,
             time_since_update: r.u16(124)?,
@@ -177,13 +223,8 @@ impl InsPvaX {
             .f64(self.lat)
             .f64(self.lon)
             .f64(self.height_msl)
-            .f32(self.undulation)
-            .f64(self.north_velocity)
-            .f64(self.east_velocity)
-            .f64(self.up_velocity)
-            .f64(self.roll)
-            .f64(self.pitch)
-            .f64(self.azimuth);
+            .f32(self.undulation);
+        self.motion.write(&mut w);
         for s in self.sigmas {
             w.f32(s);
         }
@@ -205,12 +246,7 @@ impl InsPvaX {
             lon: f.parse(3)?,
             height_msl: f.parse(4)?,
             undulation: f.parse(5)?,
-            north_velocity: f.parse(6)?,
-            east_velocity: f.parse(7)?,
-            up_velocity: f.parse(8)?,
-            roll: f.parse(9)?,
-            pitch: f.parse(10)?,
-            azimuth: f.parse(11)?,
+            motion: InsMotion::parse(&f, 6)?,
             sigmas,
             extended_status: f.hex_u32(21)?,
             time_since_update: f.parse(22)?,
@@ -221,19 +257,14 @@ impl InsPvaX {
     pub fn to_ascii(&self) -> String {
         let sig: Vec<String> = self.sigmas.iter().map(|s| format!("{s:.4}")).collect();
         format!(
-            "{},{},{:.11},{:.11},{:.4},{:.4},{:.4},{:.4},{:.4},{:.9},{:.9},{:.9},{},{:08x},{}",
+            "{},{},{:.11},{:.11},{:.4},{:.4},{},{},{:08x},{}",
             self.status,
             self.position_type,
             self.lat,
             self.lon,
             self.height_msl,
             self.undulation,
-            self.north_velocity,
-            self.east_velocity,
-            self.up_velocity,
-            self.roll,
-            self.pitch,
-            self.azimuth,
+            self.motion.print(4),
             sig.join(","),
             self.extended_status,
             self.time_since_update
@@ -264,12 +295,14 @@ mod tests {
             lon: -114.25,
             height_msl: 1000.5,
             undulation: -16.5,
-            north_velocity: 1.25,
-            east_velocity: -0.5,
-            up_velocity: 0.0,
-            roll: 1.5,
-            pitch: -0.25,
-            azimuth: 90.0,
+            motion: InsMotion {
+                north_velocity: 1.25,
+                east_velocity: -0.5,
+                up_velocity: 0.0,
+                roll: 1.5,
+                pitch: -0.25,
+                azimuth: 90.0,
+            },
             sigmas: [0.02, 0.02, 0.05, 0.01, 0.01, 0.01, 0.1, 0.1, 0.5],
             extended_status: 0x10,
             time_since_update: 0,
