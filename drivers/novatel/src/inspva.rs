@@ -87,16 +87,9 @@ impl InsMotion {
     /// The block's ASCII fields, velocities with `velocity_decimals` decimals, attitude with nine, as each log prints
     /// them.
     fn print(&self, velocity_decimals: usize) -> String {
-        format!(
-            "{:.p$},{:.p$},{:.p$},{:.9},{:.9},{:.9}",
-            self.north_velocity,
-            self.east_velocity,
-            self.up_velocity,
-            self.roll,
-            self.pitch,
-            self.azimuth,
-            p = velocity_decimals
-        )
+        let [north, east, up, roll, pitch, azimuth] = self.values();
+        let p = velocity_decimals;
+        format!("{north:.p$},{east:.p$},{up:.p$},{roll:.9},{pitch:.9},{azimuth:.9}")
     }
 }
 
