@@ -425,6 +425,11 @@ mod tests {
         }
     }
 
+    /// The answer to a mark, which must come within the deadline.
+    async fn answered(answer: oneshot::Receiver<Result<MarkReport, MarkError>>) -> Result<MarkReport, MarkError> {
+        tokio::time::timeout(DEADLINE, answer).await.unwrap().unwrap()
+    }
+
     #[tokio::test]
     async fn poses_keep_streaming_while_a_mark_is_written_and_the_mark_is_answered_once_durable() {
         let mut f = start();
@@ -438,7 +443,7 @@ mod tests {
         assert!(f.durable.lock().unwrap().is_empty());
 
         f.release.send(()).unwrap();
-        let stored = tokio::time::timeout(DEADLINE, answer).await.unwrap().unwrap().unwrap();
+        let stored = answered(answer).await.unwrap();
         assert_eq!(stored.label, "door");
         assert_eq!(stored.t, Some(1.0), "the mark is the pose at the request");
         assert!(stored.time.is_some(), "the task stamps the wall-clock time");
@@ -458,19 +463,9 @@ mod tests {
         for _ in 0..3 {
             f.release.send(()).unwrap();
         }
-        let t_of = |a: Result<MarkReport, MarkError>| a.unwrap().t;
-        assert_eq!(
-            t_of(tokio::time::timeout(DEADLINE, first).await.unwrap().unwrap()),
-            Some(1.0)
-        );
-        assert_eq!(
-            t_of(tokio::time::timeout(DEADLINE, second).await.unwrap().unwrap()),
-            Some(2.0)
-        );
-        assert_eq!(
-            t_of(tokio::time::timeout(DEADLINE, third).await.unwrap().unwrap()),
-            Some(2.0)
-        );
+        assert_eq!(answered(first).await.unwrap().t, Some(1.0));
+        assert_eq!(answered(second).await.unwrap().t, Some(2.0));
+        assert_eq!(answered(third).await.unwrap().t, Some(2.0));
         assert_eq!(*f.durable.lock().unwrap(), ["first", "second", "third"]);
         assert_eq!(f.list().await, ["first", "second", "third"]);
         f.stop().await;
@@ -482,7 +477,7 @@ mod tests {
         f.pose_at(1.0).await;
         let answer = f.mark("bad\nlabel").await;
         f.release.send(()).unwrap();
-        let refused = tokio::time::timeout(DEADLINE, answer).await.unwrap().unwrap();
+        let refused = answered(answer).await;
         assert!(
             matches!(refused, Err(MarkError::Store(LandmarkError::BadLabel))),
             "{refused:?}"
