@@ -55,6 +55,8 @@ struct Disc {
     x: f64,
     y: f64,
     r: f64,
+    /// Walking along x at this speed, m/s, from and until these times, s.
+    walk: Option<(f64, f64, f64)>,
 }
 
 struct World {
@@ -92,6 +94,13 @@ impl World {
         self.truth.x -= d * self.truth.theta.sin();
         self.truth.y += d * self.truth.theta.cos();
         self.truth.theta += c.turn_rate_rad_s * DT;
+        if let Some(o) = &mut self.obstacle {
+            if let Some((vx, from, until)) = o.walk {
+                if self.t >= from && self.t < until {
+                    o.x += vx * DT;
+                }
+            }
+        }
         self.local_error.0 += DRIFT_PER_M * d;
         if self.gps {
             self.global_error = (
@@ -303,7 +312,8 @@ fn assert_limits_kept(commands: &[VelocityCommand], cfg: &NavigationConfig) {
 #[test]
 fn drives_a_route_through_gps_outages_switching_controllers_without_a_step() {
     let cfg = NavigationConfig::default();
-    for seed in 1..=5 {
+    let mut errors = Vec::new();
+    for seed in 1..=20 {
         let mut world = World::new(seed, None);
         // Out along +y, across, and back; GPS lost twice on the way (the paper's a-b and c-d).
         let route = vec![
@@ -325,6 +335,7 @@ fn drives_a_route_through_gps_outages_switching_controllers_without_a_step() {
                 *d <= 1.0 + 0.3 + 40.0 * DRIFT_PER_M * 2f64.sqrt(),
                 "seed {seed}: {label} at {d} m"
             );
+            errors.push(*d);
         }
         let switches: Vec<_> = r
             .events
@@ -348,52 +359,73 @@ fn drives_a_route_through_gps_outages_switching_controllers_without_a_step() {
         // The robot was moving at full speed through at least one switch: the limiter had something to smooth.
         assert!(r.commands.iter().any(|c| c.speed_mps > 0.39));
     }
+    errors.sort_by(f64::total_cmp);
+    // docs/navigation.md quotes the spread over the 60 arrivals.
+    let (min, median, max) = (errors[0], errors[errors.len() / 2], errors[errors.len() - 1]);
+    assert!(min > 0.5 && median < 1.2 && max < 1.6, "{min} {median} {max}");
 }
 
 #[test]
-fn stops_before_a_disc_in_the_path_goes_around_it_and_arrives() {
+fn stops_before_a_person_in_the_path_goes_around_and_arrives() {
     let cfg = NavigationConfig::default();
-    for seed in 1..=5 {
-        // A person 0.3 m in radius standing on the line to B, slightly off it so the bypass side depends on the echo.
-        let person = Disc {
-            x: 0.05 * (seed as f64 - 3.0),
+    let mut stops = Vec::new();
+    let mut passes = Vec::new();
+    for seed in 1..=20 {
+        // A person 0.3 m in radius on the line to B: standing there, slightly off the line so the bypass side
+        // depends on the echoes, or stepping in from the left while the robot is about 3 m away.
+        let off = 0.02 * (seed as f64 - 10.5);
+        let standing = Disc {
+            x: off,
             y: 12.0,
             r: 0.3,
+            walk: None,
         };
-        let mut world = World::new(seed, Some(person));
-        let r = run(vec![local("B", 0.0, 25.0, 0.8)], &mut world, &[(0.0, 1e9)], 300.0);
-        assert_eq!(
-            r.final_state,
-            NavState::Arrived,
-            "seed {seed}: {:?}",
-            r.avoidance_states
-        );
-        assert!(r.arrivals[0].1 <= 0.8 + 0.3, "seed {seed}: {:?}", r.arrivals);
-        let stop = r.stop_clearance.expect("the robot stopped for the person");
-        assert!(stop >= 0.3, "seed {seed}: stopped {stop} m from the person");
-        assert!(
-            r.min_clearance >= 0.3,
-            "seed {seed}: passed {} m from the person",
-            r.min_clearance
-        );
-        let kinds: Vec<&str> = r
-            .avoidance_states
-            .iter()
-            .map(|s| match s {
-                AvoidanceState::Clear => "clear",
-                AvoidanceState::Slowing { .. } => "slowing",
-                AvoidanceState::Stopped { .. } => "stopped",
-                AvoidanceState::Following { .. } => "following",
-            })
-            .collect();
-        let first = |k: &str| kinds.iter().position(|s| *s == k).unwrap_or(usize::MAX);
-        assert!(
-            first("slowing") < first("stopped") && first("stopped") < first("following"),
-            "seed {seed}: {kinds:?}"
-        );
-        assert_eq!(kinds.last(), Some(&"clear"), "seed {seed}");
-        assert_limits_kept(&r.commands, &cfg);
+        let stepping_in = Disc {
+            x: off - 1.5,
+            walk: Some((0.75, 20.0, 22.0)),
+            ..standing
+        };
+        for (case, person) in [("standing", standing), ("stepping in", stepping_in)] {
+            let mut world = World::new(seed, Some(person));
+            let r = run(vec![local("B", 0.0, 25.0, 0.8)], &mut world, &[(0.0, 1e9)], 300.0);
+            let what = format!("seed {seed}, {case}");
+            assert_eq!(r.final_state, NavState::Arrived, "{what}: {:?}", r.avoidance_states);
+            assert!(r.arrivals[0].1 <= 0.8 + 0.3, "{what}: {:?}", r.arrivals);
+            let stop = r.stop_clearance.expect("the robot stopped for the person");
+            assert!(stop >= 0.3, "{what}: stopped {stop} m from the person");
+            assert!(
+                r.min_clearance >= 0.3,
+                "{what}: passed {} m from the person",
+                r.min_clearance
+            );
+            stops.push(stop);
+            passes.push(r.min_clearance);
+            let kinds: Vec<&str> = r
+                .avoidance_states
+                .iter()
+                .map(|s| match s {
+                    AvoidanceState::Clear => "clear",
+                    AvoidanceState::Slowing { .. } => "slowing",
+                    AvoidanceState::Stopped { .. } => "stopped",
+                    AvoidanceState::Following { .. } => "following",
+                })
+                .collect();
+            let first = |k: &str| kinds.iter().position(|s| *s == k).unwrap_or(usize::MAX);
+            assert!(first("stopped") < first("following"), "{what}: {kinds:?}");
+            assert_eq!(kinds.last(), Some(&"clear"), "{what}");
+            if case == "standing" {
+                assert!(first("slowing") < first("stopped"), "{what}: {kinds:?}");
+            }
+            assert_limits_kept(&r.commands, &cfg);
+        }
     }
+    let spread = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        (v[0], v[v.len() / 2], v[v.len() - 1])
+    };
+    // docs/navigation.md quotes these (min, median, max) over the 40 runs.
+    let (stop, pass) = (spread(&mut stops), spread(&mut passes));
+    assert!(stop.0 >= 0.3 && pass.0 >= 0.3, "stop {stop:?}, pass {pass:?}");
 }
 
 #[test]
