@@ -61,6 +61,10 @@ pub enum AvoidanceState {
     Following { obstacle: Side, edge_m: Option<f64> },
 }
 
+/// Echoes kept at most: a Pioneer's ring has 16 discs at most, and a reading stream naming ever new disc poses must
+/// not grow the memory without bound.
+const MAX_ECHOES: usize = 64;
+
 #[derive(Clone, Copy, Debug)]
 struct Echo {
     disc: DiscPose,
@@ -128,6 +132,10 @@ impl Avoidance {
             });
         }
         self.echoes.retain(|e| t - e.t <= cfg.sonar_memory_s && e.t <= t);
+        if self.echoes.len() > MAX_ECHOES {
+            // Echoes are pushed in time order: the oldest go.
+            self.echoes.drain(..self.echoes.len() - MAX_ECHOES);
+        }
     }
 
     /// The remembered echoes in the robot's frame at `local`: (forward, left) metres.

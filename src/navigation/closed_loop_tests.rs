@@ -555,3 +555,69 @@ fn stop_aborts_bad_waypoints_are_refused_and_a_missing_datum_aborts() {
     assert_eq!(json["reason"]["kind"], "no_target");
     assert_eq!(json["avoidance"]["state"], "clear");
 }
+
+mod any_input {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn value() -> impl Strategy<Value = f64> {
+        prop_oneof![-200.0..200.0f64, any::<f64>()]
+    }
+
+    /// Time step; global pose x, y, theta, x variance and age; GPS or not; sonar readings (range, disc y, theta).
+    type Step = (f64, (f64, f64, f64, f64, f64), bool, Vec<(f64, f64, f64)>);
+
+    fn step() -> impl Strategy<Value = Step> {
+        (
+            -0.1..0.5f64,
+            (value(), value(), value(), 0.0..10.0f64, 0.0..0.6f64),
+            any::<bool>(),
+            proptest::collection::vec((value(), -0.3..0.3f64, value()), 0..6),
+        )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn any_pose_and_sonar_give_a_command_within_the_limits(steps in proptest::collection::vec(step(), 1..150)) {
+            let cfg = NavigationConfig::default();
+            let mut nav = Navigator::new(cfg.clone());
+            nav.start(vec![local("B", 0.0, 20.0, 1.0), geodetic("A", 3.0, 0.0, 1.0)]).unwrap();
+            let world = World::new(1, None);
+            let (mut t, mut last, mut last_t) = (0.0, VelocityCommand::STOP, None::<f64>);
+            for (dt, (x, y, theta, var, lag), gps, readings) in steps {
+                t += dt;
+                let mut pose = world.pose(0.3);
+                pose.t = t - lag;
+                let g = pose.global.as_mut().unwrap();
+                g.pose.x = x;
+                g.pose.y = y;
+                g.pose.theta = theta;
+                g.pose.cov[0] = var;
+                pose.local = g.pose;
+                pose.source = if gps { PoseSource::Gps } else { PoseSource::DeadReckoning };
+                let sonar: Vec<SonarReading> = readings
+                    .iter()
+                    .map(|&(range_m, y_m, theta_rad)| SonarReading {
+                        range_m,
+                        disc: DiscPose { x_m: 0.2, y_m, theta_rad },
+                    })
+                    .collect();
+                let c = nav.update(&NavInput { t, pose: &pose, datum: Some(datum()), sonar: &sonar }).command;
+                let elapsed = last_t.map_or(0.0, |l| (t - l).max(0.0));
+                last_t = Some(last_t.map_or(t, |l| l.max(t)));
+                prop_assert!(c.speed_mps >= 0.0 && c.speed_mps <= cfg.max_speed_mps, "{c:?}");
+                prop_assert!(c.turn_rate_rad_s.abs() <= cfg.max_turn_rate_rad_s, "{c:?}");
+                let dv = c.speed_mps - last.speed_mps;
+                prop_assert!(dv <= cfg.max_accel_mps2 * elapsed + 1e-9 && -dv <= cfg.max_decel_mps2 * elapsed + 1e-9);
+                let dw = (c.turn_rate_rad_s - last.turn_rate_rad_s).abs();
+                prop_assert!(dw <= cfg.max_turn_accel_rad_s2 * elapsed + 1e-9);
+                last = c;
+                // An abort ends a route; start again, so every step exercises driving.
+                if matches!(nav.status().state, NavState::Aborted { .. }) {
+                    nav.start(vec![local("B", 0.0, 20.0, 1.0)]).unwrap();
+                }
+            }
+        }
+    }
+}
