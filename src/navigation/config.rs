@@ -108,6 +108,10 @@ pub struct SafetyConfig {
     /// A 1-sigma position uncertainty (the semi-major axis of the pose covariance's position ellipse) above this
     /// stops the robot and aborts the route, metres. Default 3.0.
     pub max_position_sigma_m: f64,
+    /// A 1-sigma heading uncertainty above this stops the robot and aborts the route, degrees. Default 30: a global
+    /// frame whose bearing is neither configured nor yet aligned from the GPS track is far above it, and steering in
+    /// it would drive the wrong way.
+    pub max_heading_sigma_deg: f64,
 }
 
 impl Default for SafetyConfig {
@@ -115,6 +119,7 @@ impl Default for SafetyConfig {
         SafetyConfig {
             max_pose_age_s: 0.5,
             max_position_sigma_m: 3.0,
+            max_heading_sigma_deg: 30.0,
         }
     }
 }
@@ -202,6 +207,13 @@ impl Validate for SafetyConfig {
     fn validate(&self, check: &mut Checker) {
         check.range("max_pose_age_s", self.max_pose_age_s, 0.01, 10.0, "s");
         check.range("max_position_sigma_m", self.max_position_sigma_m, 0.01, 1000.0, "m");
+        check.range(
+            "max_heading_sigma_deg",
+            self.max_heading_sigma_deg,
+            0.1,
+            180.0,
+            "degrees",
+        );
     }
 }
 

@@ -1,5 +1,5 @@
-//! When the robot must not move: the pose it would steer on is stale, not finite, or too uncertain. Each is an abort
-//! reason the navigator reports with its numbers.
+//! When the robot must not move: the pose it would steer on is stale, not finite, or too uncertain in position or
+//! heading. Each is an abort reason the navigator reports with its numbers.
 
 use super::config::SafetyConfig;
 use crate::pose::PlanarPose;
@@ -13,6 +13,8 @@ pub enum AbortReason {
     PoseStale { age_s: f64, limit_s: f64 },
     #[error("position uncertainty {sigma_m:.2} m (1 sigma) is above the limit of {limit_m} m")]
     PositionUncertain { sigma_m: f64, limit_m: f64 },
+    #[error("heading uncertainty {sigma_deg:.1} degrees (1 sigma) is above the limit of {limit_deg} degrees")]
+    HeadingUncertain { sigma_deg: f64, limit_deg: f64 },
     #[error("the pose is not finite")]
     PoseInvalid,
     #[error("{message}")]
@@ -50,6 +52,13 @@ pub fn check_pose(t: f64, pose_t: f64, pose: &PlanarPose, cfg: &SafetyConfig) ->
         return Some(AbortReason::PositionUncertain {
             sigma_m,
             limit_m: cfg.max_position_sigma_m,
+        });
+    }
+    let sigma_deg = pose.cov[8].sqrt().to_degrees();
+    if sigma_deg.is_nan() || sigma_deg > cfg.max_heading_sigma_deg {
+        return Some(AbortReason::HeadingUncertain {
+            sigma_deg,
+            limit_deg: cfg.max_heading_sigma_deg,
         });
     }
     None
@@ -102,6 +111,13 @@ mod tests {
         assert_eq!(
             reason.to_string(),
             "position uncertainty 4.00 m (1 sigma) is above the limit of 3 m"
+        );
+        let mut unaligned = good;
+        unaligned.cov[8] = std::f64::consts::PI.powi(2) / 3.0;
+        let reason = check_pose(10.0, 10.0, &unaligned, &cfg).unwrap();
+        assert!(
+            matches!(reason, AbortReason::HeadingUncertain { sigma_deg, limit_deg: 30.0 } if (sigma_deg - 103.92).abs() < 0.01),
+            "{reason:?}"
         );
         let nan = PlanarPose { x: f64::NAN, ..good };
         assert_eq!(check_pose(10.0, 10.0, &nan, &cfg), Some(AbortReason::PoseInvalid));
