@@ -1,6 +1,7 @@
 //! The navigator in a closed loop with a simulated robot: a kinematic unicycle integrating the commands, an
 //! estimator stand-in whose global pose is GPS-anchored inside GPS windows and drifts by dead reckoning outside
-//! them, and a sonar ring ranging a disc obstacle with a 30 degree cone, a few discs fired per step.
+//! them, and a sonar ring ranging disc obstacles (a person; a wall as a row of small discs) with a 30 degree cone, a
+//! few discs fired per step.
 
 use super::avoidance::{AvoidanceState, DiscPose, SonarReading};
 use super::config::NavigationConfig;
@@ -66,7 +67,7 @@ struct World {
     global_error: (f64, f64),
     local_error: (f64, f64),
     gps: bool,
-    obstacle: Option<Disc>,
+    obstacles: Vec<Disc>,
     discs: Vec<DiscPose>,
     next_disc: usize,
     rng: StdRng,
@@ -74,14 +75,14 @@ struct World {
 }
 
 impl World {
-    fn new(seed: u64, obstacle: Option<Disc>) -> World {
+    fn new(seed: u64, obstacles: Vec<Disc>) -> World {
         World {
             frame: LocalFrame::new(datum()),
             truth: PlanarPose::default(),
             global_error: (0.0, 0.0),
             local_error: (0.0, 0.0),
             gps: true,
-            obstacle,
+            obstacles,
             discs: p2at_discs(),
             next_disc: 0,
             rng: StdRng::seed_from_u64(seed),
@@ -94,7 +95,7 @@ impl World {
         self.truth.x -= d * self.truth.theta.sin();
         self.truth.y += d * self.truth.theta.cos();
         self.truth.theta += c.turn_rate_rad_s * DT;
-        if let Some(o) = &mut self.obstacle {
+        for o in &mut self.obstacles {
             if let Some((vx, from, until)) = o.walk {
                 if self.t >= from && self.t < until {
                     o.x += vx * DT;
@@ -151,7 +152,12 @@ impl World {
         for _ in 0..3 {
             let disc = self.discs[self.next_disc];
             self.next_disc = (self.next_disc + 1) % self.discs.len();
-            let range = self.obstacle.and_then(|o| self.range(disc, o)).unwrap_or(5.0);
+            let range = self
+                .obstacles
+                .iter()
+                .filter_map(|&o| self.range(disc, o))
+                .min_by(f64::total_cmp)
+                .unwrap_or(5.0);
             let noise = self.rng.random_range(-0.01..0.01);
             out.push(SonarReading {
                 range_m: range + noise,
@@ -274,10 +280,15 @@ fn run(route: Vec<Waypoint>, world: &mut World, gps_windows: &[(f64, f64)], max_
         if r.avoidance_states.last() != Some(&state) {
             r.avoidance_states.push(state);
         }
-        if let Some(o) = world.obstacle {
-            r.min_clearance = r.min_clearance.min(world.clearance(o));
+        if let Some(clearance) = world
+            .obstacles
+            .iter()
+            .map(|&o| world.clearance(o))
+            .min_by(f64::total_cmp)
+        {
+            r.min_clearance = r.min_clearance.min(clearance);
             if matches!(state, AvoidanceState::Stopped { .. }) && out.command.speed_mps == 0.0 {
-                r.stop_clearance.get_or_insert(world.clearance(o));
+                r.stop_clearance.get_or_insert(clearance);
             }
         }
         world.step(out.command);
@@ -314,7 +325,7 @@ fn drives_a_route_through_gps_outages_switching_controllers_without_a_step() {
     let cfg = NavigationConfig::default();
     let mut errors = Vec::new();
     for seed in 1..=20 {
-        let mut world = World::new(seed, None);
+        let mut world = World::new(seed, Vec::new());
         // Out along +y, across, and back; GPS lost twice on the way (the paper's a-b and c-d).
         let route = vec![
             geodetic("B", 0.0, 40.0, 1.0),
@@ -386,7 +397,7 @@ fn stops_before_a_person_in_the_path_goes_around_and_arrives() {
             ..standing
         };
         for (case, person) in [("standing", standing), ("stepping in", stepping_in)] {
-            let mut world = World::new(seed, Some(person));
+            let mut world = World::new(seed, vec![person]);
             let r = run(vec![local("B", 0.0, 25.0, 0.8)], &mut world, &[(0.0, 1e9)], 300.0);
             let what = format!("seed {seed}, {case}");
             assert_eq!(r.final_state, NavState::Arrived, "{what}: {:?}", r.avoidance_states);
@@ -429,10 +440,49 @@ fn stops_before_a_person_in_the_path_goes_around_and_arrives() {
 }
 
 #[test]
+fn follows_a_wall_across_the_path_around_its_end_and_arrives() {
+    let cfg = NavigationConfig::default();
+    for seed in 1..=10 {
+        // A 5 m wall (a row of 0.1 m discs) across the line to B, its left end 2 m left of the line; the waypoint is
+        // 6 m behind it.
+        let shift = 0.05 * seed as f64;
+        let wall: Vec<Disc> = (0..=50)
+            .map(|i| Disc {
+                x: -2.0 - shift + 0.1 * i as f64,
+                y: 12.0,
+                r: 0.1,
+                walk: None,
+            })
+            .collect();
+        let mut world = World::new(seed, wall);
+        let r = run(vec![local("B", 0.0, 18.0, 0.8)], &mut world, &[(0.0, 1e9)], 300.0);
+        let what = format!("seed {seed}");
+        assert_eq!(
+            r.final_state,
+            NavState::Arrived,
+            "{what}: {:?}",
+            r.avoidance_states.last()
+        );
+        assert!(
+            r.min_clearance >= 0.3,
+            "{what}: passed {} m from the wall",
+            r.min_clearance
+        );
+        assert!(
+            r.avoidance_states
+                .iter()
+                .any(|s| matches!(s, AvoidanceState::Following { .. })),
+            "{what}"
+        );
+        assert_limits_kept(&r.commands, &cfg);
+    }
+}
+
+#[test]
 fn a_stale_or_uncertain_pose_aborts_and_the_robot_decelerates_to_a_stop() {
     let cfg = NavigationConfig::default();
     for (case, sigma_after, freeze) in [("uncertain", 3.5, false), ("stale", 0.3, true)] {
-        let mut world = World::new(1, None);
+        let mut world = World::new(1, Vec::new());
         let mut nav = Navigator::new(cfg.clone());
         nav.start(vec![local("far", 0.0, 100.0, 1.0)]).unwrap();
         let mut frozen = None;
@@ -501,7 +551,7 @@ fn stop_aborts_bad_waypoints_are_refused_and_a_missing_datum_aborts() {
     bad.tolerance_m = 1.0;
     bad.local = Some(LocalPoint { x: f64::NAN, y: 0.0 });
     assert!(nav.start(vec![bad]).is_err());
-    let world = World::new(1, None);
+    let world = World::new(1, Vec::new());
     let pose = world.pose(0.3);
     nav.start(vec![geodetic("g", 0.0, 10.0, 1.0)]).unwrap();
     let input = NavInput {
@@ -583,7 +633,7 @@ mod any_input {
             let cfg = NavigationConfig::default();
             let mut nav = Navigator::new(cfg.clone());
             nav.start(vec![local("B", 0.0, 20.0, 1.0), geodetic("A", 3.0, 0.0, 1.0)]).unwrap();
-            let world = World::new(1, None);
+            let world = World::new(1, Vec::new());
             let (mut t, mut last, mut last_t) = (0.0, VelocityCommand::STOP, None::<f64>);
             for (dt, (x, y, theta, var, lag), gps, readings) in steps {
                 t += dt;
