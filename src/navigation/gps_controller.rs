@@ -4,7 +4,7 @@
 //! times the cosine of the latitude for longitude), which holds to millimetres over the few hundred metres between
 //! waypoints; the controller never needs the local frame's origin, only the robot's compass heading.
 
-use super::goal::{offset_from_east_north, GoalOffset};
+use super::goal::{offset_from_east_north, wrap_angle, GoalOffset};
 use super::waypoint::LatLon;
 use crate::geodesy::{WGS84_A, WGS84_E2};
 
@@ -16,7 +16,9 @@ pub fn gps_offset(robot: LatLon, robot_bearing: f64, goal: LatLon) -> GoalOffset
     let meridian = WGS84_A * (1.0 - WGS84_E2) / w2.powf(1.5);
     let prime_vertical = WGS84_A / w2.sqrt();
     let north = (goal.lat - robot.lat).to_radians() * meridian;
-    let east = (goal.lon - robot.lon).to_radians() * prime_vertical * mid_lat.cos();
+    // Across the antimeridian the short way round is the difference wrapped into (-180, 180].
+    let dlon = wrap_angle((goal.lon - robot.lon).to_radians());
+    let east = dlon * prime_vertical * mid_lat.cos();
     offset_from_east_north(east, north, robot_bearing)
 }
 
