@@ -21,3 +21,4 @@ pub mod protocol;
 pub mod recorder;
 pub mod server;
 pub mod validation;
+pub mod wall_time;

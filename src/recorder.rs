@@ -81,7 +81,7 @@ impl Recorder {
 /// the writer task on `tracker`.
 pub async fn spawn_recorder(dir: &Path, cancel: CancellationToken, tracker: &TaskTracker) -> io::Result<Recorder> {
     tokio::fs::create_dir_all(dir).await?;
-    let stamp = crate::protocol::wall_time::iso8601_utc(std::time::SystemTime::now())
+    let stamp = crate::wall_time::iso8601_utc(std::time::SystemTime::now())
         .unwrap_or_else(|| "unknown".into())
         .replace([':', '-'], "");
     let mut path = dir.join(format!("locd-{stamp}.rec"));

@@ -234,7 +234,7 @@ impl<F: Fusion> FusionTask<F> {
             MarkQuery::Mark { label, reply } => {
                 let mut mark = self.fusion.mark(&label);
                 // Kept with the mark, so ?MARKS shows it after a restart too.
-                mark.time = crate::protocol::wall_time::iso8601_utc(SystemTime::now());
+                mark.time = crate::wall_time::iso8601_utc(SystemTime::now());
                 self.landmarks.add(mark, reply);
             }
             MarkQuery::List { reply } => self.landmarks.list(reply),

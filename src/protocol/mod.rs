@@ -10,7 +10,6 @@ pub mod reply;
 pub mod request;
 pub mod snapshot;
 pub mod tpv;
-pub mod wall_time;
 
 /// Bumped for changes that break clients.
 pub const PROTO_MAJOR: u32 = 1;

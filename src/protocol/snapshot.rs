@@ -3,10 +3,10 @@
 
 use super::reply::{PoseReply, Reply};
 use super::tpv::TpvReply;
-use super::wall_time::iso8601_utc;
 use crate::devices::status::DeviceState;
 use crate::devices::DeviceKind;
 use crate::pose::Pose;
+use crate::wall_time::iso8601_utc;
 use bytes::Bytes;
 use std::collections::BTreeMap;
 use std::sync::OnceLock;
