@@ -178,19 +178,19 @@ impl Avoidance {
         let a = &cfg.avoidance;
         let ahead = self.nearest_in_corridor(local, 0.0, a.corridor_half_width_m);
         let ahead_m = ahead.map_or(f64::INFINITY, |(d, _)| d);
-        let bypassing = matches!(
-            self.state,
-            AvoidanceState::Stopped { .. } | AvoidanceState::Following { .. }
-        );
-        if bypassing && self.goal_bearing_clear(local, goal, a) && ahead_m >= a.stop_distance_m {
+        let bypassing = match self.state {
+            AvoidanceState::Stopped { obstacle, .. } | AvoidanceState::Following { obstacle, .. } => Some(obstacle),
+            AvoidanceState::Clear | AvoidanceState::Slowing { .. } => None,
+        };
+        let bypassing = bypassing.filter(|_| {
+            // The bypass ends when the waypoint's bearing is clear.
+            !(self.goal_bearing_clear(local, goal, a) && ahead_m >= a.stop_distance_m)
+        });
+        if bypassing.is_none() {
             self.state = AvoidanceState::Clear;
         }
-        let obstacle_side = |state: &AvoidanceState| match state {
-            AvoidanceState::Stopped { obstacle, .. } | AvoidanceState::Following { obstacle, .. } => Some(*obstacle),
-            _ => None,
-        };
         if ahead_m < a.stop_distance_m {
-            let obstacle = obstacle_side(&self.state).unwrap_or_else(|| {
+            let obstacle = bypassing.unwrap_or_else(|| {
                 let lateral = ahead.map_or(0.0, |(_, y)| y);
                 if lateral > 0.05 || (lateral >= -0.05 && goal.heading_error_rad < 0.0) {
                     Side::Left
@@ -212,7 +212,7 @@ impl Avoidance {
                     obstacle,
                 }
             };
-        } else if !bypassing || self.state == AvoidanceState::Clear {
+        } else if bypassing.is_none() {
             self.state = if ahead_m < a.slow_distance_m {
                 AvoidanceState::Slowing { distance_m: ahead_m }
             } else {
