@@ -367,8 +367,9 @@ fn drives_a_route_through_gps_outages_switching_controllers_without_a_step() {
             assert!(x.is_finite() && y.is_finite() && *has_lat);
         }
         assert_limits_kept(&r.commands, &cfg);
-        // The robot was moving at full speed through at least one switch: the limiter had something to smooth.
-        assert!(r.commands.iter().any(|c| c.speed_mps > 0.39));
+        // At least one switch happens while the robot drives at speed, where a step would show.
+        let speed_at = |t: f64| r.commands[(t / DT).round() as usize].speed_mps;
+        assert!(switches.iter().any(|s| speed_at(s.0) > 0.3), "seed {seed}");
     }
     errors.sort_by(f64::total_cmp);
     // docs/navigation.md quotes the spread over the 60 arrivals.
