@@ -1,8 +1,9 @@
-//! The Pioneer's motor controller: what the firmware does with VEL, RVEL, VEL2, HEAD, DHEAD, STOP and ENABLE.
+//! The Pioneer's motor controller: what the firmware does with VEL, MOVE, RVEL, VEL2, HEAD, DHEAD, STOP and ENABLE.
 //!
 //! It works, as the real firmware does, on what the encoders say: a VEL 300 setpoint means "make the encoders read
-//! 300 mm/s", and HEAD servos the encoder-integrated heading (the THPOS of the SIPs). The systematic errors of the
-//! world (alpha, beta, slip) therefore show up in the true motion, exactly as on the paper's robot.
+//! 300 mm/s", MOVE 1000 means "drive until the encoders have counted 1000 mm more", and HEAD servos the
+//! encoder-integrated heading (the THPOS of the SIPs). The systematic errors of the world (alpha, beta, slip)
+//! therefore show up in the true motion, exactly as on the paper's robot.
 
 use serde::{Deserialize, Serialize};
 
@@ -11,6 +12,8 @@ use serde::{Deserialize, Serialize};
 pub enum DriveCommand {
     /// Translational velocity, mm/s, forward positive (VEL).
     Vel(f64),
+    /// Translate by a distance, mm, forward positive, then stop (MOVE: the firmware's position mode).
+    Move(f64),
     /// Rotational velocity, deg/s, counter-clockwise positive (RVEL, ROTATE).
     RotVel(f64),
     /// Independent wheel speeds, mm/s (VEL2, already multiplied by the divisor).
@@ -67,6 +70,16 @@ impl Default for MotionLimits {
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
+enum Translation {
+    /// Velocity setpoint, mm/s.
+    Velocity(f64),
+    /// Target of the encoder-integrated travel, mm (a MOVE resolved against the travel when it arrived).
+    Position(f64),
+    /// A MOVE not yet resolved against the travel, mm.
+    Relative(f64),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
 enum Rotation {
     Velocity(f64),
     /// Target odometry heading, radians (unwrapped, in the same branch as the heading it was set from).
@@ -86,11 +99,16 @@ pub struct MotorController {
     enabled: bool,
     /// Set by the emulator's watchdog: motors brake to zero but setpoints are kept, and resume on the next packet.
     watchdog_stopped: bool,
-    trans_target: f64,
+    translation: Translation,
     rotation: Rotation,
     vel: f64,
     rot_vel: f64,
+    /// Signed travel of the axle centre by the encoders, mm: what a MOVE counts.
+    travel: f64,
 }
+
+/// A MOVE is done within this of its target, mm: the firmware's servo deadband.
+const POSITION_DEADBAND: f64 = 0.5;
 
 impl MotorController {
     /// A controller with motors disabled (as after connecting) and zero setpoints.
@@ -100,10 +118,11 @@ impl MotorController {
             axle_mm,
             enabled: false,
             watchdog_stopped: false,
-            trans_target: 0.0,
+            translation: Translation::Velocity(0.0),
             rotation: Rotation::Velocity(0.0),
             vel: 0.0,
             rot_vel: 0.0,
+            travel: 0.0,
         }
     }
 
@@ -117,23 +136,29 @@ impl MotorController {
         self.vel.abs() > 1e-6 || self.rot_vel.abs() > 1e-6
     }
 
+    /// Whether a MOVE is still under way.
+    pub fn moving_to_position(&self) -> bool {
+        !matches!(self.translation, Translation::Velocity(_))
+    }
+
     /// Applies a command.
     pub fn command(&mut self, cmd: DriveCommand) {
         match cmd {
-            DriveCommand::Vel(v) => self.trans_target = v,
+            DriveCommand::Vel(v) => self.translation = Translation::Velocity(v),
+            DriveCommand::Move(mm) => self.translation = Translation::Relative(mm),
             DriveCommand::RotVel(w) => self.rotation = Rotation::Velocity(w),
             DriveCommand::Vel2 { left, right } => {
-                self.trans_target = (left + right) / 2.0;
+                self.translation = Translation::Velocity((left + right) / 2.0);
                 self.rotation = Rotation::Velocity(((right - left) / self.axle_mm).to_degrees());
             }
             DriveCommand::Head(deg) => self.rotation = Rotation::Absolute(deg),
             DriveCommand::DHead(deg) => self.rotation = Rotation::Relative(deg),
             DriveCommand::Stop => {
-                self.trans_target = 0.0;
+                self.translation = Translation::Velocity(0.0);
                 self.rotation = Rotation::Velocity(0.0);
             }
             DriveCommand::EStop => {
-                self.trans_target = 0.0;
+                self.translation = Translation::Velocity(0.0);
                 self.rotation = Rotation::Velocity(0.0);
                 self.vel = 0.0;
                 self.rot_vel = 0.0;
@@ -176,18 +201,28 @@ impl MotorController {
             }
             _ => {}
         }
+        if let Translation::Relative(mm) = self.translation {
+            self.translation = Translation::Position(self.travel + mm);
+        }
         let l = self.limits;
+        if let Translation::Position(target) = self.translation {
+            if (target - self.travel).abs() <= POSITION_DEADBAND && self.vel.abs() <= l.decel * dt + 1e-9 {
+                // Arrived: the firmware holds the position with a zero velocity setpoint.
+                self.translation = Translation::Velocity(0.0);
+            }
+        }
         let (v_target, w_target) = if !self.enabled || self.watchdog_stopped {
             (0.0, 0.0)
         } else {
-            let v = self.trans_target.clamp(-l.max_vel, l.max_vel);
+            let v = match self.translation {
+                Translation::Velocity(v) => v.clamp(-l.max_vel, l.max_vel),
+                Translation::Position(target) => servo_rate(target - self.travel, l.max_vel, l.decel, dt),
+                Translation::Relative(_) => 0.0,
+            };
             let w = match self.rotation {
                 Rotation::Velocity(w) => w.clamp(-l.max_rot_vel, l.max_rot_vel),
                 Rotation::Heading(target) => {
-                    let err = (target - heading).to_degrees();
-                    // Fastest rate from which the rotational deceleration can still stop on the target.
-                    let braking = (2.0 * l.rot_decel * err.abs()).sqrt();
-                    err.signum() * braking.min(l.max_rot_vel).min(err.abs() / dt.max(1e-6))
+                    servo_rate((target - heading).to_degrees(), l.max_rot_vel, l.rot_decel, dt)
                 }
                 Rotation::Relative(_) | Rotation::Absolute(_) => 0.0,
             };
@@ -198,15 +233,25 @@ impl MotorController {
             self.rot_vel = 0.0;
         } else {
             self.vel = ramp(self.vel, v_target, l.accel, l.decel, dt);
-            self.rot_vel = match self.rotation {
-                // The heading servo's own braking profile already respects the deceleration.
-                Rotation::Heading(_) if !self.watchdog_stopped => ramp(self.rot_vel, w_target, l.rot_accel, 1e9, dt),
-                _ => ramp(self.rot_vel, w_target, l.rot_accel, l.rot_decel, dt),
-            };
+            self.rot_vel = ramp(self.rot_vel, w_target, l.rot_accel, l.rot_decel, dt);
         }
+        self.travel += self.vel * dt;
         let half = self.rot_vel.to_radians() * self.axle_mm / 2.0;
         (self.vel - half, self.vel + half)
     }
+}
+
+/// The rate that servos a position error `err` to zero: the fastest from which slowing by `decel * dt` each step
+/// still stops on the target (the discrete braking curve, so the ramp that follows keeps the deceleration limit),
+/// and at most `max`.
+fn servo_rate(err: f64, max: f64, decel: f64, dt: f64) -> f64 {
+    let step = decel * dt;
+    if step <= 0.0 {
+        return 0.0;
+    }
+    // Stopping from n steps of `step` covers step * dt * n (n + 1) / 2.
+    let n = ((0.25 + 2.0 * err.abs() / (step * dt)).sqrt() - 0.5).max(0.0);
+    err.signum() * (step * n).min(max)
 }
 
 fn wrap_pi(a: f64) -> f64 {
@@ -274,6 +319,37 @@ mod tests {
         c.command(DriveCommand::Head(170.0));
         run(&mut c, 6.0, &mut h);
         assert!((h.to_degrees() + 190.0).abs() < 0.5, "{}", h.to_degrees());
+    }
+
+    #[test]
+    fn move_travels_its_distance_within_the_limits_and_stops() {
+        let mut c = MotorController::new(MotionLimits::default(), 600.0);
+        c.command(DriveCommand::Enable(true));
+        c.command(DriveCommand::SetMaxVel(400.0));
+        c.command(DriveCommand::Move(1000.0));
+        let (dt, mut h) = (0.001, 0.0);
+        let (mut travelled, mut top, mut prev, mut max_step) = (0.0, 0.0f64, 0.0, 0.0f64);
+        for _ in 0..6000 {
+            let (l, r) = c.update(dt, h);
+            let v = (l + r) / 2.0;
+            h += (r - l) / 600.0 * dt;
+            travelled += v * dt;
+            top = top.max(v);
+            max_step = max_step.max((v - prev).abs());
+            prev = v;
+        }
+        assert!((travelled - 1000.0).abs() < 1.0, "travelled {travelled} mm");
+        assert!((top - 400.0).abs() < 1e-9, "top speed {top}");
+        // 300 mm/s^2 is 0.3 mm/s per millisecond.
+        assert!(max_step <= 0.3 + 1e-6, "largest speed step {max_step} mm/s in 1 ms");
+        assert!(!c.moving() && !c.moving_to_position());
+        // Backwards, and a VEL replaces a MOVE under way.
+        c.command(DriveCommand::Move(-200.0));
+        run(&mut c, 0.5, &mut h);
+        assert!(c.moving_to_position() && c.moving());
+        c.command(DriveCommand::Vel(0.0));
+        run(&mut c, 2.0, &mut h);
+        assert!(!c.moving_to_position() && !c.moving());
     }
 
     #[test]

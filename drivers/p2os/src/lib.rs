@@ -33,7 +33,7 @@ pub use config_packet::ConfigPacket;
 pub use encoder_packet::EncoderPacket;
 pub use gyropac::{GyroPacket, GyroReading};
 pub use identity::Identity;
-pub use model::{ModelOverrides, ModelParams};
+pub use model::{ModelOverrides, ModelParams, SonarPose};
 pub use odometry::{Odometry, OdometryPose};
 pub use packet::{encode_frame, Decoder, DecoderStats, EncodeError, Frame};
 pub use robot::{RobotEvent, RobotSession, RobotState};

@@ -4,6 +4,55 @@
 //! firmwares differ (`P2AT8` versus `p2at8`). Every factor can be overridden ([`ModelOverrides`]), for a robot whose
 //! FLASH or hardware differs from its model's defaults.
 
+/// Where a sonar disc sits on the robot and where it points, in ARIA's robot frame: x forward, y to the left, from
+/// the centre of rotation; heading counter-clockwise from straight ahead.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SonarPose {
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub heading_deg: f64,
+}
+
+const fn sonar(x_mm: f64, y_mm: f64, heading_deg: f64) -> SonarPose {
+    SonarPose {
+        x_mm,
+        y_mm,
+        heading_deg,
+    }
+}
+
+/// The Pioneer 2 AT's ring (ARIA's `p2at.p`), by disc number: eight in front from the left side to the right, eight
+/// at the rear from the right side back round to the left.
+pub const P2AT_SONAR: [SonarPose; 16] = [
+    sonar(147.0, 136.0, 90.0),
+    sonar(193.0, 119.0, 50.0),
+    sonar(227.0, 79.0, 30.0),
+    sonar(245.0, 27.0, 10.0),
+    sonar(245.0, -27.0, -10.0),
+    sonar(227.0, -79.0, -30.0),
+    sonar(193.0, -119.0, -50.0),
+    sonar(147.0, -136.0, -90.0),
+    sonar(-144.0, -136.0, -90.0),
+    sonar(-189.0, -119.0, -130.0),
+    sonar(-223.0, -79.0, -150.0),
+    sonar(-241.0, -27.0, -170.0),
+    sonar(-241.0, 27.0, 170.0),
+    sonar(-223.0, 79.0, 150.0),
+    sonar(-189.0, 119.0, 130.0),
+    sonar(-144.0, 136.0, 90.0),
+];
+
+/// The Pioneer 1's front array (ARIA's `pionat.p`), by disc number from the left side to the right.
+pub const PIONAT_SONAR: [SonarPose; 7] = [
+    sonar(100.0, 100.0, 90.0),
+    sonar(120.0, 80.0, 30.0),
+    sonar(130.0, 40.0, 15.0),
+    sonar(130.0, 0.0, 0.0),
+    sonar(130.0, -40.0, -15.0),
+    sonar(120.0, -80.0, -30.0),
+    sonar(100.0, -100.0, -90.0),
+];
+
 /// A model's conversion factors and limits.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ModelParams {
@@ -30,6 +79,12 @@ pub struct ModelParams {
     pub switch_to_baud: u32,
     /// Whether the firmware has MOVE.
     pub has_move: bool,
+    /// ARIA's RobotWidth, mm.
+    pub width_mm: f64,
+    /// ARIA's RobotLength, mm.
+    pub length_mm: f64,
+    /// The sonar discs, indexed by the disc number of the SIP's readings.
+    pub sonar: &'static [SonarPose],
 }
 
 const P2AT: ModelParams = ModelParams {
@@ -44,6 +99,9 @@ const P2AT: ModelParams = ModelParams {
     max_rot_vel: 300.0,
     switch_to_baud: 38400,
     has_move: true,
+    width_mm: 505.0,
+    length_mm: 626.0,
+    sonar: &P2AT_SONAR,
 };
 
 const PIONAT: ModelParams = ModelParams {
@@ -58,6 +116,9 @@ const PIONAT: ModelParams = ModelParams {
     max_rot_vel: 100.0,
     switch_to_baud: 0,
     has_move: false,
+    width_mm: 400.0,
+    length_mm: 500.0,
+    sonar: &PIONAT_SONAR,
 };
 
 const PION1: ModelParams = ModelParams {
@@ -123,6 +184,9 @@ pub const GENERIC: ModelParams = ModelParams {
     max_rot_vel: 0.0,
     switch_to_baud: 38400,
     has_move: true,
+    width_mm: 400.0,
+    length_mm: 500.0,
+    sonar: &[],
 };
 
 impl ModelParams {
@@ -201,6 +265,25 @@ mod tests {
     fn effective_tracks() {
         assert!((ModelParams::lookup("p2at").unwrap().effective_track_mm() - 588.2).abs() < 0.1);
         assert!((ModelParams::lookup("pionat").unwrap().effective_track_mm() - 600.06).abs() < 0.1);
+    }
+
+    #[test]
+    fn sonar_rings_are_symmetric_about_the_robot_axis() {
+        for (subclass, discs) in [("p2at", 16), ("p3at", 16), ("pionat", 7), ("pion1m", 7)] {
+            let ring = ModelParams::lookup(subclass).unwrap().sonar;
+            assert_eq!(ring.len(), discs, "{subclass}");
+            for d in ring {
+                let mirror = ring
+                    .iter()
+                    .find(|m| m.x_mm == d.x_mm && m.y_mm == -d.y_mm)
+                    .unwrap_or_else(|| panic!("{subclass}: no mirror of {d:?}"));
+                // Mirrored across the axis, a heading h becomes -h (the rear pair at +-170 and +-130 too).
+                assert_eq!(mirror.heading_deg, -d.heading_deg, "{subclass}: {d:?}");
+            }
+        }
+        assert_eq!(P2AT_SONAR[3], sonar(245.0, 27.0, 10.0));
+        assert_eq!(PIONAT_SONAR[3].heading_deg, 0.0);
+        assert!(GENERIC.sonar.is_empty());
     }
 
     #[test]

@@ -226,8 +226,10 @@ impl RobotEmulator {
     }
 
     async fn run(mut self) {
+        // The controller's cycle is fixed: a tick missed while the process was starved is made up at once, so the
+        // SIPs keep their count per second (a client times out on whole missing cycles, not on late ones).
         let mut sip_tick = tokio::time::interval(self.settings.sip_cycle);
-        sip_tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
+        sip_tick.set_missed_tick_behavior(MissedTickBehavior::Burst);
         let mut gyro_tick = tokio::time::interval(Duration::from_secs_f64(p2os::gyropac::GYRO_SAMPLE_PERIOD));
         gyro_tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
         let mut buf = [0u8; 512];
@@ -312,6 +314,7 @@ impl RobotEmulator {
         self.stats.lock().unwrap_or_else(|p| p.into_inner()).commands += 1;
         let drive = match cmd {
             Command::Vel(v) => Some(DriveCommand::Vel(f64::from(v))),
+            Command::Move(mm) if self.settings.model.params().has_move => Some(DriveCommand::Move(f64::from(mm))),
             Command::RotVel(w) => Some(DriveCommand::RotVel(f64::from(w))),
             Command::Vel2 { left, right } => {
                 let k = self.settings.model.vel2_divisor();
@@ -347,7 +350,7 @@ impl RobotEmulator {
                 _ => None,
             },
             // GYRO, ENCODER and SONAR are tracked by the session; HOSTBAUD is meaningless on a pty; the rest
-            // (DIGOUT, BUMPSTALL, MOVE, which a pionat lacks, ...) have no effect on the emulated world.
+            // (DIGOUT, BUMPSTALL, MOVE on a pionat, whose PSOS lacks it, ...) have no effect on the emulated world.
             other => {
                 tracing::debug!("robot: {other:?} has no effect in the emulator");
                 None
