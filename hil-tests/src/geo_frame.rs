@@ -57,16 +57,7 @@ pub struct GpsZone {
 impl GpsZone {
     /// Whether a local point lies inside the polygon (even-odd rule).
     pub fn contains(&self, x: f64, y: f64) -> bool {
-        let n = self.polygon.len();
-        let mut inside = false;
-        for i in 0..n {
-            let [xi, yi] = self.polygon[i];
-            let [xj, yj] = self.polygon[(i + n - 1) % n];
-            if (yi > y) != (yj > y) && x < (xj - xi) * (y - yi) / (yj - yi) + xi {
-                inside = !inside;
-            }
-        }
-        inside
+        crate::obstacles::contains(&self.polygon, [x, y])
     }
 }
 

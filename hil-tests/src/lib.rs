@@ -4,6 +4,7 @@ pub mod emu;
 pub mod geo_frame;
 pub mod geodesy_ref;
 pub mod motor_control;
+pub mod obstacles;
 pub mod offline;
 pub mod pty;
 pub mod rig;

@@ -15,6 +15,12 @@
 //!
 //! Motion is either commanded (the [`MotorController`] servos encoder speeds, as the firmware does) or scripted
 //! (a [`Trajectory`] gives the true motion and the encoders follow from it). Time only moves in [`World::step`].
+//!
+//! # Obstacles
+//! The world may hold structures and people ([`ObstacleField`]). Every step it checks the robot's footprint against
+//! each of them: a contact that begins is one collision, counted and logged in [`WorldStats`] with where it happened
+//! (the robot is not stopped by it: the count is what a navigation test asserts on). The nearest approach to any
+//! obstacle, and to any person, is kept too.
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
@@ -28,6 +34,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::motor_control::{DriveCommand, MotionLimits, MotorController};
+use crate::obstacles::{Footprint, ObstacleField};
 use crate::sensors::encoders::{EncoderSnapshot, FirmwareOdometry};
 use crate::trajectory::Trajectory;
 use crate::truth::Truth;
@@ -57,6 +64,9 @@ pub struct RobotSettings {
     pub turn_slip_tau: f64,
     /// The motor controller's defaults.
     pub limits: MotionLimits,
+    /// The robot's body for collisions; absent: the emulated model's (see [`World::set_footprint`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub footprint: Option<Footprint>,
 }
 
 impl Default for RobotSettings {
@@ -73,6 +83,7 @@ impl Default for RobotSettings {
             turn_slip_sigma: 0.0,
             turn_slip_tau: 1.0,
             limits: MotionLimits::default(),
+            footprint: None,
         }
     }
 }
@@ -113,6 +124,38 @@ impl GaussMarkov {
 /// Interval of ground-truth records, seconds (100 Hz).
 const TRUTH_INTERVAL: f64 = 0.01;
 
+/// A contact between the robot's footprint and an obstacle that began.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Collision {
+    /// World time, seconds.
+    pub t: f64,
+    /// The obstacle's label.
+    pub obstacle: String,
+    /// Where the robot's centre was, metres.
+    pub x: f64,
+    pub y: f64,
+}
+
+/// What happened between the robot and the obstacles.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+pub struct WorldStats {
+    /// World time of these stats, seconds.
+    pub t: f64,
+    /// Contacts that began.
+    pub collisions: u64,
+    /// Each of them (the first thousand).
+    pub collision_log: Vec<Collision>,
+    /// Labels of the obstacles the robot touches now.
+    pub touching: Vec<String>,
+    /// Smallest distance between the footprint and any obstacle so far, metres (None without obstacles).
+    pub min_clearance_m: Option<f64>,
+    /// Smallest distance between the footprint and any person so far, metres.
+    pub min_person_clearance_m: Option<f64>,
+}
+
+/// Collisions kept in [`WorldStats::collision_log`].
+const MAX_COLLISION_LOG: usize = 1000;
+
 /// The simulated robot and its environment.
 pub struct World {
     settings: RobotSettings,
@@ -130,6 +173,11 @@ pub struct World {
     slip_turn: GaussMarkov,
     truth_sink: Option<BufWriter<File>>,
     next_truth_record: f64,
+    obstacles: ObstacleField,
+    footprint: Footprint,
+    /// Whether the footprint touches each obstacle (in the field's numbering).
+    touching: Vec<bool>,
+    stats: WorldStats,
 }
 
 impl World {
@@ -158,6 +206,86 @@ impl World {
             slip_turn: GaussMarkov::default(),
             truth_sink: None,
             next_truth_record: 0.0,
+            obstacles: ObstacleField::default(),
+            footprint: settings.footprint.unwrap_or_default(),
+            touching: Vec::new(),
+            stats: WorldStats::default(),
+        }
+    }
+
+    /// Puts obstacles in the world (replacing any).
+    pub fn set_obstacles(&mut self, obstacles: ObstacleField) {
+        self.touching = vec![false; obstacles.len()];
+        self.obstacles = obstacles;
+        self.check_obstacles();
+    }
+
+    /// The obstacles and the people's walks.
+    pub fn obstacles(&self) -> &ObstacleField {
+        &self.obstacles
+    }
+
+    /// The robot's body, for collisions, unless the scenario's `[robot] footprint` gives one.
+    pub fn set_footprint(&mut self, footprint: Footprint) {
+        if self.settings.footprint.is_none() {
+            self.footprint = footprint;
+        }
+    }
+
+    pub fn footprint(&self) -> Footprint {
+        self.footprint
+    }
+
+    /// Collisions and clearances so far.
+    pub fn stats(&self) -> WorldStats {
+        WorldStats {
+            t: self.truth.t,
+            ..self.stats.clone()
+        }
+    }
+
+    fn check_obstacles(&mut self) {
+        if self.obstacles.is_empty() {
+            return;
+        }
+        let t = self.truth;
+        self.obstacles.update(t.t, [t.x, t.y]);
+        let corners = self.footprint.corners(t.x, t.y, t.theta);
+        let people_from = self.obstacles.structures().len();
+        for i in 0..self.obstacles.len() {
+            let clearance = self.obstacles.clearance(i, &corners, t.t);
+            let min = |m: &mut Option<f64>| *m = Some(m.map_or(clearance, |v: f64| v.min(clearance)));
+            min(&mut self.stats.min_clearance_m);
+            if i >= people_from {
+                min(&mut self.stats.min_person_clearance_m);
+            }
+            let touching = clearance <= 0.0;
+            if touching == self.touching[i] {
+                continue;
+            }
+            self.touching[i] = touching;
+            let label = self.obstacles.label(i).to_string();
+            if touching {
+                self.stats.collisions += 1;
+                tracing::warn!(
+                    "collision {}: the robot hit {label} at t {:.2} s, x {:.2} y {:.2} m",
+                    self.stats.collisions,
+                    t.t,
+                    t.x,
+                    t.y
+                );
+                if self.stats.collision_log.len() < MAX_COLLISION_LOG {
+                    self.stats.collision_log.push(Collision {
+                        t: t.t,
+                        obstacle: label.clone(),
+                        x: t.x,
+                        y: t.y,
+                    });
+                }
+                self.stats.touching.push(label);
+            } else {
+                self.stats.touching.retain(|l| *l != label);
+            }
         }
     }
 
@@ -315,6 +443,7 @@ impl World {
         t.t += dt;
         self.encoder_speeds = (enc_left, enc_right);
         self.odometry.integrate(enc_left * dt, enc_right * dt);
+        self.check_obstacles();
         if let Err(e) = self.write_due_truth() {
             tracing::warn!("ground truth file: {e}; no longer recording");
             self.truth_sink = None;
@@ -509,6 +638,44 @@ mod tests {
         };
         assert_eq!(run(3), run(3));
         assert_ne!(run(3), run(4));
+    }
+
+    #[test]
+    fn driving_into_a_wall_is_one_collision_and_clearances_are_kept() {
+        use crate::obstacles::{Person, Structure, StructureKind, Walk};
+        let mut w = World::commanded(RobotSettings::default(), 1);
+        w.set_obstacles(ObstacleField::new(
+            vec![Structure {
+                label: "north wall".into(),
+                kind: StructureKind::Wall,
+                polygon: vec![[-5.0, 2.0], [5.0, 2.0], [5.0, 2.3], [-5.0, 2.3]],
+            }],
+            vec![Person {
+                label: "bystander".into(),
+                radius_m: 0.25,
+                speed_m_s: 1.0,
+                path: vec![[2.0, 0.0]],
+                start_s: None,
+                start_when_robot_within_m: None,
+                walk: Walk::Once,
+            }],
+        ));
+        assert!((w.stats().min_clearance_m.unwrap() - 1.505).abs() < 1e-9, "the bystander is nearer than the wall");
+        w.command(DriveCommand::Enable(true));
+        w.command(DriveCommand::Vel(300.0));
+        // The front edge (0.25 m ahead of the centre) reaches the wall at y = 2 when the centre is at 1.75 m.
+        w.advance_to(20.0, 0.001);
+        let stats = w.stats();
+        assert_eq!(stats.collisions, 1, "{stats:?}");
+        let hit = &stats.collision_log[0];
+        assert_eq!(hit.obstacle, "north wall");
+        assert!((hit.y - 1.75).abs() < 0.001, "{hit:?}");
+        // Start at 0: the 0.3 m/s after a 1 s ramp at 0.3 m/s^2 covers 1.75 m at t = 1.75 / 0.3 + 0.5.
+        assert!((hit.t - (1.75 / 0.3 + 0.5)).abs() < 0.01, "{hit:?}");
+        assert_eq!(stats.touching, Vec::<String>::new(), "driven through and out");
+        assert_eq!(stats.min_clearance_m, Some(0.0));
+        // The bystander 2 m to the right, the body's right edge at x = 0.245: 1.505 m from the disc's edge.
+        assert!((stats.min_person_clearance_m.unwrap() - 1.505).abs() < 1e-9, "{stats:?}");
     }
 
     #[test]
