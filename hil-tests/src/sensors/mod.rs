@@ -4,3 +4,4 @@
 pub mod encoders;
 pub mod gps;
 pub mod gyro;
+pub mod sonar;
