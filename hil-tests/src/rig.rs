@@ -105,6 +105,10 @@ impl Rig {
             Some(t) => World::scripted(robot_settings, t, seed),
             None => World::commanded(robot_settings, seed),
         };
+        world.set_footprint(options.robot_model.footprint());
+        if let Some(s) = scenario {
+            world.set_obstacles(s.obstacle_field());
+        }
         if let Some(path) = &options.truth {
             world
                 .record_truth(path)
@@ -120,6 +124,7 @@ impl Rig {
             model: options.robot_model,
             seed,
             sip_cycle: options.sip_cycle.unwrap_or(defaults.sip_cycle),
+            sonar: scenario.map(|s| s.sonar.clone()).unwrap_or_default(),
             ..defaults
         };
         let (robot, robot_task) = RobotEmulator::new(settings, world.clone(), robot_dev).spawn();

@@ -21,6 +21,19 @@
 //! kind = "outage"
 //! polygon = [[0, 6], [1, 6], [1, 9], [0, 9]]
 //!
+//! [[obstacles]]                 # obstacles::Structure: wall | building | vehicle
+//! label = "building A"
+//! kind = "building"
+//! polygon = [[-10, -5], [10, -5], [10, -1], [-10, -1]]
+//!
+//! [[people]]                    # obstacles::Person: radius_m, speed_m_s, path, start_s,
+//! label = "pedestrian"          # start_when_robot_within_m, walk = once | back_and_forth | loop
+//! path = [[3, 20], [-3, 20]]
+//! start_when_robot_within_m = 6
+//!
+//! [sonar]                       # sensors::sonar::SonarSettings: cone_deg, rays, max_range_m, max_incidence_deg,
+//! noise_fraction = 0.01         # noise_m, noise_fraction, dropout, cycle_ms
+//!
 //! [trajectory]                  # absent: the robot moves only when a client commands it
 //! limits = { accel = 0.3, rot_accel = 60 }
 //! [[trajectory.segments]]
@@ -39,6 +52,8 @@ use serde::{Deserialize, Serialize};
 use crate::emu::gps_receiver::ReceiverSettings;
 use crate::emu::gyro_board::GyroBoardParams;
 use crate::geo_frame::{Datum, GpsZone, GpsZoneKind};
+use crate::obstacles::{ObstacleField, Person, Structure};
+use crate::sensors::sonar::SonarSettings;
 use crate::trajectory::Trajectory;
 use crate::world::RobotSettings;
 
@@ -98,6 +113,14 @@ pub struct Scenario {
     pub datum: Datum,
     #[serde(default)]
     pub gps_zones: Vec<GpsZone>,
+    /// Walls, buildings and vehicles.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub obstacles: Vec<Structure>,
+    /// People walking about.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub people: Vec<Person>,
+    #[serde(default)]
+    pub sonar: SonarSettings,
     /// The robot's true motion; `None` for a world that only moves on command.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trajectory: Option<Trajectory>,
@@ -198,6 +221,11 @@ impl Scenario {
         }
     }
 
+    /// The world's obstacles, people at the start of their walks.
+    pub fn obstacle_field(&self) -> ObstacleField {
+        ObstacleField::new(self.obstacles.clone(), self.people.clone())
+    }
+
     /// Whether GPS is lost (outage), poor (degraded) or misled (multipath) at a local point; outage wins where zones
     /// overlap, then degraded.
     pub fn gps_zone_at(&self, x: f64, y: f64) -> Option<GpsZoneKind> {
@@ -223,6 +251,43 @@ impl Scenario {
             return Some(speeds_mm_s.len() as f64 * hold_s);
         }
         self.trajectory.as_ref().map(|t| t.duration())
+    }
+
+    fn validate_obstacles(&self) -> Result<(), String> {
+        let finite = |points: &[[f64; 2]]| points.iter().flatten().all(|v| v.is_finite());
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let key = format!("obstacles[{i}] ({:?})", o.label);
+            if o.polygon.len() < 3 {
+                return Err(format!("{key}.polygon needs at least 3 vertices"));
+            }
+            if !finite(&o.polygon) {
+                return Err(format!("{key}.polygon has a coordinate that is not a number"));
+            }
+        }
+        for (i, p) in self.people.iter().enumerate() {
+            let key = format!("people[{i}] ({:?})", p.label);
+            if p.path.is_empty() || !finite(&p.path) {
+                return Err(format!("{key}.path needs at least one point of numbers"));
+            }
+            if !(p.radius_m.is_finite() && p.radius_m > 0.0) {
+                return Err(format!("{key}.radius_m must be a positive number, not {}", p.radius_m));
+            }
+            if !(p.speed_m_s.is_finite() && p.speed_m_s >= 0.0) {
+                return Err(format!("{key}.speed_m_s must be zero or positive, not {}", p.speed_m_s));
+            }
+            if let Some(r) = p.start_when_robot_within_m.filter(|r| !(r.is_finite() && *r > 0.0)) {
+                return Err(format!("{key}.start_when_robot_within_m must be a positive number, not {r}"));
+            }
+            if let Some(t) = p.start_s.filter(|t| !(t.is_finite() && *t >= 0.0)) {
+                return Err(format!("{key}.start_s must be zero or positive, not {t}"));
+            }
+        }
+        if let Some(f) = self.robot.footprint {
+            if !(f.length_m > 0.0 && f.width_m > 0.0) {
+                return Err("robot.footprint length_m and width_m must be positive".into());
+            }
+        }
+        Ok(())
     }
 
     fn validate(&self) -> Result<(), String> {
@@ -263,6 +328,8 @@ impl Scenario {
                 return Err(format!("gps_zones[{i}] needs at least 3 vertices"));
             }
         }
+        self.validate_obstacles()?;
+        self.sonar.validate()?;
         if let Some(t) = &self.trajectory {
             use crate::trajectory::Segment;
             for (i, s) in t.segments.iter().enumerate() {
@@ -293,5 +360,55 @@ impl Scenario {
             }
             _ => Ok(()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const WITH_OBSTACLES: &str = r#"
+name = "t"
+[robot.footprint]
+length_m = 0.6
+width_m = 0.5
+[[obstacles]]
+label = "car"
+kind = "vehicle"
+polygon = [[1, 1], [3, 1], [3, 2], [1, 2]]
+[[people]]
+label = "walker"
+path = [[0, 5], [4, 5]]
+start_when_robot_within_m = 3
+walk = "back_and_forth"
+[sonar]
+dropout = 0.05
+"#;
+
+    #[test]
+    fn obstacles_people_and_sonar_are_read() {
+        let s = Scenario::parse(WITH_OBSTACLES, "t.toml").unwrap();
+        assert_eq!(s.obstacles[0].kind, crate::obstacles::StructureKind::Vehicle);
+        assert_eq!(s.people[0].radius_m, 0.25, "default radius");
+        assert_eq!(s.people[0].walk, crate::obstacles::Walk::BackAndForth);
+        assert_eq!(s.sonar.dropout, 0.05);
+        assert_eq!(s.sonar.cone_deg, 30.0, "defaults for the rest");
+        assert_eq!(s.robot.footprint.unwrap().length_m, 0.6);
+        assert_eq!(s.obstacle_field().len(), 2);
+    }
+
+    #[test]
+    fn bad_obstacles_are_errors_naming_the_key() {
+        let err = |text: &str| Scenario::parse(text, "t.toml").unwrap_err().to_string();
+        let e = err(&WITH_OBSTACLES.replace("[3, 2], [1, 2]", "[3, 2]").replace("[1, 1], ", ""));
+        assert!(e.contains("obstacles[0] (\"car\").polygon needs at least 3 vertices"), "{e}");
+        let e = err(&WITH_OBSTACLES.replace("start_when_robot_within_m = 3", "start_when_robot_within_m = -3"));
+        assert!(e.contains("people[0] (\"walker\").start_when_robot_within_m"), "{e}");
+        let e = err(&WITH_OBSTACLES.replace("walk = \"back_and_forth\"", "walk = \"run\""));
+        assert!(e.contains("walk") && e.contains("run"), "{e}");
+        let e = err(&WITH_OBSTACLES.replace("kind = \"vehicle\"", "kind = \"vehicle\"\nheight = 2"));
+        assert!(e.contains("height"), "{e}");
+        let e = err(&WITH_OBSTACLES.replace("dropout = 0.05", "dropout = 2"));
+        assert!(e.contains("sonar.dropout"), "{e}");
     }
 }

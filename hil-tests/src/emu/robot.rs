@@ -10,6 +10,14 @@
 //!   through GYROpac); HOSTBAUD is accepted and ignored, as a pty has no baud rate;
 //! - GYROpac before each SIP after GYRO 1: one 10-bit reading per 25 ms, made from the world's true yaw rate with
 //!   ARIA's conversion inverted plus a bias; ENCODER packets after ENCODER 1 (once) or 2 (every cycle);
+//! - after SONAR 1, one disc of the model's ring fired every sonar cycle (40 ms) against the world's obstacles
+//!   ([`SonarRing`]), each SIP carrying the readings new since the last one and FLAGS saying which arrays are on;
+//!   SONAR 0 (and CLOSE) stops them;
+//! - the SIP's tail as AROS sends it (battery in decivolts, charge state, rotational velocity, fault flags, lateral
+//!   velocity, no temperature sensor, state of charge), and a CONFIG packet with every field through the gyro
+//!   firmware version;
+//! - MOVE (position mode) on models whose firmware has it; the SIP cycle keeps its absolute deadlines, a tick missed
+//!   while the process was starved being sent at once;
 //! - the motors stop when no client packet came for the watchdog period (2 s) and resume on the next packet;
 //! - CLOSE ends the session; a new handshake starts a new one. Unplugging the pty keeps the robot's session (a real
 //!   robot does not notice a pulled cable), so a client reconnecting finds SIPs streaming and must CLOSE first.
@@ -19,7 +27,7 @@ use std::time::Duration;
 
 use p2os::{
     Command, ConfigPacket, EncoderMode, EncoderPacket, GyroPacket, GyroReading, Identity, RobotEvent, RobotSession,
-    StandardSip,
+    SipTail, SonarReading, StandardSip,
 };
 use rand::rngs::StdRng;
 use rand::SeedableRng;
@@ -27,9 +35,11 @@ use rand_distr::{Distribution, Normal};
 use tokio::time::{Instant, MissedTickBehavior};
 
 use crate::emu::line::{LineHandle, SerialLine};
-use crate::motor_control::DriveCommand;
+use crate::motor_control::{DriveCommand, MotionLimits};
+use crate::obstacles::Footprint;
 use crate::pty::PtyDevice;
-use crate::sensors::encoders::{wheel_speeds, EncoderSnapshot, PlatformUnits};
+use crate::sensors::encoders::{wheel_speeds, EncoderSnapshot, PlatformUnits, WheelReport};
+use crate::sensors::sonar::{SonarRing, SonarSettings};
 use crate::world::SharedWorld;
 
 /// Which Pioneer the emulator claims to be.
@@ -54,6 +64,21 @@ impl RobotModel {
     /// The model's conversion factors and limits, from the P2OS crate's table (what a client will use).
     pub fn params(&self) -> p2os::model::ModelParams {
         p2os::model::ModelParams::lookup_or_generic(self.subclass())
+    }
+
+    /// The body the world checks for collisions: the Pioneer 1 AT's 50 by 49 cm over its wheels, the Pioneer 2
+    /// AT's from ARIA's parameters.
+    pub fn footprint(&self) -> Footprint {
+        match self {
+            RobotModel::Pionat => Footprint::default(),
+            RobotModel::P2at => {
+                let p = self.params();
+                Footprint {
+                    length_m: p.length_mm / 1000.0,
+                    width_m: p.width_mm / 1000.0,
+                }
+            }
+        }
     }
 
     /// Conversion factors of the SIP fields.
@@ -115,6 +140,10 @@ pub struct RobotEmulatorSettings {
     pub gyropac: GyropacSettings,
     /// Seed of the GYROpac noise.
     pub seed: u64,
+    /// The sonar ring's behaviour (its discs are the model's).
+    pub sonar: SonarSettings,
+    /// What BATTERY reports, decivolts.
+    pub battery_decivolts: u8,
 }
 
 impl Default for RobotEmulatorSettings {
@@ -126,6 +155,8 @@ impl Default for RobotEmulatorSettings {
             sip_cycle: Duration::from_millis(100),
             gyropac: GyropacSettings::default(),
             seed: 1,
+            sonar: SonarSettings::default(),
+            battery_decivolts: 130,
         }
     }
 }
@@ -141,6 +172,8 @@ pub struct RobotEmulatorStats {
     pub gyro_packets_sent: u64,
     pub encoder_packets_sent: u64,
     pub config_packets_sent: u64,
+    /// Sonar discs fired.
+    pub sonar_firings: u64,
     /// Times the watchdog stopped the motors.
     pub watchdog_stops: u64,
     /// Client frames with bad checksums or junk bytes skipped.
@@ -186,7 +219,12 @@ pub struct RobotEmulator {
     stats: Arc<Mutex<RobotEmulatorStats>>,
     rng: StdRng,
     gyro_readings: Vec<GyroReading>,
+    sonar: SonarRing,
+    /// Sonar readings since the last SIP, at most one per disc (the latest).
+    sonar_readings: Vec<SonarReading>,
     last_snapshot: EncoderSnapshot,
+    /// The wheel speeds of the last SIP, repeated by a SIP made up for a missed tick before the world moved on.
+    last_speeds: WheelReport,
     epoch: Instant,
 }
 
@@ -197,6 +235,11 @@ impl RobotEmulator {
         let session = RobotSession::new(identity).with_watchdog(settings.watchdog);
         let last_snapshot = world.lock().encoder_snapshot();
         let (line, handle) = SerialLine::new(device, settings.seed ^ 0x11e);
+        let sonar = SonarRing::new(
+            settings.sonar.clone(),
+            settings.model.params().sonar,
+            settings.seed ^ 0x50a4,
+        );
         RobotEmulator {
             line,
             handle,
@@ -206,7 +249,10 @@ impl RobotEmulator {
             session,
             stats: Arc::default(),
             gyro_readings: Vec::new(),
+            sonar,
+            sonar_readings: Vec::new(),
             last_snapshot,
+            last_speeds: WheelReport { left: 0.0, right: 0.0 },
             epoch: Instant::now(),
         }
     }
@@ -232,6 +278,8 @@ impl RobotEmulator {
         sip_tick.set_missed_tick_behavior(MissedTickBehavior::Burst);
         let mut gyro_tick = tokio::time::interval(Duration::from_secs_f64(p2os::gyropac::GYRO_SAMPLE_PERIOD));
         gyro_tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
+        let mut sonar_tick = tokio::time::interval(Duration::from_millis(self.settings.sonar.cycle_ms.max(1)));
+        sonar_tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
         let mut buf = [0u8; 512];
         loop {
             let watchdog_at = self
@@ -255,6 +303,7 @@ impl RobotEmulator {
                 },
                 _ = sip_tick.tick() => self.sip_cycle(),
                 _ = gyro_tick.tick() => self.sample_gyro(),
+                _ = sonar_tick.tick() => self.fire_sonar(),
                 _ = sleep_until_opt(watchdog_at) => {}
                 ctl = self.line.next_control() => self.line.apply(ctl),
             }
@@ -290,6 +339,7 @@ impl RobotEmulator {
                     self.last_snapshot = world.encoder_snapshot();
                     drop(world);
                     self.gyro_readings.clear();
+                    self.sonar_readings.clear();
                     self.stats.lock().unwrap_or_else(|p| p.into_inner()).sessions += 1;
                     tracing::info!("robot: session opened");
                 }
@@ -338,7 +388,7 @@ impl RobotEmulator {
                 None
             }
             Command::RequestConfig => {
-                let config = self.config_packet();
+                let config = config_packet(&self.settings, &self.world.lock().settings().limits);
                 if self.session.send_config(&config).is_ok() {
                     self.stats.lock().unwrap_or_else(|p| p.into_inner()).config_packets_sent += 1;
                 }
@@ -358,65 +408,6 @@ impl RobotEmulator {
         };
         if let Some(d) = drive {
             self.world.lock().command(d);
-        }
-    }
-
-    fn config_packet(&self) -> ConfigPacket {
-        let world = self.world.lock();
-        let limits = world.settings().limits;
-        let u16_of = |v: f64| v.round().clamp(0.0, 65535.0) as u16;
-        ConfigPacket {
-            robot_type: Some("Pioneer".into()),
-            subtype: Some(self.settings.model.subclass().into()),
-            serial_number: Some("EMU0001".into()),
-            four_motors: Some(0),
-            rot_vel_top: Some(u16_of(limits.max_rot_vel)),
-            trans_vel_top: Some(u16_of(limits.max_vel)),
-            rot_acc_top: Some(u16_of(limits.rot_accel)),
-            trans_acc_top: Some(u16_of(limits.accel)),
-            pwm_max: Some(500),
-            name: Some(self.settings.name.clone()),
-            sip_cycle_ms: Some(self.settings.sip_cycle.as_millis().min(255) as u8),
-            host_baud: Some(0),
-            aux1_baud: Some(0),
-            has_gripper: Some(0),
-            front_sonar: Some(0),
-            rear_sonar: Some(0),
-            low_battery: Some(110),
-            rev_count: Some(0),
-            watchdog_ms: Some(self.settings.watchdog.as_millis().min(65535) as u16),
-            normal_motor_packets: Some(0),
-            stall_pwm: Some(0),
-            stall_wait_ms: Some(0),
-            joy_vel: Some(0),
-            joy_rot_vel: Some(0),
-            rot_vel_max: Some(u16_of(limits.max_rot_vel)),
-            trans_vel_max: Some(u16_of(limits.max_vel)),
-            rot_accel: Some(u16_of(limits.rot_accel)),
-            rot_decel: Some(u16_of(limits.rot_decel)),
-            rot_kp: Some(0),
-            rot_kv: Some(0),
-            rot_ki: Some(0),
-            trans_accel: Some(u16_of(limits.accel)),
-            trans_decel: Some(u16_of(limits.decel)),
-            trans_kp: Some(0),
-            trans_kv: Some(0),
-            trans_ki: Some(0),
-            front_bumps: Some(0),
-            rear_bumps: Some(0),
-            charger_type: Some(0),
-            sonar_cycle: Some(0),
-            // Not 2, so ARIA keeps the baud rate instead of trying HOSTBAUD.
-            reset_baud: Some(0),
-            // An analog gyro the client reads through GYROpac.
-            gyro_type: Some(1),
-            drift_factor: Some(0),
-            aux2_baud: Some(0),
-            aux3_baud: Some(0),
-            ticks_per_mm: Some(u16_of(1.0 / self.settings.model.units().dist_mm)),
-            shutdown_voltage: Some(0),
-            firmware_version: Some("locd-emu".into()),
-            ..ConfigPacket::default()
         }
     }
 
@@ -441,6 +432,36 @@ impl RobotEmulator {
         }
     }
 
+    /// FLAGS bits 1-4: the sonar arrays firing (a p2at's front and rear, a pionat's front).
+    fn sonar_array_flags(&self) -> u16 {
+        match self.sonar.discs() {
+            _ if !self.session.sonar_enabled() => 0,
+            0 => 0,
+            1..=8 => 0b0010,
+            _ => 0b0110,
+        }
+    }
+
+    fn fire_sonar(&mut self) {
+        if !self.session.is_open() || !self.session.sonar_enabled() {
+            return;
+        }
+        let echo = {
+            let world = self.world.lock();
+            self.sonar.fire(&world.truth(), world.obstacles())
+        };
+        let Some(echo) = echo else { return };
+        self.stats.lock().unwrap_or_else(|p| p.into_inner()).sonar_firings += 1;
+        let range = (echo.range_m * 1000.0 / self.settings.model.params().range_conv)
+            .round()
+            .clamp(0.0, 65535.0) as u16;
+        self.sonar_readings.retain(|r| r.disc != echo.disc);
+        self.sonar_readings.push(SonarReading {
+            disc: echo.disc,
+            range,
+        });
+    }
+
     fn sip_cycle(&mut self) {
         if !self.session.is_open() {
             return;
@@ -457,11 +478,16 @@ impl RobotEmulator {
         let (sip, encoder) = {
             let world = self.world.lock();
             let snapshot = world.encoder_snapshot();
-            let speeds = wheel_speeds(&self.last_snapshot, &snapshot, world.settings().quantization_mm_s);
-            self.last_snapshot = snapshot;
+            if snapshot.t > self.last_snapshot.t {
+                self.last_speeds = wheel_speeds(&self.last_snapshot, &snapshot, world.settings().quantization_mm_s);
+                self.last_snapshot = snapshot;
+            }
+            let speeds = self.last_speeds;
             let raw = world.odometry().raw(&units);
             let to_vel = |mm_s: f64| (mm_s / units.vel_mm_s).round().clamp(-32767.0, 32767.0) as i16;
             let controller = world.controller();
+            let rot_vel_deg_s = ((speeds.right - speeds.left) / (world.settings().axle_m * 1000.0)).to_degrees();
+            let battery = self.settings.battery_decivolts;
             let sip = StandardSip {
                 moving: controller.moving(),
                 x: raw.x,
@@ -469,9 +495,21 @@ impl RobotEmulator {
                 th: raw.theta,
                 left_vel: to_vel(speeds.left),
                 right_vel: to_vel(speeds.right),
-                battery: 130,
-                flags: u16::from(controller.enabled()),
+                battery,
+                flags: u16::from(controller.enabled()) | self.sonar_array_flags(),
+                sonar: std::mem::take(&mut self.sonar_readings),
                 digin: 0xFF,
+                tail: SipTail {
+                    battery_x10: Some(u16::from(battery)),
+                    charge_state: Some(0),
+                    rot_vel: Some((rot_vel_deg_s * 10.0).round().clamp(-32767.0, 32767.0) as i16),
+                    fault_flags: Some(0),
+                    lat_vel: Some(0),
+                    // No temperature sensor, as AMRISim reports it.
+                    temperature: Some(-127),
+                    state_of_charge: Some(0),
+                    ..SipTail::default()
+                },
                 ..StandardSip::default()
             };
             let (l, r) = world.odometry().ticks(&units);
@@ -514,9 +552,148 @@ impl RobotEmulator {
     }
 }
 
+/// The CONFIG packet the emulated firmware answers with: its FLASH settings and current limits, every field of the
+/// newest firmware's packet present.
+pub fn config_packet(settings: &RobotEmulatorSettings, limits: &MotionLimits) -> ConfigPacket {
+    let u16_of = |v: f64| v.round().clamp(0.0, 65535.0) as u16;
+    let params = settings.model.params();
+    let discs = params.sonar.len();
+    ConfigPacket {
+        robot_type: Some("Pioneer".into()),
+        subtype: Some(settings.model.subclass().into()),
+        serial_number: Some("EMU0001".into()),
+        four_motors: Some(0),
+        rot_vel_top: Some(u16_of(limits.max_rot_vel)),
+        trans_vel_top: Some(u16_of(limits.max_vel)),
+        rot_acc_top: Some(u16_of(limits.rot_accel)),
+        trans_acc_top: Some(u16_of(limits.accel)),
+        pwm_max: Some(500),
+        name: Some(settings.name.clone()),
+        sip_cycle_ms: Some(settings.sip_cycle.as_millis().min(255) as u8),
+        host_baud: Some(0),
+        aux1_baud: Some(0),
+        has_gripper: Some(0),
+        front_sonar: Some(u16::from(discs > 0)),
+        rear_sonar: Some(u8::from(discs > 8)),
+        low_battery: Some(110),
+        rev_count: Some(0),
+        watchdog_ms: Some(settings.watchdog.as_millis().min(65535) as u16),
+        normal_motor_packets: Some(0),
+        stall_pwm: Some(0),
+        stall_wait_ms: Some(0),
+        joy_vel: Some(0),
+        joy_rot_vel: Some(0),
+        rot_vel_max: Some(u16_of(limits.max_rot_vel)),
+        trans_vel_max: Some(u16_of(limits.max_vel)),
+        rot_accel: Some(u16_of(limits.rot_accel)),
+        rot_decel: Some(u16_of(limits.rot_decel)),
+        rot_kp: Some(0),
+        rot_kv: Some(0),
+        rot_ki: Some(0),
+        trans_accel: Some(u16_of(limits.accel)),
+        trans_decel: Some(u16_of(limits.decel)),
+        trans_kp: Some(0),
+        trans_kv: Some(0),
+        trans_ki: Some(0),
+        front_bumps: Some(0),
+        rear_bumps: Some(0),
+        charger_type: Some(0),
+        sonar_cycle: Some(settings.sonar.cycle_ms.min(255) as u8),
+        // Not 2, so ARIA keeps the baud rate instead of trying HOSTBAUD.
+        reset_baud: Some(0),
+        // An analog gyro the client reads through GYROpac.
+        gyro_type: Some(1),
+        drift_factor: Some(0),
+        aux2_baud: Some(0),
+        aux3_baud: Some(0),
+        ticks_per_mm: Some(u16_of(1.0 / settings.model.units().dist_mm)),
+        shutdown_voltage: Some(0),
+        firmware_version: Some("locd-emu".into()),
+        // The firmware does not integrate the gyro (type 1), so it has no calibration for it.
+        gyro_cw: Some(0),
+        gyro_ccw: Some(0),
+        kinematics_delay_ms: Some(0),
+        // A skid-steer base has no lateral motion.
+        lat_vel_top: Some(0),
+        lat_acc_top: Some(0),
+        lat_vel_max: Some(0),
+        lat_accel: Some(0),
+        lat_decel: Some(0),
+        charge_threshold: Some(0),
+        pdb_port: Some(0),
+        gyro_rate_limit: Some(0),
+        high_temp_shutdown: Some(85),
+        power_bits: Some(0),
+        battery_type: Some(0),
+        soc_low: Some(0),
+        soc_shutdown: Some(0),
+        bootloader_version: Some("locd-emu".into()),
+        config_flags: Some(0),
+        gyro_fw_version: Some(0),
+        trailing: Vec::new(),
+    }
+}
+
 async fn sleep_until_opt(at: Option<Instant>) {
     match at {
         Some(at) => tokio::time::sleep_until(at).await,
         None => std::future::pending().await,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use p2os::{Decoder, Frame};
+
+    #[test]
+    fn the_config_packet_carries_every_field_to_the_gyro_firmware_version() {
+        let settings = RobotEmulatorSettings {
+            model: RobotModel::P2at,
+            ..RobotEmulatorSettings::default()
+        };
+        let sent = config_packet(&settings, &MotionLimits::default());
+        let mut d = Decoder::new();
+        d.push(&sent.encode().unwrap());
+        let frame: Frame = d.next_frame().unwrap();
+        let c = ConfigPacket::decode(&frame).unwrap();
+        assert_eq!(c, sent);
+        assert!(c.trailing.is_empty());
+        assert_eq!(c.robot_type.as_deref(), Some("Pioneer"));
+        assert_eq!(c.subtype.as_deref(), Some("p2at"));
+        assert_eq!(c.serial_number.as_deref(), Some("EMU0001"));
+        assert_eq!(c.four_motors, Some(0));
+        assert_eq!((c.rot_vel_top, c.trans_vel_top), (Some(100), Some(500)));
+        assert_eq!((c.rot_acc_top, c.trans_acc_top, c.pwm_max), (Some(100), Some(300), Some(500)));
+        assert_eq!(c.name.as_deref(), Some("locd-emu"));
+        assert_eq!((c.sip_cycle_ms, c.host_baud, c.aux1_baud), (Some(100), Some(0), Some(0)));
+        assert_eq!((c.has_gripper, c.front_sonar, c.rear_sonar), (Some(0), Some(1), Some(1)));
+        assert_eq!((c.low_battery, c.rev_count, c.watchdog_ms), (Some(110), Some(0), Some(2000)));
+        assert_eq!((c.normal_motor_packets, c.stall_pwm, c.stall_wait_ms), (Some(0), Some(0), Some(0)));
+        assert_eq!((c.joy_vel, c.joy_rot_vel), (Some(0), Some(0)));
+        assert_eq!((c.rot_vel_max, c.trans_vel_max), (Some(100), Some(500)));
+        assert_eq!((c.rot_accel, c.rot_decel), (Some(100), Some(100)));
+        assert_eq!((c.rot_kp, c.rot_kv, c.rot_ki), (Some(0), Some(0), Some(0)));
+        assert_eq!((c.trans_accel, c.trans_decel), (Some(300), Some(300)));
+        assert_eq!((c.trans_kp, c.trans_kv, c.trans_ki), (Some(0), Some(0), Some(0)));
+        assert_eq!((c.front_bumps, c.rear_bumps, c.charger_type), (Some(0), Some(0), Some(0)));
+        assert_eq!((c.sonar_cycle, c.reset_baud, c.gyro_type), (Some(40), Some(0), Some(1)));
+        assert_eq!((c.drift_factor, c.aux2_baud, c.aux3_baud), (Some(0), Some(0), Some(0)));
+        // 1.32 mm per tick on a p2at.
+        assert_eq!((c.ticks_per_mm, c.shutdown_voltage), (Some(1), Some(0)));
+        assert_eq!(c.firmware_version.as_deref(), Some("locd-emu"));
+        assert_eq!((c.gyro_cw, c.gyro_ccw, c.kinematics_delay_ms), (Some(0), Some(0), Some(0)));
+        assert_eq!(
+            (c.lat_vel_top, c.lat_acc_top, c.lat_vel_max, c.lat_accel, c.lat_decel),
+            (Some(0), Some(0), Some(0), Some(0), Some(0))
+        );
+        assert_eq!((c.charge_threshold, c.pdb_port, c.gyro_rate_limit), (Some(0), Some(0), Some(0)));
+        assert_eq!((c.high_temp_shutdown, c.power_bits, c.battery_type), (Some(85), Some(0), Some(0)));
+        assert_eq!((c.soc_low, c.soc_shutdown), (Some(0), Some(0)));
+        assert_eq!(c.bootloader_version.as_deref(), Some("locd-emu"));
+        assert_eq!((c.config_flags, c.gyro_fw_version), (Some(0), Some(0)));
+        // A pionat has only its front array.
+        let pionat = config_packet(&RobotEmulatorSettings::default(), &MotionLimits::default());
+        assert_eq!((pionat.front_sonar, pionat.rear_sonar), (Some(1), Some(0)));
     }
 }
