@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorHandle, RobotEmulatorSettings, RobotModel};
+use hil_tests::obstacles::{ObstacleField, Structure, StructureKind};
 use hil_tests::pty::PtyDevice;
 use hil_tests::world::{RobotSettings, SharedWorld, World};
 use p2os::client::{Client, ClientConfig, ClientEvent, ClientState};
@@ -165,9 +166,16 @@ impl Drop for TempDir {
 }
 
 fn rig(tag: &str, robot: RobotSettings, model: RobotModel) -> Rig {
+    rig_with(tag, robot, model, ObstacleField::default())
+}
+
+fn rig_with(tag: &str, robot: RobotSettings, model: RobotModel, obstacles: ObstacleField) -> Rig {
     let dir = std::env::temp_dir().join(format!("hil-robot-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let world = SharedWorld::new(World::commanded(robot, 5));
+    let mut world = World::commanded(robot, 5);
+    world.set_footprint(model.footprint());
+    world.set_obstacles(obstacles);
+    let world = SharedWorld::new(world);
     let clock = world.spawn_realtime();
     let device = PtyDevice::create(&dir, "robot").unwrap();
     let link = device.link_path().to_path_buf();
@@ -430,6 +438,171 @@ async fn gyropac_carries_the_true_yaw_rate_and_encoder_packets_the_wheel_counts(
         "{enc:?} vs {r_mm} mm"
     );
     assert!((f64::from(enc.left) * 0.07 - l_mm).abs() < 30.0, "{enc:?} vs {l_mm} mm");
+}
+
+/// ARIA's connection as its demo does it on a p2at: the limits from the parameter file and CONFIG, motors on.
+fn aria_setup(d: &mut Driver) {
+    for cmd in [
+        Command::SetMaxVel(400),
+        Command::SetAccel(300),
+        Command::SetAccel(-300),
+        Command::SetMaxRotVel(100),
+        Command::SetRotAccel(100),
+        Command::SetRotAccel(-100),
+        Command::Enable(true),
+    ] {
+        d.client.queue(cmd);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn move_1000_drives_a_p2at_one_metre_forward_and_stops() {
+    let p2at = rig("move", RobotSettings::default(), RobotModel::P2at);
+    let mut d = Driver::new(&p2at.link, Instant::now());
+    assert!(d.run_until(Duration::from_secs(10), |d| d.connected()).await);
+    aria_setup(&mut d);
+    d.run_until(Duration::from_millis(500), |_| false).await;
+    let start = p2at.world.truth();
+    // ARIA's position mode: one MOVE, then only its keep-alive PULSEs while the robot travels.
+    d.client.queue(Command::Move(1000));
+    assert!(
+        d.run_until(Duration::from_secs(3), |_| p2at.world.truth().speed > 0.1).await,
+        "moving"
+    );
+    let mut top_speed = 0.0f64;
+    let stopped = d
+        .run_until(Duration::from_secs(10), |d| {
+            top_speed = top_speed.max(p2at.world.truth().speed);
+            d.sips.last().is_some_and(|(_, s)| !s.moving)
+        })
+        .await;
+    assert!(stopped, "stopped on its own");
+    d.run_until(Duration::from_millis(500), |_| false).await;
+    let end = p2at.world.truth();
+    let travelled = end.y - start.y;
+    // The firmware counts encoder millimetres; the ideal robot's truth is within the 0.5 mm servo deadband and the
+    // SIP quantum of that.
+    assert!((travelled - 1.0).abs() < 0.002, "travelled {travelled} m");
+    assert!(end.x.abs() < 1e-6 && end.speed.abs() < 1e-9, "{end:?}");
+    assert!(top_speed <= 0.4 + 1e-6, "top speed {top_speed} m/s over SETV 400");
+    // The SIP odometry (x forward) says the same: 1000 mm in 1.32 mm units.
+    let last = &d.sips.last().unwrap().1;
+    assert!((f64::from(last.x) * 1.32 - 1000.0).abs() < 3.0, "SIP x {}", last.x);
+    // A pionat's PSOS has no MOVE: it is ignored.
+    drop(d);
+    let pionat = rig("move-pionat", RobotSettings::default(), RobotModel::Pionat);
+    let mut d = Driver::new(&pionat.link, Instant::now());
+    assert!(d.run_until(Duration::from_secs(10), |d| d.connected()).await);
+    aria_setup(&mut d);
+    d.client.queue(Command::Move(1000));
+    d.run_until(Duration::from_secs(2), |_| false).await;
+    assert_eq!(pionat.world.truth().distance, 0.0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sonar_readings_in_the_sip_follow_the_walls_and_sonar_0_stops_them() {
+    // A wall 2 m ahead of the p2at's centre, across the whole front.
+    let wall = Structure {
+        label: "wall".into(),
+        kind: StructureKind::Wall,
+        polygon: vec![[-10.0, 2.0], [10.0, 2.0], [10.0, 2.2], [-10.0, 2.2]],
+    };
+    let rig = rig_with(
+        "sonar",
+        RobotSettings::default(),
+        RobotModel::P2at,
+        ObstacleField::new(vec![wall], vec![]),
+    );
+    let mut d = Driver::new(&rig.link, Instant::now());
+    assert!(d.run_until(Duration::from_secs(10), |d| d.connected()).await);
+    d.run_until(Duration::from_millis(500), |_| false).await;
+    assert!(d.sips.iter().all(|(_, s)| s.sonar.is_empty() && s.flags & 0b110 == 0), "sonar off at first");
+    d.client.queue(Command::Sonar(true));
+    d.run_until(Duration::from_millis(300), |_| false).await;
+    let from = d.sips.len();
+    d.run_until(Duration::from_secs(3), |_| false).await;
+    let sips = &d.sips[from..];
+    let readings: Vec<_> = sips.iter().flat_map(|(_, s)| s.sonar.clone()).collect();
+    // One disc per 40 ms: 2.5 readings per 100 ms SIP.
+    let per_sip = readings.len() as f64 / sips.len() as f64;
+    assert!((2.2..=2.8).contains(&per_sip), "{per_sip} readings per SIP");
+    assert!(sips.iter().all(|(_, s)| s.flags & 0b110 == 0b110), "both arrays on");
+    let mm = |disc: u8| -> Vec<f64> {
+        readings
+            .iter()
+            .filter(|r| r.disc == disc)
+            .map(|r| f64::from(r.range) * 0.268)
+            .collect()
+    };
+    // Discs 3 and 4 face the wall from 0.245 m ahead: 1755 mm, with 1 cm + 1 % noise and the odd dropout.
+    for disc in [3, 4] {
+        let r = mm(disc);
+        assert!(r.len() >= 3, "disc {disc}: {r:?}");
+        let echoes: Vec<f64> = r.iter().copied().filter(|v| *v < 4900.0).collect();
+        let mean = echoes.iter().sum::<f64>() / echoes.len() as f64;
+        assert!((mean - 1755.0).abs() < 30.0, "disc {disc}: {r:?}");
+    }
+    // The side discs see the wall at grazing incidence and the rear ones nothing: the 5 m no-echo reading.
+    for disc in [0, 7, 8, 11, 15] {
+        assert!(mm(disc).iter().all(|v| (v - 5000.0).abs() < 1.0), "disc {disc}: {:?}", mm(disc));
+    }
+    let last = &sips.last().unwrap().1;
+    assert_eq!(last.tail.battery_x10, Some(130));
+    assert_eq!(last.tail.temperature, Some(-127));
+    d.client.queue(Command::Sonar(false));
+    d.run_until(Duration::from_millis(300), |_| false).await;
+    let from = d.sips.len();
+    d.run_until(Duration::from_secs(1), |_| false).await;
+    assert!(d.sips[from..].iter().all(|(_, s)| s.sonar.is_empty() && s.flags & 0b110 == 0));
+}
+
+/// Under CPU starvation the emulator's runtime thread is blocked for 250 ms of every 350: the SIPs still come ten
+/// a second on average, the missed cycles sent as soon as the thread runs again.
+#[test]
+fn starved_emulator_keeps_ten_sips_a_second() {
+    let dir = TempDir(std::env::temp_dir().join(format!("hil-robot-starved-{}", std::process::id())));
+    std::fs::create_dir_all(&dir.0).unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let dir_path = dir.0.clone();
+    let emulator = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        rt.block_on(async move {
+            let world = SharedWorld::new(World::commanded(RobotSettings::default(), 5));
+            let _clock = world.spawn_realtime();
+            let device = PtyDevice::create(&dir_path, "robot").unwrap();
+            let link = device.link_path().to_path_buf();
+            let (handle, _task) =
+                RobotEmulator::new(RobotEmulatorSettings::default(), world, device).spawn();
+            tx.send((link, handle)).unwrap();
+            let starve = async {
+                loop {
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                    std::thread::sleep(Duration::from_millis(250));
+                }
+            };
+            tokio::select! {
+                _ = starve => {}
+                _ = stop_rx => {}
+            }
+        });
+    });
+    let (link, handle) = rx.recv().unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+    rt.block_on(async {
+        let mut d = Driver::new(&link, Instant::now());
+        assert!(d.run_until(Duration::from_secs(15), |d| d.connected()).await, "connected");
+        d.run_until(Duration::from_secs(1), |_| false).await;
+        let (sent0, received0, t0) = (handle.stats().sips_sent, d.sips.len(), Instant::now());
+        d.run_until(Duration::from_secs(4), |_| false).await;
+        let secs = t0.elapsed().as_secs_f64();
+        let sent = (handle.stats().sips_sent - sent0) as f64 / secs;
+        let received = (d.sips.len() - received0) as f64 / secs;
+        assert!((9.5..=10.5).contains(&sent), "{sent:.2} SIPs/s sent");
+        assert!((9.2..=10.8).contains(&received), "{received:.2} SIPs/s received");
+    });
+    stop_tx.send(()).unwrap();
+    emulator.join().unwrap();
 }
 
 /// Waits for `cond` with a deadline, polling.
