@@ -11,5 +11,4 @@ pub mod rig;
 pub mod scenario;
 pub mod sensors;
 pub mod trajectory;
-pub mod truth;
 pub mod world;

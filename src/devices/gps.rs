@@ -19,12 +19,12 @@ use novatel::setup::{Setup, SetupConfig, SetupEvent};
 use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncRead, AsyncWrite};
 
-use crate::config::{Checker, Validate};
 use crate::devices::port::{check_port, serial_opener};
 use crate::devices::status::wrong_device_message;
 use crate::devices::supervisor::{self, supervise, Counts, DeviceSession, Link, LinkError, SessionEnd};
 use crate::devices::{DeviceContext, DeviceKind};
 use crate::measurement::{Measurement, Seconds};
+use crate::validation::{Checker, Validate};
 use ingest::{GpsEvent, GpsIngest, QualityThresholds};
 
 /// Which command dialect the receiver speaks.

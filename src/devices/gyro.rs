@@ -18,10 +18,10 @@ mod tests;
 pub use ingest::{GyroIngest, IngestEvent};
 pub use session::GyroLost;
 
-use crate::config::{Checker, Validate};
 use crate::devices::port::{check_port, serial_opener};
 use crate::devices::supervisor::supervise;
 use crate::devices::DeviceContext;
+use crate::validation::{Checker, Validate};
 use gyro_adc::command::RATE_RANGE_HZ;
 use gyro_adc::{Conversion, MAX_CHANNELS};
 use serde::{Deserialize, Serialize};

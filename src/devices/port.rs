@@ -4,7 +4,7 @@
 //! plus an flock, so a second daemon on the same port fails with a clear error instead of sharing it.
 //! Modem lines are never touched: they fail with ENOTTY on ptys and most USB adapters ignore them.
 
-use crate::config::Checker;
+use crate::validation::Checker;
 use std::io;
 use std::path::{Path, PathBuf};
 use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};

@@ -17,7 +17,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::obstacles::{ObstacleField, Point};
-use crate::truth::Truth;
+use locd_types::Truth;
 
 /// The sonar's settings: the `[sonar]` section of a scenario.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -2,11 +2,11 @@
 //! through it, gated multipath jumps, and heading alignment from the GPS track.
 
 use super::support::{generate, indoor, straight, usc_datum, wait};
-use hil_tests::truth::Truth;
 use locd::fusion::{Estimator, EstimatorConfig, GpsState};
 use locd::geodesy::LocalFrame;
 use locd::measurement::{GpsFix, GpsQuality, Measurement};
 use locd::pose::{Pose, PoseSource};
+use locd_types::Truth;
 
 fn config(bearing: Option<f64>) -> EstimatorConfig {
     let mut cfg = EstimatorConfig::default();
@@ -14,7 +14,7 @@ fn config(bearing: Option<f64>) -> EstimatorConfig {
     cfg.odometry.alpha_right = 1.12;
     cfg.odometry.beta = 200.0 / 180.0;
     let d = usc_datum();
-    cfg.datum = Some(locd::fusion::config::DatumConfig {
+    cfg.datum = Some(locd_types::Datum {
         lat: d.origin.lat,
         lon: d.origin.lon,
         height: d.origin.height,
@@ -211,19 +211,13 @@ fn without_a_bearing_the_heading_is_aligned_from_the_gps_track() {
     let mut ms = ms;
     for tr in truth.iter().skip(5).step_by(10) {
         let g = world.to_geodetic_at_datum_height(tr.x, tr.y);
-        ms.push(Measurement::Gps(GpsFix {
-            t: tr.t,
-            lat: g.lat,
-            lon: g.lon,
-            sigma: 0.3,
-            quality: GpsQuality::Good,
-            height: None,
-            satellites: None,
-            speed: None,
-            track: None,
-            gps_time: None,
-            receiver: None,
-        }));
+        ms.push(Measurement::Gps(GpsFix::position(
+            tr.t,
+            g.lat,
+            g.lon,
+            0.3,
+            GpsQuality::Good,
+        )));
     }
     ms.sort_by(|a, b| a.t().total_cmp(&b.t()));
     let (ps, est) = poses(config(None), &ms);

@@ -12,7 +12,7 @@ use gyro_adc::{Reply, SetupError};
 use hil_tests::emu::gyro_board::{GyroBoard, GyroBoardParams};
 use hil_tests::emu::gyro_serve::serve_gyro_board;
 use hil_tests::emu::line::{LineFaultInjector, SharedLineFaults};
-use hil_tests::truth::Truth;
+use locd_types::Truth;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::io::AsyncReadExt;
