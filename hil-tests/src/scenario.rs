@@ -162,6 +162,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("out-and-back", include_str!("../scenarios/out-and-back.toml")),
     ("corridors", include_str!("../scenarios/corridors.toml")),
     ("outdoor", include_str!("../scenarios/outdoor.toml")),
+    ("figure5", include_str!("../scenarios/figure5.toml")),
     ("tachometer-bench", include_str!("../scenarios/tachometer-bench.toml")),
     ("measured-turns", include_str!("../scenarios/measured-turns.toml")),
     ("stationary", include_str!("../scenarios/stationary.toml")),

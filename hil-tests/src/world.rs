@@ -490,6 +490,11 @@ impl SharedWorld {
         self.lock().truth()
     }
 
+    /// Collisions and clearances so far.
+    pub fn stats(&self) -> WorldStats {
+        self.lock().stats()
+    }
+
     /// Runs the world in real time: every millisecond it is stepped up to the wall-clock time elapsed since this
     /// call (in whole 1 ms steps, so a late tick catches up instead of stretching time). Abort the task to stop it; the
     /// truth file is flushed every second.

@@ -18,7 +18,7 @@ fn wrap_deg(a: f64) -> f64 {
 #[test]
 fn every_builtin_scenario_parses_and_validates() {
     let names = builtin_names();
-    assert_eq!(names.len(), 9);
+    assert_eq!(names.len(), 10);
     for name in names {
         let s = Scenario::load(name).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(s.name, name);

@@ -34,6 +34,9 @@ struct Cli {
     /// Write ground truth (JSON lines, 100 Hz) to this file.
     #[arg(long, value_name = "FILE")]
     truth: Option<PathBuf>,
+    /// Write the world's collision counts and clearances (JSON, `WorldStats`) to this file, every second and at exit.
+    #[arg(long, value_name = "FILE")]
+    stats: Option<PathBuf>,
     /// Seed of the world's random processes (default: the scenario's).
     #[arg(long)]
     seed: Option<u64>,
@@ -142,6 +145,7 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
 
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     let mut status = tokio::time::interval(Duration::from_secs(10));
+    let mut stats_tick = tokio::time::interval(Duration::from_secs(1));
     loop {
         tokio::select! {
             _ = tokio::signal::ctrl_c() => break,
@@ -149,11 +153,15 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
             _ = status.tick() => {
                 let t = rig.world.truth();
                 let s = rig.robot.stats();
+                let w = rig.world.stats();
+                let nearest = w.min_clearance_m.map_or(String::new(), |c| format!(", nearest approach {c:.2} m"));
                 tracing::info!(
-                    "t {:.1} s: x {:.2} y {:.2} m, heading {:.1} deg, {:.1} m travelled; robot: {} sessions, {} SIPs",
-                    t.t, t.x, t.y, t.theta.to_degrees(), t.distance, s.sessions, s.sips_sent
+                    "t {:.1} s: x {:.2} y {:.2} m, heading {:.1} deg, {:.1} m travelled; robot: {} sessions, {} SIPs; \
+                     {} collisions{nearest}",
+                    t.t, t.x, t.y, t.theta.to_degrees(), t.distance, s.sessions, s.sips_sent, w.collisions
                 );
             }
+            _ = stats_tick.tick(), if cli.stats.is_some() => write_stats(&rig, cli.stats.as_deref()),
             _ = tokio::time::sleep(Duration::from_millis(100)) => {
                 if rig.finished() {
                     tracing::info!("scenario finished");
@@ -163,5 +171,21 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
             }
         }
     }
+    write_stats(&rig, cli.stats.as_deref());
+    let w = rig.world.stats();
+    tracing::info!("world: {} collisions", w.collisions);
     rig.stop().await
+}
+
+/// Replaces the stats file (through a temporary file, so a reader never sees half of it).
+fn write_stats(rig: &Rig, path: Option<&Path>) {
+    let Some(path) = path else { return };
+    let tmp = path.with_extension("tmp");
+    let result = serde_json::to_vec(&rig.world.stats())
+        .map_err(std::io::Error::other)
+        .and_then(|json| std::fs::write(&tmp, json))
+        .and_then(|()| std::fs::rename(&tmp, path));
+    if let Err(e) = result {
+        tracing::warn!("writing {}: {e}", path.display());
+    }
 }
