@@ -718,6 +718,33 @@ async fn locd_emu_serves_robot_gyro_and_gps_links_and_cleans_up_on_sigterm() {
     assert!(last.distance > 0.0, "the square scenario moved the robot");
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn locd_emu_reports_the_figure5_world_in_its_stats_file() {
+    let dir = TempDir(std::env::temp_dir().join(format!("hil-locd-emu-stats-{}", std::process::id())));
+    std::fs::create_dir_all(&dir.0).unwrap();
+    let stats = dir.0.join("world.json");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_locd-emu"))
+        .arg("--link-dir")
+        .arg(&dir.0)
+        .args(["--scenario", "figure5", "--no-gyro", "--no-gps", "--stats"])
+        .arg(&stats)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start locd-emu");
+    let read = || -> Option<hil_tests::world::WorldStats> {
+        serde_json::from_str(&std::fs::read_to_string(&stats).ok()?).ok()
+    };
+    assert!(wait_for(Duration::from_secs(20), || read().is_some_and(|s| s.t > 1.0)).await, "stats written");
+    let s = read().unwrap();
+    assert_eq!(s.collisions, 0);
+    // The robot stands 2 m north of building A's wall: its 0.25 m half length leaves 1.75 m.
+    assert!((s.min_clearance_m.unwrap() - 1.75).abs() < 1e-9, "{s:?}");
+    let pid = rustix::process::Pid::from_raw(child.id() as i32).expect("pid");
+    rustix::process::kill_process(pid, rustix::process::Signal::TERM).expect("SIGTERM");
+    assert!(wait_for(Duration::from_secs(10), || child.try_wait().ok().flatten().is_some()).await);
+    assert!(child.wait().unwrap().success());
+}
+
 #[test]
 fn locd_emu_offline_writes_measurements_truth_and_calibration_files() {
     let dir = TempDir(std::env::temp_dir().join(format!("hil-locd-emu-offline-{}", std::process::id())));

@@ -240,6 +240,39 @@ mod tests {
     }
 
     #[test]
+    fn sonar_readings_and_the_tail_round_trip() {
+        let sip = StandardSip {
+            moving: true,
+            flags: 0b0111,
+            sonar: vec![
+                SonarReading { disc: 3, range: 6549 },
+                SonarReading { disc: 4, range: 6551 },
+                SonarReading { disc: 11, range: 18657 },
+            ],
+            digin: 0xFF,
+            tail: SipTail {
+                battery_x10: Some(130),
+                charge_state: Some(0),
+                rot_vel: Some(-100),
+                fault_flags: Some(0),
+                lat_vel: Some(0),
+                temperature: Some(-127),
+                state_of_charge: Some(0),
+                ..SipTail::default()
+            },
+            ..StandardSip::default()
+        };
+        let bytes = sip.encode().unwrap();
+        assert_eq!(bytes[2], 3 + 19 + 3 * 3 + 5 + 11, "type, fixed part, 3 readings, io, tail, checksum");
+        let mut d = Decoder::new();
+        d.push(&bytes);
+        let back = StandardSip::decode(&d.next_frame().unwrap()).unwrap();
+        assert_eq!(back, sip);
+        assert_eq!(back.sonar[2], SonarReading { disc: 11, range: 18657 });
+        assert_eq!(back.flags & 0b0110, 0b0110, "both sonar arrays on");
+    }
+
+    #[test]
     fn original_p2os_sip_without_tail() {
         let sip = StandardSip {
             x: 5,
