@@ -401,10 +401,16 @@ mod tests {
         let f = Footprint::default();
         // Facing +y: the front corners are at y = +0.25, left is -x.
         let c = f.corners(0.0, 0.0, 0.0);
-        assert!((c[0][0] + 0.245).abs() < 1e-12 && (c[0][1] - 0.25).abs() < 1e-12, "{c:?}");
+        assert!(
+            (c[0][0] + 0.245).abs() < 1e-12 && (c[0][1] - 0.25).abs() < 1e-12,
+            "{c:?}"
+        );
         // Turned 90 degrees CCW: facing -x.
         let c = f.corners(1.0, 2.0, std::f64::consts::FRAC_PI_2);
-        assert!((c[0][0] - 0.75).abs() < 1e-12 && (c[0][1] - 1.755).abs() < 1e-12, "{c:?}");
+        assert!(
+            (c[0][0] - 0.75).abs() < 1e-12 && (c[0][1] - 1.755).abs() < 1e-12,
+            "{c:?}"
+        );
     }
 
     #[test]
@@ -434,7 +440,10 @@ mod tests {
         field.update(10.0, [0.0, 0.0]);
         assert_eq!(field.person_at(0, 13.0).0, [0.0, 1.0]);
         assert!((field.clearance(1, &body, 13.0) - 0.5).abs() < 1e-12);
-        assert_eq!(field.clearance(1, &Footprint::default().corners(0.0, 0.6, 0.0), 13.0), 0.0);
+        assert_eq!(
+            field.clearance(1, &Footprint::default().corners(0.0, 0.6, 0.0), 13.0),
+            0.0
+        );
         assert_eq!(field.person_at(0, 100.0).0, [3.0, 1.0], "stands at the end");
         assert_eq!(field.label(1), "walker");
     }
@@ -484,7 +493,10 @@ mod tests {
         let slanted = field.cast([0.0, 0.0], d, 5.0, 0.0).unwrap();
         assert!((slanted.range - 4.0 / 0.2f64.cos()).abs() < 1e-12);
         assert!((slanted.incidence - 0.2).abs() < 1e-9);
-        assert!(field.cast([0.0, 0.0], [0.0, 1.0], 3.9, 0.0).is_none(), "beyond the range");
+        assert!(
+            field.cast([0.0, 0.0], [0.0, 1.0], 3.9, 0.0).is_none(),
+            "beyond the range"
+        );
         let person = field.cast([0.0, 0.0], [1.0, 0.0], 5.0, 0.0).unwrap();
         assert!((person.range - 2.5).abs() < 1e-12 && person.incidence.abs() < 1e-9);
         assert!(field.cast([0.0, 0.0], [0.0, -1.0], 5.0, 0.0).is_none());

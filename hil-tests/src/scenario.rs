@@ -278,7 +278,9 @@ impl Scenario {
                 return Err(format!("{key}.speed_m_s must be zero or positive, not {}", p.speed_m_s));
             }
             if let Some(r) = p.start_when_robot_within_m.filter(|r| !(r.is_finite() && *r > 0.0)) {
-                return Err(format!("{key}.start_when_robot_within_m must be a positive number, not {r}"));
+                return Err(format!(
+                    "{key}.start_when_robot_within_m must be a positive number, not {r}"
+                ));
             }
             if let Some(t) = p.start_s.filter(|t| !(t.is_finite() && *t >= 0.0)) {
                 return Err(format!("{key}.start_s must be zero or positive, not {t}"));
@@ -402,8 +404,13 @@ dropout = 0.05
     #[test]
     fn bad_obstacles_are_errors_naming_the_key() {
         let err = |text: &str| Scenario::parse(text, "t.toml").unwrap_err().to_string();
-        let e = err(&WITH_OBSTACLES.replace("[3, 2], [1, 2]", "[3, 2]").replace("[1, 1], ", ""));
-        assert!(e.contains("obstacles[0] (\"car\").polygon needs at least 3 vertices"), "{e}");
+        let e = err(&WITH_OBSTACLES
+            .replace("[3, 2], [1, 2]", "[3, 2]")
+            .replace("[1, 1], ", ""));
+        assert!(
+            e.contains("obstacles[0] (\"car\").polygon needs at least 3 vertices"),
+            "{e}"
+        );
         let e = err(&WITH_OBSTACLES.replace("start_when_robot_within_m = 3", "start_when_robot_within_m = -3"));
         assert!(e.contains("people[0] (\"walker\").start_when_robot_within_m"), "{e}");
         let e = err(&WITH_OBSTACLES.replace("walk = \"back_and_forth\"", "walk = \"run\""));

@@ -665,7 +665,10 @@ mod tests {
                 walk: Walk::Once,
             }],
         ));
-        assert!((w.stats().min_clearance_m.unwrap() - 1.505).abs() < 1e-9, "the bystander is nearer than the wall");
+        assert!(
+            (w.stats().min_clearance_m.unwrap() - 1.505).abs() < 1e-9,
+            "the bystander is nearer than the wall"
+        );
         w.command(DriveCommand::Enable(true));
         w.command(DriveCommand::Vel(300.0));
         // The front edge (0.25 m ahead of the centre) reaches the wall at y = 2 when the centre is at 1.75 m.
@@ -680,7 +683,10 @@ mod tests {
         assert_eq!(stats.touching, Vec::<String>::new(), "driven through and out");
         assert_eq!(stats.min_clearance_m, Some(0.0));
         // The bystander 2 m to the right, the body's right edge at x = 0.245: 1.505 m from the disc's edge.
-        assert!((stats.min_person_clearance_m.unwrap() - 1.505).abs() < 1e-9, "{stats:?}");
+        assert!(
+            (stats.min_person_clearance_m.unwrap() - 1.505).abs() < 1e-9,
+            "{stats:?}"
+        );
     }
 
     #[test]

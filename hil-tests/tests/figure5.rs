@@ -92,8 +92,14 @@ fn gps_is_lost_from_a_to_b_out_and_c_to_d_back_and_the_car_blocks_the_way_out() 
             // a (3, 46) to b (3, 64) and c (-3, 64) to d (-3, 46): 18 m without a fix, one shadow per way.
             ("a1", "a2") | ("b1", "b2") => {
                 let ys: Vec<f64> = outage.iter().map(|p| p[1]).collect();
-                let (lo, hi) = (ys.iter().copied().fold(f64::MAX, f64::min), ys.iter().copied().fold(0.0, f64::max));
-                assert!((lo - 46.0).abs() <= 0.15 && (hi - 64.0).abs() <= 0.15, "leg {leg}: {lo}..{hi}");
+                let (lo, hi) = (
+                    ys.iter().copied().fold(f64::MAX, f64::min),
+                    ys.iter().copied().fold(0.0, f64::max),
+                );
+                assert!(
+                    (lo - 46.0).abs() <= 0.15 && (hi - 64.0).abs() <= 0.15,
+                    "leg {leg}: {lo}..{hi}"
+                );
                 // Degraded fixes at both mouths of the corridor.
                 for y in [43.0, 67.0] {
                     assert_eq!(scenario.gps_zone_at(from.x, y), Some(GpsZoneKind::Degraded));
@@ -134,9 +140,16 @@ fn the_robot_stays_put_until_commanded_and_driving_north_hits_only_building_b() 
     world.set_obstacles(scenario.obstacle_field());
     world.advance_to(60.0, 0.001);
     assert_eq!(world.truth().distance, 0.0, "no command, no motion");
-    assert_eq!(world.obstacles().person_at(0, 60.0).0, [-6.0, 100.0], "the pedestrian waits");
+    assert_eq!(
+        world.obstacles().person_at(0, 60.0).0,
+        [-6.0, 100.0],
+        "the pedestrian waits"
+    );
     assert_eq!(world.stats().collisions, 0);
-    assert!((world.stats().min_clearance_m.unwrap() - 1.75).abs() < 1e-9, "2 m from building A's wall");
+    assert!(
+        (world.stats().min_clearance_m.unwrap() - 1.75).abs() < 1e-9,
+        "2 m from building A's wall"
+    );
 
     world.command(DriveCommand::Enable(true));
     world.command(DriveCommand::Vel(500.0));
@@ -150,7 +163,10 @@ fn the_robot_stays_put_until_commanded_and_driving_north_hits_only_building_b() 
     }
     // The walk starts when the robot is 9 m from the pedestrian: at y = 100 - sqrt(81 - 36).
     let y0 = started_at.expect("the pedestrian walked");
-    assert!((y0 - (100.0 - 45f64.sqrt())).abs() < 0.06, "walk started with the robot at y = {y0}");
+    assert!(
+        (y0 - (100.0 - 45f64.sqrt())).abs() < 0.06,
+        "walk started with the robot at y = {y0}"
+    );
     let stats = world.stats();
     assert_eq!(stats.collisions, 1, "{stats:?}");
     assert_eq!(stats.collision_log[0].obstacle, "building B");

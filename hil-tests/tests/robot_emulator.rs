@@ -466,7 +466,8 @@ async fn move_1000_drives_a_p2at_one_metre_forward_and_stops() {
     // ARIA's position mode: one MOVE, then only its keep-alive PULSEs while the robot travels.
     d.client.queue(Command::Move(1000));
     assert!(
-        d.run_until(Duration::from_secs(3), |_| p2at.world.truth().speed > 0.1).await,
+        d.run_until(Duration::from_secs(3), |_| p2at.world.truth().speed > 0.1)
+            .await,
         "moving"
     );
     let mut top_speed = 0.0f64;
@@ -516,7 +517,10 @@ async fn sonar_readings_in_the_sip_follow_the_walls_and_sonar_0_stops_them() {
     let mut d = Driver::new(&rig.link, Instant::now());
     assert!(d.run_until(Duration::from_secs(10), |d| d.connected()).await);
     d.run_until(Duration::from_millis(500), |_| false).await;
-    assert!(d.sips.iter().all(|(_, s)| s.sonar.is_empty() && s.flags & 0b110 == 0), "sonar off at first");
+    assert!(
+        d.sips.iter().all(|(_, s)| s.sonar.is_empty() && s.flags & 0b110 == 0),
+        "sonar off at first"
+    );
     d.client.queue(Command::Sonar(true));
     d.run_until(Duration::from_millis(300), |_| false).await;
     let from = d.sips.len();
@@ -544,7 +548,11 @@ async fn sonar_readings_in_the_sip_follow_the_walls_and_sonar_0_stops_them() {
     }
     // The side discs see the wall at grazing incidence and the rear ones nothing: the 5 m no-echo reading.
     for disc in [0, 7, 8, 11, 15] {
-        assert!(mm(disc).iter().all(|v| (v - 5000.0).abs() < 1.0), "disc {disc}: {:?}", mm(disc));
+        assert!(
+            mm(disc).iter().all(|v| (v - 5000.0).abs() < 1.0),
+            "disc {disc}: {:?}",
+            mm(disc)
+        );
     }
     let last = &sips.last().unwrap().1;
     assert_eq!(last.tail.battery_x10, Some(130));
@@ -553,7 +561,9 @@ async fn sonar_readings_in_the_sip_follow_the_walls_and_sonar_0_stops_them() {
     d.run_until(Duration::from_millis(300), |_| false).await;
     let from = d.sips.len();
     d.run_until(Duration::from_secs(1), |_| false).await;
-    assert!(d.sips[from..].iter().all(|(_, s)| s.sonar.is_empty() && s.flags & 0b110 == 0));
+    assert!(d.sips[from..]
+        .iter()
+        .all(|(_, s)| s.sonar.is_empty() && s.flags & 0b110 == 0));
 }
 
 /// Under CPU starvation the emulator's runtime thread is blocked for 250 ms of every 350: the SIPs still come ten
@@ -566,14 +576,16 @@ fn starved_emulator_keeps_ten_sips_a_second() {
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let dir_path = dir.0.clone();
     let emulator = std::thread::spawn(move || {
-        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
         rt.block_on(async move {
             let world = SharedWorld::new(World::commanded(RobotSettings::default(), 5));
             let _clock = world.spawn_realtime();
             let device = PtyDevice::create(&dir_path, "robot").unwrap();
             let link = device.link_path().to_path_buf();
-            let (handle, _task) =
-                RobotEmulator::new(RobotEmulatorSettings::default(), world, device).spawn();
+            let (handle, _task) = RobotEmulator::new(RobotEmulatorSettings::default(), world, device).spawn();
             tx.send((link, handle)).unwrap();
             let starve = async {
                 loop {
@@ -588,10 +600,17 @@ fn starved_emulator_keeps_ten_sips_a_second() {
         });
     });
     let (link, handle) = rx.recv().unwrap();
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
     rt.block_on(async {
         let mut d = Driver::new(&link, Instant::now());
-        assert!(d.run_until(Duration::from_secs(15), |d| d.connected()).await, "connected");
+        assert!(
+            d.run_until(Duration::from_secs(15), |d| d.connected()).await,
+            "connected"
+        );
         d.run_until(Duration::from_secs(1), |_| false).await;
         let (sent0, received0, t0) = (handle.stats().sips_sent, d.sips.len(), Instant::now());
         d.run_until(Duration::from_secs(4), |_| false).await;
@@ -734,7 +753,10 @@ async fn locd_emu_reports_the_figure5_world_in_its_stats_file() {
     let read = || -> Option<hil_tests::world::WorldStats> {
         serde_json::from_str(&std::fs::read_to_string(&stats).ok()?).ok()
     };
-    assert!(wait_for(Duration::from_secs(20), || read().is_some_and(|s| s.t > 1.0)).await, "stats written");
+    assert!(
+        wait_for(Duration::from_secs(20), || read().is_some_and(|s| s.t > 1.0)).await,
+        "stats written"
+    );
     let s = read().unwrap();
     assert_eq!(s.collisions, 0);
     // The robot stands 2 m north of building A's wall: its 0.25 m half length leaves 1.75 m.

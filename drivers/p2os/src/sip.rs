@@ -263,7 +263,11 @@ mod tests {
             ..StandardSip::default()
         };
         let bytes = sip.encode().unwrap();
-        assert_eq!(bytes[2], 3 + 19 + 3 * 3 + 5 + 11, "type, fixed part, 3 readings, io, tail, checksum");
+        assert_eq!(
+            bytes[2],
+            3 + 19 + 3 * 3 + 5 + 11,
+            "type, fixed part, 3 readings, io, tail, checksum"
+        );
         let mut d = Decoder::new();
         d.push(&bytes);
         let back = StandardSip::decode(&d.next_frame().unwrap()).unwrap();

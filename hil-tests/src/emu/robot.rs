@@ -456,10 +456,7 @@ impl RobotEmulator {
             .round()
             .clamp(0.0, 65535.0) as u16;
         self.sonar_readings.retain(|r| r.disc != echo.disc);
-        self.sonar_readings.push(SonarReading {
-            disc: echo.disc,
-            range,
-        });
+        self.sonar_readings.push(SonarReading { disc: echo.disc, range });
     }
 
     fn sip_cycle(&mut self) {
@@ -664,31 +661,58 @@ mod tests {
         assert_eq!(c.serial_number.as_deref(), Some("EMU0001"));
         assert_eq!(c.four_motors, Some(0));
         assert_eq!((c.rot_vel_top, c.trans_vel_top), (Some(100), Some(500)));
-        assert_eq!((c.rot_acc_top, c.trans_acc_top, c.pwm_max), (Some(100), Some(300), Some(500)));
+        assert_eq!(
+            (c.rot_acc_top, c.trans_acc_top, c.pwm_max),
+            (Some(100), Some(300), Some(500))
+        );
         assert_eq!(c.name.as_deref(), Some("locd-emu"));
-        assert_eq!((c.sip_cycle_ms, c.host_baud, c.aux1_baud), (Some(100), Some(0), Some(0)));
-        assert_eq!((c.has_gripper, c.front_sonar, c.rear_sonar), (Some(0), Some(1), Some(1)));
-        assert_eq!((c.low_battery, c.rev_count, c.watchdog_ms), (Some(110), Some(0), Some(2000)));
-        assert_eq!((c.normal_motor_packets, c.stall_pwm, c.stall_wait_ms), (Some(0), Some(0), Some(0)));
+        assert_eq!(
+            (c.sip_cycle_ms, c.host_baud, c.aux1_baud),
+            (Some(100), Some(0), Some(0))
+        );
+        assert_eq!(
+            (c.has_gripper, c.front_sonar, c.rear_sonar),
+            (Some(0), Some(1), Some(1))
+        );
+        assert_eq!(
+            (c.low_battery, c.rev_count, c.watchdog_ms),
+            (Some(110), Some(0), Some(2000))
+        );
+        assert_eq!(
+            (c.normal_motor_packets, c.stall_pwm, c.stall_wait_ms),
+            (Some(0), Some(0), Some(0))
+        );
         assert_eq!((c.joy_vel, c.joy_rot_vel), (Some(0), Some(0)));
         assert_eq!((c.rot_vel_max, c.trans_vel_max), (Some(100), Some(500)));
         assert_eq!((c.rot_accel, c.rot_decel), (Some(100), Some(100)));
         assert_eq!((c.rot_kp, c.rot_kv, c.rot_ki), (Some(0), Some(0), Some(0)));
         assert_eq!((c.trans_accel, c.trans_decel), (Some(300), Some(300)));
         assert_eq!((c.trans_kp, c.trans_kv, c.trans_ki), (Some(0), Some(0), Some(0)));
-        assert_eq!((c.front_bumps, c.rear_bumps, c.charger_type), (Some(0), Some(0), Some(0)));
+        assert_eq!(
+            (c.front_bumps, c.rear_bumps, c.charger_type),
+            (Some(0), Some(0), Some(0))
+        );
         assert_eq!((c.sonar_cycle, c.reset_baud, c.gyro_type), (Some(40), Some(0), Some(1)));
         assert_eq!((c.drift_factor, c.aux2_baud, c.aux3_baud), (Some(0), Some(0), Some(0)));
         // 1.32 mm per tick on a p2at.
         assert_eq!((c.ticks_per_mm, c.shutdown_voltage), (Some(1), Some(0)));
         assert_eq!(c.firmware_version.as_deref(), Some("locd-emu"));
-        assert_eq!((c.gyro_cw, c.gyro_ccw, c.kinematics_delay_ms), (Some(0), Some(0), Some(0)));
+        assert_eq!(
+            (c.gyro_cw, c.gyro_ccw, c.kinematics_delay_ms),
+            (Some(0), Some(0), Some(0))
+        );
         assert_eq!(
             (c.lat_vel_top, c.lat_acc_top, c.lat_vel_max, c.lat_accel, c.lat_decel),
             (Some(0), Some(0), Some(0), Some(0), Some(0))
         );
-        assert_eq!((c.charge_threshold, c.pdb_port, c.gyro_rate_limit), (Some(0), Some(0), Some(0)));
-        assert_eq!((c.high_temp_shutdown, c.power_bits, c.battery_type), (Some(85), Some(0), Some(0)));
+        assert_eq!(
+            (c.charge_threshold, c.pdb_port, c.gyro_rate_limit),
+            (Some(0), Some(0), Some(0))
+        );
+        assert_eq!(
+            (c.high_temp_shutdown, c.power_bits, c.battery_type),
+            (Some(85), Some(0), Some(0))
+        );
         assert_eq!((c.soc_low, c.soc_shutdown), (Some(0), Some(0)));
         assert_eq!(c.bootloader_version.as_deref(), Some("locd-emu"));
         assert_eq!((c.config_flags, c.gyro_fw_version), (Some(0), Some(0)));

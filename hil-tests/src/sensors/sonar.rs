@@ -69,7 +69,10 @@ impl SonarSettings {
                 return Err(format!("{key} must be a positive number, not {v}"));
             }
         }
-        for (key, v) in [("sonar.noise_m", self.noise_m), ("sonar.noise_fraction", self.noise_fraction)] {
+        for (key, v) in [
+            ("sonar.noise_m", self.noise_m),
+            ("sonar.noise_fraction", self.noise_fraction),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{key} must be zero or positive, not {v}"));
             }
@@ -193,7 +196,12 @@ mod tests {
             vec![Structure {
                 label: "wall".into(),
                 kind: StructureKind::Wall,
-                polygon: vec![[-20.0, distance], [20.0, distance], [20.0, distance + 0.2], [-20.0, distance + 0.2]],
+                polygon: vec![
+                    [-20.0, distance],
+                    [20.0, distance],
+                    [20.0, distance + 0.2],
+                    [-20.0, distance + 0.2],
+                ],
             }],
             vec![],
         )
