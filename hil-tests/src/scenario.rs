@@ -305,6 +305,9 @@ impl Scenario {
             ("robot.beta", r.beta),
             ("robot.slip_tau", r.slip_tau),
             ("robot.turn_slip_tau", r.turn_slip_tau),
+            ("sonar.cone_deg", self.sonar.cone_deg),
+            ("sonar.max_range_m", self.sonar.max_range_m),
+            ("sonar.max_incidence_deg", self.sonar.max_incidence_deg),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -315,6 +318,8 @@ impl Scenario {
             ("robot.quantization_mm_s", r.quantization_mm_s),
             ("robot.slip_sigma", r.slip_sigma),
             ("robot.turn_slip_sigma", r.turn_slip_sigma),
+            ("sonar.noise_m", self.sonar.noise_m),
+            ("sonar.noise_fraction", self.sonar.noise_fraction),
         ];
         for (key, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -333,7 +338,15 @@ impl Scenario {
             }
         }
         self.validate_obstacles()?;
-        self.sonar.validate()?;
+        if !(0.0..=1.0).contains(&self.sonar.dropout) {
+            return Err(format!(
+                "sonar.dropout must be within 0 to 1, not {}",
+                self.sonar.dropout
+            ));
+        }
+        if self.sonar.rays == 0 || self.sonar.cycle_ms == 0 {
+            return Err("sonar.rays and sonar.cycle_ms must be at least 1".into());
+        }
         if let Some(t) = &self.trajectory {
             use crate::trajectory::Segment;
             for (i, s) in t.segments.iter().enumerate() {

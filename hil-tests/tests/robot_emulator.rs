@@ -624,6 +624,15 @@ fn starved_emulator_keeps_ten_sips_a_second() {
     emulator.join().unwrap();
 }
 
+/// Sends `child` SIGTERM; it must exit successfully within 10 s.
+async fn terminate(child: &mut std::process::Child) {
+    let pid = rustix::process::Pid::from_raw(child.id() as i32).expect("pid");
+    rustix::process::kill_process(pid, rustix::process::Signal::TERM).expect("SIGTERM");
+    let exited = wait_for(Duration::from_secs(10), || child.try_wait().ok().flatten().is_some()).await;
+    assert!(exited, "exits on SIGTERM");
+    assert!(child.wait().unwrap().success());
+}
+
 /// Waits for `cond` with a deadline, polling.
 async fn wait_for(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
     let end = Instant::now() + limit;
@@ -718,11 +727,7 @@ async fn locd_emu_serves_robot_gyro_and_gps_links_and_cleans_up_on_sigterm() {
     // answers at once.
     read_board(board, "after seconds unread").await;
 
-    let pid = rustix::process::Pid::from_raw(child.id() as i32).expect("pid");
-    rustix::process::kill_process(pid, rustix::process::Signal::TERM).expect("SIGTERM");
-    let exited = wait_for(Duration::from_secs(10), || child.try_wait().ok().flatten().is_some()).await;
-    assert!(exited, "exits on SIGTERM");
-    assert!(child.wait().unwrap().success());
+    terminate(&mut child).await;
     assert!(!robot.exists() && !gyro.exists() && !gps.exists(), "links removed");
     // Ground truth at 100 Hz for as long as it ran (well under a second here).
     let text = std::fs::read_to_string(&truth).unwrap();
@@ -761,10 +766,7 @@ async fn locd_emu_reports_the_figure5_world_in_its_stats_file() {
     assert_eq!(s.collisions, 0);
     // The robot stands 2 m north of building A's wall: its 0.25 m half length leaves 1.75 m.
     assert!((s.min_clearance_m.unwrap() - 1.75).abs() < 1e-9, "{s:?}");
-    let pid = rustix::process::Pid::from_raw(child.id() as i32).expect("pid");
-    rustix::process::kill_process(pid, rustix::process::Signal::TERM).expect("SIGTERM");
-    assert!(wait_for(Duration::from_secs(10), || child.try_wait().ok().flatten().is_some()).await);
-    assert!(child.wait().unwrap().success());
+    terminate(&mut child).await;
 }
 
 #[test]

@@ -56,37 +56,6 @@ impl Default for SonarSettings {
     }
 }
 
-impl SonarSettings {
-    /// Checks the values; the error names the key.
-    pub fn validate(&self) -> Result<(), String> {
-        let positive = [
-            ("sonar.cone_deg", self.cone_deg),
-            ("sonar.max_range_m", self.max_range_m),
-            ("sonar.max_incidence_deg", self.max_incidence_deg),
-        ];
-        for (key, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{key} must be a positive number, not {v}"));
-            }
-        }
-        for (key, v) in [
-            ("sonar.noise_m", self.noise_m),
-            ("sonar.noise_fraction", self.noise_fraction),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{key} must be zero or positive, not {v}"));
-            }
-        }
-        if !(0.0..=1.0).contains(&self.dropout) {
-            return Err(format!("sonar.dropout must be within 0 to 1, not {}", self.dropout));
-        }
-        if self.rays == 0 || self.cycle_ms == 0 {
-            return Err("sonar.rays and sonar.cycle_ms must be at least 1".into());
-        }
-        Ok(())
-    }
-}
-
 /// One firing's result.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SonarEcho {
