@@ -2,7 +2,7 @@
 
 use crate::clock::Clock;
 use crate::config::Config;
-use crate::devices::robot::MotionCommand;
+use crate::devices::robot::{MotionCommand, RobotChannels, SonarRing};
 use crate::devices::status::DeviceStatus;
 use crate::devices::{gps, gyro, robot, DeviceBatch, DeviceContext, DeviceKind};
 use std::future::Future;
@@ -20,6 +20,8 @@ pub struct DeviceTasks {
     pub statuses: Vec<watch::Receiver<DeviceStatus>>,
     /// The robot's command queue, when a robot is configured. Dropping it does not stop the robot task.
     pub robot_commands: Option<mpsc::Sender<MotionCommand>>,
+    /// The robot's sonar, each disc's newest reading; empty while the sonar is off or no robot is configured.
+    pub sonar: watch::Receiver<SonarRing>,
 }
 
 /// What every device task is started with.
@@ -77,14 +79,27 @@ pub fn spawn(
         tracker,
     };
     let mut robot_commands = None;
+    let (sonar_tx, sonar) = watch::channel(SonarRing::default());
+    // Obstacle avoidance needs the sonar: a configured `[navigation]` switches it on.
+    let robot_config = config.robot.clone().map(|mut r| {
+        r.sonar |= config.navigation.is_some();
+        r
+    });
     let robot = spawner.device(
         DeviceKind::Robot,
-        config.robot.as_ref(),
+        robot_config.as_ref(),
         |c| &c.path,
         |c, ctx| {
             let (tx, commands) = mpsc::channel(MOTION_QUEUE);
             robot_commands = Some(tx);
-            robot::run(c, ctx, commands)
+            robot::run(
+                c,
+                ctx,
+                RobotChannels {
+                    commands,
+                    sonar: sonar_tx,
+                },
+            )
         },
     );
     let gyro = spawner.device(DeviceKind::Gyro, config.gyro.as_ref(), |c| &c.path, gyro::run);
@@ -92,5 +107,6 @@ pub fn spawn(
     DeviceTasks {
         statuses: vec![robot, gyro, gps],
         robot_commands,
+        sonar,
     }
 }

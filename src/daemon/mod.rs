@@ -141,6 +141,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
     drop(measurements_tx);
     // Kept until exit: nothing drives the robot yet, but the queue is the place a controller would.
     let _robot_commands = device_tasks.robot_commands;
+    let _sonar = device_tasks.sonar;
 
     let health = devices.iter().map(|d| (d.borrow().device, d.borrow().state)).collect();
     let (pose_tx, pose_rx) = watch::channel(Arc::new(PoseSnapshot::initial(health)));

@@ -13,12 +13,14 @@
 mod ingest;
 mod motion;
 mod session;
+mod sonar;
 #[cfg(test)]
 mod tests;
 
 pub use ingest::{gyropac_rate, RobotIngest};
 pub use motion::MotionCommand;
 pub use session::RobotLost;
+pub use sonar::{DiscReading, SonarRing};
 
 use crate::devices::port::{check_port, serial_opener};
 use crate::devices::supervisor::supervise;
@@ -30,7 +32,7 @@ use std::future::Future;
 use std::io;
 use std::path::PathBuf;
 use tokio::io::{AsyncRead, AsyncWrite};
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 
 /// The `[robot]` section of the daemon's config.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -51,8 +53,9 @@ pub struct RobotConfig {
     pub request_config: bool,
     /// Send GYRO 1 and emit the factory gyro's GYROpac readings as yaw-rate measurements. Default false.
     pub gyropac: bool,
-    /// Keep the sonar running. Default false: locd does not use it, and 16 readings per SIP fill most of a
-    /// 9600-baud line, so the task sends SONAR 0 after OPEN.
+    /// Keep the sonar running (SONAR 1 after OPEN) and publish its readings. Default false, and SONAR 0 after
+    /// OPEN: 16 readings per SIP fill most of a 9600-baud line. A configured `[navigation]` turns it on, since
+    /// obstacle avoidance needs it.
     pub sonar: bool,
     /// How GYROpac readings become deg/s.
     pub gyropac_constants: GyropacConstants,
@@ -144,24 +147,28 @@ impl Validate for RobotConfig {
     }
 }
 
+/// The robot task's channels beyond its [`DeviceContext`].
+pub struct RobotChannels {
+    /// Motion commands from the rest of the daemon; the latest stays in force.
+    pub commands: mpsc::Receiver<MotionCommand>,
+    /// Each disc's newest sonar reading, replaced after every SIP with readings while the sonar is on.
+    pub sonar: watch::Sender<SonarRing>,
+}
+
 /// Runs the robot task on the configured serial port until `ctx.cancel` fires.
-pub async fn run(config: RobotConfig, ctx: DeviceContext, commands: mpsc::Receiver<MotionCommand>) {
+pub async fn run(config: RobotConfig, ctx: DeviceContext, channels: RobotChannels) {
     let open = serial_opener(config.path.clone(), config.baud);
-    run_with(config, ctx, commands, open).await
+    run_with(config, ctx, channels, open).await
 }
 
 /// Runs the robot task over whatever `connect` opens (the serial port, a TCP bridge to a simulator, an in-memory
 /// pipe in tests). A `NotFound` error means the device is absent.
-pub async fn run_with<S, F, C>(
-    config: RobotConfig,
-    ctx: DeviceContext,
-    mut commands: mpsc::Receiver<MotionCommand>,
-    connect: C,
-) where
+pub async fn run_with<S, F, C>(config: RobotConfig, ctx: DeviceContext, mut channels: RobotChannels, connect: C)
+where
     S: AsyncRead + AsyncWrite + Unpin,
     F: Future<Output = io::Result<S>>,
     C: FnMut() -> F,
 {
-    let mut robot = session::Robot::new(&config, &mut commands);
+    let mut robot = session::Robot::new(&config, &mut channels);
     supervise(&ctx, None, connect, &mut robot).await
 }

@@ -5,6 +5,7 @@
 //! reply (which also names the model) until the next SYNC echo; SIPs outside a session (a stale session streaming
 //! into a new handshake) are not measurements.
 
+use super::sonar::SonarRing;
 use super::{GyropacConstants, RobotConfig};
 use crate::measurement::{GyroRate, GyroSource, Measurement, Seconds, WheelOdometry, WheelSpeeds};
 use p2os::gyropac::{GyroPacket, GYRO_SAMPLE_PERIOD, GYRO_TYPE};
@@ -26,6 +27,8 @@ pub struct RobotIngest {
     session_open: bool,
     malformed: u64,
     sips: u64,
+    /// Present when the sonar is on.
+    sonar: Option<SonarRing>,
 }
 
 /// A GYROpac reading as a yaw rate, deg/s, counter-clockwise positive, relative to the nominal centre.
@@ -50,6 +53,7 @@ impl RobotIngest {
             session_open: false,
             malformed: 0,
             sips: 0,
+            sonar: config.sonar.then(SonarRing::default),
         }
     }
 
@@ -80,7 +84,12 @@ impl RobotIngest {
                 }
             },
             k if StandardSip::is_sip_type(k) && self.session_open => match StandardSip::decode(frame) {
-                Ok(sip) => out.push(Measurement::Wheels(self.wheels(t, &sip))),
+                Ok(sip) => {
+                    if let Some(ring) = &mut self.sonar {
+                        ring.update(&sip.sonar, &self.model);
+                    }
+                    out.push(Measurement::Wheels(self.wheels(t, &sip)))
+                }
                 Err(e) => {
                     self.malformed += 1;
                     tracing::debug!("robot: unreadable SIP: {e}");
@@ -146,6 +155,11 @@ impl RobotIngest {
     }
 
     /// The conversion factors in use (the configured model or the robot's, with the configured overrides).
+    /// Each disc's newest reading, when the sonar is on.
+    pub fn sonar(&self) -> Option<&SonarRing> {
+        self.sonar.as_ref()
+    }
+
     pub fn model(&self) -> &ModelParams {
         &self.model
     }

@@ -1,8 +1,8 @@
 //! One connection to the robot, from an open port to its loss or the daemon's shutdown.
 
 use super::ingest::RobotIngest;
-use super::motion::{Motion, MotionCommand};
-use super::RobotConfig;
+use super::motion::Motion;
+use super::{RobotChannels, RobotConfig};
 use crate::devices::status::wrong_device_message;
 use crate::devices::supervisor::{self, Counts, DeviceSession, Link, LinkError, SessionEnd};
 use crate::devices::DeviceKind;
@@ -10,7 +10,6 @@ use crate::measurement::{Measurement, Seconds};
 use p2os::{Client, ClientConfig, ClientEvent, ClientState, Command, Time};
 use std::time::Duration;
 use tokio::io::{AsyncRead, AsyncWrite, AsyncWriteExt};
-use tokio::sync::mpsc;
 
 /// How long the goodbye (stop and CLOSE) may take at shutdown.
 const GOODBYE_TIMEOUT: Duration = Duration::from_millis(500);
@@ -30,17 +29,17 @@ pub enum RobotLost {
 /// reconnects, the motion command is re-sent on the next session).
 pub(super) struct Robot<'a> {
     config: &'a RobotConfig,
-    commands: &'a mut mpsc::Receiver<MotionCommand>,
+    channels: &'a mut RobotChannels,
     commands_open: bool,
     ingest: RobotIngest,
     motion: Motion,
 }
 
 impl<'a> Robot<'a> {
-    pub(super) fn new(config: &'a RobotConfig, commands: &'a mut mpsc::Receiver<MotionCommand>) -> Self {
+    pub(super) fn new(config: &'a RobotConfig, channels: &'a mut RobotChannels) -> Self {
         Robot {
             config,
-            commands,
+            channels,
             commands_open: true,
             ingest: RobotIngest::new(config),
             motion: Motion::default(),
@@ -52,6 +51,17 @@ impl<'a> Robot<'a> {
             sip_timeout: Duration::from_secs_f64(self.config.sip_timeout),
             request_config: self.config.request_config,
             ..ClientConfig::default()
+        }
+    }
+}
+
+impl Robot<'_> {
+    /// Hands the ring on when a SIP brought new readings.
+    fn publish_sonar(&self) {
+        if let Some(ring) = self.ingest.sonar() {
+            if ring.sip != self.channels.sonar.borrow().sip {
+                self.channels.sonar.send_replace(ring.clone());
+            }
         }
     }
 }
@@ -77,9 +87,7 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Robot<'_> {
         let robot = self;
         let (mut rd, mut wr) = tokio::io::split(stream);
         let mut client = Client::new(robot.client_config(), time(link.now()));
-        if !robot.config.sonar {
-            client.queue(Command::Sonar(false));
-        }
+        client.queue(Command::Sonar(robot.config.sonar));
         if robot.config.gyropac {
             client.queue(Command::Gyro(true));
         }
@@ -163,6 +171,7 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Robot<'_> {
                         let t = link.now();
                         let bytes = &buf[..n];
                         robot.ingest.push(t, bytes, &mut measurements);
+                        robot.publish_sonar();
                         client.handle_input(bytes, time(t));
                         for m in &measurements {
                             if matches!(m, Measurement::Wheels(_)) {
@@ -196,7 +205,7 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Robot<'_> {
                     }
                     Err(end) => return end.widen(),
                 },
-                cmd = robot.commands.recv(), if robot.commands_open => match cmd {
+                cmd = robot.channels.commands.recv(), if robot.commands_open => match cmd {
                     Some(cmd) => robot.motion.set(cmd),
                     None => robot.commands_open = false,
                 },

@@ -29,6 +29,8 @@ struct FakeRobot {
     /// Closes its end of the line after this long.
     hangs_up_after: Option<Duration>,
     gyro_reading: u16,
+    /// Sent in every SIP while the sonar is on.
+    sonar: Vec<p2os::SonarReading>,
 }
 
 impl FakeRobot {
@@ -40,6 +42,7 @@ impl FakeRobot {
             silent_after: None,
             hangs_up_after: None,
             gyro_reading: 500,
+            sonar: Vec::new(),
         }
     }
 }
@@ -79,7 +82,8 @@ async fn fake_robot(stream: DuplexStream, spec: FakeRobot, log: Log) {
                         session.send_gyro(&GyroPacket { readings }).unwrap();
                     }
                     x = x.wrapping_add(50);
-                    session.send_sip(&StandardSip { x, left_vel: spec.left, right_vel: spec.right, ..StandardSip::default() }).unwrap();
+                    let sonar = if session.sonar_enabled() { spec.sonar.clone() } else { Vec::new() };
+                    session.send_sip(&StandardSip { x, left_vel: spec.left, right_vel: spec.right, sonar, ..StandardSip::default() }).unwrap();
                 }
             }
         }
@@ -95,6 +99,7 @@ struct Harness {
     status: watch::Receiver<DeviceStatus>,
     measurements: mpsc::Receiver<Measurement>,
     commands: mpsc::Sender<MotionCommand>,
+    sonar: watch::Receiver<SonarRing>,
     recorded: mpsc::UnboundedReceiver<RecordedChunk>,
     cancel: CancellationToken,
     task: JoinHandle<()>,
@@ -135,8 +140,14 @@ fn start(config: RobotConfig, robots: Vec<FakeRobot>) -> Harness {
         };
         async move { result }
     };
-    let task = tokio::spawn(run_with(config, ctx, crx, connect));
+    let (sonar_tx, sonar) = watch::channel(SonarRing::default());
+    let channels = RobotChannels {
+        commands: crx,
+        sonar: sonar_tx,
+    };
+    let task = tokio::spawn(run_with(config, ctx, channels, connect));
     Harness {
+        sonar,
         status,
         measurements,
         commands,
@@ -393,4 +404,35 @@ fn config_defaults_and_validation() {
         problems("[gyropac_constants]\ncentre = 2000.0"),
         ["gyropac_constants.centre"]
     );
+}
+
+#[tokio::test]
+async fn sonar_is_switched_on_and_its_readings_published_by_disc() {
+    let config = RobotConfig {
+        sonar: true,
+        ..RobotConfig::default()
+    };
+    let robot = FakeRobot {
+        sonar: vec![
+            p2os::SonarReading { disc: 4, range: 2000 },
+            p2os::SonarReading { disc: 15, range: 100 },
+        ],
+        ..FakeRobot::new("p2at")
+    };
+    let mut h = start(config, vec![robot]);
+    h.wait_status("connected", |s| s.state == DeviceState::Connected).await;
+    let ring = tokio::time::timeout(Duration::from_secs(2), h.sonar.wait_for(|r| r.sip >= 3))
+        .await
+        .expect("sonar readings within 2 s")
+        .unwrap()
+        .clone();
+    let readings: Vec<_> = ring.since(ring.sip - 1).collect();
+    assert_eq!(readings.len(), 2, "both discs of the latest SIP");
+    assert!((readings[0].range_m - 2000.0 * 0.268 / 1000.0).abs() < 1e-9);
+    assert_eq!((readings[0].disc.x_m, readings[0].disc.y_m), (0.245, -0.027));
+    assert!((readings[1].disc.theta_rad - 90f64.to_radians()).abs() < 1e-12);
+    assert_eq!(ring.unknown_discs, 0);
+    let h = h.stop().await;
+    assert!(h.robot_commands(0).contains(&Command::Sonar(true)));
+    assert!(!h.robot_commands(0).contains(&Command::Sonar(false)));
 }
