@@ -79,7 +79,7 @@ pub fn spawn(
         tracker,
     };
     let mut robot_commands = None;
-    let (sonar_tx, sonar) = watch::channel(SonarRing::default());
+    let mut sonar = watch::channel(SonarRing::default()).1;
     // Obstacle avoidance needs the sonar: a configured `[navigation]` switches it on.
     let robot_config = config.robot.clone().map(|mut r| {
         r.sonar |= config.navigation.is_some();
@@ -92,14 +92,9 @@ pub fn spawn(
         |c, ctx| {
             let (tx, commands) = mpsc::channel(MOTION_QUEUE);
             robot_commands = Some(tx);
-            robot::run(
-                c,
-                ctx,
-                RobotChannels {
-                    commands,
-                    sonar: sonar_tx,
-                },
-            )
+            let (channels, sonar_rx) = RobotChannels::new(commands);
+            sonar = sonar_rx;
+            robot::run(c, ctx, channels)
         },
     );
     let gyro = spawner.device(DeviceKind::Gyro, config.gyro.as_ref(), |c| &c.path, gyro::run);

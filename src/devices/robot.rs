@@ -155,6 +155,14 @@ pub struct RobotChannels {
     pub sonar: watch::Sender<SonarRing>,
 }
 
+impl RobotChannels {
+    /// The channels around `commands`, with the receiving end of the sonar's.
+    pub fn new(commands: mpsc::Receiver<MotionCommand>) -> (Self, watch::Receiver<SonarRing>) {
+        let (sonar, rx) = watch::channel(SonarRing::default());
+        (RobotChannels { commands, sonar }, rx)
+    }
+}
+
 /// Runs the robot task on the configured serial port until `ctx.cancel` fires.
 pub async fn run(config: RobotConfig, ctx: DeviceContext, channels: RobotChannels) {
     let open = serial_opener(config.path.clone(), config.baud);

@@ -177,7 +177,11 @@ impl Rig {
             ..RobotConfig::default()
         };
         background.push(tokio::spawn(run(gyro_config, gyro_ctx)));
-        background.push(tokio::spawn(robot::run(robot_config, robot_ctx, command_rx)));
+        background.push(tokio::spawn(robot::run(
+            robot_config,
+            robot_ctx,
+            robot::RobotChannels::new(command_rx).0,
+        )));
 
         let truth = Arc::new(Mutex::new(Vec::new()));
         let sampled = truth.clone();

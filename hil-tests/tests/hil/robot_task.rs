@@ -18,7 +18,7 @@ use hil_tests::emu::robot::{RobotEmulator, RobotEmulatorSettings, RobotModel};
 use hil_tests::pty::PtyDevice;
 use hil_tests::world::{RobotSettings, SharedWorld, World};
 use locd::devices::port::open_serial;
-use locd::devices::robot::{run_with, MotionCommand, RobotConfig};
+use locd::devices::robot::{run_with, MotionCommand, RobotChannels, RobotConfig};
 use locd::devices::status::DeviceState;
 use locd::devices::DeviceKind;
 use locd::measurement::{Measurement, WheelSpeeds};
@@ -163,7 +163,7 @@ async fn robot_task_drives_the_emulated_pioneer_on_a_pty() {
             async move { opened }
         }
     };
-    let task = tokio::spawn(run_with(config, ctx, command_rx, connect));
+    let task = tokio::spawn(run_with(config, ctx, RobotChannels::new(command_rx).0, connect));
 
     // Handshake, with the identity a Pioneer 1 AT gives.
     let started = Instant::now();

@@ -140,11 +140,7 @@ fn start(config: RobotConfig, robots: Vec<FakeRobot>) -> Harness {
         };
         async move { result }
     };
-    let (sonar_tx, sonar) = watch::channel(SonarRing::default());
-    let channels = RobotChannels {
-        commands: crx,
-        sonar: sonar_tx,
-    };
+    let (channels, sonar) = RobotChannels::new(crx);
     let task = tokio::spawn(run_with(config, ctx, channels, connect));
     Harness {
         sonar,
