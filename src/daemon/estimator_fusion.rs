@@ -2,6 +2,7 @@
 
 use super::fusion_task::Fusion;
 use crate::fusion::{Estimator, EstimatorConfig};
+use crate::geodesy::Datum;
 use crate::landmarks::Landmark;
 use crate::measurement::Measurement;
 use crate::pose::Pose;
@@ -68,5 +69,9 @@ impl Fusion for EstimatorFusion {
 
     fn mark(&self, label: &str) -> Landmark {
         self.estimator.mark(label)
+    }
+
+    fn datum(&self) -> Option<Datum> {
+        self.estimator.status().gps.datum
     }
 }

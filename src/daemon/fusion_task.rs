@@ -7,6 +7,7 @@ use super::landmark_writer::LandmarkWriter;
 use crate::clock::Clock;
 use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::devices::{DeviceBatch, DeviceKind};
+use crate::geodesy::Datum;
 use crate::landmarks::Landmark;
 use crate::measurement::Measurement;
 use crate::pose::Pose;
@@ -30,6 +31,10 @@ pub trait Fusion: Send + 'static {
     fn report(&self) -> EstimatorReport;
     /// The current pose as a landmark under `label` (its wall-clock `time` is filled in by the task).
     fn mark(&self, label: &str) -> Landmark;
+    /// The datum of the global frame, once there is one (navigation converts waypoints through it).
+    fn datum(&self) -> Option<Datum> {
+        None
+    }
 }
 
 /// Milliseconds on the daemon clock of the fusion loop's latest turn.
@@ -209,13 +214,9 @@ impl<F: Fusion> FusionTask<F> {
             }
         };
         let wall = self.wall_time_of(pose.t);
-        self.pose.send_replace(Arc::new(PoseSnapshot::new(
-            seq,
-            pose,
-            health.clone(),
-            Some(wall),
-            course,
-        )));
+        let mut snapshot = PoseSnapshot::new(seq, pose, health.clone(), Some(wall), course);
+        snapshot.datum = self.fusion.datum();
+        self.pose.send_replace(Arc::new(snapshot));
     }
 
     /// The wall-clock instant of daemon time `t` (now, for a pose with no measurement yet).

@@ -11,18 +11,22 @@ mod device_tasks;
 pub mod estimator_fusion;
 pub mod fusion_task;
 pub mod landmark_writer;
+pub mod navigation_task;
 pub mod systemd;
 
 use crate::clock::Clock;
 use crate::config::Config;
+use crate::devices::robot::{MotionCommand, SonarRing};
 use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::landmarks::{LandmarkError, LandmarkStore, MarkStore};
+use crate::navigation::Navigator;
 use crate::protocol::reply::EstimatorReport;
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::recorder::spawn_recorder;
 use crate::server::{self, ListenError, Listeners, ServerSources};
 use fusion_task::{FusionTask, Heartbeat};
 use landmark_writer::LandmarkWriter;
+use navigation_task::{NavHandle, NavigationTask};
 use std::io;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -139,9 +143,8 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
     let devices = device_tasks.statuses.clone();
     // Only the device tasks send measurements: the fusion task's queue ends when the last device task does.
     drop(measurements_tx);
-    // Kept until exit: nothing drives the robot yet, but the queue is the place a controller would.
-    let _robot_commands = device_tasks.robot_commands;
-    let _sonar = device_tasks.sonar;
+    let robot_commands = device_tasks.robot_commands;
+    let sonar = device_tasks.sonar;
 
     let health = devices.iter().map(|d| (d.borrow().device, d.borrow().state)).collect();
     let (pose_tx, pose_rx) = watch::channel(Arc::new(PoseSnapshot::initial(health)));
@@ -162,6 +165,15 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         landmarks,
     };
     tracker.spawn(fusion.run(cancel.clone()));
+    let _navigation = spawn_navigation(
+        &config,
+        robot_commands,
+        sonar,
+        pose_rx.clone(),
+        clock,
+        &cancel,
+        &tracker,
+    );
 
     let sources = ServerSources {
         pose: pose_rx,
@@ -189,6 +201,34 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
     }
     tracing::info!("stopped");
     Ok(())
+}
+
+/// The navigation task, when `[navigation]` and a robot are configured.
+fn spawn_navigation(
+    config: &Config,
+    robot_commands: Option<mpsc::Sender<MotionCommand>>,
+    sonar: watch::Receiver<SonarRing>,
+    pose: watch::Receiver<Arc<PoseSnapshot>>,
+    clock: Clock,
+    cancel: &CancellationToken,
+    tracker: &TaskTracker,
+) -> Option<NavHandle> {
+    let nav_config = config.navigation.as_ref()?;
+    let Some(commands) = robot_commands else {
+        tracing::warn!("[navigation] is configured but no [robot]: nothing to drive");
+        return None;
+    };
+    // The robot's own limits, when its model is configured; the robot task clamps to the model it finds anyway.
+    let model = config
+        .robot
+        .as_ref()
+        .and_then(|r| r.model.as_deref())
+        .and_then(p2os::ModelParams::lookup);
+    let nav_config = model.map_or_else(|| nav_config.clone(), |m| nav_config.within_model(&m));
+    let (task, handle) = NavigationTask::new(Navigator::new(nav_config), pose, sonar, commands, clock);
+    tracker.spawn(task.run(cancel.clone()));
+    tracing::info!("navigation ready");
+    Some(handle)
 }
 
 /// `robot: connected, gyro: absent (/dev/ttyUSB1), gps: disabled; 2 clients`

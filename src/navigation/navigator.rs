@@ -193,8 +193,13 @@ impl Navigator {
 
     /// Stops the route in progress (it aborts with reason `stopped`); the robot decelerates to a stop.
     pub fn stop(&mut self, t: f64) {
+        self.cancel(t, AbortReason::Stopped);
+    }
+
+    /// Aborts the route in progress for a reason from outside the navigator (a request, the route's client gone).
+    pub fn cancel(&mut self, t: f64, reason: AbortReason) {
         if matches!(self.phase, Phase::Driving(_) | Phase::Stopping(_)) {
-            self.abort(t, AbortReason::Stopped);
+            self.abort(t, reason);
         }
     }
 

@@ -21,6 +21,8 @@ pub enum AbortReason {
     NoTarget { message: String },
     #[error("stopped by request")]
     Stopped,
+    #[error("the client that started the route disconnected")]
+    ClientGone,
 }
 
 /// The 1-sigma semi-major axis of the position ellipse of `pose`'s covariance, metres (NaN for a covariance that

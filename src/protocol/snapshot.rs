@@ -5,6 +5,7 @@ use super::reply::{PoseReply, Reply};
 use super::tpv::TpvReply;
 use crate::devices::status::DeviceState;
 use crate::devices::DeviceKind;
+use crate::geodesy::Datum;
 use crate::pose::Pose;
 use crate::wall_time::iso8601_utc;
 use bytes::Bytes;
@@ -22,6 +23,8 @@ pub struct PoseSnapshot {
     pub devices: BTreeMap<DeviceKind, DeviceState>,
     /// Increases by one per published pose (0 is the initial, empty pose).
     pub seq: u64,
+    /// The datum of the estimator's global frame, once there is one.
+    pub datum: Option<Datum>,
     /// ISO 8601 UTC time of the pose, when the wall clock gave one.
     time: Option<String>,
     /// Track over ground for the TPV line, degrees.
@@ -43,6 +46,7 @@ impl PoseSnapshot {
             pose,
             devices,
             seq,
+            datum: None,
             time: wall.and_then(iso8601_utc),
             track,
             pose_line: OnceLock::new(),
