@@ -11,6 +11,7 @@ use crate::devices::gyro::GyroConfig;
 use crate::devices::robot::RobotConfig;
 use crate::fusion::EstimatorConfig;
 use crate::navigation::NavigationConfig;
+use crate::server::control::ControlConfig;
 use crate::server::ServerConfig;
 use crate::validation::{load_toml, parse_toml, Checker, ConfigError, Validate};
 use serde::{Deserialize, Serialize};
@@ -41,6 +42,9 @@ pub struct Config {
     /// `[navigation]`: limits, gains, obstacle avoidance and safety of driving routes. Absent: locd never drives.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub navigation: Option<NavigationConfig>,
+    /// `[control]`: who may send motion requests on the Unix socket. Absent: nobody.
+    #[serde(default)]
+    pub control: ControlConfig,
 }
 
 /// `[state]`
@@ -73,6 +77,7 @@ impl Validate for Config {
         check.nested("estimator", &self.estimator);
         check.nested("server", &self.server);
         check.nested("state", &self.state);
+        check.nested("control", &self.control);
         if let Some(navigation) = &self.navigation {
             check.nested("navigation", navigation);
         }

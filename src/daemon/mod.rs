@@ -165,7 +165,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         landmarks,
     };
     tracker.spawn(fusion.run(cancel.clone()));
-    let _navigation = spawn_navigation(
+    let nav = spawn_navigation(
         &config,
         robot_commands,
         sonar,
@@ -181,6 +181,8 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         estimator: estimator_rx,
         marks: queries_tx,
         clock,
+        nav,
+        control: server::control::Authoriser::new(&config.control)?,
     };
     let server = server::spawn(listeners, sources, &config.server, cancel.clone(), &tracker);
     spawn_status_reporter(devices.clone(), server.clone(), cancel.clone(), &tracker);

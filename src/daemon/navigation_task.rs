@@ -46,6 +46,8 @@ pub struct NavHandle {
     pub requests: mpsc::Sender<NavRequest>,
     pub status: watch::Receiver<NavStatus>,
     pub events: broadcast::Sender<NavEvent>,
+    /// The tolerance of a waypoint requested without one.
+    pub default_tolerance_m: f64,
 }
 
 pub struct NavigationTask {
@@ -83,6 +85,7 @@ impl NavigationTask {
             requests: requests_tx,
             status: status_rx,
             events: events.clone(),
+            default_tolerance_m: navigator.config().default_tolerance_m,
         };
         let task = NavigationTask {
             navigator,
@@ -176,6 +179,7 @@ impl NavigationTask {
             }
             NavRequest::Stop { reply } => {
                 self.navigator.stop(self.clock.now());
+                self.status.send_replace(self.navigator.status());
                 *lease = None;
                 let _ = reply.send(());
             }

@@ -6,6 +6,7 @@
 //!
 //! This module is pure: request parsing and reply building, no sockets. The server (`crate::server`) does the I/O.
 
+pub mod nav;
 pub mod reply;
 pub mod request;
 pub mod snapshot;

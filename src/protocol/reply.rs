@@ -25,6 +25,11 @@ pub enum Reply {
     Mark(MarkReply),
     Marks(MarksReply),
     Tpv(super::tpv::TpvReply),
+    /// `?NAV;`, a motion request's answer, and the navigator's status while watching
+    Nav(super::nav::NavReply),
+    /// A navigation event while watching (class NAV, with an `event` key)
+    #[serde(rename = "NAV")]
+    NavEvent(super::nav::NavEventReply),
     Error(ErrorReply),
 }
 

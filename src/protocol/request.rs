@@ -20,6 +20,21 @@ pub enum Request {
     Mark(MarkRequest),
     /// `?MARKS;`
     Marks,
+    /// `?GOTO={...}`: drive to one waypoint (authorised clients only)
+    Goto(super::nav::GotoRequest),
+    /// `?ROUTE={"waypoints":[...]}` (authorised clients only)
+    Route(super::nav::RouteRequest),
+    /// `?STOP;`: stop the route in progress (authorised clients only)
+    Stop,
+    /// `?NAV;`: the navigator's status
+    Nav,
+}
+
+impl Request {
+    /// Whether the request moves the robot, or stops it, and so needs authorisation.
+    pub fn is_motion(&self) -> bool {
+        matches!(self, Request::Goto(_) | Request::Route(_) | Request::Stop)
+    }
 }
 
 /// The argument of `?WATCH=`. Fields gpsd clients send that locd does not use (`nmea`, `raw`, `scaled`, `timing`,
@@ -133,6 +148,16 @@ pub fn parse_request(line: &[u8]) -> Result<Request, RequestError> {
         "STATUS" => no_argument("STATUS", argument).map(|_| Request::Status),
         "DEVICES" => no_argument("DEVICES", argument).map(|_| Request::Devices),
         "MARKS" => no_argument("MARKS", argument).map(|_| Request::Marks),
+        "STOP" => no_argument("STOP", argument).map(|_| Request::Stop),
+        "NAV" => no_argument("NAV", argument).map(|_| Request::Nav),
+        "GOTO" => {
+            let arg = argument.ok_or(RequestError::MissingArgument { name: "GOTO" })?;
+            json_argument("GOTO", arg).map(Request::Goto)
+        }
+        "ROUTE" => {
+            let arg = argument.ok_or(RequestError::MissingArgument { name: "ROUTE" })?;
+            json_argument("ROUTE", arg).map(Request::Route)
+        }
         "WATCH" => match argument {
             None => Ok(Request::Watch(None)),
             Some(arg) => {

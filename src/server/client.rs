@@ -1,6 +1,8 @@
 //! One client connection: a reader/dispatcher task and its own writer task, which also streams the pose.
 
+use super::control::Peer;
 use super::line_reader::{Incoming, LineReader};
+use super::nav_requests::{self, NavSession};
 use super::{MarkQuery, Shared};
 use crate::protocol::reply::{DeviceReport, DeviceSummary, DevicesReply, MarksReply, Reply, StatusReply, WatchReply};
 use crate::protocol::request::{parse_request, Request, RequestError, WatchState};
@@ -21,6 +23,7 @@ const MARK_TIMEOUT: Duration = Duration::from_secs(2);
 
 pub(super) fn admit<S>(
     stream: S,
+    peer: Option<Peer>,
     shared: &Arc<Shared>,
     slots: &Arc<Semaphore>,
     cancel: &CancellationToken,
@@ -32,7 +35,7 @@ pub(super) fn admit<S>(
     match slots.clone().try_acquire_owned() {
         Ok(permit) => {
             let cancel = cancel.child_token();
-            tracker.spawn(serve(stream, shared, permit, cancel));
+            tracker.spawn(serve(stream, peer, shared, permit, cancel));
         }
         Err(_) => {
             tracing::warn!("client refused: the maximum number of clients is connected");
@@ -68,8 +71,13 @@ enum WriteEnd {
     TimedOut,
 }
 
-async fn serve<S>(stream: S, shared: Arc<Shared>, permit: OwnedSemaphorePermit, cancel: CancellationToken)
-where
+async fn serve<S>(
+    stream: S,
+    peer: Option<Peer>,
+    shared: Arc<Shared>,
+    permit: OwnedSemaphorePermit,
+    cancel: CancellationToken,
+) where
     S: AsyncRead + AsyncWrite + Send + Unpin + 'static,
 {
     let _permit = permit;
@@ -90,6 +98,7 @@ where
         out,
         watch: WatchState::default(),
         flood: TokenBucket::new(shared.limits.requests_per_second),
+        nav: NavSession { peer, lease: None },
     };
     let end = tokio::select! {
         end = conn.run(read_half, &cancel) => end,
@@ -233,6 +242,7 @@ struct Connection<'a> {
     out: mpsc::Sender<Outgoing>,
     watch: WatchState,
     flood: TokenBucket,
+    nav: NavSession,
 }
 
 impl Connection<'_> {
@@ -356,6 +366,9 @@ impl Connection<'_> {
                     Ok(Err(e)) => Reply::error(format!("mark not stored: {e}")).to_line(),
                     Err(e) => Reply::error(e.to_string()).to_line(),
                 }
+            }
+            request @ (Request::Nav | Request::Goto(_) | Request::Route(_) | Request::Stop) => {
+                nav_requests::answer(request, sources.nav.as_ref(), &sources.control, &mut self.nav).await
             }
             Request::Marks => {
                 let (tx, rx) = oneshot::channel();

@@ -9,8 +9,10 @@
 //! is cut off.
 
 mod client;
+pub mod control;
 pub mod line_reader;
 pub mod listener;
+mod nav_requests;
 
 use crate::clock::Clock;
 use crate::devices::status::DeviceStatus;
@@ -97,6 +99,10 @@ pub struct ServerSources {
     pub estimator: watch::Receiver<EstimatorReport>,
     pub marks: mpsc::Sender<MarkQuery>,
     pub clock: Clock,
+    /// The navigation task, when navigation is configured.
+    pub nav: Option<crate::daemon::navigation_task::NavHandle>,
+    /// Who may send motion requests (`[control]`).
+    pub control: control::Authoriser,
 }
 
 /// Per-client limits, from [`ServerConfig`].
@@ -170,7 +176,12 @@ pub fn spawn(
                     a = unix.listener.accept() => a,
                 };
                 match accepted {
-                    Ok((stream, _)) => client::admit(stream, &shared, &slots, &cancel, &t),
+                    Ok((stream, _)) => {
+                        let peer = control::Peer::of(&stream)
+                            .inspect_err(|e| tracing::warn!("client credentials unreadable: {e}"))
+                            .ok();
+                        client::admit(stream, peer, &shared, &slots, &cancel, &t)
+                    }
                     Err(e) => accept_failed(e).await,
                 }
             }
@@ -189,7 +200,7 @@ pub fn spawn(
                 match accepted {
                     Ok((stream, peer)) if peer.ip().is_loopback() => {
                         let _ = stream.set_nodelay(true);
-                        client::admit(stream, &shared, &slots, &cancel, &t)
+                        client::admit(stream, None, &shared, &slots, &cancel, &t)
                     }
                     Ok((_, peer)) => tracing::warn!(%peer, "refused a TCP client that is not on loopback"),
                     Err(e) => accept_failed(e).await,

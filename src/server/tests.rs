@@ -24,12 +24,26 @@ struct Fixture {
     tracker: TaskTracker,
     handle: ServerHandle,
     tcp: Option<std::net::SocketAddr>,
+    /// What the navigation task sends the robot, when the fixture has one.
+    robot: Option<mpsc::Receiver<crate::devices::robot::MotionCommand>>,
 }
 
 static NEXT: AtomicUsize = AtomicUsize::new(0);
 
 impl Fixture {
     async fn start(tweak: impl FnOnce(&mut ServerConfig)) -> Fixture {
+        Fixture::start_with(tweak, None).await
+    }
+
+    /// With a navigation task (on the fixture's poses, with a datum) and `control` as `[control]`.
+    async fn with_navigation(control: crate::server::control::ControlConfig) -> Fixture {
+        Fixture::start_with(|_| {}, Some(control)).await
+    }
+
+    async fn start_with(
+        tweak: impl FnOnce(&mut ServerConfig),
+        navigation: Option<crate::server::control::ControlConfig>,
+    ) -> Fixture {
         let dir = std::env::temp_dir().join(format!(
             "locd-server-test-{}-{}",
             std::process::id(),
@@ -77,12 +91,32 @@ impl Fixture {
                 }
             });
         }
+        let clock = Clock::new();
+        let (nav, robot_commands, control) = match navigation {
+            None => (None, None, control::Authoriser::default()),
+            Some(control) => {
+                let (commands, robot_commands) = mpsc::channel(64);
+                let (_, sonar) = watch::channel(crate::devices::robot::SonarRing::default());
+                let (task, nav) = crate::daemon::navigation_task::NavigationTask::new(
+                    crate::navigation::Navigator::new(crate::navigation::NavigationConfig::default()),
+                    pose_rx.clone(),
+                    sonar,
+                    commands,
+                    clock,
+                );
+                tracker.spawn(task.run(cancel.clone()));
+                let control = control::Authoriser::new(&control).unwrap();
+                (Some(nav), Some(robot_commands), control)
+            }
+        };
         let sources = ServerSources {
             pose: pose_rx,
             devices: vec![robot],
             estimator,
             marks: marks_tx,
-            clock: Clock::new(),
+            clock,
+            nav,
+            control,
         };
         let listeners = Listeners::acquire(&config).await.unwrap();
         let tcp = listeners.tcp.as_ref().map(|l| l.local_addr().unwrap());
@@ -96,6 +130,7 @@ impl Fixture {
             tracker,
             handle,
             tcp,
+            robot: robot_commands,
         }
     }
 
@@ -470,5 +505,153 @@ async fn clients_that_vanish_are_cleaned_up() {
     }
     let mut c = Client::connect(&f.socket).await;
     assert_eq!(c.request("?STATUS;").await["clients"], 1);
+    f.stop().await;
+}
+
+/// A fresh, certain pose at the datum's origin every 50 ms, for the navigation task.
+fn keep_pose_fresh(pose: watch::Sender<Arc<PoseSnapshot>>, cancel: CancellationToken, clock: Clock) {
+    tokio::spawn(async move {
+        let mut seq = 0;
+        while !cancel.is_cancelled() {
+            seq += 1;
+            let p = Pose {
+                t: clock.now(),
+                ..Pose::default()
+            };
+            let mut snapshot = PoseSnapshot::new(seq, p, BTreeMap::new(), None, None);
+            snapshot.datum = Some(crate::geodesy::Datum {
+                origin: crate::geodesy::Geodetic {
+                    lat: 34.0,
+                    lon: -118.0,
+                    height: 60.0,
+                },
+                y_axis_bearing_deg: 0.0,
+            });
+            pose.send_replace(Arc::new(snapshot));
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+}
+
+async fn robot_commands(f: &mut Fixture, over: Duration) -> Vec<crate::devices::robot::MotionCommand> {
+    let rx = f.robot.as_mut().unwrap();
+    let mut got = Vec::new();
+    let _ = timeout(over, async {
+        while let Some(c) = rx.recv().await {
+            got.push(c);
+        }
+    })
+    .await;
+    got
+}
+
+#[tokio::test]
+async fn motion_requests_need_an_allowed_uid_or_group_and_never_move_the_robot_otherwise() {
+    let me = rustix::process::getuid().as_raw();
+    // Allowed: someone else only. This client is refused.
+    let mut f = Fixture::with_navigation(control::ControlConfig {
+        allowed_uids: vec![me.wrapping_add(1)],
+        allowed_groups: Vec::new(),
+    })
+    .await;
+    keep_pose_fresh(f.pose.clone(), f.cancel.clone(), Clock::new());
+    let mut c = Client::connect(&f.socket).await;
+    for req in [
+        r#"?GOTO={"x":0,"y":10}"#,
+        r#"?ROUTE={"waypoints":[{"x":0,"y":10}]}"#,
+        "?STOP;",
+    ] {
+        let refused = c.request(req).await;
+        assert_eq!(refused["class"], "ERROR", "{req}: {refused}");
+        assert!(
+            refused["message"].as_str().unwrap().starts_with("not authorised"),
+            "{refused}"
+        );
+    }
+    assert!(
+        robot_commands(&mut f, Duration::from_millis(400)).await.is_empty(),
+        "the robot is not commanded"
+    );
+    let nav = c.request("?NAV;").await;
+    assert_eq!(
+        (nav["class"].as_str(), nav["state"].as_str()),
+        (Some("NAV"), Some("idle")),
+        "{nav}"
+    );
+    f.stop().await;
+
+    // Allowed by uid: the GOTO drives, NAV reports it, and closing the connection stops the robot.
+    let mut f = Fixture::with_navigation(control::ControlConfig {
+        allowed_uids: vec![me],
+        allowed_groups: Vec::new(),
+    })
+    .await;
+    keep_pose_fresh(f.pose.clone(), f.cancel.clone(), Clock::new());
+    let mut c = Client::connect(&f.socket).await;
+    let accepted = c.request(r#"?GOTO={"x":0,"y":10,"label":"ahead"}"#).await;
+    assert_eq!(
+        (accepted["class"].as_str(), accepted["state"].as_str()),
+        (Some("NAV"), Some("driving")),
+        "{accepted}"
+    );
+    let driving = robot_commands(&mut f, Duration::from_millis(600)).await;
+    let top = driving
+        .iter()
+        .map(|c| match *c {
+            crate::devices::robot::MotionCommand::Velocity { mm_s, .. } => mm_s,
+            _ => 0.0,
+        })
+        .fold(0.0, f64::max);
+    assert!(top > 50.0, "the robot is driven: {driving:?}");
+    let nav = c.request("?NAV;").await;
+    assert_eq!(nav["waypoint"]["label"], "ahead", "{nav}");
+    assert_eq!(nav["controller"], "dead_reckoning", "{nav}");
+    assert!(
+        (nav["waypoint"]["distance_m"].as_f64().unwrap() - 10.0).abs() < 0.01,
+        "{nav}"
+    );
+    drop(c);
+    let after = robot_commands(&mut f, Duration::from_millis(1000)).await;
+    assert_eq!(
+        after.last(),
+        Some(&crate::devices::robot::MotionCommand::Stop),
+        "{after:?}"
+    );
+    f.stop().await;
+
+    // Allowed by group (this process's primary gid) on the Unix socket; on TCP the same process is refused.
+    let control = control::ControlConfig {
+        allowed_uids: Vec::new(),
+        allowed_groups: vec![rustix::process::getgid().as_raw().to_string()],
+    };
+    let mut f = Fixture::start_with(|c| c.tcp = Some("127.0.0.1:0".parse().unwrap()), Some(control)).await;
+    keep_pose_fresh(f.pose.clone(), f.cancel.clone(), Clock::new());
+    let (r, mut w) = tokio::net::TcpStream::connect(f.tcp.unwrap())
+        .await
+        .unwrap()
+        .into_split();
+    let mut tcp = BufReader::new(r).lines();
+    let _version = timeout(DEADLINE, tcp.next_line()).await.unwrap().unwrap();
+    w.write_all(b"?GOTO={\"x\":0,\"y\":10}\r\n").await.unwrap();
+    let line = timeout(DEADLINE, tcp.next_line()).await.unwrap().unwrap().unwrap();
+    let refused: Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(refused["class"], "ERROR", "{refused}");
+    assert!(
+        refused["message"].as_str().unwrap().contains("only on the Unix socket"),
+        "{refused}"
+    );
+    assert!(
+        robot_commands(&mut f, Duration::from_millis(300)).await.is_empty(),
+        "TCP never moves the robot"
+    );
+    keep_pose_fresh(f.pose.clone(), f.cancel.clone(), Clock::new());
+    let mut c = Client::connect(&f.socket).await;
+    let accepted = c
+        .request(r#"?ROUTE={"waypoints":[{"x":0,"y":10}],"detached":true}"#)
+        .await;
+    assert_eq!(accepted["state"], "driving", "{accepted}");
+    let stopped = c.request("?STOP;").await;
+    assert_eq!(stopped["state"], "aborted", "{stopped}");
+    assert_eq!(stopped["reason"]["kind"], "stopped", "{stopped}");
     f.stop().await;
 }

@@ -1,0 +1,123 @@
+//! Answering the navigation requests: `?NAV;` for anyone, and the motion requests (`GOTO`, `ROUTE`, `STOP`) for
+//! authorised Unix-socket peers only, each accepted or refused one logged with the peer's uid and pid.
+
+use super::control::{Authoriser, Peer};
+use crate::daemon::navigation_task::{NavHandle, NavRequest, RouteLease};
+use crate::protocol::nav::{NavReply, WaypointRequest};
+use crate::protocol::reply::Reply;
+use crate::protocol::request::Request;
+use bytes::Bytes;
+use std::time::Duration;
+use tokio::sync::oneshot;
+
+/// How long a motion request may wait for the navigation task.
+const NAV_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// What a connection keeps for its navigation requests.
+#[derive(Default)]
+pub(super) struct NavSession {
+    /// The client's Unix-socket credentials; none on TCP.
+    pub peer: Option<Peer>,
+    /// Held while a route this client started without `detached` runs; dropped with the connection.
+    pub lease: Option<RouteLease>,
+}
+
+fn status_line(nav: &NavHandle) -> Bytes {
+    Reply::Nav(NavReply {
+        status: nav.status.borrow().clone(),
+    })
+    .to_line()
+}
+
+/// The answer to a navigation request (`Nav`, `Goto`, `Route` or `Stop`).
+pub(super) async fn answer(
+    request: Request,
+    nav: Option<&NavHandle>,
+    authoriser: &Authoriser,
+    session: &mut NavSession,
+) -> Bytes {
+    let Some(nav) = nav else {
+        return Reply::error("navigation is not configured ([navigation] and [robot])").to_line();
+    };
+    if request.is_motion() {
+        let (uid, pid) = (
+            session.peer.as_ref().map(|p| p.uid),
+            session.peer.as_ref().and_then(|p| p.pid),
+        );
+        let what = match &request {
+            Request::Goto(_) => "GOTO",
+            Request::Route(_) => "ROUTE",
+            _ => "STOP",
+        };
+        if let Err(refused) = authoriser.check(session.peer.as_ref()) {
+            tracing::warn!(request = what, ?uid, ?pid, "motion request refused: {refused}");
+            return Reply::error(refused.to_string()).to_line();
+        }
+        tracing::info!(request = what, ?uid, ?pid, "motion request accepted");
+    }
+    let (waypoints, detached) = match request {
+        Request::Nav => return status_line(nav),
+        Request::Stop => {
+            let (reply, done) = oneshot::channel();
+            if let Err(e) = ask(nav, NavRequest::Stop { reply }, done).await {
+                return Reply::error(e).to_line();
+            }
+            session.lease = None;
+            return status_line(nav);
+        }
+        Request::Goto(goto) => (vec![goto.waypoint], goto.detached),
+        Request::Route(route) => (route.waypoints, route.detached),
+        _ => return Reply::error("not a navigation request").to_line(),
+    };
+    let route = match to_waypoints(&waypoints, nav.default_tolerance_m) {
+        Ok(route) => route,
+        Err(e) => return Reply::error(e).to_line(),
+    };
+    let (lease, held) = if detached {
+        (None, None)
+    } else {
+        let (lease, held) = oneshot::channel();
+        (Some(lease), Some(held))
+    };
+    let (reply, answer) = oneshot::channel();
+    match ask(
+        nav,
+        NavRequest::Start {
+            route,
+            lease: held,
+            reply,
+        },
+        answer,
+    )
+    .await
+    {
+        Ok(Ok(())) => {
+            session.lease = lease;
+            status_line(nav)
+        }
+        Ok(Err(e)) => Reply::error(format!("route refused: {e}")).to_line(),
+        Err(e) => Reply::error(e).to_line(),
+    }
+}
+
+fn to_waypoints(
+    requests: &[WaypointRequest],
+    default_tolerance_m: f64,
+) -> Result<Vec<crate::navigation::Waypoint>, String> {
+    requests
+        .iter()
+        .enumerate()
+        .map(|(i, w)| w.waypoint(i, default_tolerance_m).map_err(|e| e.to_string()))
+        .collect()
+}
+
+async fn ask<T>(nav: &NavHandle, request: NavRequest, answer: oneshot::Receiver<T>) -> Result<T, &'static str> {
+    tokio::time::timeout(NAV_TIMEOUT, nav.requests.send(request))
+        .await
+        .map_err(|_| "the navigation task is busy; try again")?
+        .map_err(|_| "navigation has stopped")?;
+    tokio::time::timeout(NAV_TIMEOUT, answer)
+        .await
+        .map_err(|_| "the navigation task did not answer in time")?
+        .map_err(|_| "navigation has stopped")
+}
