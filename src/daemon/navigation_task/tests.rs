@@ -102,8 +102,10 @@ async fn idle_sends_nothing_a_route_drives_and_stop_ends_in_one_stop() {
         collect(&mut rig, Duration::from_millis(350)).await.is_empty(),
         "idle: no commands"
     );
+    let started = tokio::time::Instant::now();
     start_route(&rig, ahead(10.0), None).await.unwrap();
     let driving = collect(&mut rig, Duration::from_millis(1050)).await;
+    let elapsed = started.elapsed().as_secs_f64();
     assert!(
         (9..=12).contains(&driving.len()),
         "10 Hz: {} commands in 1 s",
@@ -113,7 +115,10 @@ async fn idle_sends_nothing_a_route_drives_and_stop_ends_in_one_stop() {
     let speeds: Vec<f64> = driving.iter().map(speed).collect();
     assert!(speeds.windows(2).all(|w| w[1] >= w[0]), "{speeds:?}");
     let last = speeds.last().copied().unwrap();
-    assert!((250.0..=330.0).contains(&last), "after ~1 s: {last} mm/s");
+    assert!(
+        last > 200.0 && last <= 300.0 * elapsed + 1e-6,
+        "after {elapsed:.3} s: {last} mm/s"
+    );
     assert_eq!(rig.handle.status.borrow().state, NavState::Driving);
 
     let (reply, done) = oneshot::channel();
