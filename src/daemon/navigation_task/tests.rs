@@ -116,7 +116,8 @@ async fn idle_sends_nothing_a_route_drives_and_stop_ends_in_one_stop() {
     assert!(speeds.windows(2).all(|w| w[1] >= w[0]), "{speeds:?}");
     let last = speeds.last().copied().unwrap();
     assert!(
-        last > 200.0 && last <= 300.0 * elapsed + 1e-6,
+        // The first update's step covers the period since the idle update before the start.
+        last > 200.0 && last <= 300.0 * (elapsed + PERIOD.as_secs_f64()) + 1e-6,
         "after {elapsed:.3} s: {last} mm/s"
     );
     assert_eq!(rig.handle.status.borrow().state, NavState::Driving);
