@@ -33,6 +33,14 @@ enum Command {
     Mark(cli::client::MarkArgs),
     /// List the landmarks.
     Marks(cli::client::ClientArgs),
+    /// Drive to one waypoint (authorised users; follows it until arrival unless --detached).
+    Goto(cli::nav::GotoArgs),
+    /// Drive a route file (authorised users; follows it until arrival unless --detached).
+    Route(cli::nav::RouteArgs),
+    /// Stop the route in progress (authorised users).
+    Stop(cli::client::ClientArgs),
+    /// Print the navigator's status.
+    Nav(cli::client::ClientArgs),
     /// Calibration fits on data files (docs/calibration.md).
     Calibrate(cli::calibrate::Args),
     /// The estimator offline over a measurement file, one pose per line as JSON (docs/replay.md).
@@ -55,6 +63,10 @@ fn main() -> ExitCode {
         Command::Status(a) => cli::client::status(a),
         Command::Mark(a) => cli::client::mark(a),
         Command::Marks(a) => cli::client::marks(a),
+        Command::Goto(a) => cli::nav::goto(a),
+        Command::Route(a) => cli::nav::route(a),
+        Command::Stop(a) => cli::nav::stop(a),
+        Command::Nav(a) => cli::nav::nav(a),
         Command::Calibrate(a) => cli::calibrate::run(a),
         Command::Replay(a) => cli::replay::run(a),
         Command::Eval(a) => cli::eval::run(a),

@@ -41,13 +41,13 @@ pub struct MarkArgs {
     pub label: String,
 }
 
-struct Session {
+pub(super) struct Session {
     lines: BufReader<UnixStream>,
     out: UnixStream,
 }
 
 impl Session {
-    fn connect(args: &ClientArgs) -> anyhow::Result<Session> {
+    pub(super) fn connect(args: &ClientArgs) -> anyhow::Result<Session> {
         let stream = UnixStream::connect(&args.socket).with_context(|| {
             format!(
                 "connecting to {} (is locd running? --socket PATH)",
@@ -81,7 +81,7 @@ impl Session {
     }
 
     /// Sends `request` and returns the reply, or the daemon's ERROR as an error.
-    fn request(&mut self, request: &str) -> anyhow::Result<(Value, String)> {
+    pub(super) fn request(&mut self, request: &str) -> anyhow::Result<(Value, String)> {
         writeln!(self.out, "{request}").context("writing to the daemon")?;
         let line = self.next_line()?;
         let value: Value = serde_json::from_str(&line)?;
@@ -95,7 +95,7 @@ impl Session {
     }
 }
 
-fn one_shot(args: &ClientArgs, request: &str, show: fn(&Value) -> String) -> anyhow::Result<()> {
+pub(super) fn one_shot(args: &ClientArgs, request: &str, show: fn(&Value) -> String) -> anyhow::Result<()> {
     let mut session = Session::connect(args)?;
     let (reply, line) = session.request(request)?;
     if args.json {

@@ -5,6 +5,7 @@ pub mod client;
 #[cfg(feature = "emulator")]
 pub mod demo;
 pub mod eval;
+pub mod nav;
 pub mod replay;
 pub mod run;
 
