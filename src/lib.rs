@@ -16,6 +16,8 @@ pub mod geodesy;
 pub mod landmarks;
 pub mod measurement;
 pub mod offline;
+#[cfg(feature = "plots")]
+pub mod plot;
 pub mod pose;
 pub mod protocol;
 pub mod recorder;

@@ -26,9 +26,9 @@ pub struct DemoArgs {
     /// A built-in scenario (`locd-emu list`: square, triangle, loop, out-and-back, corridors, outdoor) or a file.
     #[arg(long, default_value = "square")]
     pub scenario: String,
-    /// Where to write the plot of the three techniques against the truth.
-    #[arg(long, default_value = "locd-demo.svg")]
-    pub plot: PathBuf,
+    #[cfg(feature = "plots")]
+    #[command(flatten)]
+    pub figures: crate::plot::figures::FigureArgs,
     /// Keep the run's files (device links, socket, truth, landmarks) in this directory instead of a temporary one.
     #[arg(long)]
     pub dir: Option<PathBuf>,
@@ -125,12 +125,46 @@ async fn run(args: DemoArgs) -> anyhow::Result<()> {
         print_table1(&with_gps.table());
         with_gps
     };
-    std::fs::write(&args.plot, plotted.svg()).with_context(|| format!("writing {}", args.plot.display()))?;
-    println!("plot: {}", args.plot.display());
+    #[cfg(feature = "plots")]
+    {
+        let mut figures = args.figures.clone();
+        if !figures.any() {
+            figures.figures = Some(PathBuf::from("locd-demo"));
+        }
+        let used = if scenario.gps_zones.is_empty() {
+            &dead_reckoning
+        } else {
+            &measurements
+        };
+        let extras = crate::plot::figures::Extras {
+            waypoints: waypoints(&scenario, &plotted.truth),
+        };
+        for path in crate::plot::figures::write(&figures, &scenario.name, &plotted, &config.estimator, used, &extras)? {
+            println!("figure: {}", path.display());
+        }
+    }
     if args.dir.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }
     Ok(())
+}
+
+/// Where the scripted trajectory's straights and arcs end, on the truth: the corners the robot was sent to.
+#[cfg(feature = "plots")]
+fn waypoints(scenario: &Scenario, truth: &[Truth]) -> Vec<(f64, f64)> {
+    use hil_tests::trajectory::Segment;
+    let Some(trajectory) = &scenario.trajectory else {
+        return Vec::new();
+    };
+    let mut t = 0.0;
+    let mut points = Vec::new();
+    for segment in &trajectory.segments {
+        t += segment.duration(&trajectory.limits);
+        if matches!(segment, Segment::Straight { .. } | Segment::Arc { .. }) {
+            points.push(crate::offline::eval::truth_at(truth, t));
+        }
+    }
+    points
 }
 
 /// Table 1 without the error-over-time rows (those are in the plot).

@@ -1,9 +1,9 @@
 //! `locd eval --config FILE --truth TRUTH INPUT`: the paper's three techniques side by side on one input
-//! ([`crate::offline::eval`]): Table 1 and the error over time printed, the Figure 4 style plot written.
+//! ([`crate::offline::eval`]): Table 1 and the error over time printed, the figures (`crate::plot`) written.
 
 use crate::fusion::EstimatorConfig;
 use crate::measurement::Measurement;
-use crate::offline::eval::evaluate;
+use crate::offline::eval::{check_frames, evaluate_in, ScoredFrame};
 use anyhow::Context;
 use locd_types::json_lines::{read_measurements, read_truth};
 use std::path::PathBuf;
@@ -15,18 +15,29 @@ pub struct Args {
     /// Ground truth, one `Truth` JSON object per line.
     #[arg(long)]
     pub truth: PathBuf,
-    /// Writes the three traces and the truth as SVG.
-    #[arg(long)]
-    pub plot: Option<PathBuf>,
+    #[cfg(feature = "plots")]
+    #[command(flatten)]
+    pub figures: crate::plot::figures::FigureArgs,
     /// Leaves out the input's GPS fixes: the indoor runs of Table 1 (the emulator's measurement files carry a fix
     /// every 0.1 s whatever the scenario).
     #[arg(long)]
     pub without_gps: bool,
+    /// The pose compared with the truth: `global` (the default: the global pose where it exists, which needs the
+    /// truth's datum in `[estimator.datum]` when the input has good GPS) or `local` (the dead-reckoned pose, in the
+    /// robot's start frame like the emulator's truth).
+    #[arg(long, value_enum, default_value_t = FrameArg::Global)]
+    pub frame: FrameArg,
     /// Spacing of the error-over-time table, seconds.
     #[arg(long, default_value_t = 1.0)]
     pub interval: f64,
     /// Measurement file (docs/replay.md).
     pub input: PathBuf,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FrameArg {
+    Global,
+    Local,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -41,10 +52,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.without_gps {
         measurements.retain(|m| !matches!(m, Measurement::Gps(_)));
     }
-    let ev = evaluate(&cfg, &measurements, truth, args.interval)?;
+    let frame = match args.frame {
+        FrameArg::Global => ScoredFrame::GlobalWhereKnown,
+        FrameArg::Local => ScoredFrame::Local,
+    };
+    check_frames(&cfg, &measurements, frame).with_context(|| format!("{}", args.config.display()))?;
+    let ev = evaluate_in(&cfg, &measurements, truth, args.interval, frame)?;
     print!("{}", ev.table());
-    if let Some(path) = &args.plot {
-        std::fs::write(path, ev.svg()).with_context(|| format!("{}: cannot write", path.display()))?;
+    #[cfg(feature = "plots")]
+    if args.figures.any() {
+        let title = args
+            .input
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let extras = crate::plot::figures::Extras::default();
+        for path in crate::plot::figures::write(&args.figures, &title, &ev, &cfg, &measurements, &extras)? {
+            println!("figure: {}", path.display());
+        }
     }
     Ok(())
 }

@@ -1,6 +1,6 @@
 //! The paper's three techniques side by side on one input, scored by Table 1's metric (final position error over
-//! distance travelled), with the error over time and a Figure 4 style plot: what `locd eval` and `locd demo` print
-//! and the accuracy tests assert on.
+//! distance travelled), with the error over time and the tracks the figures (`crate::plot`) draw: what `locd eval` and `locd demo`
+//! print and the accuracy tests assert on.
 //!
 //! The techniques differ only in configuration: simple odometry has alpha = beta = 1 and no gyro, calibrated
 //! odometry has the configured alpha and beta and no gyro, the Kalman filter is the configuration as given. All
@@ -9,7 +9,7 @@
 
 use crate::fusion::{Estimator, EstimatorConfig};
 use crate::measurement::Measurement;
-use crate::pose::{Pose, PoseSource};
+use crate::pose::{PlanarPose, Pose, PoseSource};
 use locd_types::Truth;
 use std::fmt::Write as _;
 use thiserror::Error;
@@ -78,6 +78,19 @@ pub struct Run {
     pub final_error: f64,
     /// where the pose's source switched: (t, x, y, now from GPS)
     pub switches: Vec<(f64, f64, f64, bool)>,
+    /// the error against the true distance travelled, with the reported uncertainty, at the track's times
+    pub error_band: Vec<ErrorSample>,
+}
+
+/// One point of a technique's error against distance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ErrorSample {
+    /// true distance travelled, metres
+    pub distance: f64,
+    /// position error, metres
+    pub error: f64,
+    /// twice the reported horizontal uncertainty, 2 sqrt(var x + var y) of the scored pose's covariance, metres
+    pub two_sigma: f64,
 }
 
 /// The evaluation of one input.
@@ -153,19 +166,71 @@ pub fn truth_at(truth: &[Truth], t: f64) -> (f64, f64) {
     (a.x + w * (b.x - a.x), a.y + w * (b.y - a.y))
 }
 
-fn scored_xy(p: &Pose) -> (f64, f64) {
-    match &p.global {
-        Some(g) => (g.pose.x, g.pose.y),
-        None => (p.local.x, p.local.y),
+/// Which of a pose's two positions is compared with the truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ScoredFrame {
+    /// The global pose once it exists, else the local: right when the truth is in the datum's frame.
+    #[default]
+    GlobalWhereKnown,
+    /// Always the dead-reckoned local pose, which starts at the truth's origin facing its +y.
+    Local,
+}
+
+fn scored_xy(p: &Pose, frame: ScoredFrame) -> (f64, f64) {
+    let s = scored(p, frame);
+    (s.x, s.y)
+}
+
+fn scored(p: &Pose, frame: ScoredFrame) -> &PlanarPose {
+    match (&p.global, frame) {
+        (Some(g), ScoredFrame::GlobalWhereKnown) => &g.pose,
+        _ => &p.local,
     }
 }
 
-/// Runs the three techniques over the same measurements.
+/// Why the truth's frame and the poses' cannot be compared.
+#[derive(Debug, Error, PartialEq)]
+#[error(
+    "the input has good GPS fixes but the configuration no datum ([estimator.datum]): the global poses would be in a \
+     frame fixed by the first fix and the GPS track, while the truth is in the robot's start frame, so the errors \
+     would measure the frames' offset. Configure the datum the truth uses, or score the local (dead-reckoned) pose \
+     with --frame local"
+)]
+pub struct FrameMismatch;
+
+/// Refuses to score global poses against local-frame truth: with good GPS and no datum the estimator makes its own
+/// frame from the first fix, which the truth does not share.
+pub fn check_frames(
+    cfg: &EstimatorConfig,
+    measurements: &[Measurement],
+    frame: ScoredFrame,
+) -> Result<(), FrameMismatch> {
+    let good_fix = measurements
+        .iter()
+        .any(|m| matches!(m, Measurement::Gps(f) if f.quality == locd_types::measurement::GpsQuality::Good));
+    if frame == ScoredFrame::GlobalWhereKnown && cfg.datum.is_none() && good_fix {
+        return Err(FrameMismatch);
+    }
+    Ok(())
+}
+
+/// Runs the three techniques over the same measurements, each scored on its global pose where it has one.
 pub fn evaluate(
+    cfg: &EstimatorConfig,
+    measurements: &[Measurement],
+    truth: Vec<Truth>,
+    interval: f64,
+) -> Result<Evaluation, EvalError> {
+    evaluate_in(cfg, measurements, truth, interval, ScoredFrame::GlobalWhereKnown)
+}
+
+/// [`evaluate`], scoring the position `frame` names.
+pub fn evaluate_in(
     cfg: &EstimatorConfig,
     measurements: &[Measurement],
     mut truth: Vec<Truth>,
     interval: f64,
+    frame: ScoredFrame,
 ) -> Result<Evaluation, EvalError> {
     if truth.is_empty() {
         return Err(EvalError::NoTruth);
@@ -194,6 +259,7 @@ pub fn evaluate(
             errors: Vec::new(),
             final_error: 0.0,
             switches: Vec::new(),
+            error_band: Vec::new(),
         };
         let (mut next_track, mut next_error) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
         let mut source = PoseSource::DeadReckoning;
@@ -201,10 +267,16 @@ pub fn evaluate(
         for m in measurements {
             est.handle(m);
             let p = est.pose();
-            let (x, y) = scored_xy(&p);
+            let (x, y) = scored_xy(&p, frame);
             let error = score.add(&truth, p.t, x, y);
             if p.t >= next_track {
                 run.track.push((p.t, x, y));
+                let cov = scored(&p, frame).cov;
+                run.error_band.push(ErrorSample {
+                    distance: distance_at(&truth, p.t),
+                    error,
+                    two_sigma: 2.0 * (cov[0] + cov[4]).max(0.0).sqrt(),
+                });
                 next_track = p.t + 0.1;
             }
             if p.t >= next_error {
@@ -217,7 +289,7 @@ pub fn evaluate(
             }
         }
         let p = est.pose();
-        let (x, y) = scored_xy(&p);
+        let (x, y) = scored_xy(&p, frame);
         run.final_error = score.final_error;
         run.track.push((p.t, x, y));
         runs.push(run);
@@ -257,154 +329,43 @@ impl Evaluation {
         }
         s
     }
+}
 
-    /// The traces like the paper's Figure 4: simple odometry dashed, calibrated dash-dotted, Kalman filter solid,
-    /// truth in grey; where the filter's global pose lost GPS a red cross, where it came back a green circle.
-    pub fn svg(&self) -> String {
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-        let pts = self.runs.iter().flat_map(|r| r.track.iter().map(|&(_, x, y)| (x, y)));
-        for (x, y) in pts.chain(self.truth.iter().map(|t| (t.x, t.y))) {
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-        let span = (x1 - x0).max(y1 - y0).max(1.0) * 1.1;
-        let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
-        let size = 800.0;
-        let margin = 60.0;
-        let scale = (size - 2.0 * margin) / span;
-        let px = |x: f64| margin + (x - cx + span / 2.0) * scale;
-        let py = |y: f64| size - margin - (y - cy + span / 2.0) * scale;
-        let mut s = String::new();
-        let _ = writeln!(
-            s,
-            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{size}" height="{size}" viewBox="0 0 {size} {size}" font-family="sans-serif" font-size="13">"#
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use locd_types::measurement::{GpsFix, GpsQuality};
+    use locd_types::Datum;
+
+    fn fix(quality: GpsQuality) -> Measurement {
+        Measurement::Gps(GpsFix::position(1.0, 34.0, -118.0, 0.8, quality))
+    }
+
+    #[test]
+    fn global_poses_without_a_datum_are_not_scored_against_local_truth() {
+        let cfg = EstimatorConfig::default();
+        let good = [fix(GpsQuality::Good)];
+        assert_eq!(
+            check_frames(&cfg, &good, ScoredFrame::GlobalWhereKnown),
+            Err(FrameMismatch)
         );
-        let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
-        // Grid every 10^k metres, k chosen for 4 to 20 lines.
-        let mut step = 10f64.powf(span.log10().floor() - 1.0);
-        while span / step > 20.0 {
-            step *= 2.0;
-        }
-        let mut g = ((cx - span / 2.0) / step).ceil() * step;
-        while g <= cx + span / 2.0 {
-            let _ = writeln!(
-                s,
-                r##"<line x1="{0:.1}" y1="{1:.1}" x2="{0:.1}" y2="{2:.1}" stroke="#eee"/><text x="{0:.1}" y="{3:.1}" text-anchor="middle" fill="#888">{4}</text>"##,
-                px(g),
-                py(cy - span / 2.0),
-                py(cy + span / 2.0),
-                size - margin + 16.0,
-                g
-            );
-            g += step;
-        }
-        let mut g = ((cy - span / 2.0) / step).ceil() * step;
-        while g <= cy + span / 2.0 {
-            let _ = writeln!(
-                s,
-                r##"<line x1="{0:.1}" y1="{1:.1}" x2="{2:.1}" y2="{1:.1}" stroke="#eee"/><text x="{3:.1}" y="{1:.1}" text-anchor="end" fill="#888">{4}</text>"##,
-                px(cx - span / 2.0),
-                py(g),
-                px(cx + span / 2.0),
-                margin - 6.0,
-                g
-            );
-            g += step;
-        }
-        let poly = |pts: &mut dyn Iterator<Item = (f64, f64)>| {
-            pts.map(|(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
-                .collect::<Vec<_>>()
-                .join(" ")
+        assert!(FrameMismatch.to_string().contains("[estimator.datum]"));
+        assert!(FrameMismatch.to_string().contains("--frame local"));
+        assert_eq!(check_frames(&cfg, &good, ScoredFrame::Local), Ok(()));
+        assert_eq!(
+            check_frames(&cfg, &[fix(GpsQuality::Degraded)], ScoredFrame::GlobalWhereKnown),
+            Ok(())
+        );
+        assert_eq!(check_frames(&cfg, &[], ScoredFrame::GlobalWhereKnown), Ok(()));
+        let with_datum = EstimatorConfig {
+            datum: Some(Datum {
+                lat: 34.0,
+                lon: -118.0,
+                height: 0.0,
+                y_axis_bearing_deg: Some(0.0),
+            }),
+            ..EstimatorConfig::default()
         };
-        let _ = writeln!(
-            s,
-            r##"<polyline fill="none" stroke="#999" stroke-width="4" points="{}"/>"##,
-            poly(
-                &mut self
-                    .truth
-                    .iter()
-                    .step_by(10)
-                    .chain(self.truth.last())
-                    .map(|t| (t.x, t.y))
-            )
-        );
-        let styles = [("#1f4e9c", "8 5"), ("#2a8a2a", "10 4 2 4"), ("#000", "none")];
-        for (r, (colour, dash)) in self.runs.iter().zip(styles) {
-            let _ = writeln!(
-                s,
-                r#"<polyline fill="none" stroke="{colour}" stroke-width="1.6" stroke-dasharray="{dash}" points="{}"/>"#,
-                poly(&mut r.track.iter().map(|&(_, x, y)| (x, y)))
-            );
-        }
-        if let Some(kf) = self.runs.iter().find(|r| r.technique == Technique::KalmanFilter) {
-            for &(_, x, y, gps) in &kf.switches {
-                if gps {
-                    let _ = writeln!(
-                        s,
-                        r#"<circle cx="{:.1}" cy="{:.1}" r="6" fill="none" stroke="green" stroke-width="2"/>"#,
-                        px(x),
-                        py(y)
-                    );
-                } else {
-                    let (a, b) = (px(x), py(y));
-                    let _ = writeln!(
-                        s,
-                        r#"<path d="M{:.1},{:.1} l12,12 m0,-12 l-12,12" stroke="red" stroke-width="2.5"/>"#,
-                        a - 6.0,
-                        b - 6.0
-                    );
-                }
-            }
-        }
-        let legend = [
-            ("#999", "none", format!("ground truth, {:.1} m", self.distance)),
-            (
-                styles[0].0,
-                styles[0].1,
-                format!(
-                    "{}: {:.1}%",
-                    self.runs[0].technique.name(),
-                    100.0 * self.runs[0].relative_error(self.distance)
-                ),
-            ),
-            (
-                styles[1].0,
-                styles[1].1,
-                format!(
-                    "{}: {:.1}%",
-                    self.runs[1].technique.name(),
-                    100.0 * self.runs[1].relative_error(self.distance)
-                ),
-            ),
-            (
-                styles[2].0,
-                styles[2].1,
-                format!(
-                    "{}: {:.1}%",
-                    self.runs[2].technique.name(),
-                    100.0 * self.runs[2].relative_error(self.distance)
-                ),
-            ),
-        ];
-        for (i, (colour, dash, text)) in legend.iter().enumerate() {
-            let y = 20.0 + 18.0 * i as f64;
-            let _ = writeln!(
-                s,
-                r#"<line x1="10" y1="{y}" x2="50" y2="{y}" stroke="{colour}" stroke-width="2" stroke-dasharray="{dash}"/><text x="56" y="{:.0}">{text}</text>"#,
-                y + 4.0
-            );
-        }
-        let _ = writeln!(
-            s,
-            r##"<text x="10" y="{:.0}" fill="red">x GPS lost</text><text x="100" y="{:.0}" fill="green">o GPS back</text><text x="{:.0}" y="{:.0}" text-anchor="end" fill="#888">metres (local frame)</text>"##,
-            20.0 + 18.0 * 4.0 + 4.0,
-            20.0 + 18.0 * 4.0 + 4.0,
-            size - 10.0,
-            size - 10.0
-        );
-        s.push_str("</svg>\n");
-        s
+        assert_eq!(check_frames(&with_datum, &good, ScoredFrame::GlobalWhereKnown), Ok(()));
     }
 }

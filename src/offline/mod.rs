@@ -3,3 +3,4 @@
 
 pub mod eval;
 pub mod replay;
+pub mod signals;
