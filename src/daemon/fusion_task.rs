@@ -1,13 +1,16 @@
 //! The fusion task: the only owner of the estimator. It feeds every measurement to it (handing the chunk each batch
 //! was decoded from to the recorder first, so a recording replays in the estimator's order), publishes the pose (serialized
-//! once) on the watch channel, answers landmark requests, and beats a heartbeat the systemd watchdog checks.
+//! once) on the watch channel, makes the marks landmark requests ask for and hands them to the
+//! [`LandmarkWriter`] without waiting for the disk, and beats a heartbeat the systemd watchdog checks.
 
+use super::landmark_writer::LandmarkWriter;
 use crate::clock::Clock;
 use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::devices::{DeviceBatch, DeviceKind};
+use crate::landmarks::Landmark;
 use crate::measurement::Measurement;
 use crate::pose::Pose;
-use crate::protocol::reply::{EstimatorReport, MarkReport};
+use crate::protocol::reply::EstimatorReport;
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::protocol::tpv::TrackOverGround;
 use crate::recorder::Recorder;
@@ -19,18 +22,14 @@ use std::time::{Duration, SystemTime};
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 
-/// What the fusion task drives: the estimator and the landmark store it marks poses into. Plain synchronous calls;
-/// the implementation does no I/O except persisting landmarks.
+/// What the fusion task drives: the estimator. Plain synchronous calls, no I/O.
 pub trait Fusion: Send + 'static {
     fn handle(&mut self, measurement: &Measurement);
     fn pose(&self) -> Pose;
     /// The estimator's own state for `?STATUS;` (`measurements` is filled in by the task).
     fn report(&self) -> EstimatorReport;
-    /// Stores the current pose under `label`; `time` is the wall-clock time of the mark.
-    fn mark(&mut self, label: &str, time: Option<String>) -> Result<MarkReport, String>;
-    fn marks(&self) -> Vec<MarkReport>;
-    /// Makes everything durable (called at shutdown).
-    fn flush(&mut self) -> Result<(), String>;
+    /// The current pose as a landmark under `label` (its wall-clock `time` is filled in by the task).
+    fn mark(&self, label: &str) -> Landmark;
 }
 
 /// Milliseconds on the daemon clock of the fusion loop's latest turn.
@@ -71,6 +70,8 @@ pub struct FusionTask<F> {
     pub log: Option<mpsc::UnboundedSender<Measurement>>,
     /// `--record`: gets every batch's chunk just before its measurements are handled.
     pub recorder: Option<Recorder>,
+    /// Stores the marks; dropped with the task, which lets it finish the marks queued.
+    pub landmarks: LandmarkWriter,
 }
 
 impl<F: Fusion> FusionTask<F> {
@@ -155,10 +156,6 @@ impl<F: Fusion> FusionTask<F> {
         for w in watchers {
             w.abort();
         }
-        match self.fusion.flush() {
-            Ok(()) => tracing::debug!("estimator state flushed"),
-            Err(e) => tracing::error!("flushing estimator state at shutdown failed: {e}"),
-        }
     }
 
     /// Rebuilds the estimator's report if measurements were handled since the last one (`reported` is the count
@@ -232,20 +229,18 @@ impl<F: Fusion> FusionTask<F> {
         }
     }
 
-    fn answer(&mut self, query: MarkQuery) {
+    fn answer(&self, query: MarkQuery) {
         match query {
             MarkQuery::Mark { label, reply } => {
-                let time = crate::protocol::wall_time::iso8601_utc(SystemTime::now());
-                let result = self.fusion.mark(&label, time);
-                match &result {
-                    Ok(_) => tracing::info!(%label, "landmark marked"),
-                    Err(e) => tracing::warn!(%label, "landmark not stored: {e}"),
-                }
-                let _ = reply.send(result);
+                let mut mark = self.fusion.mark(&label);
+                // Kept with the mark, so ?MARKS shows it after a restart too.
+                mark.time = crate::protocol::wall_time::iso8601_utc(SystemTime::now());
+                self.landmarks.add(mark, reply);
             }
-            MarkQuery::List { reply } => {
-                let _ = reply.send(self.fusion.marks());
-            }
+            MarkQuery::List { reply } => self.landmarks.list(reply),
         }
     }
 }
+
+#[cfg(test)]
+mod tests;
