@@ -24,12 +24,17 @@ pub struct FixPoint {
     pub good: bool,
 }
 
-/// The fixes among `measurements` in the frame of `cfg`'s datum; none without a datum (there is no frame to put
-/// them in that the truth shares).
+/// The fixes among `measurements` with a position (quality good or degraded) in the frame of `cfg`'s datum; none
+/// without a datum (there is no frame to put them in that the truth shares) and none when no fix was good (GPS was
+/// not used).
 pub fn fixes_in_datum_frame(cfg: &EstimatorConfig, measurements: &[Measurement]) -> Vec<FixPoint> {
     let Some(d) = cfg.datum else {
         return Vec::new();
     };
+    let good = |m: &Measurement| matches!(m, Measurement::Gps(f) if f.quality == GpsQuality::Good);
+    if !measurements.iter().any(good) {
+        return Vec::new();
+    }
     let frame = LocalFrame::new(Datum {
         origin: Geodetic {
             lat: d.lat,
@@ -41,7 +46,7 @@ pub fn fixes_in_datum_frame(cfg: &EstimatorConfig, measurements: &[Measurement])
     measurements
         .iter()
         .filter_map(|m| match m {
-            Measurement::Gps(f) => {
+            Measurement::Gps(f) if f.quality != GpsQuality::None => {
                 let p = frame.to_local(&Geodetic {
                     lat: f.lat,
                     lon: f.lon,
@@ -343,7 +348,7 @@ mod tests {
     #[test]
     fn fixes_are_placed_in_the_datum_frame_and_none_without_one() {
         let fix = |lat: f64| Measurement::Gps(GpsFix::position(0.0, lat, 8.0, 0.8, GpsQuality::Good));
-        let ms = vec![fix(47.0), fix(47.0 + 10.0 / 111_200.0)];
+        let mut ms = vec![fix(47.0), fix(47.0 + 10.0 / 111_200.0)];
         assert!(fixes_in_datum_frame(&EstimatorConfig::default(), &ms).is_empty());
         let cfg = EstimatorConfig {
             datum: Some(ConfigDatum {
@@ -355,6 +360,29 @@ mod tests {
             ..EstimatorConfig::default()
         };
         let points = fixes_in_datum_frame(&cfg, &ms);
+        ms.push(Measurement::Gps(GpsFix::position(
+            1.0,
+            0.0,
+            0.0,
+            15.0,
+            GpsQuality::None,
+        )));
+        assert_eq!(
+            fixes_in_datum_frame(&cfg, &ms),
+            points,
+            "a fix without a position is not drawn"
+        );
+        let indoor = [Measurement::Gps(GpsFix::position(
+            1.0,
+            47.0,
+            8.0,
+            15.0,
+            GpsQuality::Degraded,
+        ))];
+        assert!(
+            fixes_in_datum_frame(&cfg, &indoor).is_empty(),
+            "no good fix: GPS was not used"
+        );
         assert_eq!(points.len(), 2);
         assert!(points[0].x.abs() < 1e-6 && points[0].y.abs() < 1e-6, "{:?}", points[0]);
         assert!(
