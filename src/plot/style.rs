@@ -189,14 +189,18 @@ pub fn chart<'a, DB: DrawingBackend>(
     Ok(chart)
 }
 
-/// Draws `points` on `chart` in `look`.
+/// Draws `points` on `chart` in `look`, leaving out points that are not finite (a pose the estimator could not
+/// give has no place on a chart).
 pub fn draw_line<DB: DrawingBackend>(
     chart: &mut Chart<'_, DB>,
     points: impl IntoIterator<Item = (f64, f64)>,
     look: LineLook,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let style = look.colour.stroke_width(look.width);
-    let points: Vec<(f64, f64)> = points.into_iter().collect();
+    let points: Vec<(f64, f64)> = points
+        .into_iter()
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
     match look.dash {
         None => chart.draw_series(LineSeries::new(points, style))?,
         Some((dash, gap)) => chart.draw_series(DashedLineSeries::new(points, dash, gap, style))?,
