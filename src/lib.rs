@@ -23,3 +23,4 @@ pub mod protocol;
 pub mod recorder;
 pub mod server;
 pub mod validation;
+pub mod wall_time;
