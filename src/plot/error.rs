@@ -3,7 +3,7 @@
 //! the filter's centimetres are not flattened by the odometries' metres.
 
 use super::legend::{self, Entry, Sample};
-use super::style::{self, technique_look, Axis, MARGIN};
+use super::style::{self, technique_look, Axis, MARGIN, TITLE};
 use super::Figure;
 use crate::offline::eval::Evaluation;
 use plotters::coord::Shift;
@@ -19,7 +19,6 @@ pub struct ErrorFigure<'a> {
 const WIDTH: u32 = 1100;
 const PANEL: u32 = 240;
 const LEGEND: u32 = 340;
-const TITLE: u32 = 40;
 
 impl Figure for ErrorFigure<'_> {
     fn size(&self) -> (u32, u32) {
@@ -30,10 +29,7 @@ impl Figure for ErrorFigure<'_> {
         &self,
         root: &DrawingArea<DB, Shift>,
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-        root.fill(&WHITE)?;
-        let (title, body) = root.split_vertically(TITLE);
-        style::draw_title(&title, &self.title)?;
-        let (plots, key) = body.split_horizontally(WIDTH - LEGEND);
+        let (plots, key) = style::layout(root, &self.title, LEGEND)?;
         let runs = &self.eval.runs;
         let distance = Axis::new(0.0, self.eval.distance, 10, "distance travelled (m)");
         let mut entries = Vec::new();

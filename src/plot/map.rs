@@ -5,7 +5,7 @@
 use super::legend::{self, Entry, Sample};
 use super::style::{
     self, draw_marker, technique_look, Axis, MarkerKind, GPS_GOOD, GPS_POOR, LOST, MARGIN, MARK, OUTAGE, REGAINED,
-    TRUTH, WAYPOINT, X_LABEL_AREA, Y_LABEL_AREA,
+    TITLE, TRUTH, WAYPOINT, X_LABEL_AREA, Y_LABEL_AREA,
 };
 use super::{Figure, FONT};
 use crate::fusion::EstimatorConfig;
@@ -79,7 +79,6 @@ pub struct MapFigure<'a> {
 const WIDTH: u32 = 1100;
 const HEIGHT: u32 = 800;
 const LEGEND: u32 = 340;
-const TITLE: u32 = 40;
 
 impl MapFigure<'_> {
     fn gps_used(&self) -> bool {
@@ -218,10 +217,7 @@ impl Figure for MapFigure<'_> {
         &self,
         root: &DrawingArea<DB, Shift>,
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-        root.fill(&WHITE)?;
-        let (title, body) = root.split_vertically(TITLE);
-        style::draw_title(&title, &self.title)?;
-        let (plot, key) = body.split_horizontally(WIDTH - LEGEND);
+        let (plot, key) = style::layout(root, &self.title, LEGEND)?;
         let (x, y) = self.axes();
         let mut chart = style::chart(&plot, &x, &y)?;
         if self.gps_used() {
@@ -305,17 +301,21 @@ mod tests {
         (ms, truth)
     }
 
+    fn map_of(eval: &Evaluation) -> MapFigure<'_> {
+        MapFigure {
+            eval,
+            title: "straight".into(),
+            gps_fixes: Vec::new(),
+            waypoints: Vec::new(),
+            marks: Vec::new(),
+        }
+    }
+
     #[test]
     fn the_map_has_equal_metres_per_pixel_on_both_axes() {
         let (ms, truth) = straight_run();
         let eval = evaluate(&EstimatorConfig::default(), &ms, truth, 1.0).unwrap();
-        let map = MapFigure {
-            eval: &eval,
-            title: "t".into(),
-            gps_fixes: Vec::new(),
-            waypoints: Vec::new(),
-            marks: Vec::new(),
-        };
+        let map = map_of(&eval);
         let (x, y) = map.axes();
         let plot_w = (WIDTH - LEGEND - 2 * MARGIN - Y_LABEL_AREA) as f64;
         let plot_h = (HEIGHT - TITLE - 2 * MARGIN - X_LABEL_AREA) as f64;
@@ -328,13 +328,7 @@ mod tests {
     fn gps_appears_in_the_key_only_when_fixes_were_used() {
         let (ms, truth) = straight_run();
         let eval = evaluate(&EstimatorConfig::default(), &ms, truth, 1.0).unwrap();
-        let mut map = MapFigure {
-            eval: &eval,
-            title: "t".into(),
-            gps_fixes: Vec::new(),
-            waypoints: Vec::new(),
-            marks: Vec::new(),
-        };
+        let mut map = map_of(&eval);
         let texts = |m: &MapFigure| m.legend().into_iter().map(|e| e.text).collect::<Vec<_>>();
         assert!(!texts(&map).iter().any(|t| t.contains("GPS")), "{:?}", texts(&map));
         map.gps_fixes = vec![FixPoint {
@@ -397,11 +391,9 @@ mod tests {
         let (ms, truth) = straight_run();
         let eval = evaluate(&EstimatorConfig::default(), &ms, truth, 1.0).unwrap();
         let map = MapFigure {
-            eval: &eval,
-            title: "straight".into(),
-            gps_fixes: Vec::new(),
             waypoints: vec![(0.0, 10.0)],
             marks: vec![("door".into(), 0.0, 5.0)],
+            ..map_of(&eval)
         };
         let dir = std::env::temp_dir().join(format!("locd-plot-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

@@ -2,7 +2,7 @@
 //! device reported it, as the Kalman filter estimated it, and as it truly was.
 
 use super::legend::{self, Entry, Sample};
-use super::style::{self, Axis, LineLook, MARGIN};
+use super::style::{self, Axis, LineLook, MARGIN, TITLE};
 use super::Figure;
 use crate::offline::signals::Signals;
 use locd_types::Truth;
@@ -20,7 +20,6 @@ pub struct SignalsFigure<'a> {
 const WIDTH: u32 = 1100;
 const PANEL: u32 = 260;
 const LEGEND: u32 = 300;
-const TITLE: u32 = 40;
 /// Points per series and panel: more than the pixels across, fewer than would bloat the SVG.
 const POINTS: usize = 4000;
 
@@ -94,10 +93,7 @@ impl Figure for SignalsFigure<'_> {
         &self,
         root: &DrawingArea<DB, Shift>,
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-        root.fill(&WHITE)?;
-        let (title, body) = root.split_vertically(TITLE);
-        style::draw_title(&title, &self.title)?;
-        let (plots, key) = body.split_horizontally(WIDTH - LEGEND);
+        let (plots, key) = style::layout(root, &self.title, LEGEND)?;
         let (t0, t1) = self.time_range();
         let time = Axis::new(t0, t1, 10, "time (s)");
         for (panel, area) in self.panels().into_iter().zip(plots.split_evenly((3, 1))) {

@@ -215,8 +215,31 @@ pub fn thinned<T: Copy>(items: &[T], max: usize) -> impl Iterator<Item = T> + '_
     items.iter().step_by(step).chain(last.map(|i| &items[i])).copied()
 }
 
+/// A figure's drawing area, in pixels from its top left.
+pub type Area<DB> = DrawingArea<DB, Shift>;
+
+/// What drawing on a backend `DB` gives.
+pub type Drawn<T, DB> = Result<T, DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+
+/// Height of the title strip, pixels.
+pub const TITLE: u32 = 40;
+
+/// Clears `root`, writes `title` across its top and returns the area for the data and the key column `legend`
+/// pixels wide at the right.
+pub fn layout<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    legend: u32,
+) -> Drawn<(Area<DB>, Area<DB>), DB> {
+    root.fill(&WHITE)?;
+    let (top, body) = root.split_vertically(TITLE);
+    draw_title(&top, title)?;
+    let width = root.dim_in_pixel().0;
+    Ok(body.split_horizontally(width.saturating_sub(legend)))
+}
+
 /// The title across the top of a figure.
-pub fn draw_title<DB: DrawingBackend>(
+fn draw_title<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     title: &str,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
