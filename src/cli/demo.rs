@@ -2,7 +2,7 @@
 //! drives the Pioneer AT, the gyro board and the NovAtel receiver on pseudo-terminals in this process; the daemon runs
 //! on them exactly as `locd run` would (same tasks, same socket protocol); a client on the socket shows the estimated
 //! pose against ground truth, the GPS state and the devices' health; when the scenario ends, the paper's Table 1 is
-//! computed on the very measurements the daemon handled, and the Figure 4 style plot is written.
+//! computed on the very measurements the daemon handled, and the figures (map, signals, error) are written.
 
 use crate::config::emulated::EmulatedConfig;
 use crate::config::Config;
