@@ -191,7 +191,7 @@ fn scored(p: &Pose, frame: ScoredFrame) -> &PlanarPose {
 /// Why the truth's frame and the poses' cannot be compared.
 #[derive(Debug, Error, PartialEq)]
 #[error(
-    "the input has good GPS fixes but the configuration no datum ([estimator.datum]): the global poses would be in a \
+    "the input has good GPS fixes but the configuration has no datum ([estimator.datum]): the global poses would be in a \
      frame fixed by the first fix and the GPS track, while the truth is in the robot's start frame, so the errors \
      would measure the frames' offset. Configure the datum the truth uses, or score the local (dead-reckoned) pose \
      with --frame local"
