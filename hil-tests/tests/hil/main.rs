@@ -14,6 +14,7 @@ mod device_faults;
 mod gps_outage;
 mod gps_task;
 mod gyro_task;
+mod navigation;
 mod robot_safety;
 mod robot_task;
 mod startup_faults;
