@@ -193,4 +193,4 @@ impl NavigationTask {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

@@ -508,30 +508,7 @@ async fn clients_that_vanish_are_cleaned_up() {
     f.stop().await;
 }
 
-/// A fresh, certain pose at the datum's origin every 50 ms, for the navigation task.
-fn keep_pose_fresh(pose: watch::Sender<Arc<PoseSnapshot>>, cancel: CancellationToken, clock: Clock) {
-    tokio::spawn(async move {
-        let mut seq = 0;
-        while !cancel.is_cancelled() {
-            seq += 1;
-            let p = Pose {
-                t: clock.now(),
-                ..Pose::default()
-            };
-            let mut snapshot = PoseSnapshot::new(seq, p, BTreeMap::new(), None, None);
-            snapshot.datum = Some(crate::geodesy::Datum {
-                origin: crate::geodesy::Geodetic {
-                    lat: 34.0,
-                    lon: -118.0,
-                    height: 60.0,
-                },
-                y_axis_bearing_deg: 0.0,
-            });
-            pose.send_replace(Arc::new(snapshot));
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    });
-}
+use crate::daemon::navigation_task::tests::keep_pose_fresh;
 
 async fn robot_commands(f: &mut Fixture, over: Duration) -> Vec<crate::devices::robot::MotionCommand> {
     let rx = f.robot.as_mut().unwrap();

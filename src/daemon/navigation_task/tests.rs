@@ -13,7 +13,32 @@ struct Rig {
     cancel: CancellationToken,
 }
 
-/// A task whose pose (at the origin of a datum, facing +y, certain) is re-published fresh every 50 ms.
+/// Re-publishes a certain pose at the origin of a datum, facing +y, fresh every 50 ms until `cancel`.
+pub(crate) fn keep_pose_fresh(pose: watch::Sender<Arc<PoseSnapshot>>, cancel: CancellationToken, clock: Clock) {
+    tokio::spawn(async move {
+        let mut seq = 0;
+        while !cancel.is_cancelled() {
+            seq += 1;
+            let p = Pose {
+                t: clock.now(),
+                ..Pose::default()
+            };
+            let mut snapshot = PoseSnapshot::new(seq, p, BTreeMap::new(), None, None);
+            snapshot.datum = Some(Datum {
+                origin: Geodetic {
+                    lat: 34.0,
+                    lon: -118.0,
+                    height: 60.0,
+                },
+                y_axis_bearing_deg: 0.0,
+            });
+            pose.send_replace(Arc::new(snapshot));
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+}
+
+/// A task on a fresh pose ([`keep_pose_fresh`]).
 fn start() -> Rig {
     let clock = Clock::new();
     let (pose_tx, pose) = watch::channel(Arc::new(PoseSnapshot::initial(BTreeMap::new())));
@@ -28,28 +53,7 @@ fn start() -> Rig {
     );
     let cancel = CancellationToken::new();
     tokio::spawn(task.run(cancel.clone()));
-    let publisher_cancel = cancel.clone();
-    tokio::spawn(async move {
-        let mut seq = 0;
-        while !publisher_cancel.is_cancelled() {
-            seq += 1;
-            let pose = Pose {
-                t: clock.now(),
-                ..Pose::default()
-            };
-            let mut snapshot = PoseSnapshot::new(seq, pose, BTreeMap::new(), None, None);
-            snapshot.datum = Some(Datum {
-                origin: Geodetic {
-                    lat: 34.0,
-                    lon: -118.0,
-                    height: 60.0,
-                },
-                y_axis_bearing_deg: 0.0,
-            });
-            pose_tx.send_replace(Arc::new(snapshot));
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    });
+    keep_pose_fresh(pose_tx, cancel.clone(), clock);
     Rig {
         handle,
         commands,
