@@ -1,5 +1,6 @@
-//! `locd eval --config FILE --truth TRUTH INPUT`: the paper's three techniques side by side on one input
-//! ([`crate::offline::eval`]): Table 1 and the error over time printed, the Figure 4 style plot written.
+//! `locd eval --config FILE --truth TRUTH INPUT`: the paper's three techniques and the oracle side by side on one
+//! input ([`crate::offline::eval`]): Table 1 and the error over time printed (or, with `--json`, one object per
+//! technique), the Figure 4 style plot written.
 
 use crate::fusion::EstimatorConfig;
 use crate::measurement::Measurement;
@@ -22,6 +23,10 @@ pub struct Args {
     /// every 0.1 s whatever the scenario).
     #[arg(long)]
     pub without_gps: bool,
+    /// Prints one JSON object per technique and line (technique, distance_m, final_error_m, final_error_pct,
+    /// max_error_m, rms_error_m, final_heading_error_deg) instead of the tables.
+    #[arg(long)]
+    pub json: bool,
     /// Spacing of the error-over-time table, seconds.
     #[arg(long, default_value_t = 1.0)]
     pub interval: f64,
@@ -42,7 +47,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         measurements.retain(|m| !matches!(m, Measurement::Gps(_)));
     }
     let ev = evaluate(&cfg, &measurements, truth, args.interval)?;
-    print!("{}", ev.table());
+    if args.json {
+        print!("{}", ev.json_lines());
+    } else {
+        print!("{}", ev.table());
+    }
     if let Some(path) = &args.plot {
         std::fs::write(path, ev.svg()).with_context(|| format!("{}: cannot write", path.display()))?;
     }
