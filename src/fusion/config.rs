@@ -75,16 +75,20 @@ impl Default for OdometryConfig {
 /// - R = diag(0.832 (mm/s)^2, 0.832 (mm/s)^2, 1e-6 (rad/s)^2): encoder speed noise 0.91 mm/s, gyro noise
 ///   0.001 rad/s (0.057 deg/s). The gyro is trusted 100 times more than the wheels' yaw rate prediction.
 ///
-/// The paper's step is one SIP period, 0.1 s. We step the filter on every gyro sample, so Q is scaled by
-/// dt / `q_reference_step_s` (the process noise is a random walk: its variance grows with time, not with steps).
+/// The paper's step is one SIP period, 0.1 s. We step the filter on every gyro sample, so Q's wheel-speed entries
+/// are scaled by dt / `q_reference_step_s` (the speeds persist between steps and their change is a random walk,
+/// whose variance grows with time, not with steps). Q's yaw-rate entry is not scaled: Phi predicts the yaw rate
+/// afresh at every step from the wheels (equation 6), and its entry is the variance of that prediction's error at
+/// any instant, which does not depend on how often the filter steps (see `PaperModel::step`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct KalmanConfig {
-    /// Diagonal of Q per reference step: [(mm/s)^2, (mm/s)^2, (rad/s)^2]. Default the paper's [1.92, 1.92, 1e-4].
+    /// Diagonal of Q: [(mm/s)^2 per reference step, (mm/s)^2 per reference step, (rad/s)^2 per step]. Default the
+    /// paper's [1.92, 1.92, 1e-4].
     pub q: [f64; 3],
     /// Diagonal of R: [(mm/s)^2, (mm/s)^2, (rad/s)^2]. Default the paper's [0.832, 0.832, 1e-6].
     pub r: [f64; 3],
-    /// The step Q is given for, seconds. Default 0.1 s (the paper's SIP period).
+    /// The step Q's wheel-speed entries are given for, seconds. Default 0.1 s (the paper's SIP period).
     pub q_reference_step_s: f64,
     /// Diagonal of the initial covariance P0, same units as Q. Default equal to the paper's Q.
     pub p0: [f64; 3],

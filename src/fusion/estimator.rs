@@ -6,9 +6,10 @@
 //! where the rate of step k+1 moves the robot from k to k+1).
 //! - With a trusted gyro (bias known, a sample within `gyro.timeout_s`), the filter steps on every gyro sample, the
 //!   fastest sensor and the one that carries the heading: z = [vL, vR] of the latest SIP (held until the next one:
-//!   the robot's controller holds its speeds over a SIP period) and the bias-corrected gyro rate; Q is scaled by the
-//!   step's dt. Each step integrates the pose over the interval since the previous gyro sample with the filtered
-//!   speeds and yaw rate. SIPs only refresh the held speeds.
+//!   the robot's controller holds its speeds over a SIP period) and the bias-corrected gyro rate; Q's wheel-speed
+//!   entries are scaled by the step's dt (`PaperModel::step` says why the yaw rate's is not). Each step integrates
+//!   the pose over the interval since the previous gyro sample with the filtered speeds and yaw rate. SIPs only
+//!   refresh the held speeds.
 //! - Without one (no gyro, gyro silent, or bias still being estimated), each SIP integrates the interval since the
 //!   previous SIP with its calibrated speeds and equation 6's yaw rate (the heading source says which).
 //! - A GPS fix is compared with the dead-reckoned pose extrapolated to the fix's time.

@@ -96,14 +96,26 @@ impl PaperModel {
         SMatrix::<f64, 3, 3>::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, -g, g, 0.0)
     }
 
-    /// One step of the paper's filter: propagate with Q scaled by `q_scale`, then update with z.
+    /// One step of the paper's filter: propagate with the wheel speeds' entries of Q scaled by `wheel_q_scale`
+    /// (the step's length over the reference step), then update with z.
+    ///
+    /// Only the wheel speeds persist from step to step (Phi's identity block), so only their process noise is a
+    /// random walk whose variance grows with the step's length. The yaw rate has no memory in Phi: each step
+    /// predicts it afresh from the wheel speeds by equation 6, and Q's yaw-rate entry is the variance of that
+    /// prediction's error at any instant (skid-steer slip, beta's residual), which a shorter step does not shrink.
+    /// Scaled down with the step, it would tell the filter that the wheels predict the yaw rate better the more
+    /// often it steps: at 100 Hz the gain would leave about 8 % of the wheels' yaw rate in the estimate, against
+    /// the paper's 1 % at 10 Hz, and the heading would take on the wheels' slip.
     pub fn step(
         &self,
         kf: &mut LinearKalman<3>,
         z: &SVector<f64, 3>,
-        q_scale: f64,
+        wheel_q_scale: f64,
     ) -> Result<SVector<f64, 3>, NotPositiveDefinite> {
-        kf.propagate(&self.phi, &(self.q * q_scale));
+        let mut q = self.q;
+        q[(V_LEFT, V_LEFT)] *= wheel_q_scale;
+        q[(V_RIGHT, V_RIGHT)] *= wheel_q_scale;
+        kf.propagate(&self.phi, &q);
         kf.update(z, &self.h, &self.r)
     }
 }
@@ -131,6 +143,25 @@ mod tests {
             "{} vs gyro {gyro}",
             kf.x[YAW_RATE]
         );
+    }
+
+    #[test]
+    fn the_wheels_share_of_the_yaw_rate_does_not_grow_with_the_step_rate() {
+        // The wheels say 0.05 rad/s, the gyro 0: the estimate's share of the wheels' yaw rate at steady state.
+        let beta_l = 1.06 * 1.119 * 600.0;
+        let model = PaperModel::new(beta_l, [1.92, 1.92, 1e-4], [0.832, 0.832, 1e-6]);
+        let wheels_share = |wheel_q_scale: f64| {
+            let mut kf = LinearKalman::new(SVector::zeros(), SMatrix::identity());
+            let z = SVector::<f64, 3>::new(300.0 - 0.025 * beta_l, 300.0 + 0.025 * beta_l, 0.0);
+            for _ in 0..2000 {
+                model.step(&mut kf, &z, wheel_q_scale).unwrap();
+            }
+            kf.x[YAW_RATE] / 0.05
+        };
+        let papers_10_hz = wheels_share(1.0);
+        let ours_100_hz = wheels_share(0.1);
+        assert!(papers_10_hz > 0.005 && papers_10_hz < 0.015, "{papers_10_hz}");
+        assert!(ours_100_hz > 0.005 && ours_100_hz < 0.015, "{ours_100_hz}");
     }
 
     #[test]
