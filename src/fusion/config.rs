@@ -126,6 +126,28 @@ pub struct GyroBiasConfig {
     /// is trusted from the first sample and still stands refined by every still spell. Absent (the default): the
     /// start-up window estimates it.
     pub initial_bias_deg_s: Option<f64>,
+    /// 1-sigma of a configured `initial_bias_deg_s`, deg/s. Default 0.02.
+    pub initial_bias_sigma_deg_s: f64,
+    /// Use the gyro from its first sample, before any rest has measured the bias: the bias starts at 0 with
+    /// `unknown_bias_sigma_deg_s` and is learned on straight stretches and at rests. Default true; false waits for
+    /// the start-up window (heading from the wheels until then).
+    pub trust_before_rest: bool,
+    /// 1-sigma of the bias before anything observed it, deg/s. Default 1.0 (the QRS14's zero-rate output is
+    /// specified to within a few deg/s; the paper measured 0.4).
+    pub unknown_bias_sigma_deg_s: f64,
+    /// How fast the bias wanders, deg/s per square root of second (its variance grows by the square of this per
+    /// second). Default 0.001.
+    pub bias_walk_deg_s_per_sqrt_s: f64,
+    /// A straight stretch observes the bias: the gyro minus the wheels' yaw rate, averaged over this long, seconds.
+    /// Default 10 s (the wheels' slip stays correlated for seconds; shorter means are not independent).
+    pub straight_window_s: f64,
+    /// 1-sigma of the wheels' yaw rate averaged over `straight_window_s` on a straight, deg/s: how far skid-steer
+    /// slip leaves it from the truth. Default 1.2 (measured in the emulated world over seeds 1-3 of corridors:
+    /// 1.4-1.7 deg/s per SIP, 0.8-1.3 over 20 s; docs/estimator.md).
+    pub straight_yaw_sigma_deg_s: f64,
+    /// A sample is on a straight while both the wheels' yaw rate and the bias-corrected gyro stay within this,
+    /// deg/s, and the wheels move. Default 3.
+    pub straight_max_rate_deg_s: f64,
     /// A gyro silent for longer than this, seconds, is no longer used for heading. Default 0.25 s (kept below
     /// `odometry.max_gap_s` so the switch to odometry loses none of the track).
     pub timeout_s: f64,
@@ -142,6 +164,13 @@ impl Default for GyroBiasConfig {
             zupt_window_s: 2.0,
             zupt_weight: 0.5,
             initial_bias_deg_s: None,
+            initial_bias_sigma_deg_s: 0.02,
+            trust_before_rest: true,
+            unknown_bias_sigma_deg_s: 1.0,
+            bias_walk_deg_s_per_sqrt_s: 0.001,
+            straight_window_s: 10.0,
+            straight_yaw_sigma_deg_s: 1.2,
+            straight_max_rate_deg_s: 3.0,
             timeout_s: 0.25,
             wheels_timeout_s: 0.5,
         }
@@ -327,6 +356,12 @@ impl Validate for GyroBiasConfig {
                 format!("must be within the sensor's +-64 deg/s, got {b}")
             });
         }
+        positive(check, "initial_bias_sigma_deg_s", self.initial_bias_sigma_deg_s);
+        positive(check, "unknown_bias_sigma_deg_s", self.unknown_bias_sigma_deg_s);
+        non_negative(check, "bias_walk_deg_s_per_sqrt_s", self.bias_walk_deg_s_per_sqrt_s);
+        positive(check, "straight_window_s", self.straight_window_s);
+        positive(check, "straight_yaw_sigma_deg_s", self.straight_yaw_sigma_deg_s);
+        positive(check, "straight_max_rate_deg_s", self.straight_max_rate_deg_s);
         positive(check, "timeout_s", self.timeout_s);
         positive(check, "wheels_timeout_s", self.wheels_timeout_s);
     }

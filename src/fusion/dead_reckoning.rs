@@ -27,6 +27,8 @@ pub struct Step {
     pub turn: f64,
     pub dt: f64,
     pub heading: StepHeading,
+    /// Heading variance the gyro bias's uncertainty adds over this step, rad^2 (0 without the gyro).
+    pub bias_turn_var: f64,
 }
 
 /// A pose with its covariance over (x m, y m, theta rad).
@@ -57,7 +59,7 @@ impl CovariantPose {
         let g = Matrix3x2::new(-s, -d * c, c, -d * s, 0.0, 1.0);
         let var_distance = noise.distance_sigma_per_sqrt_m.powi(2) * d.abs();
         let var_turn = match step.heading {
-            StepHeading::Gyro => noise.gyro_heading_sigma_per_sqrt_s.powi(2) * step.dt.abs(),
+            StepHeading::Gyro => noise.gyro_heading_sigma_per_sqrt_s.powi(2) * step.dt.abs() + step.bias_turn_var,
             StepHeading::Odometry => {
                 noise.odometry_heading_sigma_per_sqrt_m.powi(2) * d.abs()
                     + noise.odometry_heading_sigma_per_sqrt_rad.powi(2) * step.turn.abs()
@@ -103,6 +105,7 @@ mod tests {
                     turn: 0.0,
                     dt: 50.0 / steps as f64,
                     heading: StepHeading::Gyro,
+                    bias_turn_var: 0.0,
                 };
                 p.advance(&step, &noise);
             }
@@ -136,6 +139,7 @@ mod tests {
                 turn: 0.0,
                 dt: 10.0,
                 heading: StepHeading::Still,
+                bias_turn_var: 0.0,
             },
             &PoseNoiseConfig::default(),
         );

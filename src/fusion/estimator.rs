@@ -88,6 +88,8 @@ pub struct Estimator {
     wheels: Option<HeldWheels>,
     last_gyro: Option<Seconds>,
     heading_source: HeadingSource,
+    /// seconds of motion integrated with the gyro
+    gyro_time: f64,
     /// speeds of the last integration step: axle centre mm/s, yaw rad/s
     v_total: f64,
     yaw_rate: f64,
@@ -115,6 +117,7 @@ impl Estimator {
             wheels: None,
             last_gyro: None,
             heading_source: HeadingSource::Odometry,
+            gyro_time: 0.0,
             v_total: 0.0,
             yaw_rate: 0.0,
             distance: 0.0,
@@ -179,6 +182,10 @@ impl Estimator {
         }
         let still = self.still_at(g.t);
         self.bias.on_sample(g.t, g.rate, still);
+        if let (Some(false), Some(held)) = (still, self.wheels) {
+            self.bias
+                .on_moving_sample(g.t, g.rate, held.rates.yaw_rate.to_degrees());
+        }
         self.last_gyro = Some(g.t);
         self.refresh_heading_source(g.t);
         if self.heading_source != HeadingSource::Gyro {
@@ -222,6 +229,15 @@ impl Estimator {
             (v, x[YAW_RATE], StepHeading::Gyro)
         };
         self.integrate_to(g.t, v, yaw, heading);
+    }
+
+    /// Heading variance over a gyro step of `dt` from the bias's uncertainty: a bias error held over the time the
+    /// gyro has been integrated, T, grows the heading's variance as var(bias) T^2, so a step adds
+    /// var(bias) ((T + dt)^2 - T^2).
+    fn bias_turn_var(&self, dt: f64) -> f64 {
+        let var = self.bias.variance() * (std::f64::consts::PI / 180.0).powi(2);
+        let t = self.gyro_time;
+        var * ((t + dt).powi(2) - t * t)
     }
 
     fn on_fix(&mut self, f: &GpsFix) {
@@ -283,12 +299,21 @@ impl Estimator {
             tracing::warn!(gap_s = dt, "measurement gap; integrating only the first part");
             dt = self.cfg.odometry.max_gap_s;
         }
+        let bias_turn_var = if heading == StepHeading::Gyro {
+            self.bias_turn_var(dt)
+        } else {
+            0.0
+        };
         let step = Step {
             distance: v_mm_s * 1e-3 * dt,
             turn: yaw_rate * dt,
             dt,
             heading,
+            bias_turn_var,
         };
+        if heading == StepHeading::Gyro {
+            self.gyro_time += dt;
+        }
         self.local.advance(&step, &self.cfg.pose_noise);
         self.gps.on_step(&step);
         self.distance += step.distance.abs();

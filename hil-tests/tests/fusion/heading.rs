@@ -11,13 +11,12 @@ fn config() -> EstimatorConfig {
     EstimatorConfig::parse(text, std::path::Path::new("heading.toml")).unwrap()
 }
 
-#[test]
-fn heading_source_follows_the_gyro_and_its_bias() {
+/// The heading sources the estimator goes through on a run whose gyro stops at 12 s (unplugged).
+fn heading_sources(cfg: EstimatorConfig) -> (Vec<HeadingSource>, Estimator) {
     let (ms, _) = generate(&indoor(vec![wait(6.0), straight(2.0), turn(90.0), straight(2.0)], 8));
-    let mut est = Estimator::new(config());
+    let mut est = Estimator::new(cfg);
     assert_eq!(est.pose().heading_source, HeadingSource::Odometry);
     let mut seen = Vec::new();
-    // The gyro stops at 12 s (unplugged).
     for m in ms
         .iter()
         .filter(|m| !(matches!(m, Measurement::Gyro(_)) && m.t() > 12.0))
@@ -28,7 +27,22 @@ fn heading_source_follows_the_gyro_and_its_bias() {
             seen.push(h);
         }
     }
-    // The first gyro sample comes before the first SIP: the bias is pending from the start.
+    (seen, est)
+}
+
+#[test]
+fn heading_source_follows_the_gyro_and_its_bias() {
+    // By default the gyro is used from its first sample, before the rest has measured the bias.
+    let (seen, est) = heading_sources(config());
+    assert_eq!(seen, vec![HeadingSource::Gyro, HeadingSource::Odometry]);
+    assert_eq!(est.status().gyro_bias.state, GyroBiasState::Known);
+    assert_eq!(est.status().gaps, 0, "the switch to odometry lost no interval");
+    assert!(est.status().filter.is_none());
+
+    // Waiting for the rest: the first gyro sample comes before the first SIP, so the bias is pending from the start.
+    let mut waiting = config();
+    waiting.gyro.trust_before_rest = false;
+    let (seen, est) = heading_sources(waiting);
     assert_eq!(
         seen,
         vec![
