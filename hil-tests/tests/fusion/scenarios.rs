@@ -80,3 +80,26 @@ fn outdoor_scenario_file_stays_within_2_percent_and_never_jumps_at_a_switch() {
     assert!(kf.relative_error(ev.distance) <= 0.02, "{report}");
     assert_no_jump_into_dead_reckoning(cfg, &ms);
 }
+
+#[test]
+fn starting_on_the_move_the_gyro_with_an_unknown_bias_beats_waiting_for_the_rest_with_the_wheels() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/hil-tests/scenarios/start-moving.toml");
+    let s = Scenario::load(path).unwrap();
+    let (mut ms, truth) = generate(&s, 1);
+    ms.retain(|m| !matches!(m, Measurement::Gps(_)));
+    let mut cfg = calibrated_config();
+    cfg.gyro.initial_bias_deg_s = None;
+    let at_once = evaluate(&cfg, &ms, truth.clone(), 10.0).unwrap();
+    cfg.gyro.trust_before_rest = false;
+    let waiting = evaluate(&cfg, &ms, truth, 10.0).unwrap();
+    let pct = |ev: &locd::offline::eval::Evaluation, i: usize| 100.0 * ev.runs[i].relative_error(ev.distance);
+    let report = format!(
+        "start-moving seed 1: Kalman at once {:.2} %, waiting {:.2} %, oracle {:.2} %",
+        pct(&at_once, 2),
+        pct(&waiting, 2),
+        pct(&at_once, 3)
+    );
+    eprintln!("{report}");
+    assert!(pct(&at_once, 2) < 0.7 * pct(&waiting, 2), "{report}");
+    assert!(pct(&at_once, 3) < pct(&at_once, 2), "{report}");
+}
