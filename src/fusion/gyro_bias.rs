@@ -256,7 +256,21 @@ impl GyroBiasEstimator {
     }
 
     fn end_spell(&mut self, t: f64) {
-        if self.spell.take().is_some() && self.state == GyroBiasState::Estimating {
+        let Some(spell) = self.spell.take() else { return };
+        if self.state == GyroBiasState::Estimating {
+            // A rest too short for the window still measures the bias far better than driving does: its samples
+            // are an observation like the window's, once there are enough of them to trust their spread.
+            if spell.n >= MIN_REST_SAMPLES {
+                let spread = spell.spread();
+                observe(
+                    &mut self.mean,
+                    &mut self.var,
+                    spell.mean(),
+                    spread * spread / spell.n as f64,
+                );
+                self.spread = Some(spread);
+                self.samples = spell.n;
+            }
             self.restarts += 1;
             self.state = GyroBiasState::WaitingForStill;
             tracing::warn!(
@@ -267,6 +281,10 @@ impl GyroBiasEstimator {
         }
     }
 }
+
+/// Samples an interrupted start-up rest needs before it counts as an observation of the bias: fewer, and their
+/// spread (the observation's variance) is itself too uncertain to weigh them by.
+const MIN_REST_SAMPLES: u64 = 30;
 
 /// A scalar Kalman update of an estimate (`mean`, `var`) with an observation `z` of variance `r`.
 fn observe(mean: &mut f64, var: &mut f64, z: f64, r: f64) {
@@ -456,5 +474,25 @@ mod tests {
         // The rest's samples all read 0.41: its variance is 0, so it takes over entirely.
         assert!((est.bias().unwrap() - 0.41).abs() < 1e-12, "{:?}", est.bias());
         assert!(est.status().sigma_deg_s < 1e-3);
+    }
+
+    #[test]
+    fn a_rest_cut_short_before_the_window_still_observes_the_bias() {
+        let mut est = GyroBiasEstimator::new(&cfg());
+        let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+        let noise = Normal::new(0.0, 0.05).unwrap();
+        // 3 s still (2.4 s of usable samples), then driving off: the 5 s window never completes.
+        let mut t = 0.0;
+        while t < 3.0 {
+            est.on_sample(t, 0.4 + noise.sample(&mut rng), Some(true));
+            t += 0.01;
+        }
+        est.on_sample(t, 0.4, Some(false));
+        let status = est.status();
+        assert_eq!(status.state, GyroBiasState::WaitingForStill);
+        assert_eq!(status.restarts, 1);
+        assert!((est.bias().unwrap() - 0.4).abs() < 0.015, "{:?}", est.bias());
+        // About 0.05 / sqrt(240) deg/s.
+        assert!(status.sigma_deg_s > 0.002 && status.sigma_deg_s < 0.005, "{status:?}");
     }
 }
