@@ -17,6 +17,8 @@ pub mod landmarks;
 pub mod measurement;
 pub mod navigation;
 pub mod offline;
+#[cfg(feature = "plots")]
+pub mod plot;
 pub mod pose;
 pub mod protocol;
 pub mod recorder;

@@ -92,14 +92,14 @@ fn starting_on_the_move_the_gyro_with_an_unknown_bias_beats_waiting_for_the_rest
     let at_once = evaluate(&cfg, &ms, truth.clone(), 10.0).unwrap();
     cfg.gyro.trust_before_rest = false;
     let waiting = evaluate(&cfg, &ms, truth, 10.0).unwrap();
-    let pct = |ev: &locd::offline::eval::Evaluation, i: usize| 100.0 * ev.runs[i].relative_error(ev.distance);
+    let kalman = |ev: &locd::offline::eval::Evaluation| 100.0 * ev.runs[2].relative_error(ev.distance);
+    let oracle = 100.0 * at_once.oracle.relative_error(at_once.distance);
     let report = format!(
-        "start-moving seed 1: Kalman at once {:.2} %, waiting {:.2} %, oracle {:.2} %",
-        pct(&at_once, 2),
-        pct(&waiting, 2),
-        pct(&at_once, 3)
+        "start-moving seed 1: Kalman at once {:.2} %, waiting {:.2} %, oracle {oracle:.2} %",
+        kalman(&at_once),
+        kalman(&waiting),
     );
     eprintln!("{report}");
-    assert!(pct(&at_once, 2) < 0.7 * pct(&waiting, 2), "{report}");
-    assert!(pct(&at_once, 3) < pct(&at_once, 2), "{report}");
+    assert!(kalman(&at_once) < 0.7 * kalman(&waiting), "{report}");
+    assert!(oracle < kalman(&at_once), "{report}");
 }
