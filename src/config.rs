@@ -10,9 +10,11 @@ use crate::devices::gps::GpsConfig;
 use crate::devices::gyro::GyroConfig;
 use crate::devices::robot::RobotConfig;
 use crate::fusion::EstimatorConfig;
+use crate::server::listener::resolve_group;
 use crate::server::ServerConfig;
 use crate::validation::{load_toml, parse_toml, Checker, ConfigError, Validate};
 use serde::{Deserialize, Serialize};
+use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 
 /// The whole file. A device section that is absent leaves that device out of the run (state `disabled`).
@@ -69,6 +71,15 @@ impl Validate for Config {
         check.nested("estimator", &self.estimator);
         check.nested("server", &self.server);
         check.nested("state", &self.state);
+        let paths = self.device_paths();
+        for (i, (key, path)) in paths.iter().enumerate() {
+            if let Some((first, _)) = paths[..i].iter().find(|(_, p)| p == path) {
+                // Two tasks on one port would each take the other's bytes (or fail on the port's lock).
+                check.require(key, false, || {
+                    format!("{} is also {first}: each device needs its own port", path.display())
+                });
+            }
+        }
     }
 }
 
@@ -120,6 +131,63 @@ impl Config {
     /// Reads, deserializes and validates `path`.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         load_toml(path)
+    }
+
+    /// [`Config::load`], then the checks that depend on this machine: the group exists, no device path is a
+    /// directory, no two device paths lead to the same file. `run` and `check-config` load this way, so a config that
+    /// passes `check-config` starts, and one that cannot start exits with the configuration status.
+    pub fn load_for_this_host(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::unreadable(path, &e))?;
+        let config = Config::parse(&text, path)?;
+        let mut check = Checker::default();
+        config.check_host(&mut check);
+        check.first_problem(&text, path)?;
+        Ok(config)
+    }
+
+    fn check_host(&self, check: &mut Checker) {
+        if let Some(group) = &self.server.group {
+            check.section("server", |check| {
+                if let Err(e) = resolve_group(group) {
+                    check.require("group", false, || e.to_string());
+                }
+            });
+        }
+        let paths = self.device_paths();
+        for (i, (key, path)) in paths.iter().enumerate() {
+            // Absent is fine: the supervisor waits for a device that is not plugged in yet.
+            let Ok(metadata) = std::fs::metadata(path) else {
+                continue;
+            };
+            check.require(key, !metadata.is_dir(), || {
+                format!("{} is a directory, not a serial device", path.display())
+            });
+            // Links such as /dev/serial/by-id/... name the same port as /dev/ttyUSB0.
+            let same_file = |other: &Path| {
+                std::fs::metadata(other).is_ok_and(|m| (m.dev(), m.ino()) == (metadata.dev(), metadata.ino()))
+            };
+            if let Some((first, other)) = paths[..i].iter().find(|(_, other)| same_file(other)) {
+                check.require(key, false, || {
+                    format!(
+                        "{} is the same port as {first} ({}): each device needs its own port",
+                        path.display(),
+                        other.display()
+                    )
+                });
+            }
+        }
+    }
+
+    /// The configured devices' ports, with their dotted keys; empty when no device is configured.
+    pub fn device_paths(&self) -> Vec<(&'static str, &Path)> {
+        [
+            self.robot.as_ref().map(|r| ("robot.path", r.path.as_path())),
+            self.gyro.as_ref().map(|g| ("gyro.path", g.path.as_path())),
+            self.gps.as_ref().map(|g| ("gps.path", g.path.as_path())),
+        ]
+        .into_iter()
+        .flatten()
+        .collect()
     }
 
     /// Deserializes and validates `text`, reporting problems against `file`.
@@ -236,6 +304,75 @@ mod tests {
                 "{file} configures the devices"
             );
         }
+    }
+
+    #[test]
+    fn a_duplicate_key_is_named() {
+        let e = err("[server]\nmode = 0o600\nmode = 0o660\n");
+        assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("server.mode")), "{e}");
+        assert_eq!(e.to_string(), "test.toml:3:1: server.mode: duplicate key");
+        let e = err("[gps]\nbaud = 9600\n[estimator]\n[gps]\n");
+        assert_eq!(e.key.as_deref(), Some("gps"), "{e}");
+    }
+
+    #[test]
+    fn two_devices_on_one_path_are_refused_with_both_keys() {
+        let e = err("[robot]\npath = \"/dev/ttyS0\"\n[gps]\npath = \"/dev/ttyS0\"\n");
+        assert_eq!((e.line, e.key.as_deref()), (Some(4), Some("gps.path")), "{e}");
+        assert!(e.message.contains("/dev/ttyS0 is also robot.path"), "{e}");
+    }
+
+    /// `locd.toml` holding `text` (`$DIR` standing for its directory) in a fresh directory.
+    fn config_file(name: &str, text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("locd-config-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("locd.toml");
+        std::fs::write(&path, text.replace("$DIR", &dir.display().to_string())).unwrap();
+        path
+    }
+
+    #[test]
+    fn a_group_that_does_not_exist_is_a_config_error_on_this_host() {
+        let path = config_file(
+            "group",
+            "[server]\nsocket = \"/tmp/x.sock\"\ngroup = \"nosuchgroup-locd\"\n",
+        );
+        assert!(Config::load(&path).is_ok(), "the file alone is valid");
+        let e = Config::load_for_this_host(&path).unwrap_err();
+        assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("server.group")), "{e}");
+        assert!(e.message.contains("\"nosuchgroup-locd\" does not exist"), "{e}");
+        let path = config_file("gid", "[server]\ngroup = \"0\"\n");
+        assert_eq!(
+            Config::load_for_this_host(&path).unwrap().server.group.as_deref(),
+            Some("0")
+        );
+    }
+
+    #[test]
+    fn a_directory_or_a_second_name_for_a_port_is_refused_on_this_host() {
+        let path = config_file("dir", "[robot]\npath = \"$DIR\"\n");
+        let e = Config::load_for_this_host(&path).unwrap_err();
+        assert_eq!((e.line, e.key.as_deref()), (Some(2), Some("robot.path")), "{e}");
+        assert!(e.message.ends_with("is a directory, not a serial device"), "{e}");
+
+        let path = config_file(
+            "link",
+            "[gyro]\npath = \"$DIR/ttyUSB1\"\n[gps]\npath = \"$DIR/by-id\"\n[robot]\npath = \"$DIR/absent\"\n",
+        );
+        let dir = path.parent().unwrap();
+        std::fs::write(dir.join("ttyUSB1"), "").unwrap();
+        std::os::unix::fs::symlink(dir.join("ttyUSB1"), dir.join("by-id")).unwrap();
+        let e = Config::load_for_this_host(&path).unwrap_err();
+        assert_eq!((e.line, e.key.as_deref()), (Some(4), Some("gps.path")), "{e}");
+        assert!(e.message.contains("is the same port as gyro.path"), "{e}");
+        std::fs::remove_file(dir.join("by-id")).unwrap();
+        let config = Config::load_for_this_host(&path).unwrap();
+        assert_eq!(
+            config.device_paths().len(),
+            3,
+            "an absent device is waited for, not refused"
+        );
     }
 
     #[test]

@@ -115,6 +115,22 @@ impl Checker {
     pub fn problems(&self) -> &[(String, String)] {
         &self.problems
     }
+
+    /// The first problem as an error located in `text`, the document the checked values came from.
+    pub fn first_problem(&self, text: &str, file: &Path) -> Result<(), ConfigError> {
+        let Some((key, message)) = self.problems.first() else {
+            return Ok(());
+        };
+        let span = locate_key(text, key);
+        let (line, column) = span.map(|s| line_column(text, s.start)).unzip();
+        Err(ConfigError {
+            file: file.to_path_buf(),
+            line,
+            column,
+            key: Some(key.clone()),
+            message: message.clone(),
+        })
+    }
 }
 
 /// Deserializes and validates a whole TOML document, reporting the first problem against `file`.
@@ -122,17 +138,7 @@ pub fn parse_toml<T: DeserializeOwned + Validate>(text: &str, file: &Path) -> Re
     let value: T = toml::from_str(text).map_err(|e| serde_error(text, file, &e))?;
     let mut check = Checker::default();
     value.validate(&mut check);
-    if let Some((key, message)) = check.problems().first() {
-        let span = locate_key(text, key);
-        let (line, column) = span.map(|s| line_column(text, s.start)).unzip();
-        return Err(ConfigError {
-            file: file.to_path_buf(),
-            line,
-            column,
-            key: Some(key.clone()),
-            message: message.clone(),
-        });
-    }
+    check.first_problem(text, file)?;
     Ok(value)
 }
 
@@ -165,7 +171,11 @@ fn serde_error(text: &str, file: &Path, e: &toml::de::Error) -> ConfigError {
         });
     }
     if key.is_none() {
-        key = span.and_then(|s| key_at(text, s));
+        key = span.clone().and_then(|s| key_at(text, s));
+    }
+    // A document with a duplicate key does not parse, so `key_at` finds nothing; the span is the second key.
+    if key.is_none() && message == "duplicate key" {
+        key = span.and_then(|s| duplicate_key_at(text, s));
     }
     ConfigError {
         file: file.to_path_buf(),
@@ -207,6 +217,28 @@ fn key_at(text: &str, span: Range<usize>) -> Option<String> {
         break;
     }
     (!path.is_empty()).then(|| path.join("."))
+}
+
+/// The dotted path of the key written at `span`: the table header above it, then the key as written.
+fn duplicate_key_at(text: &str, span: Range<usize>) -> Option<String> {
+    let written = text.get(span.clone())?.trim().trim_matches(['[', ']']).trim();
+    if written.is_empty() {
+        return None;
+    }
+    let line_start = text.get(..span.start)?.rfind('\n').map_or(0, |i| i + 1);
+    // A duplicate table: its header is the whole key.
+    if text[line_start..].trim_start().starts_with('[') {
+        return Some(written.to_string());
+    }
+    // Otherwise the key is in the table whose `[table]` or `[[array]]` header comes last before it.
+    let table = text[..line_start].lines().rev().find_map(|line| {
+        let header = line.trim().strip_prefix('[')?;
+        Some(header.trim_start_matches('[').split(']').next()?.trim().to_string())
+    });
+    Some(match table {
+        Some(table) if !table.is_empty() => format!("{table}.{written}"),
+        _ => written.to_string(),
+    })
 }
 
 /// Where the dotted `key` is written in `text` (its last segment, or the nearest table that exists).

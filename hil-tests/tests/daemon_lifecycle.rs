@@ -120,15 +120,17 @@ fn a_stale_socket_from_a_crash_is_replaced() {
     assert_eq!(daemon.stop(rustix::process::Signal::TERM).0.code(), Some(0));
 }
 
-fn run_with_config(text: &str) -> (Option<i32>, String, PathBuf, Scratch) {
+/// `locd run --config F` or `locd check-config F` on a file holding `text` (`$DIR` standing for its directory).
+fn run_with_config(command: &str, text: &str) -> (Option<i32>, String, PathBuf, Scratch) {
     let scratch = Scratch::new("badconfig");
     let path = scratch.dir.join("bad.toml");
-    std::fs::write(&path, text).unwrap();
-    let out = Command::new(LOCD)
-        .args(["run", "--config"])
-        .arg(&path)
-        .output()
-        .unwrap();
+    std::fs::write(&path, text.replace("$DIR", &scratch.dir.display().to_string())).unwrap();
+    let mut locd = Command::new(LOCD);
+    match command {
+        "run" => locd.args(["run", "--config"]),
+        _ => locd.arg(command),
+    };
+    let out = locd.arg(&path).output().unwrap();
     (
         out.status.code(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
@@ -155,16 +157,38 @@ fn config_errors_name_file_line_and_key() {
         ("[server]\nmode = 0o7777\n", 2, "server.mode", "out of range"),
         ("[server]\ntcp = \"10.0.0.1:2947\"\n", 2, "server.tcp", "loopback"),
         ("[nonsense]\n", 1, "nonsense", "unknown field"),
+        (
+            "[server]\nmode = 0o600\nmode = 0o660\n",
+            3,
+            "server.mode",
+            "duplicate key",
+        ),
+        (
+            "[server]\nsocket = \"$DIR/s\"\ngroup = \"nosuchgroup\"\n",
+            3,
+            "server.group",
+            "\"nosuchgroup\" does not exist",
+        ),
+        (
+            "[robot]\npath = \"$DIR/tty\"\n[gps]\npath = \"$DIR/tty\"\n",
+            4,
+            "gps.path",
+            "is also robot.path",
+        ),
+        ("[gyro]\npath = \"$DIR\"\n", 2, "gyro.path", "is a directory"),
     ];
-    for (text, line, key, what) in cases {
-        let (code, stderr, path, _scratch) = run_with_config(text);
-        assert_eq!(code, Some(78), "config errors exit with EX_CONFIG: {stderr}");
-        let location = format!("{}:{line}:", path.display());
-        assert!(stderr.contains(&location), "{location} in {stderr}");
-        assert!(stderr.contains(&format!(": {key}: ")), "{key} in {stderr}");
-        assert!(stderr.contains(what), "{what} in {stderr}");
+    // `check-config` passes exactly what `run` can start with.
+    for command in ["run", "check-config"] {
+        for (text, line, key, what) in cases {
+            let (code, stderr, path, _scratch) = run_with_config(command, text);
+            assert_eq!(code, Some(78), "{command}: config errors exit with EX_CONFIG: {stderr}");
+            let location = format!("{}:{line}:", path.display());
+            assert!(stderr.contains(&location), "{command}: {location} in {stderr}");
+            assert!(stderr.contains(&format!(": {key}: ")), "{command}: {key} in {stderr}");
+            assert!(stderr.contains(what), "{command}: {what} in {stderr}");
+        }
     }
-    let (code, stderr, _, _s) = run_with_config("[server\n");
+    let (code, stderr, _, _s) = run_with_config("run", "[server\n");
     assert_eq!(code, Some(78));
     assert!(stderr.contains(":1:"), "{stderr}");
 }
@@ -175,8 +199,20 @@ fn check_config_validates_without_starting() {
     let good = scratch.config_with_absent_devices();
     let out = Command::new(LOCD).arg("check-config").arg(&good).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains(": ok"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains(": ok"), "{stdout}");
+    assert!(!stdout.contains("no device configured"), "{stdout}");
+    assert!(
+        stdout.contains(&format!("\n  gps {}\n", scratch.dir.join("no-gps").display())),
+        "{stdout}"
+    );
     assert!(!scratch.socket().exists(), "check-config binds nothing");
+    let empty = scratch.dir.join("empty.toml");
+    std::fs::write(&empty, "").unwrap();
+    let out = Command::new(LOCD).arg("check-config").arg(&empty).output().unwrap();
+    assert!(out.status.success(), "an empty file is valid");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("\n  no device configured"), "{stdout}");
     let bad = scratch.dir.join("bad.toml");
     std::fs::write(&bad, "[state]\ndirectory = \"/x\"\n").unwrap();
     let out = Command::new(LOCD).arg("check-config").arg(&bad).output().unwrap();

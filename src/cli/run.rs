@@ -3,7 +3,7 @@
 use crate::config::Config;
 use crate::daemon::{self, RunOptions};
 use anyhow::Context;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Clone, Debug, clap::Args)]
 pub struct RunArgs {
@@ -16,8 +16,14 @@ pub struct RunArgs {
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let config = Config::load(&args.config)?;
+    let config = Config::load_for_this_host(&args.config)?;
     tracing::info!("locd {} with {}", env!("CARGO_PKG_VERSION"), args.config.display());
+    if config.device_paths().is_empty() {
+        tracing::warn!(
+            "no device configured in {}: every device is disabled",
+            args.config.display()
+        );
+    }
     // One thread: the daemon's work per frame is microseconds, and on a multi-thread runtime each frame's chain of
     // wake-ups (device task, fusion task, client tasks) crossed threads, unparking idle workers, which cost more than
     // the work itself (docs/benchmarks.md). File I/O goes to tokio's blocking pool as before.
@@ -43,18 +49,33 @@ pub struct CheckConfigArgs {
     pub file: PathBuf,
 }
 
-/// Validates a config file without starting anything; prints a summary when it is valid.
+/// Validates a config file without starting anything, with the checks `run` makes on this machine; prints a summary
+/// when it is valid.
 pub fn check_config(args: CheckConfigArgs) -> anyhow::Result<()> {
-    let config = Config::load(&args.file)?;
-    println!("{}: ok", args.file.display());
-    println!(
-        "  socket {} (mode 0o{:o})",
+    let config = Config::load_for_this_host(&args.file)?;
+    print!("{}", summary(&args.file, &config));
+    Ok(())
+}
+
+fn summary(file: &Path, config: &Config) -> String {
+    let mut out = format!("{}: ok\n", file.display());
+    let devices = config.device_paths();
+    for (key, path) in &devices {
+        let device = key.trim_end_matches(".path");
+        out += &format!("  {device} {}\n", path.display());
+    }
+    if devices.is_empty() {
+        // Valid, but the daemon would only ever report every device disabled.
+        out += "  no device configured: add a [robot], [gyro] or [gps] section\n";
+    }
+    out += &format!(
+        "  socket {} (mode 0o{:o})\n",
         config.server.socket.display(),
         config.server.mode
     );
     if let Some(tcp) = config.server.tcp {
-        println!("  gpsd-compatible tcp {tcp}");
+        out += &format!("  gpsd-compatible tcp {tcp}\n");
     }
-    println!("  state in {}", config.state.dir.display());
-    Ok(())
+    out += &format!("  state in {}\n", config.state.dir.display());
+    out
 }
