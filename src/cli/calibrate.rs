@@ -1,6 +1,7 @@
 //! `locd calibrate alpha|beta|gyro-bias FILE`: the calibration fits on data files (docs/calibration.md), printed
 //! with their quality and as the config lines to paste into `[estimator.odometry]`.
 
+use super::output;
 use crate::calibration::{fit_alpha, fit_beta, fit_gyro_bias, parse_gyro_samples, parse_speed_pairs, parse_turn_pairs};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
@@ -86,6 +87,6 @@ pub fn report(what: &What) -> anyhow::Result<String> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    print!("{}", report(&args.what)?);
+    output::print(&report(&args.what)?)?;
     Ok(())
 }

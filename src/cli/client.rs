@@ -1,6 +1,7 @@
 //! Client commands: `locd pose`, `watch`, `status`, `mark LABEL`, `marks`. They speak the socket protocol like any
 //! other client; human-readable output by default, `--json` for the raw lines.
 
+use super::output;
 use anyhow::{bail, Context};
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Write};
@@ -98,10 +99,11 @@ impl Session {
 fn one_shot(args: &ClientArgs, request: &str, show: fn(&Value) -> String) -> anyhow::Result<()> {
     let mut session = Session::connect(args)?;
     let (reply, line) = session.request(request)?;
+    let mut out = output::stdout();
     if args.json {
-        println!("{line}");
+        writeln!(out, "{line}")?;
     } else {
-        println!("{}", show(&reply));
+        writeln!(out, "{}", show(&reply))?;
     }
     Ok(())
 }
@@ -140,24 +142,26 @@ pub fn watch(args: WatchArgs) -> anyhow::Result<()> {
     session.request(&format!("?WATCH={request}"))?;
     // Poses may be seconds apart when nothing moves: no read timeout while streaming.
     session.lines.get_ref().set_read_timeout(None)?;
+    let mut out = output::stdout();
     loop {
         let line = session.next_line()?;
         if args.client.json {
-            println!("{line}");
+            writeln!(out, "{line}")?;
             continue;
         }
         let v: Value = serde_json::from_str(&line)?;
         match v["class"].as_str() {
-            Some("POSE") => println!("{}", format_pose_line(&v)),
-            Some("TPV") => println!(
+            Some("POSE") => writeln!(out, "{}", format_pose_line(&v))?,
+            Some("TPV") => writeln!(
+                out,
                 "mode {} lat {} lon {} track {} speed {}",
                 v["mode"],
                 num(&v["lat"], 7),
                 num(&v["lon"], 7),
                 num(&v["track"], 1),
                 num(&v["speed"], 2)
-            ),
-            _ => println!("{line}"),
+            )?,
+            _ => writeln!(out, "{line}")?,
         }
     }
 }

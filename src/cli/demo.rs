@@ -4,6 +4,7 @@
 //! pose against ground truth, the GPS state and the devices' health; when the scenario ends, the paper's Table 1 is
 //! computed on the very measurements the daemon handled, and the Figure 4 style plot is written.
 
+use super::output;
 use crate::config::emulated::EmulatedConfig;
 use crate::config::Config;
 use crate::daemon::{self, RunOptions};
@@ -14,8 +15,9 @@ use hil_tests::rig::{Rig, RigOptions};
 use hil_tests::scenario::Scenario;
 use hil_tests::world::SharedWorld;
 use locd_types::json_lines::read_truth;
-use locd_types::Truth;
+use locd_types::{GpsQuality, Truth};
 use serde_json::Value;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -64,9 +66,14 @@ async fn run(args: DemoArgs) -> anyhow::Result<()> {
         None => std::env::temp_dir().join(format!("locd-demo-{}", std::process::id())),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    println!("locd demo: scenario {}: {}", scenario.name, scenario.description);
+    writeln!(
+        output::stdout(),
+        "locd demo: scenario {}: {}",
+        scenario.name,
+        scenario.description
+    )?;
     if let Some(d) = scenario.duration() {
-        println!("about {d:.0} s of real time; Ctrl-C ends it early");
+        writeln!(output::stdout(), "about {d:.0} s of real time; Ctrl-C ends it early")?;
     }
 
     let truth_path = dir.join("truth.jsonl");
@@ -102,42 +109,61 @@ async fn run(args: DemoArgs) -> anyhow::Result<()> {
     }
     let truth_text = std::fs::read_to_string(&truth_path)?;
     let truth: Vec<Truth> = read_truth(&truth_text)?;
-    println!(
+    writeln!(
+        output::stdout(),
         "\n{} measurements handled by the daemon; the paper's three techniques scored on them",
         measurements.len()
-    );
+    )?;
     // Table 1 is about dead reckoning: score it without the GPS fixes (the datum still puts every pose in the
-    // truth's frame). With GPS zones in the scenario (the outdoor run), the run with GPS is scored too.
+    // truth's frame). When the receiver had a solution at some point (the outdoor run), the run with GPS is scored too.
     let dead_reckoning: Vec<Measurement> = measurements
         .iter()
         .filter(|m| !matches!(m, Measurement::Gps(_)))
         .cloned()
         .collect();
     let table1 = evaluate(&config.estimator, &dead_reckoning, truth.clone(), 1.0)?;
-    println!("\nTable 1, dead reckoning (GPS fixes left out):");
-    print_table1(&table1.table());
-    println!("paper's Table 1 (Pioneer AT, indoor runs): simple odometry ~20 %, calibrated ~15 %, Kalman filter 2.6 %");
-    let plotted = if scenario.gps_zones.is_empty() {
+    writeln!(output::stdout(), "\nTable 1, dead reckoning (GPS fixes left out):")?;
+    print_table1(&table1.table())?;
+    writeln!(
+        output::stdout(),
+        "paper's Table 1 (Pioneer AT, indoor runs): simple odometry ~20 %, calibrated ~15 %, Kalman filter 2.6 %"
+    )?;
+    let fixes = gps_fixes(&measurements);
+    let plotted = if fixes == 0 {
+        // Scored with GPS, the run would be the table above again.
+        writeln!(output::stdout(), "\nno GPS fix in this run")?;
         table1
     } else {
         let with_gps = evaluate(&config.estimator, &measurements, truth, 1.0)?;
-        println!("\nwith GPS (switched in while good, dead reckoning through the outages):");
-        print_table1(&with_gps.table());
+        writeln!(
+            output::stdout(),
+            "\nwith GPS ({fixes} fixes; switched in while good, dead reckoning through the outages):"
+        )?;
+        print_table1(&with_gps.table())?;
         with_gps
     };
     std::fs::write(&args.plot, plotted.svg()).with_context(|| format!("writing {}", args.plot.display()))?;
-    println!("plot: {}", args.plot.display());
+    writeln!(output::stdout(), "plot: {}", args.plot.display())?;
     if args.dir.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }
     Ok(())
 }
 
+/// The fixes with a position (good or degraded) among `measurements`.
+fn gps_fixes(measurements: &[Measurement]) -> usize {
+    measurements
+        .iter()
+        .filter(|m| matches!(m, Measurement::Gps(fix) if fix.quality != GpsQuality::None))
+        .count()
+}
+
 /// Table 1 without the error-over-time rows (those are in the plot).
-fn print_table1(table: &str) {
+fn print_table1(table: &str) -> std::io::Result<()> {
     for line in table.lines().take_while(|l| !l.is_empty()) {
-        println!("  {line}");
+        writeln!(output::stdout(), "  {line}")?;
     }
+    Ok(())
 }
 
 /// Watches the daemon's poses until the scenario ends (or Ctrl-C), printing one line a second.
@@ -162,10 +188,15 @@ async fn view(
         .write_all(b"?WATCH={\"enable\":true,\"pose\":true,\"rate\":1}\n")
         .await?;
     let mut lines = BufReader::new(read).lines();
-    println!(
+    writeln!(
+        output::stdout(),
         "{:>6}  {:>27}  {:>27}  {:>7}  {:<34} devices",
-        "t s", "estimate x, y m, heading", "truth x, y m, heading", "error m", "position from"
-    );
+        "t s",
+        "estimate x, y m, heading",
+        "truth x, y m, heading",
+        "error m",
+        "position from"
+    )?;
     let mut finished = tokio::time::interval(Duration::from_millis(200));
     loop {
         tokio::select! {
@@ -179,7 +210,7 @@ async fn view(
                 let Some(line) = line? else { anyhow::bail!("the daemon closed the connection") };
                 let v: Value = serde_json::from_str(&line)?;
                 if v["class"] == "POSE" {
-                    println!("{}", render(&v, &world.truth()));
+                    writeln!(output::stdout(), "{}", render(&v, &world.truth()))?;
                 }
             }
         }

@@ -1,6 +1,7 @@
 //! `locd eval --config FILE --truth TRUTH INPUT`: the paper's three techniques side by side on one input
 //! ([`crate::offline::eval`]): Table 1 and the error over time printed, the Figure 4 style plot written.
 
+use super::output;
 use crate::fusion::EstimatorConfig;
 use crate::measurement::Measurement;
 use crate::offline::eval::evaluate;
@@ -42,7 +43,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         measurements.retain(|m| !matches!(m, Measurement::Gps(_)));
     }
     let ev = evaluate(&cfg, &measurements, truth, args.interval)?;
-    print!("{}", ev.table());
+    output::print(&ev.table())?;
     if let Some(path) = &args.plot {
         std::fs::write(path, ev.svg()).with_context(|| format!("{}: cannot write", path.display()))?;
     }

@@ -1,10 +1,14 @@
 //! The `locd` command line: each subcommand's arguments and entry point. `src/main.rs` only dispatches.
 
+// Every command writes through `output::stdout`, so that a closed pipe ends it quietly.
+#![deny(clippy::print_stdout)]
+
 pub mod calibrate;
 pub mod client;
 #[cfg(feature = "emulator")]
 pub mod demo;
 pub mod eval;
+pub mod output;
 pub mod replay;
 pub mod run;
 
@@ -53,10 +57,12 @@ pub fn init_logging(args: &LogArgs, quiet: bool) {
 }
 
 /// Turns a subcommand's result into the process exit status, printing the error: [`EXIT_CONFIG`] for a
-/// configuration error wherever it arose (`run`, `check-config` and the offline tools alike).
+/// configuration error wherever it arose (`run`, `check-config` and the offline tools alike); success, silently,
+/// when the reader of standard output has gone ([`output::closed`]).
 pub fn exit(result: anyhow::Result<()>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if output::closed(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("locd: {e:#}");
             if e.chain().any(|cause| cause.is::<ConfigError>()) {

@@ -1,6 +1,7 @@
 //! `locd replay --config FILE INPUT`: the estimator run offline over a recording or a measurement file, one pose per
 //! line on standard output ([`crate::offline::replay`], docs/replay.md).
 
+use super::output;
 use crate::config::Config;
 use crate::fusion::EstimatorConfig;
 use crate::offline::replay::{is_recording, recorded_measurements, replay};
@@ -24,8 +25,7 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let stdout = std::io::stdout();
-    let mut out = BufWriter::new(stdout.lock());
+    let mut out = BufWriter::new(output::stdout());
     let stdin = args.input.as_os_str() == "-";
     let recording =
         !stdin && is_recording(&args.input).with_context(|| format!("{}: cannot open", args.input.display()))?;

@@ -1,5 +1,6 @@
 //! `locd run` and `locd check-config`.
 
+use super::output;
 use crate::config::Config;
 use crate::daemon::{self, RunOptions};
 use anyhow::Context;
@@ -53,7 +54,7 @@ pub struct CheckConfigArgs {
 /// when it is valid.
 pub fn check_config(args: CheckConfigArgs) -> anyhow::Result<()> {
     let config = Config::load_for_this_host(&args.file)?;
-    print!("{}", summary(&args.file, &config));
+    output::print(&summary(&args.file, &config))?;
     Ok(())
 }
 

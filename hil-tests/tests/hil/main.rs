@@ -9,6 +9,7 @@
 mod support;
 
 mod accuracy;
+mod cli_output;
 mod clients;
 mod device_faults;
 mod gps_outage;
