@@ -5,9 +5,11 @@
 //! NMEA). An epoch is handed out as soon as every kind of message the previous epoch carried has arrived, so a
 //! steady stream costs no latency; otherwise when the next epoch begins. When OEM logs and NMEA arrive together
 //! (the default set-up asks for both), the OEM fix wins and NMEA fixes are held back until OEM positions have been
-//! absent for [`FixAssembler::OEM_PREFERENCE`] seconds of the caller's clock.
+//! absent for [`FixAssembler::OEM_PREFERENCE`] seconds of the caller's clock. BESTPOS and INSPVAX each report a
+//! position: the epoch waits for both and keeps the better (a valid one, then the smaller sigma), so an INS that is
+//! still aligning never hides the receiver's fix.
 
-use crate::enums::{PositionType, SolutionStatus};
+use crate::enums::{InsStatus, PositionType, SolutionStatus};
 use crate::header::LogHeader;
 use crate::message::Message;
 use crate::nmea_sentences::NmeaMessage;
@@ -16,6 +18,8 @@ use crate::nmea_sentences::NmeaMessage;
 struct OemPosition {
     /// Whether the receiver computed a position (the coordinates are kept only then).
     valid: bool,
+    /// BESTPOS's solution status; INSPVAX reports none.
+    solution_status: Option<SolutionStatus>,
     lat: f64,
     lon: f64,
     height_msl: f64,
@@ -85,16 +89,18 @@ impl Fix {
     /// Horizontal 1-sigma in metres: the RMS of the latitude and longitude sigmas (so a receiver with 0.8 m on each
     /// axis reports 0.8 m), from BESTPOS, POSB or GST.
     pub fn horizontal_sigma(&self) -> Option<f64> {
-        match (self.lat_sigma, self.lon_sigma) {
-            (Some(a), Some(b)) => Some(((a * a + b * b) / 2.0).sqrt()),
-            _ => None,
-        }
+        Some(horizontal_rms(self.lat_sigma?, self.lon_sigma?))
     }
 
     /// Ellipsoidal height, metres.
     pub fn height_ellipsoid(&self) -> Option<f64> {
         Some(self.height_msl? + self.undulation.unwrap_or(0.0))
     }
+}
+
+/// The RMS of a latitude and a longitude sigma.
+fn horizontal_rms(lat_sigma: f64, lon_sigma: f64) -> f64 {
+    ((lat_sigma * lat_sigma + lon_sigma * lon_sigma) / 2.0).sqrt()
 }
 
 const PART_POSITION: u8 = 1;
@@ -104,6 +110,10 @@ const PART_DATE: u8 = 8;
 const PART_DOP: u8 = 16;
 const PART_RMC: u8 = 32;
 const PART_VTG: u8 = 64;
+/// INSPVAX: a position of its own, beside BESTPOS's, so that an epoch waits for both.
+const PART_INS_POSITION: u8 = 128;
+/// Either kind of position: an epoch is a fix once it has one.
+const ANY_POSITION: u8 = PART_POSITION | PART_INS_POSITION;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum EpochKey {
@@ -137,7 +147,7 @@ impl EpochMerger {
         apply(&mut self.fix);
         self.parts |= part;
         let complete = self.expected != 0 && self.parts & self.expected == self.expected;
-        if complete && !self.emitted && self.parts & PART_POSITION != 0 {
+        if complete && !self.emitted && self.parts & ANY_POSITION != 0 {
             self.emitted = true;
             out.push(self.fix.clone());
         }
@@ -145,7 +155,7 @@ impl EpochMerger {
     }
 
     fn finish(&mut self) -> Option<Fix> {
-        let had_position = self.parts & PART_POSITION != 0;
+        let had_position = self.parts & ANY_POSITION != 0;
         if had_position {
             self.expected = self.parts;
         }
@@ -182,6 +192,7 @@ impl FixAssembler {
                 let valid = p.solution_status == SolutionStatus::SOL_COMPUTED && p.position_type != PositionType::NONE;
                 let position = OemPosition {
                     valid,
+                    solution_status: Some(p.solution_status),
                     lat: p.lat,
                     lon: p.lon,
                     height_msl: p.height_msl,
@@ -189,8 +200,8 @@ impl FixAssembler {
                     sigmas: [p.lat_sigma, p.lon_sigma, p.height_sigma],
                     position_type: p.position_type,
                 };
-                self.push_oem_position(h, t, position, |f| {
-                    f.solution_status = Some(p.solution_status);
+                // The satellites and ages describe the receiver's tracking, whichever solution the epoch keeps.
+                self.push_oem_position(h, t, PART_POSITION, position, |f| {
                     f.satellites_used = Some(p.tail.satellites_in_solution as u32);
                     f.satellites_tracked = Some(p.tail.satellites_tracked as u32);
                     f.diff_age = Some(p.tail.diff_age as f64);
@@ -198,8 +209,19 @@ impl FixAssembler {
                 })
             }
             Message::InsPvaX(h, p) => {
+                // While aligning (or inactive) the INS reports placeholder coordinates (latitude -90) with
+                // position type NONE or a stale one: only a navigating INS has a position.
+                let navigating = matches!(
+                    p.status,
+                    InsStatus::INS_SOLUTION_GOOD
+                        | InsStatus::INS_HIGH_VARIANCE
+                        | InsStatus::INS_SOLUTION_FREE
+                        | InsStatus::INS_ALIGNMENT_COMPLETE
+                );
+                let valid = navigating && p.position_type != PositionType::NONE;
                 let position = OemPosition {
-                    valid: p.position_type != PositionType::NONE,
+                    valid,
+                    solution_status: None,
                     lat: p.lat,
                     lon: p.lon,
                     height_msl: p.height_msl,
@@ -208,10 +230,12 @@ impl FixAssembler {
                     position_type: p.position_type,
                 };
                 let m = &p.motion;
-                self.push_oem_position(h, t, position, |f| {
-                    f.speed = Some(m.north_velocity.hypot(m.east_velocity));
-                    f.track = Some(m.east_velocity.atan2(m.north_velocity).to_degrees().rem_euclid(360.0));
-                    f.vertical_speed = Some(m.up_velocity);
+                self.push_oem_position(h, t, PART_INS_POSITION, position, |f| {
+                    if valid {
+                        f.speed = Some(m.north_velocity.hypot(m.east_velocity));
+                        f.track = Some(m.east_velocity.atan2(m.north_velocity).to_degrees().rem_euclid(360.0));
+                        f.vertical_speed = Some(m.up_velocity);
+                    }
                 })
             }
             Message::BestVel(h, v) => self
@@ -257,18 +281,28 @@ impl FixAssembler {
         }
     }
 
-    /// An OEM4+ position log with header `h`, seen at `t`: the part every such log reports from `position`, the
-    /// rest from `more`.
+    /// An OEM4+ position log (`part`) with header `h`, seen at `t`. The epoch keeps its best solution: a valid one
+    /// over one without a position, the smaller horizontal sigma of two valid ones, so a receiver that sends an
+    /// aligning INS's INSPVAX beside its BESTPOS still gives BESTPOS's fix. `more` adds what the log reports beside
+    /// its position.
     fn push_oem_position(
         &mut self,
         h: &LogHeader,
         t: f64,
+        part: u8,
         position: OemPosition,
         more: impl FnOnce(&mut Fix),
     ) -> Vec<Fix> {
         self.last_oem_position = Some(t);
-        self.oem
-            .add(Some(EpochKey::Gps(h.week, h.milliseconds)), PART_POSITION, |f| {
+        self.oem.add(Some(EpochKey::Gps(h.week, h.milliseconds)), part, |f| {
+            let [lat_sigma, lon_sigma, height_sigma] = position.sigmas.map(f64::from);
+            let sigma = horizontal_rms(lat_sigma, lon_sigma);
+            let replaces = match (f.valid, position.valid) {
+                (false, _) => true,
+                (true, false) => false,
+                (true, true) => f.horizontal_sigma().is_none_or(|kept| sigma < kept),
+            };
+            if replaces {
                 let valid = position.valid;
                 f.source = Some(FixSource::Oem4);
                 f.gps_week = Some(h.week);
@@ -278,13 +312,14 @@ impl FixAssembler {
                 f.lon = valid.then_some(position.lon);
                 f.height_msl = valid.then_some(position.height_msl);
                 f.undulation = Some(position.undulation as f64);
-                let [lat_sigma, lon_sigma, height_sigma] = position.sigmas.map(f64::from);
                 f.lat_sigma = Some(lat_sigma);
                 f.lon_sigma = Some(lon_sigma);
                 f.height_sigma = Some(height_sigma);
                 f.position_type = Some(position.position_type);
-                more(f);
-            })
+                f.solution_status = position.solution_status;
+            }
+            more(f);
+        })
     }
 
     fn push_nmea(&mut self, n: &NmeaMessage) -> Vec<Fix> {
@@ -358,3 +393,122 @@ impl FixAssembler {
 
 /// Metres per second in one knot.
 pub const KNOT: f64 = 1852.0 / 3600.0;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bestpos::BestPos;
+    use crate::enums::Datum;
+    use crate::header::{LogFormat, LogHeader};
+    use crate::inspva::{InsMotion, InsPvaX};
+    use crate::solution_tail::SolutionTail;
+
+    fn header(id: u16, milliseconds: u32) -> LogHeader {
+        LogHeader::new(id, LogFormat::Binary, 2200, milliseconds)
+    }
+
+    fn bestpos(status: SolutionStatus, lat: f64, sigma: f32) -> BestPos {
+        BestPos {
+            solution_status: status,
+            position_type: PositionType::SINGLE,
+            lat,
+            lon: 10.0,
+            height_msl: 100.0,
+            undulation: 0.0,
+            datum: Datum::WGS84,
+            lat_sigma: sigma,
+            lon_sigma: sigma,
+            height_sigma: sigma,
+            tail: SolutionTail::default(),
+        }
+    }
+
+    fn inspvax(status: InsStatus, position_type: PositionType, lat: f64, sigma: f32) -> InsPvaX {
+        InsPvaX {
+            status,
+            position_type,
+            lat,
+            lon: 10.0,
+            height_msl: 100.0,
+            undulation: 0.0,
+            motion: InsMotion {
+                north_velocity: 1.0,
+                east_velocity: 0.0,
+                up_velocity: 0.0,
+                roll: 0.0,
+                pitch: 0.0,
+                azimuth: 0.0,
+            },
+            sigmas: [sigma, sigma, sigma, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            extended_status: 0,
+            time_since_update: 0,
+        }
+    }
+
+    /// Three epochs of `ins` then `best`, 1 s apart; the fixes of the last two (the first teaches the assembler
+    /// what an epoch holds).
+    fn epochs(ins: InsPvaX, best: BestPos, ins_first: bool) -> Vec<Fix> {
+        let mut assembler = FixAssembler::new();
+        let mut fixes = vec![];
+        for ms in [1000, 2000, 3000] {
+            let ins = Message::InsPvaX(header(InsPvaX::ID, ms), ins.clone());
+            let best = Message::BestPos(header(BestPos::ID, ms), best.clone());
+            let (a, b) = if ins_first { (ins, best) } else { (best, ins) };
+            fixes.extend(assembler.push(&a, ms as f64 / 1000.0));
+            fixes.extend(assembler.push(&b, ms as f64 / 1000.0));
+        }
+        fixes.extend(assembler.finish());
+        fixes.split_off(1)
+    }
+
+    #[test]
+    fn an_ins_without_a_solution_never_replaces_a_valid_bestpos() {
+        for (status, position_type) in [
+            (InsStatus::INS_ALIGNING, PositionType::NONE),
+            (InsStatus::INS_INACTIVE, PositionType::INS_PSRSP),
+            (InsStatus::INS_SOLUTION_GOOD, PositionType::NONE),
+        ] {
+            for ins_first in [true, false] {
+                let fixes = epochs(
+                    inspvax(status, position_type, -90.0, 0.0),
+                    bestpos(SolutionStatus::SOL_COMPUTED, 45.0, 1.5),
+                    ins_first,
+                );
+                assert_eq!(fixes.len(), 2, "one fix per epoch: {fixes:?}");
+                for fix in fixes {
+                    assert!(fix.valid, "{status:?} {position_type:?}");
+                    assert_eq!((fix.lat, fix.lat_sigma), (Some(45.0), Some(1.5)));
+                    assert_eq!(fix.position_type, Some(PositionType::SINGLE));
+                    assert_eq!(fix.speed, None, "the aligning INS's velocity is not used");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn of_two_valid_solutions_the_smaller_sigma_is_kept() {
+        let navigating = inspvax(InsStatus::INS_SOLUTION_GOOD, PositionType::INS_PSRSP, 45.001, 0.5);
+        for ins_first in [true, false] {
+            let fixes = epochs(
+                navigating.clone(),
+                bestpos(SolutionStatus::SOL_COMPUTED, 45.0, 1.5),
+                ins_first,
+            );
+            assert_eq!(fixes.len(), 2);
+            for fix in &fixes {
+                assert_eq!((fix.lat, fix.lat_sigma), (Some(45.001), Some(0.5)), "{fix:?}");
+                assert_eq!(fix.position_type, Some(PositionType::INS_PSRSP));
+                assert_eq!(fix.solution_status, None);
+            }
+            let fixes = epochs(
+                navigating.clone(),
+                bestpos(SolutionStatus::SOL_COMPUTED, 45.0, 0.2),
+                ins_first,
+            );
+            assert!(fixes.iter().all(|f| f.lat == Some(45.0)), "{fixes:?}");
+        }
+        // Through an outage the navigating INS is the fix, not BESTPOS's refusal.
+        let fixes = epochs(navigating, bestpos(SolutionStatus::INSUFFICIENT_OBS, 0.0, 0.0), false);
+        assert!(fixes.iter().all(|f| f.valid && f.lat == Some(45.001)), "{fixes:?}");
+    }
+}

@@ -372,3 +372,91 @@ proptest! {
         }
     }
 }
+
+/// The INSPVAX of an INS still aligning, as a ProPak6 logs it: status INS_ALIGNING, position type NONE, the
+/// placeholder latitude -90, zero sigmas.
+fn aligning_inspvax(week: u16, milliseconds: u32) -> Vec<u8> {
+    use novatel::enums::{InsStatus, PositionType};
+    use novatel::inspva::{InsMotion, InsPvaX};
+    let ins = InsPvaX {
+        status: InsStatus::INS_ALIGNING,
+        position_type: PositionType::NONE,
+        lat: -90.0,
+        lon: 0.0,
+        height_msl: 0.0,
+        undulation: 0.0,
+        motion: InsMotion {
+            north_velocity: 0.0,
+            east_velocity: 0.0,
+            up_velocity: 0.0,
+            roll: 0.0,
+            pitch: 0.0,
+            azimuth: 0.0,
+        },
+        sigmas: [0.0; 9],
+        extended_status: 0,
+        time_since_update: 0,
+    };
+    let header = encode::log_header(InsPvaX::ID, LogFormat::Binary, week, milliseconds);
+    encode::binary_log(&header, &ins.to_binary())
+}
+
+/// The fixes of a byte stream, through the framer, the decoder and the assembler.
+fn oem_fixes(bytes: &[u8]) -> Vec<Fix> {
+    let (frames, stats) = frames(bytes);
+    assert_eq!(stats.rejects(), 0, "{stats:?}");
+    let mut assembler = FixAssembler::new();
+    let mut fixes = vec![];
+    for (i, frame) in frames.iter().enumerate() {
+        if let Ok(message) = decode_frame(frame) {
+            fixes.extend(assembler.push(&message, i as f64 * 0.01));
+        }
+    }
+    fixes.extend(assembler.finish());
+    fixes
+}
+
+#[test]
+fn an_aligning_ins_logged_before_bestpos_does_not_hide_its_fix() {
+    // The OEMV session's binary logs, and the same with an aligning INS's INSPVAX written before BESTPOS in every
+    // epoch.
+    let (capture, _) = frames(&data("gavlab/ParsingData.GPS"));
+    let (mut plain, mut with_ins) = (vec![], vec![]);
+    for frame in &capture {
+        let Frame::Binary { header, body } = frame else {
+            continue;
+        };
+        if header.message_id == Some(BestPos::ID) {
+            with_ins.extend(aligning_inspvax(header.week, header.milliseconds));
+        }
+        let bytes = encode::binary_log(header, body);
+        plain.extend_from_slice(&bytes);
+        with_ins.extend(bytes);
+    }
+    // The session logged one epoch's BESTPOS twice: 84 logs, 83 epochs.
+    let mut bestpos = bestpos_of(&capture);
+    bestpos.dedup_by_key(|(h, _)| (h.week, h.milliseconds));
+    assert_eq!(bestpos.len(), 83);
+    let expected: Vec<(f64, f64)> = bestpos.iter().map(|(_, p)| (p.lat, p.lon)).collect();
+    let positions = |fixes: &[Fix]| -> Vec<(f64, f64)> {
+        fixes
+            .iter()
+            .filter(|f| f.valid)
+            .filter_map(|f| Some((f.lat?, f.lon?)))
+            .collect()
+    };
+    let plain_fixes = oem_fixes(&plain);
+    assert_eq!(
+        positions(&plain_fixes),
+        expected,
+        "every epoch of the capture has a fix"
+    );
+    let ins_fixes = oem_fixes(&with_ins);
+    assert_eq!(ins_fixes.len(), 83, "one fix per epoch");
+    assert_eq!(positions(&ins_fixes), expected, "BESTPOS's fix in every epoch");
+    for (fix, (_, p)) in ins_fixes.iter().zip(&bestpos) {
+        assert_eq!(fix.position_type, Some(p.position_type));
+        assert_eq!(fix.solution_status, Some(p.solution_status));
+        assert_eq!(fix.lat_sigma, Some(p.lat_sigma as f64));
+    }
+}
