@@ -5,7 +5,7 @@
 //! binary at 10 Hz with NMEA GGA, RMC and GST as a fallback for receivers that refuse the binary logs), checks the
 //! answer to every command and warns about each one refused, then hands every fix to the fusion task with a
 //! quality verdict. A 0-byte read, an I/O error or silence (no valid frame for `silence_timeout_s`) marks the
-//! receiver lost; the supervisor reopens it. The set-up is the sans-IO [`novatel::setup::Setup`]; decoding lives in
+//! receiver lost; the supervisor reopens it. The frame and reject counts are published as they change. The set-up is the sans-IO [`novatel::setup::Setup`]; decoding lives in
 //! [`ingest::GpsIngest`], shared with replay.
 
 pub mod ingest;
@@ -23,7 +23,7 @@ use crate::devices::port::{check_port, serial_opener};
 use crate::devices::status::wrong_device_message;
 use crate::devices::supervisor::{self, supervise, Counts, DeviceSession, Link, LinkError, SessionEnd};
 use crate::devices::{DeviceContext, DeviceKind};
-use crate::measurement::{Measurement, Seconds};
+use crate::measurement::Measurement;
 use crate::validation::{Checker, Validate};
 use ingest::{GpsEvent, GpsIngest, QualityThresholds};
 
@@ -65,7 +65,8 @@ pub struct GpsConfig {
     pub max_sigma_degraded_m: f64,
     /// Metres of 1-sigma per unit of HDOP for fixes without a reported sigma (NMEA without GST). Default 1.0.
     pub sigma_per_hdop_m: f64,
-    /// No valid frame for this long and the receiver counts as lost, seconds. Default 2.0.
+    /// No valid frame for this long and the receiver counts as lost (as "no data yet" if it never sent a byte),
+    /// seconds; until its first frame, each set-up command also gives it `command_timeout_s`. Default 2.0.
     pub silence_timeout_s: f64,
     /// How long to wait for the answer to each set-up command, seconds. Default 1.0.
     pub command_timeout_s: f64,
@@ -246,15 +247,18 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Gps<'_> {
         let mut bytes_in = 0u64;
         let mut refused = Vec::new();
         let mut last_alive = link.now();
-        let mut last_status = last_alive;
-        let mut published_frames = 0;
+        let mut published = None;
         loop {
             if let Some(command) = setup.poll_transmit(link.now()) {
                 if let Err(e) = supervisor::write(&mut io, command.as_bytes()).await {
                     return SessionEnd::Lost(e);
                 }
-                // The receiver is quiet while it is being set up: give it the command timeout too.
-                last_alive = link.now();
+                // A receiver still starting up hears nothing and says nothing: until its first frame, each command
+                // gives it the command timeout too. Once it has talked, only its frames keep it alive, so one that
+                // stops while commands are still being sent again is lost after the silence timeout all the same.
+                if ingest.frames() == 0 {
+                    last_alive = link.now();
+                }
             }
             let wait = if setup.is_waiting() {
                 silence.min(config.command_timeout_s.max(0.01))
@@ -270,8 +274,15 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Gps<'_> {
                 Ok(None) => {
                     if setup.poll_timeout().is_some_and(|t| t <= now) {
                         setup.handle_timeout(now);
-                    } else if now >= last_alive + silence {
-                        return SessionEnd::Lost(LinkError::Silent(silence));
+                    }
+                    if now >= last_alive + silence {
+                        // Not a byte this session: nothing was lost, the receiver has not spoken yet.
+                        let reason = if bytes_in == 0 {
+                            LinkError::NoData(silence)
+                        } else {
+                            LinkError::Silent(silence)
+                        };
+                        return SessionEnd::Lost(reason);
                     }
                     Vec::new()
                 }
@@ -338,15 +349,16 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Gps<'_> {
                 // sets up its next read (the daemon runs on one thread; the read finds the port drained anyway).
                 tokio::task::yield_now().await;
             }
-            if now - last_status >= STATUS_INTERVAL || published_frames == 0 {
-                last_status = now;
-                published_frames = ingest.frames();
-                let counts = Counts {
-                    frames: ingest.frames(),
-                    rejects: ingest.rejects(),
-                    lost: 0,
-                };
-                let stranger = wrong_device_message(bytes_in, ingest.frames(), "NovAtel or NMEA frame");
+            // Published whenever they change, so `?STATUS;` always has the true counts, also once the port goes
+            // quiet (the watch only wakes the fusion task when a device's state changes).
+            let counts = Counts {
+                frames: ingest.frames(),
+                rejects: ingest.rejects(),
+                lost: 0,
+            };
+            let stranger = wrong_device_message(bytes_in, ingest.frames(), "NovAtel or NMEA frame");
+            if published != Some(counts) || stranger.is_some() && read_len > 0 {
+                published = Some(counts);
                 link.publish(counts, |s| {
                     s.counts = ingest.counts();
                     s.identity = ingest.identity().clone();
@@ -358,9 +370,6 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Gps<'_> {
         }
     }
 }
-
-/// How often the counters are published while frames flow, seconds.
-const STATUS_INTERVAL: Seconds = 0.2;
 
 #[cfg(test)]
 mod tests;

@@ -64,6 +64,9 @@ pub enum LinkError {
     /// No valid frame for this many seconds.
     #[error("no frame for {0} s")]
     Silent(f64),
+    /// Not one byte since the port was opened, for this many seconds.
+    #[error("no data yet (not a byte in {0} s)")]
+    NoData(f64),
 }
 
 /// One device's side of a connection: everything from an open port to its loss or shutdown.
@@ -284,7 +287,11 @@ where
                 let SessionEnd::Lost(reason) = end else {
                     return;
                 };
-                tracing::warn!(device = %kind, "lost: {reason}; reconnecting");
+                if ever_connected {
+                    tracing::warn!(device = %kind, "lost: {reason}; reconnecting");
+                } else {
+                    tracing::warn!(device = %kind, "not up yet: {reason}; trying again");
+                }
                 // A device that never came up was not lost: it is still being connected to.
                 (reason.to_string(), DeviceState::Connecting)
             }

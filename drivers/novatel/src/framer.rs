@@ -166,6 +166,9 @@ pub struct FramerStats {
     pub junk_bytes: u64,
     /// Bytes dropped because the caller pushed more than the buffer bound without taking frames.
     pub overflow_bytes: u64,
+    /// Bytes of binary frames that failed their checksum, scanned again for a frame starting inside one (junk and
+    /// rejected items found there are counted here, so a bad frame is one reject).
+    pub resync_bytes: u64,
 }
 
 impl FramerStats {
@@ -228,6 +231,12 @@ enum Step {
         kind: FrameKind,
         checksum: bool,
     },
+    /// A binary frame whose checksum failed: one byte is skipped, since its length may be what was corrupted and
+    /// a good frame may start inside it; the `claimed` bytes it would have covered are rescanned as resync bytes.
+    CorruptFrame {
+        kind: FrameKind,
+        claimed: usize,
+    },
     Frame {
         len: usize,
         frame: Frame,
@@ -257,6 +266,9 @@ pub struct Framer {
     limits: FramerLimits,
     pending: Option<(LogHeader, Vec<String>)>,
     stats: FramerStats,
+    /// Bytes still to scan of the last frame that failed its checksum: what is rejected there is part of that
+    /// frame, counted as resync bytes instead of as rejects of its own.
+    resync: usize,
 }
 
 impl Framer {
@@ -321,6 +333,13 @@ impl Framer {
         Some(Frame::Abbreviated { header, body })
     }
 
+    /// Skips `n` bytes inside the span of a frame that failed its checksum.
+    fn skip_resync(&mut self, n: usize) {
+        self.start += n;
+        self.stats.resync_bytes += n as u64;
+        self.resync = self.resync.saturating_sub(n);
+    }
+
     /// The next complete frame, or None until more bytes arrive.
     pub fn next_frame(&mut self) -> Option<Frame> {
         self.next_frame_ref().map(FrameRef::into_owned)
@@ -335,6 +354,9 @@ impl Framer {
             let blank = data.iter().take_while(|b| **b == b'\r' || **b == b'\n').count();
             if blank > 0 {
                 self.start += blank;
+                let inside = blank.min(self.resync);
+                self.stats.resync_bytes += inside as u64;
+                self.resync -= inside;
                 continue;
             }
             if data.is_empty() {
@@ -347,12 +369,17 @@ impl Framer {
                     _ => return self.take_pending().map(FrameRef::Frame),
                 }
             }
+            let resyncing = self.resync > 0;
             match classify(data, &self.limits) {
                 Step::NeedMore => return None,
+                Step::Junk(n) if resyncing => self.skip_resync(n),
                 Step::Junk(n) => {
                     self.start += n;
                     self.stats.junk_bytes += n as u64;
                 }
+                Step::Reject { len, .. } if resyncing => self.skip_resync(len),
+                // A corrupt frame inside a corrupt frame: its first byte is one more of the outer one's.
+                Step::CorruptFrame { .. } if resyncing => self.skip_resync(1),
                 Step::Reject { len, kind, checksum } => {
                     self.start += len;
                     if checksum {
@@ -361,14 +388,22 @@ impl Framer {
                         self.stats.malformed[kind.index()] += 1;
                     }
                 }
+                Step::CorruptFrame { kind, claimed } => {
+                    self.start += 1;
+                    self.stats.bad_checksum[kind.index()] += 1;
+                    self.stats.resync_bytes += 1;
+                    self.resync = claimed - 1;
+                }
                 Step::Frame { len, frame } => {
                     self.start += len;
+                    self.resync = 0;
                     self.stats.frames[frame.kind().index()] += 1;
                     return Some(FrameRef::Frame(frame));
                 }
                 Step::Nmea { len, content } => {
                     let at = self.start;
                     self.start += len;
+                    self.resync = 0;
                     self.stats.frames[FrameKind::Nmea.index()] += 1;
                     // The line was checked to be printable ASCII when it was classified.
                     let text = std::str::from_utf8(&self.buf[at..at + content]).unwrap_or("");
@@ -376,10 +411,12 @@ impl Framer {
                 }
                 Step::AbbreviatedHeader { len, header } => {
                     self.start += len;
+                    self.resync = 0;
                     self.pending = Some((header, Vec::new()));
                 }
                 Step::AbbreviatedBody { len, line } => {
                     self.start += len;
+                    self.resync = self.resync.saturating_sub(len);
                     match &mut self.pending {
                         Some((_, body)) => body.push(line),
                         None => self.stats.malformed[FrameKind::Abbreviated.index()] += 1,
@@ -479,10 +516,9 @@ fn classify_binary(data: &[u8], limits: &FramerLimits) -> Step {
             }
             let crc = u32::from_le_bytes([data[total - 4], data[total - 3], data[total - 2], data[total - 1]]);
             if crc32(&data[..total - 4]) != crc {
-                return Step::Reject {
-                    len: 1,
+                return Step::CorruptFrame {
                     kind: FrameKind::Binary,
-                    checksum: true,
+                    claimed: total,
                 };
             }
             match LogHeader::from_binary(&data[..header_len]) {
@@ -510,10 +546,9 @@ fn classify_binary(data: &[u8], limits: &FramerLimits) -> Step {
                 return Step::NeedMore;
             }
             if xor8(&data[..total]) != 0 {
-                return Step::Reject {
-                    len: 1,
+                return Step::CorruptFrame {
                     kind: FrameKind::Oem3Binary,
-                    checksum: true,
+                    claimed: total,
                 };
             }
             Step::Frame {
@@ -799,6 +834,69 @@ mod tests {
         let (frames, stats) = all(b"$GPGGA,12\xaa\x00<OK\r\n");
         assert_eq!(frames, vec![Frame::Response(Response::Ok)]);
         assert_eq!(stats.malformed(FrameKind::Nmea), 1);
+    }
+
+    /// A binary BESTPOS at `milliseconds` whose station ID is text that looks like the start of an NMEA sentence.
+    fn bestpos_log(milliseconds: u32) -> Vec<u8> {
+        use crate::bestpos::BestPos;
+        use crate::enums::{Datum, PositionType, SolutionStatus};
+        use crate::solution_tail::SolutionTail;
+        let p = BestPos {
+            solution_status: SolutionStatus::SOL_COMPUTED,
+            position_type: PositionType::SINGLE,
+            lat: 45.0,
+            lon: 10.0,
+            height_msl: 100.0,
+            undulation: 0.0,
+            datum: Datum::WGS84,
+            lat_sigma: 1.0,
+            lon_sigma: 1.0,
+            height_sigma: 2.0,
+            tail: SolutionTail {
+                station_id: *b"$GP,",
+                ..SolutionTail::default()
+            },
+        };
+        let header = crate::encode::log_header(BestPos::ID, crate::header::LogFormat::Binary, 2200, milliseconds);
+        crate::encode::binary_log(&header, &p.to_binary())
+    }
+
+    #[test]
+    fn a_frame_that_fails_its_checksum_is_one_reject() {
+        let mut bytes = vec![];
+        for i in 0..10 {
+            let mut log = bestpos_log(1000 * i);
+            let last = log.len() - 1;
+            log[last] ^= 0xff;
+            bytes.extend(log);
+        }
+        bytes.extend(bestpos_log(10_000));
+        let (frames, stats) = all(&bytes);
+        assert_eq!(frames.len(), 1, "the good frame after them: {frames:?}");
+        assert_eq!(stats.bad_checksum(FrameKind::Binary), 10, "{stats:?}");
+        assert_eq!(
+            stats.rejects(),
+            10,
+            "the station ID's `$` is part of its bad frame: {stats:?}"
+        );
+        assert_eq!(stats.resync_bytes, 10 * (bytes.len() as u64 / 11), "{stats:?}");
+        assert_eq!(stats.junk_bytes, 0, "{stats:?}");
+    }
+
+    #[test]
+    fn a_frame_starting_inside_a_corrupt_one_is_found() {
+        // A log cut short by a lost stretch of bytes: its header claims bytes that belong to the next log.
+        let cut = bestpos_log(1000);
+        let mut bytes = cut[..40].to_vec();
+        bytes.extend(bestpos_log(2000));
+        bytes.extend(b"$GPGGA,1*7B\r\n");
+        let (frames, stats) = all(&bytes);
+        assert_eq!(frames.len(), 1, "{frames:?}");
+        assert_eq!(stats.bad_checksum(FrameKind::Binary), 1, "{stats:?}");
+        assert_eq!(stats.resync_bytes, 40, "{stats:?}");
+        // After the good frame, a bad sentence is a reject of its own again.
+        assert_eq!(stats.bad_checksum(FrameKind::Nmea), 1, "{stats:?}");
+        assert_eq!(stats.rejects(), 2);
     }
 
     #[test]

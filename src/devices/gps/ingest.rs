@@ -137,7 +137,7 @@ impl GpsIngest {
     }
 
     /// Per-kind counters: `<kind>` frames, `<kind>_bad_checksum`, `<kind>_malformed`, `<kind>_undecodable`,
-    /// `junk_bytes`, `fixes`.
+    /// `junk_bytes`, `resync_bytes` (of frames that failed their checksum, rescanned), `fixes`.
     pub fn counts(&self) -> BTreeMap<String, u64> {
         let s = self.framer.stats();
         let mut out = BTreeMap::new();
@@ -156,8 +156,10 @@ impl GpsIngest {
         for (k, n) in &self.decode_errors {
             out.insert(format!("{k}_undecodable"), *n);
         }
-        if s.junk_bytes > 0 {
-            out.insert("junk_bytes".into(), s.junk_bytes);
+        for (name, n) in [("junk_bytes", s.junk_bytes), ("resync_bytes", s.resync_bytes)] {
+            if n > 0 {
+                out.insert(name.into(), n);
+            }
         }
         out.insert("fixes".into(), self.fixes);
         out

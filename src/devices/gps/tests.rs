@@ -3,7 +3,7 @@
 use super::*;
 use crate::clock::Clock;
 use crate::devices::split_batches;
-use crate::devices::status::DeviceStatus;
+use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::measurement::{GpsFix, GpsQuality};
 use hil_tests::emu::gps_receiver::{GpsReceiver, ReceiverGeneration, ReceiverSettings};
 use hil_tests::geo_frame::{GpsZone, GpsZoneKind};
@@ -27,23 +27,44 @@ fn truth_at(t: f64) -> Truth {
 }
 
 /// Serves `receiver` on `io`: answers commands, writes due logs every 5 ms. Ends when the pipe closes.
-async fn emulate(mut io: DuplexStream, mut receiver: GpsReceiver) {
+async fn emulate(io: DuplexStream, receiver: GpsReceiver) {
+    emulate_until(io, receiver, f64::INFINITY, false, Default::default()).await
+}
+
+/// [`emulate`] until `quiet_after` seconds, then silent (reading, never writing) with the pipe open; a `deaf`
+/// receiver never answers a command. `last_write` is when it last wrote.
+async fn emulate_until(
+    mut io: DuplexStream,
+    mut receiver: GpsReceiver,
+    quiet_after: f64,
+    deaf: bool,
+    last_write: std::sync::Arc<std::sync::Mutex<Option<tokio::time::Instant>>>,
+) {
     let start = tokio::time::Instant::now();
+    let wrote = |at| *last_write.lock().unwrap() = Some(at);
     let mut tick = tokio::time::interval(Duration::from_millis(5));
     let mut buf = [0u8; 512];
     loop {
         tokio::select! {
             r = io.read(&mut buf) => match r {
                 Ok(0) | Err(_) => return,
+                Ok(_) if deaf || start.elapsed().as_secs_f64() >= quiet_after => {}
                 Ok(n) => {
                     let answer = receiver.receive(&buf[..n]);
                     if io.write_all(&answer).await.is_err() { return; }
+                    wrote(tokio::time::Instant::now());
                 }
             },
             _ = tick.tick() => {
                 let t = start.elapsed().as_secs_f64();
+                if t >= quiet_after {
+                    continue;
+                }
                 let out = receiver.poll(t, &truth_at(t));
-                if !out.is_empty() && io.write_all(&out).await.is_err() { return; }
+                if !out.is_empty() {
+                    if io.write_all(&out).await.is_err() { return; }
+                    wrote(tokio::time::Instant::now());
+                }
             }
         }
     }
@@ -210,10 +231,152 @@ async fn a_silent_receiver_ends_the_session() {
     };
     let started = std::time::Instant::now();
     let (end, fixes, _) = run_for(config, receiver(ReceiverGeneration::Oem4, vec![]), 5.0).await;
-    assert!(matches!(end, SessionEnd::Lost(LinkError::Silent(_))), "{end:?}");
+    // Not set up, the emulated receiver never says a word.
+    assert!(matches!(end, SessionEnd::Lost(LinkError::NoData(_))), "{end:?}");
     assert!(fixes.is_empty());
     let took = started.elapsed().as_secs_f64();
     assert!((0.25..2.0).contains(&took), "{took}");
+}
+
+/// Runs a session with set-up against a receiver that stops talking after `quiet_after` s, and returns how long
+/// after its last byte the session ended (lost), with a 0.5 s silence timeout. A `deaf` receiver answers no
+/// command but logs BESTPOS from power-up (its saved configuration), so set-up commands are still being sent
+/// again when it falls silent.
+async fn lost_after_falling_silent(quiet_after: f64, deaf: bool) -> Duration {
+    let config = GpsConfig {
+        silence_timeout_s: 0.5,
+        command_timeout_s: 0.3,
+        command_retries: 20,
+        ..GpsConfig::default()
+    };
+    assert!(config.setup);
+    let settings = ReceiverSettings {
+        startup_commands: vec!["LOG COM1 BESTPOSB ONTIME 0.1".into()],
+        ..ReceiverSettings::default()
+    };
+    let receiver = GpsReceiver::new(settings, Datum::default(), vec![], 11);
+    let (ours, theirs) = tokio::io::duplex(64 * 1024);
+    let last_write = std::sync::Arc::default();
+    let emulator = tokio::spawn(emulate_until(
+        theirs,
+        receiver,
+        quiet_after,
+        deaf,
+        std::sync::Arc::clone(&last_write),
+    ));
+    let h = harness();
+    let cancel = h.ctx.cancel.clone();
+    let stopper = tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_secs(8)).await;
+        cancel.cancel();
+    });
+    let end = Gps { config: &config }
+        .run_session(ours, &mut Link::first(&h.ctx, DeviceKind::Gps))
+        .await;
+    let ended = tokio::time::Instant::now();
+    stopper.abort();
+    emulator.abort();
+    assert!(matches!(end, SessionEnd::Lost(LinkError::Silent(_))), "{end:?}");
+    let silent_for = ended - last_write.lock().unwrap().expect("the receiver talked");
+    silent_for
+}
+
+#[tokio::test]
+async fn with_set_up_a_receiver_that_stops_talking_is_lost_after_the_silence_timeout() {
+    // Streaming after its set-up, and in the middle of it (a command sent again does not make a receiver alive).
+    for (quiet_after, deaf) in [(1.0, false), (1.0, true)] {
+        let silent_for = lost_after_falling_silent(quiet_after, deaf).await.as_secs_f64();
+        eprintln!("deaf {deaf}: lost {silent_for:.3} s after the last byte");
+        assert!(
+            (0.45..0.8).contains(&silent_for),
+            "deaf {deaf}: lost {silent_for:.3} s after the last byte, with a 0.5 s silence timeout"
+        );
+    }
+}
+
+#[tokio::test]
+async fn the_status_has_the_true_counts_once_the_port_goes_quiet() {
+    let config = GpsConfig {
+        setup: false,
+        ..GpsConfig::default()
+    };
+    let (ours, mut theirs) = tokio::io::duplex(64 * 1024);
+    let h = harness();
+    let cancel = h.ctx.cancel.clone();
+    let receiver = async {
+        // 22 sentences in 0.09 s, in three writes, then 10 with a bad checksum; then nothing (well within the
+        // silence timeout).
+        let gga = |i: u32| {
+            novatel::encode::nmea_sentence(&format!(
+                "GPGGA,1200{i:02}.00,4500.0000,N,01000.0000,E,1,08,1.0,100.0,M,0.0,M,,"
+            ))
+        };
+        for chunk in [0..8, 8..15, 15..22] {
+            let text: String = chunk.map(gga).collect();
+            theirs.write_all(text.as_bytes()).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(30)).await;
+        }
+        let bad: String = (30..40).map(|i| gga(i).replace("*", "*0")).collect();
+        theirs.write_all(bad.as_bytes()).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let s = h.status.borrow().clone();
+        cancel.cancel();
+        s
+    };
+    let mut gps = Gps { config: &config };
+    let mut link = Link::first(&h.ctx, DeviceKind::Gps);
+    let (end, status) = tokio::join!(gps.run_session(ours, &mut link), receiver);
+    assert!(matches!(end, SessionEnd::Shutdown), "{end:?}");
+    assert_eq!((status.frames, status.rejects), (22, 10), "{status:?}");
+    assert_eq!(status.counts.get("nmea"), Some(&22), "{:?}", status.counts);
+}
+
+#[tokio::test]
+async fn a_receiver_silent_since_start_up_has_no_data_yet_and_no_reconnect() {
+    let config = GpsConfig {
+        silence_timeout_s: 0.2,
+        command_timeout_s: 0.05,
+        command_retries: 0,
+        ..GpsConfig::default()
+    };
+    let Harness {
+        ctx,
+        mut status,
+        fixes: _fixes,
+    } = harness();
+    // Each open gives a port whose far end never writes (kept open, so the port does not close).
+    let far_ends = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let open = {
+        let far_ends = far_ends.clone();
+        move || {
+            let (ours, theirs) = tokio::io::duplex(64 * 1024);
+            far_ends.lock().unwrap().push(theirs);
+            std::future::ready(Ok(ours))
+        }
+    };
+    let cancel = ctx.cancel.clone();
+    // Until the second session has started: the first has ended.
+    let watch = async {
+        let mut said = None;
+        let watched = tokio::time::timeout(Duration::from_secs(10), async {
+            while far_ends.lock().unwrap().len() < 2 {
+                status.changed().await.unwrap();
+                let s = status.borrow_and_update().clone();
+                assert_ne!(s.state, DeviceState::Lost, "never up, so never lost: {s:?}");
+                if s.message.is_some() {
+                    said = s.message;
+                }
+            }
+        })
+        .await;
+        cancel.cancel();
+        watched.expect("the silent session ends");
+        said
+    };
+    let ((), said) = tokio::join!(run_with(config, ctx, open), watch);
+    assert_eq!(said.as_deref(), Some("no data yet (not a byte in 0.2 s)"));
+    let s = status.borrow().clone();
+    assert_eq!((s.reconnects, s.frames, s.rejects), (0, 0, 0), "{s:?}");
 }
 
 #[test]
