@@ -79,6 +79,20 @@ pub struct MarkRequest {
     pub label: String,
 }
 
+/// Whether `c` may be in a label. Control characters (Cc), format characters (Cf: bidirectional overrides such as
+/// U+202E, zero-width ones such as U+200B and U+FEFF) and line and paragraph separators (Zl, Zp) are refused: they
+/// are invisible or reorder what follows, so two labels that look identical could differ.
+fn shows_as_itself(c: char) -> bool {
+    use unicode_properties::{GeneralCategory, UnicodeGeneralCategory};
+    !matches!(
+        c.general_category(),
+        GeneralCategory::Control
+            | GeneralCategory::Format
+            | GeneralCategory::LineSeparator
+            | GeneralCategory::ParagraphSeparator
+    )
+}
+
 /// The longest landmark label, in characters.
 pub const MAX_LABEL_LEN: usize = 128;
 
@@ -152,10 +166,19 @@ pub fn parse_request(line: &[u8]) -> Result<Request, RequestError> {
             let arg = argument.ok_or(RequestError::MissingArgument { name: "MARK" })?;
             let mark: MarkRequest = json_argument("MARK", arg)?;
             let label = mark.label.trim();
-            if label.is_empty() || label.chars().count() > MAX_LABEL_LEN || label.chars().any(char::is_control) {
+            if label.is_empty() || label.chars().count() > MAX_LABEL_LEN {
                 return Err(RequestError::BadArgument {
                     name: "MARK",
                     message: format!("label must be 1 to {MAX_LABEL_LEN} printable characters"),
+                });
+            }
+            if let Some(c) = label.chars().find(|&c| !shows_as_itself(c)) {
+                return Err(RequestError::BadArgument {
+                    name: "MARK",
+                    message: format!(
+                        "label must be printable: U+{:04X} is a control, format or line/paragraph separator character",
+                        u32::from(c)
+                    ),
                 });
             }
             Ok(Request::Mark(MarkRequest {
@@ -277,6 +300,47 @@ mod tests {
         assert_eq!(parse_request(&[0xff, 0xfe, b'?']), Err(Binary));
         let long = format!("?MARK={{\"label\":\"{}\"}}", "a".repeat(MAX_REQUEST_LEN));
         assert_eq!(parse_request(long.as_bytes()), Err(TooLong));
+    }
+
+    /// `?MARK` with `label` as a JSON string, every character beyond ASCII escaped (requests are ASCII).
+    fn mark_escaped(label: &str) -> String {
+        let escaped: String = label
+            .encode_utf16()
+            .map(|u| match char::from_u32(u32::from(u)) {
+                Some(c) if c.is_ascii() && !c.is_ascii_control() && c != '"' && c != '\\' => c.to_string(),
+                _ => format!("\\u{u:04x}"),
+            })
+            .collect();
+        format!("?MARK={{\"label\":\"{escaped}\"}}")
+    }
+
+    #[test]
+    fn labels_with_invisible_or_reordering_characters_are_refused() {
+        for (c, code) in [
+            ('\u{202E}', "U+202E"),
+            ('\u{200B}', "U+200B"),
+            ('\u{FEFF}', "U+FEFF"),
+            ('\u{2028}', "U+2028"),
+            ('\u{2029}', "U+2029"),
+            ('\u{7}', "U+0007"),
+        ] {
+            let request = mark_escaped(&format!("door{c}3"));
+            match parse_request(request.as_bytes()) {
+                Err(RequestError::BadArgument { name: "MARK", message }) => {
+                    assert!(message.contains(code), "{message}")
+                }
+                other => panic!("{code}: {other:?}"),
+            }
+        }
+        // Letters, marks and symbols of any script are labels.
+        for label in ["Tür 3", "ドア 3", "café", "d\u{0301}oor ✓"] {
+            let request = mark_escaped(label);
+            assert_eq!(
+                parse_request(request.as_bytes()),
+                Ok(Request::Mark(MarkRequest { label: label.into() })),
+                "{label}"
+            );
+        }
     }
 
     #[test]
