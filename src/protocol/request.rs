@@ -79,6 +79,47 @@ pub struct MarkRequest {
     pub label: String,
 }
 
+impl Request {
+    /// The request changes the daemon's state (beyond the asking connection's own streaming options), so it is
+    /// refused where anyone on the machine can connect (the TCP listener).
+    pub fn changes_state(&self) -> bool {
+        match self {
+            Request::Mark(_) => true,
+            Request::Version
+            | Request::Pose
+            | Request::Watch(_)
+            | Request::Status
+            | Request::Devices
+            | Request::Marks => false,
+        }
+    }
+}
+
+/// Whether `line` (a connection's first) is the start of an HTTP request: a request line (`POST / HTTP/1.1`) or a
+/// header (`Host: ...`). A web page can make a browser send one to a loopback port, so such a connection is closed
+/// without anything in it being acted on.
+pub fn looks_like_http(line: &[u8]) -> bool {
+    const METHODS: [&[u8]; 9] = [
+        b"GET ",
+        b"POST ",
+        b"PUT ",
+        b"HEAD ",
+        b"DELETE ",
+        b"OPTIONS ",
+        b"PATCH ",
+        b"CONNECT ",
+        b"TRACE ",
+    ];
+    let line = line.trim_ascii();
+    let header = line
+        .iter()
+        .position(|&b| b == b':')
+        .is_some_and(|colon| colon > 0 && line[..colon].iter().all(|b| b.is_ascii_alphanumeric() || *b == b'-'));
+    METHODS.iter().any(|m| line.starts_with(m))
+        || line.windows(6).any(|w| w == b" HTTP/")
+        || header && !line.starts_with(b"?")
+}
+
 /// Whether `c` may be in a label. Control characters (Cc), format characters (Cf: bidirectional overrides such as
 /// U+202E, zero-width ones such as U+200B and U+FEFF) and line and paragraph separators (Zl, Zp) are refused: they
 /// are invisible or reorder what follows, so two labels that look identical could differ.
@@ -340,6 +381,28 @@ mod tests {
                 Ok(Request::Mark(MarkRequest { label: label.into() })),
                 "{label}"
             );
+        }
+    }
+
+    #[test]
+    fn http_is_told_from_requests() {
+        for line in [
+            &b"POST / HTTP/1.1\r\n"[..],
+            b"GET /?POSE; HTTP/1.0",
+            b"Host: 127.0.0.1:2947",
+            b"host:x",
+            b"OPTIONS * HTTP/1.1",
+            b"Content-Type: text/plain",
+        ] {
+            assert!(looks_like_http(line), "{}", String::from_utf8_lossy(line));
+        }
+        for line in [
+            &b"?POSE;"[..],
+            b"?MARK={\"label\":\"a: b\"}",
+            b"?WATCH={\"enable\":true}",
+            b"hello",
+        ] {
+            assert!(!looks_like_http(line), "{}", String::from_utf8_lossy(line));
         }
     }
 

@@ -3,7 +3,7 @@
 use super::line_reader::{Incoming, LineReader};
 use super::{MarkQuery, Shared};
 use crate::protocol::reply::{DeviceReport, DeviceSummary, DevicesReply, MarksReply, Reply, StatusReply, WatchReply};
-use crate::protocol::request::{parse_request, Request, RequestError, WatchState};
+use crate::protocol::request::{looks_like_http, parse_request, Request, RequestError, WatchState};
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::protocol::MAX_REQUEST_LEN;
 use bytes::Bytes;
@@ -19,8 +19,19 @@ use tokio_util::task::TaskTracker;
 /// How long a landmark request may wait for the estimator's task.
 const MARK_TIMEOUT: Duration = Duration::from_secs(2);
 
+/// What a listener's clients may do.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Access {
+    /// The Unix socket, whose permissions say who may connect: every request.
+    Full,
+    /// The loopback TCP port, open to every local user and to any web page a local browser shows: only requests
+    /// that change nothing, and a first line that looks like HTTP closes the connection.
+    ReadOnly,
+}
+
 pub(super) fn admit<S>(
     stream: S,
+    access: Access,
     shared: &Arc<Shared>,
     slots: &Arc<Semaphore>,
     cancel: &CancellationToken,
@@ -32,7 +43,7 @@ pub(super) fn admit<S>(
     match slots.clone().try_acquire_owned() {
         Ok(permit) => {
             let cancel = cancel.child_token();
-            tracker.spawn(serve(stream, shared, permit, cancel));
+            tracker.spawn(serve(stream, access, shared, permit, cancel));
         }
         Err(_) => {
             tracing::warn!("client refused: the maximum number of clients is connected");
@@ -54,6 +65,8 @@ enum End {
     FellBehind,
     Writer(WriteEnd),
     Flood,
+    /// A read-only client's first line was HTTP.
+    Http,
     ReadError(std::io::Error),
 }
 
@@ -68,8 +81,13 @@ enum WriteEnd {
     TimedOut,
 }
 
-async fn serve<S>(stream: S, shared: Arc<Shared>, permit: OwnedSemaphorePermit, cancel: CancellationToken)
-where
+async fn serve<S>(
+    stream: S,
+    access: Access,
+    shared: Arc<Shared>,
+    permit: OwnedSemaphorePermit,
+    cancel: CancellationToken,
+) where
     S: AsyncRead + AsyncWrite + Send + Unpin + 'static,
 {
     let _permit = permit;
@@ -90,6 +108,8 @@ where
         out,
         watch: WatchState::default(),
         flood: TokenBucket::new(shared.limits.requests_per_second),
+        access,
+        requests: 0,
     };
     let end = tokio::select! {
         end = conn.run(read_half, &cancel) => end,
@@ -100,6 +120,7 @@ where
             tracing::debug!(?end, "client disconnected")
         }
         End::ReadError(e) | End::Writer(WriteEnd::Failed(e)) => tracing::debug!("client connection failed: {e}"),
+        End::Http => tracing::info!("closed a TCP connection that spoke HTTP (nothing in it was acted on)"),
         End::FellBehind | End::Flood | End::Writer(WriteEnd::TimedOut) => {
             shared.dropped.fetch_add(1, Ordering::Relaxed);
             tracing::info!(?end, "client cut off");
@@ -233,6 +254,9 @@ struct Connection<'a> {
     out: mpsc::Sender<Outgoing>,
     watch: WatchState,
     flood: TokenBucket,
+    access: Access,
+    /// Lines other than blank ones read so far.
+    requests: u64,
 }
 
 impl Connection<'_> {
@@ -280,8 +304,16 @@ impl Connection<'_> {
                 if line.iter().all(|b| b.is_ascii_whitespace()) {
                     return Ok(());
                 }
+                self.requests += 1;
+                if self.access == Access::ReadOnly && self.requests == 1 && looks_like_http(&line) {
+                    return Err(End::Http);
+                }
                 self.charge()?;
                 let reply = match parse_request(&line) {
+                    Ok(request) if self.access == Access::ReadOnly && request.changes_state() => Reply::error(
+                        "this request changes the daemon's state: send it on the Unix socket, not over TCP",
+                    )
+                    .to_line(),
                     Ok(request) => self.answer(request).await?,
                     Err(e) => Reply::error(e.to_string()).to_line(),
                 };

@@ -1,4 +1,6 @@
 //! The pose socket server: a Unix socket (and optionally a loopback TCP port for gpsd clients), one task per client.
+//! The TCP port is read-only (requests that change state get an ERROR; a first line that is HTTP closes it), since
+//! anyone on the machine can reach it while the socket's permissions choose who may.
 //!
 //! Nothing here ever waits for a client. The fusion task publishes each pose on a `watch` channel; its lines are
 //! serialized once, by the first client that sends them, and shared. Each client has a reader task, which answers
@@ -10,6 +12,8 @@
 
 mod client;
 pub mod line_reader;
+
+use client::Access;
 pub mod listener;
 
 use crate::clock::Clock;
@@ -170,7 +174,7 @@ pub fn spawn(
                     a = unix.listener.accept() => a,
                 };
                 match accepted {
-                    Ok((stream, _)) => client::admit(stream, &shared, &slots, &cancel, &t),
+                    Ok((stream, _)) => client::admit(stream, Access::Full, &shared, &slots, &cancel, &t),
                     Err(e) => accept_failed(e).await,
                 }
             }
@@ -189,7 +193,7 @@ pub fn spawn(
                 match accepted {
                     Ok((stream, peer)) if peer.ip().is_loopback() => {
                         let _ = stream.set_nodelay(true);
-                        client::admit(stream, &shared, &slots, &cancel, &t)
+                        client::admit(stream, Access::ReadOnly, &shared, &slots, &cancel, &t)
                     }
                     Ok((_, peer)) => tracing::warn!(%peer, "refused a TCP client that is not on loopback"),
                     Err(e) => accept_failed(e).await,

@@ -446,6 +446,87 @@ async fn loopback_tcp_speaks_the_same_protocol() {
     f.stop().await;
 }
 
+/// A line client of the TCP listener.
+struct TcpClient {
+    lines: tokio::io::Lines<BufReader<tokio::net::tcp::OwnedReadHalf>>,
+    write: tokio::net::tcp::OwnedWriteHalf,
+}
+
+impl TcpClient {
+    async fn connect(f: &Fixture) -> TcpClient {
+        let (r, write) = tokio::net::TcpStream::connect(f.tcp.unwrap())
+            .await
+            .unwrap()
+            .into_split();
+        TcpClient {
+            lines: BufReader::new(r).lines(),
+            write,
+        }
+    }
+
+    /// The next object, or None at EOF.
+    async fn next(&mut self) -> Option<Value> {
+        let line = timeout(DEADLINE, self.lines.next_line()).await.unwrap().ok()??;
+        Some(serde_json::from_str(&line).unwrap())
+    }
+
+    async fn request(&mut self, req: &str) -> Value {
+        self.write.write_all(format!("{req}\n").as_bytes()).await.unwrap();
+        self.next().await.expect("a reply")
+    }
+}
+
+#[tokio::test]
+async fn tcp_is_read_only_and_closes_on_http() {
+    let f = Fixture::start(|c| c.tcp = Some("127.0.0.1:0".parse().unwrap())).await;
+    let mut tcp = TcpClient::connect(&f).await;
+    assert_eq!(tcp.next().await.unwrap()["class"], "VERSION");
+    for (request, class) in [
+        ("?POSE;", "POSE"),
+        ("?STATUS;", "STATUS"),
+        ("?DEVICES;", "DEVICES"),
+        ("?MARKS;", "MARKS"),
+        ("?VERSION;", "VERSION"),
+        ("?WATCH;", "WATCH"),
+    ] {
+        assert_eq!(tcp.request(request).await["class"], class, "{request}");
+    }
+    let refused = tcp.request(r#"?MARK={"label":"x"}"#).await;
+    assert_eq!(refused["class"], "ERROR", "{refused}");
+    assert!(
+        refused["message"].as_str().unwrap().contains("Unix socket"),
+        "{refused}"
+    );
+    assert_eq!(tcp.request("?POSE;").await["class"], "POSE", "the connection stays");
+
+    // What `curl -X POST --data-binary '?MARK=...' http://127.0.0.1:2947/` sends.
+    let mut http = TcpClient::connect(&f).await;
+    assert_eq!(http.next().await.unwrap()["class"], "VERSION");
+    http.write
+        .write_all(b"POST / HTTP/1.1\r\nHost: 127.0.0.1:2947\r\nContent-Length: 20\r\n\r\n?MARK={\"label\":\"x\"}\n")
+        .await
+        .unwrap();
+    assert_eq!(http.next().await, None, "closed without a reply");
+    // A header line first (a request split oddly) is HTTP too.
+    let mut header = TcpClient::connect(&f).await;
+    header.next().await.unwrap();
+    header.write.write_all(b"Host: localhost\r\n?POSE;\n").await.unwrap();
+    assert_eq!(header.next().await, None);
+
+    // Over the Unix socket a mark is stored, and it is the only one.
+    let mut unix = Client::connect(&f.socket).await;
+    assert_eq!(unix.request(r#"?MARK={"label":"dock"}"#).await["class"], "MARK");
+    let marks = unix.request("?MARKS;").await;
+    let labels: Vec<&str> = marks["marks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["label"].as_str().unwrap())
+        .collect();
+    assert_eq!(labels, ["dock"]);
+    f.stop().await;
+}
+
 #[tokio::test]
 async fn clients_that_vanish_are_cleaned_up() {
     let mut f = Fixture::start(|_| {}).await;
