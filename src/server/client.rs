@@ -1,6 +1,7 @@
 //! One client connection: a reader/dispatcher task and its own writer task, which also streams the pose.
 
 use super::line_reader::{Incoming, LineReader};
+use super::log_rate::with_unlogged;
 use super::{MarkQuery, Shared};
 use crate::protocol::reply::{DeviceReport, DeviceSummary, DevicesReply, MarksReply, Reply, StatusReply, WatchReply};
 use crate::protocol::request::{looks_like_http, parse_request, Request, RequestError, WatchState};
@@ -46,7 +47,11 @@ pub(super) fn admit<S>(
             tracker.spawn(serve(stream, access, shared, permit, cancel));
         }
         Err(_) => {
-            tracing::warn!("client refused: the maximum number of clients is connected");
+            let refused = shared.refused.lock().map(|mut r| r.event(Instant::now()));
+            if let Ok(Some(unlogged)) = refused {
+                let message = "client refused: the maximum number of clients is connected";
+                tracing::warn!("{}", with_unlogged(message, unlogged));
+            }
             let timeout = shared.limits.write_timeout;
             tracker.spawn(async move {
                 let mut stream = stream;

@@ -12,9 +12,11 @@
 
 mod client;
 pub mod line_reader;
+pub mod listener;
+mod log_rate;
 
 use client::Access;
-pub mod listener;
+use log_rate::{with_unlogged, LogRate};
 
 use crate::clock::Clock;
 use crate::devices::status::DeviceStatus;
@@ -129,6 +131,8 @@ struct Shared {
     clients: AtomicU64,
     /// Clients disconnected for falling behind, flooding or a write timeout (for logs and tests).
     dropped: AtomicU64,
+    /// Clients refused at the client limit, between log lines about them.
+    refused: std::sync::Mutex<LogRate>,
 }
 
 /// Counters the server exposes while it runs.
@@ -162,12 +166,14 @@ pub fn spawn(
         limits: ClientLimits::from(config),
         clients: AtomicU64::new(0),
         dropped: AtomicU64::new(0),
+        refused: std::sync::Mutex::default(),
     });
     let slots = Arc::new(Semaphore::new(config.max_clients));
     let Listeners { unix, tcp } = listeners;
     {
         let (shared, slots, cancel, t) = (shared.clone(), slots.clone(), cancel.clone(), tracker.clone());
         tracker.spawn(async move {
+            let mut failures = LogRate::default();
             loop {
                 let accepted = tokio::select! {
                     _ = cancel.cancelled() => break,
@@ -175,7 +181,7 @@ pub fn spawn(
                 };
                 match accepted {
                     Ok((stream, _)) => client::admit(stream, Access::Full, &shared, &slots, &cancel, &t),
-                    Err(e) => accept_failed(e).await,
+                    Err(e) => accept_failed(e, &mut failures).await,
                 }
             }
             // Dropping the bound socket here removes its path (unless systemd owns it).
@@ -185,6 +191,7 @@ pub fn spawn(
     if let Some(tcp) = tcp {
         let (shared, slots, cancel, t) = (shared.clone(), slots, cancel, tracker.clone());
         tracker.spawn(async move {
+            let mut failures = LogRate::default();
             loop {
                 let accepted = tokio::select! {
                     _ = cancel.cancelled() => break,
@@ -196,7 +203,7 @@ pub fn spawn(
                         client::admit(stream, Access::ReadOnly, &shared, &slots, &cancel, &t)
                     }
                     Ok((_, peer)) => tracing::warn!(%peer, "refused a TCP client that is not on loopback"),
-                    Err(e) => accept_failed(e).await,
+                    Err(e) => accept_failed(e, &mut failures).await,
                 }
             }
         });
@@ -204,9 +211,12 @@ pub fn spawn(
     ServerHandle { shared }
 }
 
-/// accept() fails for resource exhaustion (EMFILE and friends): say so and give the system a moment.
-async fn accept_failed(e: std::io::Error) {
-    tracing::warn!("accept failed: {e}");
+/// accept() fails for resource exhaustion (EMFILE and friends): say so (once per [`log_rate::LOG_INTERVAL`], with
+/// the count of the others) and give the system a moment.
+async fn accept_failed(e: std::io::Error, failures: &mut LogRate) {
+    if let Some(unlogged) = failures.event(tokio::time::Instant::now()) {
+        tracing::warn!("{}", with_unlogged(format_args!("accept failed: {e}"), unlogged));
+    }
     tokio::time::sleep(Duration::from_millis(100)).await;
 }
 
