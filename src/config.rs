@@ -110,6 +110,8 @@ impl Validate for ServerConfig {
             });
         }
         check.range("max_clients", self.max_clients, 1, 10_000, "clients");
+        check.range("max_tcp_clients", self.max_tcp_clients, 1, 10_000, "clients");
+        check.range("idle_timeout_s", self.idle_timeout_s, 1, 86_400, "s");
         check.range("write_timeout_ms", self.write_timeout_ms, 10, 60_000, "ms");
         check.range(
             "max_requests_per_second",

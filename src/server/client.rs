@@ -70,6 +70,8 @@ enum End {
     FellBehind,
     Writer(WriteEnd),
     Flood,
+    /// Neither watching nor sending anything for the idle timeout.
+    Idle,
     /// A read-only client's first line was HTTP.
     Http,
     ReadError(std::io::Error),
@@ -126,6 +128,7 @@ async fn serve<S>(
         }
         End::ReadError(e) | End::Writer(WriteEnd::Failed(e)) => tracing::debug!("client connection failed: {e}"),
         End::Http => tracing::info!("closed a TCP connection that spoke HTTP (nothing in it was acted on)"),
+        End::Idle => tracing::debug!("idle client disconnected"),
         End::FellBehind | End::Flood | End::Writer(WriteEnd::TimedOut) => {
             shared.dropped.fetch_add(1, Ordering::Relaxed);
             tracing::info!(?end, "client cut off");
@@ -270,14 +273,21 @@ impl Connection<'_> {
         if let Err(end) = self.send(Reply::version().to_line()) {
             return end;
         }
+        let idle = self.shared.limits.idle_timeout;
+        let mut idle_at = Instant::now() + idle;
         loop {
             let step = tokio::select! {
                 biased;
                 _ = cancel.cancelled() => return End::Shutdown,
-                incoming = reader.next() => match incoming {
-                    Ok(incoming) => self.incoming(incoming).await,
-                    Err(e) => Err(End::ReadError(e)),
+                incoming = reader.next() => {
+                    idle_at = Instant::now() + idle;
+                    match incoming {
+                        Ok(incoming) => self.incoming(incoming).await,
+                        Err(e) => Err(End::ReadError(e)),
+                    }
                 },
+                // A client that holds a slot without using it (a watcher uses it all the time).
+                _ = tokio::time::sleep_until(idle_at), if !self.watch.enabled() => Err(End::Idle),
             };
             if let Err(end) = step {
                 return end;

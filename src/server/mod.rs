@@ -7,8 +7,9 @@
 //! requests and queues the replies, and a writer task, which writes those replies and, while the client watches,
 //! picks up the newest snapshot itself whenever it is ready (a slow client skips poses rather than queueing them):
 //! a published pose costs one wake-up and one write per watching client. A client is disconnected if its reply queue
-//! overflows or a write does not finish within the write timeout; one that sends more requests than the flood limit
-//! is cut off.
+//! overflows or a write does not finish within the write timeout, or if it neither watches nor sends anything for the
+//! idle timeout; one that sends more requests than the flood limit is cut off. Each listener has its own client
+//! limit.
 
 mod client;
 pub mod line_reader;
@@ -47,8 +48,13 @@ pub struct ServerConfig {
     pub group: Option<String>,
     /// Optional loopback TCP address (for example 127.0.0.1:2947) speaking the same protocol, for gpsd clients.
     pub tcp: Option<SocketAddr>,
-    /// Clients served at once; more are refused with an ERROR.
+    /// Clients served at once on the Unix socket; more are refused with an ERROR.
     pub max_clients: usize,
+    /// Clients served at once on the TCP port, apart from the socket's, so that TCP clients (any local user) cannot
+    /// take the socket's slots.
+    pub max_tcp_clients: usize,
+    /// A client that has sent nothing for this long and is not watching is disconnected, seconds.
+    pub idle_timeout_s: u64,
     /// A write to a client that takes longer than this disconnects it, milliseconds.
     pub write_timeout_ms: u64,
     /// Sustained requests per second a client may send before it is cut off (bursts of twice this are allowed).
@@ -63,6 +69,8 @@ impl Default for ServerConfig {
             group: None,
             tcp: None,
             max_clients: 256,
+            max_tcp_clients: 64,
+            idle_timeout_s: 60,
             write_timeout_ms: 500,
             max_requests_per_second: 50,
         }
@@ -109,6 +117,8 @@ pub struct ServerSources {
 #[derive(Clone, Copy, Debug)]
 pub struct ClientLimits {
     pub write_timeout: Duration,
+    /// Silence after which a client that does not watch is disconnected.
+    pub idle_timeout: Duration,
     pub requests_per_second: u32,
     /// Lines queued for a client's writer before the client counts as fallen behind.
     pub queue: usize,
@@ -118,6 +128,7 @@ impl From<&ServerConfig> for ClientLimits {
     fn from(c: &ServerConfig) -> Self {
         ClientLimits {
             write_timeout: Duration::from_millis(c.write_timeout_ms),
+            idle_timeout: Duration::from_secs(c.idle_timeout_s),
             requests_per_second: c.max_requests_per_second,
             queue: 128,
         }
@@ -168,10 +179,10 @@ pub fn spawn(
         dropped: AtomicU64::new(0),
         refused: std::sync::Mutex::default(),
     });
-    let slots = Arc::new(Semaphore::new(config.max_clients));
     let Listeners { unix, tcp } = listeners;
     {
-        let (shared, slots, cancel, t) = (shared.clone(), slots.clone(), cancel.clone(), tracker.clone());
+        let slots = Arc::new(Semaphore::new(config.max_clients));
+        let (shared, cancel, t) = (shared.clone(), cancel.clone(), tracker.clone());
         tracker.spawn(async move {
             let mut failures = LogRate::default();
             loop {
@@ -189,7 +200,8 @@ pub fn spawn(
         });
     }
     if let Some(tcp) = tcp {
-        let (shared, slots, cancel, t) = (shared.clone(), slots, cancel, tracker.clone());
+        let slots = Arc::new(Semaphore::new(config.max_tcp_clients));
+        let (shared, cancel, t) = (shared.clone(), cancel, tracker.clone());
         tracker.spawn(async move {
             let mut failures = LogRate::default();
             loop {

@@ -528,6 +528,50 @@ async fn tcp_is_read_only_and_closes_on_http() {
 }
 
 #[tokio::test]
+async fn tcp_clients_cannot_take_the_sockets_slots_and_idle_ones_are_dropped() {
+    let f = Fixture::start(|c| {
+        c.tcp = Some("127.0.0.1:0".parse().unwrap());
+        c.max_clients = 2;
+        c.max_tcp_clients = 2;
+        c.idle_timeout_s = 1;
+    })
+    .await;
+    let mut held = vec![];
+    for _ in 0..2 {
+        let mut c = TcpClient::connect(&f).await;
+        assert_eq!(c.next().await.unwrap()["class"], "VERSION");
+        held.push(c);
+    }
+    let mut third = TcpClient::connect(&f).await;
+    let refused = third.next().await.unwrap();
+    assert_eq!(refused["class"], "ERROR", "{refused}");
+    // The TCP clients hold none of the socket's slots.
+    let mut unix = Client::connect(&f.socket).await;
+    assert_eq!(unix.request("?POSE;").await["class"], "POSE");
+    let mut watcher = held.pop().unwrap();
+    assert_eq!(watcher.request(r#"?WATCH={"enable":true}"#).await["class"], "WATCH");
+    // Past the idle timeout: the client that sent nothing more is gone, the watcher stays, and so does the socket
+    // client that keeps asking.
+    let started = Instant::now();
+    let mut idle = held.pop().unwrap();
+    for _ in 0..3 {
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        assert_eq!(unix.request("?POSE;").await["class"], "POSE");
+    }
+    assert_eq!(idle.next().await, None, "idle client disconnected");
+    assert!(started.elapsed() < Duration::from_secs(3));
+    assert_eq!(
+        watcher.request("?POSE;").await["class"],
+        "POSE",
+        "a watcher is never idle"
+    );
+    // Its slot is free again.
+    let mut next = TcpClient::connect(&f).await;
+    assert_eq!(next.next().await.unwrap()["class"], "VERSION");
+    f.stop().await;
+}
+
+#[tokio::test]
 async fn clients_that_vanish_are_cleaned_up() {
     let mut f = Fixture::start(|_| {}).await;
     for i in 0..50 {
