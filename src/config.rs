@@ -10,9 +10,10 @@ use crate::devices::gps::GpsConfig;
 use crate::devices::gyro::GyroConfig;
 use crate::devices::robot::RobotConfig;
 use crate::fusion::EstimatorConfig;
+use crate::navigation::NavigationConfig;
 use crate::server::listener::resolve_group;
 use crate::server::ServerConfig;
-use crate::validation::{load_toml, parse_toml, Checker, ConfigError, Validate};
+use crate::validation::{load_toml, load_toml_text, parse_toml, Checker, ConfigError, Validate};
 use serde::{Deserialize, Serialize};
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
@@ -39,6 +40,9 @@ pub struct Config {
     /// `[state]`: where persistent state (landmarks) lives.
     #[serde(default)]
     pub state: StateConfig,
+    /// `[navigation]`: limits, gains, obstacle avoidance and safety of driving routes. Absent: locd never drives.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub navigation: Option<NavigationConfig>,
 }
 
 /// `[state]`
@@ -79,6 +83,9 @@ impl Validate for Config {
                     format!("{} is also {first}: each device needs its own port", path.display())
                 });
             }
+        }
+        if let Some(navigation) = &self.navigation {
+            check.nested("navigation", navigation);
         }
     }
 }
@@ -139,7 +146,7 @@ impl Config {
     /// directory, no two device paths lead to the same file. `run` and `check-config` load this way, so a config that
     /// passes `check-config` starts, and one that cannot start exits with the configuration status.
     pub fn load_for_this_host(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::unreadable(path, &e))?;
+        let text = load_toml_text(path)?;
         let config = Config::parse(&text, path)?;
         let mut check = Checker::default();
         config.check_host(&mut check);
@@ -285,6 +292,12 @@ mod tests {
         assert_eq!(
             (e.line, e.key.as_deref()),
             (Some(2), Some("estimator.odometry.alpah_right")),
+            "{e}"
+        );
+        let e = err("[navigation.avoidance]\nstop_distance_m = 0.0\n");
+        assert_eq!(
+            (e.line, e.key.as_deref()),
+            (Some(2), Some("navigation.avoidance.stop_distance_m")),
             "{e}"
         );
         let e = err("[gps]\nrate_hz = 50.0\n");
