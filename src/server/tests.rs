@@ -517,13 +517,8 @@ async fn tcp_is_read_only_and_closes_on_http() {
     let mut unix = Client::connect(&f.socket).await;
     assert_eq!(unix.request(r#"?MARK={"label":"dock"}"#).await["class"], "MARK");
     let marks = unix.request("?MARKS;").await;
-    let labels: Vec<&str> = marks["marks"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|m| m["label"].as_str().unwrap())
-        .collect();
-    assert_eq!(labels, ["dock"]);
+    assert_eq!(marks["marks"].as_array().map(Vec::len), Some(1), "{marks}");
+    assert_eq!(marks["marks"][0]["label"], "dock");
     f.stop().await;
 }
 
