@@ -2,6 +2,7 @@
 //! input ([`crate::offline::eval`]): Table 1 and the error over time printed (or, with `--json`, one object per
 //! technique), the figures (`crate::plot`) written.
 
+use super::output;
 use crate::fusion::EstimatorConfig;
 use crate::measurement::Measurement;
 use crate::offline::eval::{check_frames, evaluate_in, ScoredFrame};
@@ -64,9 +65,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     check_frames(&cfg, &measurements, frame).with_context(|| format!("{}", args.config.display()))?;
     let ev = evaluate_in(&cfg, &measurements, truth, args.interval, frame)?;
     if args.json {
-        print!("{}", ev.json_lines());
+        output::print(&ev.json_lines())?;
     } else {
-        print!("{}", ev.table());
+        output::print(&ev.table())?;
     }
     #[cfg(feature = "plots")]
     if args.figures.any() {
@@ -77,7 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .unwrap_or_default();
         let extras = crate::plot::figures::Extras::default();
         for path in crate::plot::figures::write(&args.figures, &title, &ev, &cfg, &measurements, &extras)? {
-            println!("figure: {}", path.display());
+            output::print(&format!("figure: {}\n", path.display()))?;
         }
     }
     Ok(())

@@ -1,9 +1,10 @@
 //! One client connection: a reader/dispatcher task and its own writer task, which also streams the pose.
 
 use super::line_reader::{Incoming, LineReader};
+use super::log_rate::with_unlogged;
 use super::{MarkQuery, Shared};
 use crate::protocol::reply::{DeviceReport, DeviceSummary, DevicesReply, MarksReply, Reply, StatusReply, WatchReply};
-use crate::protocol::request::{parse_request, Request, RequestError, WatchState};
+use crate::protocol::request::{looks_like_http, parse_request, Request, RequestError, WatchState};
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::protocol::MAX_REQUEST_LEN;
 use bytes::Bytes;
@@ -19,8 +20,19 @@ use tokio_util::task::TaskTracker;
 /// How long a landmark request may wait for the estimator's task.
 const MARK_TIMEOUT: Duration = Duration::from_secs(2);
 
+/// What a listener's clients may do.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Access {
+    /// The Unix socket, whose permissions say who may connect: every request.
+    Full,
+    /// The loopback TCP port, open to every local user and to any web page a local browser shows: only requests
+    /// that change nothing, and a first line that looks like HTTP closes the connection.
+    ReadOnly,
+}
+
 pub(super) fn admit<S>(
     stream: S,
+    access: Access,
     shared: &Arc<Shared>,
     slots: &Arc<Semaphore>,
     cancel: &CancellationToken,
@@ -32,10 +44,14 @@ pub(super) fn admit<S>(
     match slots.clone().try_acquire_owned() {
         Ok(permit) => {
             let cancel = cancel.child_token();
-            tracker.spawn(serve(stream, shared, permit, cancel));
+            tracker.spawn(serve(stream, access, shared, permit, cancel));
         }
         Err(_) => {
-            tracing::warn!("client refused: the maximum number of clients is connected");
+            let refused = shared.refused.lock().map(|mut r| r.event(Instant::now()));
+            if let Ok(Some(unlogged)) = refused {
+                let message = "client refused: the maximum number of clients is connected";
+                tracing::warn!("{}", with_unlogged(message, unlogged));
+            }
             let timeout = shared.limits.write_timeout;
             tracker.spawn(async move {
                 let mut stream = stream;
@@ -54,6 +70,10 @@ enum End {
     FellBehind,
     Writer(WriteEnd),
     Flood,
+    /// Neither watching nor sending anything for the idle timeout.
+    Idle,
+    /// A read-only client's first line was HTTP.
+    Http,
     ReadError(std::io::Error),
 }
 
@@ -68,8 +88,13 @@ enum WriteEnd {
     TimedOut,
 }
 
-async fn serve<S>(stream: S, shared: Arc<Shared>, permit: OwnedSemaphorePermit, cancel: CancellationToken)
-where
+async fn serve<S>(
+    stream: S,
+    access: Access,
+    shared: Arc<Shared>,
+    permit: OwnedSemaphorePermit,
+    cancel: CancellationToken,
+) where
     S: AsyncRead + AsyncWrite + Send + Unpin + 'static,
 {
     let _permit = permit;
@@ -90,6 +115,8 @@ where
         out,
         watch: WatchState::default(),
         flood: TokenBucket::new(shared.limits.requests_per_second),
+        access,
+        requests: 0,
     };
     let end = tokio::select! {
         end = conn.run(read_half, &cancel) => end,
@@ -100,6 +127,8 @@ where
             tracing::debug!(?end, "client disconnected")
         }
         End::ReadError(e) | End::Writer(WriteEnd::Failed(e)) => tracing::debug!("client connection failed: {e}"),
+        End::Http => tracing::info!("closed a TCP connection that spoke HTTP (nothing in it was acted on)"),
+        End::Idle => tracing::debug!("idle client disconnected"),
         End::FellBehind | End::Flood | End::Writer(WriteEnd::TimedOut) => {
             shared.dropped.fetch_add(1, Ordering::Relaxed);
             tracing::info!(?end, "client cut off");
@@ -233,6 +262,9 @@ struct Connection<'a> {
     out: mpsc::Sender<Outgoing>,
     watch: WatchState,
     flood: TokenBucket,
+    access: Access,
+    /// Lines other than blank ones read so far.
+    requests: u64,
 }
 
 impl Connection<'_> {
@@ -241,14 +273,21 @@ impl Connection<'_> {
         if let Err(end) = self.send(Reply::version().to_line()) {
             return end;
         }
+        let idle = self.shared.limits.idle_timeout;
+        let mut idle_at = Instant::now() + idle;
         loop {
             let step = tokio::select! {
                 biased;
                 _ = cancel.cancelled() => return End::Shutdown,
-                incoming = reader.next() => match incoming {
-                    Ok(incoming) => self.incoming(incoming).await,
-                    Err(e) => Err(End::ReadError(e)),
+                incoming = reader.next() => {
+                    idle_at = Instant::now() + idle;
+                    match incoming {
+                        Ok(incoming) => self.incoming(incoming).await,
+                        Err(e) => Err(End::ReadError(e)),
+                    }
                 },
+                // A client that holds a slot without using it (a watcher uses it all the time).
+                _ = tokio::time::sleep_until(idle_at), if !self.watch.enabled() => Err(End::Idle),
             };
             if let Err(end) = step {
                 return end;
@@ -280,8 +319,16 @@ impl Connection<'_> {
                 if line.iter().all(|b| b.is_ascii_whitespace()) {
                     return Ok(());
                 }
+                self.requests += 1;
+                if self.access == Access::ReadOnly && self.requests == 1 && looks_like_http(&line) {
+                    return Err(End::Http);
+                }
                 self.charge()?;
                 let reply = match parse_request(&line) {
+                    Ok(request) if self.access == Access::ReadOnly && request.changes_state() => Reply::error(
+                        "this request changes the daemon's state: send it on the Unix socket, not over TCP",
+                    )
+                    .to_line(),
                     Ok(request) => self.answer(request).await?,
                     Err(e) => Reply::error(e.to_string()).to_line(),
                 };

@@ -1,16 +1,23 @@
 //! The pose socket server: a Unix socket (and optionally a loopback TCP port for gpsd clients), one task per client.
+//! The TCP port is read-only (requests that change state get an ERROR; a first line that is HTTP closes it), since
+//! anyone on the machine can reach it while the socket's permissions choose who may.
 //!
 //! Nothing here ever waits for a client. The fusion task publishes each pose on a `watch` channel; its lines are
 //! serialized once, by the first client that sends them, and shared. Each client has a reader task, which answers
 //! requests and queues the replies, and a writer task, which writes those replies and, while the client watches,
 //! picks up the newest snapshot itself whenever it is ready (a slow client skips poses rather than queueing them):
 //! a published pose costs one wake-up and one write per watching client. A client is disconnected if its reply queue
-//! overflows or a write does not finish within the write timeout; one that sends more requests than the flood limit
-//! is cut off.
+//! overflows or a write does not finish within the write timeout, or if it neither watches nor sends anything for the
+//! idle timeout; one that sends more requests than the flood limit is cut off. Each listener has its own client
+//! limit.
 
 mod client;
 pub mod line_reader;
 pub mod listener;
+mod log_rate;
+
+use client::Access;
+use log_rate::{with_unlogged, LogRate};
 
 use crate::clock::Clock;
 use crate::devices::status::DeviceStatus;
@@ -41,8 +48,13 @@ pub struct ServerConfig {
     pub group: Option<String>,
     /// Optional loopback TCP address (for example 127.0.0.1:2947) speaking the same protocol, for gpsd clients.
     pub tcp: Option<SocketAddr>,
-    /// Clients served at once; more are refused with an ERROR.
+    /// Clients served at once on the Unix socket; more are refused with an ERROR.
     pub max_clients: usize,
+    /// Clients served at once on the TCP port, apart from the socket's, so that TCP clients (any local user) cannot
+    /// take the socket's slots.
+    pub max_tcp_clients: usize,
+    /// A client that has sent nothing for this long and is not watching is disconnected, seconds.
+    pub idle_timeout_s: u64,
     /// A write to a client that takes longer than this disconnects it, milliseconds.
     pub write_timeout_ms: u64,
     /// Sustained requests per second a client may send before it is cut off (bursts of twice this are allowed).
@@ -57,6 +69,8 @@ impl Default for ServerConfig {
             group: None,
             tcp: None,
             max_clients: 256,
+            max_tcp_clients: 64,
+            idle_timeout_s: 60,
             write_timeout_ms: 500,
             max_requests_per_second: 50,
         }
@@ -103,6 +117,8 @@ pub struct ServerSources {
 #[derive(Clone, Copy, Debug)]
 pub struct ClientLimits {
     pub write_timeout: Duration,
+    /// Silence after which a client that does not watch is disconnected.
+    pub idle_timeout: Duration,
     pub requests_per_second: u32,
     /// Lines queued for a client's writer before the client counts as fallen behind.
     pub queue: usize,
@@ -112,6 +128,7 @@ impl From<&ServerConfig> for ClientLimits {
     fn from(c: &ServerConfig) -> Self {
         ClientLimits {
             write_timeout: Duration::from_millis(c.write_timeout_ms),
+            idle_timeout: Duration::from_secs(c.idle_timeout_s),
             requests_per_second: c.max_requests_per_second,
             queue: 128,
         }
@@ -125,6 +142,8 @@ struct Shared {
     clients: AtomicU64,
     /// Clients disconnected for falling behind, flooding or a write timeout (for logs and tests).
     dropped: AtomicU64,
+    /// Clients refused at the client limit, between log lines about them.
+    refused: std::sync::Mutex<LogRate>,
 }
 
 /// Counters the server exposes while it runs.
@@ -158,20 +177,22 @@ pub fn spawn(
         limits: ClientLimits::from(config),
         clients: AtomicU64::new(0),
         dropped: AtomicU64::new(0),
+        refused: std::sync::Mutex::default(),
     });
-    let slots = Arc::new(Semaphore::new(config.max_clients));
     let Listeners { unix, tcp } = listeners;
     {
-        let (shared, slots, cancel, t) = (shared.clone(), slots.clone(), cancel.clone(), tracker.clone());
+        let slots = Arc::new(Semaphore::new(config.max_clients));
+        let (shared, cancel, t) = (shared.clone(), cancel.clone(), tracker.clone());
         tracker.spawn(async move {
+            let mut failures = LogRate::default();
             loop {
                 let accepted = tokio::select! {
                     _ = cancel.cancelled() => break,
                     a = unix.listener.accept() => a,
                 };
                 match accepted {
-                    Ok((stream, _)) => client::admit(stream, &shared, &slots, &cancel, &t),
-                    Err(e) => accept_failed(e).await,
+                    Ok((stream, _)) => client::admit(stream, Access::Full, &shared, &slots, &cancel, &t),
+                    Err(e) => accept_failed(e, &mut failures).await,
                 }
             }
             // Dropping the bound socket here removes its path (unless systemd owns it).
@@ -179,8 +200,10 @@ pub fn spawn(
         });
     }
     if let Some(tcp) = tcp {
-        let (shared, slots, cancel, t) = (shared.clone(), slots, cancel, tracker.clone());
+        let slots = Arc::new(Semaphore::new(config.max_tcp_clients));
+        let (shared, cancel, t) = (shared.clone(), cancel, tracker.clone());
         tracker.spawn(async move {
+            let mut failures = LogRate::default();
             loop {
                 let accepted = tokio::select! {
                     _ = cancel.cancelled() => break,
@@ -189,10 +212,10 @@ pub fn spawn(
                 match accepted {
                     Ok((stream, peer)) if peer.ip().is_loopback() => {
                         let _ = stream.set_nodelay(true);
-                        client::admit(stream, &shared, &slots, &cancel, &t)
+                        client::admit(stream, Access::ReadOnly, &shared, &slots, &cancel, &t)
                     }
                     Ok((_, peer)) => tracing::warn!(%peer, "refused a TCP client that is not on loopback"),
-                    Err(e) => accept_failed(e).await,
+                    Err(e) => accept_failed(e, &mut failures).await,
                 }
             }
         });
@@ -200,9 +223,12 @@ pub fn spawn(
     ServerHandle { shared }
 }
 
-/// accept() fails for resource exhaustion (EMFILE and friends): say so and give the system a moment.
-async fn accept_failed(e: std::io::Error) {
-    tracing::warn!("accept failed: {e}");
+/// accept() fails for resource exhaustion (EMFILE and friends): say so (once per [`log_rate::LOG_INTERVAL`], with
+/// the count of the others) and give the system a moment.
+async fn accept_failed(e: std::io::Error, failures: &mut LogRate) {
+    if let Some(unlogged) = failures.event(tokio::time::Instant::now()) {
+        tracing::warn!("{}", with_unlogged(format_args!("accept failed: {e}"), unlogged));
+    }
     tokio::time::sleep(Duration::from_millis(100)).await;
 }
 
