@@ -3,6 +3,7 @@
 //! and exit when it arrives or aborts; `--detached` hands the route over and exits at once.
 
 use super::client::{one_shot, ClientArgs, Session};
+use super::output;
 use crate::landmarks::Landmark;
 use crate::navigation::{load_route, Waypoint};
 use anyhow::bail;
@@ -95,11 +96,8 @@ fn drive(args: &ClientArgs, request: &str, detached: bool) -> anyhow::Result<()>
     let mut session = Session::connect(args)?;
     let (mut status, mut line) = session.request(request)?;
     loop {
-        if args.json {
-            println!("{line}");
-        } else {
-            println!("{}", format_nav(&status));
-        }
+        let shown = if args.json { line.clone() } else { format_nav(&status) };
+        output::print(&format!("{shown}\n"))?;
         if detached || status["state"] != "driving" {
             break;
         }

@@ -6,7 +6,12 @@
 //! odometry has the configured alpha and beta and no gyro, the Kalman filter is the configuration as given. All
 //! three see the same wheels and GPS; only the filter sees the gyro. Each is scored on its global pose where a datum
 //! exists (the truth is in the datum's frame), else on its local pose.
+//!
+//! Beside them the *oracle*: the calibrated wheel distance integrated along the true heading. No estimator that
+//! takes its distance from the wheels can do better on average, since the heading is perfect and only wheel slip
+//! and speed quantisation are left; an estimator's ratio to it says how far from that floor it is.
 
+use crate::fusion::odometry::{kinematic_step, CalibratedOdometry, Pose2};
 use crate::fusion::{Estimator, EstimatorConfig};
 use crate::measurement::Measurement;
 use crate::pose::{PlanarPose, Pose, PoseSource};
@@ -50,6 +55,15 @@ impl Technique {
         }
     }
 
+    /// A one-word name for columns and machine-readable output.
+    pub fn key(self) -> &'static str {
+        match self {
+            Technique::SimpleOdometry => "simple",
+            Technique::CalibratedOdometry => "calibrated",
+            Technique::KalmanFilter => "kalman",
+        }
+    }
+
     /// The configuration of this technique derived from the full one.
     pub fn config(self, full: &EstimatorConfig) -> EstimatorConfig {
         let mut c = full.clone();
@@ -76,10 +90,51 @@ pub struct Run {
     /// (t, position error m)
     pub errors: Vec<(f64, f64)>,
     pub final_error: f64,
+    /// the error's other figures and the final heading error
+    pub score: RunScore,
     /// where the pose's source switched: (t, x, y, now from GPS)
     pub switches: Vec<(f64, f64, f64, bool)>,
     /// the error against the true distance travelled, with the reported uncertainty, at the track's times
     pub error_band: Vec<ErrorSample>,
+}
+
+/// A run's figures besides Table 1's final error.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunScore {
+    /// largest position error on the way, metres
+    pub max_error: f64,
+    /// root-mean-square position error over every pose, metres
+    pub rms_error: f64,
+    /// final heading minus the true heading, radians
+    pub final_heading_error: f64,
+}
+
+impl RunScore {
+    fn of(score: &TrackScore, final_heading_error: f64) -> Self {
+        RunScore {
+            max_error: score.max_error,
+            rms_error: score.rms_error(),
+            final_heading_error,
+        }
+    }
+}
+
+/// The oracle's run: the calibrated wheel distance along the true heading (see the module's documentation).
+#[derive(Clone, Debug, Default)]
+pub struct OracleRun {
+    /// (t, x, y), one per wheels sample
+    pub track: Vec<(f64, f64, f64)>,
+    /// (t, position error m), every `interval`
+    pub errors: Vec<(f64, f64)>,
+    pub final_error: f64,
+    pub score: RunScore,
+}
+
+impl OracleRun {
+    /// Table 1's metric: final position error over distance travelled.
+    pub fn relative_error(&self, distance: f64) -> f64 {
+        self.final_error / distance
+    }
 }
 
 /// One point of a technique's error against distance.
@@ -97,6 +152,8 @@ pub struct ErrorSample {
 #[derive(Clone, Debug)]
 pub struct Evaluation {
     pub runs: Vec<Run>,
+    /// the floor the runs are measured against
+    pub oracle: OracleRun,
     /// true distance travelled, metres
     pub distance: f64,
     pub truth: Vec<Truth>,
@@ -149,6 +206,20 @@ impl TrackScore {
 /// The true distance travelled by time `t` (the last record at or before it), metres; `truth` sorted by time.
 pub fn distance_at(truth: &[Truth], t: f64) -> f64 {
     truth[truth.partition_point(|s| s.t <= t).saturating_sub(1)].distance
+}
+
+/// The true heading at time `t` (unwrapped), interpolated like [`truth_at`]; `truth` sorted by time, not empty.
+pub fn heading_at(truth: &[Truth], t: f64) -> f64 {
+    let i = truth.partition_point(|s| s.t < t);
+    if i == 0 {
+        return truth[0].theta;
+    }
+    if i == truth.len() {
+        return truth[truth.len() - 1].theta;
+    }
+    let (a, b) = (truth[i - 1], truth[i]);
+    let w = if b.t > a.t { (t - a.t) / (b.t - a.t) } else { 1.0 };
+    a.theta + w * (b.theta - a.theta)
 }
 
 /// The true position at time `t`, interpolated between the records around it; `truth` sorted by time, not empty.
@@ -250,82 +321,185 @@ pub fn evaluate_in(
     if distance.is_nan() || distance <= 0.0 {
         return Err(EvalError::NoTravel);
     }
-    let mut runs = Vec::new();
-    for technique in Technique::ALL {
-        let mut est = Estimator::new(technique.config(cfg));
-        let mut run = Run {
-            technique,
-            track: Vec::new(),
-            errors: Vec::new(),
-            final_error: 0.0,
-            switches: Vec::new(),
-            error_band: Vec::new(),
-        };
-        let (mut next_track, mut next_error) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
-        let mut source = PoseSource::DeadReckoning;
-        let mut score = TrackScore::default();
-        for m in measurements {
-            est.handle(m);
-            let p = est.pose();
-            let (x, y) = scored_xy(&p, frame);
-            let error = score.add(&truth, p.t, x, y);
-            if p.t >= next_track {
-                run.track.push((p.t, x, y));
-                let cov = scored(&p, frame).cov;
-                run.error_band.push(ErrorSample {
-                    distance: distance_at(&truth, p.t),
-                    error,
-                    two_sigma: 2.0 * (cov[0] + cov[4]).max(0.0).sqrt(),
-                });
-                next_track = p.t + 0.1;
-            }
-            if p.t >= next_error {
-                run.errors.push((p.t, error));
-                next_error = p.t + interval;
-            }
-            if p.source != source {
-                run.switches.push((p.t, x, y, p.source == PoseSource::Gps));
-                source = p.source;
-            }
-        }
-        let p = est.pose();
-        let (x, y) = scored_xy(&p, frame);
-        run.final_error = score.final_error;
-        run.track.push((p.t, x, y));
-        runs.push(run);
-    }
+    let runs = Technique::ALL
+        .iter()
+        .map(|&technique| estimated_run(technique, cfg, measurements, &truth, interval, frame))
+        .collect();
+    let oracle = oracle_run(cfg, measurements, &truth, interval);
     Ok(Evaluation {
         runs,
+        oracle,
         distance,
         truth,
         interval,
     })
 }
 
+/// One technique of the estimator over the measurements.
+fn estimated_run(
+    technique: Technique,
+    cfg: &EstimatorConfig,
+    measurements: &[Measurement],
+    truth: &[Truth],
+    interval: f64,
+    frame: ScoredFrame,
+) -> Run {
+    let mut est = Estimator::new(technique.config(cfg));
+    let mut run = Run {
+        technique,
+        track: Vec::new(),
+        errors: Vec::new(),
+        final_error: 0.0,
+        score: RunScore::default(),
+        switches: Vec::new(),
+        error_band: Vec::new(),
+    };
+    let (mut next_track, mut next_error) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+    let mut source = PoseSource::DeadReckoning;
+    let mut score = TrackScore::default();
+    for m in measurements {
+        est.handle(m);
+        let p = est.pose();
+        let (x, y) = scored_xy(&p, frame);
+        let error = score.add(truth, p.t, x, y);
+        if p.t >= next_track {
+            run.track.push((p.t, x, y));
+            let cov = scored(&p, frame).cov;
+            run.error_band.push(ErrorSample {
+                distance: distance_at(truth, p.t),
+                error,
+                two_sigma: 2.0 * (cov[0] + cov[4]).max(0.0).sqrt(),
+            });
+            next_track = p.t + 0.1;
+        }
+        if p.t >= next_error {
+            run.errors.push((p.t, error));
+            next_error = p.t + interval;
+        }
+        if p.source != source {
+            run.switches.push((p.t, x, y, p.source == PoseSource::Gps));
+            source = p.source;
+        }
+    }
+    let p = est.pose();
+    let (x, y) = scored_xy(&p, frame);
+    run.final_error = score.final_error;
+    run.score = RunScore::of(&score, scored(&p, frame).theta - heading_at(truth, p.t));
+    run.track.push((p.t, x, y));
+    run
+}
+
+/// The oracle: from the true pose at the first measurement, each wheels sample's calibrated distance (its speeds
+/// are the mean over the interval ending at it) along the true heading at the middle of that interval. The
+/// intervals are capped at `odometry.max_gap_s`, as the estimator caps them.
+fn oracle_run(cfg: &EstimatorConfig, measurements: &[Measurement], truth: &[Truth], interval: f64) -> OracleRun {
+    let odometry = CalibratedOdometry::new(&cfg.odometry);
+    let mut run = OracleRun::default();
+    let mut score = TrackScore::default();
+    let mut next_error = f64::NEG_INFINITY;
+    let t_start = measurements[0].t();
+    let (x0, y0) = truth_at(truth, t_start);
+    let mut pose = Pose2 {
+        x: x0,
+        y: y0,
+        theta: heading_at(truth, t_start),
+    };
+    let mut t_wheels = t_start;
+    for m in measurements {
+        let Measurement::Wheels(w) = m else { continue };
+        let dt = (w.t - t_wheels).clamp(0.0, cfg.odometry.max_gap_s);
+        t_wheels = t_wheels.max(w.t);
+        let theta = heading_at(truth, w.t - 0.5 * dt);
+        let distance = odometry.rates(w.left, w.right).v_total() * 1e-3 * dt;
+        pose = kinematic_step(Pose2 { theta, ..pose }, distance, 0.0);
+        let error = score.add(truth, w.t, pose.x, pose.y);
+        run.track.push((w.t, pose.x, pose.y));
+        if w.t >= next_error {
+            run.errors.push((w.t, error));
+            next_error = w.t + interval;
+        }
+    }
+    run.final_error = score.final_error;
+    run.score = RunScore::of(&score, 0.0);
+    run
+}
+
 impl Evaluation {
+    /// The rows of the table: each technique's key, name, final error, and figures; the oracle last.
+    fn rows(&self) -> Vec<(&'static str, &'static str, f64, RunScore)> {
+        let mut rows: Vec<_> = self
+            .runs
+            .iter()
+            .map(|r| (r.technique.key(), r.technique.name(), r.final_error, r.score))
+            .collect();
+        rows.push((
+            "oracle",
+            "oracle (true heading, calibrated wheels)",
+            self.oracle.final_error,
+            self.oracle.score,
+        ));
+        rows
+    }
+
     /// Table 1 and the error over time, as printed.
     pub fn table(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(s, "distance travelled (truth): {:.2} m", self.distance);
-        let _ = writeln!(s, "{:<44} {:>14} {:>10}", "technique", "final error m", "error %");
-        for r in &self.runs {
+        let _ = writeln!(
+            s,
+            "{:<44} {:>14} {:>10} {:>10} {:>10} {:>14}",
+            "technique", "final error m", "error %", "max m", "rms m", "heading deg"
+        );
+        for (_, name, final_error, score) in self.rows() {
             let _ = writeln!(
                 s,
-                "{:<44} {:>14.3} {:>9.2}%",
-                r.technique.name(),
-                r.final_error,
-                100.0 * r.relative_error(self.distance)
+                "{:<44} {:>14.3} {:>9.2}% {:>10.3} {:>10.3} {:>14.2}",
+                name,
+                final_error,
+                100.0 * final_error / self.distance,
+                score.max_error,
+                score.rms_error,
+                score.final_heading_error.to_degrees()
             );
         }
         let _ = writeln!(s, "\nerror over time (m), every {} s", self.interval);
-        let _ = writeln!(s, "{:>8} {:>10} {:>10} {:>10}", "t s", "simple", "calib", "kalman");
-        let n = self.runs.iter().map(|r| r.errors.len()).min().unwrap_or(0);
+        let _ = write!(s, "{:>8}", "t s");
+        for (key, ..) in self.rows() {
+            let _ = write!(s, " {key:>10}");
+        }
+        s.push('\n');
+        let columns: Vec<&[(f64, f64)]> = self
+            .runs
+            .iter()
+            .map(|r| r.errors.as_slice())
+            .chain([self.oracle.errors.as_slice()])
+            .collect();
+        let n = columns.iter().map(|c| c.len()).min().unwrap_or(0);
         for i in 0..n {
-            let _ = writeln!(
-                s,
-                "{:>8.1} {:>10.3} {:>10.3} {:>10.3}",
-                self.runs[0].errors[i].0, self.runs[0].errors[i].1, self.runs[1].errors[i].1, self.runs[2].errors[i].1
-            );
+            let _ = write!(s, "{:>8.1}", columns[0][i].0);
+            for c in &columns {
+                let _ = write!(s, " {:>10.3}", c[i].1);
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// One JSON object per technique, one per line, the oracle last: the figures of [`Evaluation::table`] for
+    /// scripts.
+    pub fn json_lines(&self) -> String {
+        let mut s = String::new();
+        for (key, _, final_error, score) in self.rows() {
+            let line = serde_json::json!({
+                "technique": key,
+                "distance_m": self.distance,
+                "final_error_m": final_error,
+                "final_error_pct": 100.0 * final_error / self.distance,
+                "max_error_m": score.max_error,
+                "rms_error_m": score.rms_error,
+                "final_heading_error_deg": score.final_heading_error.to_degrees(),
+            });
+            let _ = writeln!(s, "{line}");
         }
         s
     }
@@ -334,6 +508,7 @@ impl Evaluation {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::measurement::WheelSpeeds;
     use locd_types::measurement::{GpsFix, GpsQuality};
     use locd_types::Datum;
 
@@ -367,5 +542,87 @@ mod tests {
             ..EstimatorConfig::default()
         };
         assert_eq!(check_frames(&with_datum, &good, ScoredFrame::GlobalWhereKnown), Ok(()));
+    }
+
+    /// A robot driving a quarter circle of radius 5 m at 0.5 m/s, its encoders reading 1/1.1 of the true speed and
+    /// both pairs equal (so the wheels see no turn at all: only the true heading can follow the arc).
+    fn quarter_circle() -> (Vec<Measurement>, Vec<Truth>) {
+        let (speed, radius) = (0.5, 5.0);
+        let yaw_rate = speed / radius;
+        let duration = std::f64::consts::FRAC_PI_2 / yaw_rate;
+        let truth: Vec<Truth> = (0..=(duration * 100.0) as usize)
+            .map(|k| {
+                let t = k as f64 * 0.01;
+                let theta = yaw_rate * t;
+                Truth {
+                    t,
+                    x: radius * (theta.cos() - 1.0),
+                    y: radius * theta.sin(),
+                    theta,
+                    v_left: speed,
+                    v_right: speed,
+                    speed,
+                    yaw_rate,
+                    distance: speed * t,
+                }
+            })
+            .collect();
+        let measurements = (0..=(duration * 10.0) as usize)
+            .map(|k| {
+                Measurement::Wheels(WheelSpeeds {
+                    t: k as f64 * 0.1,
+                    left: 500.0 / 1.1,
+                    right: 500.0 / 1.1,
+                    odometry: None,
+                })
+            })
+            .collect();
+        (measurements, truth)
+    }
+
+    #[test]
+    fn the_oracle_follows_the_true_heading_with_the_calibrated_distance() {
+        let (measurements, truth) = quarter_circle();
+        let mut cfg = EstimatorConfig::default();
+        cfg.odometry.alpha_left = 1.1;
+        cfg.odometry.alpha_right = 1.1;
+        let ev = evaluate(&cfg, &measurements, truth, 1.0).unwrap();
+        let oracle = &ev.oracle;
+        // Midpoint headings on a circle: the chord error of 0.1 s steps, well under a millimetre.
+        assert!(oracle.score.max_error < 1e-3, "{}", oracle.score.max_error);
+        // Calibrated odometry with equal wheels goes straight on: metres off at the end of the arc, its heading
+        // short by the whole quarter turn.
+        let calibrated = &ev.runs[1];
+        assert!(calibrated.final_error > 1.0, "{}", calibrated.final_error);
+        assert!((calibrated.score.final_heading_error + std::f64::consts::FRAC_PI_2).abs() < 0.02);
+        // Uncalibrated, the oracle's distance comes out 1/1.1 short.
+        let ev = evaluate(&EstimatorConfig::default(), &measurements, ev.truth, 1.0).unwrap();
+        let short = &ev.oracle;
+        assert!(
+            short.final_error > 0.5 && short.final_error < 0.8,
+            "{}",
+            short.final_error
+        );
+    }
+
+    #[test]
+    fn json_lines_carry_one_object_per_technique_with_the_tables_figures() {
+        let (measurements, truth) = quarter_circle();
+        let ev = evaluate(&EstimatorConfig::default(), &measurements, truth, 1.0).unwrap();
+        let lines: Vec<serde_json::Value> = ev
+            .json_lines()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        let keys: Vec<&str> = lines.iter().map(|l| l["technique"].as_str().unwrap()).collect();
+        assert_eq!(keys, ["simple", "calibrated", "kalman", "oracle"]);
+        let runs = ev.runs.iter().map(|r| (r.final_error, r.score));
+        for (line, (final_error, score)) in lines.iter().zip(runs.chain([(ev.oracle.final_error, ev.oracle.score)])) {
+            assert_eq!(line["final_error_m"].as_f64(), Some(final_error));
+            assert_eq!(line["max_error_m"].as_f64(), Some(score.max_error));
+            assert_eq!(line["rms_error_m"].as_f64(), Some(score.rms_error));
+            let pct = line["final_error_pct"].as_f64().unwrap();
+            assert!((pct - 100.0 * final_error / ev.distance).abs() < 1e-12);
+        }
     }
 }
