@@ -53,7 +53,7 @@ fn live_devices_stream_poses_and_sigterm_leaves_a_clean_recording() {
     // The recording: every byte both devices sent, in arrival order, readable back, ending cleanly.
     let files: Vec<_> = std::fs::read_dir(&record).unwrap().map(|e| e.unwrap().path()).collect();
     assert_eq!(files.len(), 1, "{files:?}");
-    let chunks: Vec<_> = locd::recorder::RecordingReader::open(&files[0])
+    let chunks: Vec<_> = locd::recorder::open_recording(&files[0])
         .unwrap()
         .collect::<Result<_, _>>()
         .expect("a clean shutdown leaves no truncated record");
@@ -76,5 +76,69 @@ fn live_devices_stream_poses_and_sigterm_leaves_a_clean_recording() {
     eprintln!(
         "recorded {} chunks: robot {robot_bytes} B, gyro {gyro_bytes} B; SIGTERM to exit {took:?}",
         chunks.len()
+    );
+}
+
+#[test]
+fn sigkill_while_recording_loses_at_most_a_second_and_the_file_replays() {
+    let scratch = Scratch::new("sigkill-record");
+    let emu = EmulatedRobot::start(&scratch.dir, false);
+    let config = scratch.config_for(&emu);
+    let record = scratch.path("rec");
+    let mut daemon = Daemon::start_with(&config, &scratch.socket(), &["--record".as_ref(), record.as_os_str()]);
+    let mut c = Client::connect(&scratch.socket());
+    c.device_until("robot", Duration::from_secs(20), |d| d["state"] == "connected");
+    c.device_until("gyro", Duration::from_secs(20), |d| d["state"] == "connected");
+    c.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
+    // Three seconds of streaming, so several flushes have happened; the newest pose time just before the kill.
+    let until = Instant::now() + Duration::from_secs(3);
+    let mut last_t = f64::NEG_INFINITY;
+    while Instant::now() < until {
+        let p = c.next().expect("the stream goes on");
+        if let Some(t) = p["t"].as_f64().filter(|_| p["class"] == "POSE") {
+            last_t = last_t.max(t);
+        }
+    }
+    let (status, _) = daemon.stop(rustix::process::Signal::KILL);
+    assert_eq!(status.code(), None, "killed by a signal");
+
+    let files: Vec<_> = std::fs::read_dir(&record).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let file = std::fs::read(&files[0]).unwrap();
+    assert!(mcap::read::footer(&file).is_err(), "a killed daemon writes no footer");
+    let chunks: Vec<_> = locd::recorder::up_to_truncation(locd::recorder::open_recording(&files[0]).unwrap())
+        .collect::<Result<_, _>>()
+        .expect("every complete record reads back");
+    let recorded_t = chunks.iter().map(|c| c.t).fold(f64::NEG_INFINITY, f64::max);
+    let lost = last_t - recorded_t;
+    eprintln!(
+        "SIGKILL: {} chunks kept ({} B file), newest {recorded_t:.3} s, last streamed pose {last_t:.3} s: {lost:.3} s lost",
+        chunks.len(),
+        file.len()
+    );
+    assert!(chunks.len() > 100, "{} chunks", chunks.len());
+    assert!(lost <= 1.0, "{lost:.3} s of data lost");
+
+    // The unfinished file replays: one pose per measurement, up to the newest recorded time.
+    let out = std::process::Command::new(support::LOCD)
+        .args(["replay", "--config"])
+        .arg(&config)
+        .arg(&files[0])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let poses: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(poses.len() > 100, "{} poses", poses.len());
+    let replayed_t = poses
+        .iter()
+        .filter_map(|p| p["t"].as_f64())
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!(
+        last_t - replayed_t <= 1.0,
+        "replay ends at {replayed_t:.3} s, the stream at {last_t:.3} s"
     );
 }

@@ -3,8 +3,8 @@
 
 use crate::config::Config;
 use crate::fusion::EstimatorConfig;
-use crate::offline::replay::{is_recording, recorded_measurements, replay};
-use crate::recorder::RecordingReader;
+use crate::offline::replay::{recorded_measurements, replay};
+use crate::recorder::{is_recording, open_recording, up_to_truncation};
 use anyhow::Context;
 use locd_types::json_lines::read_measurements;
 use std::io::{BufWriter, Write};
@@ -31,7 +31,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         !stdin && is_recording(&args.input).with_context(|| format!("{}: cannot open", args.input.display()))?;
     let est = if recording {
         let config = Config::load(&args.config)?;
-        let chunks = RecordingReader::open(&args.input)?;
+        let chunks = up_to_truncation(open_recording(&args.input)?);
         replay(
             config.estimator.clone(),
             recorded_measurements(&config, chunks),

@@ -52,7 +52,7 @@ pub enum RunError {
     Recorder {
         dir: PathBuf,
         #[source]
-        source: io::Error,
+        source: crate::recorder::RecorderError,
     },
     /// The landmark store in the state directory is unusable; start-up says so at once.
     #[error("landmarks in {dir}: {error}")]

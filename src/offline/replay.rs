@@ -1,6 +1,6 @@
 //! The estimator run offline over recorded measurements, one pose per line (`locd replay`, docs/replay.md).
 //!
-//! The input is either a raw-byte recording of `locd run --record` (told by its `LOCDREC1` magic), decoded by the
+//! The input is either a raw-byte recording of `locd run --record` (MCAP or `LOCDREC1`, told by their magic), decoded by the
 //! device sections of the daemon's config, which set up the very decoders the daemon ran, so the poses equal the
 //! daemon's bit for bit; or one [`Measurement`] per line as JSON ([`locd_types::json_lines`]).
 
@@ -12,11 +12,10 @@ use crate::devices::DeviceKind;
 use crate::fusion::{Estimator, EstimatorConfig, FilterState};
 use crate::measurement::Measurement;
 use crate::pose::Pose;
-use crate::recorder::{RecordedChunk, RecordingError, MAGIC};
+use crate::recorder::{RecordedChunk, RecordingError};
 use locd_types::json_lines::LineError;
 use serde::Serialize;
-use std::io::{self, Read, Write};
-use std::path::Path;
+use std::io::{self, Write};
 use thiserror::Error;
 
 /// Why a replay stopped.
@@ -123,24 +122,11 @@ pub fn recorded_measurements(
     })
 }
 
-/// Whether `path` starts with the recording magic.
-pub fn is_recording(path: &Path) -> io::Result<bool> {
-    let mut head = [0u8; 8];
-    let mut f = std::fs::File::open(path)?;
-    let mut got = 0;
-    while got < head.len() {
-        match f.read(&mut head[got..])? {
-            0 => break,
-            n => got += n,
-        }
-    }
-    Ok(got == head.len() && &head == MAGIC)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use gyro_adc::frame::{Flags, SampleFrame};
+    use std::path::Path;
 
     /// `n` gyro frames 10 ms apart, one chunk each: board clock from `board_us`, daemon time from `t0`.
     fn gyro_chunks(board_us: u32, t0: f64, n: u32) -> Vec<RecordedChunk> {

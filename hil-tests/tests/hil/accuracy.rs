@@ -20,7 +20,7 @@ use locd::geodesy::{Datum, Geodetic, LocalFrame};
 use locd::measurement::{GpsQuality, Measurement};
 use locd::offline::eval::{distance_at, evaluate, truth_at, Technique, TrackScore};
 use locd::offline::replay::recorded_measurements;
-use locd::recorder::RecordingReader;
+use locd::recorder::open_recording;
 use locd_types::json_lines::read_truth;
 use locd_types::Truth;
 use rustix::process::Signal;
@@ -544,7 +544,7 @@ struct Offline {
 
 fn score_recording(config: &Path, recording: &Path, truth: &[Truth], offset_s: f64) -> Offline {
     let config = Config::load(config).unwrap();
-    let chunks = RecordingReader::open(recording).unwrap();
+    let chunks = open_recording(recording).unwrap();
     let measurements: Vec<Measurement> = recorded_measurements(&config, chunks)
         .collect::<Result<_, _>>()
         .unwrap();

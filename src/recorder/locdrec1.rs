@@ -1,41 +1,18 @@
-//! Raw-byte recording of every device (`locd run --record DIR`), and reading recordings back (`locd replay`).
+//! The first recording format, `LOCDREC1` (docs/recording.md): read back by `locd replay` and converted to MCAP.
 //!
-//! Device tasks send each chunk they read to the fusion task together with the measurements decoded from it
-//! ([`crate::devices::DeviceBatch`]); the fusion task hands the chunk to the [`Recorder`] just before handling those
-//! measurements, so the file holds the chunks in the order the estimator saw them. The recorder task
-//! ([`spawn_recorder`]) appends them with their monotonic timestamps to one file, flushing it at least every
-//! [`FLUSH_INTERVAL`], so a crash loses at most that much. [`RecordingReader`] iterates a file back as
-//! [`RecordedChunk`]s.
-//!
-//! File format (docs/recording.md): the 8 bytes `LOCDREC1`, then records back to back, each
-//! `[u8 device][f64 t][u32 len][len bytes]`, little-endian; device 1 robot, 2 gyro, 3 gps; `t` in seconds on the
-//! daemon's monotonic clock, stored as the exact f64 the device task used, so a replay sees bit-identical times.
+//! The 8 bytes `LOCDREC1`, then records back to back, each `[u8 device][f64 t][u32 len][len bytes]`, little-endian;
+//! device 1 robot, 2 gyro, 3 gps; `t` in seconds on the daemon's monotonic clock, stored as the exact f64 the device
+//! task used, so a replay sees bit-identical times.
 
+use super::{RecordedChunk, RecordingError};
 use crate::device_kind::DeviceKind;
-use crate::measurement::Seconds;
 use std::io::{self, Read};
 use std::path::{Path, PathBuf};
-use std::time::Duration;
-use tokio::io::AsyncWriteExt;
-use tokio::sync::mpsc;
-use tokio_util::sync::CancellationToken;
-use tokio_util::task::TaskTracker;
-
-/// One chunk of bytes as read from a device.
-#[derive(Clone, Debug, PartialEq)]
-pub struct RecordedChunk {
-    pub device: DeviceKind,
-    pub t: Seconds,
-    pub bytes: Vec<u8>,
-}
 
 /// The first bytes of every recording.
 pub const MAGIC: &[u8; 8] = b"LOCDREC1";
 /// Chunks longer than this are refused when reading (no device read returns anything near it).
 pub const MAX_CHUNK: usize = 1 << 20;
-/// The longest the recorder keeps bytes in memory before handing them to the OS.
-pub const FLUSH_INTERVAL: Duration = Duration::from_millis(500);
-
 fn device_code(d: DeviceKind) -> u8 {
     match d {
         DeviceKind::Robot => 1,
@@ -59,115 +36,6 @@ pub fn encode_chunk(chunk: &RecordedChunk, out: &mut Vec<u8>) {
     out.extend_from_slice(&chunk.t.to_le_bytes());
     out.extend_from_slice(&(chunk.bytes.len() as u32).to_le_bytes());
     out.extend_from_slice(&chunk.bytes);
-}
-
-/// A running recorder, held by the fusion task. The recorder task ends once it is dropped (or shortly after
-/// shutdown), having flushed and synced the file.
-pub struct Recorder {
-    tx: mpsc::UnboundedSender<RecordedChunk>,
-    /// The recording being written.
-    pub path: PathBuf,
-}
-
-impl Recorder {
-    /// Queues `chunk` for the file.
-    pub fn record(&self, chunk: RecordedChunk) {
-        // The writer only goes away at shutdown or after a write error (logged); nothing to do then.
-        let _ = self.tx.send(chunk);
-    }
-}
-
-/// Creates `dir` if needed and a new recording in it named after the wall-clock start (`locd-<UTC>.rec`), and spawns
-/// the writer task on `tracker`.
-pub async fn spawn_recorder(dir: &Path, cancel: CancellationToken, tracker: &TaskTracker) -> io::Result<Recorder> {
-    tokio::fs::create_dir_all(dir).await?;
-    let stamp = crate::wall_time::iso8601_utc(std::time::SystemTime::now())
-        .unwrap_or_else(|| "unknown".into())
-        .replace([':', '-'], "");
-    let mut path = dir.join(format!("locd-{stamp}.rec"));
-    let mut n = 1;
-    while path.exists() {
-        n += 1;
-        path = dir.join(format!("locd-{stamp}-{n}.rec"));
-    }
-    let mut file = tokio::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&path)
-        .await?;
-    file.write_all(MAGIC).await?;
-    file.flush().await?;
-    let (tx, rx) = mpsc::unbounded_channel();
-    let shown = path.clone();
-    tracker.spawn(async move {
-        if let Err(e) = write_recording(file, rx, cancel).await {
-            tracing::error!("recording {} failed: {e}", shown.display());
-        }
-    });
-    Ok(Recorder { tx, path })
-}
-
-async fn write_recording(
-    file: tokio::fs::File,
-    mut rx: mpsc::UnboundedReceiver<RecordedChunk>,
-    cancel: CancellationToken,
-) -> io::Result<()> {
-    let mut out = tokio::io::BufWriter::with_capacity(64 * 1024, file);
-    let mut flush = tokio::time::interval(FLUSH_INTERVAL);
-    let mut encoded = Vec::with_capacity(4096);
-    // After shutdown starts, the fusion task gets this long to hand over its last chunks before the file is closed.
-    let mut grace: Option<tokio::time::Instant> = None;
-    loop {
-        let chunk = tokio::select! {
-            chunk = rx.recv() => match chunk {
-                Some(c) => c,
-                None => break,
-            },
-            _ = flush.tick() => {
-                out.flush().await?;
-                continue;
-            }
-            _ = cancel.cancelled(), if grace.is_none() => {
-                grace = Some(tokio::time::Instant::now() + Duration::from_millis(800));
-                continue;
-            }
-            _ = sleep_until(grace), if grace.is_some() => break,
-        };
-        encoded.clear();
-        encode_chunk(&chunk, &mut encoded);
-        out.write_all(&encoded).await?;
-    }
-    // Whatever is still queued goes in too.
-    while let Ok(chunk) = rx.try_recv() {
-        encoded.clear();
-        encode_chunk(&chunk, &mut encoded);
-        out.write_all(&encoded).await?;
-    }
-    out.flush().await?;
-    out.get_ref().sync_data().await?;
-    Ok(())
-}
-
-async fn sleep_until(at: Option<tokio::time::Instant>) {
-    match at {
-        Some(at) => tokio::time::sleep_until(at).await,
-        None => std::future::pending().await,
-    }
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum RecordingError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: io::Error },
-    #[error("{path}: not a locd recording (no LOCDREC1 header)")]
-    NotARecording { path: PathBuf },
-    #[error("{path}: byte {offset}: unknown device code {code}")]
-    BadDevice { path: PathBuf, offset: u64, code: u8 },
-    #[error("{path}: byte {offset}: chunk of {len} bytes is implausibly long")]
-    BadLength { path: PathBuf, offset: u64, len: u32 },
-    /// The file ends inside a record: the daemon was killed mid-write. Everything before it was read.
-    #[error("{path}: recording ends inside a record at byte {offset} (the daemon stopped mid-write)")]
-    Truncated { path: PathBuf, offset: u64 },
 }
 
 /// Reads a recording back, chunk by chunk, in the order the daemon received them.
@@ -256,7 +124,7 @@ impl<R: Read> RecordingReader<R> {
     fn truncated(&self, offset: u64) -> RecordingError {
         RecordingError::Truncated {
             path: self.path.clone(),
-            offset,
+            offset: Some(offset),
         }
     }
 }
@@ -284,7 +152,7 @@ impl<R: Read> Iterator for RecordingReader<R> {
 }
 
 /// Reads until `buf` is full or the input ends; returns how many bytes were read.
-fn read_full<R: Read>(input: &mut R, buf: &mut [u8]) -> io::Result<usize> {
+pub(super) fn read_full<R: Read>(input: &mut R, buf: &mut [u8]) -> io::Result<usize> {
     let mut filled = 0;
     while filled < buf.len() {
         match input.read(&mut buf[filled..]) {
@@ -372,35 +240,5 @@ mod tests {
         file.extend(u32::MAX.to_le_bytes());
         let first = RecordingReader::new(&file[..], Path::new("x")).unwrap().next().unwrap();
         assert!(matches!(first, Err(RecordingError::BadLength { .. })));
-    }
-
-    #[tokio::test]
-    async fn recorder_task_writes_flushes_and_ends_with_its_handle() {
-        let dir = std::env::temp_dir().join(format!("locd-recorder-{}", std::process::id()));
-        let cancel = CancellationToken::new();
-        let tracker = TaskTracker::new();
-        let recorder = spawn_recorder(&dir, cancel.clone(), &tracker).await.unwrap();
-        let path = recorder.path.clone();
-        for c in chunks().into_iter().filter(|c| c.device != DeviceKind::Gyro) {
-            recorder.record(c);
-        }
-        // Flushed within the interval while still running (a crash now would lose nothing).
-        let deadline = std::time::Instant::now() + Duration::from_secs(5);
-        loop {
-            let n = RecordingReader::open(&path).unwrap().filter(|c| c.is_ok()).count();
-            if n == 2 {
-                break;
-            }
-            assert!(std::time::Instant::now() < deadline, "not flushed: {n} chunks on disk");
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-        drop(recorder);
-        tracker.close();
-        tokio::time::timeout(Duration::from_secs(5), tracker.wait())
-            .await
-            .unwrap();
-        let back: Vec<_> = RecordingReader::open(&path).unwrap().collect::<Result<_, _>>().unwrap();
-        assert_eq!(back, chunks()[..2].to_vec());
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

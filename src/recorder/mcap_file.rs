@@ -1,0 +1,270 @@
+//! Recordings as MCAP files (docs/recording.md): one channel per device, one message per read.
+//!
+//! Each message's data is the read's daemon-clock time `t` as the exact little-endian f64 the device task used
+//! (8 bytes), then the bytes exactly as read; a message with no bytes after `t` marks a new session of the device
+//! task. The log and publish times are `t` in whole nanoseconds, for tools; replay uses the exact f64. Messages are
+//! written unchunked, so a file the daemon never finished (no summary, no footer) reads back up to its last
+//! complete record.
+
+use super::{RecordedChunk, RecordingError};
+use crate::device_kind::DeviceKind;
+use mcap::records::MessageHeader;
+use mcap::{McapError, WriteOptions, Writer};
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+
+/// The message encoding of the raw device channels: `[f64 t, little-endian][bytes as read]`.
+pub const RAW_ENCODING: &str = "locd.raw";
+/// The MCAP profile of locd's recordings.
+pub const PROFILE: &str = "locd";
+
+/// The topic of a device's raw channel.
+pub fn raw_topic(device: DeviceKind) -> &'static str {
+    match device {
+        DeviceKind::Robot => "/locd/raw/robot",
+        DeviceKind::Gyro => "/locd/raw/gyro",
+        DeviceKind::Gps => "/locd/raw/gps",
+    }
+}
+
+const DEVICES: [DeviceKind; 3] = [DeviceKind::Robot, DeviceKind::Gyro, DeviceKind::Gps];
+
+fn device_of_topic(topic: &str) -> Option<DeviceKind> {
+    DEVICES.into_iter().find(|d| raw_topic(*d) == topic)
+}
+
+fn slot(device: DeviceKind) -> usize {
+    match device {
+        DeviceKind::Robot => 0,
+        DeviceKind::Gyro => 1,
+        DeviceKind::Gps => 2,
+    }
+}
+
+/// Nanoseconds for MCAP's log time; negative or non-finite times become 0 (replay reads the exact `t` instead).
+fn nanoseconds(t: f64) -> u64 {
+    // `as` saturates: NaN and negatives give 0, huge values u64::MAX.
+    (t * 1e9).round() as u64
+}
+
+/// An MCAP recording being written. Blocking I/O: the recorder task drives it on the blocking pool.
+pub struct McapRecordingWriter {
+    writer: Writer<BufWriter<File>>,
+    channels: [u16; 3],
+    sequence: [u32; 3],
+    payload: Vec<u8>,
+}
+
+impl McapRecordingWriter {
+    /// Starts a recording in `file` (header and channel records, handed to the kernel before this returns).
+    pub fn create(file: File) -> Result<Self, McapError> {
+        let options = WriteOptions::new()
+            .profile(PROFILE)
+            .library(concat!("locd ", env!("CARGO_PKG_VERSION")))
+            .use_chunks(false)
+            .compression(None);
+        let mut writer = options.create(BufWriter::with_capacity(256 * 1024, file))?;
+        let mut channels = [0u16; 3];
+        for device in DEVICES {
+            let metadata = BTreeMap::from([
+                ("device".to_string(), device.to_string()),
+                (
+                    "payload".to_string(),
+                    "f64 t (daemon clock, s, little-endian), then the bytes as read; none: new session".to_string(),
+                ),
+            ]);
+            channels[slot(device)] = writer.add_channel(0, raw_topic(device), RAW_ENCODING, &metadata)?;
+        }
+        writer.flush()?;
+        Ok(McapRecordingWriter {
+            writer,
+            channels,
+            sequence: [0; 3],
+            payload: Vec::with_capacity(4096),
+        })
+    }
+
+    /// Appends one read (to the buffer; [`Self::flush`] hands it to the kernel).
+    pub fn write(&mut self, chunk: &RecordedChunk) -> Result<(), McapError> {
+        let i = slot(chunk.device);
+        self.payload.clear();
+        self.payload.extend_from_slice(&chunk.t.to_le_bytes());
+        self.payload.extend_from_slice(&chunk.bytes);
+        let time = nanoseconds(chunk.t);
+        let header = MessageHeader {
+            channel_id: self.channels[i],
+            sequence: self.sequence[i],
+            log_time: time,
+            publish_time: time,
+        };
+        self.sequence[i] = self.sequence[i].wrapping_add(1);
+        self.writer.write_to_known_channel(&header, &self.payload)
+    }
+
+    /// Hands everything written so far to the kernel.
+    pub fn flush(&mut self) -> Result<(), McapError> {
+        self.writer.flush()
+    }
+
+    /// Writes the summary and footer, flushes and syncs the file.
+    pub fn finish(mut self) -> Result<(), McapError> {
+        self.writer.finish()?;
+        let file = self
+            .writer
+            .into_inner()
+            .into_inner()
+            .map_err(|e| McapError::Io(e.into_error()))?;
+        file.sync_data()?;
+        Ok(())
+    }
+}
+
+/// Whether `head` (a file's first bytes) is the MCAP magic.
+pub fn is_mcap(head: &[u8]) -> bool {
+    head.starts_with(mcap::MAGIC)
+}
+
+/// Every read in an MCAP recording, in file order; a file that ends inside a record (the daemon was killed
+/// mid-write) yields every complete message, then [`RecordingError::Truncated`]. Channels other than the raw
+/// device channels are skipped.
+pub fn read_mcap(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, RecordingError>> {
+    let stream = match mcap::MessageStream::new_with_options(file, mcap::read::Options::IgnoreEndMagic.into()) {
+        Ok(s) => s,
+        Err(source) => return vec![Err(mcap_error(path, source))],
+    };
+    let mut out = Vec::new();
+    for message in stream {
+        let message = match message {
+            Ok(m) => m,
+            Err(source) => {
+                out.push(Err(mcap_error(path, source)));
+                break;
+            }
+        };
+        if message.channel.message_encoding != RAW_ENCODING {
+            continue;
+        }
+        let Some(device) = device_of_topic(&message.channel.topic) else {
+            continue;
+        };
+        let Some((t, bytes)) = message.data.split_first_chunk::<8>() else {
+            out.push(Err(RecordingError::BadMessage {
+                path: path.to_path_buf(),
+                topic: message.channel.topic.clone(),
+                sequence: message.sequence,
+            }));
+            break;
+        };
+        out.push(Ok(RecordedChunk {
+            device,
+            t: f64::from_le_bytes(*t),
+            bytes: bytes.to_vec(),
+        }));
+    }
+    out
+}
+
+fn mcap_error(path: &Path, source: McapError) -> RecordingError {
+    match source {
+        // A cut record: its length runs past the end of the file, or the file ends inside its length.
+        McapError::UnexpectedEof | McapError::RecordTooLarge { .. } => RecordingError::Truncated {
+            path: path.to_path_buf(),
+            offset: None,
+        },
+        source => RecordingError::Mcap {
+            path: path.to_path_buf(),
+            source,
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn chunks() -> Vec<RecordedChunk> {
+        vec![
+            RecordedChunk {
+                device: DeviceKind::Robot,
+                t: 0.1 + 0.2,
+                bytes: vec![0xFA, 0xFB, 3, 0, 0, 0],
+            },
+            RecordedChunk {
+                device: DeviceKind::Gps,
+                t: 1.0 / 3.0,
+                bytes: b"$GPGGA,...*00\r\n".to_vec(),
+            },
+            RecordedChunk {
+                device: DeviceKind::Gyro,
+                t: 12345.678901234,
+                bytes: vec![],
+            },
+        ]
+    }
+
+    fn written(dir: &Path, finish: bool) -> Vec<u8> {
+        std::fs::create_dir_all(dir).unwrap();
+        let path = dir.join(format!("{finish}.mcap"));
+        let mut w = McapRecordingWriter::create(File::create(&path).unwrap()).unwrap();
+        for c in chunks() {
+            w.write(&c).unwrap();
+        }
+        if finish {
+            w.finish().unwrap();
+        } else {
+            w.flush().unwrap();
+            // A killed daemon: no summary, no footer.
+            std::mem::forget(w);
+        }
+        std::fs::read(&path).unwrap()
+    }
+
+    #[test]
+    fn finished_and_unfinished_files_read_back_bit_exact() {
+        let dir = std::env::temp_dir().join(format!("locd-mcap-{}", std::process::id()));
+        for finish in [true, false] {
+            let file = written(&dir, finish);
+            let back: Vec<_> = read_mcap(&file, Path::new("mem"))
+                .into_iter()
+                .collect::<Result<_, _>>()
+                .unwrap();
+            assert_eq!(back, chunks(), "finished: {finish}");
+            assert_eq!(back[0].t.to_bits(), (0.1f64 + 0.2).to_bits());
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_cut_file_yields_the_complete_messages_then_truncated() {
+        let dir = std::env::temp_dir().join(format!("locd-mcap-cut-{}", std::process::id()));
+        let file = written(&dir, false);
+        let whole = read_mcap(&file, Path::new("mem")).len();
+        assert_eq!(whole, 3);
+        let mut seen_truncated = 0;
+        for cut in mcap::MAGIC.len()..file.len() {
+            let items = read_mcap(&file[..cut], Path::new("mem"));
+            let good: Vec<_> = items.iter().filter_map(|i| i.as_ref().ok()).cloned().collect();
+            assert_eq!(good[..], chunks()[..good.len()], "cut at {cut}");
+            match items.last() {
+                Some(Err(RecordingError::Truncated { .. })) => seen_truncated += 1,
+                Some(Err(e)) => panic!("cut at {cut}: {e}"),
+                _ => {}
+            }
+        }
+        assert!(
+            seen_truncated > file.len() / 2,
+            "{seen_truncated} of {} cuts",
+            file.len()
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn log_times_are_nanoseconds_and_never_wrap() {
+        assert_eq!(nanoseconds(1.5), 1_500_000_000);
+        assert_eq!(nanoseconds(-1.0), 0);
+        assert_eq!(nanoseconds(f64::NAN), 0);
+    }
+}
