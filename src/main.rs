@@ -37,6 +37,8 @@ enum Command {
     Calibrate(cli::calibrate::Args),
     /// The estimator offline over a measurement file, one pose per line as JSON (docs/replay.md).
     Replay(cli::replay::Args),
+    /// A recording rewritten as MCAP (a `LOCDREC1` file, typically; docs/recording.md).
+    ConvertRecording(cli::convert_recording::Args),
     /// The paper's three techniques against ground truth: Table 1 and a plot.
     Eval(cli::eval::Args),
 }
@@ -57,6 +59,7 @@ fn main() -> ExitCode {
         Command::Marks(a) => cli::client::marks(a),
         Command::Calibrate(a) => cli::calibrate::run(a),
         Command::Replay(a) => cli::replay::run(a),
+        Command::ConvertRecording(a) => cli::convert_recording::run(a),
         Command::Eval(a) => cli::eval::run(a),
     })
 }

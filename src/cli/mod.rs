@@ -2,6 +2,7 @@
 
 pub mod calibrate;
 pub mod client;
+pub mod convert_recording;
 #[cfg(feature = "emulator")]
 pub mod demo;
 pub mod eval;

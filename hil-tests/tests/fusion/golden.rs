@@ -1,6 +1,7 @@
-//! A recording made by the daemon replays to the very poses it gave when it was made (hil-tests/data/golden).
+//! A recording made by the daemon replays to the very poses it gave when it was made (hil-tests/data/golden), and
+//! so does its conversion to MCAP.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn golden(name: &str) -> PathBuf {
@@ -17,10 +18,39 @@ fn fnv1a64(bytes: &[u8]) -> u64 {
 
 #[test]
 fn recording_replays_bit_for_bit_to_its_poses() {
+    replays_to_the_golden_poses(&golden("outdoor-seed3.rec"));
+}
+
+#[test]
+fn the_recording_converted_to_mcap_replays_to_the_same_poses() {
+    let dir = std::env::temp_dir().join(format!("locd-golden-mcap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let converted = dir.join("outdoor-seed3.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_locd"))
+        .arg("convert-recording")
+        .arg(golden("outdoor-seed3.rec"))
+        .arg(&converted)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(std::fs::read(&converted).unwrap().starts_with(b"\x89MCAP0\r\n"));
+    // The output is never overwritten.
+    let again = Command::new(env!("CARGO_BIN_EXE_locd"))
+        .arg("convert-recording")
+        .arg(golden("outdoor-seed3.rec"))
+        .arg(&converted)
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    replays_to_the_golden_poses(&converted);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn replays_to_the_golden_poses(recording: &Path) {
     let out = Command::new(env!("CARGO_BIN_EXE_locd"))
         .args(["replay", "--states", "--config"])
         .arg(golden("config.toml"))
-        .arg(golden("outdoor-seed3.rec"))
+        .arg(recording)
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
