@@ -4,20 +4,58 @@
 
 mod support;
 
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 use support::{Client, Daemon, EmulatedRobot, Scratch};
 
+/// The daemon recording into `rec/` against the emulated robot and gyro, both connected, and a client after VERSION.
+struct Recording {
+    scratch: Scratch,
+    _emu: EmulatedRobot,
+    config: PathBuf,
+    record: PathBuf,
+    daemon: Daemon,
+    c: Client,
+    robot_up: Duration,
+    gyro_up: Duration,
+}
+
+impl Recording {
+    fn start(name: &str) -> Recording {
+        let scratch = Scratch::new(name);
+        let emu = EmulatedRobot::start(&scratch.dir, false);
+        let config = scratch.config_for(&emu);
+        let record = scratch.path("rec");
+        let daemon = Daemon::start_with(&config, &scratch.socket(), &["--record".as_ref(), record.as_os_str()]);
+        let mut c = Client::connect(&scratch.socket());
+        assert_eq!(c.next().unwrap()["class"], "VERSION");
+        let (_, robot_up) = c.device_until("robot", Duration::from_secs(20), |d| d["state"] == "connected");
+        let (_, gyro_up) = c.device_until("gyro", Duration::from_secs(20), |d| d["state"] == "connected");
+        Recording {
+            scratch,
+            _emu: emu,
+            config,
+            record,
+            daemon,
+            c,
+            robot_up,
+            gyro_up,
+        }
+    }
+}
+
 #[test]
 fn live_devices_stream_poses_and_sigterm_leaves_a_clean_recording() {
-    let scratch = Scratch::new("devices");
-    let emu = EmulatedRobot::start(&scratch.dir, false);
-    let config = scratch.config_for(&emu);
-    let record = scratch.path("rec");
-    let mut daemon = Daemon::start_with(&config, &scratch.socket(), &["--record".as_ref(), record.as_os_str()]);
-    let mut c = Client::connect(&scratch.socket());
-    assert_eq!(c.next().unwrap()["class"], "VERSION");
-    let (_, robot_up) = c.device_until("robot", Duration::from_secs(20), |d| d["state"] == "connected");
-    let (_, gyro_up) = c.device_until("gyro", Duration::from_secs(20), |d| d["state"] == "connected");
+    let Recording {
+        _emu,
+        scratch,
+        record,
+        mut daemon,
+        mut c,
+        robot_up,
+        gyro_up,
+        ..
+    } = Recording::start("devices");
     let status = c.ask("?STATUS;", "STATUS");
     let robot = &status["devices"][0];
     assert_eq!(robot["identity"]["class"], "Pioneer", "{robot}");
@@ -81,14 +119,15 @@ fn live_devices_stream_poses_and_sigterm_leaves_a_clean_recording() {
 
 #[test]
 fn sigkill_while_recording_loses_at_most_a_second_and_the_file_replays() {
-    let scratch = Scratch::new("sigkill-record");
-    let emu = EmulatedRobot::start(&scratch.dir, false);
-    let config = scratch.config_for(&emu);
-    let record = scratch.path("rec");
-    let mut daemon = Daemon::start_with(&config, &scratch.socket(), &["--record".as_ref(), record.as_os_str()]);
-    let mut c = Client::connect(&scratch.socket());
-    c.device_until("robot", Duration::from_secs(20), |d| d["state"] == "connected");
-    c.device_until("gyro", Duration::from_secs(20), |d| d["state"] == "connected");
+    let Recording {
+        _emu,
+        scratch: _scratch,
+        config,
+        record,
+        mut daemon,
+        mut c,
+        ..
+    } = Recording::start("sigkill-record");
     c.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
     // Three seconds of streaming, so several flushes have happened; the newest pose time just before the kill.
     let until = Instant::now() + Duration::from_secs(3);

@@ -169,25 +169,7 @@ pub(super) fn read_full<R: Read>(input: &mut R, buf: &mut [u8]) -> io::Result<us
 mod tests {
     use super::*;
 
-    fn chunks() -> Vec<RecordedChunk> {
-        vec![
-            RecordedChunk {
-                device: DeviceKind::Robot,
-                t: 0.1 + 0.2,
-                bytes: vec![0xFA, 0xFB, 3, 0, 0, 0],
-            },
-            RecordedChunk {
-                device: DeviceKind::Gps,
-                t: 1.0 / 3.0,
-                bytes: b"$GPGGA,...*00\r\n".to_vec(),
-            },
-            RecordedChunk {
-                device: DeviceKind::Gyro,
-                t: 12345.678901234,
-                bytes: vec![],
-            },
-        ]
-    }
+    use crate::recorder::tests::sample_chunks as chunks;
 
     fn encoded(chunks: &[RecordedChunk]) -> Vec<u8> {
         let mut out = MAGIC.to_vec();

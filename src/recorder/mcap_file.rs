@@ -184,25 +184,7 @@ fn mcap_error(path: &Path, source: McapError) -> RecordingError {
 mod tests {
     use super::*;
 
-    fn chunks() -> Vec<RecordedChunk> {
-        vec![
-            RecordedChunk {
-                device: DeviceKind::Robot,
-                t: 0.1 + 0.2,
-                bytes: vec![0xFA, 0xFB, 3, 0, 0, 0],
-            },
-            RecordedChunk {
-                device: DeviceKind::Gps,
-                t: 1.0 / 3.0,
-                bytes: b"$GPGGA,...*00\r\n".to_vec(),
-            },
-            RecordedChunk {
-                device: DeviceKind::Gyro,
-                t: 12345.678901234,
-                bytes: vec![],
-            },
-        ]
-    }
+    use crate::recorder::tests::sample_chunks as chunks;
 
     fn written(dir: &Path, finish: bool) -> Vec<u8> {
         std::fs::create_dir_all(dir).unwrap();

@@ -219,10 +219,11 @@ async fn sleep_until(at: Option<tokio::time::Instant>) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn chunks() -> Vec<RecordedChunk> {
+    /// Three reads with awkward times (not exact in binary) and a session marker.
+    pub(super) fn sample_chunks() -> Vec<RecordedChunk> {
         vec![
             RecordedChunk {
                 device: DeviceKind::Robot,
@@ -233,6 +234,11 @@ mod tests {
                 device: DeviceKind::Gps,
                 t: 1.0 / 3.0,
                 bytes: b"$GPGGA,...*00\r\n".to_vec(),
+            },
+            RecordedChunk {
+                device: DeviceKind::Gyro,
+                t: 12345.678901234,
+                bytes: vec![],
             },
         ]
     }
@@ -245,14 +251,15 @@ mod tests {
         let recorder = spawn_recorder(&dir, cancel.clone(), &tracker).await.unwrap();
         let path = recorder.path.clone();
         assert_eq!(path.extension().unwrap(), "mcap");
-        for c in chunks() {
+        let chunks = sample_chunks();
+        for c in chunks.clone() {
             recorder.record(c);
         }
         // Flushed within the interval while still running (a crash now would lose nothing).
         let deadline = std::time::Instant::now() + Duration::from_secs(5);
         loop {
             let n = open_recording(&path).unwrap().filter(|c| c.is_ok()).count();
-            if n == 2 {
+            if n == chunks.len() {
                 break;
             }
             assert!(std::time::Instant::now() < deadline, "not flushed: {n} chunks on disk");
@@ -266,7 +273,7 @@ mod tests {
         let file = std::fs::read(&path).unwrap();
         assert!(mcap::read::footer(&file).is_ok(), "a finished file has its footer");
         let back: Vec<_> = open_recording(&path).unwrap().collect::<Result<_, _>>().unwrap();
-        assert_eq!(back, chunks());
+        assert_eq!(back, chunks);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

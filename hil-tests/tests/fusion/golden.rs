@@ -26,22 +26,19 @@ fn the_recording_converted_to_mcap_replays_to_the_same_poses() {
     let dir = std::env::temp_dir().join(format!("locd-golden-mcap-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let converted = dir.join("outdoor-seed3.mcap");
-    let out = Command::new(env!("CARGO_BIN_EXE_locd"))
-        .arg("convert-recording")
-        .arg(golden("outdoor-seed3.rec"))
-        .arg(&converted)
-        .output()
-        .unwrap();
+    let convert = || {
+        Command::new(env!("CARGO_BIN_EXE_locd"))
+            .arg("convert-recording")
+            .arg(golden("outdoor-seed3.rec"))
+            .arg(&converted)
+            .output()
+            .unwrap()
+    };
+    let out = convert();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(std::fs::read(&converted).unwrap().starts_with(b"\x89MCAP0\r\n"));
     // The output is never overwritten.
-    let again = Command::new(env!("CARGO_BIN_EXE_locd"))
-        .arg("convert-recording")
-        .arg(golden("outdoor-seed3.rec"))
-        .arg(&converted)
-        .output()
-        .unwrap();
-    assert!(!again.status.success());
+    assert!(!convert().status.success());
     replays_to_the_golden_poses(&converted);
     std::fs::remove_dir_all(&dir).unwrap();
 }
