@@ -1,6 +1,8 @@
-//! `locd eval --config FILE --truth TRUTH INPUT`: the paper's three techniques side by side on one input
-//! ([`crate::offline::eval`]): Table 1 and the error over time printed, the figures (`crate::plot`) written.
+//! `locd eval --config FILE --truth TRUTH INPUT`: the paper's three techniques and the oracle side by side on one
+//! input ([`crate::offline::eval`]): Table 1 and the error over time printed (or, with `--json`, one object per
+//! technique), the figures (`crate::plot`) written.
 
+use super::output;
 use crate::fusion::EstimatorConfig;
 use crate::measurement::Measurement;
 use crate::offline::eval::{check_frames, evaluate_in, ScoredFrame};
@@ -27,6 +29,10 @@ pub struct Args {
     /// robot's start frame like the emulator's truth).
     #[arg(long, value_enum, default_value_t = FrameArg::Global)]
     pub frame: FrameArg,
+    /// Prints one JSON object per technique and line (technique, distance_m, final_error_m, final_error_pct,
+    /// max_error_m, rms_error_m, final_heading_error_deg), the oracle last, instead of the tables.
+    #[arg(long)]
+    pub json: bool,
     /// Spacing of the error-over-time table, seconds.
     #[arg(long, default_value_t = 1.0)]
     pub interval: f64,
@@ -58,7 +64,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     check_frames(&cfg, &measurements, frame).with_context(|| format!("{}", args.config.display()))?;
     let ev = evaluate_in(&cfg, &measurements, truth, args.interval, frame)?;
-    print!("{}", ev.table());
+    if args.json {
+        output::print(&ev.json_lines())?;
+    } else {
+        output::print(&ev.table())?;
+    }
     #[cfg(feature = "plots")]
     if args.figures.any() {
         let title = args
@@ -68,7 +78,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .unwrap_or_default();
         let extras = crate::plot::figures::Extras::default();
         for path in crate::plot::figures::write(&args.figures, &title, &ev, &cfg, &measurements, &extras)? {
-            println!("figure: {}", path.display());
+            output::print(&format!("figure: {}\n", path.display()))?;
         }
     }
     Ok(())
