@@ -5,6 +5,7 @@
 
 pub mod calibrate;
 pub mod client;
+pub mod convert_recording;
 #[cfg(feature = "emulator")]
 pub mod demo;
 pub mod eval;
