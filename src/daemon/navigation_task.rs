@@ -9,10 +9,9 @@
 
 use crate::clock::Clock;
 use crate::devices::robot::{MotionCommand, SonarRing};
-use crate::navigation::{
-    AbortReason, NavEvent, NavInput, NavState, NavStatus, Navigator, RouteError, VelocityCommand, Waypoint,
-};
+use crate::navigation::{AbortReason, NavEvent, NavInput, NavState, NavStatus, Navigator, VelocityCommand};
 use crate::protocol::snapshot::PoseSnapshot;
+use crate::server::nav_requests::{NavHandle, NavRequest};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
@@ -22,33 +21,6 @@ use tokio_util::sync::CancellationToken;
 pub const PERIOD: Duration = Duration::from_millis(100);
 /// Events kept for a slow watcher before it misses some.
 const EVENT_BUFFER: usize = 64;
-
-/// Held by the client that started a route; dropping it (the connection ends) aborts the route.
-pub type RouteLease = oneshot::Sender<()>;
-
-/// What the server asks of the navigation task. Authorisation is the server's: a request here is allowed.
-#[derive(Debug)]
-pub enum NavRequest {
-    /// Drive `route` from its first waypoint, replacing any route in progress. With a `lease` the route runs only
-    /// while its sender lives; without one it is detached.
-    Start {
-        route: Vec<Waypoint>,
-        lease: Option<oneshot::Receiver<()>>,
-        reply: oneshot::Sender<Result<(), RouteError>>,
-    },
-    /// Stop the route in progress; the reply comes once the navigator has taken it.
-    Stop { reply: oneshot::Sender<()> },
-}
-
-/// The channels the rest of the daemon uses to reach the navigation task.
-#[derive(Clone, Debug)]
-pub struct NavHandle {
-    pub requests: mpsc::Sender<NavRequest>,
-    pub status: watch::Receiver<NavStatus>,
-    pub events: broadcast::Sender<NavEvent>,
-    /// The tolerance of a waypoint requested without one.
-    pub default_tolerance_m: f64,
-}
 
 pub struct NavigationTask {
     pub navigator: Navigator,

@@ -16,7 +16,7 @@ pub mod control;
 pub mod line_reader;
 pub mod listener;
 mod log_rate;
-mod nav_requests;
+pub mod nav_requests;
 
 use client::Access;
 use log_rate::{with_unlogged, LogRate};
@@ -114,7 +114,7 @@ pub struct ServerSources {
     pub marks: mpsc::Sender<MarkQuery>,
     pub clock: Clock,
     /// The navigation task, when navigation is configured.
-    pub nav: Option<crate::daemon::navigation_task::NavHandle>,
+    pub nav: Option<nav_requests::NavHandle>,
     /// Who may send motion requests (`[control]`).
     pub control: control::Authoriser,
 }

@@ -2,13 +2,40 @@
 //! authorised Unix-socket peers only, each accepted or refused one logged with the peer's uid and pid.
 
 use super::control::{Authoriser, Peer};
-use crate::daemon::navigation_task::{NavHandle, NavRequest, RouteLease};
+use crate::navigation::{NavEvent, NavStatus, RouteError, Waypoint};
 use crate::protocol::nav::{NavReply, WaypointRequest};
 use crate::protocol::reply::Reply;
 use crate::protocol::request::Request;
 use bytes::Bytes;
 use std::time::Duration;
-use tokio::sync::oneshot;
+use tokio::sync::{broadcast, mpsc, oneshot, watch};
+
+/// Held by the client that started a route; dropping it (the connection ends) aborts the route.
+pub type RouteLease = oneshot::Sender<()>;
+
+/// What the server asks of the navigation task. Authorisation is the server's: a request here is allowed.
+#[derive(Debug)]
+pub enum NavRequest {
+    /// Drive `route` from its first waypoint, replacing any route in progress. With a `lease` the route runs only
+    /// while its sender lives; without one it is detached.
+    Start {
+        route: Vec<Waypoint>,
+        lease: Option<oneshot::Receiver<()>>,
+        reply: oneshot::Sender<Result<(), RouteError>>,
+    },
+    /// Stop the route in progress; the reply comes once the navigator has taken it.
+    Stop { reply: oneshot::Sender<()> },
+}
+
+/// The channels the rest of the daemon uses to reach the navigation task.
+#[derive(Clone, Debug)]
+pub struct NavHandle {
+    pub requests: mpsc::Sender<NavRequest>,
+    pub status: watch::Receiver<NavStatus>,
+    pub events: broadcast::Sender<NavEvent>,
+    /// The tolerance of a waypoint requested without one.
+    pub default_tolerance_m: f64,
+}
 
 /// How long a motion request may wait for the navigation task.
 const NAV_TIMEOUT: Duration = Duration::from_secs(2);

@@ -3,7 +3,7 @@
 
 use super::*;
 use crate::geodesy::{Datum, Geodetic};
-use crate::navigation::{LocalPoint, NavState, NavigationConfig};
+use crate::navigation::{LocalPoint, NavState, NavigationConfig, RouteError, Waypoint};
 use crate::pose::Pose;
 use std::collections::BTreeMap;
 
