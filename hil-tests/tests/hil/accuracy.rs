@@ -242,9 +242,12 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
                 r.table1
             );
         }
-        // The Kalman filter scored offline on the daemon's own measurements is the daemon's pose again.
+        // The Kalman filter scored offline on the daemon's own measurements is the daemon's pose again. With GPS the
+        // recording runs on past the client's last pose, and the pose it ends on has re-anchored on the fixes read
+        // in between (the bit-for-bit check above is the equality); those fixes move it by centimetres to decimetres.
+        let tolerance_m = if b.gps { 0.3 } else { 0.01 };
         assert!(
-            (r.table1[2] * r.distance_m - r.score.final_error).abs() < 0.01,
+            (r.table1[2] * r.distance_m - r.score.final_error).abs() < tolerance_m,
             "{}: offline Kalman filter {:.3} m, daemon {:.3} m",
             r.scenario,
             r.table1[2] * r.distance_m,
