@@ -55,12 +55,16 @@ pub struct Config {
 pub struct StateConfig {
     /// Directory for landmarks and other state that survives restarts (systemd's StateDirectory).
     pub dir: PathBuf,
+    /// Landmarks kept at most; a `?MARK` of a new label beyond this gets an ERROR (marking a stored label again
+    /// replaces it and is always taken).
+    pub max_marks: usize,
 }
 
 impl Default for StateConfig {
     fn default() -> Self {
         StateConfig {
             dir: PathBuf::from("/var/lib/locd"),
+            max_marks: 1000,
         }
     }
 }
@@ -132,12 +136,14 @@ impl Validate for ServerConfig {
             10_000,
             "requests/s",
         );
+        check.range("max_marks_per_second", self.max_marks_per_second, 1, 1000, "marks/s");
     }
 }
 
 impl Validate for StateConfig {
     fn validate(&self, check: &mut Checker) {
         check.require("dir", !self.dir.as_os_str().is_empty(), || "must not be empty".into());
+        check.range("max_marks", self.max_marks, 1, 100_000, "marks");
     }
 }
 

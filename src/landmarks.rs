@@ -1,20 +1,19 @@
 //! Landmarks (paper section 4.2): the current pose marked under a label, in both representations, kept in the state
 //! directory so marks survive restarts.
 //!
-//! The store is one JSON file, `marks.json`, rewritten whole on every change: written to `marks.json.tmp`, synced,
-//! renamed over the old file, and the directory synced, so a crash leaves either the old or the new set, never a
-//! torn one. Marking a label again replaces its earlier mark.
-//!
-//! The store does blocking file I/O; the daemon keeps it off its runtime thread
+//! Marking a label again replaces its earlier mark. The store ([`store::LandmarkStore`]) is an append-only journal
+//! over a snapshot, compacted now and then; it does blocking file I/O, which the daemon keeps off its runtime thread
 //! ([`crate::daemon::landmark_writer`]).
+
+pub mod store;
 
 use crate::measurement::Seconds;
 use crate::pose::{GlobalPose, PlanarPose, PoseSource};
 use serde::{Deserialize, Serialize};
-use std::fs;
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use thiserror::Error;
+
+pub use store::LandmarkStore;
 
 /// Longest label accepted, in bytes.
 pub const MAX_LABEL_BYTES: usize = 128;
@@ -45,6 +44,18 @@ pub enum LandmarkError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("{path}: not a marks file: {source}")]
     Corrupt { path: PathBuf, source: serde_json::Error },
+    #[error("{path}:{line}: not a mark: {source}")]
+    CorruptJournal {
+        path: PathBuf,
+        line: usize,
+        source: serde_json::Error,
+    },
+    /// The store holds its configured maximum; a new label is refused (marking a stored label again is not).
+    #[error("landmark store full ({max} marks)")]
+    Full { max: usize },
+    /// serde_json writes a non-finite number as `null`, which would not load again.
+    #[error("the pose has a number that is not finite; not stored")]
+    Unstorable,
 }
 
 /// Checks a label before it is used.
@@ -57,141 +68,18 @@ pub fn validate_label(label: &str) -> Result<(), LandmarkError> {
 
 /// Where marks are kept. [`LandmarkStore`] is the one the daemon uses; a test may stand in a slow or failing one.
 pub trait MarkStore: Send + 'static {
-    /// Adds a mark (replacing one of the same label); once this returns `Ok`, the mark survives a crash.
-    fn add(&mut self, mark: Landmark) -> Result<(), LandmarkError>;
+    /// Adds `marks` in order (each replacing a stored one of the same label), one result per mark; a mark whose
+    /// result is `Ok` survives a crash once this returns.
+    fn add(&mut self, marks: Vec<Landmark>) -> Vec<Result<(), LandmarkError>>;
     /// Every stored mark, oldest first.
     fn marks(&self) -> &[Landmark];
-}
-
-/// The persisted set of marks.
-#[derive(Debug)]
-pub struct LandmarkStore {
-    dir: PathBuf,
-    marks: Vec<Landmark>,
-}
-
-impl LandmarkStore {
-    /// Opens (creating the directory if needed) and loads the marks of a state directory.
-    pub fn open(dir: impl AsRef<Path>) -> Result<Self, LandmarkError> {
-        let dir = dir.as_ref().to_path_buf();
-        fs::create_dir_all(&dir).map_err(|source| LandmarkError::Io {
-            path: dir.clone(),
-            source,
-        })?;
-        let path = dir.join("marks.json");
-        let marks = match fs::read(&path) {
-            Ok(bytes) => serde_json::from_slice(&bytes).map_err(|source| LandmarkError::Corrupt { path, source })?,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
-            Err(source) => return Err(LandmarkError::Io { path, source }),
-        };
-        Ok(LandmarkStore { dir, marks })
+    /// Whether [`MarkStore::compact`] has work worth doing.
+    fn compact_due(&self) -> bool {
+        false
     }
-
-    fn persist(&self, marks: &[Landmark]) -> Result<(), LandmarkError> {
-        let tmp = self.dir.join("marks.json.tmp");
-        let path = self.dir.join("marks.json");
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| LandmarkError::Io { path, source }
-        };
-        let bytes = serde_json::to_vec_pretty(marks).expect("marks serialise");
-        let mut f = fs::File::create(&tmp).map_err(io(&tmp))?;
-        f.write_all(&bytes).map_err(io(&tmp))?;
-        f.sync_all().map_err(io(&tmp))?;
-        drop(f);
-        fs::rename(&tmp, &path).map_err(io(&path))?;
-        // The rename is durable only once the directory entry is.
-        fs::File::open(&self.dir)
-            .and_then(|d| d.sync_all())
-            .map_err(io(&self.dir))?;
+    /// Rewrites what is stored in its shortest form; slower than [`MarkStore::add`], so it is called after the marks
+    /// added were answered. A failure loses nothing: the marks stay where they were.
+    fn compact(&mut self) -> Result<(), LandmarkError> {
         Ok(())
-    }
-}
-
-impl MarkStore for LandmarkStore {
-    /// Persists the new set (written, synced, renamed, directory synced) before returning.
-    fn add(&mut self, mark: Landmark) -> Result<(), LandmarkError> {
-        validate_label(&mark.label)?;
-        let mut next = self.marks.clone();
-        next.retain(|m| m.label != mark.label);
-        next.push(mark);
-        self.persist(&next)?;
-        self.marks = next;
-        Ok(())
-    }
-
-    fn marks(&self) -> &[Landmark] {
-        &self.marks
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn mark(label: &str, x: f64) -> Landmark {
-        Landmark {
-            label: label.into(),
-            t: 12.5,
-            time: Some("2026-12-12T10:00:00Z".into()),
-            local: PlanarPose {
-                x,
-                y: 2.0,
-                theta: 0.1,
-                cov: [0.0; 9],
-            },
-            global: Some(GlobalPose {
-                pose: PlanarPose {
-                    x: x + 1.0,
-                    y: 3.0,
-                    theta: 0.2,
-                    cov: [1.0; 9],
-                },
-                lat: 34.018552,
-                lon: -118.289507,
-                height: None,
-            }),
-            source: PoseSource::Gps,
-        }
-    }
-
-    fn temp_dir(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("locd-landmarks-{name}-{}", std::process::id()));
-        let _ = fs::remove_dir_all(&d);
-        d
-    }
-
-    #[test]
-    fn marks_survive_a_restart_and_relabelling_replaces() {
-        let dir = temp_dir("restart");
-        {
-            let mut s = LandmarkStore::open(&dir).unwrap();
-            s.add(mark("mine", 1.0)).unwrap();
-            s.add(mark("door", 5.0)).unwrap();
-            s.add(mark("mine", 7.0)).unwrap();
-        }
-        let s = LandmarkStore::open(&dir).unwrap();
-        assert_eq!(s.marks().len(), 2);
-        assert_eq!(s.marks()[0], mark("door", 5.0));
-        assert_eq!(s.marks()[1], mark("mine", 7.0));
-        assert!(!dir.join("marks.json.tmp").exists());
-        fs::remove_dir_all(&dir).unwrap();
-    }
-
-    #[test]
-    fn bad_labels_and_corrupt_files_are_errors() {
-        let dir = temp_dir("bad");
-        let mut s = LandmarkStore::open(&dir).unwrap();
-        assert!(matches!(s.add(mark("", 0.0)), Err(LandmarkError::BadLabel)));
-        assert!(matches!(s.add(mark("a\nb", 0.0)), Err(LandmarkError::BadLabel)));
-        assert!(matches!(
-            s.add(mark(&"x".repeat(129), 0.0)),
-            Err(LandmarkError::BadLabel)
-        ));
-        assert!(s.marks().is_empty());
-        fs::write(dir.join("marks.json"), b"{ torn").unwrap();
-        let e = LandmarkStore::open(&dir).unwrap_err();
-        assert!(e.to_string().contains("not a marks file"), "{e}");
-        fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -294,13 +294,79 @@ fn marks_survive_a_stop_by(signal: rustix::process::Signal) {
     let mut daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
     c.next().unwrap();
-    let marks = c.request("?MARKS;");
-    let labels: Vec<&str> = marks["marks"]
+    assert_eq!(labels(&c.request("?MARKS;")), ["door 3", "dock"]);
+    assert_eq!(daemon.stop(rustix::process::Signal::TERM).0.code(), Some(0));
+}
+
+/// A store of 300 marks filled by three clients at once (past the journal's compaction), a new label refused as
+/// full, a stored one taken again, then kill -9: every acknowledged mark is there after the restart, in order.
+#[test]
+fn a_full_store_refuses_new_labels_and_keeps_every_acknowledged_mark_through_kill_9() {
+    const MAX: usize = 300;
+    let scratch = Scratch::new("marks-full");
+    let config = scratch.emulated_config().with(|c| {
+        c.state.max_marks = MAX;
+        c.server.max_marks_per_second = 1000;
+        c.server.max_requests_per_second = 1000;
+    });
+    let config = scratch.write_config(config);
+    let mut daemon = Daemon::start(&config, &scratch.socket());
+    let writers: Vec<_> = (0..3)
+        .map(|i| {
+            let socket = scratch.socket();
+            std::thread::spawn(move || {
+                let mut c = Client::connect(&socket);
+                c.next().unwrap();
+                let marks: String = (0..MAX / 3)
+                    .map(|j| format!("?MARK={{\"label\":\"m{:03}\"}}\n", 3 * j + i))
+                    .collect();
+                c.send(marks.as_bytes());
+                (0..MAX / 3)
+                    .map(|_| c.next().expect("a reply to every mark"))
+                    .filter(|reply| reply["class"] == "MARK")
+                    .count()
+            })
+        })
+        .collect();
+    let stored: usize = writers.into_iter().map(|w| w.join().unwrap()).sum();
+    assert_eq!(stored, MAX);
+    let mut c = Client::connect(&scratch.socket());
+    c.next().unwrap();
+    let full = c.request(r#"?MARK={"label":"one more"}"#);
+    assert_eq!(full["class"], "ERROR", "{full}");
+    assert_eq!(
+        full["message"],
+        format!("mark not stored: landmark store full ({MAX} marks)")
+    );
+    assert_eq!(c.request(r#"?MARK={"label":"m000"}"#)["class"], "MARK");
+    let before: Vec<String> = labels(&c.request("?MARKS;"));
+    assert_eq!(before.len(), MAX);
+    assert_eq!(before.last().map(String::as_str), Some("m000"));
+    let state = scratch.path("state");
+    assert!(
+        state.join("marks.json").exists(),
+        "the journal was compacted into the snapshot"
+    );
+    let journal = std::fs::read_to_string(state.join("marks.journal")).unwrap();
+    assert!(
+        journal.lines().count() < MAX,
+        "{} journal lines",
+        journal.lines().count()
+    );
+    daemon.stop(rustix::process::Signal::KILL);
+
+    let mut daemon = Daemon::start(&config, &scratch.socket());
+    let mut c = Client::connect(&scratch.socket());
+    c.next().unwrap();
+    assert_eq!(labels(&c.request("?MARKS;")), before);
+    assert_eq!(daemon.stop(rustix::process::Signal::TERM).0.code(), Some(0));
+}
+
+fn labels(marks: &serde_json::Value) -> Vec<String> {
+    marks["marks"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|m| m["label"].as_str().unwrap())
-        .collect();
-    assert_eq!(labels, vec!["door 3", "dock"]);
-    assert_eq!(daemon.stop(rustix::process::Signal::TERM).0.code(), Some(0));
+        .map(|m| m["label"].as_str().unwrap().to_string())
+        .collect()
 }

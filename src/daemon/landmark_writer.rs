@@ -2,10 +2,12 @@
 //! the daemon's runtime thread, where the fusion task streams poses.
 //!
 //! The fusion task makes the mark (the estimator's pose at the request) and hands it over without waiting. The writer
-//! takes one request at a time: each write runs on tokio's blocking pool while the writer waits for it, so marks
-//! reach the file in the order they were made and `?MARKS` lists every mark made before it. A `?MARK` is answered
-//! only after its mark is on disk (the store syncs before it returns), so an acknowledged mark survives kill -9. At
-//! shutdown the writer finishes the requests already queued.
+//! takes the requests queued, in order: the marks queued before a listing (or the end of the queue) go to the store in
+//! one write on tokio's blocking pool while the writer waits for it, so marks reach the store in the order they were
+//! made, a flood of marks costs one append and one sync per batch, and `?MARKS` lists every mark made before it. A
+//! `?MARK` is answered only after its mark is on disk (the store syncs before it returns), so an acknowledged mark
+//! survives kill -9. Compaction, when the store says it is due, runs on the blocking pool after the answers went
+//! out. At shutdown the writer finishes the requests already queued.
 
 use crate::landmarks::{Landmark, MarkStore};
 use crate::protocol::reply::MarkReport;
@@ -65,38 +67,87 @@ impl LandmarkWriter {
     }
 }
 
-async fn run<S: MarkStore>(mut store: S, mut queue: mpsc::Receiver<StoreRequest>) {
-    while let Some(request) = queue.recv().await {
-        match request {
-            StoreRequest::Add { mark, reply } => {
-                let report = MarkReport::from(&*mark);
-                let label = mark.label.clone();
-                let written = tokio::task::spawn_blocking(move || {
-                    let result = store.add(*mark);
-                    (store, result)
-                })
-                .await;
-                let result = match written {
-                    Ok((back, result)) => {
-                        store = back;
-                        result
-                    }
-                    Err(e) => {
-                        // The store went down with the panic; the requests still queued are dropped with the queue.
-                        tracing::error!(%label, "the landmark store failed: {e}");
-                        let _ = reply.send(Err(MarkError::StoreStopped));
-                        return;
-                    }
-                };
-                match &result {
-                    Ok(()) => tracing::info!(%label, "landmark marked"),
-                    Err(e) => tracing::warn!(%label, "landmark not stored: {e}"),
+/// Requests taken from the queue in one turn.
+const BATCH: usize = 64;
+
+async fn run<S: MarkStore>(store: S, mut queue: mpsc::Receiver<StoreRequest>) {
+    let mut store = Some(store);
+    let mut requests = Vec::with_capacity(BATCH);
+    while queue.recv_many(&mut requests, BATCH).await > 0 {
+        let mut adds = Vec::new();
+        for request in requests.drain(..) {
+            match request {
+                StoreRequest::Add { mark, reply } => adds.push((*mark, reply)),
+                StoreRequest::List { reply } => {
+                    store = write(store, std::mem::take(&mut adds)).await;
+                    let Some(s) = &store else { return };
+                    let _ = reply.send(s.marks().iter().map(MarkReport::from).collect());
                 }
-                let _ = reply.send(result.map(|()| report).map_err(MarkError::from));
-            }
-            StoreRequest::List { reply } => {
-                let _ = reply.send(store.marks().iter().map(MarkReport::from).collect());
             }
         }
+        store = write(store, adds).await;
+        store = match store {
+            Some(s) if s.compact_due() => blocking(s, |s| s.compact()).await.map(|(s, compacted)| {
+                if let Err(e) = compacted {
+                    tracing::warn!("landmark store not compacted (its journal keeps every mark): {e}");
+                }
+                s
+            }),
+            other => other,
+        };
+        if store.is_none() {
+            return;
+        }
     }
+}
+
+/// Runs `f` on the store on the blocking pool; `None` if it panicked (the store went down with it).
+async fn blocking<S: MarkStore, T: Send + 'static>(
+    mut store: S,
+    f: impl FnOnce(&mut S) -> T + Send + 'static,
+) -> Option<(S, T)> {
+    match tokio::task::spawn_blocking(move || {
+        let out = f(&mut store);
+        (store, out)
+    })
+    .await
+    {
+        Ok(done) => Some(done),
+        Err(e) => {
+            tracing::error!("the landmark store failed: {e}");
+            None
+        }
+    }
+}
+
+/// Stores `adds` in one write and answers each; `None` (the adds answered as stopped) if the store is gone.
+async fn write<S: MarkStore>(
+    store: Option<S>,
+    adds: Vec<(Landmark, oneshot::Sender<Result<MarkReport, MarkError>>)>,
+) -> Option<S> {
+    let store = store?;
+    if adds.is_empty() {
+        return Some(store);
+    }
+    let (marks, replies): (Vec<Landmark>, Vec<_>) = adds
+        .into_iter()
+        .map(|(mark, reply)| {
+            let report = MarkReport::from(&mark);
+            (mark, (report, reply))
+        })
+        .unzip();
+    let Some((store, results)) = blocking(store, move |s| s.add(marks)).await else {
+        for (_, reply) in replies {
+            let _ = reply.send(Err(MarkError::StoreStopped));
+        }
+        return None;
+    };
+    for ((report, reply), result) in replies.into_iter().zip(results) {
+        match &result {
+            Ok(()) => tracing::info!(label = %report.label, "landmark marked"),
+            Err(e) => tracing::warn!(label = %report.label, "landmark not stored: {e}"),
+        }
+        let _ = reply.send(result.map(|()| report).map_err(MarkError::from));
+    }
+    Some(store)
 }

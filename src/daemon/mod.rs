@@ -128,7 +128,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
     };
 
     let state_dir = &config.state.dir;
-    let store = LandmarkStore::open(state_dir).map_err(|error| RunError::Landmarks {
+    let store = LandmarkStore::open(state_dir, config.state.max_marks).map_err(|error| RunError::Landmarks {
         dir: state_dir.clone(),
         error,
     })?;

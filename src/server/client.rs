@@ -4,6 +4,7 @@ use super::control::Peer;
 use super::line_reader::{Incoming, LineReader};
 use super::log_rate::with_unlogged;
 use super::nav_requests::{self, NavSession};
+use super::token_bucket::TokenBucket;
 use super::{MarkQuery, Shared};
 use crate::protocol::reply::{DeviceReport, DeviceSummary, DevicesReply, MarksReply, Reply, StatusReply, WatchReply};
 use crate::protocol::request::{looks_like_http, parse_request, Request, RequestError, WatchState};
@@ -404,6 +405,13 @@ impl Connection<'_> {
             })
             .to_line(),
             Request::Mark(mark) => {
+                let admitted = match self.shared.marks.lock() {
+                    Ok(mut rate) => rate.admit(Instant::now()),
+                    Err(_) => Err("the mark limit is unavailable".to_string()),
+                };
+                if let Err(refusal) = admitted {
+                    return Ok(Reply::error(refusal).to_line());
+                }
                 let (tx, rx) = oneshot::channel();
                 let query = MarkQuery::Mark {
                     label: mark.label,
@@ -455,37 +463,5 @@ async fn sleep_until_some(at: Option<Instant>) {
     match at {
         Some(at) => tokio::time::sleep_until(at).await,
         None => std::future::pending().await,
-    }
-}
-
-/// Requests a client may send: `rate` per second sustained, bursts of twice that.
-struct TokenBucket {
-    tokens: f64,
-    rate: f64,
-    capacity: f64,
-    last: Instant,
-}
-
-impl TokenBucket {
-    fn new(rate: u32) -> Self {
-        let rate = f64::from(rate.max(1));
-        TokenBucket {
-            tokens: 2.0 * rate,
-            rate,
-            capacity: 2.0 * rate,
-            last: Instant::now(),
-        }
-    }
-
-    fn take(&mut self, now: Instant) -> bool {
-        let elapsed = now.saturating_duration_since(self.last).as_secs_f64();
-        self.last = now;
-        self.tokens = (self.tokens + elapsed * self.rate).min(self.capacity);
-        if self.tokens >= 1.0 {
-            self.tokens -= 1.0;
-            true
-        } else {
-            false
-        }
     }
 }

@@ -16,7 +16,9 @@ pub mod control;
 pub mod line_reader;
 pub mod listener;
 mod log_rate;
+mod mark_rate;
 pub mod nav_requests;
+mod token_bucket;
 
 use client::Access;
 use log_rate::{with_unlogged, LogRate};
@@ -61,6 +63,8 @@ pub struct ServerConfig {
     pub write_timeout_ms: u64,
     /// Sustained requests per second a client may send before it is cut off (bursts of twice this are allowed).
     pub max_requests_per_second: u32,
+    /// Sustained `?MARK`s per second taken across all clients (bursts of twice this); more get an ERROR.
+    pub max_marks_per_second: u32,
 }
 
 impl Default for ServerConfig {
@@ -75,6 +79,7 @@ impl Default for ServerConfig {
             idle_timeout_s: 60,
             write_timeout_ms: 500,
             max_requests_per_second: 50,
+            max_marks_per_second: 10,
         }
     }
 }
@@ -150,6 +155,8 @@ struct Shared {
     dropped: AtomicU64,
     /// Clients refused at the client limit, between log lines about them.
     refused: std::sync::Mutex<LogRate>,
+    /// The limit on marks across all clients (held only to take a token).
+    marks: std::sync::Mutex<mark_rate::MarkRate>,
 }
 
 /// Counters the server exposes while it runs.
@@ -168,6 +175,11 @@ impl ServerHandle {
     pub fn dropped(&self) -> u64 {
         self.shared.dropped.load(Ordering::Relaxed)
     }
+
+    /// Marks refused so far for exceeding `max_marks_per_second`.
+    pub fn marks_refused(&self) -> u64 {
+        self.shared.marks.lock().map_or(0, |m| m.refused())
+    }
 }
 
 /// Starts accepting on `listeners`; every task is spawned on `tracker` and ends when `cancel` fires.
@@ -184,6 +196,7 @@ pub fn spawn(
         clients: AtomicU64::new(0),
         dropped: AtomicU64::new(0),
         refused: std::sync::Mutex::default(),
+        marks: std::sync::Mutex::new(mark_rate::MarkRate::new(config.max_marks_per_second)),
     });
     let Listeners { unix, tcp } = listeners;
     {

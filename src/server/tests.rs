@@ -365,6 +365,54 @@ async fn flooding_client_is_cut_off() {
 }
 
 #[tokio::test]
+async fn marks_are_limited_across_clients_and_refusals_counted() {
+    let f = Fixture::start(|c| {
+        c.max_marks_per_second = 5;
+        c.max_requests_per_second = 1000;
+    })
+    .await;
+    // Four clients, each far under its own request limit, send 10 marks each at once: together over the limit.
+    let mut clients = Vec::new();
+    for _ in 0..4 {
+        clients.push(Client::connect(&f.socket).await);
+    }
+    let started = Instant::now();
+    for (i, c) in clients.iter_mut().enumerate() {
+        let marks: String = (0..10)
+            .map(|j| format!("?MARK={{\"label\":\"c{i} m{j}\"}}\n"))
+            .collect();
+        c.send(marks.as_bytes()).await;
+    }
+    let (mut stored, mut refused) = (0, 0);
+    for c in &mut clients {
+        for _ in 0..10 {
+            let reply = c.next().await.expect("a reply to every mark");
+            match reply["class"].as_str() {
+                Some("MARK") => stored += 1,
+                Some("ERROR") => {
+                    assert_eq!(
+                        reply["message"],
+                        "too many marks: at most 5 per second across all clients; try again"
+                    );
+                    refused += 1;
+                }
+                other => panic!("{other:?}: {reply}"),
+            }
+        }
+    }
+    // The burst of twice the rate, plus what the rate adds while the 40 are answered.
+    let most = 10 + (5.0 * started.elapsed().as_secs_f64()).ceil() as u64;
+    assert!((10..=most).contains(&stored), "{stored} stored (at most {most})");
+    assert_eq!(stored + refused, 40);
+    assert_eq!(f.handle.marks_refused(), refused);
+    // Every client stays connected and is served.
+    for c in &mut clients {
+        assert_eq!(c.request("?POSE;").await["class"], "POSE");
+    }
+    f.stop().await;
+}
+
+#[tokio::test]
 async fn client_cap() {
     let f = Fixture::start(|c| c.max_clients = 2).await;
     let _a = Client::connect(&f.socket).await;

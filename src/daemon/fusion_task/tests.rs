@@ -44,7 +44,7 @@ impl Fusion for LatestTime {
     }
 }
 
-/// A store whose every write waits for one release from the test; `durable` lists the labels written so far.
+/// A store whose every write (of one batch of marks) waits for one release from the test; `durable` lists the labels written so far.
 struct GatedStore {
     release: std::sync::mpsc::Receiver<()>,
     writing: std::sync::mpsc::Sender<String>,
@@ -53,15 +53,22 @@ struct GatedStore {
 }
 
 impl MarkStore for GatedStore {
-    fn add(&mut self, mark: Landmark) -> Result<(), LandmarkError> {
-        let _ = self.writing.send(mark.label.clone());
+    fn add(&mut self, marks: Vec<Landmark>) -> Vec<Result<(), LandmarkError>> {
+        for mark in &marks {
+            let _ = self.writing.send(mark.label.clone());
+        }
         // A dropped sender (the test ended) releases every write; a write that blocks the runtime thread (and so
         // the test) gives up after the deadline, and the test then fails on the early answer.
         let _ = self.release.recv_timeout(DEADLINE);
-        crate::landmarks::validate_label(&mark.label)?;
-        self.durable.lock().unwrap().push(mark.label.clone());
-        self.marks.push(mark);
-        Ok(())
+        marks
+            .into_iter()
+            .map(|mark| {
+                crate::landmarks::validate_label(&mark.label)?;
+                self.durable.lock().unwrap().push(mark.label.clone());
+                self.marks.push(mark);
+                Ok(())
+            })
+            .collect()
     }
 
     fn marks(&self) -> &[Landmark] {
