@@ -13,6 +13,7 @@ use tokio_util::sync::CancellationToken;
 use crate::clients::{self, ClientLog};
 use crate::daemon::Daemon;
 use crate::frames::{self, SentFrame};
+use crate::marks::{self, FloodLog};
 use crate::proc_stats;
 use crate::stats::Summary;
 use crate::Case;
@@ -125,6 +126,10 @@ pub struct CaseReport {
     pub devices: Vec<(&'static str, DeviceFigures)>,
     pub all: Summary,
     pub clean_exit: bool,
+    /// Round trips of the poller's `?POSE;`, when the case has one.
+    pub pose_rtt: Option<Summary>,
+    /// The flooders' answers, summed, when the case floods.
+    pub flood: Option<FloodLog>,
 }
 
 /// For every frame written in `window`, the first pose each client received that includes it.
@@ -196,6 +201,12 @@ pub fn run_case(locd: &Path, case: &Case, measure: Duration) -> anyhow::Result<C
     let handles: Vec<_> = (0..case.clients)
         .map(|_| clients_rt.spawn(clients::watch(socket.clone(), stop.clone())))
         .collect();
+    let poller = case
+        .poller
+        .then(|| clients_rt.spawn(marks::poll_pose(socket.clone(), stop.clone())));
+    let flooders: Vec<_> = (0..if case.mark_flood { marks::FLOODERS } else { 0 })
+        .map(|id| clients_rt.spawn(marks::flood(socket.clone(), id, stop.clone())))
+        .collect();
     std::thread::sleep(Duration::from_secs(1));
 
     let w0 = Instant::now();
@@ -218,6 +229,26 @@ pub fn run_case(locd: &Path, case: &Case, measure: Duration) -> anyhow::Result<C
             }
             Ok(Err(e)) => println!("  client failed: {e:#}"),
             Err(e) => println!("  client task failed: {e}"),
+        }
+    }
+    let pose_rtt = match poller.map(|p| clients_rt.block_on(p)) {
+        Some(Ok(Ok(mut rtts))) => Some(Summary::of(&mut rtts)),
+        Some(Ok(Err(e))) => {
+            println!("  poller failed: {e:#}");
+            None
+        }
+        Some(Err(e)) => {
+            println!("  poller task failed: {e}");
+            None
+        }
+        None => None,
+    };
+    let mut flood = case.mark_flood.then(FloodLog::default);
+    for h in flooders {
+        match clients_rt.block_on(h) {
+            Ok(Ok(log)) => flood.get_or_insert_default().add(&log),
+            Ok(Err(e)) => println!("  flooder failed: {e:#}"),
+            Err(e) => println!("  flooder task failed: {e}"),
         }
     }
     let vm_hwm_kb = proc_stats::status_kb(pid, "VmHWM:");
@@ -261,6 +292,8 @@ pub fn run_case(locd: &Path, case: &Case, measure: Duration) -> anyhow::Result<C
         devices,
         all: Summary::of(&mut all),
         clean_exit,
+        pose_rtt,
+        flood,
     })
 }
 
@@ -311,6 +344,23 @@ impl CaseReport {
             );
         }
         println!("  all frames   latency p50/p99/max {}", self.all.ms());
+        if let Some(rtt) = &self.pose_rtt {
+            println!("  ?POSE; round trip p50/p99/max {} ({} polls)", rtt.ms(), rtt.count);
+        }
+        if let Some(f) = &self.flood {
+            println!(
+                "  MARK flood: {} sent by {} clients ({:.0}/s each); {} stored, {} refused by the rate limit, {} as full, \
+                 {} other answers{}",
+                f.sent,
+                marks::FLOODERS,
+                marks::MARKS_PER_SECOND,
+                f.stored,
+                f.rate_limited,
+                f.full,
+                f.other,
+                if f.disconnected { "; a flooder was disconnected" } else { "" }
+            );
+        }
         println!(
             "  daemon CPU {:.3} s = {:.2} % of one core; {:.1} us per input frame{}",
             self.cpu_s,

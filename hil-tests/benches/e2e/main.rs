@@ -1,6 +1,7 @@
 //! End-to-end benchmark: the real `locd run` binary against the emulated devices on pseudo-terminals, with 1 and 100
-//! clients watching the pose, at nominal and stress rates; then, in the same invocation, locd next to Debian's gpsd
-//! on the same NMEA stream.
+//! clients watching the pose, at nominal and stress rates; at nominal rates with a client polling `?POSE;`, without
+//! and with a flood of `?MARK`s from ten other clients; then, in the same invocation, locd next to Debian's gpsd on
+//! the same NMEA stream.
 //!
 //! Run it through `hil-tests/benches/e2e.sh` (which installs gpsd and builds everything in release mode), or directly:
 //! `cargo bench --bench e2e -- [--seconds N] [--only NAME[,NAME..]]`. It prints figures and never fails on them.
@@ -24,6 +25,7 @@ mod clients;
 mod daemon;
 mod frames;
 mod gpsd_compare;
+mod marks;
 mod proc_stats;
 mod stats;
 
@@ -37,36 +39,49 @@ pub struct Case {
     pub gyro_hz: u16,
     pub gps_hz: f64,
     pub clients: usize,
+    /// A client polling `?POSE;` and timing each answer.
+    pub poller: bool,
+    /// [`marks::FLOODERS`] clients each sending [`marks::MARKS_PER_SECOND`] `?MARK`s.
+    pub mark_flood: bool,
 }
 
-const CASES: [Case; 4] = [
+const fn nominal(name: &'static str, clients: usize) -> Case {
     Case {
-        name: "nominal, 1 client",
+        name,
         sip_hz: 10.0,
         gyro_hz: 100,
         gps_hz: 10.0,
-        clients: 1,
-    },
+        clients,
+        poller: false,
+        mark_flood: false,
+    }
+}
+
+const fn stress(name: &'static str, clients: usize) -> Case {
     Case {
-        name: "nominal, 100 clients",
-        sip_hz: 10.0,
-        gyro_hz: 100,
-        gps_hz: 10.0,
-        clients: 100,
-    },
-    Case {
-        name: "stress, 1 client",
+        name,
         sip_hz: 100.0,
         gyro_hz: 1000,
         gps_hz: 20.0,
-        clients: 1,
+        clients,
+        poller: false,
+        mark_flood: false,
+    }
+}
+
+const CASES: [Case; 6] = [
+    nominal("nominal, 1 client", 1),
+    nominal("nominal, 100 clients", 100),
+    stress("stress, 1 client", 1),
+    stress("stress, 100 clients", 100),
+    Case {
+        poller: true,
+        ..nominal("nominal, 1 client, POSE poll", 1)
     },
     Case {
-        name: "stress, 100 clients",
-        sip_hz: 100.0,
-        gyro_hz: 1000,
-        gps_hz: 20.0,
-        clients: 100,
+        poller: true,
+        mark_flood: true,
+        ..nominal("nominal, 1 client, POSE poll, MARK flood", 1)
     },
 ];
 

@@ -34,6 +34,10 @@ fn temp_dir(name: &str) -> PathBuf {
     d
 }
 
+fn batch(marks: &[(&str, f64)]) -> Vec<Landmark> {
+    marks.iter().map(|&(label, x)| mark(label, x)).collect()
+}
+
 fn add_one(s: &mut LandmarkStore, m: Landmark) -> Result<(), LandmarkError> {
     s.add(vec![m]).pop().expect("one result per mark")
 }
@@ -140,13 +144,7 @@ fn a_full_store_refuses_new_labels_but_takes_stored_ones_again() {
     let dir = temp_dir("full");
     let mut s = LandmarkStore::open(&dir, 3).unwrap();
     // One batch: "b" twice counts once, so "c" still fits and "d" does not.
-    let results = s.add(vec![
-        mark("a", 1.0),
-        mark("b", 2.0),
-        mark("b", 3.0),
-        mark("c", 4.0),
-        mark("d", 5.0),
-    ]);
+    let results = s.add(batch(&[("a", 1.0), ("b", 2.0), ("b", 3.0), ("c", 4.0), ("d", 5.0)]));
     assert!(results[..4].iter().all(Result::is_ok), "{results:?}");
     let full = results[4].as_ref().unwrap_err();
     assert!(matches!(full, LandmarkError::Full { max: 3 }));
@@ -169,12 +167,8 @@ fn a_full_store_refuses_new_labels_but_takes_stored_ones_again() {
 fn bad_labels_non_finite_poses_and_corrupt_snapshots_are_errors() {
     let dir = temp_dir("bad");
     let mut s = LandmarkStore::open(&dir, 1000).unwrap();
-    let results = s.add(vec![
-        mark("", 0.0),
-        mark("a\nb", 0.0),
-        mark(&"x".repeat(129), 0.0),
-        mark("ok", 1.0),
-    ]);
+    let long = "x".repeat(129);
+    let results = s.add(batch(&[("", 0.0), ("a\nb", 0.0), (&long, 0.0), ("ok", 1.0)]));
     assert!(
         results[..3].iter().all(|r| matches!(r, Err(LandmarkError::BadLabel))),
         "{results:?}"
