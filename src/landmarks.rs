@@ -15,8 +15,8 @@ use thiserror::Error;
 
 pub use store::LandmarkStore;
 
-/// Longest label accepted, in bytes.
-pub const MAX_LABEL_BYTES: usize = 128;
+/// The longest label, in characters.
+pub const MAX_LABEL_LEN: usize = 128;
 
 /// One marked location.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -38,8 +38,8 @@ pub struct Landmark {
 
 #[derive(Debug, Error)]
 pub enum LandmarkError {
-    #[error("label must be 1 to {MAX_LABEL_BYTES} bytes without control characters")]
-    BadLabel,
+    #[error(transparent)]
+    BadLabel(#[from] LabelError),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("{path}: not a marks file: {source}")]
@@ -58,12 +58,41 @@ pub enum LandmarkError {
     Unstorable,
 }
 
-/// Checks a label before it is used.
-pub fn validate_label(label: &str) -> Result<(), LandmarkError> {
-    if label.is_empty() || label.len() > MAX_LABEL_BYTES || label.chars().any(char::is_control) {
-        return Err(LandmarkError::BadLabel);
+/// Why a label is refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Error)]
+pub enum LabelError {
+    #[error("label must be 1 to {MAX_LABEL_LEN} printable characters")]
+    Length,
+    #[error(
+        "label must be printable: U+{:04X} is a control, format or line/paragraph separator character",
+        u32::from(*.0)
+    )]
+    Invisible(char),
+}
+
+/// Checks a label before it is used: the one rule for every label, the socket's, a route's and the store's.
+pub fn validate_label(label: &str) -> Result<(), LabelError> {
+    if label.is_empty() || label.chars().count() > MAX_LABEL_LEN {
+        return Err(LabelError::Length);
     }
-    Ok(())
+    match label.chars().find(|&c| !shows_as_itself(c)) {
+        Some(c) => Err(LabelError::Invisible(c)),
+        None => Ok(()),
+    }
+}
+
+/// Whether `c` may be in a label. Control characters (Cc), format characters (Cf: bidirectional overrides such as
+/// U+202E, zero-width ones such as U+200B and U+FEFF) and line and paragraph separators (Zl, Zp) are refused: they
+/// are invisible or reorder what follows, so two labels that look identical could differ.
+fn shows_as_itself(c: char) -> bool {
+    use unicode_properties::{GeneralCategory, UnicodeGeneralCategory};
+    !matches!(
+        c.general_category(),
+        GeneralCategory::Control
+            | GeneralCategory::Format
+            | GeneralCategory::LineSeparator
+            | GeneralCategory::ParagraphSeparator
+    )
 }
 
 /// Where marks are kept. [`LandmarkStore`] is the one the daemon uses; a test may stand in a slow or failing one.

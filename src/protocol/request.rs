@@ -136,23 +136,6 @@ pub fn looks_like_http(line: &[u8]) -> bool {
         || header && !line.starts_with(b"?")
 }
 
-/// Whether `c` may be in a label. Control characters (Cc), format characters (Cf: bidirectional overrides such as
-/// U+202E, zero-width ones such as U+200B and U+FEFF) and line and paragraph separators (Zl, Zp) are refused: they
-/// are invisible or reorder what follows, so two labels that look identical could differ.
-fn shows_as_itself(c: char) -> bool {
-    use unicode_properties::{GeneralCategory, UnicodeGeneralCategory};
-    !matches!(
-        c.general_category(),
-        GeneralCategory::Control
-            | GeneralCategory::Format
-            | GeneralCategory::LineSeparator
-            | GeneralCategory::ParagraphSeparator
-    )
-}
-
-/// The longest landmark label, in characters.
-pub const MAX_LABEL_LEN: usize = 128;
-
 /// Why a request line was refused. The message goes back to the client in an ERROR object.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum RequestError {
@@ -233,21 +216,10 @@ pub fn parse_request(line: &[u8]) -> Result<Request, RequestError> {
             let arg = argument.ok_or(RequestError::MissingArgument { name: "MARK" })?;
             let mark: MarkRequest = json_argument("MARK", arg)?;
             let label = mark.label.trim();
-            if label.is_empty() || label.chars().count() > MAX_LABEL_LEN {
-                return Err(RequestError::BadArgument {
-                    name: "MARK",
-                    message: format!("label must be 1 to {MAX_LABEL_LEN} printable characters"),
-                });
-            }
-            if let Some(c) = label.chars().find(|&c| !shows_as_itself(c)) {
-                return Err(RequestError::BadArgument {
-                    name: "MARK",
-                    message: format!(
-                        "label must be printable: U+{:04X} is a control, format or line/paragraph separator character",
-                        u32::from(c)
-                    ),
-                });
-            }
+            crate::landmarks::validate_label(label).map_err(|e| RequestError::BadArgument {
+                name: "MARK",
+                message: e.to_string(),
+            })?;
             Ok(Request::Mark(MarkRequest {
                 label: label.to_string(),
             }))

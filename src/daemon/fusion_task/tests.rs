@@ -240,7 +240,7 @@ async fn a_mark_the_store_refuses_is_answered_with_why() {
     f.release.send(()).unwrap();
     let refused = answered(answer).await;
     assert!(
-        matches!(refused, Err(MarkError::Store(LandmarkError::BadLabel))),
+        matches!(refused, Err(MarkError::Store(LandmarkError::BadLabel(_)))),
         "{refused:?}"
     );
     assert!(f.list().await.is_empty());

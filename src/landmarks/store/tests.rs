@@ -170,7 +170,9 @@ fn bad_labels_non_finite_poses_and_corrupt_snapshots_are_errors() {
     let long = "x".repeat(129);
     let results = s.add(batch(&[("", 0.0), ("a\nb", 0.0), (&long, 0.0), ("ok", 1.0)]));
     assert!(
-        results[..3].iter().all(|r| matches!(r, Err(LandmarkError::BadLabel))),
+        results[..3]
+            .iter()
+            .all(|r| matches!(r, Err(LandmarkError::BadLabel(_)))),
         "{results:?}"
     );
     assert!(results[3].is_ok());
@@ -197,5 +199,26 @@ fn a_snapshot_alone_loads_as_the_set() {
     assert_eq!(s.marks(), set);
     add_one(&mut s, mark("door", 3.0)).unwrap();
     assert_eq!(labels(&s), ["dock", "door"]);
+    fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Found by the `request` fuzz target: the socket took a label of 128 characters that is longer than 128 bytes,
+/// which the store then refused. One rule decides both.
+#[test]
+fn a_label_the_socket_takes_is_one_the_store_takes() {
+    let request = format!("?MARK={{\"label\":\"\\u242202;{}\"}}\n", "R".repeat(124));
+    let Ok(crate::protocol::request::Request::Mark(m)) = crate::protocol::request::parse_request(request.as_bytes())
+    else {
+        panic!("{request} is a mark");
+    };
+    assert_eq!((m.label.chars().count(), m.label.len()), (128, 130));
+    let dir = temp_dir("socket-label");
+    let mut s = LandmarkStore::open(&dir, 1000).unwrap();
+    add_one(&mut s, mark(&m.label, 1.0)).unwrap();
+    let too_long = format!("{}R", m.label);
+    assert!(matches!(
+        add_one(&mut s, mark(&too_long, 1.0)),
+        Err(LandmarkError::BadLabel(crate::landmarks::LabelError::Length))
+    ));
     fs::remove_dir_all(&dir).unwrap();
 }
