@@ -6,6 +6,7 @@
 //! written unchunked, so a file the daemon never finished (no summary, no footer) reads back up to its last
 //! complete record.
 
+use super::mcap_framing::Framing;
 use super::{RecordedChunk, RecordingError};
 use crate::device_kind::DeviceKind;
 use mcap::records::MessageHeader;
@@ -130,6 +131,31 @@ pub fn is_mcap(head: &[u8]) -> bool {
 /// mid-write) yields every complete message, then [`RecordingError::Truncated`]. Channels other than the raw
 /// device channels are skipped.
 pub fn read_mcap(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, RecordingError>> {
+    let framing = super::mcap_framing::check(file);
+    let readable = match framing {
+        Framing::Whole => file,
+        Framing::Cut { at } | Framing::BadChunk { at } => &file[..at],
+    };
+    let mut out = read_whole_records(readable, path);
+    if out.last().is_some_and(Result::is_err) {
+        return out;
+    }
+    match framing {
+        Framing::Whole => {}
+        Framing::Cut { at } => out.push(Err(RecordingError::Truncated {
+            path: path.to_path_buf(),
+            offset: Some(at as u64),
+        })),
+        Framing::BadChunk { .. } => out.push(Err(RecordingError::Mcap {
+            path: path.to_path_buf(),
+            source: McapError::UnexpectedEoc,
+        })),
+    }
+    out
+}
+
+/// [`read_mcap`] of a file whose records all lie inside it.
+fn read_whole_records(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, RecordingError>> {
     let stream = match mcap::MessageStream::new_with_options(file, mcap::read::Options::IgnoreEndMagic.into()) {
         Ok(s) => s,
         Err(source) => return vec![Err(mcap_error(path, source))],
@@ -215,6 +241,49 @@ mod tests {
             assert_eq!(back, chunks(), "finished: {finish}");
             assert_eq!(back[0].t.to_bits(), (0.1f64 + 0.2).to_bits());
         }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Found by the `recording` fuzz target: a record length near `u64::MAX` made the mcap crate overflow.
+    #[test]
+    fn a_record_length_past_the_end_is_a_truncation_and_a_chunk_overrun_an_error_never_a_panic() {
+        let dir = std::env::temp_dir().join(format!("locd-mcap-overflow-{}", std::process::id()));
+        let mut file = written(&dir, false);
+        let end = file.len();
+        let mut huge = vec![0x05];
+        huge.extend_from_slice(&(u64::MAX - 3).to_le_bytes());
+        file.extend_from_slice(&huge);
+        let items = read_mcap(&file, Path::new("mem"));
+        let good: Vec<_> = items.iter().filter_map(|i| i.as_ref().ok()).cloned().collect();
+        assert_eq!(good, chunks());
+        assert!(
+            matches!(items.last(), Some(Err(RecordingError::Truncated { offset: Some(o), .. })) if *o == end as u64),
+            "{:?}",
+            items.last()
+        );
+
+        // The same record inside an uncompressed chunk: the chunk is refused, what came before it is read.
+        let mut body = vec![0u8; 28];
+        body.extend_from_slice(&0u32.to_le_bytes());
+        body.extend_from_slice(&(huge.len() as u64).to_le_bytes());
+        body.extend_from_slice(&huge);
+        file.truncate(end);
+        file.push(0x06);
+        file.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        file.extend_from_slice(&body);
+        let items = read_mcap(&file, Path::new("mem"));
+        assert_eq!(items.len(), chunks().len() + 1);
+        assert!(
+            matches!(
+                items.last(),
+                Some(Err(RecordingError::Mcap {
+                    source: McapError::UnexpectedEoc,
+                    ..
+                }))
+            ),
+            "{:?}",
+            items.last()
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -9,6 +9,7 @@
 
 pub mod locdrec1;
 pub mod mcap_file;
+mod mcap_framing;
 
 use crate::device_kind::DeviceKind;
 use crate::measurement::Seconds;
