@@ -105,7 +105,7 @@ impl NavigationTask {
                         lease = None;
                         self.send(MotionCommand::Stop).await;
                     }
-                    self.status.send_replace(status);
+                    self.publish(status);
                 }
             }
         }
@@ -145,17 +145,28 @@ impl NavigationTask {
                 let result = self.navigator.start(route);
                 if result.is_ok() {
                     *lease = new_lease;
-                    self.status.send_replace(self.navigator.status());
+                    self.publish(self.navigator.status());
                 }
                 let _ = reply.send(result);
             }
             NavRequest::Stop { reply } => {
                 self.navigator.stop(self.clock.now());
-                self.status.send_replace(self.navigator.status());
+                self.publish(self.navigator.status());
                 *lease = None;
                 let _ = reply.send(());
             }
         }
+    }
+
+    /// Publishes `status` if it differs from the last one, so NAV watchers hear of changes only.
+    fn publish(&self, status: NavStatus) {
+        self.status.send_if_modified(|current| {
+            let changed = *current != status;
+            if changed {
+                *current = status;
+            }
+            changed
+        });
     }
 
     async fn send(&self, command: MotionCommand) {

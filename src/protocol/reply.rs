@@ -225,6 +225,8 @@ pub struct WatchReply {
     pub pose: bool,
     /// gpsd TPV objects streamed.
     pub json: bool,
+    /// NAV status and events streamed.
+    pub nav: bool,
     /// At most this many objects per second; absent means every update.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rate: Option<f64>,

@@ -53,6 +53,9 @@ pub struct WatchRequest {
     /// At most this many objects per second (0.1 to 1000).
     #[serde(default)]
     pub rate: Option<f64>,
+    /// Stream the navigator's NAV objects: its status on every change and its events as they happen.
+    #[serde(default)]
+    pub nav: Option<bool>,
 }
 
 /// What `?WATCH` leaves a connection streaming.
@@ -62,27 +65,45 @@ pub struct WatchState {
     pub tpv: bool,
     /// Objects per second at most; `None` is every update.
     pub rate: Option<f64>,
+    /// NAV status and events.
+    pub nav: bool,
 }
 
 impl WatchState {
+    /// Whether anything streams.
     pub fn enabled(&self) -> bool {
+        self.streams_pose() || self.nav
+    }
+
+    /// Whether the pose streams, as POSE, TPV or both.
+    pub fn streams_pose(&self) -> bool {
         self.pose || self.tpv
     }
 
     /// The state after `request`, starting from `self`.
     ///
     /// `enable:false` stops everything. `enable:true` streams POSE unless the client asked only for gpsd's `json`
-    /// (then TPV only, which is what gpsd clients expect); `pose` and `json` can be combined explicitly.
+    /// (then TPV only, which is what gpsd clients expect); `pose` and `json` can be combined explicitly. A request
+    /// that names `nav` and neither `pose` nor `json` changes only the NAV stream.
     pub fn apply(&self, request: &WatchRequest) -> WatchState {
         if request.enable == Some(false) {
             return WatchState::default();
+        }
+        let rate = request.rate.or(self.rate);
+        if request.nav.is_some() && request.pose.is_none() && request.json.is_none() {
+            return WatchState {
+                nav: request.nav == Some(true),
+                rate,
+                ..*self
+            };
         }
         let tpv = request.json.unwrap_or(self.tpv && request.pose.is_none());
         let pose = request.pose.unwrap_or(!tpv || (self.pose && request.json.is_none()));
         WatchState {
             pose,
             tpv,
-            rate: request.rate.or(self.rate),
+            rate,
+            nav: request.nav.unwrap_or(self.nav),
         }
     }
 }
@@ -311,7 +332,8 @@ mod tests {
             WatchState {
                 pose: true,
                 tpv: false,
-                rate: Some(10.0)
+                rate: Some(10.0),
+                nav: false,
             }
         );
         // What gpspipe -w, cgps and the python gps module send.
@@ -321,7 +343,8 @@ mod tests {
             WatchState {
                 pose: false,
                 tpv: true,
-                rate: None
+                rate: None,
+                nav: false,
             }
         );
         let both = off.apply(&req(r#"?WATCH={"enable":true,"json":true,"pose":true}"#));
@@ -333,6 +356,29 @@ mod tests {
             r#"?WATCH={"enable":true,"json":true,"nmea":false,"scaled":true,"device":"/dev/x"}"#,
         ));
         assert!(extra.tpv);
+    }
+
+    #[test]
+    fn nav_streams_on_its_own_or_beside_the_pose() {
+        let req = |s: &str| match parse_request(s.as_bytes()) {
+            Ok(Request::Watch(Some(w))) => w,
+            other => panic!("{s}: {other:?}"),
+        };
+        let off = WatchState::default();
+        let nav = off.apply(&req(r#"?WATCH={"nav":true}"#));
+        assert_eq!((nav.nav, nav.streams_pose(), nav.enabled()), (true, false, true));
+        assert_eq!(off.apply(&req(r#"?WATCH={"enable":true,"nav":true}"#)), nav);
+        // Turning NAV off leaves nothing streaming rather than starting the pose.
+        assert_eq!(nav.apply(&req(r#"?WATCH={"nav":false}"#)), WatchState::default());
+        let pose_and_nav = nav.apply(&req(r#"?WATCH={"pose":true}"#));
+        assert!(pose_and_nav.pose && pose_and_nav.nav && !pose_and_nav.tpv);
+        let tpv = off.apply(&req(r#"?WATCH={"enable":true,"json":true}"#));
+        let tpv_and_nav = tpv.apply(&req(r#"?WATCH={"nav":true}"#));
+        assert!(tpv_and_nav.tpv && tpv_and_nav.nav && !tpv_and_nav.pose);
+        assert_eq!(tpv_and_nav.apply(&req(r#"?WATCH={"nav":false}"#)), tpv);
+        let all = off.apply(&req(r#"?WATCH={"pose":true,"json":true,"nav":true}"#));
+        assert!(all.pose && all.tpv && all.nav);
+        assert_eq!(all.apply(&req(r#"?WATCH={"enable":false}"#)), WatchState::default());
     }
 
     #[test]

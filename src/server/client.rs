@@ -3,8 +3,10 @@
 use super::control::Peer;
 use super::line_reader::{Incoming, LineReader};
 use super::log_rate::with_unlogged;
-use super::nav_requests::{self, NavSession};
+use super::nav_requests::{self, NavHandle, NavSession};
 use super::{MarkQuery, Shared};
+use crate::navigation::{NavEvent, NavStatus};
+use crate::protocol::nav::{NavEventReply, NavReply};
 use crate::protocol::reply::{DeviceReport, DeviceSummary, DevicesReply, MarksReply, Reply, StatusReply, WatchReply};
 use crate::protocol::request::{looks_like_http, parse_request, Request, RequestError, WatchState};
 use crate::protocol::snapshot::PoseSnapshot;
@@ -14,7 +16,7 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::io::{AsyncRead, AsyncWrite, AsyncWriteExt};
-use tokio::sync::{mpsc, oneshot, watch, OwnedSemaphorePermit, Semaphore};
+use tokio::sync::{broadcast, mpsc, oneshot, watch, OwnedSemaphorePermit, Semaphore};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
@@ -109,6 +111,8 @@ async fn serve<S>(
         w: write_half,
         queue,
         pose: shared.sources.pose.clone(),
+        nav: shared.sources.nav.clone(),
+        nav_stream: None,
         watch: WatchState::default(),
         last_sent: None,
         timeout: shared.limits.write_timeout,
@@ -167,6 +171,10 @@ struct Writer<W> {
     w: W,
     queue: mpsc::Receiver<Outgoing>,
     pose: watch::Receiver<Arc<PoseSnapshot>>,
+    /// The navigation task, when navigation is configured.
+    nav: Option<NavHandle>,
+    /// While the client watches NAV: the navigator's status and its events.
+    nav_stream: Option<NavStream>,
     watch: WatchState,
     last_sent: Option<Instant>,
     timeout: Duration,
@@ -180,7 +188,7 @@ impl<W: AsyncWrite + Unpin> Writer<W> {
         let stopped = stop.cancelled();
         tokio::pin!(stopped);
         let end = loop {
-            let watching = self.watch.enabled();
+            let watching = self.watch.streams_pose();
             let step = tokio::select! {
                 biased;
                 _ = &mut stopped => break WriteEnd::Stopped,
@@ -188,6 +196,20 @@ impl<W: AsyncWrite + Unpin> Writer<W> {
                     None => break WriteEnd::Done,
                     Some(Outgoing::Line(line)) => self.write(&line).await,
                     Some(Outgoing::Watch(state)) => self.rewatch(state).await,
+                },
+                item = next_nav(&mut self.nav_stream), if self.nav_stream.is_some() => match item {
+                    NavItem::Event(event) => self.write(&Reply::NavEvent(NavEventReply { event }).to_line()).await,
+                    NavItem::Missed(missed) => {
+                        tracing::info!(missed, "a NAV watcher fell behind the navigation events");
+                        let message = format!("{missed} navigation events were missed: the client reads too slowly");
+                        self.write(&Reply::error(message).to_line()).await
+                    }
+                    NavItem::Status => self.write_nav_status().await,
+                    // The navigation task is gone: the daemon is shutting down.
+                    NavItem::Ended => {
+                        self.nav_stream = None;
+                        Ok(())
+                    }
                 },
                 changed = self.pose.changed(), if watching && due.is_none() => match changed {
                     Ok(()) => match self.rate_slot() {
@@ -208,7 +230,7 @@ impl<W: AsyncWrite + Unpin> Writer<W> {
             if let Err(end) = step {
                 break end;
             }
-            if !self.watch.enabled() {
+            if !self.watch.streams_pose() {
                 due = None;
             }
         };
@@ -233,7 +255,21 @@ impl<W: AsyncWrite + Unpin> Writer<W> {
     /// for the next update.
     async fn rewatch(&mut self, state: WatchState) -> Result<(), WriteEnd> {
         let was = std::mem::replace(&mut self.watch, state);
-        if state.enabled() && !was.enabled() {
+        if !state.nav {
+            self.nav_stream = None;
+        } else if self.nav_stream.is_none() {
+            // The reader only lets `nav` through when navigation is configured.
+            if let Some(nav) = &self.nav {
+                let mut stream = NavStream {
+                    status: nav.status.clone(),
+                    events: nav.events.subscribe(),
+                };
+                stream.status.borrow_and_update();
+                self.nav_stream = Some(stream);
+                self.write_nav_status().await?;
+            }
+        }
+        if state.streams_pose() && !was.streams_pose() {
             if self.pose.borrow().seq > 0 {
                 return self.stream_latest().await;
             }
@@ -247,6 +283,14 @@ impl<W: AsyncWrite + Unpin> Writer<W> {
         let rate = self.watch.rate?;
         let next = self.last_sent? + Duration::from_secs_f64(1.0 / rate);
         (next > Instant::now()).then_some(next)
+    }
+
+    async fn write_nav_status(&mut self) -> Result<(), WriteEnd> {
+        let Some(stream) = self.nav_stream.as_mut() else {
+            return Ok(());
+        };
+        let status = stream.status.borrow_and_update().clone();
+        self.write(&Reply::Nav(NavReply { status }).to_line()).await
     }
 
     async fn stream_latest(&mut self) -> Result<(), WriteEnd> {
@@ -368,12 +412,19 @@ impl Connection<'_> {
             Request::Watch(change) => {
                 let was = self.watch;
                 if let Some(change) = change {
+                    if change.nav == Some(true) && sources.nav.is_none() {
+                        return Ok(Reply::error(
+                            "no NAV to watch: navigation is not configured ([navigation] and [robot])",
+                        )
+                        .to_line());
+                    }
                     self.watch = self.watch.apply(&change);
                 }
                 let reply = Reply::Watch(WatchReply {
                     enable: self.watch.enabled(),
                     pose: self.watch.pose,
                     json: self.watch.tpv,
+                    nav: self.watch.nav,
                     rate: self.watch.rate,
                 })
                 .to_line();
@@ -449,6 +500,41 @@ async fn ask<T>(to: &mpsc::Sender<MarkQuery>, query: MarkQuery, reply: oneshot::
         .await
         .map_err(|_| AskError::NoAnswer)?
         .map_err(|_| AskError::Unavailable)
+}
+
+/// The navigator's channels a NAV watcher reads.
+struct NavStream {
+    status: watch::Receiver<NavStatus>,
+    events: broadcast::Receiver<NavEvent>,
+}
+
+/// What a NAV watcher is woken for.
+enum NavItem {
+    Event(NavEvent),
+    /// This many events were lost to a slow reader.
+    Missed(u64),
+    /// The status changed.
+    Status,
+    Ended,
+}
+
+/// The next event, before a status change that happened with it.
+async fn next_nav(stream: &mut Option<NavStream>) -> NavItem {
+    let Some(stream) = stream else {
+        return std::future::pending().await;
+    };
+    tokio::select! {
+        biased;
+        event = stream.events.recv() => match event {
+            Ok(event) => NavItem::Event(event),
+            Err(broadcast::error::RecvError::Lagged(missed)) => NavItem::Missed(missed),
+            Err(broadcast::error::RecvError::Closed) => NavItem::Ended,
+        },
+        changed = stream.status.changed() => match changed {
+            Ok(()) => NavItem::Status,
+            Err(_) => NavItem::Ended,
+        },
+    }
 }
 
 async fn sleep_until_some(at: Option<Instant>) {

@@ -752,3 +752,120 @@ async fn motion_requests_need_an_allowed_uid_or_group_and_never_move_the_robot_o
     assert_eq!(stopped["reason"]["kind"], "stopped", "{stopped}");
     f.stop().await;
 }
+
+/// The next object of `class` with `key` equal to `value` on a watching client, skipping others; panics on a POSE.
+async fn next_nav(c: &mut Client, key: &str, value: &str) -> Value {
+    loop {
+        let line = c.next().await.expect("the watch goes on");
+        assert_ne!(line["class"], "POSE", "a NAV watch does not stream poses: {line}");
+        if line["class"] == "NAV" && line[key] == value {
+            return line;
+        }
+    }
+}
+
+#[tokio::test]
+async fn a_nav_watch_streams_the_status_and_every_event() {
+    let me = rustix::process::getuid().as_raw();
+    let f = Fixture::with_navigation(control::ControlConfig {
+        allowed_uids: vec![me],
+        allowed_groups: Vec::new(),
+    })
+    .await;
+    keep_pose_fresh(f.pose.clone(), f.cancel.clone(), Clock::new());
+    let mut watcher = Client::connect(&f.socket).await;
+    let reply = watcher.request(r#"?WATCH={"nav":true}"#).await;
+    assert_eq!(
+        (reply["class"].as_str(), reply["nav"].as_bool(), reply["pose"].as_bool()),
+        (Some("WATCH"), Some(true), Some(false)),
+        "{reply}"
+    );
+    // The watch starts with the current status.
+    let first = watcher.next().await.unwrap();
+    assert_eq!(
+        (first["class"].as_str(), first["state"].as_str()),
+        (Some("NAV"), Some("idle")),
+        "{first}"
+    );
+
+    let mut driver = Client::connect(&f.socket).await;
+    assert_eq!(
+        driver.request(r#"?GOTO={"x":0,"y":10,"label":"far"}"#).await["state"],
+        "driving"
+    );
+    let driving = next_nav(&mut watcher, "state", "driving").await;
+    assert_eq!(driving["waypoint"]["label"], "far", "{driving}");
+    assert_eq!(driver.request("?STOP;").await["state"], "aborted");
+    let aborted = next_nav(&mut watcher, "event", "aborted").await;
+    assert_eq!(aborted["reason"]["kind"], "stopped", "{aborted}");
+    assert!(aborted["t"].as_f64().unwrap() > 0.0, "{aborted}");
+
+    // The pose stands within the tolerance of this one: it arrives at once and the route completes.
+    let accepted = driver
+        .request(r#"?GOTO={"x":0,"y":0.2,"label":"here","tolerance_m":0.5}"#)
+        .await;
+    assert_eq!(accepted["state"], "driving", "{accepted}");
+    let arrived = next_nav(&mut watcher, "event", "arrived").await;
+    assert_eq!(
+        (
+            arrived["label"].as_str(),
+            arrived["index"].as_u64(),
+            arrived["controller"].as_str()
+        ),
+        (Some("here"), Some(0), Some("dead_reckoning")),
+        "{arrived}"
+    );
+    assert!(
+        (arrived["distance_m"].as_f64().unwrap() - 0.2).abs() < 1e-6,
+        "{arrived}"
+    );
+    next_nav(&mut watcher, "event", "route_complete").await;
+    let done = next_nav(&mut watcher, "state", "arrived").await;
+    assert!(done.get("event").is_none(), "{done}");
+
+    // NAV off: the watch ends and the connection stays.
+    let off = watcher.request(r#"?WATCH={"nav":false}"#).await;
+    let off = if off["class"] == "WATCH" {
+        off
+    } else {
+        next_nav_or_watch(&mut watcher).await
+    };
+    assert_eq!(
+        (off["enable"].as_bool(), off["nav"].as_bool()),
+        (Some(false), Some(false)),
+        "{off}"
+    );
+    assert_eq!(watcher.request("?NAV;").await["state"], "arrived");
+    f.stop().await;
+
+    // Without navigation there is nothing to watch.
+    let f = Fixture::start(|_| {}).await;
+    let mut c = Client::connect(&f.socket).await;
+    let refused = c.request(r#"?WATCH={"nav":true}"#).await;
+    assert_eq!(refused["class"], "ERROR", "{refused}");
+    assert!(
+        refused["message"]
+            .as_str()
+            .unwrap()
+            .contains("navigation is not configured"),
+        "{refused}"
+    );
+    let watch = c.request("?WATCH;").await;
+    assert_eq!(
+        (watch["enable"].as_bool(), watch["nav"].as_bool()),
+        (Some(false), Some(false)),
+        "{watch}"
+    );
+    f.stop().await;
+}
+
+/// Skips the NAV objects still in flight after a watch was turned off, up to the WATCH reply.
+async fn next_nav_or_watch(c: &mut Client) -> Value {
+    loop {
+        let line = c.next().await.expect("the WATCH reply");
+        if line["class"] == "WATCH" {
+            return line;
+        }
+        assert_eq!(line["class"], "NAV", "{line}");
+    }
+}

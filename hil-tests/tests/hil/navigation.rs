@@ -70,6 +70,20 @@ fn an_unauthorised_goto_is_refused_and_an_authorised_one_drives_the_robot() {
     daemon.stop(rustix::process::Signal::TERM);
 
     let (mut daemon, mut c) = navigating_daemon(&scratch, &emu, vec![me]);
+    let mut watcher = Client::connect(&scratch.socket());
+    assert_eq!(watcher.next().unwrap()["class"], "VERSION");
+    let watching = watcher.ask(r#"?WATCH={"nav":true}"#, "WATCH");
+    assert_eq!(
+        (watching["nav"].as_bool(), watching["pose"].as_bool()),
+        (Some(true), Some(false)),
+        "{watching}"
+    );
+    let idle = watcher.next().unwrap();
+    assert_eq!(
+        (idle["class"].as_str(), idle["state"].as_str()),
+        (Some("NAV"), Some("idle")),
+        "{idle}"
+    );
     let accepted = c.ask(r#"?GOTO={"x":0,"y":5,"label":"ahead"}"#, "NAV");
     assert_eq!(accepted["state"], "driving", "{accepted}");
     let moving = top_speed(&emu, Duration::from_millis(2500));
@@ -84,6 +98,22 @@ fn an_unauthorised_goto_is_refused_and_an_authorised_one_drives_the_robot() {
     let after = top_speed(&emu, Duration::from_millis(500));
     println!("after the client left: top speed {after:.4} m/s");
     assert!(after < 0.01, "the robot stopped when its client left: {after} m/s");
+    // The watcher saw the route drive and then abort with the reason.
+    let mut states = Vec::new();
+    let aborted = loop {
+        let line = watcher.next().expect("the NAV watch goes on");
+        assert_eq!(line["class"], "NAV", "only NAV objects stream: {line}");
+        if line["event"] == "aborted" {
+            break line;
+        }
+        states.push(line["state"].as_str().unwrap_or("?").to_string());
+    };
+    println!(
+        "NAV watch: states {:?} then {aborted}",
+        states.iter().collect::<std::collections::BTreeSet<_>>()
+    );
+    assert!(states.iter().any(|s| s == "driving"), "{states:?}");
+    assert_eq!(aborted["reason"]["kind"], "client_gone", "{aborted}");
     daemon.stop(rustix::process::Signal::TERM);
     emu.stop();
 }
