@@ -4,8 +4,7 @@
 
 use super::client::{one_shot, ClientArgs, Session};
 use super::output;
-use crate::landmarks::Landmark;
-use crate::navigation::{load_route, Waypoint};
+use crate::navigation::{load_route_entries, RouteEntry, Waypoint};
 use anyhow::bail;
 use serde_json::{json, Value};
 use std::path::PathBuf;
@@ -28,6 +27,9 @@ pub struct GotoArgs {
     pub x: Option<f64>,
     #[arg(long, requires = "x", allow_hyphen_values = true)]
     pub y: Option<f64>,
+    /// A landmark's label (`locd marks`): drive to where it was marked.
+    #[arg(long, conflicts_with_all = ["lat", "lon", "x", "y"])]
+    pub mark: Option<String>,
     /// Arrival tolerance, metres (default: the daemon's).
     #[arg(long)]
     pub tolerance: Option<f64>,
@@ -47,6 +49,23 @@ pub struct RouteArgs {
     pub detached: bool,
 }
 
+fn entry_json(entry: &RouteEntry) -> Value {
+    match entry {
+        RouteEntry::Waypoint(w) => waypoint_json(w),
+        RouteEntry::Mark {
+            label,
+            mark,
+            tolerance_m,
+        } => {
+            let mut v = json!({"mark": mark, "tolerance_m": tolerance_m});
+            if let Some(label) = label {
+                v["label"] = label.as_str().into();
+            }
+            v
+        }
+    }
+}
+
 fn waypoint_json(w: &Waypoint) -> Value {
     let mut v = json!({"label": w.label, "tolerance_m": w.tolerance_m});
     if let Some(g) = w.geodetic {
@@ -63,7 +82,10 @@ fn waypoint_json(w: &Waypoint) -> Value {
 pub fn goto(args: GotoArgs) -> anyhow::Result<()> {
     let mut request = json!({"detached": args.detached});
     match (args.lat.zip(args.lon), args.x.zip(args.y)) {
-        (None, None) => bail!("give --lat and --lon, or --x and --y"),
+        (None, None) => match &args.mark {
+            Some(mark) => request["mark"] = mark.as_str().into(),
+            None => bail!("give --lat and --lon, --x and --y, or --mark"),
+        },
         (geodetic, local) => {
             if let Some((lat, lon)) = geodetic {
                 request["lat"] = lat.into();
@@ -82,10 +104,10 @@ pub fn goto(args: GotoArgs) -> anyhow::Result<()> {
 }
 
 pub fn route(args: RouteArgs) -> anyhow::Result<()> {
-    let no_marks: Vec<Landmark> = Vec::new();
-    let route = load_route(&args.file, &no_marks)?;
+    // Marks are the daemon's to look up, in its landmark store.
+    let route = load_route_entries(&args.file)?;
     let request = json!({
-        "waypoints": route.iter().map(waypoint_json).collect::<Vec<_>>(),
+        "waypoints": route.iter().map(entry_json).collect::<Vec<_>>(),
         "detached": args.detached,
     });
     drive(&args.client, &format!("?ROUTE={request}"), args.detached)
@@ -183,8 +205,14 @@ mod tests {
             tolerance_m: 1.5,
         };
         assert_eq!(
-            waypoint_json(&w),
+            entry_json(&RouteEntry::Waypoint(w)),
             json!({"label":"B","tolerance_m":1.5,"lat":34.0,"lon":-118.0})
         );
+        let mark = RouteEntry::Mark {
+            label: None,
+            mark: "door".into(),
+            tolerance_m: 0.5,
+        };
+        assert_eq!(entry_json(&mark), json!({"mark":"door","tolerance_m":0.5}));
     }
 }

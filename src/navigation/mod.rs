@@ -21,7 +21,7 @@ mod closed_loop_tests;
 pub use avoidance::{AvoidanceState, DiscPose, SonarReading};
 pub use config::NavigationConfig;
 pub use navigator::{ControllerKind, NavEvent, NavInput, NavOutput, NavState, NavStatus, Navigator, RouteError};
-pub use route::{load_route, parse_route};
+pub use route::{load_route, load_route_entries, parse_route, parse_route_entries, RouteEntry};
 pub use safety::AbortReason;
 pub use steering::VelocityCommand;
 pub use waypoint::{LatLon, LocalPoint, MarkLookup, Target, Waypoint};

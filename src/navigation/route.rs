@@ -112,32 +112,64 @@ impl Validate for WaypointEntry {
     }
 }
 
-/// The waypoints of the route file `text` (read from `file`), marks looked up in `marks`.
-pub fn parse_route(text: &str, file: &Path, marks: &dyn MarkLookup) -> Result<Vec<Waypoint>, ConfigError> {
+/// One waypoint of a route file: a position, or a mark still to be looked up.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RouteEntry {
+    Waypoint(Waypoint),
+    Mark {
+        /// The waypoint's own label, when the file gives one.
+        label: Option<String>,
+        mark: String,
+        tolerance_m: f64,
+    },
+}
+
+/// The entries of the route file `text` (read from `file`), marks left unresolved: `locd route` hands them to the
+/// daemon, which looks them up in its landmark store.
+pub fn parse_route_entries(text: &str, file: &Path) -> Result<Vec<RouteEntry>, ConfigError> {
     let route: RouteFile = parse_toml(text, file)?;
-    route
+    Ok(route
         .waypoint
         .into_iter()
-        .enumerate()
-        .map(|(i, w)| match (w.mark, w.lat.zip(w.lon), w.x.zip(w.y)) {
-            (Some(label), _, _) => match marks.mark(&label) {
-                Some(mark) => Ok(Waypoint {
-                    label: w.label.unwrap_or_else(|| label.clone()),
-                    ..Waypoint::at_mark(&mark, w.tolerance_m)
-                }),
-                None => Err(error_at(
-                    text,
-                    file,
-                    &format!("waypoint[{i}].mark"),
-                    format!("there is no mark {label:?}"),
-                )),
+        .map(|w| match (w.mark, w.lat.zip(w.lon), w.x.zip(w.y)) {
+            (Some(mark), _, _) => RouteEntry::Mark {
+                label: w.label,
+                mark,
+                tolerance_m: w.tolerance_m,
             },
-            (None, geodetic, local) => Ok(Waypoint {
+            (None, geodetic, local) => RouteEntry::Waypoint(Waypoint {
                 label: w.label.unwrap_or_default(),
                 geodetic: geodetic.map(|(lat, lon)| LatLon { lat, lon }),
                 local: local.map(|(x, y)| LocalPoint { x, y }),
                 tolerance_m: w.tolerance_m,
             }),
+        })
+        .collect())
+}
+
+/// The waypoints of the route file `text` (read from `file`), marks looked up in `marks`.
+pub fn parse_route(text: &str, file: &Path, marks: &dyn MarkLookup) -> Result<Vec<Waypoint>, ConfigError> {
+    parse_route_entries(text, file)?
+        .into_iter()
+        .enumerate()
+        .map(|(i, entry)| match entry {
+            RouteEntry::Waypoint(w) => Ok(w),
+            RouteEntry::Mark {
+                label,
+                mark,
+                tolerance_m,
+            } => match marks.mark(&mark) {
+                Some(found) => Ok(Waypoint {
+                    label: label.unwrap_or_else(|| mark.clone()),
+                    ..Waypoint::at_mark(&found, tolerance_m)
+                }),
+                None => Err(error_at(
+                    text,
+                    file,
+                    &format!("waypoint[{i}].mark"),
+                    format!("there is no mark {mark:?}"),
+                )),
+            },
         })
         .collect()
 }
@@ -145,6 +177,11 @@ pub fn parse_route(text: &str, file: &Path, marks: &dyn MarkLookup) -> Result<Ve
 /// Reads the route file `path` and [`parse_route`]s it.
 pub fn load_route(path: &Path, marks: &dyn MarkLookup) -> Result<Vec<Waypoint>, ConfigError> {
     parse_route(&load_toml_text(path)?, path, marks)
+}
+
+/// Reads the route file `path` and [`parse_route_entries`]s it.
+pub fn load_route_entries(path: &Path) -> Result<Vec<RouteEntry>, ConfigError> {
+    parse_route_entries(&load_toml_text(path)?, path)
 }
 
 #[cfg(test)]
@@ -201,6 +238,28 @@ mod tests {
             (route[3].local, route[3].tolerance_m),
             (Some(LocalPoint { x: 7.0, y: -2.0 }), 0.5)
         );
+    }
+
+    #[test]
+    fn entries_keep_marks_for_the_daemon_to_look_up() {
+        let text = "[[waypoint]]\nlabel = \"A\"\nx = 1.0\ny = 2.0\ntolerance_m = 1.0\n\n\
+                    [[waypoint]]\nmark = \"window\"\nlabel = \"w\"\ntolerance_m = 0.5\n";
+        let entries = parse_route_entries(text, Path::new("route.toml")).unwrap();
+        assert_eq!(entries.len(), 2);
+        assert!(
+            matches!(&entries[0], RouteEntry::Waypoint(w) if w.label == "A"),
+            "{entries:?}"
+        );
+        assert_eq!(
+            entries[1],
+            RouteEntry::Mark {
+                label: Some("w".into()),
+                mark: "window".into(),
+                tolerance_m: 0.5
+            }
+        );
+        // The same file checked against a store without that mark.
+        assert!(parse(text).unwrap_err().message.contains("there is no mark \"window\""));
     }
 
     fn err(text: &str) -> ConfigError {
@@ -267,6 +326,8 @@ mod tests {
         let e = err("[[waypoint]\n");
         assert_eq!(e.line, Some(1), "{e}");
         let e = load_route(Path::new("/nonexistent/route.toml"), &no_marks()).unwrap_err();
+        assert!(e.to_string().starts_with("/nonexistent/route.toml: cannot read"), "{e}");
+        let e = load_route_entries(Path::new("/nonexistent/route.toml")).unwrap_err();
         assert!(e.to_string().starts_with("/nonexistent/route.toml: cannot read"), "{e}");
     }
 }

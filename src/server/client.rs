@@ -467,7 +467,17 @@ impl Connection<'_> {
                 }
             }
             request @ (Request::Nav | Request::Goto(_) | Request::Route(_) | Request::Stop) => {
-                nav_requests::answer(request, sources.nav.as_ref(), &sources.control, &mut self.nav).await
+                let marks = if nav_requests::names_a_mark(&request) {
+                    let (tx, rx) = oneshot::channel();
+                    match ask(&sources.marks, MarkQuery::List { reply: tx }, rx).await {
+                        Ok(marks) => marks,
+                        Err(e) => return Ok(Reply::error(format!("cannot look the mark up: {e}")).to_line()),
+                    }
+                } else {
+                    Vec::new()
+                };
+                let (nav, control) = (sources.nav.as_ref(), &sources.control);
+                nav_requests::answer(request, nav, control, &mut self.nav, &marks).await
             }
             Request::Marks => {
                 let (tx, rx) = oneshot::channel();

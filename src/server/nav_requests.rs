@@ -4,7 +4,7 @@
 use super::control::{Authoriser, Peer};
 use crate::navigation::{NavEvent, NavStatus, RouteError, Waypoint};
 use crate::protocol::nav::{NavReply, WaypointRequest};
-use crate::protocol::reply::Reply;
+use crate::protocol::reply::{MarkReport, Reply};
 use crate::protocol::request::Request;
 use bytes::Bytes;
 use std::time::Duration;
@@ -56,12 +56,24 @@ fn status_line(nav: &NavHandle) -> Bytes {
     .to_line()
 }
 
-/// The answer to a navigation request (`Nav`, `Goto`, `Route` or `Stop`).
+/// The waypoints of a motion request that name a mark, which the caller resolves through the landmark store.
+pub(super) fn names_a_mark(request: &Request) -> bool {
+    let waypoints = match request {
+        Request::Goto(goto) => std::slice::from_ref(&goto.waypoint),
+        Request::Route(route) => &route.waypoints[..],
+        _ => &[],
+    };
+    waypoints.iter().any(|w| w.mark.is_some())
+}
+
+/// The answer to a navigation request (`Nav`, `Goto`, `Route` or `Stop`), with the stored `marks` when the request
+/// [`names_a_mark`].
 pub(super) async fn answer(
     request: Request,
     nav: Option<&NavHandle>,
     authoriser: &Authoriser,
     session: &mut NavSession,
+    marks: &[MarkReport],
 ) -> Bytes {
     let Some(nav) = nav else {
         return Reply::error("navigation is not configured ([navigation] and [robot])").to_line();
@@ -96,7 +108,7 @@ pub(super) async fn answer(
         Request::Route(route) => (route.waypoints, route.detached),
         _ => return Reply::error("not a navigation request").to_line(),
     };
-    let route = match to_waypoints(&waypoints, nav.default_tolerance_m) {
+    let route = match to_waypoints(&waypoints, nav.default_tolerance_m, marks) {
         Ok(route) => route,
         Err(e) => return Reply::error(e).to_line(),
     };
@@ -130,11 +142,12 @@ pub(super) async fn answer(
 fn to_waypoints(
     requests: &[WaypointRequest],
     default_tolerance_m: f64,
+    marks: &[MarkReport],
 ) -> Result<Vec<crate::navigation::Waypoint>, String> {
     requests
         .iter()
         .enumerate()
-        .map(|(i, w)| w.waypoint(i, default_tolerance_m).map_err(|e| e.to_string()))
+        .map(|(i, w)| w.waypoint(i, default_tolerance_m, marks).map_err(|e| e.to_string()))
         .collect()
 }
 

@@ -869,3 +869,61 @@ async fn next_nav_or_watch(c: &mut Client) -> Value {
         assert_eq!(line["class"], "NAV", "{line}");
     }
 }
+
+#[tokio::test]
+async fn a_goto_or_route_to_a_mark_resolves_it_through_the_landmark_store() {
+    let me = rustix::process::getuid().as_raw();
+    let f = Fixture::with_navigation(control::ControlConfig {
+        allowed_uids: vec![me],
+        allowed_groups: Vec::new(),
+    })
+    .await;
+    keep_pose_fresh(f.pose.clone(), f.cancel.clone(), Clock::new());
+    let mut c = Client::connect(&f.socket).await;
+    let missing = c.request(r#"?GOTO={"mark":"door"}"#).await;
+    assert_eq!(missing["class"], "ERROR", "{missing}");
+    assert_eq!(
+        missing["message"], "waypoint 0: there is no mark \"door\" (?MARKS; lists the stored ones)",
+        "{missing}"
+    );
+    assert_eq!(c.request("?NAV;").await["state"], "idle");
+    assert_eq!(c.request(r#"?MARK={"label":"door"}"#).await["class"], "MARK");
+    let accepted = c.request(r#"?GOTO={"mark":"door","tolerance_m":0.5}"#).await;
+    assert_eq!(
+        (accepted["state"].as_str(), accepted["waypoint"]["label"].as_str()),
+        (Some("driving"), Some("door")),
+        "{accepted}"
+    );
+    // The mark is where the pose stands: the route arrives at once.
+    let (done, _) = {
+        let start = Instant::now();
+        loop {
+            let nav = c.request("?NAV;").await;
+            if nav["state"] != "driving" || start.elapsed() > DEADLINE {
+                break (nav, start.elapsed());
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    };
+    assert_eq!(done["state"], "arrived", "{done}");
+    let route = c
+        .request(r#"?ROUTE={"waypoints":[{"x":0,"y":5},{"mark":"window","label":"w"}]}"#)
+        .await;
+    assert_eq!(route["class"], "ERROR", "{route}");
+    assert!(
+        route["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("waypoint 1: there is no mark \"window\""),
+        "{route}"
+    );
+    let both = c.request(r#"?GOTO={"mark":"door","x":1,"y":2}"#).await;
+    assert!(
+        both["message"]
+            .as_str()
+            .unwrap()
+            .contains("give mark or coordinates, not both"),
+        "{both}"
+    );
+    f.stop().await;
+}
