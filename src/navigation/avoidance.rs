@@ -58,7 +58,11 @@ pub enum AvoidanceState {
     /// Something within the stop distance ahead: no forward motion, turning in place away from it.
     Stopped { distance_m: f64, obstacle: Side },
     /// Following the obstacle's edge, kept on `obstacle`'s side, until the bearing to the waypoint is clear.
-    Following { obstacle: Side, edge_m: Option<f64> },
+    Following {
+        obstacle: Side,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        edge_m: Option<f64>,
+    },
 }
 
 /// Echoes kept at most: a Pioneer's ring has 16 discs at most, and a reading stream naming ever new disc poses must
@@ -283,6 +287,18 @@ mod tests {
         speed_mps: 0.4,
         turn_rate_rad_s: 0.0,
     };
+
+    #[test]
+    fn a_state_without_an_edge_has_no_null() {
+        let state = AvoidanceState::Following {
+            obstacle: Side::Left,
+            edge_m: None,
+        };
+        assert_eq!(
+            serde_json::to_string(&state).unwrap(),
+            r#"{"state":"following","obstacle":"left"}"#
+        );
+    }
 
     #[test]
     fn slows_then_stops_then_turns_away_then_follows_and_leaves_when_the_goal_is_clear() {

@@ -288,10 +288,22 @@ mod tests {
             let uncommented: String = text[start..]
                 .lines()
                 .map(|l| l.strip_prefix("# ").or_else(|| l.strip_prefix('#')).unwrap_or(l))
+                // Tables and keys; the prose between them stays out.
+                .filter(|l| {
+                    let key = l.split_once('=').map(|(k, _)| k.trim());
+                    l.starts_with('[')
+                        || key
+                            .is_some_and(|k| !k.is_empty() && k.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+                })
                 .map(|l| format!("{l}\n"))
                 .collect();
             let config: crate::config::Config = parse_toml(&uncommented, &path).unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(config.navigation, Some(NavigationConfig::default()), "{file}");
+            assert_eq!(
+                (config.control.allowed_uids, config.control.allowed_groups),
+                (vec![1000], vec!["robot".to_string()]),
+                "{file} documents [control]"
+            );
         }
     }
 }
