@@ -181,3 +181,163 @@ fn sigkill_while_recording_loses_at_most_a_second_and_the_file_replays() {
         "replay ends at {replayed_t:.3} s, the stream at {last_t:.3} s"
     );
 }
+
+/// Every JSON object of `topic` in the reader's output.
+fn recorded(read: &serde_json::Value, topic: &str) -> Vec<serde_json::Value> {
+    read["json"][topic]
+        .as_array()
+        .unwrap_or_else(|| panic!("no {topic} messages"))
+        .iter()
+        .map(|m| m["value"].clone())
+        .collect()
+}
+
+#[test]
+fn python_mcap_reads_every_channel_and_the_recorded_poses_are_the_streamed_ones() {
+    use locd::config::emulated::EmulatedConfig;
+    use locd::config::Config;
+    let python = support::python_venv("mcap", &["mcap>=1.2,<2", "jsonschema>=4.18,<5"]);
+    let scratch = Scratch::new("json-channels");
+    let emu = EmulatedRobot::start(&scratch.dir, true);
+    // No datum: the first good fix sets it.
+    let base = Config {
+        navigation: Some(locd::navigation::NavigationConfig::default()),
+        control: locd::server::control::ControlConfig {
+            allowed_uids: vec![rustix::process::getuid().as_raw()],
+            allowed_groups: Vec::new(),
+        },
+        ..Config::default()
+    };
+    let config = scratch.write_config(EmulatedConfig::new(base, &scratch.dir).links(emu.links()));
+    let record = scratch.path("rec");
+    let mut daemon = Daemon::start_with(&config, &scratch.socket(), &["--record".as_ref(), record.as_os_str()]);
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    for device in ["robot", "gyro", "gps"] {
+        c.device_until(device, Duration::from_secs(20), |d| d["state"] == "connected");
+    }
+    let mark = c.ask(r#"?MARK={"label":"start"}"#, "MARK");
+    let nav = c.ask(r#"?GOTO={"x":0,"y":2,"label":"ahead"}"#, "NAV");
+    assert_eq!(nav["state"], "driving", "{nav}");
+    c.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
+    let mut streamed = Vec::new();
+    let until = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < until {
+        let p = c.next().expect("the stream goes on");
+        if p["class"] == "POSE" {
+            streamed.push(p);
+        }
+    }
+    c.ask("?STOP;", "NAV");
+    // Past the next status look, so the stopped state is recorded too.
+    std::thread::sleep(Duration::from_millis(300));
+    let (status, _) = daemon.stop(rustix::process::Signal::TERM);
+    assert_eq!(status.code(), Some(0), "{}", daemon.stderr());
+    emu.stop();
+
+    let files: Vec<_> = std::fs::read_dir(&record).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let out = std::process::Command::new(&python)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/hil-tests/tests/support/read_mcap.py"
+        ))
+        .arg(&files[0])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let read: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let channels = read["channels"].as_object().unwrap();
+    for (topic, channel) in channels {
+        eprintln!("{topic}: {channel}");
+        assert!(channel["messages"].as_u64().unwrap() > 0, "{topic}: no messages");
+        if !topic.starts_with("/locd/raw/") {
+            assert_eq!(channel["message_encoding"], "json", "{topic}");
+            assert_eq!(channel["schema_encoding"], "jsonschema", "{topic}");
+        }
+    }
+    let topics: Vec<&str> = channels.keys().map(String::as_str).collect();
+    for topic in [
+        "/locd/raw/robot",
+        "/locd/raw/gyro",
+        "/locd/raw/gps",
+        "/locd/pose",
+        "/locd/pose/local",
+        "/locd/pose/global/fix",
+        "/locd/status/robot",
+        "/locd/status/gyro",
+        "/locd/status/gps",
+        "/locd/navigation",
+        "/locd/marks",
+    ] {
+        assert!(topics.contains(&topic), "{topic} missing from {topics:?}");
+    }
+    assert_eq!(channels["/locd/pose/global/fix"]["schema_name"], "foxglove.LocationFix");
+    assert_eq!(channels["/locd/pose/local"]["schema_name"], "foxglove.PoseInFrame");
+
+    // Every pose the socket streamed is in the pose channel, equal in every value, in the same order.
+    let poses = recorded(&read, "/locd/pose");
+    let mut next = 0;
+    for p in &streamed {
+        let at = poses[next..]
+            .iter()
+            .position(|r| r == p)
+            .unwrap_or_else(|| panic!("streamed pose not recorded (after recorded pose {next}): {p}"));
+        next += at + 1;
+    }
+    assert!(streamed.len() > 50, "{} poses streamed", streamed.len());
+    let fixes = recorded(&read, "/locd/pose/global/fix");
+    let last_global = poses.iter().rev().find(|p| p["global"].is_object()).unwrap();
+    assert_eq!(fixes.last().unwrap()["latitude"], last_global["global"]["lat"]);
+    assert_eq!(recorded(&read, "/locd/marks"), vec![mark["mark"].clone()]);
+    let nav_states: Vec<_> = recorded(&read, "/locd/navigation")
+        .iter()
+        .map(|n| n["state"].as_str().unwrap().to_owned())
+        .collect();
+    assert!(nav_states.iter().any(|s| s == "driving"), "{nav_states:?}");
+    eprintln!(
+        "{} poses streamed, {} recorded; {} fixes, navigation states {nav_states:?}",
+        streamed.len(),
+        poses.len(),
+        fixes.len()
+    );
+
+    // The raw channels still replay to the daemon's poses: each recorded pose is a replayed line of its time.
+    let out = std::process::Command::new(support::LOCD)
+        .args(["replay", "--config"])
+        .arg(&config)
+        .arg(&files[0])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let replayed: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let mut next = 0;
+    // Poses published before the first measurement (device state changes) have no replayed line.
+    let first = replayed[0]["t"].as_f64().unwrap();
+    let with_t: Vec<_> = poses
+        .iter()
+        .filter(|p| p["t"].as_f64().is_some_and(|t| t >= first))
+        .collect();
+    for p in &with_t {
+        let same = |r: &serde_json::Value| {
+            r["t"] == p["t"]
+                && r["local"] == p["local"]
+                && r["global"]["lat"] == p["global"]["lat"]
+                && r["global"]["lon"] == p["global"]["lon"]
+        };
+        let at = replayed[next..]
+            .iter()
+            .position(same)
+            .unwrap_or_else(|| panic!("recorded pose not replayed (after line {next}): {p}"));
+        next += at;
+    }
+    eprintln!(
+        "{} recorded poses equal replayed lines, of {}",
+        with_t.len(),
+        replayed.len()
+    );
+}

@@ -4,6 +4,7 @@
 //! [`LandmarkWriter`] without waiting for the disk, and beats a heartbeat the systemd watchdog checks.
 
 use super::landmark_writer::LandmarkWriter;
+use super::recording_channels;
 use crate::clock::Clock;
 use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::devices::{DeviceBatch, DeviceKind};
@@ -12,15 +13,16 @@ use crate::landmarks::Landmark;
 use crate::measurement::Measurement;
 use crate::pose::Pose;
 use crate::protocol::reply::EstimatorReport;
+use crate::protocol::reply::MarkReport;
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::protocol::tpv::TrackOverGround;
 use crate::recorder::Recorder;
-use crate::server::MarkQuery;
+use crate::server::{MarkError, MarkQuery};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::{mpsc, oneshot, watch};
 use tokio_util::sync::CancellationToken;
 
 /// What the fusion task drives: the estimator. Plain synchronous calls, no I/O.
@@ -36,6 +38,9 @@ pub trait Fusion: Send + 'static {
         None
     }
 }
+
+/// Where a mark request's answer goes.
+type MarkReplySender = oneshot::Sender<Result<MarkReport, MarkError>>;
 
 /// Milliseconds on the daemon clock of the fusion loop's latest turn.
 #[derive(Clone, Default)]
@@ -216,7 +221,11 @@ impl<F: Fusion> FusionTask<F> {
         let wall = self.wall_time_of(pose.t);
         let mut snapshot = PoseSnapshot::new(seq, pose, health.clone(), Some(wall), course);
         snapshot.datum = self.fusion.datum();
-        self.pose.send_replace(Arc::new(snapshot));
+        let snapshot = Arc::new(snapshot);
+        if let Some(recorder) = &self.recorder {
+            recording_channels::record_pose(recorder, &snapshot);
+        }
+        self.pose.send_replace(snapshot);
     }
 
     /// The wall-clock instant of daemon time `t` (now, for a pose with no measurement yet).
@@ -236,10 +245,29 @@ impl<F: Fusion> FusionTask<F> {
                 let mut mark = self.fusion.mark(&label);
                 // Kept with the mark, so ?MARKS shows it after a restart too.
                 mark.time = crate::wall_time::iso8601_utc(SystemTime::now());
-                self.landmarks.add(mark, reply);
+                match &self.recorder {
+                    Some(recorder) => self.landmarks.add(mark, self.record_when_stored(recorder, reply)),
+                    None => self.landmarks.add(mark, reply),
+                }
             }
             MarkQuery::List { reply } => self.landmarks.list(reply),
         }
+    }
+}
+
+impl<F> FusionTask<F> {
+    /// A reply channel for the landmark writer that records the mark once it is stored, then answers `reply`.
+    fn record_when_stored(&self, recorder: &Recorder, reply: MarkReplySender) -> MarkReplySender {
+        let (tx, rx) = oneshot::channel::<Result<MarkReport, MarkError>>();
+        let (recorder, clock) = (recorder.clone(), self.clock);
+        tokio::spawn(async move {
+            let Ok(result) = rx.await else { return };
+            if let Ok(mark) = &result {
+                recording_channels::record_mark(&recorder, clock.now(), mark.clone());
+            }
+            let _ = reply.send(result);
+        });
+        tx
     }
 }
 

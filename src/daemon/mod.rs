@@ -12,6 +12,7 @@ pub mod estimator_fusion;
 pub mod fusion_task;
 pub mod landmark_writer;
 pub mod navigation_task;
+pub mod recording_channels;
 pub mod systemd;
 
 use crate::clock::Clock;
@@ -22,7 +23,7 @@ use crate::landmarks::{LandmarkError, LandmarkStore, MarkStore};
 use crate::navigation::Navigator;
 use crate::protocol::reply::EstimatorReport;
 use crate::protocol::snapshot::PoseSnapshot;
-use crate::recorder::spawn_recorder;
+use crate::recorder::{spawn_recorder, Rotation};
 use crate::server::nav_requests::NavHandle;
 use crate::server::{self, ListenError, Listeners, ServerSources};
 use fusion_task::{FusionTask, Heartbeat};
@@ -114,14 +115,18 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
 
     let recorder = match &options.record {
         Some(dir) => {
-            let recorder =
-                spawn_recorder(dir, cancel.clone(), &tracker)
-                    .await
-                    .map_err(|source| RunError::Recorder {
-                        dir: dir.clone(),
-                        source,
-                    })?;
-            tracing::info!("recording every device byte to {}", recorder.path.display());
+            let recorder = spawn_recorder(dir, Rotation::default(), cancel.clone(), &tracker)
+                .await
+                .map_err(|source| RunError::Recorder {
+                    dir: dir.clone(),
+                    source,
+                })?;
+            if let Some(file) = &recorder.status().borrow().file {
+                tracing::info!(
+                    "recording every device byte and the daemon's state to {}",
+                    file.display()
+                );
+            }
             Some(recorder)
         }
         None => None,
@@ -162,7 +167,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         heartbeat: heartbeat.clone(),
         clock,
         log: options.measurement_log.clone(),
-        recorder,
+        recorder: recorder.clone(),
         landmarks,
     };
     tracker.spawn(fusion.run(cancel.clone()));
@@ -175,6 +180,17 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         &cancel,
         &tracker,
     );
+
+    if let Some(recorder) = recorder {
+        recording_channels::spawn_state_recorder(
+            recorder,
+            devices.clone(),
+            nav.as_ref().map(|n| n.status.clone()),
+            clock,
+            cancel.clone(),
+            &tracker,
+        );
+    }
 
     let sources = ServerSources {
         pose: pose_rx,

@@ -1,4 +1,5 @@
-//! Recordings as MCAP files (docs/recording.md): one channel per device, one message per read.
+//! Recordings as MCAP files (docs/recording.md): one raw channel per device, one message per read, and the JSON
+//! channels of [`super::json_channel`].
 //!
 //! Each message's data is the read's daemon-clock time `t` as the exact little-endian f64 the device task used
 //! (8 bytes), then the bytes exactly as read; a message with no bytes after `t` marks a new session of the device
@@ -6,14 +7,18 @@
 //! written unchunked, so a file the daemon never finished (no summary, no footer) reads back up to its last
 //! complete record.
 
+use super::json_channel::{JsonMessage, JSON_ENCODING, JSON_SCHEMA_ENCODING};
 use super::{RecordedChunk, RecordingError};
 use crate::device_kind::DeviceKind;
 use mcap::records::MessageHeader;
 use mcap::{McapError, WriteOptions, Writer};
-use std::collections::BTreeMap;
+use std::collections::hash_map::Entry;
+use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{self, BufWriter, Seek, Write};
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 /// The message encoding of the raw device channels: `[f64 t, little-endian][bytes as read]`.
 pub const RAW_ENCODING: &str = "locd.raw";
@@ -49,23 +54,73 @@ fn nanoseconds(t: f64) -> u64 {
     (t * 1e9).round() as u64
 }
 
-/// An MCAP recording being written. Blocking I/O: the recorder task drives it on the blocking pool.
-pub struct McapRecordingWriter {
-    writer: Writer<BufWriter<File>>,
-    channels: [u16; 3],
-    sequence: [u32; 3],
-    payload: Vec<u8>,
+/// Where a recording is written: a file, or in tests a writer that fails on demand.
+pub trait RecordingSink: Write + Seek + Send + 'static {
+    /// Makes everything written so far durable (`fsync`).
+    fn sync(&mut self) -> io::Result<()>;
 }
 
-impl McapRecordingWriter {
-    /// Starts a recording in `file` (header and channel records, handed to the kernel before this returns).
-    pub fn create(file: File) -> Result<Self, McapError> {
+impl RecordingSink for File {
+    fn sync(&mut self) -> io::Result<()> {
+        self.sync_data()
+    }
+}
+
+/// Counts the bytes handed to the sink (below the buffer: what reached the kernel).
+struct Counted<S> {
+    sink: S,
+    written: Arc<AtomicU64>,
+}
+
+impl<S: Write> Write for Counted<S> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.sink.write(buf)?;
+        self.written.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.sink.flush()
+    }
+}
+
+impl<S: Seek> Seek for Counted<S> {
+    fn seek(&mut self, pos: io::SeekFrom) -> io::Result<u64> {
+        self.sink.seek(pos)
+    }
+}
+
+/// A JSON channel as registered in one file: its id and next sequence number.
+struct OpenJsonChannel {
+    id: u16,
+    sequence: u32,
+}
+
+/// An MCAP recording being written. Blocking I/O: the recorder task drives it on the blocking pool.
+pub struct McapRecordingWriter<S: RecordingSink = File> {
+    writer: Writer<BufWriter<Counted<S>>>,
+    channels: [u16; 3],
+    sequence: [u32; 3],
+    /// JSON channels by topic, each registered (schema and channel records) before its first message.
+    json: HashMap<&'static str, OpenJsonChannel>,
+    payload: Vec<u8>,
+    written: Arc<AtomicU64>,
+}
+
+impl<S: RecordingSink> McapRecordingWriter<S> {
+    /// Starts a recording in `sink` (header and channel records, handed to the kernel before this returns).
+    pub fn create(sink: S) -> Result<Self, McapError> {
         let options = WriteOptions::new()
             .profile(PROFILE)
             .library(concat!("locd ", env!("CARGO_PKG_VERSION")))
             .use_chunks(false)
             .compression(None);
-        let mut writer = options.create(BufWriter::with_capacity(256 * 1024, file))?;
+        let written = Arc::new(AtomicU64::new(0));
+        let counted = Counted {
+            sink,
+            written: written.clone(),
+        };
+        let mut writer = options.create(BufWriter::with_capacity(256 * 1024, counted))?;
         let mut channels = [0u16; 3];
         for device in DEVICES {
             let metadata = BTreeMap::from([
@@ -82,7 +137,9 @@ impl McapRecordingWriter {
             writer,
             channels,
             sequence: [0; 3],
+            json: HashMap::new(),
             payload: Vec::with_capacity(4096),
+            written,
         })
     }
 
@@ -103,20 +160,55 @@ impl McapRecordingWriter {
         self.writer.write_to_known_channel(&header, &self.payload)
     }
 
+    /// Appends one JSON message, registering its channel first if this file has not seen it yet.
+    pub fn write_json(&mut self, message: &dyn JsonMessage) -> Result<(), McapError> {
+        let channel = message.channel();
+        self.payload.clear();
+        message
+            .write_json(&mut self.payload)
+            .map_err(|e| McapError::Io(io::Error::new(io::ErrorKind::InvalidData, e)))?;
+        let open = match self.json.entry(channel.topic) {
+            Entry::Occupied(o) => o.into_mut(),
+            Entry::Vacant(v) => {
+                let schema =
+                    self.writer
+                        .add_schema(channel.schema_name, JSON_SCHEMA_ENCODING, channel.schema.as_bytes())?;
+                let id = self
+                    .writer
+                    .add_channel(schema, channel.topic, JSON_ENCODING, &BTreeMap::new())?;
+                v.insert(OpenJsonChannel { id, sequence: 0 })
+            }
+        };
+        let time = nanoseconds(message.t());
+        let header = MessageHeader {
+            channel_id: open.id,
+            sequence: open.sequence,
+            log_time: time,
+            publish_time: time,
+        };
+        open.sequence = open.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(&header, &self.payload)
+    }
+
     /// Hands everything written so far to the kernel.
     pub fn flush(&mut self) -> Result<(), McapError> {
         self.writer.flush()
     }
 
+    /// Bytes handed to the kernel so far.
+    pub fn bytes_written(&self) -> u64 {
+        self.written.load(Ordering::Relaxed)
+    }
+
     /// Writes the summary and footer, flushes and syncs the file.
     pub fn finish(mut self) -> Result<(), McapError> {
         self.writer.finish()?;
-        let file = self
+        let mut counted = self
             .writer
             .into_inner()
             .into_inner()
             .map_err(|e| McapError::Io(e.into_error()))?;
-        file.sync_data()?;
+        counted.sink.sync()?;
         Ok(())
     }
 }

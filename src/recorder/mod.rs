@@ -1,24 +1,31 @@
-//! Raw-byte recording of every device (`locd run --record DIR`), and reading recordings back (`locd replay`).
+//! Recording (`locd run --record DIR`): every device's raw bytes and the daemon's state, and reading recordings
+//! back (`locd replay`).
 //!
 //! Device tasks send each chunk they read to the fusion task together with the measurements decoded from it
 //! ([`crate::devices::DeviceBatch`]); the fusion task hands the chunk to the [`Recorder`] just before handling those
-//! measurements, so the file holds the chunks in the order the estimator saw them. The recorder task
-//! ([`spawn_recorder`]) batches them and, every [`FLUSH_INTERVAL`], writes the batch to an MCAP file
-//! ([`mcap_file`]) on the blocking pool and hands it to the kernel, so a crash loses at most that much.
+//! measurements, so the file holds the chunks in the order the estimator saw them. The daemon's state (poses,
+//! device status, navigation, marks) goes to [`json_channel`]s through the same queue. The recorder task
+//! ([`writer_task`]) batches them and, every [`FLUSH_INTERVAL`], writes the batch to an MCAP file ([`mcap_file`]) on
+//! the blocking pool and hands it to the kernel, so a crash loses at most that much.
 //! [`open_recording`] reads a file of either format (MCAP, or the older [`locdrec1`]) back as [`RecordedChunk`]s.
 
+pub mod json_channel;
 pub mod locdrec1;
 pub mod mcap_file;
+pub mod writer_task;
 
 use crate::device_kind::DeviceKind;
 use crate::measurement::Seconds;
-use mcap_file::McapRecordingWriter;
+use json_channel::JsonMessage;
 use std::io;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
+use writer_task::Entry;
+pub use writer_task::{
+    RecorderError, RecordingFiles, RecordingState, RecordingStatus, Rotation, FLUSH_INTERVAL, RETRY_INTERVAL,
+};
 
 /// One chunk of bytes as read from a device.
 #[derive(Clone, Debug, PartialEq)]
@@ -27,9 +34,6 @@ pub struct RecordedChunk {
     pub t: Seconds,
     pub bytes: Vec<u8>,
 }
-
-/// The longest the recorder keeps bytes in memory before handing them to the OS.
-pub const FLUSH_INTERVAL: Duration = Duration::from_millis(500);
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
@@ -98,129 +102,96 @@ pub fn up_to_truncation(chunks: Chunks) -> impl Iterator<Item = Result<RecordedC
     })
 }
 
-/// A running recorder, held by the fusion task. The recorder task ends once it is dropped (or shortly after
-/// shutdown), having written the file's summary, flushed and synced it.
+/// A running recorder, held by the fusion task (and the tasks that record the daemon's state). The recorder task
+/// ends once every handle is dropped (or shortly after shutdown), having written the file's summary, flushed and
+/// synced it.
+#[derive(Clone)]
 pub struct Recorder {
-    tx: mpsc::UnboundedSender<RecordedChunk>,
-    /// The recording being written.
-    pub path: PathBuf,
+    tx: mpsc::UnboundedSender<Entry>,
+    status: watch::Receiver<RecordingStatus>,
 }
 
 impl Recorder {
     /// Queues `chunk` for the file.
     pub fn record(&self, chunk: RecordedChunk) {
-        // The writer only goes away at shutdown or after a write error (logged); nothing to do then.
-        let _ = self.tx.send(chunk);
+        // The writer only goes away at shutdown; nothing to do then.
+        let _ = self.tx.send(Entry::Chunk(chunk));
+    }
+
+    /// Queues a message for its JSON channel; it is serialized on the blocking pool.
+    pub fn record_json(&self, message: impl JsonMessage) {
+        let _ = self.tx.send(Entry::Json(Box::new(message)));
+    }
+
+    /// The recording's state, kept current by the recorder task.
+    pub fn status(&self) -> watch::Receiver<RecordingStatus> {
+        self.status.clone()
     }
 }
 
-/// Why the recorder task stopped writing.
-#[derive(Debug, thiserror::Error)]
-pub enum RecorderError {
-    #[error(transparent)]
-    Mcap(#[from] mcap::McapError),
-    #[error(transparent)]
-    Io(#[from] io::Error),
-    #[error("the blocking write task failed: {0}")]
-    Join(#[from] tokio::task::JoinError),
+/// New files in a directory, named after the wall-clock time they start (`locd-<UTC>.mcap`).
+pub struct RecordingDir {
+    dir: PathBuf,
 }
 
-/// Creates `dir` if needed and a new recording in it named after the wall-clock start (`locd-<UTC>.mcap`), and
-/// spawns the writer task on `tracker`.
+impl RecordingFiles for RecordingDir {
+    type Sink = std::fs::File;
+
+    fn create(&mut self) -> io::Result<(PathBuf, std::fs::File)> {
+        std::fs::create_dir_all(&self.dir)?;
+        let stamp = crate::wall_time::iso8601_utc(std::time::SystemTime::now())
+            .unwrap_or_else(|| "unknown".into())
+            .replace([':', '-'], "");
+        let mut n = 1;
+        loop {
+            let name = match n {
+                1 => format!("locd-{stamp}.mcap"),
+                n => format!("locd-{stamp}-{n}.mcap"),
+            };
+            let path = self.dir.join(name);
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(file) => return Ok((path, file)),
+                Err(e) if e.kind() == io::ErrorKind::AlreadyExists => n += 1,
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
+    fn discard(&mut self, path: &Path) {
+        let _ = std::fs::remove_file(path);
+    }
+}
+
+/// Starts a recording in a new file in `dir` (created if needed) and spawns the recorder task on `tracker`. An
+/// error here (the directory cannot be made, the first file not written) is the caller's; later ones are the
+/// task's, reported in [`Recorder::status`].
 pub async fn spawn_recorder(
     dir: &Path,
+    rotation: Rotation,
     cancel: CancellationToken,
     tracker: &TaskTracker,
 ) -> Result<Recorder, RecorderError> {
-    tokio::fs::create_dir_all(dir).await?;
-    let stamp = crate::wall_time::iso8601_utc(std::time::SystemTime::now())
-        .unwrap_or_else(|| "unknown".into())
-        .replace([':', '-'], "");
-    let mut path = dir.join(format!("locd-{stamp}.mcap"));
-    let mut n = 1;
-    while path.exists() {
-        n += 1;
-        path = dir.join(format!("locd-{stamp}-{n}.mcap"));
-    }
-    let file = tokio::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .open(&path)
-        .await?
-        .into_std()
-        .await;
-    let writer = tokio::task::spawn_blocking(move || McapRecordingWriter::create(file)).await??;
-    let (tx, rx) = mpsc::unbounded_channel();
-    let shown = path.clone();
-    tracker.spawn(async move {
-        if let Err(e) = write_recording(writer, rx, cancel).await {
-            tracing::error!("recording {} failed: {e}", shown.display());
-        }
-    });
-    Ok(Recorder { tx, path })
+    spawn_recorder_with(RecordingDir { dir: dir.to_path_buf() }, rotation, cancel, tracker).await
 }
 
-/// Writes `batch` and hands it to the kernel, on the blocking pool.
-async fn write_batch(
-    mut writer: McapRecordingWriter,
-    batch: Vec<RecordedChunk>,
-) -> Result<(McapRecordingWriter, Vec<RecordedChunk>), RecorderError> {
-    tokio::task::spawn_blocking(move || {
-        let mut batch = batch;
-        for chunk in &batch {
-            writer.write(chunk)?;
-        }
-        writer.flush()?;
-        batch.clear();
-        Ok((writer, batch))
-    })
-    .await?
-}
-
-async fn write_recording(
-    writer: McapRecordingWriter,
-    mut rx: mpsc::UnboundedReceiver<RecordedChunk>,
+/// [`spawn_recorder`] with any source of files.
+pub async fn spawn_recorder_with<F: RecordingFiles>(
+    files: F,
+    rotation: Rotation,
     cancel: CancellationToken,
-) -> Result<(), RecorderError> {
-    let mut writer = writer;
-    let mut batch = Vec::with_capacity(1024);
-    let mut flush = tokio::time::interval(FLUSH_INTERVAL);
-    // After shutdown starts, the fusion task gets this long to hand over its last chunks before the file is closed.
-    let mut grace: Option<tokio::time::Instant> = None;
-    loop {
-        tokio::select! {
-            chunk = rx.recv() => match chunk {
-                Some(c) => batch.push(c),
-                None => break,
-            },
-            _ = flush.tick() => {
-                (writer, batch) = write_batch(writer, batch).await?;
-            }
-            _ = cancel.cancelled(), if grace.is_none() => {
-                grace = Some(tokio::time::Instant::now() + Duration::from_millis(800));
-            }
-            _ = sleep_until(grace), if grace.is_some() => break,
-        }
-    }
-    // Whatever is still queued goes in too.
-    while let Ok(chunk) = rx.try_recv() {
-        batch.push(chunk);
-    }
-    let (writer, _) = write_batch(writer, batch).await?;
-    tokio::task::spawn_blocking(move || writer.finish()).await??;
-    Ok(())
-}
-
-async fn sleep_until(at: Option<tokio::time::Instant>) {
-    match at {
-        Some(at) => tokio::time::sleep_until(at).await,
-        None => std::future::pending().await,
-    }
+    tracker: &TaskTracker,
+) -> Result<Recorder, RecorderError> {
+    let (files, first) = writer_task::open_file(files).await;
+    let (tx, rx) = mpsc::unbounded_channel();
+    let (task, status) = writer_task::WriterTask::new(files, first?, rx, rotation);
+    tracker.spawn(task.run(cancel));
+    Ok(Recorder { tx, status })
 }
 
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use std::time::Duration;
 
     /// Three reads with awkward times (not exact in binary) and a session marker.
     pub(super) fn sample_chunks() -> Vec<RecordedChunk> {
@@ -248,8 +219,10 @@ pub(crate) mod tests {
         let dir = std::env::temp_dir().join(format!("locd-recorder-{}", std::process::id()));
         let cancel = CancellationToken::new();
         let tracker = TaskTracker::new();
-        let recorder = spawn_recorder(&dir, cancel.clone(), &tracker).await.unwrap();
-        let path = recorder.path.clone();
+        let recorder = spawn_recorder(&dir, Rotation::default(), cancel.clone(), &tracker)
+            .await
+            .unwrap();
+        let path = recorder.status().borrow().file.clone().unwrap();
         assert_eq!(path.extension().unwrap(), "mcap");
         let chunks = sample_chunks();
         for c in chunks.clone() {
