@@ -341,3 +341,112 @@ fn python_mcap_reads_every_channel_and_the_recorded_poses_are_the_streamed_ones(
         replayed.len()
     );
 }
+
+/// A tmpfs of `size` mounted on `dir` while it lives.
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    /// `Err` with why when mounting is not possible here (not root, no mount namespace rights).
+    fn mount(dir: &std::path::Path, size: &str) -> Result<Tmpfs, String> {
+        std::fs::create_dir_all(dir).unwrap();
+        let out = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "locd-test"])
+            .arg(dir)
+            .output()
+            .map_err(|e| format!("mount: {e}"))?;
+        if !out.status.success() {
+            return Err(String::from_utf8_lossy(&out.stderr).trim().to_owned());
+        }
+        Ok(Tmpfs(dir.to_path_buf()))
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_full_disk_fails_the_recording_visibly_and_it_resumes_in_a_new_file_once_space_is_freed() {
+    let scratch = Scratch::new("full-disk");
+    let disk = scratch.path("disk");
+    let _tmpfs = match Tmpfs::mount(&disk, "1m") {
+        Ok(t) => t,
+        Err(why) => {
+            eprintln!("skipped: cannot mount a tmpfs ({why}); recorder::writer_task's unit test covers the same with an injected failing writer");
+            return;
+        }
+    };
+    // Leave about 150 kB free: a second or two of recording.
+    let filler = disk.join("filler");
+    std::fs::write(&filler, vec![0u8; 1024 * 1024 - 150 * 1024]).unwrap();
+    let emu = EmulatedRobot::start(&scratch.dir, false);
+    let config = scratch.config_for(&emu);
+    let record = disk.join("rec");
+    let mut daemon = Daemon::start_with(&config, &scratch.socket(), &["--record".as_ref(), record.as_os_str()]);
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    let recording = c.ask("?STATUS;", "STATUS")["recording"].clone();
+    assert_eq!(recording["state"], "recording", "{recording}");
+    let first_file = recording["file"].as_str().unwrap().to_owned();
+
+    let (status, filled) = c.ask_until("?STATUS;", "STATUS", Duration::from_secs(20), |s| {
+        s["recording"]["state"] == "failed"
+    });
+    let failed = status["recording"].clone();
+    eprintln!("failed after {filled:?}: {failed}");
+    assert!(
+        failed["reason"].as_str().unwrap().contains("No space left on device"),
+        "{failed}"
+    );
+    assert_eq!(failed["file"], first_file.as_str());
+    assert!(failed["bytes"].as_u64().unwrap() > 100_000, "{failed}");
+    assert_eq!(
+        Some(std::fs::metadata(&first_file).unwrap().len()),
+        failed["bytes"].as_u64(),
+        "STATUS counts the bytes in the file"
+    );
+    // The daemon serves poses through it.
+    let t0 = c.ask("?POSE;", "POSE")["t"].as_f64().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let t1 = c.ask("?POSE;", "POSE")["t"].as_f64().unwrap();
+    assert!(t1 > t0, "poses go on: {t0} then {t1}");
+
+    std::fs::remove_file(&filler).unwrap();
+    let freed = Instant::now();
+    let (status, _) = c.ask_until("?STATUS;", "STATUS", Duration::from_secs(10), |s| {
+        s["recording"]["state"] == "recording"
+    });
+    let resumed_after = freed.elapsed();
+    let resumed = status["recording"].clone();
+    eprintln!("resumed {resumed_after:?} after space was freed: {resumed}");
+    assert!(resumed_after < Duration::from_secs(3), "{resumed_after:?}");
+    assert_ne!(resumed["file"], first_file.as_str(), "a new file");
+    assert_eq!(resumed["files"], 2);
+    assert!(resumed["dropped"].as_u64().unwrap() > 0, "{resumed}");
+    let (status, _) = c.ask_until("?STATUS;", "STATUS", Duration::from_secs(5), |s| {
+        s["recording"]["bytes"].as_u64() > resumed["bytes"].as_u64()
+    });
+    let second_file = status["recording"]["file"].as_str().unwrap().to_owned();
+    let (exit, _) = daemon.stop(rustix::process::Signal::TERM);
+    assert_eq!(exit.code(), Some(0), "{}", daemon.stderr());
+    emu.stop();
+
+    // The failed file says what it shows; both replay.
+    for (file, cut) in [(&first_file, true), (&second_file, false)] {
+        let out = std::process::Command::new(support::LOCD)
+            .args(["replay", "--config"])
+            .arg(&config)
+            .arg(file)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{file}: {stderr}");
+        let poses = out.stdout.iter().filter(|b| **b == b'\n').count();
+        eprintln!("{file}: {poses} poses replayed; {}", stderr.trim());
+        assert!(poses > 50, "{file}: {poses} poses");
+        assert_eq!(stderr.contains("truncated record at byte"), cut, "{file}: {stderr}");
+        assert!(!stderr.contains("mid-write"), "{stderr}");
+    }
+}

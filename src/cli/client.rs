@@ -291,7 +291,29 @@ fn format_status(v: &Value) -> String {
         e["measurements"]
     ));
     out.push(format!("clients {}  uptime {} s", v["clients"], num(&v["uptime"], 0)));
+    out.push(format_recording(&v["recording"]));
     out.join("\n")
+}
+
+/// `recording off`, `recording to FILE  123456 B`, `recording failed (REASON)  FILE  123456 B  dropped 12`.
+fn format_recording(r: &Value) -> String {
+    let state = r["state"].as_str().unwrap_or("off");
+    if state == "off" {
+        return "recording off".into();
+    }
+    let file = r["file"].as_str().unwrap_or("?");
+    let dropped = match r["dropped"].as_u64() {
+        Some(0) | None => String::new(),
+        Some(n) => format!("  dropped {n}"),
+    };
+    match state {
+        "failed" => format!(
+            "recording failed ({})  {file}  {} B{dropped}",
+            r["reason"].as_str().unwrap_or("?"),
+            r["bytes"]
+        ),
+        _ => format!("recording to {file}  {} B  files {}{dropped}", r["bytes"], r["files"]),
+    }
 }
 
 fn format_mark(m: &Value) -> String {
@@ -323,5 +345,21 @@ mod tests {
         assert!(text.contains("global   unknown"), "{text}");
         assert!(text.contains("speed ? m/s"), "{text}");
         assert!(text.contains("gps absent, robot connected  [degraded]"), "{text}");
+    }
+
+    #[test]
+    fn the_recording_line_says_its_state() {
+        assert_eq!(
+            format_recording(&serde_json::json!({"state":"off","bytes":0})),
+            "recording off"
+        );
+        let failed = serde_json::json!({"state":"failed","file":"/r/a.mcap","bytes":151552,"dropped":168,
+            "reason":"No space left on device (os error 28)"});
+        assert_eq!(
+            format_recording(&failed),
+            "recording failed (No space left on device (os error 28))  /r/a.mcap  151552 B  dropped 168"
+        );
+        let on = serde_json::json!({"state":"recording","file":"/r/b.mcap","bytes":522,"files":2,"dropped":0});
+        assert_eq!(format_recording(&on), "recording to /r/b.mcap  522 B  files 2");
     }
 }

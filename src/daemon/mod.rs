@@ -23,7 +23,7 @@ use crate::landmarks::{LandmarkError, LandmarkStore, MarkStore};
 use crate::navigation::Navigator;
 use crate::protocol::reply::EstimatorReport;
 use crate::protocol::snapshot::PoseSnapshot;
-use crate::recorder::{spawn_recorder, Rotation};
+use crate::recorder::{spawn_recorder, RecordingStatus, Rotation};
 use crate::server::nav_requests::NavHandle;
 use crate::server::{self, ListenError, Listeners, ServerSources};
 use fusion_task::{FusionTask, Heartbeat};
@@ -181,6 +181,10 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         &tracker,
     );
 
+    let recording_status = match &recorder {
+        Some(r) => r.status(),
+        None => watch::channel(RecordingStatus::default()).1,
+    };
     if let Some(recorder) = recorder {
         recording_channels::spawn_state_recorder(
             recorder,
@@ -200,6 +204,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         clock,
         nav,
         control: server::control::Authoriser::new(&config.control)?,
+        recording: recording_status,
     };
     let server = server::spawn(listeners, sources, &config.server, cancel.clone(), &tracker);
     spawn_status_reporter(devices.clone(), server.clone(), cancel.clone(), &tracker);

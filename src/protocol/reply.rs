@@ -8,6 +8,7 @@ use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::devices::DeviceKind;
 use crate::landmarks::Landmark;
 use crate::pose::{FixAge, GlobalPose, HeadingSource, PlanarPose, Pose, PoseSource};
+use crate::recorder::RecordingStatus;
 use bytes::Bytes;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -305,6 +306,8 @@ pub struct StatusReply {
     /// Seconds since the daemon started.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub uptime: Option<f64>,
+    /// `locd run --record`: recording, failed (with why) or off; the file and the bytes written.
+    pub recording: RecordingStatus,
 }
 
 /// One entry of `?DEVICES;`, shaped like gpsd's DEVICE object.
@@ -454,6 +457,7 @@ mod tests {
             estimator: EstimatorReport::default(),
             clients: 1,
             uptime: Some(1.5),
+            recording: RecordingStatus::default(),
         })
         .to_line();
         let text = std::str::from_utf8(&line).unwrap();
@@ -465,6 +469,7 @@ mod tests {
         assert!(v["devices"][1].get("path").is_none());
         assert_eq!(v["devices"][1]["state"], "disabled");
         assert_eq!(v["estimator"]["heading_source"], "odometry");
+        assert_eq!(v["recording"]["state"], "off");
     }
 
     #[test]

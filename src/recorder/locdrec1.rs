@@ -124,7 +124,7 @@ impl<R: Read> RecordingReader<R> {
     fn truncated(&self, offset: u64) -> RecordingError {
         RecordingError::Truncated {
             path: self.path.clone(),
-            offset: Some(offset),
+            offset,
         }
     }
 }

@@ -200,6 +200,11 @@ impl<S: RecordingSink> McapRecordingWriter<S> {
         self.written.load(Ordering::Relaxed)
     }
 
+    /// The count behind [`Self::bytes_written`], readable after the writer is gone.
+    pub fn byte_counter(&self) -> Arc<AtomicU64> {
+        self.written.clone()
+    }
+
     /// Writes the summary and footer, flushes and syncs the file.
     pub fn finish(mut self) -> Result<(), McapError> {
         self.writer.finish()?;
@@ -224,14 +229,14 @@ pub fn is_mcap(head: &[u8]) -> bool {
 pub fn read_mcap(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, RecordingError>> {
     let stream = match mcap::MessageStream::new_with_options(file, mcap::read::Options::IgnoreEndMagic.into()) {
         Ok(s) => s,
-        Err(source) => return vec![Err(mcap_error(path, source))],
+        Err(source) => return vec![Err(mcap_error(file, path, source))],
     };
     let mut out = Vec::new();
     for message in stream {
         let message = match message {
             Ok(m) => m,
             Err(source) => {
-                out.push(Err(mcap_error(path, source)));
+                out.push(Err(mcap_error(file, path, source)));
                 break;
             }
         };
@@ -258,18 +263,33 @@ pub fn read_mcap(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, Recordin
     out
 }
 
-fn mcap_error(path: &Path, source: McapError) -> RecordingError {
+fn mcap_error(file: &[u8], path: &Path, source: McapError) -> RecordingError {
     match source {
         // A cut record: its length runs past the end of the file, or the file ends inside its length.
         McapError::UnexpectedEof | McapError::RecordTooLarge { .. } => RecordingError::Truncated {
             path: path.to_path_buf(),
-            offset: None,
+            offset: first_cut_record(file),
         },
         source => RecordingError::Mcap {
             path: path.to_path_buf(),
             source,
         },
     }
+}
+
+/// Where the first record that runs past the end of `file` starts, found by walking the records' framing (an
+/// opcode byte, a little-endian u64 length, the body) from the magic; the end of the file if none does.
+fn first_cut_record(file: &[u8]) -> u64 {
+    let mut at = mcap::MAGIC.len().min(file.len());
+    while at < file.len() {
+        let Some(len) = file.get(at + 1..at + 9) else { break };
+        let len = u64::from_le_bytes(len.try_into().expect("8 bytes"));
+        match (at as u64 + 9).checked_add(len) {
+            Some(end) if end <= file.len() as u64 => at = end as usize,
+            _ => break,
+        }
+    }
+    at as u64
 }
 
 #[cfg(test)]
@@ -322,7 +342,16 @@ mod tests {
             let good: Vec<_> = items.iter().filter_map(|i| i.as_ref().ok()).cloned().collect();
             assert_eq!(good[..], chunks()[..good.len()], "cut at {cut}");
             match items.last() {
-                Some(Err(RecordingError::Truncated { .. })) => seen_truncated += 1,
+                Some(Err(RecordingError::Truncated { offset, .. })) => {
+                    // The cut record starts at or before the cut, after every record read whole.
+                    assert!(*offset <= cut as u64, "cut at {cut}: record at {offset}");
+                    let whole = read_mcap(&file[..*offset as usize], Path::new("mem"));
+                    assert!(
+                        whole.iter().all(|i| i.is_ok()) && whole.len() == good.len(),
+                        "cut at {cut}: the file up to byte {offset} reads whole"
+                    );
+                    seen_truncated += 1
+                }
                 Some(Err(e)) => panic!("cut at {cut}: {e}"),
                 _ => {}
             }

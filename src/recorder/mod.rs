@@ -53,10 +53,10 @@ pub enum RecordingError {
     },
     #[error("{path}: {source}")]
     Mcap { path: PathBuf, source: mcap::McapError },
-    /// The file ends inside a record: the daemon was killed mid-write. Everything before it was read.
-    #[error("{path}: recording ends inside a record{} (the daemon stopped mid-write)",
-        offset.map(|o| format!(" at byte {o}")).unwrap_or_default())]
-    Truncated { path: PathBuf, offset: Option<u64> },
+    /// The file ends inside the record that starts at byte `offset` (a writer that was killed, or whose disk
+    /// filled, mid-write). Everything before it was read.
+    #[error("{path}: truncated record at byte {offset}: the file ends inside it")]
+    Truncated { path: PathBuf, offset: u64 },
 }
 
 /// A recording's chunks, in the order the daemon received them; after the first error, nothing more.

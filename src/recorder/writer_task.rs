@@ -90,6 +90,16 @@ pub enum RecorderError {
     Join(#[from] tokio::task::JoinError),
 }
 
+impl RecorderError {
+    /// What went wrong, for an operator: the OS's words for an I/O error ("No space left on device").
+    pub fn reason(&self) -> String {
+        match self {
+            RecorderError::Io(e) | RecorderError::Mcap(McapError::Io(e)) => e.to_string(),
+            other => other.to_string(),
+        }
+    }
+}
+
 /// The file being written.
 pub(super) struct OpenFile<S: RecordingSink> {
     path: PathBuf,
@@ -244,6 +254,7 @@ impl<F: RecordingFiles> WriterTask<F> {
         };
         let path = file.path.clone();
         let pending = batch.len() as u64;
+        let counter = file.writer.byte_counter();
         let (written, batch) = write_batch(file, batch).await;
         match written {
             Ok(file) => {
@@ -258,14 +269,19 @@ impl<F: RecordingFiles> WriterTask<F> {
                 self.file = Some(file);
             }
             Err(e) => {
-                let reason = e.to_string();
+                let reason = e.reason();
                 tracing::error!(
                     "recording {} failed: {reason}; {pending} message(s) lost, trying a new file every {:?}",
                     path.display(),
                     RETRY_INTERVAL
                 );
+                // What reached the file before the error, the start of the cut record included.
+                let bytes = counter.load(std::sync::atomic::Ordering::Relaxed);
+                self.done_bytes += bytes;
+                let total = self.done_bytes;
                 self.status.send_modify(|s| {
-                    self.done_bytes = s.total_bytes;
+                    s.bytes = bytes;
+                    s.total_bytes = total;
                     s.state = RecordingState::Failed;
                     s.dropped += pending;
                     s.reason = Some(reason);
@@ -320,7 +336,7 @@ impl<F: RecordingFiles> WriterTask<F> {
                 true
             }
             Err(e) => {
-                let reason = e.to_string();
+                let reason = e.reason();
                 self.status.send_if_modified(|s| {
                     let changed = s.reason.as_deref() != Some(reason.as_str());
                     s.reason = Some(reason);
@@ -336,5 +352,189 @@ async fn sleep_until(at: Option<Instant>) {
     match at {
         Some(at) => tokio::time::sleep_until(at).await,
         None => std::future::pending().await,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::device_kind::DeviceKind;
+    use crate::recorder::mcap_file::read_mcap;
+    use crate::recorder::{spawn_recorder_with, RecordingError};
+    use std::io::{Cursor, Seek, SeekFrom, Write};
+    use std::sync::atomic::{AtomicI64, Ordering};
+    use std::sync::{Arc, Mutex};
+    use tokio_util::task::TaskTracker;
+
+    /// One in-memory file's bytes.
+    type Contents = Arc<Mutex<Cursor<Vec<u8>>>>;
+
+    /// A disk of `space` bytes shared by every file: a write beyond it takes what fits, then fails with ENOSPC.
+    #[derive(Clone, Default)]
+    struct Disk {
+        space: Arc<AtomicI64>,
+        files: Arc<Mutex<Vec<(PathBuf, Contents)>>>,
+        made: Arc<AtomicI64>,
+    }
+
+    struct MemFile {
+        data: Contents,
+        space: Arc<AtomicI64>,
+    }
+
+    impl Write for MemFile {
+        fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+            let space = self.space.load(Ordering::SeqCst);
+            if space <= 0 {
+                return Err(io::Error::from_raw_os_error(28));
+            }
+            let n = buf.len().min(space as usize);
+            self.space.fetch_sub(n as i64, Ordering::SeqCst);
+            self.data.lock().unwrap().write(&buf[..n])
+        }
+
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Seek for MemFile {
+        fn seek(&mut self, pos: SeekFrom) -> io::Result<u64> {
+            self.data.lock().unwrap().seek(pos)
+        }
+    }
+
+    impl RecordingSink for MemFile {
+        fn sync(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl RecordingFiles for Disk {
+        type Sink = MemFile;
+
+        fn create(&mut self) -> io::Result<(PathBuf, MemFile)> {
+            let n = self.made.fetch_add(1, Ordering::SeqCst);
+            let path = PathBuf::from(format!("file-{n}.mcap"));
+            let data = Arc::new(Mutex::new(Cursor::new(Vec::new())));
+            self.files.lock().unwrap().push((path.clone(), data.clone()));
+            Ok((
+                path,
+                MemFile {
+                    data,
+                    space: self.space.clone(),
+                },
+            ))
+        }
+
+        fn discard(&mut self, path: &Path) {
+            self.files.lock().unwrap().retain(|(p, _)| p != path);
+        }
+    }
+
+    impl Disk {
+        fn contents(&self) -> Vec<(PathBuf, Vec<u8>)> {
+            let files = self.files.lock().unwrap();
+            files
+                .iter()
+                .map(|(p, d)| (p.clone(), d.lock().unwrap().get_ref().clone()))
+                .collect()
+        }
+    }
+
+    fn chunk(t: f64) -> RecordedChunk {
+        RecordedChunk {
+            device: DeviceKind::Gyro,
+            t,
+            bytes: vec![0xA5; 40],
+        }
+    }
+
+    async fn wait_for(
+        status: &mut watch::Receiver<RecordingStatus>,
+        what: &str,
+        cond: impl Fn(&RecordingStatus) -> bool,
+    ) {
+        let waited = tokio::time::timeout(Duration::from_secs(5), status.wait_for(|s| cond(s)))
+            .await
+            .is_ok();
+        assert!(waited, "{what}: {:?}", *status.borrow());
+    }
+
+    #[tokio::test]
+    async fn a_full_disk_fails_the_file_and_the_recording_resumes_in_a_new_one_when_space_returns() {
+        let disk = Disk::default();
+        disk.space.store(1 << 20, Ordering::SeqCst);
+        let (cancel, tracker) = (CancellationToken::new(), TaskTracker::new());
+        let recorder = spawn_recorder_with(disk.clone(), Rotation::default(), cancel.clone(), &tracker)
+            .await
+            .unwrap();
+        let mut status = recorder.status();
+        let header = status.borrow().bytes;
+        assert_eq!(status.borrow().state, RecordingState::Recording);
+        recorder.record(chunk(1.0));
+        wait_for(&mut status, "first chunk written", |s| s.bytes > header).await;
+        let whole = status.borrow().bytes;
+
+        // Ten bytes left: the next record is cut inside.
+        disk.space.store(10, Ordering::SeqCst);
+        recorder.record(chunk(2.0));
+        wait_for(&mut status, "failed", |s| s.state == RecordingState::Failed).await;
+        let failed = status.borrow().clone();
+        assert!(
+            failed.reason.as_deref().unwrap().contains("No space left on device"),
+            "{failed:?}"
+        );
+        assert_eq!(failed.file, Some(PathBuf::from("file-0.mcap")));
+        assert_eq!(failed.dropped, 1);
+        assert_eq!(
+            failed.bytes,
+            whole + 10,
+            "the cut record's first bytes reached the file"
+        );
+        // Written while failed: dropped, counted.
+        recorder.record(chunk(3.0));
+        wait_for(&mut status, "dropped while failed", |s| s.dropped == 2).await;
+        // Retries while the disk is still full leave no file behind.
+        tokio::time::sleep(RETRY_INTERVAL * 2).await;
+        assert_eq!(status.borrow().state, RecordingState::Failed);
+        assert_eq!(disk.contents().len(), 1);
+
+        disk.space.store(1 << 20, Ordering::SeqCst);
+        wait_for(&mut status, "resumed", |s| s.state == RecordingState::Recording).await;
+        let resumed = status.borrow().clone();
+        assert_eq!(resumed.files, 2, "{resumed:?}");
+        assert_ne!(resumed.file, failed.file);
+        recorder.record(chunk(4.0));
+        drop(recorder);
+        tracker.close();
+        tokio::time::timeout(Duration::from_secs(5), tracker.wait())
+            .await
+            .unwrap();
+
+        let files = disk.contents();
+        assert_eq!(files.len(), 2, "{:?}", files.iter().map(|f| &f.0).collect::<Vec<_>>());
+        // The failed file: the first chunk, then the cut record, reported where it starts.
+        let first = read_mcap(&files[0].1, &files[0].0);
+        assert_eq!(first.len(), 2, "{first:?}");
+        assert_eq!(first[0].as_ref().unwrap(), &chunk(1.0));
+        match &first[1] {
+            Err(e @ RecordingError::Truncated { offset, .. }) => {
+                assert_eq!(*offset, whole, "{e}");
+                assert_eq!(files[0].1.len() as u64, whole + 10);
+                assert!(
+                    e.to_string().contains(&format!("truncated record at byte {whole}")),
+                    "{e}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+        // The new file: what came after the resume, finished with its footer.
+        assert!(mcap::read::footer(&files[1].1).is_ok());
+        let second: Vec<_> = read_mcap(&files[1].1, &files[1].0)
+            .into_iter()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(second, vec![chunk(4.0)]);
     }
 }

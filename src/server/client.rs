@@ -393,6 +393,7 @@ impl Connection<'_> {
                 estimator: sources.estimator.borrow().clone(),
                 clients: self.shared.clients.load(Ordering::Relaxed),
                 uptime: Some(sources.clock.now()),
+                recording: sources.recording.borrow().clone(),
             })
             .to_line(),
             Request::Devices => Reply::Devices(DevicesReply {

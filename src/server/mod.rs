@@ -117,6 +117,8 @@ pub struct ServerSources {
     pub nav: Option<nav_requests::NavHandle>,
     /// Who may send motion requests (`[control]`).
     pub control: control::Authoriser,
+    /// The recording's state for `?STATUS;` (off without `--record`).
+    pub recording: watch::Receiver<crate::recorder::RecordingStatus>,
 }
 
 /// Per-client limits, from [`ServerConfig`].

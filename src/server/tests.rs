@@ -117,6 +117,7 @@ impl Fixture {
             clock,
             nav,
             control,
+            recording: watch::channel(Default::default()).1,
         };
         let listeners = Listeners::acquire(&config).await.unwrap();
         let tcp = listeners.tcp.as_ref().map(|l| l.local_addr().unwrap());
