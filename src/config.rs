@@ -11,6 +11,7 @@ use crate::devices::gyro::GyroConfig;
 use crate::devices::robot::RobotConfig;
 use crate::fusion::EstimatorConfig;
 use crate::navigation::NavigationConfig;
+use crate::recorder::config::RecordingConfig;
 use crate::server::control::ControlConfig;
 use crate::server::listener::resolve_group;
 use crate::server::ServerConfig;
@@ -47,6 +48,10 @@ pub struct Config {
     /// `[control]`: who may send motion requests on the Unix socket. Absent: nobody.
     #[serde(default)]
     pub control: ControlConfig,
+    /// `[recording]`: where `locd run` records and when it starts a new file. Absent: no recording unless
+    /// `--record` asks.
+    #[serde(default)]
+    pub recording: RecordingConfig,
 }
 
 /// `[state]`
@@ -80,6 +85,7 @@ impl Validate for Config {
         check.nested("server", &self.server);
         check.nested("state", &self.state);
         check.nested("control", &self.control);
+        check.nested("recording", &self.recording);
         let paths = self.device_paths();
         for (i, (key, path)) in paths.iter().enumerate() {
             if let Some((first, _)) = paths[..i].iter().find(|(_, p)| p == path) {
@@ -333,6 +339,28 @@ mod tests {
         assert_eq!(e.to_string(), "test.toml:3:1: server.mode: duplicate key");
         let e = err("[gps]\nbaud = 9600\n[estimator]\n[gps]\n");
         assert_eq!(e.key.as_deref(), Some("gps"), "{e}");
+    }
+
+    #[test]
+    fn the_recording_section_sets_where_and_when_to_rotate() {
+        let c = Config::parse(
+            "[recording]\ndir = \"/var/lib/locd/rec\"\nmax_file_bytes = 1000000\nmax_file_seconds = 600.0\n",
+            Path::new("x"),
+        )
+        .unwrap();
+        assert_eq!(c.recording.dir.as_deref(), Some(Path::new("/var/lib/locd/rec")));
+        assert_eq!(c.recording.rotation().max_bytes, Some(1_000_000));
+        assert_eq!(
+            c.recording.rotation().max_age,
+            Some(std::time::Duration::from_secs(600))
+        );
+        let e = err("[recording]\nmax_file_seconds = 0.1\n");
+        assert_eq!(
+            (e.line, e.key.as_deref()),
+            (Some(2), Some("recording.max_file_seconds")),
+            "{e}"
+        );
+        assert!(Config::parse("", Path::new("x")).unwrap().recording.dir.is_none());
     }
 
     #[test]

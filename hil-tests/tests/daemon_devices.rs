@@ -450,3 +450,87 @@ fn a_full_disk_fails_the_recording_visibly_and_it_resumes_in_a_new_file_once_spa
         assert!(!stderr.contains("mid-write"), "{stderr}");
     }
 }
+
+/// Runs `locd replay --config CONFIG INPUTS...`; the poses printed and what it said on stderr.
+fn replay(config: &std::path::Path, inputs: &[&std::path::Path]) -> (Vec<serde_json::Value>, String) {
+    let out = std::process::Command::new(support::LOCD)
+        .args(["replay", "--config"])
+        .arg(config)
+        .args(inputs)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{inputs:?}: {stderr}");
+    let poses = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    (poses, stderr)
+}
+
+#[test]
+fn rotated_files_each_replay_and_the_directory_replays_to_the_streamed_poses() {
+    let scratch = Scratch::new("rotation");
+    let emu = EmulatedRobot::start(&scratch.dir, false);
+    let config = scratch.config_for(&emu);
+    let record = scratch.path("rec");
+    let args = [
+        "--record".as_ref(),
+        record.as_os_str(),
+        "--record-max-bytes".as_ref(),
+        "100000".as_ref(),
+    ];
+    let mut daemon = Daemon::start_with(&config, &scratch.socket(), &args);
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    c.device_until("gyro", Duration::from_secs(20), |d| d["state"] == "connected");
+    emu.drive(300.0);
+    c.ask(r#"?WATCH={"enable":true,"pose":true}"#, "WATCH");
+    let mut streamed = Vec::new();
+    let until = Instant::now() + Duration::from_secs(4);
+    while Instant::now() < until {
+        let p = c.next().expect("the stream goes on");
+        if p["class"] == "POSE" {
+            streamed.push(p);
+        }
+    }
+    let status = c.ask("?STATUS;", "STATUS")["recording"].clone();
+    let (exit, _) = daemon.stop(rustix::process::Signal::TERM);
+    assert_eq!(exit.code(), Some(0), "{}", daemon.stderr());
+    emu.stop();
+
+    let mut files: Vec<_> = std::fs::read_dir(&record).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    let sizes: Vec<u64> = files.iter().map(|f| std::fs::metadata(f).unwrap().len()).collect();
+    eprintln!("{} files, {sizes:?} bytes; STATUS said {status}", files.len());
+    assert!(files.len() >= 3, "{sizes:?}");
+    assert!(status["files"].as_u64().unwrap() >= 3, "{status}");
+    for (file, size) in files.iter().zip(&sizes) {
+        // The limit plus at most one flush (half a second: ~70 kB here).
+        assert!(*size < 100_000 + 150_000, "{}: {size} bytes", file.display());
+        let bytes = std::fs::read(file).unwrap();
+        assert!(mcap::read::footer(&bytes).is_ok(), "{} is finished", file.display());
+        let (poses, stderr) = replay(&config, &[file]);
+        assert!(poses.len() > 20, "{}: {} poses; {stderr}", file.display(), poses.len());
+    }
+
+    // The directory, as one run: every streamed pose is a replayed line, bit for bit.
+    let (replayed, _) = replay(&config, &[&record]);
+    let mut next = 0;
+    for p in streamed.iter().filter(|p| p["t"].as_f64() >= replayed[0]["t"].as_f64()) {
+        let same = |r: &serde_json::Value| r["t"] == p["t"] && r["local"] == p["local"];
+        let at = replayed[next..]
+            .iter()
+            .position(same)
+            .unwrap_or_else(|| panic!("streamed pose not replayed (after line {next}): {p}"));
+        next += at;
+    }
+    let moved = streamed.last().unwrap()["local"]["y"].as_f64().unwrap();
+    eprintln!(
+        "{} streamed poses, each a line of the directory's replay ({} lines); moved {moved:.2} m",
+        streamed.len(),
+        replayed.len()
+    );
+    assert!(moved > 0.5, "{moved}");
+}

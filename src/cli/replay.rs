@@ -5,7 +5,8 @@ use super::output;
 use crate::config::Config;
 use crate::fusion::EstimatorConfig;
 use crate::offline::replay::{recorded_measurements, replay};
-use crate::recorder::{is_recording, open_recording, up_to_truncation};
+use crate::recorder::is_recording;
+use crate::recorder::sequence::{open_sequence, recording_files};
 use anyhow::Context;
 use locd_types::json_lines::read_measurements;
 use std::io::{BufWriter, Write};
@@ -20,18 +21,36 @@ pub struct Args {
     /// Adds the filter's state and covariance to each line (while the filter runs).
     #[arg(long)]
     pub states: bool,
-    /// Recording (`locd run --record`) or measurement file, one JSON object per line; `-` for standard input.
-    pub input: PathBuf,
+    /// Recordings (`locd run --record`: files, or directories of them, replayed one after the other as one run),
+    /// or one measurement file, one JSON object per line; `-` for standard input.
+    #[arg(required = true, num_args = 1..)]
+    pub inputs: Vec<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut out = BufWriter::new(output::stdout());
-    let stdin = args.input.as_os_str() == "-";
-    let recording =
-        !stdin && is_recording(&args.input).with_context(|| format!("{}: cannot open", args.input.display()))?;
-    let est = if recording {
+    let stdin = args.inputs.len() == 1 && args.inputs[0].as_os_str() == "-";
+    let files = if stdin {
+        Vec::new()
+    } else {
+        recording_files(&args.inputs)?
+    };
+    let mut recordings = 0;
+    for file in &files {
+        recordings += usize::from(is_recording(file).with_context(|| format!("{}: cannot open", file.display()))?);
+    }
+    if recordings > 0 && recordings < files.len() || recordings == 0 && files.len() > 1 {
+        anyhow::bail!("several inputs must all be recordings; a measurement file is replayed alone");
+    }
+    let shown = args
+        .inputs
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(" ");
+    let est = if recordings > 0 {
         let config = Config::load(&args.config)?;
-        let chunks = up_to_truncation(open_recording(&args.input)?);
+        let chunks = open_sequence(files);
         replay(
             config.estimator.clone(),
             recorded_measurements(&config, chunks),
@@ -43,7 +62,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         replay(cfg, read_measurements(std::io::stdin().lock()), args.states, &mut out)
     } else {
         let cfg = EstimatorConfig::load(&args.config)?;
-        let f = std::fs::File::open(&args.input).with_context(|| format!("{}: cannot open", args.input.display()))?;
+        let input = &files[0];
+        let f = std::fs::File::open(input).with_context(|| format!("{}: cannot open", input.display()))?;
         replay(
             cfg,
             read_measurements(std::io::BufReader::new(f)),
@@ -51,7 +71,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             &mut out,
         )
     }
-    .with_context(|| format!("{}", args.input.display()))?;
+    .with_context(|| shown.clone())?;
     out.flush()?;
     let s = est.status();
     tracing::info!(

@@ -3,6 +3,7 @@
 use super::output;
 use crate::config::Config;
 use crate::daemon::{self, RunOptions};
+use crate::recorder::config::{MIN_FILE_BYTES, MIN_FILE_SECONDS};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 
@@ -11,14 +12,34 @@ pub struct RunArgs {
     /// The configuration file (see config/locd.toml).
     #[arg(long, short)]
     pub config: PathBuf,
-    /// Record every byte each device sends into a new file in this directory (see docs/recording.md).
+    /// Record every byte each device sends, and the daemon's state, into a new file in this directory (over
+    /// `[recording] dir`; see docs/recording.md).
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
+    /// Start a new recording file once the current one holds this many bytes (over `[recording] max_file_bytes`).
+    #[arg(long, value_name = "BYTES", value_parser = clap::value_parser!(u64).range(MIN_FILE_BYTES..))]
+    pub record_max_bytes: Option<u64>,
+    /// Start a new recording file once the current one is this many seconds old (over `[recording]
+    /// max_file_seconds`).
+    #[arg(long, value_name = "SECONDS", value_parser = file_seconds)]
+    pub record_max_seconds: Option<f64>,
+}
+
+fn file_seconds(text: &str) -> Result<f64, String> {
+    let seconds: f64 = text.parse().map_err(|e| format!("{e}"))?;
+    if (MIN_FILE_SECONDS..=1e9).contains(&seconds) {
+        Ok(seconds)
+    } else {
+        Err(format!("must be {MIN_FILE_SECONDS} to 1e9 seconds"))
+    }
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let config = Config::load_for_this_host(&args.config)?;
+    let mut config = Config::load_for_this_host(&args.config)?;
     tracing::info!("locd {} with {}", env!("CARGO_PKG_VERSION"), args.config.display());
+    let recording = &mut config.recording;
+    recording.max_file_bytes = args.record_max_bytes.or(recording.max_file_bytes);
+    recording.max_file_seconds = args.record_max_seconds.or(recording.max_file_seconds);
     if config.device_paths().is_empty() {
         tracing::warn!(
             "no device configured in {}: every device is disabled",
@@ -78,5 +99,19 @@ fn summary(file: &Path, config: &Config) -> String {
         out += &format!("  gpsd-compatible tcp {tcp}\n");
     }
     out += &format!("  state in {}\n", config.state.dir.display());
+    if let Some(dir) = &config.recording.dir {
+        let mut limits = Vec::new();
+        if let Some(bytes) = config.recording.max_file_bytes {
+            limits.push(format!("{bytes} bytes"));
+        }
+        if let Some(seconds) = config.recording.max_file_seconds {
+            limits.push(format!("{seconds} s"));
+        }
+        let rotation = match limits.is_empty() {
+            true => String::new(),
+            false => format!(", a new file every {}", limits.join(" or ")),
+        };
+        out += &format!("  recording into {}{rotation}\n", dir.display());
+    }
     out
 }

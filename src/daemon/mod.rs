@@ -23,7 +23,7 @@ use crate::landmarks::{LandmarkError, LandmarkStore, MarkStore};
 use crate::navigation::Navigator;
 use crate::protocol::reply::EstimatorReport;
 use crate::protocol::snapshot::PoseSnapshot;
-use crate::recorder::{spawn_recorder, RecordingStatus, Rotation};
+use crate::recorder::{spawn_recorder, RecordingStatus};
 use crate::server::nav_requests::NavHandle;
 use crate::server::{self, ListenError, Listeners, ServerSources};
 use fusion_task::{FusionTask, Heartbeat};
@@ -68,7 +68,7 @@ pub enum RunError {
 /// Options of `locd run` beyond the config file.
 #[derive(Clone, Debug, Default)]
 pub struct RunOptions {
-    /// `--record DIR`
+    /// `--record DIR` (over `[recording] dir`).
     pub record: Option<PathBuf>,
     /// Receives a copy of every measurement the estimator handles, in order (`locd demo` scores the run with it).
     pub measurement_log: Option<mpsc::UnboundedSender<crate::measurement::Measurement>>,
@@ -113,9 +113,10 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         tracing::info!("serving gpsd clients on tcp {tcp}");
     }
 
-    let recorder = match &options.record {
+    let record = options.record.as_ref().or(config.recording.dir.as_ref());
+    let recorder = match record {
         Some(dir) => {
-            let recorder = spawn_recorder(dir, Rotation::default(), cancel.clone(), &tracker)
+            let recorder = spawn_recorder(dir, config.recording.rotation(), cancel.clone(), &tracker)
                 .await
                 .map_err(|source| RunError::Recorder {
                     dir: dir.clone(),

@@ -9,9 +9,11 @@
 //! the blocking pool and hands it to the kernel, so a crash loses at most that much.
 //! [`open_recording`] reads a file of either format (MCAP, or the older [`locdrec1`]) back as [`RecordedChunk`]s.
 
+pub mod config;
 pub mod json_channel;
 pub mod locdrec1;
 pub mod mcap_file;
+pub mod sequence;
 pub mod writer_task;
 
 use crate::device_kind::DeviceKind;
@@ -41,6 +43,8 @@ pub enum RecordingError {
     Io { path: PathBuf, source: io::Error },
     #[error("{path}: not a locd recording (neither MCAP nor LOCDREC1)")]
     NotARecording { path: PathBuf },
+    #[error("{path}: a directory without recordings")]
+    NoRecordings { path: PathBuf },
     #[error("{path}: byte {offset}: unknown device code {code}")]
     BadDevice { path: PathBuf, offset: u64, code: u8 },
     #[error("{path}: byte {offset}: chunk of {len} bytes is implausibly long")]

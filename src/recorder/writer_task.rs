@@ -219,8 +219,11 @@ impl<F: RecordingFiles> WriterTask<F> {
                     None => break,
                 },
                 _ = flush.tick(), if self.file.is_some() => {
+                    // Rotating only when there is something for the next file leaves no empty file at the end.
+                    if !batch.is_empty() {
+                        self.rotate_if_due().await;
+                    }
                     batch = self.write(batch).await;
-                    self.rotate_if_due().await;
                     if self.file.is_none() {
                         retry_at = Some(Instant::now() + RETRY_INTERVAL);
                     }
@@ -291,7 +294,7 @@ impl<F: RecordingFiles> WriterTask<F> {
         batch
     }
 
-    /// Finishes the current file and starts the next once it is as big or as old as [`Rotation`] allows.
+    /// Finishes the current file and starts the next if it is as big or as old as [`Rotation`] allows.
     async fn rotate_if_due(&mut self) {
         let Some(file) = &self.file else { return };
         let too_big = self
@@ -536,5 +539,80 @@ mod tests {
             .collect::<Result<_, _>>()
             .unwrap();
         assert_eq!(second, vec![chunk(4.0)]);
+    }
+
+    /// Records `bursts` bursts of `per_burst` chunks `gap` apart under `rotation`; returns the chunks sent and
+    /// every file on the disk.
+    async fn record_rotating(
+        rotation: Rotation,
+        bursts: usize,
+        per_burst: usize,
+        gap: Duration,
+    ) -> (Vec<RecordedChunk>, Vec<(PathBuf, Vec<u8>)>) {
+        let disk = Disk::default();
+        disk.space.store(1 << 30, Ordering::SeqCst);
+        let (cancel, tracker) = (CancellationToken::new(), TaskTracker::new());
+        let recorder = spawn_recorder_with(disk.clone(), rotation, cancel, &tracker)
+            .await
+            .unwrap();
+        let mut sent = Vec::new();
+        for burst in 0..bursts {
+            for i in 0..per_burst {
+                let c = chunk(burst as f64 + i as f64 / 1000.0);
+                recorder.record(c.clone());
+                sent.push(c);
+            }
+            tokio::time::sleep(gap).await;
+        }
+        drop(recorder);
+        tracker.close();
+        tokio::time::timeout(Duration::from_secs(5), tracker.wait())
+            .await
+            .unwrap();
+        (sent, disk.contents())
+    }
+
+    /// Every file is finished and reads alone; one after the other they hold every chunk, in order.
+    fn assert_whole_sequence(sent: &[RecordedChunk], files: &[(PathBuf, Vec<u8>)]) {
+        let mut all = Vec::new();
+        for (path, bytes) in files {
+            assert!(mcap::read::footer(bytes).is_ok(), "{} is finished", path.display());
+            let chunks: Vec<_> = read_mcap(bytes, path).into_iter().collect::<Result<_, _>>().unwrap();
+            assert!(!chunks.is_empty(), "{}", path.display());
+            all.extend(chunks);
+        }
+        assert_eq!(all, sent);
+    }
+
+    #[tokio::test]
+    async fn a_file_that_reaches_its_size_is_finished_and_the_next_one_takes_over_without_a_gap() {
+        let rotation = Rotation {
+            max_bytes: Some(2000),
+            max_age: None,
+        };
+        let (sent, files) = record_rotating(rotation, 4, 40, FLUSH_INTERVAL + Duration::from_millis(150)).await;
+        assert_eq!(files.len(), 4, "one file per burst of 40 x 74 bytes");
+        for (path, bytes) in &files {
+            // A file grows by one flush past the limit at most.
+            assert!(
+                bytes.len() < 2000 + 40 * 80 + 1000,
+                "{}: {} bytes",
+                path.display(),
+                bytes.len()
+            );
+        }
+        assert_whole_sequence(&sent, &files);
+    }
+
+    #[tokio::test]
+    async fn a_file_that_reaches_its_age_is_finished_and_the_next_one_takes_over_without_a_gap() {
+        let rotation = Rotation {
+            max_bytes: None,
+            max_age: Some(Duration::from_secs(1)),
+        };
+        let (sent, files) = record_rotating(rotation, 12, 2, Duration::from_millis(200)).await;
+        // 2.4 s of recording: rotated at the first flush past 1 s and 2 s.
+        assert!((2..=3).contains(&files.len()), "{} files", files.len());
+        assert_whole_sequence(&sent, &files);
     }
 }
