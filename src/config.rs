@@ -148,6 +148,35 @@ impl Validate for StateConfig {
 }
 
 impl Config {
+    /// The estimator's settings from `path`, for the offline tools: the daemon's own config (its `[estimator]`,
+    /// the defaults without one; the whole file is validated as `locd run` would) or a file holding only the
+    /// estimator's tables. `[gps]` and `[gyro]` are both a device section of the daemon and a table of the
+    /// estimator's: a file that reads as one and not the other is that one, and one that reads as both (only keys
+    /// the two share) is taken as the estimator's, whose settings it then sets.
+    pub fn load_estimator(path: &Path) -> Result<EstimatorConfig, ConfigError> {
+        let text = load_toml_text(path)?;
+        let daemon = Config::parse(&text, path);
+        let has_estimator_table = toml::from_str::<toml::Table>(&text).is_ok_and(|t| t.contains_key("estimator"));
+        if has_estimator_table {
+            return daemon.map(|c| c.estimator);
+        }
+        match (EstimatorConfig::parse(&text, path), daemon) {
+            (Ok(estimator), _) => Ok(estimator),
+            (Err(_), Ok(daemon)) => Ok(daemon.estimator),
+            (Err(estimator_error), Err(daemon_error)) => {
+                // Report against the shape the file has: any daemon-only section makes it the daemon's config.
+                let daemon_only = ["robot", "server", "state", "navigation", "control", "recording"];
+                let looks_like_daemon = toml::from_str::<toml::Table>(&text)
+                    .is_ok_and(|t| t.keys().any(|k| daemon_only.contains(&k.as_str())));
+                Err(if looks_like_daemon {
+                    daemon_error
+                } else {
+                    estimator_error
+                })
+            }
+        }
+    }
+
     /// Reads, deserializes and validates `path`.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         load_toml(path)
@@ -339,6 +368,24 @@ mod tests {
         assert_eq!(e.to_string(), "test.toml:3:1: server.mode: duplicate key");
         let e = err("[gps]\nbaud = 9600\n[estimator]\n[gps]\n");
         assert_eq!(e.key.as_deref(), Some("gps"), "{e}");
+    }
+
+    #[test]
+    fn the_offline_tools_take_the_estimator_from_the_daemons_config_or_their_own_file() {
+        let daemon = config_file("daemon", "[gps]\nbaud = 9600\n[robot]\n");
+        assert_eq!(Config::load_estimator(&daemon).unwrap(), EstimatorConfig::default());
+        let with_table = config_file("table", "[gps]\nbaud = 9600\n[estimator.gps]\nmin_satellites = 6\n");
+        assert_eq!(Config::load_estimator(&with_table).unwrap().gps.min_satellites, 6);
+        let own = config_file("own", "[gps]\nmin_satellites = 7\n");
+        assert_eq!(Config::load_estimator(&own).unwrap().gps.min_satellites, 7);
+        let bad_daemon = config_file("bad", "[robot]\nbaud = 12\n[server]\nmode = 0o7777\n");
+        let e = Config::load_estimator(&bad_daemon).unwrap_err();
+        assert!(
+            e.key
+                .as_deref()
+                .is_some_and(|k| k.starts_with("robot") || k.starts_with("server")),
+            "{e}"
+        );
     }
 
     #[test]

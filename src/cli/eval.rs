@@ -3,7 +3,7 @@
 //! technique), the figures (`crate::plot`) written.
 
 use super::output;
-use crate::fusion::EstimatorConfig;
+use crate::config::Config;
 use crate::measurement::Measurement;
 use crate::offline::eval::{check_frames, evaluate_in, ScoredFrame};
 use anyhow::Context;
@@ -47,7 +47,7 @@ pub enum FrameArg {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let cfg = EstimatorConfig::load(&args.config)?;
+    let cfg = Config::load_estimator(&args.config)?;
     let truth_text =
         std::fs::read_to_string(&args.truth).with_context(|| format!("{}: cannot read", args.truth.display()))?;
     let truth = read_truth(&truth_text).with_context(|| format!("{}", args.truth.display()))?;

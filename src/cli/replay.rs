@@ -1,10 +1,12 @@
-//! `locd replay --config FILE INPUT`: the estimator run offline over a recording or a measurement file, one pose per
-//! line on standard output ([`crate::offline::replay`], docs/replay.md).
+//! `locd replay --config FILE INPUT...`: the estimator run offline over recordings, raw device captures or a
+//! measurement file, one pose (or, with `--measurements`, one decoded measurement) per line on standard output
+//! ([`crate::offline::replay`], [`crate::offline::capture`], docs/replay.md).
 
 use super::output;
 use crate::config::Config;
-use crate::fusion::EstimatorConfig;
-use crate::offline::replay::{recorded_measurements, replay};
+use crate::measurement::Measurement;
+use crate::offline::capture::{capture_chunks, CaptureSpec};
+use crate::offline::replay::{recorded_measurements, replay, ReplayError};
 use crate::recorder::is_recording;
 use crate::recorder::sequence::{open_sequence, recording_files};
 use anyhow::Context;
@@ -14,16 +16,24 @@ use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Config file: the daemon's config for a recording; for a measurement file, a daemon config or the estimator
-    /// table alone.
+    /// Config file: the daemon's config for a recording or a capture; for a measurement file, a daemon config or
+    /// the estimator's tables alone.
     #[arg(long)]
     pub config: PathBuf,
     /// Adds the filter's state and covariance to each line (while the filter runs).
     #[arg(long)]
     pub states: bool,
+    /// A raw capture of one device's bytes instead of a recording, decoded by the config's section for it
+    /// (NovAtel binary or ASCII logs and NMEA for gps, a P2OS stream for robot, the board's frames for gyro);
+    /// once per device.
+    #[arg(long, value_name = "DEVICE=FILE")]
+    pub capture: Vec<CaptureSpec>,
+    /// Print the measurements decoded from the input (the measurement-file format) instead of poses.
+    #[arg(long)]
+    pub measurements: bool,
     /// Recordings (`locd run --record`: files, or directories of them, replayed one after the other as one run),
     /// or one measurement file, one JSON object per line; `-` for standard input.
-    #[arg(required = true, num_args = 1..)]
+    #[arg(required_unless_present = "capture", conflicts_with = "capture", num_args = 1..)]
     pub inputs: Vec<PathBuf>,
 }
 
@@ -42,36 +52,53 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if recordings > 0 && recordings < files.len() || recordings == 0 && files.len() > 1 {
         anyhow::bail!("several inputs must all be recordings; a measurement file is replayed alone");
     }
-    let shown = args
-        .inputs
-        .iter()
-        .map(|p| p.display().to_string())
-        .collect::<Vec<_>>()
-        .join(" ");
-    let est = if recordings > 0 {
-        let config = Config::load(&args.config)?;
-        let chunks = open_sequence(files);
-        replay(
-            config.estimator.clone(),
-            recorded_measurements(&config, chunks),
-            args.states,
-            &mut out,
-        )
-    } else if stdin {
-        let cfg = EstimatorConfig::load(&args.config)?;
-        replay(cfg, read_measurements(std::io::stdin().lock()), args.states, &mut out)
-    } else {
-        let cfg = EstimatorConfig::load(&args.config)?;
-        let input = &files[0];
-        let f = std::fs::File::open(input).with_context(|| format!("{}: cannot open", input.display()))?;
-        replay(
-            cfg,
-            read_measurements(std::io::BufReader::new(f)),
-            args.states,
-            &mut out,
-        )
+    let shown: Vec<String> = match args.capture.is_empty() {
+        true => args.inputs.iter().map(|p| p.display().to_string()).collect(),
+        false => args
+            .capture
+            .iter()
+            .map(|c| format!("{}={}", c.device, c.path.display()))
+            .collect(),
+    };
+    let shown = shown.join(" ");
+    let (estimator, measurements): (_, Box<dyn Iterator<Item = Result<Measurement, ReplayError>>>) =
+        if !args.capture.is_empty() {
+            let config = Config::load(&args.config)?;
+            let chunks = capture_chunks(&config, &args.capture)?;
+            let estimator = config.estimator.clone();
+            (
+                estimator,
+                Box::new(recorded_measurements(&config, chunks.into_iter().map(Ok))),
+            )
+        } else if recordings > 0 {
+            let config = Config::load(&args.config)?;
+            let estimator = config.estimator.clone();
+            (
+                estimator,
+                Box::new(recorded_measurements(&config, open_sequence(files))),
+            )
+        } else if stdin {
+            let lines = read_measurements(std::io::stdin().lock()).map(|m| m.map_err(ReplayError::from));
+            (Config::load_estimator(&args.config)?, Box::new(lines))
+        } else {
+            let input = &files[0];
+            let f = std::fs::File::open(input).with_context(|| format!("{}: cannot open", input.display()))?;
+            let lines = read_measurements(std::io::BufReader::new(f)).map(|m| m.map_err(ReplayError::from));
+            (Config::load_estimator(&args.config)?, Box::new(lines))
+        };
+    if args.measurements {
+        let mut n = 0u64;
+        for m in measurements {
+            let m = m.with_context(|| shown.clone())?;
+            serde_json::to_writer(&mut out, &m)?;
+            out.write_all(b"\n")?;
+            n += 1;
+        }
+        out.flush()?;
+        tracing::info!(measurements = n, "decoded");
+        return Ok(());
     }
-    .with_context(|| shown.clone())?;
+    let est = replay(estimator, measurements, args.states, &mut out).with_context(|| shown.clone())?;
     out.flush()?;
     let s = est.status();
     tracing::info!(

@@ -3,6 +3,7 @@
 
 mod accuracy;
 mod calibrate;
+mod capture;
 mod eval_cli;
 mod filter;
 mod golden;
