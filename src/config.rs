@@ -11,6 +11,7 @@ use crate::devices::gyro::GyroConfig;
 use crate::devices::robot::RobotConfig;
 use crate::fusion::EstimatorConfig;
 use crate::navigation::NavigationConfig;
+use crate::recorder::config::RecordingConfig;
 use crate::server::control::ControlConfig;
 use crate::server::listener::resolve_group;
 use crate::server::ServerConfig;
@@ -47,6 +48,10 @@ pub struct Config {
     /// `[control]`: who may send motion requests on the Unix socket. Absent: nobody.
     #[serde(default)]
     pub control: ControlConfig,
+    /// `[recording]`: where `locd run` records and when it starts a new file. Absent: no recording unless
+    /// `--record` asks.
+    #[serde(default)]
+    pub recording: RecordingConfig,
 }
 
 /// `[state]`
@@ -80,6 +85,7 @@ impl Validate for Config {
         check.nested("server", &self.server);
         check.nested("state", &self.state);
         check.nested("control", &self.control);
+        check.nested("recording", &self.recording);
         let paths = self.device_paths();
         for (i, (key, path)) in paths.iter().enumerate() {
             if let Some((first, _)) = paths[..i].iter().find(|(_, p)| p == path) {
@@ -142,6 +148,35 @@ impl Validate for StateConfig {
 }
 
 impl Config {
+    /// The estimator's settings from `path`, for the offline tools: the daemon's own config (its `[estimator]`,
+    /// the defaults without one; the whole file is validated as `locd run` would) or a file holding only the
+    /// estimator's tables. `[gps]` and `[gyro]` are both a device section of the daemon and a table of the
+    /// estimator's: a file that reads as one and not the other is that one, and one that reads as both (only keys
+    /// the two share) is taken as the estimator's, whose settings it then sets.
+    pub fn load_estimator(path: &Path) -> Result<EstimatorConfig, ConfigError> {
+        let text = load_toml_text(path)?;
+        let daemon = Config::parse(&text, path);
+        let has_estimator_table = toml::from_str::<toml::Table>(&text).is_ok_and(|t| t.contains_key("estimator"));
+        if has_estimator_table {
+            return daemon.map(|c| c.estimator);
+        }
+        match (EstimatorConfig::parse(&text, path), daemon) {
+            (Ok(estimator), _) => Ok(estimator),
+            (Err(_), Ok(daemon)) => Ok(daemon.estimator),
+            (Err(estimator_error), Err(daemon_error)) => {
+                // Report against the shape the file has: any daemon-only section makes it the daemon's config.
+                let daemon_only = ["robot", "server", "state", "navigation", "control", "recording"];
+                let looks_like_daemon = toml::from_str::<toml::Table>(&text)
+                    .is_ok_and(|t| t.keys().any(|k| daemon_only.contains(&k.as_str())));
+                Err(if looks_like_daemon {
+                    daemon_error
+                } else {
+                    estimator_error
+                })
+            }
+        }
+    }
+
     /// Reads, deserializes and validates `path`.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         load_toml(path)
@@ -333,6 +368,46 @@ mod tests {
         assert_eq!(e.to_string(), "test.toml:3:1: server.mode: duplicate key");
         let e = err("[gps]\nbaud = 9600\n[estimator]\n[gps]\n");
         assert_eq!(e.key.as_deref(), Some("gps"), "{e}");
+    }
+
+    #[test]
+    fn the_offline_tools_take_the_estimator_from_the_daemons_config_or_their_own_file() {
+        let daemon = config_file("daemon", "[gps]\nbaud = 9600\n[robot]\n");
+        assert_eq!(Config::load_estimator(&daemon).unwrap(), EstimatorConfig::default());
+        let with_table = config_file("table", "[gps]\nbaud = 9600\n[estimator.gps]\nmin_satellites = 6\n");
+        assert_eq!(Config::load_estimator(&with_table).unwrap().gps.min_satellites, 6);
+        let own = config_file("own", "[gps]\nmin_satellites = 7\n");
+        assert_eq!(Config::load_estimator(&own).unwrap().gps.min_satellites, 7);
+        let bad_daemon = config_file("bad", "[robot]\nbaud = 12\n[server]\nmode = 0o7777\n");
+        let e = Config::load_estimator(&bad_daemon).unwrap_err();
+        assert!(
+            e.key
+                .as_deref()
+                .is_some_and(|k| k.starts_with("robot") || k.starts_with("server")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_recording_section_sets_where_and_when_to_rotate() {
+        let c = Config::parse(
+            "[recording]\ndir = \"/var/lib/locd/rec\"\nmax_file_bytes = 1000000\nmax_file_seconds = 600.0\n",
+            Path::new("x"),
+        )
+        .unwrap();
+        assert_eq!(c.recording.dir.as_deref(), Some(Path::new("/var/lib/locd/rec")));
+        assert_eq!(c.recording.rotation().max_bytes, Some(1_000_000));
+        assert_eq!(
+            c.recording.rotation().max_age,
+            Some(std::time::Duration::from_secs(600))
+        );
+        let e = err("[recording]\nmax_file_seconds = 0.1\n");
+        assert_eq!(
+            (e.line, e.key.as_deref()),
+            (Some(2), Some("recording.max_file_seconds")),
+            "{e}"
+        );
+        assert!(Config::parse("", Path::new("x")).unwrap().recording.dir.is_none());
     }
 
     #[test]
