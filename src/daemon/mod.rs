@@ -12,6 +12,7 @@ pub mod estimator_fusion;
 pub mod fusion_task;
 pub mod landmark_writer;
 pub mod navigation_task;
+pub mod recording_channels;
 pub mod systemd;
 
 use crate::clock::Clock;
@@ -22,7 +23,7 @@ use crate::landmarks::{LandmarkError, LandmarkStore, MarkStore};
 use crate::navigation::Navigator;
 use crate::protocol::reply::EstimatorReport;
 use crate::protocol::snapshot::PoseSnapshot;
-use crate::recorder::spawn_recorder;
+use crate::recorder::{spawn_recorder, RecordingStatus};
 use crate::server::nav_requests::NavHandle;
 use crate::server::{self, ListenError, Listeners, ServerSources};
 use fusion_task::{FusionTask, Heartbeat};
@@ -67,7 +68,7 @@ pub enum RunError {
 /// Options of `locd run` beyond the config file.
 #[derive(Clone, Debug, Default)]
 pub struct RunOptions {
-    /// `--record DIR`
+    /// `--record DIR` (over `[recording] dir`).
     pub record: Option<PathBuf>,
     /// Receives a copy of every measurement the estimator handles, in order (`locd demo` scores the run with it).
     pub measurement_log: Option<mpsc::UnboundedSender<crate::measurement::Measurement>>,
@@ -112,16 +113,21 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         tracing::info!("serving gpsd clients on tcp {tcp}");
     }
 
-    let recorder = match &options.record {
+    let record = options.record.as_ref().or(config.recording.dir.as_ref());
+    let recorder = match record {
         Some(dir) => {
-            let recorder =
-                spawn_recorder(dir, cancel.clone(), &tracker)
-                    .await
-                    .map_err(|source| RunError::Recorder {
-                        dir: dir.clone(),
-                        source,
-                    })?;
-            tracing::info!("recording every device byte to {}", recorder.path.display());
+            let recorder = spawn_recorder(dir, config.recording.rotation(), cancel.clone(), &tracker)
+                .await
+                .map_err(|source| RunError::Recorder {
+                    dir: dir.clone(),
+                    source,
+                })?;
+            if let Some(file) = &recorder.status().borrow().file {
+                tracing::info!(
+                    "recording every device byte and the daemon's state to {}",
+                    file.display()
+                );
+            }
             Some(recorder)
         }
         None => None,
@@ -162,7 +168,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         heartbeat: heartbeat.clone(),
         clock,
         log: options.measurement_log.clone(),
-        recorder,
+        recorder: recorder.clone(),
         landmarks,
     };
     tracker.spawn(fusion.run(cancel.clone()));
@@ -176,6 +182,21 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         &tracker,
     );
 
+    let recording_status = match &recorder {
+        Some(r) => r.status(),
+        None => watch::channel(RecordingStatus::default()).1,
+    };
+    if let Some(recorder) = recorder {
+        recording_channels::spawn_state_recorder(
+            recorder,
+            devices.clone(),
+            nav.as_ref().map(|n| n.status.clone()),
+            clock,
+            cancel.clone(),
+            &tracker,
+        );
+    }
+
     let sources = ServerSources {
         pose: pose_rx,
         devices: devices.clone(),
@@ -184,6 +205,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         clock,
         nav,
         control: server::control::Authoriser::new(&config.control)?,
+        recording: recording_status,
     };
     let server = server::spawn(listeners, sources, &config.server, cancel.clone(), &tracker);
     spawn_status_reporter(devices.clone(), server.clone(), cancel.clone(), &tracker);
