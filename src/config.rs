@@ -319,6 +319,22 @@ mod tests {
         assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("server.tcp")), "{e}");
         let e = err("[server]\nmax_clients = 0\n");
         assert_eq!(e.key.as_deref(), Some("server.max_clients"));
+        let e = err("[server]\nmax_marks_per_second = 0\n");
+        assert_eq!(
+            (e.line, e.key.as_deref()),
+            (Some(2), Some("server.max_marks_per_second")),
+            "{e}"
+        );
+        assert_eq!(e.message, "0 is out of range: must be 1 to 1000 marks/s");
+        let e = err("[state]\ndir = \"/var/lib/locd\"\nmax_marks = 100001\n");
+        assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("state.max_marks")), "{e}");
+        assert_eq!(e.message, "100001 is out of range: must be 1 to 100000 marks");
+        let c = Config::parse(
+            "[state]\nmax_marks = 5\n[server]\nmax_marks_per_second = 2\n",
+            Path::new("x"),
+        )
+        .unwrap();
+        assert_eq!((c.state.max_marks, c.server.max_marks_per_second), (5, 2));
     }
 
     #[test]
