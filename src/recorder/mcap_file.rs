@@ -231,7 +231,7 @@ pub fn read_mcap(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, Recordin
     let framing = super::mcap_framing::check(file);
     let readable = match framing {
         Framing::Whole => file,
-        Framing::Cut { at } | Framing::BadChunk { at } => &file[..at],
+        Framing::Cut { at } | Framing::BadRecord { at } => &file[..at],
     };
     let mut out = read_whole_records(readable, path);
     if out.last().is_some_and(Result::is_err) {
@@ -243,9 +243,9 @@ pub fn read_mcap(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, Recordin
             path: path.to_path_buf(),
             offset: at as u64,
         })),
-        Framing::BadChunk { .. } => out.push(Err(RecordingError::Mcap {
+        Framing::BadRecord { at } => out.push(Err(RecordingError::BadRecord {
             path: path.to_path_buf(),
-            source: McapError::UnexpectedEoc,
+            offset: at as u64,
         })),
     }
     out
@@ -343,7 +343,7 @@ mod tests {
 
     /// Found by the `recording` fuzz target: a record length near `u64::MAX` made the mcap crate overflow.
     #[test]
-    fn a_record_length_past_the_end_is_a_truncation_and_a_chunk_overrun_an_error_never_a_panic() {
+    fn a_record_length_past_the_end_is_a_truncation_and_a_chunk_overrun_a_bad_record_never_a_panic() {
         let dir = std::env::temp_dir().join(format!("locd-mcap-overflow-{}", std::process::id()));
         let mut file = written(&dir, false);
         let end = file.len();
@@ -371,13 +371,7 @@ mod tests {
         let items = read_mcap(&file, Path::new("mem"));
         assert_eq!(items.len(), chunks().len() + 1);
         assert!(
-            matches!(
-                items.last(),
-                Some(Err(RecordingError::Mcap {
-                    source: McapError::UnexpectedEoc,
-                    ..
-                }))
-            ),
+            matches!(items.last(), Some(Err(RecordingError::BadRecord { offset, .. })) if *offset == end as u64),
             "{:?}",
             items.last()
         );

@@ -58,6 +58,9 @@ pub enum RecordingError {
     },
     #[error("{path}: {source}")]
     Mcap { path: PathBuf, source: mcap::McapError },
+    /// A length inside the MCAP record at byte `offset` runs past the record's end. Everything before it was read.
+    #[error("{path}: malformed record at byte {offset}: a length inside it runs past its end")]
+    BadRecord { path: PathBuf, offset: u64 },
     /// The file ends inside the record that starts at byte `offset` (a writer that was killed, or whose disk
     /// filled, mid-write). Everything before it was read.
     #[error("{path}: truncated record at byte {offset}: the file ends inside it")]
