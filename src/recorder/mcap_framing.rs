@@ -33,8 +33,10 @@ enum Field {
     Bytes64,
     /// A u32 byte length, then string-to-string entries.
     StringMap,
-    /// A u32 byte length, then entries of fixed size (integer maps, message index arrays).
-    FixedEntries,
+    /// A u32 byte length, then entries of this fixed size (integer maps, message index arrays). The crate reads
+    /// entries while it is short of the byte length, so a length that is not a whole number of entries would move
+    /// every later field: it is refused.
+    FixedEntries(usize),
 }
 
 fn layout(opcode: u8) -> &'static [Field] {
@@ -45,11 +47,11 @@ fn layout(opcode: u8) -> &'static [Field] {
         0x04 => &[Fixed(4), Bytes32, Bytes32, StringMap],
         0x05 => &[Fixed(22)],
         0x06 => &[Fixed(28), Bytes32, Bytes64],
-        0x07 => &[Fixed(2), FixedEntries],
-        0x08 => &[Fixed(32), FixedEntries, Fixed(8), Bytes32, Fixed(16)],
+        0x07 => &[Fixed(2), FixedEntries(16)],
+        0x08 => &[Fixed(32), FixedEntries(10), Fixed(8), Bytes32, Fixed(16)],
         0x09 => &[Fixed(16), Bytes32, Bytes32, Bytes64, Fixed(4)],
         0x0A => &[Fixed(40), Bytes32, Bytes32],
-        0x0B => &[Fixed(42), FixedEntries],
+        0x0B => &[Fixed(42), FixedEntries(10)],
         0x0C => &[Bytes32, StringMap],
         0x0D => &[Fixed(16), Bytes32],
         _ => &[],
@@ -72,7 +74,8 @@ fn fields_fit(opcode: u8, body: &[u8]) -> bool {
     for f in layout(opcode) {
         let end = match *f {
             Field::Fixed(n) => at.checked_add(n).filter(|&e| e <= body.len()),
-            Field::Bytes32 | Field::FixedEntries => prefixed(body, at, 4),
+            Field::Bytes32 => prefixed(body, at, 4),
+            Field::FixedEntries(size) => prefixed(body, at, 4).filter(|&end| (end - at - 4) % size == 0),
             Field::Bytes64 => prefixed(body, at, 8),
             Field::StringMap => prefixed(body, at, 4).filter(|&end| {
                 let entries = &body[at + 4..end];
@@ -214,6 +217,24 @@ mod tests {
         let at = file.len() - 5;
         file[at..at + 4].copy_from_slice(&2u32.to_le_bytes());
         assert_eq!(check(&file), Framing::BadRecord { at: 8 });
+    }
+
+    /// Found by the `recording` fuzz target: a chunk index whose offsets map is not a whole number of entries, so
+    /// that the crate read the compression's length (3.6 GB) from inside the map.
+    #[test]
+    fn a_map_that_is_not_whole_entries_is_bad() {
+        let mut index = vec![0u8; 32];
+        index.extend(5u32.to_le_bytes());
+        index.extend([0u8; 10]);
+        index.extend([0u8; 8]);
+        index.extend(0u32.to_le_bytes());
+        index.extend([0u8; 16]);
+        let mut file = mcap::MAGIC.to_vec();
+        file.extend(header(0x08, index.len() as u64));
+        file.extend(&index);
+        assert_eq!(check(&file), Framing::BadRecord { at: 8 });
+        file[8 + 9 + 32..8 + 9 + 36].copy_from_slice(&10u32.to_le_bytes());
+        assert_eq!(check(&file), Framing::Whole);
     }
 
     #[test]
