@@ -75,7 +75,7 @@ fn fields_fit(opcode: u8, body: &[u8]) -> bool {
         let end = match *f {
             Field::Fixed(n) => at.checked_add(n).filter(|&e| e <= body.len()),
             Field::Bytes32 => prefixed(body, at, 4),
-            Field::FixedEntries(size) => prefixed(body, at, 4).filter(|&end| (end - at - 4) % size == 0),
+            Field::FixedEntries(size) => prefixed(body, at, 4).filter(|&end| (end - at - 4).is_multiple_of(size)),
             Field::Bytes64 => prefixed(body, at, 8),
             Field::StringMap => prefixed(body, at, 4).filter(|&end| {
                 let entries = &body[at + 4..end];
