@@ -76,6 +76,8 @@ struct Echo {
     /// In the dead-reckoning frame.
     x: f64,
     y: f64,
+    /// Its disc has reported since, looking elsewhere: not a current echo, but the obstacle may still be there.
+    superseded: bool,
 }
 
 /// The layer's memory of echoes and its state.
@@ -94,6 +96,17 @@ impl Default for Avoidance {
             state: AvoidanceState::Clear,
         }
     }
+}
+
+/// Half the sonar beam's cone, radians: the emulated and the real Pioneer discs cover about 30 degrees.
+const BEAM_HALF_ANGLE_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
+
+/// Whether a point at `offset` from a disc looking along `axis` (a unit vector) lies in its beam nearer than `range`
+/// (less a margin for the range noise), so that the disc would have echoed from it.
+fn in_beam(offset: (f64, f64), axis: (f64, f64), range: f64) -> bool {
+    let along = offset.0 * axis.0 + offset.1 * axis.1;
+    let across = (offset.0 * axis.1 - offset.1 * axis.0).abs();
+    along > 0.0 && across <= along * BEAM_HALF_ANGLE_RAD.tan() && along.hypot(across) < range - 0.05
 }
 
 /// The robot's forward and left unit vectors in the dead-reckoning frame (theta 0 faces +y).
@@ -120,8 +133,20 @@ impl Avoidance {
                 continue;
             }
             self.front_x = self.front_x.max(d.x_m);
-            self.echoes.retain(|e| e.disc != d);
-            if !(r.range_m.is_finite() && r.range_m >= 0.0 && r.range_m < cfg.sonar_max_range_m) {
+            let echo = r.range_m.is_finite() && r.range_m >= 0.0 && r.range_m < cfg.sonar_max_range_m;
+            // The disc's view now: what it remembers nearer than this inside its beam is gone. An echo it took
+            // looking elsewhere (before the robot turned) is kept, superseded, until it is too old: the obstacle
+            // the robot turned away from is still there, and the bypass must not end through it.
+            let seen_to = if echo { r.range_m } else { cfg.sonar_max_range_m };
+            let origin = (local.x + d.x_m * f.0 + d.y_m * l.0, local.y + d.x_m * f.1 + d.y_m * l.1);
+            let (c, s) = (d.theta_rad.cos(), d.theta_rad.sin());
+            let axis = (c * f.0 + s * l.0, c * f.1 + s * l.1);
+            self.echoes
+                .retain(|e| e.disc != d || !in_beam((e.x - origin.0, e.y - origin.1), axis, seen_to));
+            for e in self.echoes.iter_mut().filter(|e| e.disc == d) {
+                e.superseded = true;
+            }
+            if !echo {
                 continue;
             }
             let (px, py) = (
@@ -133,6 +158,7 @@ impl Avoidance {
                 t,
                 x: local.x + px * f.0 + py * l.0,
                 y: local.y + px * f.1 + py * l.1,
+                superseded: false,
             });
         }
         self.echoes.retain(|e| t - e.t <= cfg.sonar_memory_s && e.t <= t);
@@ -142,21 +168,31 @@ impl Avoidance {
         }
     }
 
-    /// The remembered echoes in the robot's frame at `local`: (forward, left) metres.
-    fn points(&self, local: &PlanarPose) -> impl Iterator<Item = (f64, f64)> + '_ {
+    /// The remembered echoes in the robot's frame at `local`: (forward, left) metres; the superseded ones too
+    /// with `superseded`.
+    fn points(&self, local: &PlanarPose, superseded: bool) -> impl Iterator<Item = (f64, f64)> + '_ {
         let (f, l) = axes(local.theta);
         let (x0, y0) = (local.x, local.y);
-        self.echoes.iter().map(move |e| {
-            let (dx, dy) = (e.x - x0, e.y - y0);
-            (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1)
-        })
+        self.echoes
+            .iter()
+            .filter(move |e| superseded || !e.superseded)
+            .map(move |e| {
+                let (dx, dy) = (e.x - x0, e.y - y0);
+                (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1)
+            })
     }
 
     /// The nearest echo in the corridor along `direction` (radians counter-clockwise from forward), measured from
     /// the front of the ring, with its lateral offset from the corridor's centre line.
-    fn nearest_in_corridor(&self, local: &PlanarPose, direction: f64, half_width: f64) -> Option<(f64, f64)> {
+    fn nearest_in_corridor(
+        &self,
+        local: &PlanarPose,
+        direction: f64,
+        half_width: f64,
+        superseded: bool,
+    ) -> Option<(f64, f64)> {
         let (c, s) = (direction.cos(), direction.sin());
-        self.points(local)
+        self.points(local, superseded)
             .map(|(x, y)| (x * c + y * s, -x * s + y * c))
             .filter(|&(x, y)| x > 0.0 && y.abs() <= half_width)
             .map(|(x, y)| ((x - self.front_x).max(0.0), y))
@@ -165,7 +201,7 @@ impl Avoidance {
 
     /// The nearest echo beside the body on `side`: its lateral distance from the centre line.
     fn edge_distance(&self, local: &PlanarPose, side: Side, reach: f64) -> Option<f64> {
-        self.points(local)
+        self.points(local, false)
             .filter(|&(x, y)| x > -reach && x < self.front_x + reach && y * side.sign() > 0.0)
             .map(|(_, y)| y.abs())
             .min_by(f64::total_cmp)
@@ -180,7 +216,7 @@ impl Avoidance {
         cfg: &NavigationConfig,
     ) -> VelocityCommand {
         let a = &cfg.avoidance;
-        let ahead = self.nearest_in_corridor(local, 0.0, a.corridor_half_width_m);
+        let ahead = self.nearest_in_corridor(local, 0.0, a.corridor_half_width_m, false);
         let ahead_m = ahead.map_or(f64::INFINITY, |(d, _)| d);
         let bypassing = match self.state {
             AvoidanceState::Stopped { obstacle, .. } | AvoidanceState::Following { obstacle, .. } => Some(obstacle),
@@ -257,7 +293,8 @@ impl Avoidance {
 
     fn goal_bearing_clear(&self, local: &PlanarPose, goal: &GoalOffset, a: &AvoidanceConfig) -> bool {
         let reach = a.clear_distance_m.min(goal.distance_m);
-        self.nearest_in_corridor(local, goal.heading_error_rad, a.corridor_half_width_m)
+        // Superseded echoes count: an obstacle turned away from still blocks the way back to the waypoint.
+        self.nearest_in_corridor(local, goal.heading_error_rad, a.corridor_half_width_m, true)
             .is_none_or(|(d, _)| d > reach)
     }
 }

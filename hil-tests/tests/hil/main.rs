@@ -12,6 +12,7 @@ mod accuracy;
 mod cli_output;
 mod clients;
 mod device_faults;
+mod figure5_route;
 mod gps_outage;
 mod gps_task;
 mod gyro_task;
