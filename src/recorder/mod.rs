@@ -13,6 +13,7 @@ pub mod config;
 pub mod json_channel;
 pub mod locdrec1;
 pub mod mcap_file;
+mod mcap_framing;
 pub mod sequence;
 pub mod writer_task;
 
