@@ -107,20 +107,7 @@ fn an_unauthorised_goto_is_refused_and_an_authorised_one_drives_the_robot() {
     daemon.stop(rustix::process::Signal::TERM);
 
     let (mut daemon, mut c) = navigating_daemon(&scratch, &emu, vec![me]);
-    let mut watcher = Client::connect(&scratch.socket());
-    assert_eq!(watcher.next().unwrap()["class"], "VERSION");
-    let watching = watcher.ask(r#"?WATCH={"nav":true}"#, "WATCH");
-    assert_eq!(
-        (watching["nav"].as_bool(), watching["pose"].as_bool()),
-        (Some(true), Some(false)),
-        "{watching}"
-    );
-    let idle = watcher.next().unwrap();
-    assert_eq!(
-        (idle["class"].as_str(), idle["state"].as_str()),
-        (Some("NAV"), Some("idle")),
-        "{idle}"
-    );
+    let mut watcher = nav_watcher(&scratch);
     let accepted = c.ask(r#"?GOTO={"x":0,"y":5,"label":"ahead"}"#, "NAV");
     assert_eq!(accepted["state"], "driving", "{accepted}");
     let moving = top_speed(&emu, Duration::from_millis(2500));
