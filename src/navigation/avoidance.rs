@@ -98,6 +98,10 @@ impl Default for Avoidance {
     }
 }
 
+/// How much longer than a current echo a superseded one is kept: long enough for the bypass to take the robot a body's
+/// width aside at its speed (four seconds at the defaults' 0.2 m/s and 1 s memory).
+const SUPERSEDED_MEMORY: f64 = 4.0;
+
 /// Half the sonar beam's cone, radians: the emulated and the real Pioneer discs cover about 30 degrees.
 const BEAM_HALF_ANGLE_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
 
@@ -161,7 +165,14 @@ impl Avoidance {
                 superseded: false,
             });
         }
-        self.echoes.retain(|e| t - e.t <= cfg.sonar_memory_s && e.t <= t);
+        self.echoes.retain(|e| {
+            let memory = if e.superseded {
+                SUPERSEDED_MEMORY * cfg.sonar_memory_s
+            } else {
+                cfg.sonar_memory_s
+            };
+            t - e.t <= memory && e.t <= t
+        });
         if self.echoes.len() > MAX_ECHOES {
             // Echoes are pushed in time order: the oldest go.
             self.echoes.drain(..self.echoes.len() - MAX_ECHOES);
