@@ -1,6 +1,7 @@
 //! The whole emulated robot at once: one world and its three devices on pseudo-terminals in one directory, the way
 //! `locd-emu` serves it and `locd demo` runs it.
 
+use crate::emu::gps_capture::{play, schedule, Pace};
 use crate::emu::gps_pty::{GpsEmulator, GpsEmulatorHandle};
 use crate::emu::gps_receiver::GpsReceiver;
 use crate::emu::gyro_pty::{GyroEmulator, GyroEmulatorHandle};
@@ -33,6 +34,17 @@ pub struct RigOptions {
     /// Keep every chunk each device writes with the instant its write returned ([`RigDevice::writes`]), for
     /// latency measurements.
     pub log_writes: bool,
+    /// A real receiver's capture to play on the GPS link instead of the emulated receiver (`gps` is then ignored).
+    pub gps_capture: Option<GpsCapture>,
+}
+
+/// A capture and how to play it ([`crate::emu::gps_capture`]).
+#[derive(Clone, Debug)]
+pub struct GpsCapture {
+    pub bytes: Vec<u8>,
+    pub pace: Pace,
+    /// The line's rate for [`Pace::Baud`].
+    pub baud: u32,
 }
 
 impl Default for RigOptions {
@@ -46,6 +58,7 @@ impl Default for RigOptions {
             wait_for_open: true,
             sip_cycle: None,
             log_writes: false,
+            gps_capture: None,
         }
     }
 }
@@ -143,7 +156,22 @@ impl Rig {
             None
         };
 
-        let gps = if options.gps {
+        let gps = if let Some(capture) = &options.gps_capture {
+            let dev = create_device(dir, "gps", options.log_writes, &mut devices)?;
+            let writes = schedule(&capture.bytes, capture.pace, capture.baud);
+            let (bytes, span) = (capture.bytes.len(), writes.last().map(|w| w.at).unwrap_or_default());
+            tasks.push(tokio::spawn(async move {
+                tracing::info!("gps: playing a capture of {bytes} bytes over {span:.1?}");
+                match play(&dev, &writes).await {
+                    Ok(()) => tracing::info!("gps: capture played"),
+                    Err(e) => tracing::warn!("gps: playing the capture: {e}"),
+                }
+                // The link stays until the rig stops, silent, as a receiver that has stopped logging.
+                std::future::pending::<()>().await;
+                drop(dev);
+            }));
+            None
+        } else if options.gps {
             let settings = scenario
                 .map(|s| s.gps_receiver_settings())
                 .transpose()

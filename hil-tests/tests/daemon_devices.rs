@@ -534,3 +534,80 @@ fn rotated_files_each_replay_and_the_directory_replays_to_the_streamed_poses() {
     );
     assert!(moved > 0.5, "{moved}");
 }
+
+/// `locd replay --measurements --config CONFIG ARGS...`: the GPS measurements' (latitude, longitude).
+fn decoded_fixes(config: &std::path::Path, args: &[&std::ffi::OsStr]) -> Vec<(f64, f64)> {
+    let out = std::process::Command::new(support::LOCD)
+        .args(["replay", "--measurements", "--config"])
+        .arg(config)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|m| m["kind"] == "gps")
+        .map(|m| (m["lat"].as_f64().unwrap(), m["lon"].as_f64().unwrap()))
+        .collect()
+}
+
+#[test]
+fn a_capture_played_on_the_gps_pty_gives_the_daemon_the_fixes_replay_decodes_from_it() {
+    use locd::config::emulated::EmulatedConfig;
+    use locd::config::Config;
+    let scratch = Scratch::new("gps-capture");
+    let capture =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("drivers/novatel/tests/data/gavlab/ParsingData.GPS");
+    let base = Config {
+        gps: Some(locd::devices::gps::GpsConfig {
+            setup: false,
+            ..Default::default()
+        }),
+        ..Config::default()
+    };
+    let config = scratch.write_config(EmulatedConfig::new(base, &scratch.dir).gps(scratch.path("gps")));
+    let record = scratch.path("rec");
+    // The daemon first: the GPS is absent until the emulator's link appears.
+    let mut daemon = Daemon::start_with(&config, &scratch.socket(), &["--record".as_ref(), record.as_os_str()]);
+    let options = hil_tests::rig::RigOptions {
+        gyro: false,
+        gps_capture: Some(hil_tests::rig::GpsCapture {
+            bytes: std::fs::read(&capture).unwrap(),
+            pace: hil_tests::emu::gps_capture::Pace::Baud,
+            // 2.4 s for the 84 s session.
+            baud: 921_600,
+        }),
+        ..hil_tests::rig::RigOptions::default()
+    };
+    let emu = EmulatedRobot::start_rig(&scratch.dir, None, options);
+    let mut c = Client::connect(&scratch.socket());
+    assert_eq!(c.next().unwrap()["class"], "VERSION");
+    // Played to its end: the receiver falls silent and is lost.
+    let (gps, took) = c.device_until("gps", Duration::from_secs(20), |d| {
+        d["state"] == "lost" && d["frames"].as_u64() > Some(0)
+    });
+    eprintln!("capture played and the receiver silent after {took:?}: {gps}");
+    let (exit, _) = daemon.stop(rustix::process::Signal::TERM);
+    assert_eq!(exit.code(), Some(0), "{}", daemon.stderr());
+    emu.stop();
+
+    let files: Vec<_> = std::fs::read_dir(&record).unwrap().map(|e| e.unwrap().path()).collect();
+    let live = decoded_fixes(&config, &[files[0].as_os_str()]);
+    let offline = decoded_fixes(
+        &config,
+        &["--capture".as_ref(), format!("gps={}", capture.display()).as_ref()],
+    );
+    eprintln!(
+        "{} fixes from the daemon's recording, {} from --capture",
+        live.len(),
+        offline.len()
+    );
+    assert_eq!(offline.len(), 83);
+    assert_eq!(live, offline);
+}

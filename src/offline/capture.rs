@@ -14,8 +14,7 @@ use crate::recorder::RecordedChunk;
 use std::path::PathBuf;
 use std::str::FromStr;
 
-/// Bytes per read: about what one read of a busy serial port returns.
-pub const CAPTURE_READ: usize = 64;
+pub use locd_types::serial_line::READ_BYTES as CAPTURE_READ;
 
 /// `DEVICE=FILE` on the command line.
 #[derive(Clone, Debug, PartialEq)]
@@ -66,17 +65,11 @@ fn baud(config: &Config, device: DeviceKind) -> Option<u32> {
 
 /// `bytes` cut into reads of [`CAPTURE_READ`], each stamped with the arrival of its last byte at `baud`.
 pub fn paced_reads(device: DeviceKind, bytes: &[u8], baud: u32) -> Vec<RecordedChunk> {
-    let seconds_per_byte = 10.0 / f64::from(baud.max(1));
-    let mut end = 0usize;
-    bytes
-        .chunks(CAPTURE_READ)
-        .map(|read| {
-            end += read.len();
-            RecordedChunk {
-                device,
-                t: end as f64 * seconds_per_byte,
-                bytes: read.to_vec(),
-            }
+    locd_types::serial_line::paced_reads(bytes, baud, CAPTURE_READ)
+        .map(|(t, read)| RecordedChunk {
+            device,
+            t,
+            bytes: read.to_vec(),
         })
         .collect()
 }
@@ -120,11 +113,6 @@ mod tests {
 
     #[test]
     fn reads_are_timed_by_the_line_rate_and_merged() {
-        let reads = paced_reads(DeviceKind::Gps, &[0u8; 150], 9600);
-        let sizes: Vec<_> = reads.iter().map(|r| r.bytes.len()).collect();
-        assert_eq!(sizes, [64, 64, 22]);
-        assert!((reads[0].t - 64.0 * 10.0 / 9600.0).abs() < 1e-12);
-        assert!((reads[2].t - 150.0 * 10.0 / 9600.0).abs() < 1e-12);
         let config = Config::parse("[gps]\nbaud = 9600\n[robot]\nbaud = 38400\n", std::path::Path::new("x")).unwrap();
         let dir = std::env::temp_dir().join(format!("locd-capture-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

@@ -8,6 +8,7 @@ pub mod civil;
 pub mod datum;
 pub mod json_lines;
 pub mod measurement;
+pub mod serial_line;
 pub mod truth;
 
 pub use datum::Datum;

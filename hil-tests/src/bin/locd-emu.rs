@@ -7,9 +7,10 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
+use hil_tests::emu::gps_capture::Pace;
 use hil_tests::emu::robot::RobotModel;
 use hil_tests::offline;
-use hil_tests::rig::{Rig, RigOptions};
+use hil_tests::rig::{GpsCapture, Rig, RigOptions};
 use hil_tests::scenario::{Scenario, BUILTIN};
 use locd_types::json_lines::write_json_lines;
 
@@ -49,6 +50,16 @@ struct Cli {
     /// Start a scripted scenario at once instead of when a client first opens the robot.
     #[arg(long)]
     no_wait: bool,
+    /// Play a real receiver's capture (NovAtel binary or ASCII logs, NMEA) on DIR/gps instead of the emulated
+    /// receiver, once, as gpsfake does; the link then stays silent.
+    #[arg(long, value_name = "CAPTURE")]
+    gps_capture: Option<PathBuf>,
+    /// How the capture is paced: at the line's rate (`--gps-baud`), or at the receiver's own epoch times.
+    #[arg(long, value_enum, default_value = "baud", requires = "gps_capture")]
+    pace: Pace,
+    /// The line rate of `--pace baud`.
+    #[arg(long, default_value_t = 115_200, requires = "gps_capture")]
+    gps_baud: u32,
 }
 
 #[derive(Subcommand, Debug)]
@@ -133,6 +144,14 @@ async fn run_live(cli: Cli, dir: PathBuf) -> Result<()> {
         gyro: !cli.no_gyro,
         gps: !cli.no_gps,
         wait_for_open: !cli.no_wait,
+        gps_capture: match &cli.gps_capture {
+            Some(path) => Some(GpsCapture {
+                bytes: std::fs::read(path).with_context(|| format!("reading {}", path.display()))?,
+                pace: cli.pace,
+                baud: cli.gps_baud,
+            }),
+            None => None,
+        },
         ..RigOptions::default()
     };
     let rig = Rig::start(&dir, scenario.as_ref(), options)?;

@@ -432,7 +432,7 @@ impl EmulatedRobot {
         EmulatedRobot::start_rig(dir, Some(scenario), options)
     }
 
-    fn start_rig(
+    pub fn start_rig(
         dir: &Path,
         scenario: Option<&hil_tests::scenario::Scenario>,
         options: hil_tests::rig::RigOptions,
