@@ -117,16 +117,19 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("locd-capture-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("gps"), [1u8; 128]).unwrap();
-        std::fs::write(dir.join("robot"), [2u8; 512]).unwrap();
+        std::fs::write(dir.join("robot"), [2u8; 448]).unwrap();
         let specs = [
             format!("gps={}", dir.join("gps").display()).parse().unwrap(),
             format!("robot={}", dir.join("robot").display()).parse().unwrap(),
         ];
         let merged = capture_chunks(&config, &specs).unwrap();
-        assert_eq!(merged.len(), 2 + 8);
+        assert_eq!(merged.len(), 2 + 7);
         assert!(merged.windows(2).all(|w| w[0].t <= w[1].t));
-        // 128 bytes at 9600 baud end at 133 ms; the robot's 512 at 38400 at the same moment.
-        assert_eq!(merged.last().unwrap().device, DeviceKind::Gps);
+        // The GPS's 128 bytes at 9600 baud end at 133 ms, after the robot's 448 at 38400 (117 ms).
+        let devices: Vec<_> = merged.iter().map(|c| c.device).collect();
+        assert_eq!(devices.last(), Some(&DeviceKind::Gps));
+        assert_eq!(devices.iter().filter(|d| **d == DeviceKind::Gps).count(), 2);
+        assert_eq!(devices[0], DeviceKind::Robot);
         let no_gyro: CaptureSpec = "gyro=/dev/null".parse().unwrap();
         assert!(matches!(
             capture_chunks(&config, &[no_gyro]),
