@@ -291,31 +291,17 @@ fn read_whole_records(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, Rec
 
 fn mcap_error(file: &[u8], path: &Path, source: McapError) -> RecordingError {
     match source {
-        // A cut record: its length runs past the end of the file, or the file ends inside its length.
+        // Every record read lies inside `file` (checked first), so the crate ran out of bytes at its end: a file
+        // cut at a record boundary before the records the crate needs (a header, say).
         McapError::UnexpectedEof | McapError::RecordTooLarge { .. } => RecordingError::Truncated {
             path: path.to_path_buf(),
-            offset: first_cut_record(file),
+            offset: file.len() as u64,
         },
         source => RecordingError::Mcap {
             path: path.to_path_buf(),
             source,
         },
     }
-}
-
-/// Where the first record that runs past the end of `file` starts, found by walking the records' framing (an
-/// opcode byte, a little-endian u64 length, the body) from the magic; the end of the file if none does.
-fn first_cut_record(file: &[u8]) -> u64 {
-    let mut at = mcap::MAGIC.len().min(file.len());
-    while at < file.len() {
-        let Some(len) = file.get(at + 1..at + 9) else { break };
-        let len = u64::from_le_bytes(len.try_into().expect("8 bytes"));
-        match (at as u64 + 9).checked_add(len) {
-            Some(end) if end <= file.len() as u64 => at = end as usize,
-            _ => break,
-        }
-    }
-    at as u64
 }
 
 #[cfg(test)]
