@@ -162,3 +162,67 @@ fn nmea_logs_give_gpsds_positions() {
         );
     }
 }
+
+/// The measurements `locd replay --measurements --config CONFIG ARGS...` prints.
+fn decoded(config: &Path, args: &[String]) -> Vec<Value> {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_locd"))
+        .args(["replay", "--measurements", "--config"])
+        .arg(config)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn robot_gyro_and_gps_captures_decode_as_the_recording_they_were_cut_from() {
+    // The golden recording's bytes, device by device, saved as three raw captures.
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("hil-tests/data/golden");
+    let (config, recording) = (golden.join("config.toml"), golden.join("outdoor-seed3.rec"));
+    let chunks: Vec<_> = locd::recorder::open_recording(&recording)
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    let dir = std::env::temp_dir().join(format!("locd-captures-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut args = Vec::new();
+    for device in locd::devices::DeviceKind::ALL {
+        let bytes: Vec<u8> = chunks
+            .iter()
+            .filter(|c| c.device == device)
+            .flat_map(|c| c.bytes.clone())
+            .collect();
+        let file = dir.join(device.name());
+        std::fs::write(&file, bytes).unwrap();
+        args.extend(["--capture".to_owned(), format!("{device}={}", file.display())]);
+    }
+    let recorded = decoded(&config, &[recording.display().to_string()]);
+    let captured = decoded(&config, &args);
+    // Times come from the line rate, not the daemon's clock; the values are the decoders', device by device.
+    let values = |ms: &[Value], kind: &str, keys: &[&str]| -> Vec<Vec<Value>> {
+        ms.iter()
+            .filter(|m| m["kind"] == kind)
+            .map(|m| keys.iter().map(|k| m[*k].clone()).collect())
+            .collect()
+    };
+    for (kind, keys) in [
+        ("wheels", &["left", "right"][..]),
+        ("gyro", &["rate", "saturated"][..]),
+        ("gps", &["lat", "lon", "sigma", "quality"][..]),
+    ] {
+        let (live, offline) = (values(&recorded, kind, keys), values(&captured, kind, keys));
+        eprintln!(
+            "{kind}: {} from the recording, {} from the capture",
+            live.len(),
+            offline.len()
+        );
+        assert!(live.len() > 50, "{kind}: {}", live.len());
+        assert_eq!(offline, live, "{kind}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
