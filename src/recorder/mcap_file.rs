@@ -291,11 +291,10 @@ fn read_whole_records(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, Rec
 
 fn mcap_error(file: &[u8], path: &Path, source: McapError) -> RecordingError {
     match source {
-        // Every record read lies inside `file` (checked first), so the crate ran out of bytes at its end: a file
-        // cut at a record boundary before the records the crate needs (a header, say).
+        // A cut record: its length runs past the end of the file, or the file ends inside its length.
         McapError::UnexpectedEof | McapError::RecordTooLarge { .. } => RecordingError::Truncated {
             path: path.to_path_buf(),
-            offset: file.len() as u64,
+            offset: super::mcap_framing::first_cut_record(file),
         },
         source => RecordingError::Mcap {
             path: path.to_path_buf(),
@@ -355,7 +354,7 @@ mod tests {
         let good: Vec<_> = items.iter().filter_map(|i| i.as_ref().ok()).cloned().collect();
         assert_eq!(good, chunks());
         assert!(
-            matches!(items.last(), Some(Err(RecordingError::Truncated { offset: o, .. })) if *o == end as u64),
+            matches!(items.last(), Some(Err(RecordingError::Truncated { offset, .. })) if *offset == end as u64),
             "{:?}",
             items.last()
         );

@@ -81,6 +81,14 @@ pub fn check(file: &[u8]) -> Framing {
     Framing::Whole
 }
 
+/// Where the first record that runs past the end of `file` starts; the end of the file if none does.
+pub fn first_cut_record(file: &[u8]) -> u64 {
+    match check(file) {
+        Framing::Cut { at } => at as u64,
+        Framing::Whole | Framing::BadChunk { .. } => file.len() as u64,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
