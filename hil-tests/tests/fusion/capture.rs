@@ -20,20 +20,9 @@ fn captured_fixes(capture: &Path) -> Vec<Value> {
     std::fs::create_dir_all(&dir).unwrap();
     let config = dir.join("locd.toml");
     std::fs::write(&config, "[gps]\nbaud = 115200\nsetup = false\n").unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_locd"))
-        .args(["replay", "--measurements", "--config"])
-        .arg(&config)
-        .arg("--capture")
-        .arg(format!("gps={}", capture.display()))
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str::<Value>(l).unwrap())
-        .inspect(|m| assert_eq!(m["kind"], "gps", "{m}"))
-        .collect()
+    let fixes = decoded(&config, &["--capture".to_owned(), format!("gps={}", capture.display())]);
+    assert!(fixes.iter().all(|m| m["kind"] == "gps"));
+    fixes
 }
 
 /// The fixes the driver alone makes of `capture`, as its capture tests do (framer, decoder, one fix per epoch),
