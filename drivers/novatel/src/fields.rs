@@ -3,6 +3,26 @@
 
 use crate::enums::{Datum, InsStatus, PositionType, SolutionStatus};
 
+/// A binary `float` field as the number the receiver meant: the f64 nearest to the shortest decimal that reads back
+/// as `x`. A float32 carries about seven significant digits; widening it bit for bit instead would hand on digits
+/// the receiver never had (a sigma of 0.8 m as 0.800000011920929), and they would show in every figure built on it.
+pub fn decimal_f64(x: f32) -> f64 {
+    if !x.is_finite() {
+        return f64::from(x);
+    }
+    // `Display` for f32 writes the shortest decimal that reads back as the same f32; 48 bytes hold any of them.
+    let mut text = [0u8; 48];
+    let mut cursor = std::io::Cursor::new(&mut text[..]);
+    if std::io::Write::write_fmt(&mut cursor, format_args!("{x}")).is_err() {
+        return f64::from(x);
+    }
+    let written = cursor.position() as usize;
+    std::str::from_utf8(&text[..written])
+        .ok()
+        .and_then(|decimal| decimal.parse().ok())
+        .unwrap_or(f64::from(x))
+}
+
 /// Why a frame that passed its checksum could not be decoded into a typed log.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum DecodeError {
@@ -253,5 +273,28 @@ mod tests {
         assert!(r.u32(0).is_err());
         assert!(r.u8(usize::MAX).is_err());
         assert!(BinReader::new("X", &[1], 2).is_err());
+    }
+
+    #[test]
+    fn float_fields_read_as_the_decimals_they_hold() {
+        assert_eq!(f64::from(0.8f32), 0.800000011920929);
+        assert_eq!(decimal_f64(0.8), 0.8);
+        assert_eq!(decimal_f64(-17.3), -17.3);
+        assert_eq!(decimal_f64(0.0), 0.0);
+        assert_eq!(decimal_f64(1.0e-7), 1.0e-7);
+        assert_eq!(decimal_f64(f32::MAX), 3.4028235e38);
+        assert_eq!(decimal_f64(f32::MIN_POSITIVE), 1.1754944e-38);
+        assert!(decimal_f64(f32::NAN).is_nan());
+        assert_eq!(decimal_f64(f32::INFINITY), f64::INFINITY);
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn the_decimal_reads_back_as_the_same_float(bits in proptest::prelude::any::<u32>()) {
+            let x = f32::from_bits(bits);
+            if x.is_finite() {
+                proptest::prop_assert_eq!(decimal_f64(x) as f32, x);
+            }
+        }
     }
 }

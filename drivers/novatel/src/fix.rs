@@ -10,6 +10,7 @@
 //! still aligning never hides the receiver's fix.
 
 use crate::enums::{InsStatus, PositionType, SolutionStatus};
+use crate::fields::decimal_f64;
 use crate::header::LogHeader;
 use crate::message::Message;
 use crate::nmea_sentences::NmeaMessage;
@@ -204,8 +205,8 @@ impl FixAssembler {
                 self.push_oem_position(h, t, PART_POSITION, position, |f| {
                     f.satellites_used = Some(p.tail.satellites_in_solution as u32);
                     f.satellites_tracked = Some(p.tail.satellites_tracked as u32);
-                    f.diff_age = Some(p.tail.diff_age as f64);
-                    f.solution_age = Some(p.tail.solution_age as f64);
+                    f.diff_age = Some(decimal_f64(p.tail.diff_age));
+                    f.solution_age = Some(decimal_f64(p.tail.solution_age));
                 })
             }
             Message::InsPvaX(h, p) => {
@@ -295,7 +296,7 @@ impl FixAssembler {
     ) -> Vec<Fix> {
         self.last_oem_position = Some(t);
         self.oem.add(Some(EpochKey::Gps(h.week, h.milliseconds)), part, |f| {
-            let [lat_sigma, lon_sigma, height_sigma] = position.sigmas.map(f64::from);
+            let [lat_sigma, lon_sigma, height_sigma] = position.sigmas.map(decimal_f64);
             let sigma = horizontal_rms(lat_sigma, lon_sigma);
             let replaces = match (f.valid, position.valid) {
                 (false, _) => true,
@@ -311,7 +312,7 @@ impl FixAssembler {
                 f.lat = valid.then_some(position.lat);
                 f.lon = valid.then_some(position.lon);
                 f.height_msl = valid.then_some(position.height_msl);
-                f.undulation = Some(position.undulation as f64);
+                f.undulation = Some(decimal_f64(position.undulation));
                 f.lat_sigma = Some(lat_sigma);
                 f.lon_sigma = Some(lon_sigma);
                 f.height_sigma = Some(height_sigma);
@@ -333,11 +334,11 @@ impl FixAssembler {
                     f.valid = g.quality != 0 && g.lat.is_some() && g.lon.is_some();
                     f.lat = g.lat.filter(|_| f.valid);
                     f.lon = g.lon.filter(|_| f.valid);
-                    f.height_msl = g.altitude_msl.map(f64::from);
-                    f.undulation = g.geoid_separation.map(f64::from);
+                    f.height_msl = g.altitude_msl;
+                    f.undulation = g.geoid_separation;
                     f.satellites_used = g.satellites;
-                    f.hdop = g.hdop.map(f64::from);
-                    f.diff_age = g.diff_age.map(f64::from);
+                    f.hdop = g.hdop;
+                    f.diff_age = g.diff_age;
                 }),
                 None => Vec::new(),
             },
@@ -347,17 +348,17 @@ impl FixAssembler {
                     f.utc_time = r.time;
                     f.utc_date = r.date;
                     if r.valid {
-                        f.speed = r.speed_knots.map(|k| k as f64 * KNOT);
-                        f.track = r.track.map(f64::from);
+                        f.speed = r.speed_knots.map(|k| k * KNOT);
+                        f.track = r.track;
                     }
                 }),
                 None => Vec::new(),
             },
             NmeaMessage::Gst(g) => match key(g.time) {
                 Some(k) => self.nmea.add(Some(k), PART_SIGMA, |f| {
-                    f.lat_sigma = g.lat_sigma.map(f64::from);
-                    f.lon_sigma = g.lon_sigma.map(f64::from);
-                    f.height_sigma = g.alt_sigma.map(f64::from);
+                    f.lat_sigma = g.lat_sigma;
+                    f.lon_sigma = g.lon_sigma;
+                    f.height_sigma = g.alt_sigma;
                 }),
                 None => Vec::new(),
             },
@@ -371,12 +372,12 @@ impl FixAssembler {
             },
             NmeaMessage::Vtg(v) => self.nmea.add(None, PART_VTG, |f| {
                 if f.speed.is_none() {
-                    f.speed = v.speed_knots.map(|k| k as f64 * KNOT);
-                    f.track = v.track.map(f64::from);
+                    f.speed = v.speed_knots.map(|k| k * KNOT);
+                    f.track = v.track;
                 }
             }),
             NmeaMessage::Gsa(g) => self.nmea.add(None, PART_DOP, |f| {
-                f.hdop = f.hdop.or(g.hdop.map(f64::from));
+                f.hdop = f.hdop.or(g.hdop);
                 if f.satellites_used.is_none() && !g.prns.is_empty() {
                     f.satellites_used = Some(g.prns.len() as u32);
                 }

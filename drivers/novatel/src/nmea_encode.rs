@@ -71,7 +71,7 @@ impl Rmc {
 impl Gst {
     /// `$<talker>GST,...*hh`.
     pub fn to_sentence(&self, talker: &str) -> String {
-        let f = |v: Option<f32>| opt(v, |x| format!("{x:.2}"));
+        let f = |v: Option<f64>| opt(v, |x| format!("{x:.2}"));
         with_checksum(&format!(
             "{talker}GST,{},{},{},{},{},{},{},{}",
             opt(self.time, nmea_time),
@@ -89,7 +89,7 @@ impl Gst {
 impl Vtg {
     /// `$<talker>VTG,...*hh`; mode A when a speed is given, N otherwise.
     pub fn to_sentence(&self, talker: &str) -> String {
-        let knots = self.speed_knots.map(f64::from);
+        let knots = self.speed_knots;
         with_checksum(&format!(
             "{talker}VTG,{},T,,M,{},N,{},K,{}",
             opt(self.track, |t| format!("{t:.1}")),

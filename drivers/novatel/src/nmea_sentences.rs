@@ -24,13 +24,13 @@ pub struct Gga {
     /// 9 NovAtel SBAS.
     pub quality: u8,
     pub satellites: Option<u32>,
-    pub hdop: Option<f32>,
+    pub hdop: Option<f64>,
     /// Height above mean sea level, metres.
-    pub altitude_msl: Option<f32>,
+    pub altitude_msl: Option<f64>,
     /// Geoid separation (geoid minus ellipsoid), metres.
-    pub geoid_separation: Option<f32>,
+    pub geoid_separation: Option<f64>,
     /// Age of differential corrections, seconds.
-    pub diff_age: Option<f32>,
+    pub diff_age: Option<f64>,
 }
 
 /// RMC: recommended minimum data.
@@ -43,9 +43,9 @@ pub struct Rmc {
     pub valid: bool,
     pub lat: Option<f64>,
     pub lon: Option<f64>,
-    pub speed_knots: Option<f32>,
+    pub speed_knots: Option<f64>,
     /// Degrees clockwise from true north.
-    pub track: Option<f32>,
+    pub track: Option<f64>,
 }
 
 /// GSA: DOPs and satellites used.
@@ -54,29 +54,29 @@ pub struct Gsa {
     /// 1 no fix, 2 2D, 3 3D.
     pub fix_mode: u8,
     pub prns: Vec<u32>,
-    pub pdop: Option<f32>,
-    pub hdop: Option<f32>,
-    pub vdop: Option<f32>,
+    pub pdop: Option<f64>,
+    pub hdop: Option<f64>,
+    pub vdop: Option<f64>,
 }
 
 /// GST: pseudorange error statistics (1-sigma, metres).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Gst {
     pub time: Option<f64>,
-    pub rms: Option<f32>,
-    pub semi_major: Option<f32>,
-    pub semi_minor: Option<f32>,
-    pub orientation: Option<f32>,
-    pub lat_sigma: Option<f32>,
-    pub lon_sigma: Option<f32>,
-    pub alt_sigma: Option<f32>,
+    pub rms: Option<f64>,
+    pub semi_major: Option<f64>,
+    pub semi_minor: Option<f64>,
+    pub orientation: Option<f64>,
+    pub lat_sigma: Option<f64>,
+    pub lon_sigma: Option<f64>,
+    pub alt_sigma: Option<f64>,
 }
 
 /// VTG: track and ground speed.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Vtg {
-    pub track: Option<f32>,
-    pub speed_knots: Option<f32>,
+    pub track: Option<f64>,
+    pub speed_knots: Option<f64>,
 }
 
 /// ZDA: UTC date and time.

@@ -301,8 +301,8 @@ fn isync_epochs_merge_gga_rmc_gst_into_one_fix() {
     assert_eq!(f.gga_quality, Some(2));
     assert_eq!(f.satellites_used, Some(12));
     assert_eq!(f.utc_date, Some((2016, 2, 3)));
-    assert_eq!(f.lat_sigma, Some(0.7f32 as f64));
-    assert_eq!(f.lon_sigma, Some(0.49f32 as f64));
+    assert_eq!(f.lat_sigma, Some(0.7));
+    assert_eq!(f.lon_sigma, Some(0.49));
     assert!((f.speed.unwrap() - 0.048 * novatel::fix::KNOT).abs() < 1e-6);
     // One fix per epoch, never two.
     let times: Vec<_> = fixes.iter().filter_map(|f| f.utc_time).collect();
@@ -457,6 +457,6 @@ fn an_aligning_ins_logged_before_bestpos_does_not_hide_its_fix() {
     for (fix, (_, p)) in ins_fixes.iter().zip(&bestpos) {
         assert_eq!(fix.position_type, Some(p.position_type));
         assert_eq!(fix.solution_status, Some(p.solution_status));
-        assert_eq!(fix.lat_sigma, Some(p.lat_sigma as f64));
+        assert_eq!(fix.lat_sigma, Some(novatel::fields::decimal_f64(p.lat_sigma)));
     }
 }

@@ -9,6 +9,11 @@ use novatel::crc32::xor8;
 use novatel::framer::{Frame, Framer};
 use novatel::nmea_sentences::{decode, Gga, Gsa, Gst, Gsv, NmeaMessage, Rmc, Vtg, Zda};
 
+/// The reference parser reads decimal fields into f32, ours into f64: its value as the decimal it holds.
+fn decimal(x: Option<f32>) -> Option<f64> {
+    x.map(novatel::fields::decimal_f64)
+}
+
 fn reference(sentence: &str) -> Result<NmeaMessage, String> {
     let err = |reason: String| reason;
     let Some(inner) = sentence
@@ -49,9 +54,9 @@ fn reference(sentence: &str) -> Result<NmeaMessage, String> {
                     lon: g.longitude,
                     quality,
                     satellites: g.fix_satellites,
-                    hdop: g.hdop,
-                    altitude_msl: g.altitude,
-                    geoid_separation: g.geoid_separation,
+                    hdop: decimal(g.hdop),
+                    altitude_msl: decimal(g.altitude),
+                    geoid_separation: decimal(g.geoid_separation),
                     diff_age,
                 })),
                 other => Err(err(format!("unexpected {other:?}"))),
@@ -68,8 +73,8 @@ fn reference(sentence: &str) -> Result<NmeaMessage, String> {
                     || r.status_of_fix == nmea::sentences::rmc::RmcStatusOfFix::Differential,
                 lat: r.lat,
                 lon: r.lon,
-                speed_knots: r.speed_over_ground,
-                track: r.true_course,
+                speed_knots: decimal(r.speed_over_ground),
+                track: decimal(r.true_course),
             })),
             other => Err(err(format!("unexpected {other:?}"))),
         },
@@ -81,29 +86,29 @@ fn reference(sentence: &str) -> Result<NmeaMessage, String> {
                     nmea::sentences::gsa::GsaMode2::Fix3D => 3,
                 },
                 prns: g.fix_sats_prn.iter().copied().collect(),
-                pdop: g.pdop,
-                hdop: g.hdop,
-                vdop: g.vdop,
+                pdop: decimal(g.pdop),
+                hdop: decimal(g.hdop),
+                vdop: decimal(g.vdop),
             })),
             other => Err(err(format!("unexpected {other:?}"))),
         },
         "GST" => match parse(sentence)? {
             nmea::ParseResult::GST(g) => Ok(NmeaMessage::Gst(Gst {
                 time: g.time.map(seconds_of_day),
-                rms: g.rms_sd,
-                semi_major: g.ellipse_semi_major_sd,
-                semi_minor: g.ellipse_semi_minor_sd,
-                orientation: g.err_ellipse_orientation,
-                lat_sigma: g.lat_sd,
-                lon_sigma: g.long_sd,
-                alt_sigma: g.alt_sd,
+                rms: decimal(g.rms_sd),
+                semi_major: decimal(g.ellipse_semi_major_sd),
+                semi_minor: decimal(g.ellipse_semi_minor_sd),
+                orientation: decimal(g.err_ellipse_orientation),
+                lat_sigma: decimal(g.lat_sd),
+                lon_sigma: decimal(g.long_sd),
+                alt_sigma: decimal(g.alt_sd),
             })),
             other => Err(err(format!("unexpected {other:?}"))),
         },
         "VTG" => match parse(sentence)? {
             nmea::ParseResult::VTG(v) => Ok(NmeaMessage::Vtg(Vtg {
-                track: v.true_course,
-                speed_knots: v.speed_over_ground,
+                track: decimal(v.true_course),
+                speed_knots: decimal(v.speed_over_ground),
             })),
             other => Err(err(format!("unexpected {other:?}"))),
         },

@@ -501,9 +501,9 @@ fn gga(obs: &GpsObservation, f: &FixValues, utc: UtcTime) -> String {
         quality: if ok { 1 } else { 0 },
         satellites: Some(obs.satellites_used as u32),
         // HDOP as if the user range error were 1 m.
-        hdop: ok.then_some(obs.reported_sigma.max(0.5) as f32),
-        altitude_msl: ok.then_some(f.height_msl as f32),
-        geoid_separation: ok.then_some(f.undulation as f32),
+        hdop: ok.then_some(obs.reported_sigma.max(0.5)),
+        altitude_msl: ok.then_some(f.height_msl),
+        geoid_separation: ok.then_some(f.undulation),
         diff_age: None,
     }
     .to_sentence("GP")
@@ -517,23 +517,23 @@ fn rmc(obs: &GpsObservation, f: &FixValues, utc: UtcTime) -> String {
         valid: ok,
         lat: ok.then_some(f.lat),
         lon: ok.then_some(f.lon),
-        speed_knots: ok.then_some((f.speed / novatel::fix::KNOT) as f32),
-        track: ok.then_some(f.track as f32),
+        speed_knots: ok.then_some(f.speed / novatel::fix::KNOT),
+        track: ok.then_some(f.track),
     }
     .to_sentence("GP")
 }
 
 fn gst(obs: &GpsObservation, utc: UtcTime) -> String {
-    let s = obs.reported_sigma as f32;
+    let s = obs.reported_sigma;
     Gst {
         time: Some(utc.seconds),
-        rms: Some(s * std::f32::consts::SQRT_2),
+        rms: Some(s * std::f64::consts::SQRT_2),
         semi_major: Some(s),
         semi_minor: Some(s),
         orientation: Some(0.0),
         lat_sigma: Some(s),
         lon_sigma: Some(s),
-        alt_sigma: Some(obs.reported_height_sigma as f32),
+        alt_sigma: Some(obs.reported_height_sigma),
     }
     .to_sentence("GP")
 }
@@ -541,8 +541,8 @@ fn gst(obs: &GpsObservation, utc: UtcTime) -> String {
 fn vtg(obs: &GpsObservation, f: &FixValues) -> String {
     let ok = obs.regime != GpsRegime::Outage;
     Vtg {
-        track: ok.then_some(f.track as f32),
-        speed_knots: ok.then_some((f.speed / novatel::fix::KNOT) as f32),
+        track: ok.then_some(f.track),
+        speed_knots: ok.then_some(f.speed / novatel::fix::KNOT),
     }
     .to_sentence("GP")
 }
@@ -642,7 +642,7 @@ mod tests {
                 "north: {:?}",
                 f.track
             );
-            assert_eq!(f.horizontal_sigma(), Some(0.8f32 as f64));
+            assert_eq!(f.horizontal_sigma(), Some(0.8));
         }
         let rms = (sq / (2.0 * fixes.len() as f64)).sqrt();
         assert!(rms > 0.1 && rms < 2.5, "per-axis rms {rms}");
