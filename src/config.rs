@@ -121,6 +121,15 @@ impl Validate for ServerConfig {
                 format!("{tcp} is not a loopback address: the protocol has no authentication, so TCP is loopback only")
             });
         }
+        // gpsd's clients hold the release in 64 bytes with its NUL.
+        let release_ok =
+            (1..64).contains(&self.gpsd_release.len()) && self.gpsd_release.bytes().all(|b| b.is_ascii_graphic());
+        check.require("gpsd_release", release_ok, || {
+            format!(
+                "{:?} is not a release: 1 to 63 printable ASCII characters without spaces, such as \"3.22\"",
+                self.gpsd_release
+            )
+        });
         check.range("max_clients", self.max_clients, 1, 10_000, "clients");
         check.range("max_tcp_clients", self.max_tcp_clients, 1, 10_000, "clients");
         check.range("idle_timeout_s", self.idle_timeout_s, 1, 86_400, "s");
@@ -278,6 +287,11 @@ mod tests {
         assert_eq!((e.line, e.key.as_deref()), (Some(3), Some("server.tcp")), "{e}");
         let e = err("[server]\nmax_clients = 0\n");
         assert_eq!(e.key.as_deref(), Some("server.max_clients"));
+        let e = err("[server]\ngpsd_release = \"3 22\"\n");
+        assert_eq!((e.line, e.key.as_deref()), (Some(2), Some("server.gpsd_release")), "{e}");
+        assert!(e.message.contains("is not a release"), "{e}");
+        let ok = Config::parse("[server]\ngpsd_release = \"3.25\"\n", Path::new("x")).unwrap();
+        assert_eq!(ok.server.gpsd_release, "3.25");
     }
 
     #[test]

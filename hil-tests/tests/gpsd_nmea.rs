@@ -1,8 +1,7 @@
 //! Does real GPS software accept the emulator's NMEA? Debian's gpsd reads the emulated receiver's GGA/RMC/GST/VTG
 //! from its pty and must report TPVs with a 3D fix at the emulated position and the emulated UTC time.
 //!
-//! Ignored by default: it needs `gpsd` and `gpspipe` (apt-get install gpsd gpsd-clients) and a free TCP port.
-//! Run with `cargo test --test gpsd_nmea -- --ignored --nocapture`.
+//! It needs Debian's `gpsd` and `gpspipe` (apt-get install gpsd gpsd-clients; `.ci/run` installs them).
 
 use std::os::unix::fs::PermissionsExt;
 use std::path::PathBuf;
@@ -36,7 +35,6 @@ impl Drop for Child {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs gpsd and gpspipe installed"]
 async fn gpsd_decodes_the_emulators_nmea_into_correct_tpv() {
     let dir = scratch_dir();
     let datum = Datum::default();

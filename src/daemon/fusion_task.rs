@@ -14,6 +14,7 @@ use crate::pose::Pose;
 use crate::protocol::reply::EstimatorReport;
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::protocol::tpv::TrackOverGround;
+use crate::protocol::tpv_cadence::TpvCadence;
 use crate::recorder::Recorder;
 use crate::server::MarkQuery;
 use std::collections::BTreeMap;
@@ -84,6 +85,7 @@ impl<F: Fusion> FusionTask<F> {
         let mut seq = 0u64;
         let mut handled = 0u64;
         let mut track = TrackOverGround::default();
+        let mut tpv = TpvCadence::default();
         let mut health = self.device_states();
         // With no device configured (or all device tasks gone) there is no sender; keep serving the last pose.
         let mut measurements_open = true;
@@ -119,14 +121,14 @@ impl<F: Fusion> FusionTask<F> {
                         measurements_open = false;
                         continue;
                     };
-                    handled += self.handle(m);
+                    handled += self.handle(m, &mut tpv);
                     for _ in 1..BATCH {
                         let Ok(m) = self.measurements.try_recv() else { break };
-                        handled += self.handle(m);
+                        handled += self.handle(m, &mut tpv);
                     }
                     health = self.device_states();
                     seq += 1;
-                    self.publish(seq, &health, &mut track);
+                    self.publish(seq, &health, &mut track, &mut tpv);
                     if last_report.elapsed() >= TICK {
                         last_report = tokio::time::Instant::now();
                         self.refresh_report(handled, &mut reported);
@@ -137,7 +139,7 @@ impl<F: Fusion> FusionTask<F> {
                     if now != health {
                         health = now;
                         seq += 1;
-                        self.publish(seq, &health, &mut track);
+                        self.publish(seq, &health, &mut track, &mut tpv);
                     }
                 }
                 q = self.queries.recv() => {
@@ -151,7 +153,7 @@ impl<F: Fusion> FusionTask<F> {
                     if now != health {
                         health = now;
                         seq += 1;
-                        self.publish(seq, &health, &mut track);
+                        self.publish(seq, &health, &mut track, &mut tpv);
                     }
                     last_report = tokio::time::Instant::now();
                     self.refresh_report(handled, &mut reported);
@@ -180,12 +182,15 @@ impl<F: Fusion> FusionTask<F> {
     }
 
     /// Records the batch's chunk, then handles its measurements; returns how many.
-    fn handle(&mut self, batch: DeviceBatch) -> u64 {
+    fn handle(&mut self, batch: DeviceBatch, tpv: &mut TpvCadence) -> u64 {
         if let (Some(recorder), Some(chunk)) = (&self.recorder, batch.chunk) {
             recorder.record(chunk);
         }
         let n = batch.measurements.len() as u64;
         for m in batch.measurements {
+            if matches!(m, Measurement::Gps(_)) {
+                tpv.epoch();
+            }
             self.fusion.handle(&m);
             if let Some(log) = &self.log {
                 let _ = log.send(m);
@@ -204,7 +209,13 @@ impl<F: Fusion> FusionTask<F> {
             .collect()
     }
 
-    fn publish(&self, seq: u64, health: &BTreeMap<DeviceKind, DeviceState>, track: &mut TrackOverGround) {
+    fn publish(
+        &self,
+        seq: u64,
+        health: &BTreeMap<DeviceKind, DeviceState>,
+        track: &mut TrackOverGround,
+        tpv: &mut TpvCadence,
+    ) {
         let pose = self.fusion.pose();
         let course = match &pose.global {
             Some(g) => track.update(g.lat, g.lon),
@@ -216,6 +227,7 @@ impl<F: Fusion> FusionTask<F> {
         let wall = self.wall_time_of(pose.t);
         let mut snapshot = PoseSnapshot::new(seq, pose, health.clone(), Some(wall), course);
         snapshot.datum = self.fusion.datum();
+        snapshot.tpv_due = tpv.pose(snapshot.pose.t);
         self.pose.send_replace(Arc::new(snapshot));
     }
 

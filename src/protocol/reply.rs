@@ -3,7 +3,7 @@
 //! Every optional or float field is an `Option` skipped when `None`, and floats pass through [`finite`], so no reply
 //! can contain `null` (gpsd's rule, which its clients rely on).
 
-use super::{finite, PROTO_MAJOR, PROTO_MINOR};
+use super::{finite, GPSD_PROTO_MAJOR, GPSD_PROTO_MINOR, PROTO_MAJOR, PROTO_MINOR};
 use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::devices::DeviceKind;
 use crate::landmarks::Landmark;
@@ -59,11 +59,24 @@ impl Reply {
         })
     }
 
+    /// locd's VERSION, on the Unix socket.
     pub fn version() -> Reply {
         Reply::Version(VersionReply {
-            release: env!("CARGO_PKG_VERSION"),
+            release: env!("CARGO_PKG_VERSION").to_string(),
+            rev: None,
             proto_major: PROTO_MAJOR,
             proto_minor: PROTO_MINOR,
+        })
+    }
+
+    /// The VERSION of the gpsd-compatible listener: gpsd's protocol version, `release` the gpsd release whose
+    /// protocol it speaks (cgps compares it with its own), and `rev`, gpsd's free-form revision, naming locd.
+    pub fn gpsd_version(release: &str) -> Reply {
+        Reply::Version(VersionReply {
+            release: release.to_string(),
+            rev: Some(concat!("locd ", env!("CARGO_PKG_VERSION")).to_string()),
+            proto_major: GPSD_PROTO_MAJOR,
+            proto_minor: GPSD_PROTO_MINOR,
         })
     }
 }
@@ -71,8 +84,11 @@ impl Reply {
 /// Sent once on connect.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct VersionReply {
-    /// locd's version.
-    pub release: &'static str,
+    /// locd's version; on the gpsd-compatible listener, the gpsd release it follows.
+    pub release: String,
+    /// On the gpsd-compatible listener: locd and its version.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rev: Option<String>,
     pub proto_major: u32,
     pub proto_minor: u32,
 }
@@ -228,6 +244,9 @@ pub struct WatchReply {
     /// At most this many objects per second; absent means every update.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rate: Option<f64>,
+    /// Which poses bear a TPV (present while TPVs are streamed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tpv: Option<crate::protocol::request::TpvEvery>,
 }
 
 /// One device in `?STATUS;`.

@@ -53,6 +53,20 @@ pub struct WatchRequest {
     /// At most this many objects per second (0.1 to 1000).
     #[serde(default)]
     pub rate: Option<f64>,
+    /// Which poses bear a TPV: one per receiver epoch, as gpsd sends (the default), or every pose.
+    #[serde(default)]
+    pub tpv: Option<TpvEvery>,
+}
+
+/// The `tpv` option of `?WATCH=`: which poses a TPV stream reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TpvEvery {
+    /// One TPV per receiver epoch (once a second of dead reckoning without one): gpsd's cadence.
+    #[default]
+    Epoch,
+    /// A TPV with every pose update (100 Hz and more with the gyro).
+    Pose,
 }
 
 /// What `?WATCH` leaves a connection streaming.
@@ -62,6 +76,8 @@ pub struct WatchState {
     pub tpv: bool,
     /// Objects per second at most; `None` is every update.
     pub rate: Option<f64>,
+    /// Which poses bear a TPV.
+    pub tpv_every: TpvEvery,
 }
 
 impl WatchState {
@@ -83,6 +99,7 @@ impl WatchState {
             pose,
             tpv,
             rate: request.rate.or(self.rate),
+            tpv_every: request.tpv.unwrap_or(self.tpv_every),
         }
     }
 }
@@ -311,7 +328,8 @@ mod tests {
             WatchState {
                 pose: true,
                 tpv: false,
-                rate: Some(10.0)
+                rate: Some(10.0),
+                tpv_every: TpvEvery::Epoch,
             }
         );
         // What gpspipe -w, cgps and the python gps module send.
@@ -321,9 +339,22 @@ mod tests {
             WatchState {
                 pose: false,
                 tpv: true,
-                rate: None
+                rate: None,
+                tpv_every: TpvEvery::Epoch,
             }
         );
+        let every_pose = off.apply(&req(r#"?WATCH={"enable":true,"json":true,"tpv":"pose"}"#));
+        assert_eq!((every_pose.tpv, every_pose.tpv_every), (true, TpvEvery::Pose));
+        // A later change that does not name the cadence keeps it; one that does, changes it.
+        assert_eq!(every_pose.apply(&req(r#"?WATCH={"rate":5}"#)).tpv_every, TpvEvery::Pose);
+        assert_eq!(
+            every_pose.apply(&req(r#"?WATCH={"tpv":"epoch"}"#)).tpv_every,
+            TpvEvery::Epoch
+        );
+        assert!(matches!(
+            parse_request(br#"?WATCH={"json":true,"tpv":"sometimes"}"#),
+            Err(RequestError::BadArgument { name: "WATCH", .. })
+        ));
         let both = off.apply(&req(r#"?WATCH={"enable":true,"json":true,"pose":true}"#));
         assert!(both.pose && both.tpv);
         assert_eq!(native.apply(&req(r#"?WATCH={"enable":false}"#)), WatchState::default());

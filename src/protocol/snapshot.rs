@@ -25,6 +25,9 @@ pub struct PoseSnapshot {
     pub seq: u64,
     /// The datum of the estimator's global frame, once there is one.
     pub datum: Option<Datum>,
+    /// Poses so far that bear a gpsd TPV (see [`super::tpv_cadence`]): a gpsd stream sends this pose's TPV when the
+    /// count differs from the one it last sent.
+    pub tpv_due: u64,
     /// ISO 8601 UTC time of the pose, when the wall clock gave one.
     time: Option<String>,
     /// Track over ground for the TPV line, degrees.
@@ -47,6 +50,7 @@ impl PoseSnapshot {
             devices,
             seq,
             datum: None,
+            tpv_due: 0,
             time: wall.and_then(iso8601_utc),
             track,
             pose_line: OnceLock::new(),

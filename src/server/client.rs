@@ -6,7 +6,7 @@ use super::log_rate::with_unlogged;
 use super::nav_requests::{self, NavSession};
 use super::{MarkQuery, Shared};
 use crate::protocol::reply::{DeviceReport, DeviceSummary, DevicesReply, MarksReply, Reply, StatusReply, WatchReply};
-use crate::protocol::request::{looks_like_http, parse_request, Request, RequestError, WatchState};
+use crate::protocol::request::{looks_like_http, parse_request, Request, RequestError, TpvEvery, WatchState};
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::protocol::MAX_REQUEST_LEN;
 use bytes::Bytes;
@@ -111,6 +111,7 @@ async fn serve<S>(
         pose: shared.sources.pose.clone(),
         watch: WatchState::default(),
         last_sent: None,
+        tpv_sent: None,
         timeout: shared.limits.write_timeout,
     };
     let mut writer = tokio::spawn(writer.run(cancel.clone()));
@@ -169,6 +170,8 @@ struct Writer<W> {
     pose: watch::Receiver<Arc<PoseSnapshot>>,
     watch: WatchState,
     last_sent: Option<Instant>,
+    /// The snapshot's `tpv_due` when this client's last TPV went out.
+    tpv_sent: Option<u64>,
     timeout: Duration,
 }
 
@@ -233,6 +236,9 @@ impl<W: AsyncWrite + Unpin> Writer<W> {
     /// for the next update.
     async fn rewatch(&mut self, state: WatchState) -> Result<(), WriteEnd> {
         let was = std::mem::replace(&mut self.watch, state);
+        if state.tpv && !was.tpv {
+            self.tpv_sent = None;
+        }
         if state.enabled() && !was.enabled() {
             if self.pose.borrow().seq > 0 {
                 return self.stream_latest().await;
@@ -249,13 +255,20 @@ impl<W: AsyncWrite + Unpin> Writer<W> {
         (next > Instant::now()).then_some(next)
     }
 
+    /// Writes the newest snapshot's lines this client streams: its POSE, and its TPV if the snapshot bears one
+    /// (every pose, or one per receiver epoch as gpsd sends; a stream that starts begins with one).
     async fn stream_latest(&mut self) -> Result<(), WriteEnd> {
         let snapshot = self.pose.borrow_and_update().clone();
+        let tpv = self.watch.tpv && (self.watch.tpv_every == TpvEvery::Pose || self.tpv_sent != Some(snapshot.tpv_due));
+        if !(self.watch.pose || tpv) {
+            return Ok(());
+        }
         self.last_sent = Some(Instant::now());
         if self.watch.pose {
             self.write(&snapshot.pose_line()).await?;
         }
-        if self.watch.tpv {
+        if tpv {
+            self.tpv_sent = Some(snapshot.tpv_due);
             self.write(&snapshot.tpv_line()).await?;
         }
         Ok(())
@@ -276,7 +289,7 @@ struct Connection<'a> {
 impl Connection<'_> {
     async fn run<R: AsyncRead + Unpin>(&mut self, read_half: R, cancel: &CancellationToken) -> End {
         let mut reader = LineReader::new(read_half, MAX_REQUEST_LEN + 2);
-        if let Err(end) = self.send(Reply::version().to_line()) {
+        if let Err(end) = self.send(self.version_line()) {
             return end;
         }
         let idle = self.shared.limits.idle_timeout;
@@ -298,6 +311,14 @@ impl Connection<'_> {
             if let Err(end) = step {
                 return end;
             }
+        }
+    }
+
+    /// The VERSION line: locd's on the Unix socket, gpsd's on the gpsd-compatible TCP listener.
+    fn version_line(&self) -> Bytes {
+        match self.access {
+            Access::Full => Reply::version().to_line(),
+            Access::ReadOnly => self.shared.gpsd_version.clone(),
         }
     }
 
@@ -363,7 +384,7 @@ impl Connection<'_> {
     async fn answer(&mut self, request: Request) -> Result<Bytes, End> {
         let sources = &self.shared.sources;
         Ok(match request {
-            Request::Version => Reply::version().to_line(),
+            Request::Version => self.version_line(),
             Request::Pose => sources.pose.borrow().pose_line(),
             Request::Watch(change) => {
                 let was = self.watch;
@@ -375,6 +396,7 @@ impl Connection<'_> {
                     pose: self.watch.pose,
                     json: self.watch.tpv,
                     rate: self.watch.rate,
+                    tpv: self.watch.tpv.then_some(self.watch.tpv_every),
                 })
                 .to_line();
                 if self.watch != was {

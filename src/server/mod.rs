@@ -50,6 +50,8 @@ pub struct ServerConfig {
     pub group: Option<String>,
     /// Optional loopback TCP address (for example 127.0.0.1:2947) speaking the same protocol, for gpsd clients.
     pub tcp: Option<SocketAddr>,
+    /// The gpsd release the TCP listener's VERSION names (cgps warns unless it equals its own release).
+    pub gpsd_release: String,
     /// Clients served at once on the Unix socket; more are refused with an ERROR.
     pub max_clients: usize,
     /// Clients served at once on the TCP port, apart from the socket's, so that TCP clients (any local user) cannot
@@ -70,6 +72,7 @@ impl Default for ServerConfig {
             mode: 0o660,
             group: None,
             tcp: None,
+            gpsd_release: crate::protocol::GPSD_RELEASE.to_string(),
             max_clients: 256,
             max_tcp_clients: 64,
             idle_timeout_s: 60,
@@ -150,6 +153,8 @@ struct Shared {
     dropped: AtomicU64,
     /// Clients refused at the client limit, between log lines about them.
     refused: std::sync::Mutex<LogRate>,
+    /// The gpsd-compatible listener's VERSION line.
+    gpsd_version: bytes::Bytes,
 }
 
 /// Counters the server exposes while it runs.
@@ -184,6 +189,7 @@ pub fn spawn(
         clients: AtomicU64::new(0),
         dropped: AtomicU64::new(0),
         refused: std::sync::Mutex::default(),
+        gpsd_version: crate::protocol::reply::Reply::gpsd_version(&config.gpsd_release).to_line(),
     });
     let Listeners { unix, tcp } = listeners;
     {

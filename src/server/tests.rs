@@ -134,8 +134,18 @@ impl Fixture {
         }
     }
 
-    /// Publishes a pose whose `t` and `local.x` are `x`.
+    /// Publishes a pose whose `t` and `local.x` are `x`, bearing a TPV (as the pose after a receiver epoch does).
     fn publish(&mut self, x: f64) {
+        self.publish_bearing(x, self.seq + 1);
+    }
+
+    /// Publishes a pose between receiver epochs: it bears no TPV of its own.
+    fn publish_between_epochs(&mut self, x: f64) {
+        let due = self.pose.borrow().tpv_due;
+        self.publish_bearing(x, due);
+    }
+
+    fn publish_bearing(&mut self, x: f64, tpv_due: u64) {
         self.seq += 1;
         let pose = Pose {
             t: x,
@@ -147,8 +157,9 @@ impl Fixture {
             ..Pose::default()
         };
         let devices = BTreeMap::from([(DeviceKind::Robot, DeviceState::Connected)]);
-        self.pose
-            .send_replace(Arc::new(PoseSnapshot::new(self.seq, pose, devices, None, None)));
+        let mut snapshot = PoseSnapshot::new(self.seq, pose, devices, None, None);
+        snapshot.tpv_due = tpv_due;
+        self.pose.send_replace(Arc::new(snapshot));
     }
 
     async fn stop(self) {
@@ -339,6 +350,50 @@ async fn gpsd_clients_get_tpv() {
 }
 
 #[tokio::test]
+async fn tpv_follows_the_receiver_epochs_unless_every_pose_is_asked_for() {
+    let mut f = Fixture::start(|_| {}).await;
+    let mut epochs = Client::connect(&f.socket).await;
+    let w = epochs.request(r#"?WATCH={"enable":true,"json":true}"#).await;
+    assert_eq!(w["tpv"], "epoch");
+    let mut every = Client::connect(&f.socket).await;
+    let w = every
+        .request(r#"?WATCH={"enable":true,"json":true,"tpv":"pose"}"#)
+        .await;
+    assert_eq!(w["tpv"], "pose");
+    for epoch in 0..3 {
+        f.publish(f64::from(epoch));
+        assert_eq!(every.next().await.unwrap()["class"], "TPV");
+        for i in 1..=4 {
+            f.publish_between_epochs(f64::from(epoch) + 0.1 * f64::from(i));
+            assert_eq!(every.next().await.unwrap()["class"], "TPV");
+        }
+    }
+    // The last pose has a global position: its TPV (mode 2) ends what the epoch watcher reads.
+    let pose = Pose {
+        t: 5.0,
+        global: Some(crate::pose::GlobalPose {
+            pose: crate::pose::PlanarPose::default(),
+            lat: 34.0,
+            lon: -118.0,
+            height: None,
+        }),
+        ..Pose::default()
+    };
+    let mut last = PoseSnapshot::new(f.seq + 1, pose, BTreeMap::new(), None, None);
+    last.tpv_due = f.pose.borrow().tpv_due + 1;
+    f.pose.send_replace(Arc::new(last));
+    assert_eq!(every.next().await.unwrap()["mode"], 2);
+    let mut modes = Vec::new();
+    while modes.last() != Some(&2) {
+        let tpv = epochs.next().await.unwrap();
+        assert_eq!(tpv["class"], "TPV");
+        modes.push(tpv["mode"].as_u64().unwrap());
+    }
+    assert_eq!(modes, [1, 1, 1, 2], "one TPV per receiver epoch");
+    f.stop().await;
+}
+
+#[tokio::test]
 async fn flooding_client_is_cut_off() {
     let f = Fixture::start(|c| c.max_requests_per_second = 20).await;
     let mut flood = Client::connect(&f.socket).await;
@@ -471,7 +526,17 @@ async fn loopback_tcp_speaks_the_same_protocol() {
         let line = timeout(DEADLINE, lines.next_line()).await.unwrap().unwrap().unwrap();
         serde_json::from_str::<Value>(&line).unwrap()
     }
-    assert_eq!(next(&mut lines).await["class"], "VERSION");
+    // gpsd's VERSION, as its clients expect it: a gpsd release, protocol 3, locd named in `rev`.
+    let version = next(&mut lines).await;
+    assert_eq!(version["class"], "VERSION");
+    assert_eq!(version["release"], crate::protocol::GPSD_RELEASE);
+    assert_eq!(
+        (version["proto_major"].as_u64(), version["proto_minor"].as_u64()),
+        (Some(3), Some(14))
+    );
+    assert_eq!(version["rev"], concat!("locd ", env!("CARGO_PKG_VERSION")));
+    w.write_all(b"?VERSION;\r\n").await.unwrap();
+    assert_eq!(next(&mut lines).await, version);
     w.write_all(b"?WATCH={\"enable\":true,\"json\":true};\r\n")
         .await
         .unwrap();

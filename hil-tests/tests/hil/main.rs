@@ -14,6 +14,7 @@ mod clients;
 mod device_faults;
 mod gps_outage;
 mod gps_task;
+mod gpsd_clients;
 mod gyro_task;
 mod navigation;
 mod robot_safety;
