@@ -164,7 +164,7 @@ fn seconds_of_day(t: chrono::NaiveTime) -> f64 {
 }
 
 fn gpsd_log(name: &str) -> Vec<u8> {
-    let raw = std::fs::read(format!("{}/tests/data/gpsd/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let raw = std::fs::read(format!("{}/../tests/data/gpsd/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
     raw.split_inclusive(|b| *b == b'\n')
         .filter(|l| !l.starts_with(b"#"))
         .flatten()
