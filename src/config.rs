@@ -10,6 +10,7 @@ use crate::devices::gps::GpsConfig;
 use crate::devices::gyro::GyroConfig;
 use crate::devices::robot::RobotConfig;
 use crate::fusion::EstimatorConfig;
+use crate::live_view::FoxgloveConfig;
 use crate::navigation::NavigationConfig;
 use crate::server::control::ControlConfig;
 use crate::server::listener::resolve_group;
@@ -47,6 +48,9 @@ pub struct Config {
     /// `[control]`: who may send motion requests on the Unix socket. Absent: nobody.
     #[serde(default)]
     pub control: ControlConfig,
+    /// `[foxglove]`: the live view, a Foxglove WebSocket server. Absent: off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub foxglove: Option<FoxgloveConfig>,
 }
 
 /// `[state]`
@@ -91,6 +95,9 @@ impl Validate for Config {
         }
         if let Some(navigation) = &self.navigation {
             check.nested("navigation", navigation);
+        }
+        if let Some(foxglove) = &self.foxglove {
+            check.nested("foxglove", foxglove);
         }
     }
 }
@@ -288,7 +295,11 @@ mod tests {
         let e = err("[server]\nmax_clients = 0\n");
         assert_eq!(e.key.as_deref(), Some("server.max_clients"));
         let e = err("[server]\ngpsd_release = \"3 22\"\n");
-        assert_eq!((e.line, e.key.as_deref()), (Some(2), Some("server.gpsd_release")), "{e}");
+        assert_eq!(
+            (e.line, e.key.as_deref()),
+            (Some(2), Some("server.gpsd_release")),
+            "{e}"
+        );
         assert!(e.message.contains("is not a release"), "{e}");
         let ok = Config::parse("[server]\ngpsd_release = \"3.25\"\n", Path::new("x")).unwrap();
         assert_eq!(ok.server.gpsd_release, "3.25");

@@ -14,6 +14,7 @@ pub mod devices;
 pub mod fusion;
 pub mod geodesy;
 pub mod landmarks;
+pub mod live_view;
 pub mod measurement;
 pub mod navigation;
 pub mod offline;

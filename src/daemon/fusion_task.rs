@@ -9,7 +9,7 @@ use crate::devices::status::{DeviceState, DeviceStatus};
 use crate::devices::{DeviceBatch, DeviceKind};
 use crate::geodesy::Datum;
 use crate::landmarks::Landmark;
-use crate::measurement::Measurement;
+use crate::measurement::{GpsFix, Measurement};
 use crate::pose::Pose;
 use crate::protocol::reply::EstimatorReport;
 use crate::protocol::snapshot::PoseSnapshot;
@@ -63,6 +63,15 @@ const TICK: Duration = Duration::from_millis(200);
 /// Device batches handled in one turn before publishing, when they queue up.
 const BATCH: usize = 64;
 
+/// What the published poses carry of the receiver's epochs: the gpsd TPV cadence, and the newest fix and the count
+/// of fixes so far (for the live view).
+#[derive(Default)]
+struct ReceiverEpochs {
+    tpv: TpvCadence,
+    fixes: u64,
+    last: Option<Arc<GpsFix>>,
+}
+
 pub struct FusionTask<F> {
     pub fusion: F,
     pub measurements: mpsc::Receiver<DeviceBatch>,
@@ -85,7 +94,7 @@ impl<F: Fusion> FusionTask<F> {
         let mut seq = 0u64;
         let mut handled = 0u64;
         let mut track = TrackOverGround::default();
-        let mut tpv = TpvCadence::default();
+        let mut epochs = ReceiverEpochs::default();
         let mut health = self.device_states();
         // With no device configured (or all device tasks gone) there is no sender; keep serving the last pose.
         let mut measurements_open = true;
@@ -121,14 +130,14 @@ impl<F: Fusion> FusionTask<F> {
                         measurements_open = false;
                         continue;
                     };
-                    handled += self.handle(m, &mut tpv);
+                    handled += self.handle(m, &mut epochs);
                     for _ in 1..BATCH {
                         let Ok(m) = self.measurements.try_recv() else { break };
-                        handled += self.handle(m, &mut tpv);
+                        handled += self.handle(m, &mut epochs);
                     }
                     health = self.device_states();
                     seq += 1;
-                    self.publish(seq, &health, &mut track, &mut tpv);
+                    self.publish(seq, &health, &mut track, &mut epochs);
                     if last_report.elapsed() >= TICK {
                         last_report = tokio::time::Instant::now();
                         self.refresh_report(handled, &mut reported);
@@ -139,7 +148,7 @@ impl<F: Fusion> FusionTask<F> {
                     if now != health {
                         health = now;
                         seq += 1;
-                        self.publish(seq, &health, &mut track, &mut tpv);
+                        self.publish(seq, &health, &mut track, &mut epochs);
                     }
                 }
                 q = self.queries.recv() => {
@@ -153,7 +162,7 @@ impl<F: Fusion> FusionTask<F> {
                     if now != health {
                         health = now;
                         seq += 1;
-                        self.publish(seq, &health, &mut track, &mut tpv);
+                        self.publish(seq, &health, &mut track, &mut epochs);
                     }
                     last_report = tokio::time::Instant::now();
                     self.refresh_report(handled, &mut reported);
@@ -182,14 +191,16 @@ impl<F: Fusion> FusionTask<F> {
     }
 
     /// Records the batch's chunk, then handles its measurements; returns how many.
-    fn handle(&mut self, batch: DeviceBatch, tpv: &mut TpvCadence) -> u64 {
+    fn handle(&mut self, batch: DeviceBatch, epochs: &mut ReceiverEpochs) -> u64 {
         if let (Some(recorder), Some(chunk)) = (&self.recorder, batch.chunk) {
             recorder.record(chunk);
         }
         let n = batch.measurements.len() as u64;
         for m in batch.measurements {
-            if matches!(m, Measurement::Gps(_)) {
-                tpv.epoch();
+            if let Measurement::Gps(fix) = &m {
+                epochs.tpv.epoch();
+                epochs.fixes += 1;
+                epochs.last = Some(Arc::new(fix.clone()));
             }
             self.fusion.handle(&m);
             if let Some(log) = &self.log {
@@ -214,7 +225,7 @@ impl<F: Fusion> FusionTask<F> {
         seq: u64,
         health: &BTreeMap<DeviceKind, DeviceState>,
         track: &mut TrackOverGround,
-        tpv: &mut TpvCadence,
+        epochs: &mut ReceiverEpochs,
     ) {
         let pose = self.fusion.pose();
         let course = match &pose.global {
@@ -227,7 +238,9 @@ impl<F: Fusion> FusionTask<F> {
         let wall = self.wall_time_of(pose.t);
         let mut snapshot = PoseSnapshot::new(seq, pose, health.clone(), Some(wall), course);
         snapshot.datum = self.fusion.datum();
-        snapshot.tpv_due = tpv.pose(snapshot.pose.t);
+        snapshot.tpv_due = epochs.tpv.pose(snapshot.pose.t);
+        snapshot.gps_fixes = epochs.fixes;
+        snapshot.gps_fix = epochs.last.clone();
         self.pose.send_replace(Arc::new(snapshot));
     }
 

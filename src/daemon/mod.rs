@@ -62,6 +62,9 @@ pub enum RunError {
     /// The landmark store in the state directory is unusable; start-up says so at once.
     #[error("landmarks in {dir}: {error}")]
     Landmarks { dir: PathBuf, error: LandmarkError },
+    #[cfg(feature = "foxglove")]
+    #[error(transparent)]
+    LiveView(#[from] crate::live_view::publisher::LiveViewError),
 }
 
 /// Options of `locd run` beyond the config file.
@@ -175,6 +178,20 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         &cancel,
         &tracker,
     );
+
+    #[cfg(feature = "foxglove")]
+    if let Some(live) = &config.foxglove {
+        use crate::live_view::publisher::{LiveView, LiveViewSources};
+        let view = LiveView::start(live).await?;
+        tracing::info!("foxglove live view on ws://{}:{}", live.listen.ip(), view.port());
+        let sources = LiveViewSources {
+            pose: pose_rx.clone(),
+            devices: devices.clone(),
+            marks: queries_tx.clone(),
+            navigation: nav.as_ref().map(|n| n.status.clone()),
+        };
+        tracker.spawn(view.run(sources, cancel.clone()));
+    }
 
     let sources = ServerSources {
         pose: pose_rx,

@@ -6,11 +6,12 @@ use super::tpv::TpvReply;
 use crate::devices::status::DeviceState;
 use crate::devices::DeviceKind;
 use crate::geodesy::Datum;
+use crate::measurement::GpsFix;
 use crate::pose::Pose;
 use crate::wall_time::iso8601_utc;
 use bytes::Bytes;
 use std::collections::BTreeMap;
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 use std::time::SystemTime;
 
 /// The latest pose and its two wire forms. Shared as `Arc<PoseSnapshot>`. Each line is built by the first client
@@ -28,6 +29,11 @@ pub struct PoseSnapshot {
     /// Poses so far that bear a gpsd TPV (see [`super::tpv_cadence`]): a gpsd stream sends this pose's TPV when the
     /// count differs from the one it last sent.
     pub tpv_due: u64,
+    /// The newest receiver fix the estimator has taken in, and how many it has taken in so far.
+    pub gps_fix: Option<Arc<GpsFix>>,
+    pub gps_fixes: u64,
+    /// The wall-clock instant of the pose, when there is one.
+    pub wall: Option<SystemTime>,
     /// ISO 8601 UTC time of the pose, when the wall clock gave one.
     time: Option<String>,
     /// Track over ground for the TPV line, degrees.
@@ -51,6 +57,9 @@ impl PoseSnapshot {
             seq,
             datum: None,
             tpv_due: 0,
+            gps_fix: None,
+            gps_fixes: 0,
+            wall,
             time: wall.and_then(iso8601_utc),
             track,
             pose_line: OnceLock::new(),

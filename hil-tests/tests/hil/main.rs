@@ -12,6 +12,8 @@ mod accuracy;
 mod cli_output;
 mod clients;
 mod device_faults;
+#[cfg(feature = "foxglove")]
+mod foxglove_view;
 mod gps_outage;
 mod gps_task;
 mod gpsd_clients;
