@@ -81,10 +81,12 @@ mod tests {
             assert_eq!(on.foxglove, Some(FoxgloveConfig::default()));
             let allowed = "[foxglove]\nlisten = \"0.0.0.0:8765\"\nallow_non_loopback = true\n";
             assert!(Config::parse(allowed, Path::new("x")).is_ok());
+            let spacing = Config::parse("[foxglove]\ntrack_spacing_m = 0\n", Path::new("x")).unwrap_err();
+            assert_eq!(spacing.key.as_deref(), Some("foxglove.track_spacing_m"));
         } else {
             assert!(remote.message.contains("built without the live view"), "{remote}");
+            let on = Config::parse("[foxglove]\n", Path::new("x")).unwrap_err();
+            assert!(on.message.contains("built without the live view"), "{on}");
         }
-        let spacing = Config::parse("[foxglove]\ntrack_spacing_m = 0\n", Path::new("x")).unwrap_err();
-        assert_eq!(spacing.key.as_deref(), Some("foxglove.track_spacing_m"));
     }
 }

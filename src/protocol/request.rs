@@ -53,6 +53,9 @@ pub struct WatchRequest {
     /// At most this many objects per second (0.1 to 1000).
     #[serde(default)]
     pub rate: Option<f64>,
+    /// Stream the navigator's NAV objects: its status on every change and its events as they happen.
+    #[serde(default)]
+    pub nav: Option<bool>,
     /// Which poses bear a TPV: one per receiver epoch, as gpsd sends (the default), or every pose.
     #[serde(default)]
     pub tpv: Option<TpvEvery>,
@@ -78,27 +81,45 @@ pub struct WatchState {
     pub rate: Option<f64>,
     /// Which poses bear a TPV.
     pub tpv_every: TpvEvery,
+    /// NAV status and events.
+    pub nav: bool,
 }
 
 impl WatchState {
+    /// Whether anything streams.
     pub fn enabled(&self) -> bool {
+        self.streams_pose() || self.nav
+    }
+
+    /// Whether the pose streams, as POSE, TPV or both.
+    pub fn streams_pose(&self) -> bool {
         self.pose || self.tpv
     }
 
     /// The state after `request`, starting from `self`.
     ///
     /// `enable:false` stops everything. `enable:true` streams POSE unless the client asked only for gpsd's `json`
-    /// (then TPV only, which is what gpsd clients expect); `pose` and `json` can be combined explicitly.
+    /// (then TPV only, which is what gpsd clients expect); `pose` and `json` can be combined explicitly. A request
+    /// that names `nav` and neither `pose` nor `json` changes only the NAV stream.
     pub fn apply(&self, request: &WatchRequest) -> WatchState {
         if request.enable == Some(false) {
             return WatchState::default();
+        }
+        let rate = request.rate.or(self.rate);
+        if request.nav.is_some() && request.pose.is_none() && request.json.is_none() {
+            return WatchState {
+                nav: request.nav == Some(true),
+                rate,
+                ..*self
+            };
         }
         let tpv = request.json.unwrap_or(self.tpv && request.pose.is_none());
         let pose = request.pose.unwrap_or(!tpv || (self.pose && request.json.is_none()));
         WatchState {
             pose,
             tpv,
-            rate: request.rate.or(self.rate),
+            rate,
+            nav: request.nav.unwrap_or(self.nav),
             tpv_every: request.tpv.unwrap_or(self.tpv_every),
         }
     }
@@ -152,23 +173,6 @@ pub fn looks_like_http(line: &[u8]) -> bool {
         || line.windows(6).any(|w| w == b" HTTP/")
         || header && !line.starts_with(b"?")
 }
-
-/// Whether `c` may be in a label. Control characters (Cc), format characters (Cf: bidirectional overrides such as
-/// U+202E, zero-width ones such as U+200B and U+FEFF) and line and paragraph separators (Zl, Zp) are refused: they
-/// are invisible or reorder what follows, so two labels that look identical could differ.
-fn shows_as_itself(c: char) -> bool {
-    use unicode_properties::{GeneralCategory, UnicodeGeneralCategory};
-    !matches!(
-        c.general_category(),
-        GeneralCategory::Control
-            | GeneralCategory::Format
-            | GeneralCategory::LineSeparator
-            | GeneralCategory::ParagraphSeparator
-    )
-}
-
-/// The longest landmark label, in characters.
-pub const MAX_LABEL_LEN: usize = 128;
 
 /// Why a request line was refused. The message goes back to the client in an ERROR object.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -250,21 +254,10 @@ pub fn parse_request(line: &[u8]) -> Result<Request, RequestError> {
             let arg = argument.ok_or(RequestError::MissingArgument { name: "MARK" })?;
             let mark: MarkRequest = json_argument("MARK", arg)?;
             let label = mark.label.trim();
-            if label.is_empty() || label.chars().count() > MAX_LABEL_LEN {
-                return Err(RequestError::BadArgument {
-                    name: "MARK",
-                    message: format!("label must be 1 to {MAX_LABEL_LEN} printable characters"),
-                });
-            }
-            if let Some(c) = label.chars().find(|&c| !shows_as_itself(c)) {
-                return Err(RequestError::BadArgument {
-                    name: "MARK",
-                    message: format!(
-                        "label must be printable: U+{:04X} is a control, format or line/paragraph separator character",
-                        u32::from(c)
-                    ),
-                });
-            }
+            crate::landmarks::validate_label(label).map_err(|e| RequestError::BadArgument {
+                name: "MARK",
+                message: e.to_string(),
+            })?;
             Ok(Request::Mark(MarkRequest {
                 label: label.to_string(),
             }))
@@ -330,6 +323,7 @@ mod tests {
                 tpv: false,
                 rate: Some(10.0),
                 tpv_every: TpvEvery::Epoch,
+                nav: false,
             }
         );
         // What gpspipe -w, cgps and the python gps module send.
@@ -341,6 +335,7 @@ mod tests {
                 tpv: true,
                 rate: None,
                 tpv_every: TpvEvery::Epoch,
+                nav: false,
             }
         );
         let every_pose = off.apply(&req(r#"?WATCH={"enable":true,"json":true,"tpv":"pose"}"#));
@@ -364,6 +359,29 @@ mod tests {
             r#"?WATCH={"enable":true,"json":true,"nmea":false,"scaled":true,"device":"/dev/x"}"#,
         ));
         assert!(extra.tpv);
+    }
+
+    #[test]
+    fn nav_streams_on_its_own_or_beside_the_pose() {
+        let req = |s: &str| match parse_request(s.as_bytes()) {
+            Ok(Request::Watch(Some(w))) => w,
+            other => panic!("{s}: {other:?}"),
+        };
+        let off = WatchState::default();
+        let nav = off.apply(&req(r#"?WATCH={"nav":true}"#));
+        assert_eq!((nav.nav, nav.streams_pose(), nav.enabled()), (true, false, true));
+        assert_eq!(off.apply(&req(r#"?WATCH={"enable":true,"nav":true}"#)), nav);
+        // Turning NAV off leaves nothing streaming rather than starting the pose.
+        assert_eq!(nav.apply(&req(r#"?WATCH={"nav":false}"#)), WatchState::default());
+        let pose_and_nav = nav.apply(&req(r#"?WATCH={"pose":true}"#));
+        assert!(pose_and_nav.pose && pose_and_nav.nav && !pose_and_nav.tpv);
+        let tpv = off.apply(&req(r#"?WATCH={"enable":true,"json":true}"#));
+        let tpv_and_nav = tpv.apply(&req(r#"?WATCH={"nav":true}"#));
+        assert!(tpv_and_nav.tpv && tpv_and_nav.nav && !tpv_and_nav.pose);
+        assert_eq!(tpv_and_nav.apply(&req(r#"?WATCH={"nav":false}"#)), tpv);
+        let all = off.apply(&req(r#"?WATCH={"pose":true,"json":true,"nav":true}"#));
+        assert!(all.pose && all.tpv && all.nav);
+        assert_eq!(all.apply(&req(r#"?WATCH={"enable":false}"#)), WatchState::default());
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! Recordings as MCAP files (docs/recording.md): one channel per device, one message per read.
+//! Recordings as MCAP files (docs/recording.md): one raw channel per device, one message per read, and the JSON
+//! channels of [`super::json_channel`].
 //!
 //! Each message's data is the read's daemon-clock time `t` as the exact little-endian f64 the device task used
 //! (8 bytes), then the bytes exactly as read; a message with no bytes after `t` marks a new session of the device
@@ -6,14 +7,19 @@
 //! written unchunked, so a file the daemon never finished (no summary, no footer) reads back up to its last
 //! complete record.
 
+use super::json_channel::{JsonMessage, JSON_ENCODING, JSON_SCHEMA_ENCODING};
+use super::mcap_framing::Framing;
 use super::{RecordedChunk, RecordingError};
 use crate::device_kind::DeviceKind;
 use mcap::records::MessageHeader;
 use mcap::{McapError, WriteOptions, Writer};
-use std::collections::BTreeMap;
+use std::collections::hash_map::Entry;
+use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{self, BufWriter, Seek, Write};
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 /// The message encoding of the raw device channels: `[f64 t, little-endian][bytes as read]`.
 pub const RAW_ENCODING: &str = "locd.raw";
@@ -49,23 +55,73 @@ fn nanoseconds(t: f64) -> u64 {
     (t * 1e9).round() as u64
 }
 
-/// An MCAP recording being written. Blocking I/O: the recorder task drives it on the blocking pool.
-pub struct McapRecordingWriter {
-    writer: Writer<BufWriter<File>>,
-    channels: [u16; 3],
-    sequence: [u32; 3],
-    payload: Vec<u8>,
+/// Where a recording is written: a file, or in tests a writer that fails on demand.
+pub trait RecordingSink: Write + Seek + Send + 'static {
+    /// Makes everything written so far durable (`fsync`).
+    fn sync(&mut self) -> io::Result<()>;
 }
 
-impl McapRecordingWriter {
-    /// Starts a recording in `file` (header and channel records, handed to the kernel before this returns).
-    pub fn create(file: File) -> Result<Self, McapError> {
+impl RecordingSink for File {
+    fn sync(&mut self) -> io::Result<()> {
+        self.sync_data()
+    }
+}
+
+/// Counts the bytes handed to the sink (below the buffer: what reached the kernel).
+struct Counted<S> {
+    sink: S,
+    written: Arc<AtomicU64>,
+}
+
+impl<S: Write> Write for Counted<S> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.sink.write(buf)?;
+        self.written.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.sink.flush()
+    }
+}
+
+impl<S: Seek> Seek for Counted<S> {
+    fn seek(&mut self, pos: io::SeekFrom) -> io::Result<u64> {
+        self.sink.seek(pos)
+    }
+}
+
+/// A JSON channel as registered in one file: its id and next sequence number.
+struct OpenJsonChannel {
+    id: u16,
+    sequence: u32,
+}
+
+/// An MCAP recording being written. Blocking I/O: the recorder task drives it on the blocking pool.
+pub struct McapRecordingWriter<S: RecordingSink = File> {
+    writer: Writer<BufWriter<Counted<S>>>,
+    channels: [u16; 3],
+    sequence: [u32; 3],
+    /// JSON channels by topic, each registered (schema and channel records) before its first message.
+    json: HashMap<&'static str, OpenJsonChannel>,
+    payload: Vec<u8>,
+    written: Arc<AtomicU64>,
+}
+
+impl<S: RecordingSink> McapRecordingWriter<S> {
+    /// Starts a recording in `sink` (header and channel records, handed to the kernel before this returns).
+    pub fn create(sink: S) -> Result<Self, McapError> {
         let options = WriteOptions::new()
             .profile(PROFILE)
             .library(concat!("locd ", env!("CARGO_PKG_VERSION")))
             .use_chunks(false)
             .compression(None);
-        let mut writer = options.create(BufWriter::with_capacity(256 * 1024, file))?;
+        let written = Arc::new(AtomicU64::new(0));
+        let counted = Counted {
+            sink,
+            written: written.clone(),
+        };
+        let mut writer = options.create(BufWriter::with_capacity(256 * 1024, counted))?;
         let mut channels = [0u16; 3];
         for device in DEVICES {
             let metadata = BTreeMap::from([
@@ -82,7 +138,9 @@ impl McapRecordingWriter {
             writer,
             channels,
             sequence: [0; 3],
+            json: HashMap::new(),
             payload: Vec::with_capacity(4096),
+            written,
         })
     }
 
@@ -103,20 +161,60 @@ impl McapRecordingWriter {
         self.writer.write_to_known_channel(&header, &self.payload)
     }
 
+    /// Appends one JSON message, registering its channel first if this file has not seen it yet.
+    pub fn write_json(&mut self, message: &dyn JsonMessage) -> Result<(), McapError> {
+        let channel = message.channel();
+        self.payload.clear();
+        message
+            .write_json(&mut self.payload)
+            .map_err(|e| McapError::Io(io::Error::new(io::ErrorKind::InvalidData, e)))?;
+        let open = match self.json.entry(channel.topic) {
+            Entry::Occupied(o) => o.into_mut(),
+            Entry::Vacant(v) => {
+                let schema =
+                    self.writer
+                        .add_schema(channel.schema_name, JSON_SCHEMA_ENCODING, channel.schema.as_bytes())?;
+                let id = self
+                    .writer
+                    .add_channel(schema, channel.topic, JSON_ENCODING, &BTreeMap::new())?;
+                v.insert(OpenJsonChannel { id, sequence: 0 })
+            }
+        };
+        let time = nanoseconds(message.t());
+        let header = MessageHeader {
+            channel_id: open.id,
+            sequence: open.sequence,
+            log_time: time,
+            publish_time: time,
+        };
+        open.sequence = open.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(&header, &self.payload)
+    }
+
     /// Hands everything written so far to the kernel.
     pub fn flush(&mut self) -> Result<(), McapError> {
         self.writer.flush()
     }
 
+    /// Bytes handed to the kernel so far.
+    pub fn bytes_written(&self) -> u64 {
+        self.written.load(Ordering::Relaxed)
+    }
+
+    /// The count behind [`Self::bytes_written`], readable after the writer is gone.
+    pub fn byte_counter(&self) -> Arc<AtomicU64> {
+        self.written.clone()
+    }
+
     /// Writes the summary and footer, flushes and syncs the file.
     pub fn finish(mut self) -> Result<(), McapError> {
         self.writer.finish()?;
-        let file = self
+        let mut counted = self
             .writer
             .into_inner()
             .into_inner()
             .map_err(|e| McapError::Io(e.into_error()))?;
-        file.sync_data()?;
+        counted.sink.sync()?;
         Ok(())
     }
 }
@@ -130,16 +228,41 @@ pub fn is_mcap(head: &[u8]) -> bool {
 /// mid-write) yields every complete message, then [`RecordingError::Truncated`]. Channels other than the raw
 /// device channels are skipped.
 pub fn read_mcap(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, RecordingError>> {
+    let framing = super::mcap_framing::check(file);
+    let readable = match framing {
+        Framing::Whole => file,
+        Framing::Cut { at } | Framing::BadChunk { at } => &file[..at],
+    };
+    let mut out = read_whole_records(readable, path);
+    if out.last().is_some_and(Result::is_err) {
+        return out;
+    }
+    match framing {
+        Framing::Whole => {}
+        Framing::Cut { at } => out.push(Err(RecordingError::Truncated {
+            path: path.to_path_buf(),
+            offset: at as u64,
+        })),
+        Framing::BadChunk { .. } => out.push(Err(RecordingError::Mcap {
+            path: path.to_path_buf(),
+            source: McapError::UnexpectedEoc,
+        })),
+    }
+    out
+}
+
+/// [`read_mcap`] of a file whose records all lie inside it.
+fn read_whole_records(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, RecordingError>> {
     let stream = match mcap::MessageStream::new_with_options(file, mcap::read::Options::IgnoreEndMagic.into()) {
         Ok(s) => s,
-        Err(source) => return vec![Err(mcap_error(path, source))],
+        Err(source) => return vec![Err(mcap_error(file, path, source))],
     };
     let mut out = Vec::new();
     for message in stream {
         let message = match message {
             Ok(m) => m,
             Err(source) => {
-                out.push(Err(mcap_error(path, source)));
+                out.push(Err(mcap_error(file, path, source)));
                 break;
             }
         };
@@ -166,18 +289,33 @@ pub fn read_mcap(file: &[u8], path: &Path) -> Vec<Result<RecordedChunk, Recordin
     out
 }
 
-fn mcap_error(path: &Path, source: McapError) -> RecordingError {
+fn mcap_error(file: &[u8], path: &Path, source: McapError) -> RecordingError {
     match source {
         // A cut record: its length runs past the end of the file, or the file ends inside its length.
         McapError::UnexpectedEof | McapError::RecordTooLarge { .. } => RecordingError::Truncated {
             path: path.to_path_buf(),
-            offset: None,
+            offset: first_cut_record(file),
         },
         source => RecordingError::Mcap {
             path: path.to_path_buf(),
             source,
         },
     }
+}
+
+/// Where the first record that runs past the end of `file` starts, found by walking the records' framing (an
+/// opcode byte, a little-endian u64 length, the body) from the magic; the end of the file if none does.
+fn first_cut_record(file: &[u8]) -> u64 {
+    let mut at = mcap::MAGIC.len().min(file.len());
+    while at < file.len() {
+        let Some(len) = file.get(at + 1..at + 9) else { break };
+        let len = u64::from_le_bytes(len.try_into().expect("8 bytes"));
+        match (at as u64 + 9).checked_add(len) {
+            Some(end) if end <= file.len() as u64 => at = end as usize,
+            _ => break,
+        }
+    }
+    at as u64
 }
 
 #[cfg(test)]
@@ -218,6 +356,49 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
+    /// Found by the `recording` fuzz target: a record length near `u64::MAX` made the mcap crate overflow.
+    #[test]
+    fn a_record_length_past_the_end_is_a_truncation_and_a_chunk_overrun_an_error_never_a_panic() {
+        let dir = std::env::temp_dir().join(format!("locd-mcap-overflow-{}", std::process::id()));
+        let mut file = written(&dir, false);
+        let end = file.len();
+        let mut huge = vec![0x05];
+        huge.extend_from_slice(&(u64::MAX - 3).to_le_bytes());
+        file.extend_from_slice(&huge);
+        let items = read_mcap(&file, Path::new("mem"));
+        let good: Vec<_> = items.iter().filter_map(|i| i.as_ref().ok()).cloned().collect();
+        assert_eq!(good, chunks());
+        assert!(
+            matches!(items.last(), Some(Err(RecordingError::Truncated { offset: o, .. })) if *o == end as u64),
+            "{:?}",
+            items.last()
+        );
+
+        // The same record inside an uncompressed chunk: the chunk is refused, what came before it is read.
+        let mut body = vec![0u8; 28];
+        body.extend_from_slice(&0u32.to_le_bytes());
+        body.extend_from_slice(&(huge.len() as u64).to_le_bytes());
+        body.extend_from_slice(&huge);
+        file.truncate(end);
+        file.push(0x06);
+        file.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        file.extend_from_slice(&body);
+        let items = read_mcap(&file, Path::new("mem"));
+        assert_eq!(items.len(), chunks().len() + 1);
+        assert!(
+            matches!(
+                items.last(),
+                Some(Err(RecordingError::Mcap {
+                    source: McapError::UnexpectedEoc,
+                    ..
+                }))
+            ),
+            "{:?}",
+            items.last()
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     #[test]
     fn a_cut_file_yields_the_complete_messages_then_truncated() {
         let dir = std::env::temp_dir().join(format!("locd-mcap-cut-{}", std::process::id()));
@@ -230,7 +411,16 @@ mod tests {
             let good: Vec<_> = items.iter().filter_map(|i| i.as_ref().ok()).cloned().collect();
             assert_eq!(good[..], chunks()[..good.len()], "cut at {cut}");
             match items.last() {
-                Some(Err(RecordingError::Truncated { .. })) => seen_truncated += 1,
+                Some(Err(RecordingError::Truncated { offset, .. })) => {
+                    // The cut record starts at or before the cut, after every record read whole.
+                    assert!(*offset <= cut as u64, "cut at {cut}: record at {offset}");
+                    let whole = read_mcap(&file[..*offset as usize], Path::new("mem"));
+                    assert!(
+                        whole.iter().all(|i| i.is_ok()) && whole.len() == good.len(),
+                        "cut at {cut}: the file up to byte {offset} reads whole"
+                    );
+                    seen_truncated += 1
+                }
                 Some(Err(e)) => panic!("cut at {cut}: {e}"),
                 _ => {}
             }

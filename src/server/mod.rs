@@ -16,7 +16,9 @@ pub mod control;
 pub mod line_reader;
 pub mod listener;
 mod log_rate;
+mod mark_rate;
 pub mod nav_requests;
+mod token_bucket;
 
 use client::Access;
 use log_rate::{with_unlogged, LogRate};
@@ -63,6 +65,8 @@ pub struct ServerConfig {
     pub write_timeout_ms: u64,
     /// Sustained requests per second a client may send before it is cut off (bursts of twice this are allowed).
     pub max_requests_per_second: u32,
+    /// Sustained `?MARK`s per second taken across all clients (bursts of twice this); more get an ERROR.
+    pub max_marks_per_second: u32,
 }
 
 impl Default for ServerConfig {
@@ -78,6 +82,7 @@ impl Default for ServerConfig {
             idle_timeout_s: 60,
             write_timeout_ms: 500,
             max_requests_per_second: 50,
+            max_marks_per_second: 10,
         }
     }
 }
@@ -120,6 +125,8 @@ pub struct ServerSources {
     pub nav: Option<nav_requests::NavHandle>,
     /// Who may send motion requests (`[control]`).
     pub control: control::Authoriser,
+    /// The recording's state for `?STATUS;` (off without `--record`).
+    pub recording: watch::Receiver<crate::recorder::RecordingStatus>,
 }
 
 /// Per-client limits, from [`ServerConfig`].
@@ -155,6 +162,8 @@ struct Shared {
     refused: std::sync::Mutex<LogRate>,
     /// The gpsd-compatible listener's VERSION line.
     gpsd_version: bytes::Bytes,
+    /// The limit on marks across all clients (held only to take a token).
+    marks: std::sync::Mutex<mark_rate::MarkRate>,
 }
 
 /// Counters the server exposes while it runs.
@@ -173,6 +182,11 @@ impl ServerHandle {
     pub fn dropped(&self) -> u64 {
         self.shared.dropped.load(Ordering::Relaxed)
     }
+
+    /// Marks refused so far for exceeding `max_marks_per_second`.
+    pub fn marks_refused(&self) -> u64 {
+        self.shared.marks.lock().map_or(0, |m| m.refused())
+    }
 }
 
 /// Starts accepting on `listeners`; every task is spawned on `tracker` and ends when `cancel` fires.
@@ -190,6 +204,7 @@ pub fn spawn(
         dropped: AtomicU64::new(0),
         refused: std::sync::Mutex::default(),
         gpsd_version: crate::protocol::reply::Reply::gpsd_version(&config.gpsd_release).to_line(),
+        marks: std::sync::Mutex::new(mark_rate::MarkRate::new(config.max_marks_per_second)),
     });
     let Listeners { unix, tcp } = listeners;
     {

@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use serde_json::Value;
 
+use crate::free_port;
 use crate::support::{Client, Daemon, EmulatedRobot, Scratch};
 
 /// The client's interpreter, in a virtual environment made once under `target/`.
@@ -46,14 +47,6 @@ fn client_python() -> PathBuf {
         assert!(ready(&python), "the venv has no websockets or protobuf");
     }
     python
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 /// Every POSE the Unix socket streams until stopped.

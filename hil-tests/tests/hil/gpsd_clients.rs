@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+use crate::free_port;
 use crate::support::{Client, Daemon, EmulatedRobot, Scratch};
 
 /// The interpreter Debian's python3-gps installs into (a `python3` earlier on PATH may be another one).
@@ -29,15 +30,6 @@ fn require(program: &str, package: &str) {
         found,
         "{program} is not installed: apt-get install gpsd gpsd-clients python3-gps ({package}; .ci/run installs them)"
     );
-}
-
-/// A port on loopback nobody listens on now.
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 /// The global positions (lat, lon bits) of every POSE the Unix socket streams until stopped, and how many.

@@ -64,3 +64,12 @@ pub fn global_xy(pose: &Value) -> (f64, f64) {
         _ => panic!("no global position in {pose}"),
     }
 }
+
+/// A port on loopback nobody listens on now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
