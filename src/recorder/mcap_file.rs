@@ -294,28 +294,13 @@ fn mcap_error(file: &[u8], path: &Path, source: McapError) -> RecordingError {
         // A cut record: its length runs past the end of the file, or the file ends inside its length.
         McapError::UnexpectedEof | McapError::RecordTooLarge { .. } => RecordingError::Truncated {
             path: path.to_path_buf(),
-            offset: first_cut_record(file),
+            offset: super::mcap_framing::first_cut_record(file),
         },
         source => RecordingError::Mcap {
             path: path.to_path_buf(),
             source,
         },
     }
-}
-
-/// Where the first record that runs past the end of `file` starts, found by walking the records' framing (an
-/// opcode byte, a little-endian u64 length, the body) from the magic; the end of the file if none does.
-fn first_cut_record(file: &[u8]) -> u64 {
-    let mut at = mcap::MAGIC.len().min(file.len());
-    while at < file.len() {
-        let Some(len) = file.get(at + 1..at + 9) else { break };
-        let len = u64::from_le_bytes(len.try_into().expect("8 bytes"));
-        match (at as u64 + 9).checked_add(len) {
-            Some(end) if end <= file.len() as u64 => at = end as usize,
-            _ => break,
-        }
-    }
-    at as u64
 }
 
 #[cfg(test)]
@@ -369,7 +354,7 @@ mod tests {
         let good: Vec<_> = items.iter().filter_map(|i| i.as_ref().ok()).cloned().collect();
         assert_eq!(good, chunks());
         assert!(
-            matches!(items.last(), Some(Err(RecordingError::Truncated { offset: o, .. })) if *o == end as u64),
+            matches!(items.last(), Some(Err(RecordingError::Truncated { offset, .. })) if *offset == end as u64),
             "{:?}",
             items.last()
         );

@@ -12,6 +12,7 @@ mod accuracy;
 mod cli_output;
 mod clients;
 mod device_faults;
+mod figure5_route;
 #[cfg(feature = "foxglove")]
 mod foxglove_view;
 mod gps_outage;
