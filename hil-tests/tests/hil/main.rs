@@ -13,8 +13,11 @@ mod cli_output;
 mod clients;
 mod device_faults;
 mod figure5_route;
+#[cfg(feature = "foxglove")]
+mod foxglove_view;
 mod gps_outage;
 mod gps_task;
+mod gpsd_clients;
 mod gyro_task;
 mod navigation;
 mod robot_safety;
@@ -61,4 +64,13 @@ pub fn global_xy(pose: &Value) -> (f64, f64) {
         (Some(x), Some(y)) => (x, y),
         _ => panic!("no global position in {pose}"),
     }
+}
+
+/// A port on loopback nobody listens on now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
