@@ -56,6 +56,20 @@ pub struct WatchRequest {
     /// Stream the navigator's NAV objects: its status on every change and its events as they happen.
     #[serde(default)]
     pub nav: Option<bool>,
+    /// Which poses bear a TPV: one per receiver epoch, as gpsd sends (the default), or every pose.
+    #[serde(default)]
+    pub tpv: Option<TpvEvery>,
+}
+
+/// The `tpv` option of `?WATCH=`: which poses a TPV stream reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TpvEvery {
+    /// One TPV per receiver epoch (once a second of dead reckoning without one): gpsd's cadence.
+    #[default]
+    Epoch,
+    /// A TPV with every pose update (100 Hz and more with the gyro).
+    Pose,
 }
 
 /// What `?WATCH` leaves a connection streaming.
@@ -65,6 +79,8 @@ pub struct WatchState {
     pub tpv: bool,
     /// Objects per second at most; `None` is every update.
     pub rate: Option<f64>,
+    /// Which poses bear a TPV.
+    pub tpv_every: TpvEvery,
     /// NAV status and events.
     pub nav: bool,
 }
@@ -104,6 +120,7 @@ impl WatchState {
             tpv,
             rate,
             nav: request.nav.unwrap_or(self.nav),
+            tpv_every: request.tpv.unwrap_or(self.tpv_every),
         }
     }
 }
@@ -305,6 +322,7 @@ mod tests {
                 pose: true,
                 tpv: false,
                 rate: Some(10.0),
+                tpv_every: TpvEvery::Epoch,
                 nav: false,
             }
         );
@@ -316,9 +334,22 @@ mod tests {
                 pose: false,
                 tpv: true,
                 rate: None,
+                tpv_every: TpvEvery::Epoch,
                 nav: false,
             }
         );
+        let every_pose = off.apply(&req(r#"?WATCH={"enable":true,"json":true,"tpv":"pose"}"#));
+        assert_eq!((every_pose.tpv, every_pose.tpv_every), (true, TpvEvery::Pose));
+        // A later change that does not name the cadence keeps it; one that does, changes it.
+        assert_eq!(every_pose.apply(&req(r#"?WATCH={"rate":5}"#)).tpv_every, TpvEvery::Pose);
+        assert_eq!(
+            every_pose.apply(&req(r#"?WATCH={"tpv":"epoch"}"#)).tpv_every,
+            TpvEvery::Epoch
+        );
+        assert!(matches!(
+            parse_request(br#"?WATCH={"json":true,"tpv":"sometimes"}"#),
+            Err(RequestError::BadArgument { name: "WATCH", .. })
+        ));
         let both = off.apply(&req(r#"?WATCH={"enable":true,"json":true,"pose":true}"#));
         assert!(both.pose && both.tpv);
         assert_eq!(native.apply(&req(r#"?WATCH={"enable":false}"#)), WatchState::default());
