@@ -1,5 +1,6 @@
 //! The emulated robot world: ground truth, device emulators on pseudo-terminals, and scenarios.
 
+pub mod debian_packages;
 pub mod emu;
 pub mod geo_frame;
 pub mod geodesy_ref;

@@ -159,18 +159,7 @@ fn sigkill_while_recording_loses_at_most_a_second_and_the_file_replays() {
     assert!(lost <= 1.0, "{lost:.3} s of data lost");
 
     // The unfinished file replays: one pose per measurement, up to the newest recorded time.
-    let out = std::process::Command::new(support::LOCD)
-        .args(["replay", "--config"])
-        .arg(&config)
-        .arg(&files[0])
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let poses: Vec<serde_json::Value> = String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let (poses, _) = replay(&config, &[&files[0]]);
     assert!(poses.len() > 100, "{} poses", poses.len());
     let replayed_t = poses
         .iter()
@@ -303,18 +292,7 @@ fn python_mcap_reads_every_channel_and_the_recorded_poses_are_the_streamed_ones(
     );
 
     // The raw channels still replay to the daemon's poses: each recorded pose is a replayed line of its time.
-    let out = std::process::Command::new(support::LOCD)
-        .args(["replay", "--config"])
-        .arg(&config)
-        .arg(&files[0])
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let replayed: Vec<serde_json::Value> = String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let (replayed, _) = replay(&config, &[&files[0]]);
     let mut next = 0;
     // Poses published before the first measurement (device state changes) have no replayed line.
     let first = replayed[0]["t"].as_f64().unwrap();

@@ -1,7 +1,8 @@
 //! Does real GPS software accept the emulator's NMEA? Debian's gpsd reads the emulated receiver's GGA/RMC/GST/VTG
 //! from its pty and must report TPVs with a 3D fix at the emulated position and the emulated UTC time.
 //!
-//! It needs Debian's `gpsd` and `gpspipe` (apt-get install gpsd gpsd-clients; `.ci/run` installs them).
+//! It needs Debian's `gpsd` and `gpspipe` (installed on first use when missing, see
+//! `hil_tests::debian_packages`).
 
 use std::os::unix::fs::PermissionsExt;
 use std::path::PathBuf;
@@ -36,6 +37,7 @@ impl Drop for Child {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn gpsd_decodes_the_emulators_nmea_into_correct_tpv() {
+    hil_tests::debian_packages::ensure(&["gpsd", "gpsd-clients"]);
     let dir = scratch_dir();
     let datum = Datum::default();
     let world = SharedWorld::new(World::commanded(RobotSettings::default(), 3));

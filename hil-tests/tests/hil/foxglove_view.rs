@@ -1,5 +1,5 @@
 //! The live view (feature `foxglove`) read by an independent client: `foxglove_client.py`, written from the
-//! Foxglove WebSocket protocol alone, in a virtual environment this test makes under `target/` (websockets and
+//! Foxglove WebSocket protocol alone, in a virtual environment this test makes under the target directory (websockets and
 //! protobuf from PyPI). What it decodes must be what the Unix socket's POSE objects say.
 
 use std::collections::HashSet;
@@ -14,39 +14,9 @@ use serde_json::Value;
 use crate::free_port;
 use crate::support::{Client, Daemon, EmulatedRobot, Scratch};
 
-/// The client's interpreter, in a virtual environment made once under `target/`.
+/// The client's interpreter, in a virtual environment of its own under the target directory.
 fn client_python() -> PathBuf {
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/foxglove-client-venv");
-    let python = venv.join("bin/python");
-    let ready = |python: &Path| {
-        Command::new(python)
-            .args(["-c", "import websockets, google.protobuf"])
-            .status()
-            .is_ok_and(|s| s.success())
-    };
-    if !ready(&python) {
-        let made = Command::new("python3").arg("-m").arg("venv").arg(&venv).status();
-        assert!(
-            made.is_ok_and(|s| s.success()),
-            "python3 -m venv {} failed",
-            venv.display()
-        );
-        let installed = Command::new(venv.join("bin/pip"))
-            .args([
-                "install",
-                "--quiet",
-                "--disable-pip-version-check",
-                "websockets>=13",
-                "protobuf>=5",
-            ])
-            .status();
-        assert!(
-            installed.is_ok_and(|s| s.success()),
-            "pip install websockets protobuf failed"
-        );
-        assert!(ready(&python), "the venv has no websockets or protobuf");
-    }
-    python
+    crate::support::python_venv("foxglove-client", &["websockets>=13", "protobuf>=5"])
 }
 
 /// Every POSE the Unix socket streams until stopped.

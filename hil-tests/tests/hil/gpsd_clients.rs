@@ -1,6 +1,6 @@
 //! gpsd's own clients against locd's gpsd-compatible TCP listener: `gpspipe -w`, `cgps` on a terminal (a pty) and
 //! Python's `gps` module, each checked against the poses the Unix socket streams meanwhile. They need Debian's
-//! gpsd-clients and python3-gps, which `.ci/run` installs.
+//! gpsd-clients and python3-gps, installed on first use when missing (`hil_tests::debian_packages`).
 
 use std::collections::HashSet;
 use std::io::{Read, Write};
@@ -26,10 +26,7 @@ fn require(program: &str, package: &str) {
         .stdout(Stdio::null())
         .status()
         .is_ok_and(|s| s.success());
-    assert!(
-        found,
-        "{program} is not installed: apt-get install gpsd gpsd-clients python3-gps ({package}; .ci/run installs them)"
-    );
+    assert!(found, "{program} is not installed although its package {package} is");
 }
 
 /// The global positions (lat, lon bits) of every POSE the Unix socket streams until stopped, and how many.
@@ -92,12 +89,13 @@ fn numbers(v: &Value, out: &mut Vec<f64>) {
 
 #[test]
 fn gpspipe_cgps_and_python_gps_read_locd_as_they_read_gpsd() {
+    hil_tests::debian_packages::ensure(&["gpsd", "gpsd-clients", "python3-gps"]);
     require("gpspipe", "gpsd-clients");
     require("cgps", "gpsd-clients");
     let python_gps = Command::new(DEBIAN_PYTHON).args(["-c", "import gps"]).status();
     assert!(
         python_gps.is_ok_and(|s| s.success()),
-        "{DEBIAN_PYTHON} has no gps module: apt-get install python3-gps (.ci/run installs it)"
+        "{DEBIAN_PYTHON} has no gps module although python3-gps is installed"
     );
 
     let scratch = Scratch::new("gpsd-clients");

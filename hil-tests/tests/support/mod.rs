@@ -511,7 +511,18 @@ pub fn python_venv(name: &str, packages: &[&str]) -> PathBuf {
             String::from_utf8_lossy(&out.stderr)
         );
     };
-    run(Command::new("python3").args(["-m", "venv"]).arg(&venv));
+    let venv_made = |venv: &Path| {
+        Command::new("python3")
+            .args(["-m", "venv", "--clear"])
+            .arg(venv)
+            .output()
+            .is_ok_and(|out| out.status.success())
+    };
+    // Debian ships the venv module (with its pip) as a package of its own.
+    if !venv_made(&venv) {
+        hil_tests::debian_packages::ensure(&["python3-venv"]);
+        run(Command::new("python3").args(["-m", "venv", "--clear"]).arg(&venv));
+    }
     run(Command::new(&python)
         .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"])
         .args(packages));
