@@ -40,6 +40,15 @@ impl Fixture {
         Fixture::start_with(|_| {}, Some(control)).await
     }
 
+    /// Navigation configured, and motion allowed to this test's own uid only.
+    async fn with_navigation_for(uid: u32) -> Fixture {
+        Fixture::with_navigation(crate::server::control::ControlConfig {
+            allowed_uids: vec![uid],
+            allowed_groups: Vec::new(),
+        })
+        .await
+    }
+
     async fn start_with(
         tweak: impl FnOnce(&mut ServerConfig),
         navigation: Option<crate::server::control::ControlConfig>,
@@ -760,11 +769,7 @@ async fn robot_commands(f: &mut Fixture, over: Duration) -> Vec<crate::devices::
 async fn motion_requests_need_an_allowed_uid_or_group_and_never_move_the_robot_otherwise() {
     let me = rustix::process::getuid().as_raw();
     // Allowed: someone else only. This client is refused.
-    let mut f = Fixture::with_navigation(control::ControlConfig {
-        allowed_uids: vec![me.wrapping_add(1)],
-        allowed_groups: Vec::new(),
-    })
-    .await;
+    let mut f = Fixture::with_navigation_for(me.wrapping_add(1)).await;
     keep_pose_fresh(f.pose.clone(), f.cancel.clone(), Clock::new());
     let mut c = Client::connect(&f.socket).await;
     for req in [
@@ -792,11 +797,7 @@ async fn motion_requests_need_an_allowed_uid_or_group_and_never_move_the_robot_o
     f.stop().await;
 
     // Allowed by uid: the GOTO drives, NAV reports it, and closing the connection stops the robot.
-    let mut f = Fixture::with_navigation(control::ControlConfig {
-        allowed_uids: vec![me],
-        allowed_groups: Vec::new(),
-    })
-    .await;
+    let mut f = Fixture::with_navigation_for(me).await;
     keep_pose_fresh(f.pose.clone(), f.cancel.clone(), Clock::new());
     let mut c = Client::connect(&f.socket).await;
     let accepted = c.request(r#"?GOTO={"x":0,"y":10,"label":"ahead"}"#).await;
@@ -881,11 +882,7 @@ async fn next_nav(c: &mut Client, key: &str, value: &str) -> Value {
 #[tokio::test]
 async fn a_nav_watch_streams_the_status_and_every_event() {
     let me = rustix::process::getuid().as_raw();
-    let f = Fixture::with_navigation(control::ControlConfig {
-        allowed_uids: vec![me],
-        allowed_groups: Vec::new(),
-    })
-    .await;
+    let f = Fixture::with_navigation_for(me).await;
     keep_pose_fresh(f.pose.clone(), f.cancel.clone(), Clock::new());
     let mut watcher = Client::connect(&f.socket).await;
     let reply = watcher.request(r#"?WATCH={"nav":true}"#).await;
@@ -987,11 +984,7 @@ async fn next_nav_or_watch(c: &mut Client) -> Value {
 #[tokio::test]
 async fn a_goto_or_route_to_a_mark_resolves_it_through_the_landmark_store() {
     let me = rustix::process::getuid().as_raw();
-    let f = Fixture::with_navigation(control::ControlConfig {
-        allowed_uids: vec![me],
-        allowed_groups: Vec::new(),
-    })
-    .await;
+    let f = Fixture::with_navigation_for(me).await;
     keep_pose_fresh(f.pose.clone(), f.cancel.clone(), Clock::new());
     let mut c = Client::connect(&f.socket).await;
     let missing = c.request(r#"?GOTO={"mark":"door"}"#).await;
