@@ -149,6 +149,25 @@ impl LocalFrame {
     }
 }
 
+/// The row-major 3x3 east-north-up covariance of a datum-frame (x, y) covariance whose +y points at `bearing_deg`
+/// (clockwise from north). The up variance is not estimated and stays 0.
+pub fn east_north_covariance(cov: &[f64; 9], bearing_deg: f64) -> [f64; 9] {
+    let (s, c) = bearing_deg.to_radians().sin_cos();
+    // Columns: the datum's +x and +y axes in east-north.
+    let r = [[c, s], [-s, c]];
+    let p = [[cov[0], cov[1]], [cov[3], cov[4]]];
+    let mut out = [0.0; 9];
+    for i in 0..2 {
+        for j in 0..2 {
+            out[i * 3 + j] = (0..2)
+                .flat_map(|k| (0..2).map(move |l| (k, l)))
+                .map(|(k, l)| r[i][k] * p[k][l] * r[j][l])
+                .sum();
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -365,5 +384,31 @@ mod tests {
             height: 0.0,
         });
         assert!((a.y - (-2.994)).abs() < 0.01 && (a.x - (-2.400)).abs() < 0.01, "{a:?}");
+    }
+
+    #[test]
+    fn covariance_turns_with_the_datum_bearing() {
+        // 4 m^2 along the datum's y, 1 m^2 along x.
+        let cov = [1.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 0.0];
+        let north = east_north_covariance(&cov, 0.0);
+        assert_eq!([north[0], north[1], north[3], north[4]], [1.0, 0.0, 0.0, 4.0]);
+        // Datum +y pointing east: the 4 m^2 is east-west.
+        let east = east_north_covariance(&cov, 90.0);
+        assert!(
+            (east[0] - 4.0).abs() < 1e-12 && (east[4] - 1.0).abs() < 1e-12,
+            "{east:?}"
+        );
+        assert!(east[1].abs() < 1e-12 && east[3].abs() < 1e-12);
+        // At 45 degrees the cross term appears, symmetric, and the trace is kept.
+        let diagonal = east_north_covariance(&cov, 45.0);
+        assert!(
+            (diagonal[1] - diagonal[3]).abs() < 1e-12 && (diagonal[1] - 1.5).abs() < 1e-12,
+            "{diagonal:?}"
+        );
+        assert!((diagonal[0] + diagonal[4] - 5.0).abs() < 1e-12);
+        assert!(
+            [2, 5, 6, 7, 8].iter().all(|&i| diagonal[i] == 0.0),
+            "up is not estimated: {diagonal:?}"
+        );
     }
 }

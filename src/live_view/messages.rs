@@ -49,25 +49,24 @@ pub fn pose_in_frame(p: &PlanarPose, frame: &str, wall: Option<SystemTime>) -> P
     }
 }
 
-/// The fused global position on the map, with its horizontal covariance (east, north). The height's variance is
-/// not estimated: it is given the larger horizontal variance, and the covariance is marked approximated.
-pub fn fused_location(g: &GlobalPose, wall: Option<SystemTime>) -> LocationFix {
-    let c = &g.pose.cov;
-    let up = c[0].max(c[4]);
+/// The fused global position on the map, with its horizontal covariance turned from the datum's frame (+y at
+/// `bearing_deg`, clockwise from north) to east-north. The height's variance is not estimated: it is given the larger
+/// horizontal variance, and the covariance is marked approximated.
+pub fn fused_location(g: &GlobalPose, bearing_deg: f64, wall: Option<SystemTime>) -> LocationFix {
+    let mut c = crate::geodesy::east_north_covariance(&g.pose.cov, bearing_deg);
+    c[8] = c[0].max(c[4]);
     LocationFix {
         timestamp: timestamp(wall),
         frame_id: GLOBAL_FRAME.to_string(),
         latitude: g.lat,
         longitude: g.lon,
         altitude: g.height.unwrap_or(0.0),
-        position_covariance: vec![c[0], c[1], 0.0, c[3], c[4], 0.0, 0.0, 0.0, up],
+        position_covariance: c.to_vec(),
         position_covariance_type: PositionCovarianceType::Approximated as i32,
-        // Clockwise from north, radians: the locd heading is counter-clockwise from north.
-        heading: g
-            .pose
-            .theta
-            .is_finite()
-            .then(|| (-g.pose.theta).rem_euclid(std::f64::consts::TAU)),
+        // Clockwise from north, radians.
+        heading: g.pose.theta.is_finite().then(|| {
+            crate::navigation::goal::robot_bearing_rad(bearing_deg, g.pose.theta).rem_euclid(std::f64::consts::TAU)
+        }),
         ..LocationFix::default()
     }
 }
@@ -174,6 +173,7 @@ mod tests {
         };
         let fix = fused_location(
             &g,
+            0.0,
             Some(SystemTime::UNIX_EPOCH + std::time::Duration::from_millis(1500)),
         );
         assert_eq!((fix.latitude, fix.longitude, fix.altitude), (34.0, -118.0, 60.0));
@@ -184,6 +184,23 @@ mod tests {
         // Facing west (90 degrees counter-clockwise from north) is 270 degrees clockwise.
         assert!((fix.heading.unwrap() - 1.5 * std::f64::consts::PI).abs() < 1e-12);
         assert_eq!(fix.timestamp, Some(Timestamp::new(1, 500_000_000)));
+        // A datum whose +y points east: the 4 m^2 along its x is north-south, and facing its +y (theta 0) is east.
+        let g_east = GlobalPose {
+            pose: PlanarPose { theta: 0.0, ..g.pose },
+            ..g
+        };
+        let east = fused_location(&g_east, 90.0, None);
+        assert!(
+            (east.position_covariance[0] - 1.0).abs() < 1e-12,
+            "{:?}",
+            east.position_covariance
+        );
+        assert!(
+            (east.position_covariance[4] - 4.0).abs() < 1e-12,
+            "{:?}",
+            east.position_covariance
+        );
+        assert!((east.heading.unwrap() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         let gps: GpsFix = serde_json::from_str(r#"{"t":1.0,"lat":34.0,"lon":-118.0,"sigma":0.8}"#).unwrap();
         assert_eq!(gps_location(&gps, None).position_covariance[0], 0.8 * 0.8);
     }

@@ -190,7 +190,8 @@ impl LiveView {
         if let Some(global) = &pose.global {
             self.global
                 .log(&messages::pose_in_frame(&global.pose, GLOBAL_FRAME, wall));
-            self.location.log(&messages::fused_location(global, wall));
+            let bearing = snapshot.datum.map_or(0.0, |d| d.y_axis_bearing_deg);
+            self.location.log(&messages::fused_location(global, bearing, wall));
             tracks.add_global(&global.pose);
         }
         if snapshot.gps_fixes != *fixes_published {
