@@ -148,6 +148,12 @@ pub struct GyroBiasConfig {
     /// A sample is on a straight while both the wheels' yaw rate and the bias-corrected gyro stay within this,
     /// deg/s, and the wheels move. Default 3.
     pub straight_max_rate_deg_s: f64,
+    /// When a rest measures the bias, integrate the stretch driven since the previous rest again with it
+    /// (`fusion::rest_correction`): the pose moves once, while the robot stands, to where the measured bias says it
+    /// drove. Default true.
+    pub rest_correction: bool,
+    /// The longest stretch kept for that, seconds; older steps stay as they were integrated. Default 900.
+    pub rest_correction_max_s: f64,
     /// A gyro silent for longer than this, seconds, is no longer used for heading. Default 0.25 s (kept below
     /// `odometry.max_gap_s` so the switch to odometry loses none of the track).
     pub timeout_s: f64,
@@ -171,6 +177,8 @@ impl Default for GyroBiasConfig {
             straight_window_s: 10.0,
             straight_yaw_sigma_deg_s: 1.2,
             straight_max_rate_deg_s: 3.0,
+            rest_correction: true,
+            rest_correction_max_s: 900.0,
             timeout_s: 0.25,
             wheels_timeout_s: 0.5,
         }
@@ -206,8 +214,16 @@ pub struct GpsSwitchConfig {
     /// Heading alignment from the GPS track (when the datum gives no bearing): the robot must cover at least this
     /// straight-line distance between two good fixes, metres. Default 10 m.
     pub align_min_distance_m: f64,
-    /// ... while its dead-reckoned heading changes by no more than this, degrees. Default 10 deg.
+    /// ... while its dead-reckoned heading changes by no more than this, degrees. Default 10 deg. (Once aligned,
+    /// every stretch of `align_min_distance_m` between good fixes refines the alignment, turns and all.)
     pub align_max_turn_deg: f64,
+    /// A stretch's observation of the alignment farther from the estimate than this many combined sigmas is not
+    /// used (a fix off by multipath, but inside the position gate). Default 3.
+    pub heading_gate_sigmas: f64,
+    /// 1-sigma of a configured `datum.y_axis_bearing_deg`, degrees: how well the robot's heading at start was set
+    /// against it. The GPS track refines it like any other. Default 2 (a start heading set by eye along a
+    /// landmark).
+    pub bearing_sigma_deg: f64,
 }
 
 impl Default for GpsSwitchConfig {
@@ -224,6 +240,8 @@ impl Default for GpsSwitchConfig {
             reset_after_rejections: 20,
             align_min_distance_m: 10.0,
             align_max_turn_deg: 10.0,
+            heading_gate_sigmas: 3.0,
+            bearing_sigma_deg: 2.0,
         }
     }
 }
@@ -362,6 +380,7 @@ impl Validate for GyroBiasConfig {
         positive(check, "straight_window_s", self.straight_window_s);
         positive(check, "straight_yaw_sigma_deg_s", self.straight_yaw_sigma_deg_s);
         positive(check, "straight_max_rate_deg_s", self.straight_max_rate_deg_s);
+        check.range("rest_correction_max_s", self.rest_correction_max_s, 0.0, 3600.0, "s");
         positive(check, "timeout_s", self.timeout_s);
         positive(check, "wheels_timeout_s", self.wheels_timeout_s);
     }
@@ -384,6 +403,8 @@ impl Validate for GpsSwitchConfig {
         non_negative(check, "gate_margin_m", self.gate_margin_m);
         positive(check, "align_min_distance_m", self.align_min_distance_m);
         positive(check, "align_max_turn_deg", self.align_max_turn_deg);
+        positive(check, "heading_gate_sigmas", self.heading_gate_sigmas);
+        non_negative(check, "bearing_sigma_deg", self.bearing_sigma_deg);
     }
 }
 

@@ -27,8 +27,27 @@ pub struct Step {
     pub turn: f64,
     pub dt: f64,
     pub heading: StepHeading,
-    /// Heading variance the gyro bias's uncertainty adds over this step, rad^2 (0 without the gyro).
-    pub bias_turn_var: f64,
+    /// Variance of the gyro bias during the step, (rad/s)^2 (0 without the gyro).
+    pub bias_var: f64,
+}
+
+/// Heading variance one step adds, rad^2, for a heading integrated with the gyro for `gyro_time` seconds since it was
+/// last known: the random walk of the step's heading source, plus, with the gyro, the bias's uncertainty held over
+/// that time. A bias error held over T seconds puts var(bias) T^2 on the heading, so a step of dt adds
+/// var(bias) ((T + dt)^2 - T^2).
+pub fn turn_variance(step: &Step, noise: &PoseNoiseConfig, gyro_time: f64) -> f64 {
+    let d = step.distance;
+    match step.heading {
+        StepHeading::Gyro => {
+            let held_bias = step.bias_var * ((gyro_time + step.dt).powi(2) - gyro_time * gyro_time);
+            noise.gyro_heading_sigma_per_sqrt_s.powi(2) * step.dt.abs() + held_bias
+        }
+        StepHeading::Odometry => {
+            noise.odometry_heading_sigma_per_sqrt_m.powi(2) * d.abs()
+                + noise.odometry_heading_sigma_per_sqrt_rad.powi(2) * step.turn.abs()
+        }
+        StepHeading::Still => 0.0,
+    }
 }
 
 /// A pose with its covariance over (x m, y m, theta rad).
@@ -36,6 +55,9 @@ pub struct Step {
 pub struct CovariantPose {
     pub pose: Pose2,
     pub cov: Matrix3<f64>,
+    /// Seconds the heading has been integrated with the gyro since it was last observed (since start for a pose
+    /// whose heading nothing observes): how long a bias error has been acting on it.
+    pub gyro_time: f64,
 }
 
 impl Default for CovariantPose {
@@ -43,6 +65,7 @@ impl Default for CovariantPose {
         CovariantPose {
             pose: Pose2::default(),
             cov: Matrix3::zeros(),
+            gyro_time: 0.0,
         }
     }
 }
@@ -58,18 +81,20 @@ impl CovariantPose {
         // Jacobian with respect to (distance, turn).
         let g = Matrix3x2::new(-s, -d * c, c, -d * s, 0.0, 1.0);
         let var_distance = noise.distance_sigma_per_sqrt_m.powi(2) * d.abs();
-        let var_turn = match step.heading {
-            StepHeading::Gyro => noise.gyro_heading_sigma_per_sqrt_s.powi(2) * step.dt.abs() + step.bias_turn_var,
-            StepHeading::Odometry => {
-                noise.odometry_heading_sigma_per_sqrt_m.powi(2) * d.abs()
-                    + noise.odometry_heading_sigma_per_sqrt_rad.powi(2) * step.turn.abs()
-            }
-            StepHeading::Still => 0.0,
-        };
+        let var_turn = turn_variance(step, noise, self.gyro_time);
         let n = Matrix2::new(var_distance, 0.0, 0.0, var_turn);
         let cov = f * self.cov * f.transpose() + g * n * g.transpose();
         self.cov = (cov + cov.transpose()) * 0.5;
         self.pose = next;
+        if step.heading == StepHeading::Gyro {
+            self.gyro_time += step.dt;
+        }
+    }
+
+    /// A bias error acts on the heading afresh from now: the heading was just observed (its variance set from the
+    /// observation), or integrated again with a bias a rest just measured.
+    pub fn restart_bias_time(&mut self) {
+        self.gyro_time = 0.0;
     }
 
     /// Row-major covariance, as published.
@@ -105,7 +130,7 @@ mod tests {
                     turn: 0.0,
                     dt: 50.0 / steps as f64,
                     heading: StepHeading::Gyro,
-                    bias_turn_var: 0.0,
+                    bias_var: 0.0,
                 };
                 p.advance(&step, &noise);
             }
@@ -139,7 +164,7 @@ mod tests {
                 turn: 0.0,
                 dt: 10.0,
                 heading: StepHeading::Still,
-                bias_turn_var: 0.0,
+                bias_var: 0.0,
             },
             &PoseNoiseConfig::default(),
         );

@@ -24,6 +24,7 @@ use super::gps_switch::{DeadReckoningAt, GpsState, GpsStatus, GpsSwitch};
 use super::gyro_bias::{GyroBiasEstimator, GyroBiasStatus};
 use super::kalman::{LinearKalman, PaperModel, V_LEFT, V_RIGHT, YAW_RATE};
 use super::odometry::{kinematic_step, CalibratedOdometry, Pose2, WheelRates};
+use super::rest_correction::RestCorrection;
 use crate::landmarks::Landmark;
 use crate::measurement::{GpsFix, GyroRate, Measurement, Seconds, WheelSpeeds};
 use crate::pose::{FixAge, HeadingSource, PlanarPose, Pose, PoseSource};
@@ -59,6 +60,10 @@ pub struct EstimatorStatus {
     pub gaps: u64,
     /// filter updates refused (innovation covariance not positive definite)
     pub filter_rejects: u64,
+    /// rests after which the stretch before them was integrated again with the bias they measured
+    pub rest_corrections: u64,
+    /// how far the last of those moved the local pose, metres
+    pub rest_correction_m: f64,
     /// the filter, while it runs (trusted gyro)
     #[serde(skip_serializing_if = "Option::is_none")]
     pub filter: Option<FilterState>,
@@ -88,8 +93,6 @@ pub struct Estimator {
     wheels: Option<HeldWheels>,
     last_gyro: Option<Seconds>,
     heading_source: HeadingSource,
-    /// seconds of motion integrated with the gyro
-    gyro_time: f64,
     /// speeds of the last integration step: axle centre mm/s, yaw rad/s
     v_total: f64,
     yaw_rate: f64,
@@ -100,12 +103,17 @@ pub struct Estimator {
     late: u64,
     gaps: u64,
     filter_rejects: u64,
+    rest_correction: RestCorrection,
+    /// the bias estimator's rest count when last looked at
+    rests_seen: u32,
+    rest_corrections: u64,
+    rest_correction_m: f64,
 }
 
 impl Estimator {
     pub fn new(cfg: EstimatorConfig) -> Self {
         let odometry = CalibratedOdometry::new(&cfg.odometry);
-        Estimator {
+        let mut est = Estimator {
             model: PaperModel::new(odometry.beta_l_mm(), cfg.kalman.q, cfg.kalman.r),
             odometry,
             filter: None,
@@ -117,7 +125,6 @@ impl Estimator {
             wheels: None,
             last_gyro: None,
             heading_source: HeadingSource::Odometry,
-            gyro_time: 0.0,
             v_total: 0.0,
             yaw_rate: 0.0,
             distance: 0.0,
@@ -127,8 +134,14 @@ impl Estimator {
             late: 0,
             gaps: 0,
             filter_rejects: 0,
+            rest_correction: RestCorrection::default(),
+            rests_seen: 0,
+            rest_corrections: 0,
+            rest_correction_m: 0.0,
             cfg,
-        }
+        };
+        est.rest_correction.start(&est.local, Some(est.gps.dead_reckoned()));
+        est
     }
 
     pub fn config(&self) -> &EstimatorConfig {
@@ -182,6 +195,10 @@ impl Estimator {
         }
         let still = self.still_at(g.t);
         self.bias.on_sample(g.t, g.rate, still);
+        if self.bias.rest_observations() != self.rests_seen {
+            self.rests_seen = self.bias.rest_observations();
+            self.correct_at_rest(g.t);
+        }
         if let (Some(false), Some(held)) = (still, self.wheels) {
             self.bias
                 .on_moving_sample(g.t, g.rate, held.rates.yaw_rate.to_degrees());
@@ -231,13 +248,47 @@ impl Estimator {
         self.integrate_to(g.t, v, yaw, heading);
     }
 
-    /// Heading variance over a gyro step of `dt` from the bias's uncertainty: a bias error held over the time the
-    /// gyro has been integrated, T, grows the heading's variance as var(bias) T^2, so a step adds
-    /// var(bias) ((T + dt)^2 - T^2).
-    fn bias_turn_var(&self, dt: f64) -> f64 {
-        let var = self.bias.variance() * (std::f64::consts::PI / 180.0).powi(2);
-        let t = self.gyro_time;
-        var * ((t + dt).powi(2) - t * t)
+    /// Variance of the gyro bias, (rad/s)^2.
+    fn bias_var_rad(&self) -> f64 {
+        self.bias.variance() * (std::f64::consts::PI / 180.0).powi(2)
+    }
+
+    /// A rest has just measured the bias: the stretch since the previous rest is integrated again with it
+    /// (`rest_correction`), and the next stretch starts here.
+    fn correct_at_rest(&mut self, t: Seconds) {
+        if let (true, Some(bias)) = (self.cfg.gyro.rest_correction, self.bias.bias()) {
+            let deg = std::f64::consts::PI / 180.0;
+            let (_, revision) = self.gps.dead_reckoned();
+            let (local, global, steps) = self.rest_correction.corrected(
+                bias * deg,
+                self.bias_var_rad(),
+                (self.cfg.gyro.bias_walk_deg_s_per_sqrt_s * deg).powi(2),
+                t,
+                revision,
+                &self.cfg.pose_noise,
+            );
+            if steps > 0 {
+                let moved = (local.pose.x - self.local.pose.x).hypot(local.pose.y - self.local.pose.y);
+                let turned = local.pose.theta - self.local.pose.theta;
+                self.local = local;
+                self.local.restart_bias_time();
+                if let Some(mut global) = global {
+                    global.restart_bias_time();
+                    self.gps.replace_dead_reckoned(global);
+                }
+                self.rest_corrections += 1;
+                self.rest_correction_m = moved;
+                tracing::info!(
+                    t,
+                    bias_deg_s = bias,
+                    steps,
+                    moved_m = moved,
+                    turned_deg = turned.to_degrees(),
+                    "gyro bias measured at rest; the stretch since the previous rest integrated again with it"
+                );
+            }
+        }
+        self.rest_correction.start(&self.local, Some(self.gps.dead_reckoned()));
     }
 
     fn on_fix(&mut self, f: &GpsFix) {
@@ -299,8 +350,8 @@ impl Estimator {
             tracing::warn!(gap_s = dt, "measurement gap; integrating only the first part");
             dt = self.cfg.odometry.max_gap_s;
         }
-        let bias_turn_var = if heading == StepHeading::Gyro {
-            self.bias_turn_var(dt)
+        let bias_var = if heading == StepHeading::Gyro {
+            self.bias_var_rad()
         } else {
             0.0
         };
@@ -309,13 +360,23 @@ impl Estimator {
             turn: yaw_rate * dt,
             dt,
             heading,
-            bias_turn_var,
+            bias_var,
         };
-        if heading == StepHeading::Gyro {
-            self.gyro_time += dt;
-        }
         self.local.advance(&step, &self.cfg.pose_noise);
         self.gps.on_step(&step);
+        if self.cfg.gyro.rest_correction {
+            let bias = match (heading, self.bias.bias()) {
+                (StepHeading::Gyro, Some(b)) => b.to_radians(),
+                _ => 0.0,
+            };
+            self.rest_correction.on_step(
+                t0.max(t),
+                &step,
+                bias,
+                self.cfg.gyro.rest_correction_max_s,
+                &self.cfg.pose_noise,
+            );
+        }
         self.distance += step.distance.abs();
         self.t_pose = Some(t0.max(t));
     }
@@ -368,6 +429,8 @@ impl Estimator {
             late: self.late,
             gaps: self.gaps,
             filter_rejects: self.filter_rejects,
+            rest_corrections: self.rest_corrections,
+            rest_correction_m: self.rest_correction_m,
             filter: self.filter_state(),
         }
     }

@@ -9,12 +9,16 @@
 //! that correction is the only discontinuity of the global pose, and the local (dead-reckoning) pose has none.
 //!
 //! The covariance of the global pose is reset to the fix's sigma at each anchor and grows with the dead-reckoned
-//! steps in between and through an outage. Without a configured bearing, the rotation between the dead-reckoning
-//! frame and the datum frame is aligned from the GPS track over a straight stretch.
+//! steps in between and through an outage. The rotation between the dead-reckoning frame and the datum frame,
+//! delta, is observed from the GPS track on every stretch of good fixes (`heading_alignment`) and refined by a
+//! Kalman update of the global heading, whose variance is delta's: configured or not, the global heading is
+//! corrected while GPS is good, and its variance falls to what the track says. Without a configured bearing the
+//! first alignment takes a straight stretch and sets delta outright.
 
 use super::config::{GpsSwitchConfig, PoseNoiseConfig};
 use super::dead_reckoning::{CovariantPose, Step};
-use super::odometry::{heading_of, Pose2};
+use super::heading_alignment::{HeadingAlignment, HeadingUpdate, Rotation, TrackPoint};
+use super::odometry::Pose2;
 use crate::geodesy::{Datum, Geodetic, LocalFrame};
 use crate::measurement::{GpsFix, GpsQuality};
 use crate::pose::GlobalPose;
@@ -42,6 +46,12 @@ pub struct GpsStatus {
     pub datum: Option<Datum>,
     /// The rotation between the dead-reckoning frame and the datum frame is known (configured or aligned).
     pub heading_aligned: bool,
+    /// 1-sigma of the global heading, degrees: of that rotation, refined from the GPS track.
+    pub heading_sigma_deg: f64,
+    /// Stretches of the GPS track that refined the rotation.
+    pub heading_updates: u64,
+    /// Stretches whose rotation lay outside `heading_gate_sigmas` of the estimate, not used.
+    pub heading_rejected: u64,
     /// Fixes that anchored the global pose.
     pub fixes_used: u64,
     /// Fixes of poor quality (status, sigma, satellites), not used.
@@ -59,13 +69,6 @@ enum FixClass {
     Good,
     Neutral,
     Poor,
-}
-
-#[derive(Clone, Copy, Debug)]
-struct AlignStart {
-    gps: Vector2<f64>,
-    local: Vector2<f64>,
-    theta: f64,
 }
 
 /// The switch and the global pose it maintains.
@@ -88,7 +91,9 @@ pub struct GpsSwitch {
     streak_miss: Vector2<f64>,
     last_fix_t: Option<f64>,
     last_good: Option<(f64, f64)>,
-    align_start: Option<AlignStart>,
+    alignment: HeadingAlignment,
+    /// Counts the changes to the global pose other than dead-reckoning steps (placing, anchoring, heading updates).
+    revision: u64,
     status: GpsStatus,
 }
 
@@ -120,11 +125,15 @@ impl GpsSwitch {
             streak_miss: Vector2::zeros(),
             last_fix_t: None,
             last_good: None,
-            align_start: None,
+            alignment: HeadingAlignment::default(),
+            revision: 0,
             status: GpsStatus {
                 state: GpsState::NoFix,
                 datum: None,
                 heading_aligned: false,
+                heading_sigma_deg: 0.0,
+                heading_updates: 0,
+                heading_rejected: 0,
                 fixes_used: 0,
                 fixes_poor: 0,
                 fixes_gated: 0,
@@ -154,9 +163,11 @@ impl GpsSwitch {
         };
         self.frame = Some(LocalFrame::new(datum));
         self.aligned = bearing.is_some();
-        if !self.aligned {
-            self.global.cov[(2, 2)] = self.noise.unaligned_heading_var;
-        }
+        self.global.cov[(2, 2)] = if self.aligned {
+            self.cfg.bearing_sigma_deg.to_radians().powi(2)
+        } else {
+            self.noise.unaligned_heading_var
+        };
     }
 
     pub fn state(&self) -> GpsState {
@@ -168,6 +179,7 @@ impl GpsSwitch {
             state: self.state,
             datum: self.frame.map(|f| *f.datum()),
             heading_aligned: self.aligned,
+            heading_sigma_deg: self.global.cov[(2, 2)].max(0.0).sqrt().to_degrees(),
             ..self.status
         }
     }
@@ -177,9 +189,21 @@ impl GpsSwitch {
         self.last_good
     }
 
+    /// The global pose as dead reckoning carries it, and how often GPS has changed it.
+    pub fn dead_reckoned(&self) -> (&CovariantPose, u64) {
+        (&self.global, self.revision)
+    }
+
+    /// Replaces the global pose with the same steps integrated again (`rest_correction`); only while GPS has not
+    /// changed it since they began.
+    pub fn replace_dead_reckoned(&mut self, global: CovariantPose) {
+        self.global = global;
+    }
+
     /// Carries the global pose through one dead-reckoning step.
     pub fn on_step(&mut self, step: &Step) {
         self.global.advance(step, &self.noise);
+        self.alignment.on_step(step, &self.noise);
     }
 
     /// Time passes: a receiver that stopped talking loses GPS.
@@ -257,6 +281,7 @@ impl GpsSwitch {
             tracing::info!(lat = fix.lat, lon = fix.lon, "datum taken from the first good fix");
             self.set_frame(origin, None);
             self.height_known = fix.height.is_some();
+            self.revision += 1;
             // The robot is at the origin at the fix's time.
             let off = Rotation2::new(self.delta) * (xy(&dr.now) - xy(&dr.at_fix));
             self.global.pose = Pose2 {
@@ -345,14 +370,34 @@ impl GpsSwitch {
         }
         self.good_streak = 0;
         if state != GpsState::Good {
-            self.align_start = None;
+            self.alignment.restart();
         }
     }
 
     fn anchor(&mut self, fix: &GpsFix, p: Vector2<f64>, dr: &DeadReckoningAt) {
-        if !self.aligned {
-            self.try_align(fix, p, dr);
-        }
+        let here = TrackPoint {
+            gps: p,
+            local: xy(&dr.at_fix),
+            theta: dr.at_fix.theta,
+            sigma: fix.sigma,
+        };
+        let max_turn = (!self.aligned).then(|| self.cfg.align_max_turn_deg.to_radians());
+        let current = Rotation {
+            delta: self.delta,
+            var: if self.aligned {
+                self.global.cov[(2, 2)]
+            } else {
+                f64::INFINITY
+            },
+        };
+        let update = self.alignment.on_fix(
+            here,
+            current,
+            self.cfg.align_min_distance_m,
+            max_turn,
+            self.cfg.heading_gate_sigmas,
+        );
+        self.observe_heading(update);
         let since_fix = Rotation2::new(self.delta) * (xy(&dr.now) - xy(&dr.at_fix));
         self.global.pose = Pose2 {
             x: p.x + since_fix.x,
@@ -364,36 +409,41 @@ impl GpsSwitch {
         self.global.cov = nalgebra::Matrix3::from_diagonal(&Vector3::new(var, var, theta_var));
         self.last_good = Some((fix.t, dr.distance));
         self.status.fixes_used += 1;
+        self.revision += 1;
     }
 
-    fn try_align(&mut self, fix: &GpsFix, p: Vector2<f64>, dr: &DeadReckoningAt) {
-        let here = AlignStart {
-            gps: p,
-            local: xy(&dr.at_fix),
-            theta: dr.at_fix.theta,
-        };
-        let Some(start) = self.align_start else {
-            self.align_start = Some(here);
-            return;
-        };
-        if (here.theta - start.theta).abs() > self.cfg.align_max_turn_deg.to_radians() {
-            self.align_start = Some(here);
-            return;
+    /// What the GPS track said about the rotation at this fix: the first estimate aligns the frame, later ones
+    /// replace the rotation and the global heading's variance, which is the rotation's.
+    fn observe_heading(&mut self, update: HeadingUpdate) {
+        match update {
+            HeadingUpdate::None => {}
+            HeadingUpdate::Rejected { innovation, sigma } => {
+                self.status.heading_rejected += 1;
+                tracing::debug!(
+                    innovation_deg = innovation.to_degrees(),
+                    sigma_deg = sigma.to_degrees(),
+                    "heading from the GPS track outside the gate; not used"
+                );
+            }
+            HeadingUpdate::Estimate {
+                rotation,
+                observed,
+                baseline_m,
+            } => {
+                if !self.aligned {
+                    self.aligned = true;
+                    tracing::info!(
+                        delta_deg = observed.delta.to_degrees(),
+                        over_m = baseline_m,
+                        "heading aligned from the GPS track"
+                    );
+                }
+                self.delta = rotation.delta;
+                self.global.cov[(2, 2)] = rotation.var;
+                self.global.restart_bias_time();
+                self.status.heading_updates += 1;
+            }
         }
-        let d_gps = here.gps - start.gps;
-        let d_local = here.local - start.local;
-        if d_gps.norm() < self.cfg.align_min_distance_m || d_local.norm() < 0.5 * self.cfg.align_min_distance_m {
-            return;
-        }
-        self.delta = heading_of(d_gps.x, d_gps.y) - heading_of(d_local.x, d_local.y);
-        self.aligned = true;
-        self.align_start = None;
-        self.global.cov[(2, 2)] = 2.0 * fix.sigma * fix.sigma / d_gps.norm_squared();
-        tracing::info!(
-            delta_deg = self.delta.to_degrees(),
-            over_m = d_gps.norm(),
-            "heading aligned from the GPS track"
-        );
     }
 }
 

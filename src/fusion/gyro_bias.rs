@@ -101,6 +101,8 @@ pub struct GyroBiasEstimator {
     samples: u64,
     restarts: u32,
     zupt_updates: u32,
+    /// rests that observed the bias (start-up window, cut-short start-up rest, zero-velocity update)
+    rests: u32,
     spell: Option<StillSpell>,
 }
 
@@ -125,6 +127,7 @@ impl GyroBiasEstimator {
             samples: 0,
             restarts: 0,
             zupt_updates: 0,
+            rests: 0,
             spell: None,
         }
     }
@@ -138,6 +141,11 @@ impl GyroBiasEstimator {
     /// The bias estimate's variance, (deg/s)^2.
     pub fn variance(&self) -> f64 {
         self.var
+    }
+
+    /// Rests that observed the bias so far: the count goes up when a rest has just measured it.
+    pub fn rest_observations(&self) -> u32 {
+        self.rests
     }
 
     /// One raw sample (deg/s) at time t while the wheels move, with the wheels' yaw rate (deg/s, calibrated, from
@@ -226,6 +234,7 @@ impl GyroBiasEstimator {
                     self.samples = spell.n;
                     spell.n_at_last_update = spell.n;
                     self.state = GyroBiasState::Known;
+                    self.rests += 1;
                     tracing::info!(
                         bias_deg_s = self.mean,
                         spread_deg_s = spread,
@@ -249,6 +258,7 @@ impl GyroBiasEstimator {
                     self.spread = Some(spread);
                     self.samples = spell.n;
                     self.zupt_updates += 1;
+                    self.rests += 1;
                     tracing::debug!(bias_deg_s = new, previous = old, "gyro bias re-estimated while still");
                 }
             }
@@ -270,6 +280,7 @@ impl GyroBiasEstimator {
                 );
                 self.spread = Some(spread);
                 self.samples = spell.n;
+                self.rests += 1;
             }
             self.restarts += 1;
             self.state = GyroBiasState::WaitingForStill;

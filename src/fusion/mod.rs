@@ -6,8 +6,10 @@ pub mod dead_reckoning;
 pub mod estimator;
 pub mod gps_switch;
 pub mod gyro_bias;
+pub mod heading_alignment;
 pub mod kalman;
 pub mod odometry;
+pub mod rest_correction;
 
 pub use config::EstimatorConfig;
 pub use estimator::{Estimator, EstimatorStatus, FilterState};

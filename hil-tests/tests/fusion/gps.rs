@@ -1,12 +1,13 @@
 //! GPS switching in time: no jump when GPS is lost, hysteresis at the edge of an outage, a covariance that grows
 //! through it, gated multipath jumps, and heading alignment from the GPS track.
 
-use super::support::{generate, indoor, straight, usc_datum, wait};
+use super::support::{generate, indoor, straight, turn, usc_datum, wait, GpsSim};
 use locd::fusion::{Estimator, EstimatorConfig, GpsState};
 use locd::geodesy::LocalFrame;
 use locd::measurement::{GpsFix, GpsQuality, Measurement};
 use locd::pose::{Pose, PoseSource};
 use locd_types::Truth;
+use nalgebra::Rotation2;
 
 fn config(bearing: Option<f64>) -> EstimatorConfig {
     let mut cfg = EstimatorConfig::default();
@@ -256,4 +257,93 @@ fn a_track_that_drifted_far_is_re_anchored_after_the_gate_rejected_it_long_enoug
     let tr = truth.last().unwrap();
     let (x, y) = global_xy(last);
     assert!((x - tr.x).hypot(y - tr.y) < 1.0, "({x}, {y}) vs ({}, {})", tr.x, tr.y);
+}
+
+#[test]
+fn a_configured_bearing_that_is_off_is_corrected_from_the_gps_track_before_an_outage() {
+    // The world's +y is 4 deg east of where the configured bearing says; fixes (sigma 0.3 m) while the robot
+    // drives 38 m north, none for its last 22 m.
+    let (ms, truth) = generate(&indoor(vec![wait(6.0), straight(60.0)], 7));
+    let world = LocalFrame::new(locd::geodesy::Datum {
+        y_axis_bearing_deg: 4.0,
+        ..usc_datum()
+    });
+    let outage = 6.0 + 38.0 / 0.4;
+    let mut ms = ms;
+    for tr in truth.iter().skip(5).step_by(10) {
+        let g = world.to_geodetic_at_datum_height(tr.x, tr.y);
+        let quality = if tr.t < outage {
+            GpsQuality::Good
+        } else {
+            GpsQuality::None
+        };
+        ms.push(Measurement::Gps(GpsFix::position(tr.t, g.lat, g.lon, 0.3, quality)));
+    }
+    ms.sort_by(|a, b| a.t().total_cmp(&b.t()));
+    let (ps, est) = poses(config(Some(0.0)), &ms);
+    let s = est.status().gps;
+    assert!(s.heading_updates >= 3, "{s:?}");
+    assert_eq!(s.heading_rejected, 0, "{s:?}");
+    // The world's frame turned by -4 deg is the datum's: the true global heading is -4 deg.
+    let before = ps.iter().rev().find(|p| p.t < outage).unwrap();
+    let g = before.global.unwrap().pose;
+    assert!(
+        (g.theta.to_degrees() + 4.0).abs() < 1.0,
+        "theta {} deg",
+        g.theta.to_degrees()
+    );
+    // Its variance fell below the configured bearing's 2 deg.
+    let sigma_deg = g.cov[8].sqrt().to_degrees();
+    assert!(sigma_deg < 1.5, "heading sigma {sigma_deg} deg");
+    // Through the outage the corrected heading carries the position: 22 m at 4 deg off would end 1.5 m across.
+    let last = ps.last().unwrap();
+    let tr = truth.last().unwrap();
+    let bearing = Rotation2::new(-4f64.to_radians());
+    let expected = bearing * nalgebra::Vector2::new(tr.x, tr.y);
+    let (x, y) = global_xy(last);
+    let error = (x - expected.x).hypot(y - expected.y);
+    assert!(
+        error < 0.75,
+        "({x}, {y}) vs ({}, {}): {error} m",
+        expected.x,
+        expected.y
+    );
+}
+
+#[test]
+fn good_gps_brings_the_global_heading_uncertainty_down_so_a_late_outage_stays_within_bounds() {
+    // Eight minutes of driving up and down a 40 m lane under good GPS (the paper's receiver, 0.8 m), then 30 m
+    // without it: Figure 5's return shadow, late in the run. A heading variance that only grew would by then be
+    // about 10 degrees (the bias's uncertainty held over 500 s) and take the position's past the navigator's 3 m.
+    let mut segments = vec![wait(6.0)];
+    for _ in 0..5 {
+        segments.extend([straight(40.0), turn(180.0)]);
+    }
+    segments.push(straight(30.0));
+    let mut scenario = indoor(segments, 11);
+    let end_of_gps = 6.0 + 5.0 * (100.0 + 6.0) + 1.0;
+    scenario.gps = Some(GpsSim {
+        datum: usc_datum(),
+        sigma: 0.8,
+        period: 0.4,
+        outages: vec![(end_of_gps, 10_000.0)],
+    });
+    let (ms, truth) = generate(&scenario);
+    let (ps, est) = poses(config(Some(0.0)), &ms);
+    let s = est.status().gps;
+    assert!(s.heading_updates >= 15, "{s:?}");
+    let at_loss = ps.iter().rev().find(|p| p.t < end_of_gps).unwrap().global.unwrap().pose;
+    let heading_sigma = at_loss.cov[8].sqrt().to_degrees();
+    assert!(
+        heading_sigma < 3.5,
+        "heading sigma {heading_sigma} deg when GPS was lost"
+    );
+    let last = ps.last().unwrap();
+    let g = last.global.unwrap().pose;
+    let sigma = (0.5 * (g.cov[0] + g.cov[4]) + (0.25 * (g.cov[0] - g.cov[4]).powi(2) + g.cov[1].powi(2)).sqrt()).sqrt();
+    assert!(sigma < 2.0, "position sigma {sigma} m after 30 m of dead reckoning");
+    // And the reported uncertainty is not a fiction: the error is within three of it.
+    let tr = truth.last().unwrap();
+    let error = (g.x - tr.x).hypot(g.y - tr.y);
+    assert!(error < 3.0 * sigma, "error {error} m against sigma {sigma} m");
 }

@@ -112,3 +112,53 @@ fn bad_input_is_counted_and_never_fatal() {
         est.pose().local.y
     );
 }
+
+#[test]
+fn a_rest_after_driving_off_at_once_turns_the_stretch_before_it_back_by_the_measured_bias() {
+    // The gyro's bias is 0.4 deg/s and unknown; the robot drives off at once, 100 s of travel with two turns,
+    // then rests.
+    let (ms, truth) = generate(&indoor(
+        vec![
+            straight(20.0),
+            turn(-90.0),
+            straight(12.0),
+            turn(90.0),
+            straight(8.0),
+            wait(7.0),
+        ],
+        4,
+    ));
+    let run = |rest_correction: bool| {
+        let mut cfg = config();
+        cfg.gyro.rest_correction = rest_correction;
+        let mut est = Estimator::new(cfg);
+        for m in &ms {
+            est.handle(m);
+        }
+        est
+    };
+    let tr = truth.last().unwrap();
+    let heading_error = |est: &Estimator| (est.local_pose().theta - tr.theta).to_degrees();
+    let position_error = |est: &Estimator| {
+        let p = est.local_pose();
+        (p.x - tr.x).hypot(p.y - tr.y)
+    };
+    let without = run(false);
+    let with = run(true);
+    assert_eq!(without.status().rest_corrections, 0);
+    assert_eq!(with.status().rest_corrections, 1, "{:?}", with.status());
+    // Uncorrected, most of the bias stays in the heading (the straights alone learn it to a fraction of a
+    // deg/s): degrees off after 100 s. Corrected, the rest's bias leaves a fraction of a degree.
+    assert!(heading_error(&without).abs() > 5.0, "{}", heading_error(&without));
+    assert!(heading_error(&with).abs() < 1.0, "{}", heading_error(&with));
+    assert!(
+        position_error(&with) < 0.3 * position_error(&without),
+        "{} vs {}",
+        position_error(&with),
+        position_error(&without)
+    );
+    // The two runs differ by the correction only, made while the robot stood.
+    let (a, b) = (with.local_pose(), without.local_pose());
+    let moved = (a.x - b.x).hypot(a.y - b.y);
+    assert!((with.status().rest_correction_m - moved).abs() < 1e-9, "{moved}");
+}
