@@ -10,6 +10,9 @@
 //! Beside them the *oracle*: the calibrated wheel distance integrated along the true heading. No estimator that
 //! takes its distance from the wheels can do better on average, since the heading is perfect and only wheel slip
 //! and speed quantisation are left; an estimator's ratio to it says how far from that floor it is.
+//!
+//! Each run also says whether its reported covariance is honest: the NEES of its position error against the
+//! reported position covariance (`Nees`), for the scored pose and for the local one.
 
 use crate::fusion::odometry::{kinematic_step, CalibratedOdometry, Pose2};
 use crate::fusion::{Estimator, EstimatorConfig};
@@ -107,6 +110,14 @@ pub struct RunScore {
     pub rms_error: f64,
     /// final heading minus the true heading, radians
     pub final_heading_error: f64,
+    /// largest 1-sigma the scored pose's covariance reported for its position (semi-major axis), metres
+    pub max_position_sigma: f64,
+    /// the scored pose's reported heading 1-sigma at the end, radians
+    pub final_heading_sigma: f64,
+    /// consistency of the scored pose's reported position covariance with its error
+    pub nees: Nees,
+    /// the same for the local (dead-reckoned) pose, which starts at the truth's origin facing its +y
+    pub nees_local: Nees,
 }
 
 impl RunScore {
@@ -115,7 +126,79 @@ impl RunScore {
             max_error: score.max_error,
             rms_error: score.rms_error(),
             final_heading_error,
+            ..RunScore::default()
         }
+    }
+}
+
+/// The two-degree-of-freedom chi-square distribution's 2.5 % and 97.5 % points: a position error whose covariance
+/// is the reported one has its NEES inside this band 95 % of the time.
+pub const NEES_BAND_2DOF: (f64, f64) = (0.050636, 7.377759);
+
+/// The normalised estimation error squared of a position track, e' P^-1 e with P the reported 2x2 position
+/// covariance, over the poses sampled: a consistent covariance gives 2 on average and 95 % of the samples inside
+/// [`NEES_BAND_2DOF`]. Samples whose covariance is not positive definite (the start, before anything grew) are not
+/// counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Nees {
+    sum: f64,
+    above: usize,
+    below: usize,
+    /// samples counted
+    pub samples: usize,
+    /// the last sample's NEES
+    pub last: f64,
+}
+
+impl Nees {
+    /// Adds one sample: error (ex, ey) and the reported row-major 3x3 pose covariance.
+    pub fn add(&mut self, ex: f64, ey: f64, cov: &[f64; 9]) {
+        let (a, b, c) = (cov[0], 0.5 * (cov[1] + cov[3]), cov[4]);
+        let det = a * c - b * b;
+        if !(a > 0.0 && det > 0.0 && det.is_finite()) {
+            return;
+        }
+        let nees = (c * ex * ex - 2.0 * b * ex * ey + a * ey * ey) / det;
+        self.sum += nees;
+        self.samples += 1;
+        self.last = nees;
+        if nees > NEES_BAND_2DOF.1 {
+            self.above += 1;
+        } else if nees < NEES_BAND_2DOF.0 {
+            self.below += 1;
+        }
+    }
+
+    /// Mean NEES over the samples (NaN with none).
+    pub fn mean(&self) -> f64 {
+        self.sum / self.samples as f64
+    }
+
+    /// Share of the samples above the band's top (an overconfident covariance), 0 to 1.
+    pub fn above_band(&self) -> f64 {
+        self.above as f64 / self.samples as f64
+    }
+
+    /// Share of the samples below the band's bottom (an overcautious covariance), 0 to 1.
+    pub fn below_band(&self) -> f64 {
+        self.below as f64 / self.samples as f64
+    }
+
+    fn json(&self) -> serde_json::Value {
+        let finite = |v: f64| {
+            if v.is_finite() {
+                serde_json::json!(v)
+            } else {
+                serde_json::Value::Null
+            }
+        };
+        serde_json::json!({
+            "mean": finite(self.mean()),
+            "last": finite(if self.samples > 0 { self.last } else { f64::NAN }),
+            "above_band": finite(self.above_band()),
+            "below_band": finite(self.below_band()),
+            "samples": self.samples,
+        })
     }
 }
 
@@ -357,6 +440,7 @@ fn estimated_run(
     let (mut next_track, mut next_error) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
     let mut source = PoseSource::DeadReckoning;
     let mut score = TrackScore::default();
+    let (mut nees, mut nees_local, mut max_sigma) = (Nees::default(), Nees::default(), 0.0f64);
     for m in measurements {
         est.handle(m);
         let p = est.pose();
@@ -370,6 +454,10 @@ fn estimated_run(
                 error,
                 two_sigma: 2.0 * (cov[0] + cov[4]).max(0.0).sqrt(),
             });
+            let (tx, ty) = truth_at(truth, p.t);
+            nees.add(x - tx, y - ty, &cov);
+            nees_local.add(p.local.x - tx, p.local.y - ty, &p.local.cov);
+            max_sigma = max_sigma.max(position_sigma(&cov));
             next_track = p.t + 0.1;
         }
         if p.t >= next_error {
@@ -384,9 +472,23 @@ fn estimated_run(
     let p = est.pose();
     let (x, y) = scored_xy(&p, frame);
     run.final_error = score.final_error;
-    run.score = RunScore::of(&score, scored(&p, frame).theta - heading_at(truth, p.t));
+    run.score = RunScore {
+        max_position_sigma: max_sigma,
+        final_heading_sigma: scored(&p, frame).cov[8].max(0.0).sqrt(),
+        nees,
+        nees_local,
+        ..RunScore::of(&score, scored(&p, frame).theta - heading_at(truth, p.t))
+    };
     run.track.push((p.t, x, y));
     run
+}
+
+/// The 1-sigma semi-major axis of a row-major pose covariance's position ellipse, metres.
+fn position_sigma(cov: &[f64; 9]) -> f64 {
+    let (a, b, c) = (cov[0], 0.5 * (cov[1] + cov[3]), cov[4]);
+    (0.5 * (a + c) + (0.25 * (a - c).powi(2) + b * b).sqrt())
+        .max(0.0)
+        .sqrt()
 }
 
 /// The oracle: from the true pose at the first measurement, each wheels sample's calibrated distance (its speeds
@@ -447,21 +549,45 @@ impl Evaluation {
         let _ = writeln!(s, "distance travelled (truth): {:.2} m", self.distance);
         let _ = writeln!(
             s,
-            "{:<44} {:>14} {:>10} {:>10} {:>10} {:>14}",
-            "technique", "final error m", "error %", "max m", "rms m", "heading deg"
+            "{:<44} {:>14} {:>10} {:>10} {:>10} {:>14} {:>8} {:>12} {:>8} {:>12}",
+            "technique",
+            "final error m",
+            "error %",
+            "max m",
+            "rms m",
+            "heading deg",
+            "NEES",
+            "above band",
+            "local",
+            "above band"
         );
+        let nees = |n: &Nees| {
+            if n.samples == 0 {
+                format!("{:>8} {:>12}", "-", "-")
+            } else {
+                format!("{:>8.2} {:>11.1}%", n.mean(), 100.0 * n.above_band())
+            }
+        };
         for (_, name, final_error, score) in self.rows() {
             let _ = writeln!(
                 s,
-                "{:<44} {:>14.3} {:>9.2}% {:>10.3} {:>10.3} {:>14.2}",
+                "{:<44} {:>14.3} {:>9.2}% {:>10.3} {:>10.3} {:>14.2} {} {}",
                 name,
                 final_error,
                 100.0 * final_error / self.distance,
                 score.max_error,
                 score.rms_error,
-                score.final_heading_error.to_degrees()
+                score.final_heading_error.to_degrees(),
+                nees(&score.nees),
+                nees(&score.nees_local)
             );
         }
+        let _ = writeln!(
+            s,
+            "NEES: mean normalised estimation error squared of the position against its reported covariance (2 when \
+             consistent; {:.0} % of samples above {:.2} is the 95 % chi-square band's share), scored and local pose",
+            2.5, NEES_BAND_2DOF.1
+        );
         let _ = writeln!(s, "\nerror over time (m), every {} s", self.interval);
         let _ = write!(s, "{:>8}", "t s");
         for (key, ..) in self.rows() {
@@ -490,7 +616,7 @@ impl Evaluation {
     pub fn json_lines(&self) -> String {
         let mut s = String::new();
         for (key, _, final_error, score) in self.rows() {
-            let line = serde_json::json!({
+            let mut line = serde_json::json!({
                 "technique": key,
                 "distance_m": self.distance,
                 "final_error_m": final_error,
@@ -499,6 +625,12 @@ impl Evaluation {
                 "rms_error_m": score.rms_error,
                 "final_heading_error_deg": score.final_heading_error.to_degrees(),
             });
+            if key != "oracle" {
+                line["max_position_sigma_m"] = serde_json::json!(score.max_position_sigma);
+                line["final_heading_sigma_deg"] = serde_json::json!(score.final_heading_sigma.to_degrees());
+                line["nees"] = score.nees.json();
+                line["nees_local"] = score.nees_local.json();
+            }
             let _ = writeln!(s, "{line}");
         }
         s
@@ -602,6 +734,54 @@ mod tests {
             short.final_error > 0.5 && short.final_error < 0.8,
             "{}",
             short.final_error
+        );
+    }
+
+    #[test]
+    fn nees_weighs_the_error_by_the_reported_covariance_and_counts_the_band() {
+        let mut n = Nees::default();
+        let cov = |a: f64, b: f64, c: f64| [a, b, 0.0, b, c, 0.0, 0.0, 0.0, 0.1];
+        n.add(1.0, 0.0, &cov(1.0, 0.0, 4.0));
+        n.add(0.0, 2.0, &cov(1.0, 0.0, 4.0));
+        // Correlated: e' P^-1 e with P = [[2, 1], [1, 2]], e = (1, 1): 2/3.
+        n.add(1.0, 1.0, &cov(2.0, 1.0, 2.0));
+        // Not positive definite: not counted.
+        n.add(1.0, 1.0, &cov(0.0, 0.0, 0.0));
+        n.add(1.0, 1.0, &cov(1.0, 1.0, 1.0));
+        assert_eq!(n.samples, 3);
+        assert!((n.mean() - (1.0 + 1.0 + 2.0 / 3.0) / 3.0).abs() < 1e-12, "{}", n.mean());
+        assert!((n.last - 2.0 / 3.0).abs() < 1e-12);
+        assert_eq!((n.above_band(), n.below_band()), (0.0, 0.0));
+        // 3 sigma along one axis is above the band's 7.38; a hundredth of a sigma below its 0.05.
+        n.add(3.0, 0.0, &cov(1.0, 0.0, 1.0));
+        n.add(0.01, 0.0, &cov(1.0, 0.0, 1.0));
+        assert_eq!((n.above_band(), n.below_band()), (0.2, 0.2));
+    }
+
+    #[test]
+    fn eval_reports_nees_of_the_scored_and_the_local_pose() {
+        let (measurements, truth) = quarter_circle();
+        let ev = evaluate(&EstimatorConfig::default(), &measurements, truth, 1.0).unwrap();
+        // Calibrated odometry drives straight on while the truth turns: metres off against centimetres of
+        // reported uncertainty, far above the band.
+        let calibrated = &ev.runs[1].score;
+        assert!(
+            calibrated.nees.samples > 10 && calibrated.nees.mean() > 100.0,
+            "{:?}",
+            calibrated.nees
+        );
+        assert_eq!(
+            calibrated.nees, calibrated.nees_local,
+            "no datum: the scored pose is the local one"
+        );
+        assert!(calibrated.max_position_sigma > 0.0);
+        let table = ev.table();
+        assert!(table.contains("NEES"), "{table}");
+        let line: serde_json::Value = serde_json::from_str(ev.json_lines().lines().nth(1).unwrap()).unwrap();
+        assert_eq!(line["nees"]["mean"].as_f64(), Some(calibrated.nees.mean()));
+        assert_eq!(
+            line["nees_local"]["samples"].as_u64(),
+            Some(calibrated.nees.samples as u64)
         );
     }
 

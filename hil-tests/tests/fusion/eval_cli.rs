@@ -24,8 +24,9 @@ fn eval(config: &Path, dir: &Path, extra: &[&str]) -> Output {
 fn kalman_percent(out: &Output) -> f64 {
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().find(|l| l.starts_with("Kalman filter")).expect(&text);
+    // The first column in % is Table 1's.
     line.split_whitespace()
-        .last()
+        .find(|t| t.ends_with('%'))
         .unwrap()
         .trim_end_matches('%')
         .parse()
