@@ -22,6 +22,9 @@ use crate::measurement::Seconds;
 use json_channel::JsonMessage;
 use std::io;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use tokio::sync::mpsc::error::TrySendError;
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
@@ -115,20 +118,37 @@ pub fn up_to_truncation(chunks: Chunks) -> impl Iterator<Item = Result<RecordedC
 /// synced it.
 #[derive(Clone)]
 pub struct Recorder {
-    tx: mpsc::UnboundedSender<Entry>,
+    tx: mpsc::Sender<Entry>,
     status: watch::Receiver<RecordingStatus>,
+    /// Messages refused because the queue was full, not yet in the status (the recorder task adds them).
+    overflow: Arc<AtomicU64>,
 }
+
+/// Messages the queue to the recorder task holds: about three minutes of a busy daemon's traffic (gyro at 100 Hz,
+/// its poses, the robot and the GPS). A disk that stalls for longer costs the newest messages, counted in the
+/// status's `dropped`, and never the daemon's memory or the fusion task's time.
+pub const QUEUE_CAPACITY: usize = 65_536;
 
 impl Recorder {
     /// Queues `chunk` for the file.
     pub fn record(&self, chunk: RecordedChunk) {
-        // The writer only goes away at shutdown; nothing to do then.
-        let _ = self.tx.send(Entry::Chunk(chunk));
+        self.queue(Entry::Chunk(chunk));
     }
 
     /// Queues a message for its JSON channel; it is serialized on the blocking pool.
     pub fn record_json(&self, message: impl JsonMessage) {
-        let _ = self.tx.send(Entry::Json(Box::new(message)));
+        self.queue(Entry::Json(Box::new(message)));
+    }
+
+    fn queue(&self, entry: Entry) {
+        match self.tx.try_send(entry) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) => {
+                self.overflow.fetch_add(1, Ordering::Relaxed);
+            }
+            // The writer only goes away at shutdown; nothing to do then.
+            Err(TrySendError::Closed(_)) => {}
+        }
     }
 
     /// The recording's state, kept current by the recorder task.
@@ -189,11 +209,23 @@ pub async fn spawn_recorder_with<F: RecordingFiles>(
     cancel: CancellationToken,
     tracker: &TaskTracker,
 ) -> Result<Recorder, RecorderError> {
+    spawn_with_queue(files, rotation, QUEUE_CAPACITY, cancel, tracker).await
+}
+
+/// [`spawn_recorder_with`] with a queue of `capacity` messages.
+async fn spawn_with_queue<F: RecordingFiles>(
+    files: F,
+    rotation: Rotation,
+    capacity: usize,
+    cancel: CancellationToken,
+    tracker: &TaskTracker,
+) -> Result<Recorder, RecorderError> {
     let (files, first) = writer_task::open_file(files).await;
-    let (tx, rx) = mpsc::unbounded_channel();
-    let (task, status) = writer_task::WriterTask::new(files, first?, rx, rotation);
+    let (tx, rx) = mpsc::channel(capacity);
+    let overflow = Arc::new(AtomicU64::new(0));
+    let (task, status) = writer_task::WriterTask::new(files, first?, rx, overflow.clone(), rotation);
     tracker.spawn(task.run(cancel));
-    Ok(Recorder { tx, status })
+    Ok(Recorder { tx, status, overflow })
 }
 
 #[cfg(test)]

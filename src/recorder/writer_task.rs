@@ -13,6 +13,8 @@ use mcap::McapError;
 use serde::Serialize;
 use std::io;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
@@ -171,7 +173,9 @@ pub(super) struct WriterTask<F: RecordingFiles> {
     /// Out only while a file is being opened on the blocking pool.
     pub files: Option<F>,
     pub file: Option<OpenFile<F::Sink>>,
-    pub rx: mpsc::UnboundedReceiver<Entry>,
+    pub rx: mpsc::Receiver<Entry>,
+    /// Messages the queue refused since the last look (the [`super::Recorder`] counts them).
+    pub overflow: Arc<AtomicU64>,
     pub status: watch::Sender<RecordingStatus>,
     pub rotation: Rotation,
     /// Bytes of the files finished or failed in this run.
@@ -183,7 +187,8 @@ impl<F: RecordingFiles> WriterTask<F> {
     pub fn new(
         files: F,
         file: OpenFile<F::Sink>,
-        rx: mpsc::UnboundedReceiver<Entry>,
+        rx: mpsc::Receiver<Entry>,
+        overflow: Arc<AtomicU64>,
         rotation: Rotation,
     ) -> (Self, watch::Receiver<RecordingStatus>) {
         let (status, status_rx) = watch::channel(RecordingStatus {
@@ -198,6 +203,7 @@ impl<F: RecordingFiles> WriterTask<F> {
             files: Some(files),
             file: Some(file),
             rx,
+            overflow,
             status,
             rotation,
             done_bytes: 0,
@@ -218,7 +224,11 @@ impl<F: RecordingFiles> WriterTask<F> {
                     Some(_) => self.status.send_modify(|s| s.dropped += 1),
                     None => break,
                 },
-                _ = flush.tick(), if self.file.is_some() => {
+                _ = flush.tick() => {
+                    self.count_overflow();
+                    if self.file.is_none() {
+                        continue;
+                    }
                     // Rotating only when there is something for the next file leaves no empty file at the end.
                     if !batch.is_empty() {
                         self.rotate_if_due().await;
@@ -242,11 +252,23 @@ impl<F: RecordingFiles> WriterTask<F> {
         if self.file.is_some() {
             self.write(batch).await;
         }
+        self.count_overflow();
         if let Some(file) = self.file.take() {
             let path = file.path.clone();
             if let Err(e) = finish(file).await {
                 tracing::error!("recording {}: finishing the file failed: {e}", path.display());
             }
+        }
+    }
+
+    /// Adds the messages the full queue refused to the status's `dropped`, with one log line per flush interval.
+    fn count_overflow(&self) {
+        let lost = self.overflow.swap(0, Ordering::Relaxed);
+        if lost > 0 {
+            tracing::warn!(
+                "recording: the queue to the file was full (the disk is slower than the data): {lost} message(s) lost"
+            );
+            self.status.send_modify(|s| s.dropped += lost);
         }
     }
 
@@ -462,6 +484,30 @@ mod tests {
             .await
             .is_ok();
         assert!(waited, "{what}: {:?}", *status.borrow());
+    }
+
+    #[tokio::test]
+    async fn a_full_queue_drops_the_newest_messages_counts_them_and_keeps_the_rest() {
+        let disk = Disk::default();
+        disk.space.store(1 << 20, Ordering::SeqCst);
+        let (cancel, tracker) = (CancellationToken::new(), TaskTracker::new());
+        let recorder = super::super::spawn_with_queue(disk.clone(), Rotation::default(), 4, cancel.clone(), &tracker)
+            .await
+            .unwrap();
+        let mut status = recorder.status();
+        // The test's runtime has one thread: the recorder task cannot take anything until this loop yields.
+        for i in 0..7 {
+            recorder.record(chunk(f64::from(i)));
+        }
+        wait_for(&mut status, "overflow counted", |s| s.dropped == 3).await;
+        drop(recorder);
+        tracker.close();
+        tokio::time::timeout(Duration::from_secs(5), tracker.wait())
+            .await
+            .unwrap();
+        let (path, bytes) = disk.contents().remove(0);
+        let kept: Vec<f64> = read_mcap(&bytes, &path).into_iter().map(|c| c.unwrap().t).collect();
+        assert_eq!(kept, [0.0, 1.0, 2.0, 3.0], "the first four, in order");
     }
 
     #[tokio::test]
