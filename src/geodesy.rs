@@ -150,7 +150,8 @@ impl LocalFrame {
 }
 
 /// The row-major 3x3 east-north-up covariance of a datum-frame (x, y) covariance whose +y points at `bearing_deg`
-/// (clockwise from north). The up variance is not estimated and stays 0.
+/// (clockwise from north). The height's variance is not estimated: it is given the larger horizontal variance, so a
+/// consumer that draws or gates in three dimensions sees no false certainty (mark it "approximated").
 pub fn east_north_covariance(cov: &[f64; 9], bearing_deg: f64) -> [f64; 9] {
     let (s, c) = bearing_deg.to_radians().sin_cos();
     // Columns: the datum's +x and +y axes in east-north.
@@ -165,6 +166,7 @@ pub fn east_north_covariance(cov: &[f64; 9], bearing_deg: f64) -> [f64; 9] {
                 .sum();
         }
     }
+    out[8] = out[0].max(out[4]);
     out
 }
 
@@ -407,8 +409,14 @@ mod tests {
         );
         assert!((diagonal[0] + diagonal[4] - 5.0).abs() < 1e-12);
         assert!(
-            [2, 5, 6, 7, 8].iter().all(|&i| diagonal[i] == 0.0),
-            "up is not estimated: {diagonal:?}"
+            [2, 5, 6, 7].iter().all(|&i| diagonal[i] == 0.0),
+            "up is not correlated: {diagonal:?}"
         );
+        assert_eq!(
+            diagonal[8],
+            diagonal[0].max(diagonal[4]),
+            "up takes the larger horizontal variance"
+        );
+        assert_eq!(east[8], east[0]);
     }
 }

@@ -9,6 +9,11 @@
 use crate::measurement::Seconds;
 use serde::{Deserialize, Serialize};
 
+/// The name of the local (dead-reckoning) frame in recordings and the live view.
+pub const LOCAL_FRAME: &str = "local";
+/// The name of the global frame (GPS-anchored: east, north, metres from the datum) in recordings and the live view.
+pub const GLOBAL_FRAME: &str = "global";
+
 /// Where the global position currently comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]

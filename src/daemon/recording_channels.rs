@@ -12,6 +12,7 @@ use crate::devices::status::DeviceStatus;
 use crate::devices::DeviceKind;
 use crate::measurement::Seconds;
 use crate::navigation::NavStatus;
+use crate::pose::{GLOBAL_FRAME, LOCAL_FRAME};
 use crate::protocol::reply::{DeviceReport, MarkReport};
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::recorder::json_channel::{JsonChannel, JsonMessage};
@@ -72,9 +73,6 @@ pub static MARKS: JsonChannel = JsonChannel {
     schema_name: "locd.Mark",
     schema: include_str!("recording_channels/mark.schema.json"),
 };
-
-/// The frame of [`LOCAL_POSE`].
-pub const LOCAL_FRAME: &str = "locd_local";
 
 fn device_channel(device: DeviceKind) -> &'static JsonChannel {
     match device {
@@ -225,7 +223,7 @@ impl JsonMessage for GlobalFixMessage {
         let bearing = self.snapshot.datum.map_or(0.0, |d| d.y_axis_bearing_deg);
         let message = LocationFix {
             timestamp: Timestamp::of(self.snapshot.pose.t),
-            frame_id: LOCAL_FRAME,
+            frame_id: GLOBAL_FRAME,
             latitude: global.lat,
             longitude: global.lon,
             altitude: global.height.unwrap_or(0.0),

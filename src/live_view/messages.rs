@@ -13,8 +13,7 @@ use foxglove::messages::{
 };
 use std::time::SystemTime;
 
-pub const LOCAL_FRAME: &str = "local";
-pub const GLOBAL_FRAME: &str = "global";
+pub use crate::pose::{GLOBAL_FRAME, LOCAL_FRAME};
 
 /// The Foxglove timestamp of a wall-clock instant (none before 1970 or after 2106).
 pub fn timestamp(wall: Option<SystemTime>) -> Option<Timestamp> {
@@ -50,11 +49,9 @@ pub fn pose_in_frame(p: &PlanarPose, frame: &str, wall: Option<SystemTime>) -> P
 }
 
 /// The fused global position on the map, with its horizontal covariance turned from the datum's frame (+y at
-/// `bearing_deg`, clockwise from north) to east-north. The height's variance is not estimated: it is given the larger
-/// horizontal variance, and the covariance is marked approximated.
+/// `bearing_deg`, clockwise from north) to east-north ([`crate::geodesy::east_north_covariance`], approximated).
 pub fn fused_location(g: &GlobalPose, bearing_deg: f64, wall: Option<SystemTime>) -> LocationFix {
-    let mut c = crate::geodesy::east_north_covariance(&g.pose.cov, bearing_deg);
-    c[8] = c[0].max(c[4]);
+    let c = crate::geodesy::east_north_covariance(&g.pose.cov, bearing_deg);
     LocationFix {
         timestamp: timestamp(wall),
         frame_id: GLOBAL_FRAME.to_string(),

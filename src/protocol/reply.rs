@@ -324,6 +324,10 @@ pub struct StatusReply {
     pub estimator: EstimatorReport,
     /// Clients connected right now, this one included.
     pub clients: u64,
+    /// Clients cut off since the start for falling behind, a write time-out or a request flood.
+    pub clients_dropped: u64,
+    /// `?MARK`s refused since the start for exceeding `[server] max_marks_per_second`.
+    pub marks_refused: u64,
     /// Seconds since the daemon started.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub uptime: Option<f64>,
@@ -477,6 +481,8 @@ mod tests {
             ],
             estimator: EstimatorReport::default(),
             clients: 1,
+            clients_dropped: 2,
+            marks_refused: 3,
             uptime: Some(1.5),
             recording: RecordingStatus::default(),
         })
@@ -491,6 +497,10 @@ mod tests {
         assert_eq!(v["devices"][1]["state"], "disabled");
         assert_eq!(v["estimator"]["heading_source"], "odometry");
         assert_eq!(v["recording"]["state"], "off");
+        assert_eq!(
+            (v["clients_dropped"].as_u64(), v["marks_refused"].as_u64()),
+            (Some(2), Some(3))
+        );
     }
 
     #[test]

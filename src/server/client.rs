@@ -466,6 +466,8 @@ impl Connection<'_> {
                     .collect(),
                 estimator: sources.estimator.borrow().clone(),
                 clients: self.shared.clients.load(Ordering::Relaxed),
+                clients_dropped: self.shared.dropped.load(Ordering::Relaxed),
+                marks_refused: self.shared.marks.lock().map_or(0, |m| m.refused()),
                 uptime: Some(sources.clock.now()),
                 recording: sources.recording.borrow().clone(),
             })

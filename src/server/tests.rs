@@ -474,6 +474,7 @@ async fn marks_are_limited_across_clients_and_refusals_counted() {
     for c in &mut clients {
         assert_eq!(c.request("?POSE;").await["class"], "POSE");
     }
+    assert_eq!(clients[0].request("?STATUS;").await["marks_refused"], refused);
     f.stop().await;
 }
 
