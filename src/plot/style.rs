@@ -191,6 +191,10 @@ pub fn chart<'a, DB: DrawingBackend>(
 
 /// Draws `points` on `chart` in `look`, leaving out points that are not finite (a pose the estimator could not
 /// give has no place on a chart).
+///
+/// A line wider than a pixel is drawn as runs that never turn back sharply: plotters joins the segments of a wide
+/// line with unlimited mitres, so where a noisy line doubles back within a pixel column (as an error curve does at a
+/// jump) the bitmap shows a spike far outside the data.
 pub fn draw_line<DB: DrawingBackend>(
     chart: &mut Chart<'_, DB>,
     points: impl IntoIterator<Item = (f64, f64)>,
@@ -201,11 +205,49 @@ pub fn draw_line<DB: DrawingBackend>(
         .into_iter()
         .filter(|(x, y)| x.is_finite() && y.is_finite())
         .collect();
-    match look.dash {
-        None => chart.draw_series(LineSeries::new(points, style))?,
-        Some((dash, gap)) => chart.draw_series(DashedLineSeries::new(points, dash, gap, style))?,
+    let runs = if look.width > 1 {
+        let pixels: Vec<(i32, i32)> = points.iter().map(|p| chart.backend_coord(p)).collect();
+        without_sharp_turns(&points, &pixels)
+    } else {
+        vec![points]
     };
+    for run in runs {
+        match look.dash {
+            None => chart.draw_series(LineSeries::new(run, style))?,
+            Some((dash, gap)) => chart.draw_series(DashedLineSeries::new(run, dash, gap, style))?,
+        };
+    }
     Ok(())
+}
+
+/// `points` (at `pixels` on the backend) as runs that each go on at every point within 120 degrees of the way they
+/// came; points on the pixel of the one before are left out, and each run starts where the one before ended.
+fn without_sharp_turns(points: &[(f64, f64)], pixels: &[(i32, i32)]) -> Vec<Vec<(f64, f64)>> {
+    let mut runs = Vec::new();
+    let mut run: Vec<(f64, f64)> = Vec::new();
+    let mut run_pixels: Vec<(i32, i32)> = Vec::new();
+    for (&point, &pixel) in points.iter().zip(pixels) {
+        if run_pixels.last() == Some(&pixel) {
+            continue;
+        }
+        if let [.., a, b] = run_pixels[..] {
+            let (d1, d2) = ((b.0 - a.0, b.1 - a.1), (pixel.0 - b.0, pixel.1 - b.1));
+            let dot = f64::from(d1.0 * d2.0 + d1.1 * d2.1);
+            let lengths = f64::from(d1.0 * d1.0 + d1.1 * d1.1).sqrt() * f64::from(d2.0 * d2.0 + d2.1 * d2.1).sqrt();
+            // The turn is sharper than 120 degrees: the way on points back within 60 degrees of the way it came.
+            if dot < -0.5 * lengths {
+                let last = *run.last().expect("two pixels, two points");
+                runs.push(std::mem::replace(&mut run, vec![last]));
+                run_pixels = vec![b];
+            }
+        }
+        run.push(point);
+        run_pixels.push(pixel);
+    }
+    if !run.is_empty() {
+        runs.push(run);
+    }
+    runs
 }
 
 /// At most about `max` of `items`, evenly spaced, the last always kept: long runs stay small files.
@@ -248,4 +290,35 @@ fn draw_title<DB: DrawingBackend>(
         (MARGIN as i32, 10),
         (FONT, 19).into_font().color(&TEXT),
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::without_sharp_turns;
+
+    fn runs_of(pixels: &[(i32, i32)]) -> Vec<Vec<(f64, f64)>> {
+        let points: Vec<(f64, f64)> = pixels.iter().map(|&(x, y)| (f64::from(x), f64::from(y))).collect();
+        without_sharp_turns(&points, pixels)
+    }
+
+    #[test]
+    fn a_line_that_doubles_back_is_cut_where_it_turns_and_the_runs_join() {
+        // Right along a row, up a column, back down the same column, on to the right.
+        let runs = runs_of(&[(0, 10), (1, 10), (1, 10), (2, 10), (3, 0), (3, 5), (4, 6)]);
+        assert_eq!(
+            runs,
+            [
+                vec![(0.0, 10.0), (1.0, 10.0), (2.0, 10.0), (3.0, 0.0)],
+                vec![(3.0, 0.0), (3.0, 5.0), (4.0, 6.0)],
+            ]
+        );
+    }
+
+    #[test]
+    fn gentle_turns_and_right_angles_stay_one_run() {
+        let runs = runs_of(&[(0, 0), (5, 0), (5, 5), (9, 8), (12, 14)]);
+        assert_eq!(runs.len(), 1, "{runs:?}");
+        assert_eq!(runs[0].len(), 5);
+        assert!(runs_of(&[]).is_empty());
+    }
 }
