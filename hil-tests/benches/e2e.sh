@@ -19,4 +19,4 @@ fi
 
 echo "machine: $(nproc) cores; $(uptime)"
 cargo bench --bench e2e -- "$@"
-echo "machine after: $(uptime)"
+

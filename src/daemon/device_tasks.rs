@@ -7,7 +7,8 @@ use crate::devices::status::DeviceStatus;
 use crate::devices::{gps, gyro, robot, DeviceBatch, DeviceContext, DeviceKind};
 use std::future::Future;
 use std::path::Path;
-use tokio::sync::{mpsc, watch};
+use std::sync::Arc;
+use tokio::sync::{mpsc, watch, Notify};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 
@@ -18,6 +19,8 @@ const MOTION_QUEUE: usize = 16;
 pub struct DeviceTasks {
     /// One per device kind, in [`DeviceKind::ALL`] order.
     pub statuses: Vec<watch::Receiver<DeviceStatus>>,
+    /// Woken when any device's state changes (not for its counters): for the fusion task.
+    pub state_changed: Arc<Notify>,
     /// The robot's command queue, when a robot is configured. Dropping it does not stop the robot task.
     pub robot_commands: Option<mpsc::Sender<MotionCommand>>,
     /// The robot's sonar, each disc's newest reading; empty while the sonar is off or no robot is configured.
@@ -28,6 +31,7 @@ pub struct DeviceTasks {
 struct Spawner<'a> {
     clock: Clock,
     measurements: &'a mpsc::Sender<DeviceBatch>,
+    state_changed: Arc<Notify>,
     record: bool,
     cancel: &'a CancellationToken,
     tracker: &'a TaskTracker,
@@ -55,6 +59,7 @@ impl Spawner<'_> {
             clock: self.clock,
             measurements: self.measurements.clone(),
             status,
+            state_changed: self.state_changed.clone(),
             record: self.record,
             cancel: self.cancel.child_token(),
         };
@@ -71,9 +76,11 @@ pub fn spawn(
     cancel: &CancellationToken,
     tracker: &TaskTracker,
 ) -> DeviceTasks {
+    let state_changed = Arc::new(Notify::new());
     let spawner = Spawner {
         clock,
         measurements,
+        state_changed: state_changed.clone(),
         record,
         cancel,
         tracker,
@@ -101,6 +108,7 @@ pub fn spawn(
     let gps = spawner.device(DeviceKind::Gps, config.gps.as_ref(), |c| &c.path, gps::run);
     DeviceTasks {
         statuses: vec![robot, gyro, gps],
+        state_changed,
         robot_commands,
         sonar,
     }

@@ -23,7 +23,7 @@ use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime};
-use tokio::sync::{mpsc, oneshot, watch};
+use tokio::sync::{mpsc, oneshot, watch, Notify};
 use tokio_util::sync::CancellationToken;
 
 /// What the fusion task drives: the estimator. Plain synchronous calls, no I/O.
@@ -82,6 +82,10 @@ pub struct FusionTask<F> {
     pub measurements: mpsc::Receiver<DeviceBatch>,
     pub queries: mpsc::Receiver<MarkQuery>,
     pub devices: Vec<watch::Receiver<DeviceStatus>>,
+    /// Woken by the device tasks when a device's state changes (`DeviceContext::state_changed`); a state change
+    /// re-publishes the pose at once, so its health flags never lag `?STATUS;`. Counter updates, several per
+    /// frame, do not wake it.
+    pub device_state_changed: Arc<Notify>,
     pub pose: watch::Sender<Arc<PoseSnapshot>>,
     pub estimator: watch::Sender<EstimatorReport>,
     pub heartbeat: Heartbeat,
@@ -105,25 +109,6 @@ impl<F: Fusion> FusionTask<F> {
         let mut measurements_open = true;
         // The estimator's report only changes when it handles measurements; `None` until the first report.
         let mut reported: Option<u64> = None;
-        // A device changing state re-publishes the pose at once, so its health flags never lag `?STATUS;`.
-        let device_changed = Arc::new(tokio::sync::Notify::new());
-        let watchers: Vec<_> = self
-            .devices
-            .iter()
-            .map(|d| {
-                let (mut d, notify) = (d.clone(), device_changed.clone());
-                tokio::spawn(async move {
-                    let mut state = d.borrow_and_update().state;
-                    while d.changed().await.is_ok() {
-                        let now = d.borrow_and_update().state;
-                        if now != state {
-                            state = now;
-                            notify.notify_one();
-                        }
-                    }
-                })
-            })
-            .collect();
         let mut last_report = tokio::time::Instant::now();
         loop {
             self.heartbeat.beat(&self.clock);
@@ -148,7 +133,7 @@ impl<F: Fusion> FusionTask<F> {
                         self.refresh_report(handled, &mut reported);
                     }
                 }
-                _ = device_changed.notified() => {
+                _ = self.device_state_changed.notified() => {
                     let now = self.device_states();
                     if now != health {
                         health = now;
@@ -173,9 +158,6 @@ impl<F: Fusion> FusionTask<F> {
                     self.refresh_report(handled, &mut reported);
                 }
             }
-        }
-        for w in watchers {
-            w.abort();
         }
     }
 

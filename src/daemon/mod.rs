@@ -166,6 +166,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
         measurements,
         queries,
         devices: devices.clone(),
+        device_state_changed: device_tasks.state_changed.clone(),
         pose: pose_tx,
         estimator: estimator_tx,
         heartbeat: heartbeat.clone(),

@@ -360,8 +360,10 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Gps<'_> {
             if published != Some(counts) || stranger.is_some() && read_len > 0 {
                 published = Some(counts);
                 link.publish(counts, |s| {
-                    s.counts = ingest.counts();
-                    s.identity = ingest.identity().clone();
+                    ingest.update_counts(&mut s.counts);
+                    if s.identity != *ingest.identity() {
+                        s.identity = ingest.identity().clone();
+                    }
                     if stranger.is_some() {
                         s.message = stranger;
                     }

@@ -12,6 +12,7 @@ pub mod gps;
 pub mod gyro;
 pub mod port;
 pub mod robot;
+pub mod serial_port;
 pub mod status;
 pub mod supervisor;
 
@@ -21,7 +22,8 @@ use crate::clock::Clock;
 use crate::measurement::{Measurement, Seconds};
 use crate::recorder::RecordedChunk;
 use status::DeviceStatus;
-use tokio::sync::{mpsc, watch};
+use std::sync::Arc;
+use tokio::sync::{mpsc, watch, Notify};
 use tokio_util::sync::CancellationToken;
 
 /// What every device task is handed by the daemon. Each task's own settings come as its own config struct
@@ -30,7 +32,11 @@ pub struct DeviceContext {
     pub clock: Clock,
     /// To the fusion task. Bounded: a task waits rather than drops when fusion is momentarily behind.
     pub measurements: mpsc::Sender<DeviceBatch>,
+    /// Every change, counters and rates included (several per second while the device streams).
     pub status: watch::Sender<DeviceStatus>,
+    /// Woken when the device's [`status::DeviceState`] changes, and only then: the fusion task, which puts every
+    /// device's state into the pose, waits on it instead of on every counter update. Shared by all device tasks.
+    pub state_changed: Arc<Notify>,
     /// `locd run --record`: every chunk read goes to the fusion task with its measurements, for the recorder.
     pub record: bool,
     /// Cancelled at shutdown: the task finishes its device's goodbye (the robot: stop and CLOSE) and returns.
@@ -52,6 +58,19 @@ pub struct DeviceBatch {
 pub struct FusionGone;
 
 impl DeviceContext {
+    /// Updates the status with `update` and, if that changed the device's state, wakes [`Self::state_changed`].
+    pub fn update_state(&self, update: impl FnOnce(&mut DeviceStatus)) {
+        let mut changed = false;
+        self.status.send_modify(|s| {
+            let before = s.state;
+            update(s);
+            changed = s.state != before;
+        });
+        if changed {
+            self.state_changed.notify_one();
+        }
+    }
+
     /// Sends what the read of `bytes` at `t` produced. Nothing is sent for a read without measurements unless
     /// recording (the recording must hold every byte, handshakes included).
     pub async fn deliver(
@@ -120,4 +139,56 @@ pub(crate) fn split_batches(
         }
     });
     (mrx, crx)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use status::DeviceState;
+    use std::time::Duration;
+
+    fn context() -> (
+        DeviceContext,
+        mpsc::Receiver<DeviceBatch>,
+        watch::Receiver<DeviceStatus>,
+    ) {
+        let (measurements, batches) = mpsc::channel(4);
+        let (status, status_rx) = watch::channel(DeviceStatus::new(DeviceKind::Gyro, "pipe"));
+        let ctx = DeviceContext {
+            clock: Clock::new(),
+            measurements,
+            status,
+            state_changed: Default::default(),
+            record: false,
+            cancel: CancellationToken::new(),
+        };
+        (ctx, batches, status_rx)
+    }
+
+    /// Whether `notify` holds a wake-up (it is consumed).
+    async fn woken(notify: &Notify) -> bool {
+        tokio::time::timeout(Duration::from_millis(20), notify.notified())
+            .await
+            .is_ok()
+    }
+
+    #[tokio::test]
+    async fn only_a_change_of_state_wakes_the_state_follower() {
+        let (ctx, _batches, mut status) = context();
+        status.borrow_and_update();
+        ctx.update_state(|s| s.state = DeviceState::Connecting);
+        assert!(woken(&ctx.state_changed).await, "absent -> connecting");
+        ctx.update_state(|s| {
+            s.state = DeviceState::Connecting;
+            s.message = Some("still connecting".into());
+        });
+        assert!(!woken(&ctx.state_changed).await, "the same state again");
+        // Counters go to the status watch alone.
+        ctx.status.send_modify(|s| s.frames += 1);
+        assert!(!woken(&ctx.state_changed).await, "a counter");
+        assert!(status.has_changed().unwrap());
+        ctx.update_state(|s| s.state = DeviceState::Connected);
+        assert!(woken(&ctx.state_changed).await, "connecting -> connected");
+        assert_eq!(status.borrow_and_update().state, DeviceState::Connected);
+    }
 }

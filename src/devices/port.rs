@@ -2,12 +2,14 @@
 //!
 //! serialport's open passes O_NOCTTY (so a vanished pty cannot SIGHUP the daemon), sets raw mode, and takes TIOCEXCL
 //! plus an flock, so a second daemon on the same port fails with a clear error instead of sharing it.
-//! Modem lines are never touched: they fail with ENOTTY on ptys and most USB adapters ignore them.
+//! Modem lines are never touched: they fail with ENOTTY on ptys and most USB adapters ignore them. The open port is
+//! read and written as a [`SerialPort`] (one read per readiness event, `devices::serial_port`).
 
+use crate::devices::serial_port::SerialPort;
 use crate::validation::Checker;
 use std::io;
 use std::path::{Path, PathBuf};
-use tokio_serial::{DataBits, FlowControl, Parity, SerialPortBuilderExt, SerialStream, StopBits};
+use tokio_serial::{DataBits, FlowControl, Parity, StopBits};
 
 #[derive(Debug, thiserror::Error)]
 pub enum OpenError {
@@ -36,23 +38,31 @@ impl From<OpenError> for std::io::Error {
     }
 }
 
-/// Opens `path` raw 8N1 at `baud`, exclusively; an absent path is [`OpenError::Missing`].
-pub fn open_serial(path: &Path, baud: u32) -> Result<SerialStream, OpenError> {
+/// Opens `path` raw 8N1 at `baud`, exclusively; an absent path is [`OpenError::Missing`]. Must be called on a tokio
+/// runtime (the port is registered with its reactor).
+pub fn open_serial(path: &Path, baud: u32) -> Result<SerialPort, OpenError> {
     let shown = path.display().to_string();
     if !path.exists() {
         return Err(OpenError::Missing { path: shown });
     }
-    tokio_serial::new(shown.clone(), baud)
+    let tty = tokio_serial::new(shown.clone(), baud)
         .data_bits(DataBits::Eight)
         .parity(Parity::None)
         .stop_bits(StopBits::One)
         .flow_control(FlowControl::None)
-        .open_native_async()
-        .map_err(|source| OpenError::Open { path: shown, source })
+        .open_native()
+        .map_err(|source| OpenError::Open {
+            path: shown.clone(),
+            source,
+        })?;
+    SerialPort::from_tty(tty).map_err(|e| OpenError::Open {
+        path: shown,
+        source: e.into(),
+    })
 }
 
 /// A device task's opener for the serial port `path`: [`open_serial`], an absent port as `io::ErrorKind::NotFound`.
-pub fn serial_opener(path: PathBuf, baud: u32) -> impl FnMut() -> std::future::Ready<io::Result<SerialStream>> {
+pub fn serial_opener(path: PathBuf, baud: u32) -> impl FnMut() -> std::future::Ready<io::Result<SerialPort>> {
     move || std::future::ready(open_serial(&path, baud).map_err(io::Error::from))
 }
 

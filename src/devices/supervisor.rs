@@ -127,7 +127,7 @@ pub struct Link<'a> {
 impl<'a> Link<'a> {
     /// The link of a session on a port just opened: the device is connecting.
     fn new(ctx: &'a DeviceContext, kind: DeviceKind, fresh_decoders: bool, ever_connected: bool) -> Self {
-        ctx.status.send_modify(|s| {
+        ctx.update_state(|s| {
             s.state = DeviceState::Connecting;
             s.message = None;
         });
@@ -169,7 +169,7 @@ impl<'a> Link<'a> {
         let reconnect = self.ever_connected;
         self.ever_connected = true;
         self.connected = true;
-        self.ctx.status.send_modify(|s| {
+        self.ctx.update_state(|s| {
             s.state = DeviceState::Connected;
             s.message = None;
             if reconnect {
@@ -260,7 +260,7 @@ where
     let kind = D::KIND;
     if let Some(problems) = problems {
         tracing::error!(device = %kind, "{problems}; not starting");
-        ctx.status.send_modify(|s| {
+        ctx.update_state(|s| {
             s.state = DeviceState::Disabled;
             s.message = Some(problems);
         });
@@ -305,7 +305,7 @@ where
                 (e.to_string(), DeviceState::Absent)
             }
         };
-        ctx.status.send_modify(|s| {
+        ctx.update_state(|s| {
             s.state = if ever_connected { DeviceState::Lost } else { never_up };
             s.message = Some(message);
             s.rate_hz = 0.0;

@@ -12,6 +12,7 @@
 //! limit.
 
 mod client;
+mod client_socket;
 pub mod control;
 pub mod line_reader;
 pub mod listener;
@@ -222,7 +223,10 @@ pub fn spawn(
                         let peer = control::Peer::of(&stream)
                             .inspect_err(|e| tracing::warn!("client credentials unreadable: {e}"))
                             .ok();
-                        client::admit(stream, Access::Full, peer, &shared, &slots, &cancel, &t)
+                        match client_socket::ClientSocket::from_tokio(stream) {
+                            Ok(stream) => client::admit(stream, Access::Full, peer, &shared, &slots, &cancel, &t),
+                            Err(e) => tracing::warn!("client connection unusable: {e}"),
+                        }
                     }
                     Err(e) => accept_failed(e, &mut failures).await,
                 }

@@ -384,6 +384,38 @@ impl CaseReport {
     }
 }
 
+impl CaseReport {
+    /// `case NAME p99_ms=X cpu_pct=Y rss_mb=Z dropped=N`: NAME is the case's name in lower case with `_` for every
+    /// run of other characters; the CPU is schedstat's where the kernel has it (exact), else stat's (10 ms ticks);
+    /// dropped counts frames no pose included, at every client that stayed to the end.
+    pub fn figures_line(&self) -> String {
+        let dropped: usize = self.devices.iter().map(|(_, f)| f.dropped).sum();
+        let cpu_s = self.sched_cpu_s.unwrap_or(self.cpu_s);
+        let rss_mb = self
+            .vm_hwm_kb
+            .map_or("unknown".to_string(), |k| format!("{:.1}", k as f64 / 1024.0));
+        format!(
+            "case {} p99_ms={:.3} cpu_pct={:.2} rss_mb={rss_mb} dropped={dropped}",
+            slug(self.case.name),
+            self.all.p99 * 1e3,
+            100.0 * cpu_s / self.seconds,
+        )
+    }
+}
+
+/// `nominal, 1 client` as `nominal_1_client`.
+pub fn slug(name: &str) -> String {
+    let mut out = String::new();
+    for c in name.chars() {
+        if c.is_ascii_alphanumeric() {
+            out.push(c.to_ascii_lowercase());
+        } else if !out.is_empty() && !out.ends_with('_') {
+            out.push('_');
+        }
+    }
+    out.trim_end_matches('_').to_string()
+}
+
 /// The summary table of every case.
 pub fn print_table(reports: &[CaseReport]) {
     println!("\n| case | latency p50 / p99 / max | CPU % of a core | CPU per frame | peak RSS | dropped | late |");

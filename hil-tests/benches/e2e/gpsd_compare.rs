@@ -333,6 +333,24 @@ fn last_sentence_writes(log: &[(Instant, Vec<u8>)]) -> Vec<(Instant, u64)> {
 }
 
 impl Comparison {
+    /// `ratio locd/gpsd cpu_per_sentence=X latency_p50=Y latency_p99=Z`, the CPU from schedstat where the kernel
+    /// has it (exact), else from stat (10 ms ticks); `None` when locd could not read the GPS.
+    pub fn figures_line(&self) -> Option<String> {
+        if self.locd_unavailable.is_some() {
+            return None;
+        }
+        let ratio = |a: f64, b: f64| if b > 0.0 { format!("{:.3}", a / b) } else { "nan".into() };
+        let cpu = match (self.locd.cpu_sched_s, self.gpsd.cpu_sched_s) {
+            (Some(l), Some(g)) => ratio(l, g),
+            _ => ratio(self.locd.cpu_stat_s, self.gpsd.cpu_stat_s),
+        };
+        Some(format!(
+            "ratio locd/gpsd cpu_per_sentence={cpu} latency_p50={} latency_p99={}",
+            ratio(self.locd.latency.p50, self.gpsd.latency.p50),
+            ratio(self.locd.latency.p99, self.gpsd.latency.p99),
+        ))
+    }
+
     pub fn print(&self) {
         let per_1000 = |s: f64| 1000.0 * s / self.sentences.max(1) as f64 * 1e3;
         println!(

@@ -135,11 +135,23 @@ fn main() {
     if !reports.is_empty() {
         case::print_table(&reports);
     }
+    let mut comparison = None;
     if wanted(&o, "gpsd") {
         match gpsd_compare::run(&locd, Duration::from_secs_f64(o.seconds)) {
-            Ok(r) => r.print(),
+            Ok(r) => {
+                r.print();
+                comparison = Some(r);
+            }
             Err(e) => println!("\n== locd vs gpsd: FAILED to run: {e:#}"),
         }
     }
     println!("\nload after: {}", proc_stats::loadavg());
+    // The figures again, one per line, for scripts: `key=value` fields after the line's kind and name.
+    println!();
+    if let Some(line) = comparison.as_ref().and_then(gpsd_compare::Comparison::figures_line) {
+        println!("{line}");
+    }
+    for r in &reports {
+        println!("{}", r.figures_line());
+    }
 }

@@ -153,6 +153,7 @@ pub fn device_context(kind: DeviceKind, path: &Path) -> (DeviceContext, TaskEnds
         clock: Clock::new(),
         measurements: measurements_tx,
         status: status_tx,
+        state_changed: Default::default(),
         record: false,
         cancel: cancel.clone(),
     };

@@ -107,6 +107,7 @@ fn start() -> Running {
         measurements,
         queries,
         devices: Vec::new(),
+        device_state_changed: Default::default(),
         pose: pose_tx,
         estimator,
         heartbeat: Heartbeat::default(),

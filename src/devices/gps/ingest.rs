@@ -139,8 +139,39 @@ impl GpsIngest {
     /// Per-kind counters: `<kind>` frames, `<kind>_bad_checksum`, `<kind>_malformed`, `<kind>_undecodable`,
     /// `junk_bytes`, `resync_bytes` (of frames that failed their checksum, rescanned), `fixes`.
     pub fn counts(&self) -> BTreeMap<String, u64> {
-        let s = self.framer.stats();
         let mut out = BTreeMap::new();
+        self.each_count(|name, suffix, n| {
+            out.insert(format!("{name}{suffix}"), n);
+        });
+        out
+    }
+
+    /// Makes `into` equal to [`Self::counts`], in place: the status is refreshed after every read, and once the
+    /// counters' names are there this allocates nothing.
+    pub fn update_counts(&self, into: &mut BTreeMap<String, u64>) {
+        let mut key = String::new();
+        let mut present = 0;
+        self.each_count(|name, suffix, n| {
+            present += 1;
+            key.clear();
+            key.push_str(name);
+            key.push_str(suffix);
+            match into.get_mut(key.as_str()) {
+                Some(v) => *v = n,
+                None => {
+                    into.insert(key.clone(), n);
+                }
+            }
+        });
+        // Names of an earlier session's counters that this one has not counted yet.
+        if into.len() != present {
+            *into = self.counts();
+        }
+    }
+
+    /// Every counter of [`Self::counts`] as its name's two parts and its value.
+    fn each_count(&self, mut count: impl FnMut(&str, &str, u64)) {
+        let s = self.framer.stats();
         for kind in FrameKind::ALL {
             let name = kind.name();
             for (suffix, n) in [
@@ -149,20 +180,19 @@ impl GpsIngest {
                 ("_malformed", s.malformed(kind)),
             ] {
                 if n > 0 {
-                    out.insert(format!("{name}{suffix}"), n);
+                    count(name, suffix, n);
                 }
             }
         }
         for (k, n) in &self.decode_errors {
-            out.insert(format!("{k}_undecodable"), *n);
+            count(k, "_undecodable", *n);
         }
         for (name, n) in [("junk_bytes", s.junk_bytes), ("resync_bytes", s.resync_bytes)] {
             if n > 0 {
-                out.insert(name.into(), n);
+                count(name, "", n);
             }
         }
-        out.insert("fixes".into(), self.fixes);
-        out
+        count("fixes", "", self.fixes);
     }
 
     fn measurement(&self, fix: &Fix, t: Seconds) -> GpsFix {
@@ -280,6 +310,31 @@ mod tests {
             ..fix(0.0, 9)
         };
         assert_eq!(verdict(&nmea_hdop_only, &th()), (GpsQuality::Good, 1.2));
+    }
+
+    #[test]
+    fn counts_updated_in_place_equal_counts_built_afresh() {
+        let bytes = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/drivers/novatel/tests/data/gavlab/ParsingData.GPS"
+        ))
+        .unwrap();
+        let mut ingest = GpsIngest::new(th());
+        let mut counts = BTreeMap::new();
+        for (i, chunk) in bytes.chunks(333).enumerate() {
+            ingest.push(i as f64 * 0.01, chunk);
+            // Junk between the chunks: rejects and junk bytes appear as new names along the way.
+            if i % 7 == 3 {
+                ingest.push(i as f64 * 0.01, b"\xff\x00junk$GPGGA,bad*00\r\n");
+            }
+            ingest.update_counts(&mut counts);
+            assert_eq!(counts, ingest.counts(), "after chunk {i}");
+        }
+        assert!(counts.len() > 3, "{counts:?}");
+        // A new session counts afresh: the names only the old one had go.
+        let fresh = GpsIngest::new(th());
+        fresh.update_counts(&mut counts);
+        assert_eq!(counts, fresh.counts());
     }
 
     #[test]

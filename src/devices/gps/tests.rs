@@ -85,6 +85,7 @@ fn harness() -> Harness {
             clock: Clock::new(),
             measurements: tx,
             status: status_tx,
+            state_changed: Default::default(),
             record: false,
             cancel: CancellationToken::new(),
         },

@@ -37,6 +37,7 @@ fn rig(clock: Clock) -> Rig {
         clock,
         measurements: tx,
         status: status_tx,
+        state_changed: Default::default(),
         record: false,
         cancel: cancel.clone(),
     };

@@ -118,6 +118,7 @@ fn start(config: RobotConfig, robots: Vec<FakeRobot>) -> Harness {
         clock: Clock::new(),
         measurements: mtx,
         status: stx,
+        state_changed: Default::default(),
         record: true,
         cancel: cancel.clone(),
     };

@@ -1,0 +1,105 @@
+//! An open serial port as the device tasks read and write it: the tty's file descriptor, non-blocking, registered
+//! with tokio's reactor once, read and written directly.
+//!
+//! Why not tokio-serial's `SerialStream`: its read keeps the descriptor's readiness after a read that drained the
+//! line, so every wake-up cost a second `read` that returned `EAGAIN` before the task could wait again (one extra
+//! syscall per read of the port, and on the latency path of the frame that follows). Here a read that returns
+//! fewer bytes than asked for has emptied the tty's input queue, so the readiness is cleared with it, as tokio's
+//! own sockets do; tokio clears it only if no new readiness event arrived meanwhile, so bytes that arrive right
+//! after the read still wake the task. A full buffer keeps the readiness and the next read takes the rest.
+//!
+//! The port is opened by serialport (`devices::port::open_serial`: O_NOCTTY, TIOCEXCL and flock, raw 8N1); this
+//! type only owns the descriptor it hands over.
+
+use std::io;
+use std::os::fd::{AsFd, BorrowedFd, FromRawFd, IntoRawFd, OwnedFd};
+use std::pin::Pin;
+use std::task::{ready, Context, Poll};
+use tokio::io::unix::AsyncFd;
+use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
+
+/// An open tty, non-blocking, on tokio's reactor.
+#[derive(Debug)]
+pub struct SerialPort {
+    fd: AsyncFd<OwnedFd>,
+}
+
+impl SerialPort {
+    /// Takes over `fd` (a tty or any other pollable character device), sets it non-blocking and registers it with
+    /// the reactor of the current runtime.
+    pub fn from_fd(fd: OwnedFd) -> io::Result<SerialPort> {
+        rustix::io::ioctl_fionbio(&fd, true)?;
+        // SAFETY: the OwnedFd moves into the AsyncFd, which alone owns and closes it, so the descriptor stays open
+        // and the same for the AsyncFd's whole lifetime.
+        let fd = unsafe { AsyncFd::register(fd) }?;
+        Ok(SerialPort { fd })
+    }
+
+    /// Takes over the descriptor of a port serialport opened (its `TTYPort`, which leaves it blocking).
+    pub fn from_tty(tty: impl IntoRawFd) -> io::Result<SerialPort> {
+        // SAFETY: `into_raw_fd` gives up the port's ownership of its open descriptor, which nothing else holds.
+        let fd = unsafe { OwnedFd::from_raw_fd(tty.into_raw_fd()) };
+        SerialPort::from_fd(fd)
+    }
+}
+
+impl AsFd for SerialPort {
+    fn as_fd(&self) -> BorrowedFd<'_> {
+        self.fd.get_ref().as_fd()
+    }
+}
+
+impl AsyncRead for SerialPort {
+    fn poll_read(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
+        loop {
+            let mut guard = ready!(self.fd.poll_read_ready(cx))?;
+            let unfilled = buf.initialize_unfilled();
+            let wanted = unfilled.len();
+            match guard.try_io(|fd| rustix::io::read(fd.get_ref(), &mut *unfilled).map_err(io::Error::from)) {
+                Ok(Ok(n)) => {
+                    // A short read emptied the input queue: wait for the next readiness event rather than find
+                    // that out with a read that fails. A 0-byte read (hang-up) keeps it, so the session sees it.
+                    if n > 0 && n < wanted {
+                        guard.clear_ready();
+                    }
+                    buf.advance(n);
+                    return Poll::Ready(Ok(()));
+                }
+                Ok(Err(e)) => return Poll::Ready(Err(e)),
+                // EAGAIN: readiness was stale; `try_io` cleared it, so wait again.
+                Err(_would_block) => continue,
+            }
+        }
+    }
+}
+
+impl AsyncWrite for SerialPort {
+    fn poll_write(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
+        loop {
+            let mut guard = ready!(self.fd.poll_write_ready(cx))?;
+            match guard.try_io(|fd| rustix::io::write(fd.get_ref(), buf).map_err(io::Error::from)) {
+                Ok(Ok(n)) => {
+                    // The output queue is full: the next write would fail with EAGAIN.
+                    if n < buf.len() {
+                        guard.clear_ready();
+                    }
+                    return Poll::Ready(Ok(n));
+                }
+                Ok(Err(e)) => return Poll::Ready(Err(e)),
+                Err(_would_block) => continue,
+            }
+        }
+    }
+
+    fn poll_flush(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        // Writes go straight to the tty; draining the line (tcdrain) would block the thread.
+        Poll::Ready(Ok(()))
+    }
+
+    fn poll_shutdown(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Poll::Ready(Ok(()))
+    }
+}
+
+#[cfg(test)]
+mod tests;

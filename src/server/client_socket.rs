@@ -1,0 +1,109 @@
+//! A Unix-socket client's connection as the server reads and writes it: the reactor watches it for reading only.
+//!
+//! Why not tokio's `UnixStream`: it registers every socket for reading and writing, and a Unix socket signals "writable
+//! again" each time its peer reads what was sent. A watching client reads every pose, so each pose cost the daemon a
+//! second wake-up per client, for an event no task waits for (`perf trace`: an `epoll_wait` returning EPOLLOUT for
+//! the client's socket some milliseconds after each pose's `sendto`). Here writes go straight to the socket; only a
+//! write that finds the socket's buffer full (a client that does not keep up) registers a duplicate of the descriptor
+//! for writability, for as long as that write waits.
+
+use std::io::{self, Read, Write};
+use std::net::Shutdown;
+use std::os::unix::net::UnixStream;
+use std::pin::Pin;
+use std::task::{ready, Context, Poll};
+use tokio::io::unix::AsyncFd;
+use tokio::io::{AsyncRead, AsyncWrite, Interest, ReadBuf};
+
+/// One client's Unix-socket connection, non-blocking.
+#[derive(Debug)]
+pub struct ClientSocket {
+    /// Registered for readability only.
+    read: AsyncFd<UnixStream>,
+    /// A duplicate registered for writability while a write waits for room in the socket's buffer.
+    blocked_write: Option<AsyncFd<UnixStream>>,
+}
+
+impl ClientSocket {
+    /// Takes over an accepted connection (moving it off tokio's reactor, where it is watched for writing too).
+    pub fn from_tokio(stream: tokio::net::UnixStream) -> io::Result<ClientSocket> {
+        let stream = stream.into_std()?;
+        stream.set_nonblocking(true)?;
+        Ok(ClientSocket {
+            read: register(stream, Interest::READABLE)?,
+            blocked_write: None,
+        })
+    }
+
+    fn socket(&self) -> &UnixStream {
+        self.read.get_ref()
+    }
+}
+
+fn register(stream: UnixStream, interest: Interest) -> io::Result<AsyncFd<UnixStream>> {
+    // SAFETY: the stream moves into the AsyncFd, which alone owns and closes its descriptor, so the descriptor stays
+    // open and the same for the AsyncFd's whole lifetime.
+    Ok(unsafe { AsyncFd::register_with_interest(stream, interest) }?)
+}
+
+impl AsyncRead for ClientSocket {
+    fn poll_read(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
+        loop {
+            let mut guard = ready!(self.read.poll_read_ready(cx))?;
+            let unfilled = buf.initialize_unfilled();
+            let wanted = unfilled.len();
+            match guard.try_io(|s| (&mut s.get_ref()).read(unfilled)) {
+                Ok(Ok(n)) => {
+                    // A short read emptied the receive queue; a 0-byte read (the client closed) keeps the readiness.
+                    if n > 0 && n < wanted {
+                        guard.clear_ready();
+                    }
+                    buf.advance(n);
+                    return Poll::Ready(Ok(()));
+                }
+                Ok(Err(e)) => return Poll::Ready(Err(e)),
+                Err(_would_block) => continue,
+            }
+        }
+    }
+}
+
+impl AsyncWrite for ClientSocket {
+    fn poll_write(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
+        loop {
+            if let Some(blocked) = &self.blocked_write {
+                let mut guard = ready!(blocked.poll_write_ready(cx))?;
+                match guard.try_io(|s| (&mut s.get_ref()).write(buf)) {
+                    Ok(result) => {
+                        // Room again (or the connection failed): stop watching for it.
+                        drop(guard);
+                        self.blocked_write = None;
+                        return Poll::Ready(result);
+                    }
+                    Err(_would_block) => continue,
+                }
+            }
+            match (&mut self.socket()).write(buf) {
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
+                    let duplicate = self.socket().try_clone()?;
+                    self.blocked_write = Some(register(duplicate, Interest::WRITABLE)?);
+                }
+                result => return Poll::Ready(result),
+            }
+        }
+    }
+
+    fn poll_flush(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Poll::Ready(Ok(()))
+    }
+
+    fn poll_shutdown(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Poll::Ready(match self.socket().shutdown(Shutdown::Write) {
+            Err(e) if e.kind() == io::ErrorKind::NotConnected => Ok(()),
+            result => result,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;
