@@ -168,6 +168,25 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("stationary", include_str!("../scenarios/stationary.toml")),
 ];
 
+/// The route files beside the built-in scenarios that the robot drives on command (`NAME-route.toml`), by the
+/// scenario's name.
+pub const BUILTIN_ROUTES: &[(&str, &str)] = &[("figure5", include_str!("../scenarios/figure5-route.toml"))];
+
+/// The route to drive in the scenario `name_or_path` names: the file `NAME-route.toml` beside a scenario file, or a
+/// built-in scenario's; the text and where it came from. None when there is none.
+pub fn route_beside(name_or_path: &str) -> Option<(String, std::path::PathBuf)> {
+    let path = Path::new(name_or_path);
+    if path.exists() {
+        let stem = path.file_stem()?.to_string_lossy();
+        let route = path.with_file_name(format!("{stem}-route.toml"));
+        return std::fs::read_to_string(&route).ok().map(|text| (text, route));
+    }
+    BUILTIN_ROUTES
+        .iter()
+        .find(|(n, _)| *n == name_or_path)
+        .map(|(n, text)| (text.to_string(), format!("hil-tests/scenarios/{n}-route.toml").into()))
+}
+
 /// Names of the built-in scenarios.
 pub fn builtin_names() -> Vec<&'static str> {
     BUILTIN.iter().map(|(n, _)| *n).collect()

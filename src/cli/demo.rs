@@ -34,6 +34,9 @@ pub struct DemoArgs {
     /// Keep the run's files (device links, socket, truth, landmarks) in this directory instead of a temporary one.
     #[arg(long)]
     pub dir: Option<PathBuf>,
+    /// The world's seed (default: the scenario's).
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 pub fn demo(args: DemoArgs) -> anyhow::Result<()> {
@@ -47,7 +50,11 @@ pub fn demo(args: DemoArgs) -> anyhow::Result<()> {
 
 /// The daemon's config for the emulated devices in `dir`, calibrated as the scenario's robot really is (the state
 /// after `locd calibrate`), with the scenario's datum so the global pose is in the truth's frame.
-fn demo_config<'a>(scenario: &Scenario, links: impl IntoIterator<Item = (&'a str, &'a Path)>, dir: &Path) -> Config {
+pub(super) fn demo_config<'a>(
+    scenario: &Scenario,
+    links: impl IntoIterator<Item = (&'a str, &'a Path)>,
+    dir: &Path,
+) -> Config {
     let robot = &scenario.robot;
     EmulatedConfig::new(Config::default(), dir)
         .links(links)
@@ -58,8 +65,12 @@ fn demo_config<'a>(scenario: &Scenario, links: impl IntoIterator<Item = (&'a str
 
 async fn run(args: DemoArgs) -> anyhow::Result<()> {
     let scenario = Scenario::load(&args.scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
-    if scenario.trajectory.is_none() {
-        anyhow::bail!("scenario {} has no scripted trajectory to drive", scenario.name);
+    let route = hil_tests::scenario::route_beside(&args.scenario);
+    if scenario.trajectory.is_none() && route.is_none() {
+        anyhow::bail!(
+            "scenario {} has no scripted trajectory to drive and no route file beside it",
+            scenario.name
+        );
     }
     let dir = match &args.dir {
         Some(d) => d.clone(),
@@ -72,6 +83,22 @@ async fn run(args: DemoArgs) -> anyhow::Result<()> {
         scenario.name,
         scenario.description
     )?;
+    if let (None, Some((text, origin))) = (&scenario.trajectory, &route) {
+        let driven = super::demo_route::run(
+            &scenario,
+            text,
+            origin,
+            args.seed,
+            &dir,
+            #[cfg(feature = "plots")]
+            &args.figures,
+        )
+        .await;
+        if args.dir.is_none() {
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+        return driven;
+    }
     if let Some(d) = scenario.duration() {
         writeln!(output::stdout(), "about {d:.0} s of real time; Ctrl-C ends it early")?;
     }
@@ -82,6 +109,7 @@ async fn run(args: DemoArgs) -> anyhow::Result<()> {
         Some(&scenario),
         RigOptions {
             truth: Some(truth_path.clone()),
+            seed: args.seed,
             ..RigOptions::default()
         },
     )?;
@@ -251,7 +279,7 @@ async fn view(
     }
 }
 
-fn render(pose: &Value, truth: &Truth) -> String {
+pub(super) fn render(pose: &Value, truth: &Truth) -> String {
     let scored = pose.get("global").unwrap_or(&pose["local"]);
     let x = scored["x"].as_f64().unwrap_or(f64::NAN);
     let y = scored["y"].as_f64().unwrap_or(f64::NAN);

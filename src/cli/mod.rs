@@ -8,6 +8,8 @@ pub mod client;
 pub mod convert_recording;
 #[cfg(feature = "emulator")]
 pub mod demo;
+#[cfg(feature = "emulator")]
+pub mod demo_route;
 pub mod eval;
 pub mod nav;
 pub mod output;

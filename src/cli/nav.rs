@@ -49,7 +49,7 @@ pub struct RouteArgs {
     pub detached: bool,
 }
 
-fn entry_json(entry: &RouteEntry) -> Value {
+pub(super) fn entry_json(entry: &RouteEntry) -> Value {
     match entry {
         RouteEntry::Waypoint(w) => waypoint_json(w),
         RouteEntry::Mark {

@@ -6,6 +6,14 @@
 //! and forgotten after `sonar_memory_s`. Each echo is stored as a point of the dead-reckoning frame, whose pose is
 //! smooth, so the points stay where the obstacle is while the robot moves and turns between readings. The front of
 //! the sonar ring stands for the front of the body: distances ahead are measured from the foremost disc.
+//!
+//! Echoes stored as fixed points describe a still world. Something that moves is recognised by its range rate: when a
+//! disc reports an echo where its previous one, seen from where the disc is now, would be nearer than the robot's own
+//! motion explains by more than `approach_speed_mps` per second, that thing is closing on the robot by itself (a
+//! person walking into the path). The layer then yields: it stops and stands still, neither turning nor driving,
+//! while that thing, followed from where it was seen at the speed it moved, is still on its way across the path
+//! ahead within `yield_distance_m` (for at most `yield_hold_s` after it was last seen), so the person passes in
+//! front instead of being met on a bypass that turns into their way.
 
 use super::config::{AvoidanceConfig, NavigationConfig};
 use super::goal::GoalOffset;
@@ -63,6 +71,10 @@ pub enum AvoidanceState {
         #[serde(skip_serializing_if = "Option::is_none")]
         edge_m: Option<f64>,
     },
+    /// Something ahead closes on the robot faster than the robot's own motion explains: standing still for it to
+    /// pass. `distance_m` from the front of the ring to its nearest such echo, `closing_mps` its fastest own
+    /// closing speed.
+    Yielding { distance_m: f64, closing_mps: f64 },
 }
 
 /// Echoes kept at most: a Pioneer's ring has 16 discs at most, and a reading stream naming ever new disc poses must
@@ -80,23 +92,77 @@ struct Echo {
     superseded: bool,
 }
 
+/// An echo that closed on its disc faster than the robot's motion explains.
+#[derive(Clone, Copy, Debug)]
+struct Approach {
+    t: f64,
+    /// Where the echo was, in the dead-reckoning frame.
+    x: f64,
+    y: f64,
+    /// How it is taken to move, m/s in the dead-reckoning frame ([`walking_velocity`]).
+    vx: f64,
+    vy: f64,
+    /// Its own closing speed along the disc's line of sight, m/s.
+    closing_mps: f64,
+}
+
 /// The layer's memory of echoes and its state.
 #[derive(Clone, Debug)]
 pub struct Avoidance {
     echoes: Vec<Echo>,
+    approaches: Vec<Approach>,
     front_x: f64,
+    /// The rearmost disc: the back of the body.
+    rear_x: f64,
+    /// The time of the newest readings.
+    t: f64,
     state: AvoidanceState,
+    /// Set while yielding; the bypass state underneath it (`state`) resumes afterwards.
+    yielding: Option<(f64, f64)>,
 }
 
 impl Default for Avoidance {
     fn default() -> Self {
         Avoidance {
             echoes: Vec::new(),
+            approaches: Vec::new(),
             front_x: 0.0,
+            rear_x: 0.0,
+            t: 0.0,
             state: AvoidanceState::Clear,
+            yielding: None,
         }
     }
 }
+
+/// How far ahead in time a walker's crossing is predicted, seconds: a walker in the robot's corridor who keeps
+/// pace with it is in the way for this long.
+const PREDICTION_HORIZON_S: f64 = 4.0;
+/// Instants the prediction checks between a walker's entering and leaving the corridor.
+const PREDICTION_STEPS: usize = 16;
+
+/// How far the robot drives in a time from now, changing its speed from `v0` to `top` at `accel` (up or down).
+struct Progress {
+    v0: f64,
+    top: f64,
+    accel: f64,
+}
+
+impl Progress {
+    fn distance(&self, t: f64) -> f64 {
+        let change = self.top - self.v0;
+        let ramp = (change.abs() / self.accel).clamp(0.0, t);
+        self.v0 * ramp + 0.5 * change.signum() * self.accel * ramp * ramp + self.top * (t - ramp)
+    }
+}
+
+/// How far a disc's new echo may lie from its previous one to count as the same thing having moved, metres: the
+/// range noise and the beam's width at a few metres, plus what a person walks between two readings (below).
+const SAME_THING_M: f64 = 0.3;
+
+/// The fastest walk an echo is followed at, m/s: a brisk walker. A disc's new echo further from its previous one than
+/// this allows is something else (an edge coming into the beam), not a range rate.
+const FASTEST_WALK_MPS: f64 = 2.0;
 
 /// How much longer than a current echo a superseded one is kept: long enough for the bypass to take the robot a body's
 /// width aside at its speed (four seconds at the defaults' 0.2 m/s and 1 s memory).
@@ -120,16 +186,24 @@ fn axes(theta: f64) -> ((f64, f64), (f64, f64)) {
 
 impl Avoidance {
     pub fn state(&self) -> AvoidanceState {
-        self.state
+        match self.yielding {
+            Some((distance_m, closing_mps)) => AvoidanceState::Yielding {
+                distance_m,
+                closing_mps,
+            },
+            None => self.state,
+        }
     }
 
     /// Forgets the bypass in progress (a new waypoint, a stop); the echoes stay.
     pub fn reset(&mut self) {
         self.state = AvoidanceState::Clear;
+        self.yielding = None;
     }
 
     /// Takes in `readings` taken at `local` (the dead-reckoned pose) at time `t`.
     pub fn observe(&mut self, t: f64, local: &PlanarPose, readings: &[SonarReading], cfg: &AvoidanceConfig) {
+        self.t = t;
         let (f, l) = axes(local.theta);
         for r in readings {
             let d = r.disc;
@@ -137,6 +211,7 @@ impl Avoidance {
                 continue;
             }
             self.front_x = self.front_x.max(d.x_m);
+            self.rear_x = self.rear_x.min(d.x_m);
             let echo = r.range_m.is_finite() && r.range_m >= 0.0 && r.range_m < cfg.sonar_max_range_m;
             // The disc's view now: what it remembers nearer than this inside its beam is gone. An echo it took
             // looking elsewhere (before the robot turned) is kept, superseded, until it is too old: the obstacle
@@ -145,6 +220,12 @@ impl Avoidance {
             let origin = (local.x + d.x_m * f.0 + d.y_m * l.0, local.y + d.x_m * f.1 + d.y_m * l.1);
             let (c, s) = (d.theta_rad.cos(), d.theta_rad.sin());
             let axis = (c * f.0 + s * l.0, c * f.1 + s * l.1);
+            let previous = self
+                .echoes
+                .iter()
+                .filter(|e| e.disc == d && !e.superseded)
+                .max_by(|a, b| a.t.total_cmp(&b.t))
+                .copied();
             self.echoes
                 .retain(|e| e.disc != d || !in_beam((e.x - origin.0, e.y - origin.1), axis, seen_to));
             for e in self.echoes.iter_mut().filter(|e| e.disc == d) {
@@ -157,13 +238,31 @@ impl Avoidance {
                 d.x_m + r.range_m * d.theta_rad.cos(),
                 d.y_m + r.range_m * d.theta_rad.sin(),
             );
-            self.echoes.push(Echo {
+            let echo = Echo {
                 disc: d,
                 t,
                 x: local.x + px * f.0 + py * l.0,
                 y: local.y + px * f.1 + py * l.1,
                 superseded: false,
-            });
+            };
+            if let Some(p) = previous {
+                if let Some(closing_mps) = own_closing_speed(&p, &echo, origin, axis, r.range_m, cfg) {
+                    let (vx, vy) = walking_velocity(local, &echo, closing_mps);
+                    self.approaches.push(Approach {
+                        t,
+                        x: echo.x,
+                        y: echo.y,
+                        vx,
+                        vy,
+                        closing_mps,
+                    });
+                }
+            }
+            self.echoes.push(echo);
+        }
+        self.approaches.retain(|a| a.t <= t && t - a.t <= cfg.yield_hold_s);
+        if self.approaches.len() > MAX_ECHOES {
+            self.approaches.drain(..self.approaches.len() - MAX_ECHOES);
         }
         self.echoes.retain(|e| {
             let memory = if e.superseded {
@@ -218,8 +317,93 @@ impl Avoidance {
             .min_by(f64::total_cmp)
     }
 
-    /// The command after avoidance: `wanted` is the controller's, `goal` where the waypoint lies.
+    /// Whether the robot should stand still for something that closed on it by itself: its distance from the ring's
+    /// front and the fastest closing speed among such things. Each approaching echo is followed from where it was
+    /// seen, walking on as it was taken to move, for `yield_hold_s`: a walker crossing the beams is seen only now and
+    /// then. Two plans are weighed against each walker: driving on (from `speed_mps`, accelerating to the
+    /// controller's `wanted_mps`) and stopping (decelerating at the limit). Each gives the least distance along the
+    /// path between the walker and the body while the walker is within the corridor; the robot stops when driving on
+    /// comes within the margin and stopping keeps the walker further away. A walker who will cross in front of a
+    /// stopped robot is let pass; one who will cross abeam or behind is not stopped for, since stopping would put the
+    /// robot in their way.
+    fn approaching(
+        &self,
+        local: &PlanarPose,
+        speed_mps: f64,
+        wanted_mps: f64,
+        cfg: &NavigationConfig,
+    ) -> Option<(f64, f64)> {
+        let a = &cfg.avoidance;
+        let (f, l) = axes(local.theta);
+        let v0 = speed_mps.max(0.0);
+        let drive_on = Progress {
+            v0,
+            top: wanted_mps.max(v0),
+            accel: cfg.max_accel_mps2,
+        };
+        let stop = Progress {
+            v0,
+            top: 0.0,
+            accel: cfg.max_decel_mps2,
+        };
+        let half_width = a.corridor_half_width_m + SAME_THING_M;
+        self.approaches
+            .iter()
+            .filter_map(|p| {
+                let since = (self.t - p.t).max(0.0);
+                let (dx, dy) = (p.x + p.vx * since - local.x, p.y + p.vy * since - local.y);
+                let (ahead, left) = (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1);
+                let (v_ahead, v_left) = (p.vx * f.0 + p.vy * f.1, p.vx * l.0 + p.vy * l.1);
+                // While it is within the corridor (widened by the margin), as it walks on.
+                let (t0, t1) = if v_left * left < 0.0 {
+                    (
+                        ((left.abs() - half_width) / v_left.abs()).max(0.0),
+                        (left.abs() + half_width) / v_left.abs(),
+                    )
+                } else if left.abs() <= half_width {
+                    (0.0, f64::INFINITY)
+                } else {
+                    return None;
+                };
+                let t1 = t1.min(t0 + PREDICTION_HORIZON_S);
+                let separation = |plan: &Progress| {
+                    (0..=PREDICTION_STEPS)
+                        .map(|i| {
+                            let t = t0 + (t1 - t0).max(0.0) * i as f64 / PREDICTION_STEPS as f64;
+                            let relative = ahead + v_ahead * t - plan.distance(t);
+                            (self.rear_x - relative).max(relative - self.front_x).max(0.0)
+                        })
+                        .fold(f64::INFINITY, f64::min)
+                };
+                let (driving, stopping) = (separation(&drive_on), separation(&stop));
+                let distance = (ahead - self.front_x).max(0.0).hypot(left);
+                (driving < SAME_THING_M && stopping > driving && ahead > 0.0 && distance <= a.yield_distance_m)
+                    .then_some((distance, p.closing_mps))
+            })
+            .reduce(|(d0, c0), (d1, c1)| (d0.min(d1), c0.max(c1)))
+    }
+
+    /// The command after avoidance: `wanted` is the controller's, `goal` where the waypoint lies, `speed_mps` the
+    /// forward speed commanded now.
     pub fn command(
+        &mut self,
+        local: &PlanarPose,
+        goal: &GoalOffset,
+        wanted: VelocityCommand,
+        speed_mps: f64,
+        cfg: &NavigationConfig,
+    ) -> VelocityCommand {
+        self.yielding = self.approaching(local, speed_mps, wanted.speed_mps, cfg);
+        let command = self.static_command(local, goal, wanted, cfg);
+        if self.yielding.is_some() {
+            VelocityCommand::STOP
+        } else {
+            command
+        }
+    }
+
+    /// The command for a still world: slow, stop, bypass.
+    fn static_command(
         &mut self,
         local: &PlanarPose,
         goal: &GoalOffset,
@@ -231,7 +415,7 @@ impl Avoidance {
         let ahead_m = ahead.map_or(f64::INFINITY, |(d, _)| d);
         let bypassing = match self.state {
             AvoidanceState::Stopped { obstacle, .. } | AvoidanceState::Following { obstacle, .. } => Some(obstacle),
-            AvoidanceState::Clear | AvoidanceState::Slowing { .. } => None,
+            AvoidanceState::Clear | AvoidanceState::Slowing { .. } | AvoidanceState::Yielding { .. } => None,
         };
         let bypassing = bypassing.filter(|_| {
             // The bypass ends when the waypoint's bearing is clear.
@@ -276,7 +460,7 @@ impl Avoidance {
             speed.min(a.slow_speed_mps + (cfg.max_speed_mps - a.slow_speed_mps) * frac)
         };
         match self.state {
-            AvoidanceState::Clear => wanted,
+            AvoidanceState::Clear | AvoidanceState::Yielding { .. } => wanted,
             AvoidanceState::Slowing { .. } => VelocityCommand {
                 speed_mps: slow_cap(wanted.speed_mps),
                 ..wanted
@@ -308,6 +492,56 @@ impl Avoidance {
         self.nearest_in_corridor(local, goal.heading_error_rad, a.corridor_half_width_m, true)
             .is_none_or(|(d, _)| d > reach)
     }
+}
+
+/// How a thing closing on the robot at `closing_mps` by itself, seen at `echo` from the robot at `local`, is taken to
+/// move. A sonar measures range only: the echo is the nearest point of the thing inside a 30 degree cone and slides
+/// along its surface with the beam as the robot moves, so the motion across the beam is not observed. Off the
+/// robot's bow the thing is taken to be crossing the path square to it, as a pedestrian crosses a way, at the
+/// lateral speed whose component along the line of sight is the closing speed (at most a brisk walk); within the
+/// front disc's half cone of the bow, to be coming straight at the robot.
+fn walking_velocity(local: &PlanarPose, echo: &Echo, closing_mps: f64) -> (f64, f64) {
+    let (f, l) = axes(local.theta);
+    let (dx, dy) = (echo.x - local.x, echo.y - local.y);
+    let (ahead, left) = (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1);
+    let range = ahead.hypot(left).max(1e-9);
+    let sin_bearing = left.abs() / range;
+    if sin_bearing < BEAM_HALF_ANGLE_RAD.sin() {
+        return (-closing_mps * dx / range, -closing_mps * dy / range);
+    }
+    let lateral = (closing_mps / sin_bearing).min(FASTEST_WALK_MPS);
+    let toward = -left.signum() * lateral;
+    (toward * l.0, toward * l.1)
+}
+
+/// The speed at which the thing behind `new` (a disc's echo at `range_m`, the disc at `origin` looking along `axis`)
+/// closed on the disc by itself since `previous`, that disc's last echo, when it is above the configured approach
+/// speed. The previous echo, a fixed point of the dead-reckoning frame, is where a still thing would be: seen from
+/// the disc now it lies at a range the robot's own motion explains, and the new range is that much shorter only if
+/// the thing came nearer. Only when the previous echo is still inside the beam (the robot has not turned the disc
+/// away from it) and the new one near enough to it to be the same thing.
+fn own_closing_speed(
+    previous: &Echo,
+    new: &Echo,
+    origin: (f64, f64),
+    axis: (f64, f64),
+    range_m: f64,
+    cfg: &AvoidanceConfig,
+) -> Option<f64> {
+    let dt = new.t - previous.t;
+    if !(dt > 0.0 && dt <= cfg.sonar_memory_s) {
+        return None;
+    }
+    let offset = (previous.x - origin.0, previous.y - origin.1);
+    if !in_beam(offset, axis, f64::INFINITY) {
+        return None;
+    }
+    let moved = (new.x - previous.x).hypot(new.y - previous.y);
+    if moved > SAME_THING_M + FASTEST_WALK_MPS * dt {
+        return None;
+    }
+    let closing = (offset.0.hypot(offset.1) - range_m) / dt;
+    (closing > cfg.approach_speed_mps).then_some(closing)
 }
 
 #[cfg(test)]
@@ -358,16 +592,16 @@ mod tests {
             disc: front_disc(),
         };
         av.observe(0.0, &at, &[reading(3.0)], &cfg.avoidance);
-        assert_eq!(av.command(&at, &ahead(10.0), GO, &cfg), GO);
+        assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg), GO);
         assert_eq!(av.state(), AvoidanceState::Clear);
         // 0.9 m from the ring's front: half-way between stop and slow distances.
         av.observe(0.1, &at, &[reading(0.9 / 10f64.to_radians().cos())], &cfg.avoidance);
-        let c = av.command(&at, &ahead(10.0), GO, &cfg);
+        let c = av.command(&at, &ahead(10.0), GO, 0.0, &cfg);
         assert!((c.speed_mps - 0.275).abs() < 0.01, "{c:?} {:?}", av.state());
         assert!(matches!(av.state(), AvoidanceState::Slowing { distance_m } if (distance_m - 0.9).abs() < 0.01));
         // 0.3 m: stop, and the echo is left of centre, so turn right.
         av.observe(0.2, &at, &[reading(0.3)], &cfg.avoidance);
-        let c = av.command(&at, &ahead(10.0), GO, &cfg);
+        let c = av.command(&at, &ahead(10.0), GO, 0.0, &cfg);
         assert_eq!(
             c,
             VelocityCommand {
@@ -388,7 +622,7 @@ mod tests {
             heading_error_rad: PI / 2.0,
             ..ahead(10.0)
         };
-        let c = av.command(&turned, &goal_left, GO, &cfg);
+        let c = av.command(&turned, &goal_left, GO, 0.0, &cfg);
         assert!(
             matches!(
                 av.state(),
@@ -405,15 +639,15 @@ mod tests {
         assert!(c.turn_rate_rad_s < 0.0, "{c:?}");
         // Past the obstacle (its echo behind), the goal's bearing is clear: the controller's command passes again.
         let past = PlanarPose { x: 2.0, ..turned };
-        assert_eq!(av.command(&past, &goal_left, GO, &cfg), GO);
+        assert_eq!(av.command(&past, &goal_left, GO, 0.0, &cfg), GO);
         assert_eq!(av.state(), AvoidanceState::Clear);
         // A no-echo reading from the same disc forgets its point; old points are forgotten anyway.
         av.observe(0.3, &at, &[reading(0.3)], &cfg.avoidance);
         av.observe(0.4, &at, &[reading(5.0)], &cfg.avoidance);
-        assert_eq!(av.command(&at, &ahead(10.0), GO, &cfg), GO);
+        assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg), GO);
         av.observe(0.5, &at, &[reading(0.3)], &cfg.avoidance);
         av.observe(2.0, &at, &[], &cfg.avoidance);
-        assert_eq!(av.command(&at, &ahead(10.0), GO, &cfg), GO);
+        assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg), GO);
     }
 
     #[test]
@@ -439,7 +673,7 @@ mod tests {
             y: 1.2,
             ..PlanarPose::default()
         };
-        av.command(&moved, &ahead(10.0), GO, &cfg);
+        av.command(&moved, &ahead(10.0), GO, 0.0, &cfg);
         assert!(
             matches!(av.state(), AvoidanceState::Slowing { distance_m } if (distance_m - 0.8).abs() < 1e-9),
             "{:?}",

@@ -56,8 +56,30 @@ struct Disc {
     x: f64,
     y: f64,
     r: f64,
-    /// Walking along x at this speed, m/s, from and until these times, s.
-    walk: Option<(f64, f64, f64)>,
+    walk: Option<Walk>,
+}
+
+/// A walk along x.
+#[derive(Clone, Copy)]
+struct Walk {
+    /// m/s
+    vx: f64,
+    /// When it starts, s (infinite: when the robot first comes within `start_within_m`).
+    from: f64,
+    /// How long it lasts, s.
+    duration: f64,
+    start_within_m: Option<f64>,
+}
+
+impl Walk {
+    fn timed(vx: f64, from: f64, until: f64) -> Option<Walk> {
+        Some(Walk {
+            vx,
+            from,
+            duration: until - from,
+            start_within_m: None,
+        })
+    }
 }
 
 struct World {
@@ -96,9 +118,13 @@ impl World {
         self.truth.y += d * self.truth.theta.cos();
         self.truth.theta += c.turn_rate_rad_s * DT;
         for o in &mut self.obstacles {
-            if let Some((vx, from, until)) = o.walk {
-                if self.t >= from && self.t < until {
-                    o.x += vx * DT;
+            if let Some(w) = &mut o.walk {
+                let near = (o.x - self.truth.x).hypot(o.y - self.truth.y);
+                if w.from.is_infinite() && w.start_within_m.is_some_and(|m| near <= m) {
+                    w.from = self.t;
+                }
+                if self.t >= w.from && self.t < w.from + w.duration {
+                    o.x += w.vx * DT;
                 }
             }
         }
@@ -240,8 +266,17 @@ struct Run {
 }
 
 fn run(route: Vec<Waypoint>, world: &mut World, gps_windows: &[(f64, f64)], max_t: f64) -> Run {
-    let cfg = NavigationConfig::default();
-    let mut nav = Navigator::new(cfg);
+    run_with(&NavigationConfig::default(), route, world, gps_windows, max_t)
+}
+
+fn run_with(
+    cfg: &NavigationConfig,
+    route: Vec<Waypoint>,
+    world: &mut World,
+    gps_windows: &[(f64, f64)],
+    max_t: f64,
+) -> Run {
+    let mut nav = Navigator::new(cfg.clone());
     let points: Vec<(String, LocalPoint)> = route
         .iter()
         .map(|w| (w.label.clone(), w.target(Some(&world.frame)).unwrap().local))
@@ -394,7 +429,7 @@ fn stops_before_a_person_in_the_path_goes_around_and_arrives() {
         };
         let stepping_in = Disc {
             x: off - 1.5,
-            walk: Some((0.75, 20.0, 22.0)),
+            walk: Walk::timed(0.75, 20.0, 22.0),
             ..standing
         };
         for (case, person) in [("standing", standing), ("stepping in", stepping_in)] {
@@ -412,16 +447,7 @@ fn stops_before_a_person_in_the_path_goes_around_and_arrives() {
             );
             stops.push(stop);
             passes.push(r.min_clearance);
-            let kinds: Vec<&str> = r
-                .avoidance_states
-                .iter()
-                .map(|s| match s {
-                    AvoidanceState::Clear => "clear",
-                    AvoidanceState::Slowing { .. } => "slowing",
-                    AvoidanceState::Stopped { .. } => "stopped",
-                    AvoidanceState::Following { .. } => "following",
-                })
-                .collect();
+            let kinds = state_kinds(&r.avoidance_states);
             let first = |k: &str| kinds.iter().position(|s| *s == k).unwrap_or(usize::MAX);
             assert!(first("stopped") < first("following"), "{what}: {kinds:?}");
             assert_eq!(kinds.last(), Some(&"clear"), "{what}");
@@ -438,6 +464,80 @@ fn stops_before_a_person_in_the_path_goes_around_and_arrives() {
     // docs/navigation.md quotes these (min, median, max) over the 40 runs.
     let (stop, pass) = (spread(&mut stops), spread(&mut passes));
     assert!(stop.0 >= 0.3 && pass.0 >= 0.3, "stop {stop:?}, pass {pass:?}");
+}
+
+fn state_kinds(states: &[AvoidanceState]) -> Vec<&'static str> {
+    states
+        .iter()
+        .map(|s| match s {
+            AvoidanceState::Clear => "clear",
+            AvoidanceState::Slowing { .. } => "slowing",
+            AvoidanceState::Stopped { .. } => "stopped",
+            AvoidanceState::Following { .. } => "following",
+            AvoidanceState::Yielding { .. } => "yielding",
+        })
+        .collect()
+}
+
+/// Figure 5's crossing pedestrian: a walker (0.25 m in radius, 1.2 m/s) who waits 8.4 m left of the robot's line and
+/// starts across it when the robot is 3.3 to 5.2 m short of their way (over the seeds), so that a robot driving on at its top speed
+/// would have them cross its path 0.5 to 2.4 m ahead of its centre. (A walker who starts 2.2 to 2.8 m ahead is on a
+/// collision course at a constant bearing of 72 degrees, between the P2-AT's 50 and 90 degree discs, and is not seen
+/// before contact by sonar at all: docs/navigation.md.)
+fn crossing_walker(seed: u64) -> Disc {
+    Disc {
+        x: -8.4,
+        y: 12.0,
+        r: 0.25,
+        walk: Some(Walk {
+            vx: 1.2,
+            from: f64::INFINITY,
+            duration: 16.4 / 1.2,
+            start_within_m: Some(8.4f64.hypot(3.3 + 0.1 * (seed as f64 - 1.0))),
+        }),
+    }
+}
+
+#[test]
+fn yields_to_a_person_crossing_the_path_and_arrives() {
+    let cfg = NavigationConfig::default();
+    let mut passes = Vec::new();
+    for seed in 1..=20 {
+        let mut world = World::new(seed, vec![crossing_walker(seed)]);
+        let r = run(vec![local("B", 0.0, 25.0, 0.8)], &mut world, &[(0.0, 1e9)], 300.0);
+        let what = format!("seed {seed}");
+        let kinds = state_kinds(&r.avoidance_states);
+        assert_eq!(r.final_state, NavState::Arrived, "{what}: {kinds:?}");
+        assert!(
+            r.min_clearance >= 0.3,
+            "{what}: the walker passed {:.2} m from the robot; {kinds:?}",
+            r.min_clearance
+        );
+        assert!(kinds.contains(&"yielding"), "{what}: {kinds:?}");
+        assert_limits_kept(&r.commands, &cfg);
+        passes.push(r.min_clearance);
+    }
+    passes.sort_by(f64::total_cmp);
+    // docs/navigation.md quotes these over the 20 seeds.
+    println!(
+        "crossing walker: closest {:.2} / {:.2} / {:.2} m (min / median / max)",
+        passes[0], passes[10], passes[19]
+    );
+}
+
+/// The same walker against the layer without its range rates (an approach speed no walker reaches): the robot comes
+/// within 0.3 m of them on some seeds, so the test above is one that can fail.
+#[test]
+fn without_range_rates_the_crossing_person_walks_into_the_robot() {
+    let mut cfg = NavigationConfig::default();
+    cfg.avoidance.approach_speed_mps = 5.0;
+    let hits = (1..=20)
+        .filter(|&seed| {
+            let mut world = World::new(seed, vec![crossing_walker(seed)]);
+            run_with(&cfg, vec![local("B", 0.0, 25.0, 0.8)], &mut world, &[(0.0, 1e9)], 300.0).min_clearance < 0.3
+        })
+        .count();
+    assert!(hits >= 2, "{hits} of 20 seeds came within 0.3 m");
 }
 
 #[test]

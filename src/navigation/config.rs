@@ -81,6 +81,19 @@ pub struct AvoidanceConfig {
     /// A disc's echo is forgotten after this long without a new reading from it, seconds. The firmware fires one
     /// disc at a time, so this must cover a whole ring cycle. Default 1.0.
     pub sonar_memory_s: f64,
+    /// An echo whose range shrinks faster than the robot's own motion explains by more than this is something moving
+    /// toward the robot, m/s. Default 0.3: over a P2-AT's ring cycle of 0.64 s that is 0.19 m, about four times the
+    /// noise of the difference of two ranges at 2 m, and a quarter of a walker's pace.
+    pub approach_speed_mps: f64,
+    /// The robot stands still while such an echo lies within this distance of the ring's front, ahead of it, metres.
+    /// Default 4.0, nearly the sonar's range: a walker crossing at 1.2 m/s toward a point of the path the robot would
+    /// reach at the same time is first seen about 4 m away, 45 degrees aside, two and a half seconds before; standing
+    /// still at once (a stop takes 0.1 m at the top speed) lets them pass about a metre ahead.
+    pub yield_distance_m: f64,
+    /// How long an approaching echo is followed after it was seen (where it walks on at the speed it moved, until it
+    /// has crossed the path), seconds. Default 3.0: a walker crossing the beams is seen now and then, and crosses
+    /// the robot's corridor in about a second.
+    pub yield_hold_s: f64,
 }
 
 impl Default for AvoidanceConfig {
@@ -95,6 +108,9 @@ impl Default for AvoidanceConfig {
             clear_distance_m: 2.0,
             sonar_max_range_m: 4.3,
             sonar_memory_s: 1.0,
+            approach_speed_mps: 0.3,
+            yield_distance_m: 4.0,
+            yield_hold_s: 3.0,
         }
     }
 }
@@ -200,6 +216,9 @@ impl Validate for AvoidanceConfig {
             },
         );
         check.range("sonar_memory_s", self.sonar_memory_s, 0.05, 10.0, "s");
+        check.range("approach_speed_mps", self.approach_speed_mps, 0.05, 5.0, "m/s");
+        check.range("yield_distance_m", self.yield_distance_m, 0.0, 10.0, "m");
+        check.range("yield_hold_s", self.yield_hold_s, 0.0, 10.0, "s");
     }
 }
 

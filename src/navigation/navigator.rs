@@ -328,7 +328,8 @@ impl Navigator {
             return VelocityCommand::STOP;
         }
         let wanted = steer(&goal, &self.cfg);
-        self.avoidance.command(&pose.local, &goal, wanted, &self.cfg)
+        self.avoidance
+            .command(&pose.local, &goal, wanted, self.limiter.last().speed_mps, &self.cfg)
     }
 }
 

@@ -7,6 +7,7 @@ pub mod error;
 pub mod figures;
 pub mod legend;
 pub mod map;
+pub mod route;
 pub mod signals;
 pub mod style;
 pub mod ticks;
