@@ -585,7 +585,7 @@ impl Evaluation {
         let _ = writeln!(
             s,
             "NEES: mean normalised estimation error squared of the position against its reported covariance (2 when \
-             consistent; {:.0} % of samples above {:.2} is the 95 % chi-square band's share), scored and local pose",
+             consistent; {:.1} % of samples above {:.2} is the 95 % chi-square band's share), scored and local pose",
             2.5, NEES_BAND_2DOF.1
         );
         let _ = writeln!(s, "\nerror over time (m), every {} s", self.interval);
