@@ -2,8 +2,8 @@
 """The daemon's cost per NMEA sentence counted by tools rather than timed, so the figure does not move with the
 machine's load the way CPU time does: user-space instructions (valgrind's callgrind) or system calls (strace -c).
 
-    hil-tests/benches/nmea_instructions.py [--locd BINARY]... [--gpsd] [--tool callgrind|strace] [--clients N]
-                                           [--sentences 400,1200]
+    hil-tests/benches/nmea_instructions.py [--locd BINARY]... [--gpsd] [--tool callgrind|strace|wakeups]
+                                           [--clients N] [--gap-ms MS] [--sentences 400,1200]
 
 For each binary (default target/release/locd) and each count N, starts `locd run` under the tool with only a GPS
 (`setup = false`) on a pseudo-terminal, watches the pose with `--clients` clients (default 1;
@@ -128,7 +128,7 @@ class Tool:
         return calls
 
 
-def run(kind: str, binary: str, tool: Tool, sentences: int, clients: int, out_dir: str) -> dict[str, int]:
+def run(kind: str, binary: str, tool: Tool, sentences: int, clients: int, out_dir: str, gap: float = 0.0) -> dict[str, int]:
     """The daemon's totals over one run."""
     master, slave = os.openpty()
     pts = os.ttyname(slave)
@@ -198,6 +198,8 @@ def run(kind: str, binary: str, tool: Tool, sentences: int, clients: int, out_di
                     break
                 os.write(master, s.encode())
                 written += 1
+                if gap > 0:
+                    time.sleep(gap)
             k += 1
         time.sleep(1.0)
         for c in watchers:
@@ -256,6 +258,14 @@ def main() -> None:
     p.add_argument("--tool", choices=["callgrind", "strace", "wakeups"], default="callgrind")
     p.add_argument("--clients", type=int, default=1)
     p.add_argument("--sentences", default="400,1200")
+    p.add_argument(
+        "--gap-ms",
+        type=float,
+        default=0.0,
+        help="pause after each sentence (default 0: each epoch's sentences back to back, as the e2e benchmark writes "
+        "them, so how many a read takes depends on how fast the daemon is and on the load; a few ms make every "
+        "sentence its own read, as on a serial line, and the counts the same from run to run)",
+    )
     a = p.parse_args()
     tool = Tool(a.tool)
     counts = sorted(int(n) for n in a.sentences.split(","))
@@ -267,7 +277,7 @@ def main() -> None:
         totals = {}
         with tempfile.TemporaryDirectory(prefix="locd-nmea-cost-") as d:
             for n in counts:
-                totals[n] = run(kind, binary, tool, n, a.clients, d)
+                totals[n] = run(kind, binary, tool, n, a.clients, d, a.gap_ms / 1000.0)
                 shown = ", ".join(f"{k} {v:,}" for k, v in sorted(totals[n].items(), key=lambda kv: -kv[1])[:10])
                 print(f"{binary}: {n} sentences written; {shown}", flush=True)
         t0, t1 = totals[counts[0]], totals[counts[-1]]

@@ -340,14 +340,10 @@ impl<S: AsyncRead + AsyncWrite + Unpin> DeviceSession<S> for Gps<'_> {
                 let message = refused.join("; ");
                 link.ctx.status.send_modify(|s| s.message = Some(message));
             }
-            let delivered_fix = !fixes.is_empty();
+            // The fusion task turns a fix into a pose as soon as this task waits for its next read, which costs no
+            // system call (the port knows it is drained), so nothing here yields to it first.
             if link.deliver(now, &buf[..read_len], fixes).await.is_err() {
                 return SessionEnd::Shutdown;
-            }
-            if delivered_fix {
-                // Let the fusion task and the clients' writers turn the fix into a pose on the wire before this task
-                // sets up its next read (the daemon runs on one thread; the read finds the port drained anyway).
-                tokio::task::yield_now().await;
             }
             // Published whenever they change, so `?STATUS;` always has the true counts, also once the port goes
             // quiet (the watch only wakes the fusion task when a device's state changes).

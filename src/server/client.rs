@@ -12,7 +12,7 @@ use crate::protocol::reply::{DeviceReport, DeviceSummary, DevicesReply, MarksRep
 use crate::protocol::request::{looks_like_http, parse_request, Request, RequestError, TpvEvery, WatchState};
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::protocol::MAX_REQUEST_LEN;
-use bytes::Bytes;
+use bytes::{Buf, Bytes};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Duration;
@@ -255,6 +255,19 @@ impl<W: AsyncWrite + Unpin> Writer<W> {
         }
     }
 
+    /// Writes all of `buf` (several lines, in one system call where the stream takes vectored writes) within the
+    /// write timeout.
+    async fn write_buf(&mut self, mut buf: impl bytes::Buf) -> Result<(), WriteEnd> {
+        match tokio::time::timeout(self.timeout, self.w.write_all_buf(&mut buf)).await {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(e)) => Err(WriteEnd::Failed(e)),
+            Err(_) => {
+                tracing::info!("client write timed out after {:?}: disconnecting it", self.timeout);
+                Err(WriteEnd::TimedOut)
+            }
+        }
+    }
+
     /// New streaming options; a stream that starts begins with the current pose, like gpsd, rather than waiting
     /// for the next update.
     async fn rewatch(&mut self, state: WatchState) -> Result<(), WriteEnd> {
@@ -309,14 +322,15 @@ impl<W: AsyncWrite + Unpin> Writer<W> {
             return Ok(());
         }
         self.last_sent = Some(Instant::now());
-        if self.watch.pose {
-            self.write(&snapshot.pose_line()).await?;
-        }
         if tpv {
             self.tpv_sent = Some(snapshot.tpv_due);
-            self.write(&snapshot.tpv_line()).await?;
         }
-        Ok(())
+        match (self.watch.pose, tpv) {
+            (true, true) => self.write_buf(snapshot.pose_line().chain(snapshot.tpv_line())).await,
+            (true, false) => self.write(&snapshot.pose_line()).await,
+            (false, true) => self.write(&snapshot.tpv_line()).await,
+            (false, false) => Ok(()),
+        }
     }
 }
 

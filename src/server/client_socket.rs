@@ -68,12 +68,18 @@ impl AsyncRead for ClientSocket {
     }
 }
 
-impl AsyncWrite for ClientSocket {
-    fn poll_write(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
+impl ClientSocket {
+    /// One `send` (a plain or a vectored write): straight to the socket, or, once the socket was full, when the
+    /// reactor says there is room again.
+    fn poll_send(
+        &mut self,
+        cx: &mut Context<'_>,
+        mut send: impl FnMut(&UnixStream) -> io::Result<usize>,
+    ) -> Poll<io::Result<usize>> {
         loop {
             if let Some(blocked) = &self.blocked_write {
                 let mut guard = ready!(blocked.poll_write_ready(cx))?;
-                match guard.try_io(|s| (&mut s.get_ref()).write(buf)) {
+                match guard.try_io(|s| send(s.get_ref())) {
                     Ok(result) => {
                         // Room again (or the connection failed): stop watching for it.
                         drop(guard);
@@ -83,7 +89,7 @@ impl AsyncWrite for ClientSocket {
                     Err(_would_block) => continue,
                 }
             }
-            match (&mut self.socket()).write(buf) {
+            match send(self.socket()) {
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
                     let duplicate = self.socket().try_clone()?;
                     self.blocked_write = Some(register(duplicate, Interest::WRITABLE)?);
@@ -91,6 +97,24 @@ impl AsyncWrite for ClientSocket {
                 result => return Poll::Ready(result),
             }
         }
+    }
+}
+
+impl AsyncWrite for ClientSocket {
+    fn poll_write(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
+        self.poll_send(cx, |mut s| s.write(buf))
+    }
+
+    fn poll_write_vectored(
+        mut self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        bufs: &[io::IoSlice<'_>],
+    ) -> Poll<io::Result<usize>> {
+        self.poll_send(cx, |mut s| s.write_vectored(bufs))
+    }
+
+    fn is_write_vectored(&self) -> bool {
+        true
     }
 
     fn poll_flush(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<io::Result<()>> {

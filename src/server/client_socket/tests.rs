@@ -1,6 +1,7 @@
 //! The connection over a real socket pair: the test holds the client's end.
 
 use super::*;
+use bytes::Buf;
 use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
@@ -74,4 +75,16 @@ async fn a_write_to_a_client_that_left_fails_and_its_close_reads_as_end() {
         .await
         .expect_err("a write to a closed connection");
     assert_eq!(e.kind(), io::ErrorKind::BrokenPipe, "{e}");
+}
+
+#[tokio::test]
+async fn lines_written_together_arrive_in_order() {
+    let (mut server, mut client) = pair();
+    assert!(server.is_write_vectored());
+    let mut lines =
+        bytes::Bytes::from_static(b"{\"class\":\"POSE\"}\n").chain(bytes::Bytes::from_static(b"{\"class\":\"TPV\"}\n"));
+    server.write_all_buf(&mut lines).await.unwrap();
+    let mut got = [0u8; 33];
+    client.read_exact(&mut got).unwrap();
+    assert_eq!(&got, b"{\"class\":\"POSE\"}\n{\"class\":\"TPV\"}\n");
 }
