@@ -5,8 +5,10 @@
 #
 # Installs Debian's gpsd (not a dependency of the project) if it is missing, builds locd in release mode, and runs
 # the `e2e` bench target (hil-tests/benches/e2e/), which starts target/release/locd against the emulated devices on ptys.
-# For a load-independent figure of the daemon's cost per NMEA sentence, hil-tests/benches/nmea_instructions.py counts
-# its instructions under callgrind.
+# The output ends with one line per figure for scripts: `ratio locd/gpsd cpu_per_sentence=X latency_p50=Y
+# latency_p99=Z` and `case NAME p99_ms=X cpu_pct=Y rss_mb=Z dropped=N` (docs/benchmarks.md).
+# For load-independent figures of the daemon's cost per NMEA sentence, hil-tests/benches/nmea_instructions.py counts
+# its instructions (callgrind), system calls (strace) and wake-ups, and gpsd's.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -19,4 +21,3 @@ fi
 
 echo "machine: $(nproc) cores; $(uptime)"
 cargo bench --bench e2e -- "$@"
-

@@ -110,7 +110,7 @@ fn options() -> Options {
 fn wanted(o: &Options, name: &str) -> bool {
     o.only
         .as_ref()
-        .is_none_or(|only| only.iter().any(|w| name.contains(w.as_str())))
+        .is_none_or(|only| only.iter().any(|w| name.contains(w.as_str()) || case::slug(name) == *w))
 }
 
 fn main() {
