@@ -17,6 +17,7 @@ use crate::server::control::ControlConfig;
 use crate::server::listener::resolve_group;
 use crate::server::ServerConfig;
 use crate::validation::{load_toml, load_toml_text, parse_toml, Checker, ConfigError, Validate};
+use crate::zenoh_publisher::ZenohConfig;
 use serde::{Deserialize, Serialize};
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
@@ -56,6 +57,9 @@ pub struct Config {
     /// `[foxglove]`: the live view, a Foxglove WebSocket server. Absent: off.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub foxglove: Option<FoxgloveConfig>,
+    /// `[zenoh]`: the pose over Zenoh as ROS 2 topics and JSON (docs/fleet.md). Absent: off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zenoh: Option<ZenohConfig>,
 }
 
 /// `[state]`
@@ -108,6 +112,9 @@ impl Validate for Config {
         }
         if let Some(foxglove) = &self.foxglove {
             check.nested("foxglove", foxglove);
+        }
+        if let Some(zenoh) = &self.zenoh {
+            check.nested("zenoh", zenoh);
         }
     }
 }

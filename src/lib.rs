@@ -26,3 +26,4 @@ pub mod recorder;
 pub mod server;
 pub mod validation;
 pub mod wall_time;
+pub mod zenoh_publisher;

@@ -66,6 +66,9 @@ pub enum RunError {
     #[cfg(feature = "foxglove")]
     #[error(transparent)]
     LiveView(#[from] crate::live_view::publisher::LiveViewError),
+    #[cfg(feature = "zenoh")]
+    #[error(transparent)]
+    Zenoh(#[from] crate::zenoh_publisher::task::ZenohStartError),
 }
 
 /// Options of `locd run` beyond the config file.
@@ -197,6 +200,17 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
             navigation: nav.as_ref().map(|n| n.status.clone()),
         };
         tracker.spawn(view.run(sources, cancel.clone()));
+    }
+
+    #[cfg(feature = "zenoh")]
+    if let Some(zenoh) = &config.zenoh {
+        use crate::zenoh_publisher::task::{spawn, ZenohSources};
+        let sources = ZenohSources {
+            pose: pose_rx.clone(),
+            devices: devices.clone(),
+            marks: queries_tx.clone(),
+        };
+        spawn(zenoh.clone(), sources, cancel.clone(), &tracker)?;
     }
 
     let recording_status = match &recorder {

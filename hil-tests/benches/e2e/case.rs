@@ -87,12 +87,20 @@ impl Emulators {
     }
 }
 
-/// The daemon's configuration for the rig, with or without the GPS.
-fn config(dir: &Path, case: &Case, gps: bool) -> EmulatedConfig {
+/// The daemon's configuration for the rig, with or without the GPS, publishing over Zenoh through `zenoh_router`
+/// when given.
+fn config(dir: &Path, case: &Case, gps: bool, zenoh_router: Option<&str>) -> EmulatedConfig {
     let config = EmulatedConfig::new(Config::default(), dir)
         .robot(dir.join("robot"))
         .gyro(dir.join("gyro"))
-        .with(|c| c.gyro.as_mut().expect("the gyro is configured").rate_hz = case.gyro_hz);
+        .with(|c| c.gyro.as_mut().expect("the gyro is configured").rate_hz = case.gyro_hz)
+        .with(|c| {
+            c.zenoh = zenoh_router.map(|router| locd::zenoh_publisher::ZenohConfig {
+                connect: vec![router.to_string()],
+                namespace: "bench".into(),
+                ..Default::default()
+            })
+        });
     if !gps {
         return config;
     }
@@ -167,20 +175,26 @@ fn figures(
     out
 }
 
-/// Runs one case for `measure` and returns its figures.
-pub fn run_case(locd: &Path, case: &Case, measure: Duration) -> anyhow::Result<CaseReport> {
+/// Runs one case for `measure` and returns its figures; with `zenoh_router`, the daemon also publishes through it.
+pub fn run_case(locd: &Path, case: &Case, measure: Duration, zenoh_router: Option<&str>) -> anyhow::Result<CaseReport> {
     println!(
-        "\n== {} (SIPs {} Hz, gyro {} Hz, GPS {} Hz)",
-        case.name, case.sip_hz, case.gyro_hz, case.gps_hz
+        "\n== {} (SIPs {} Hz, gyro {} Hz, GPS {} Hz){}",
+        case.name,
+        case.sip_hz,
+        case.gyro_hz,
+        case.gps_hz,
+        zenoh_router
+            .map(|r| format!(", publishing over Zenoh through {r}"))
+            .unwrap_or_default()
     );
     let dir = TempDir::new("e2e")?;
     let emulators = Emulators::start(&dir.0, case.sip_hz)?;
     let config_path = dir.0.join("locd.toml");
-    config(&dir.0, case, true).write(&config_path)?;
+    config(&dir.0, case, true, zenoh_router).write(&config_path)?;
     let mut with_gps = true;
     if let Err(e) = crate::daemon::check_config(locd, &config_path) {
         println!("  this locd does not take a [gps] section ({e}); running robot and gyro only");
-        config(&dir.0, case, false).write(&config_path)?;
+        config(&dir.0, case, false, zenoh_router).write(&config_path)?;
         with_gps = false;
     }
     std::fs::create_dir_all(dir.0.join("state"))?;

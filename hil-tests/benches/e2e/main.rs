@@ -4,7 +4,9 @@
 //! the same NMEA stream.
 //!
 //! Run it through `hil-tests/benches/e2e.sh` (which installs gpsd and builds everything in release mode), or directly:
-//! `cargo bench --bench e2e -- [--seconds N] [--only NAME[,NAME..]]`. It prints figures and never fails on them.
+//! `cargo bench --bench e2e -- [--seconds N] [--only NAME[,NAME..]] [--zenoh tcp/HOST:PORT]`. It prints figures and
+//! never fails on them. `--zenoh` (with a locd built `--features zenoh`) has the daemon publish over Zenoh through
+//! that router as well (docs/fleet.md), to measure what the publisher costs.
 //!
 //! # How latency is measured
 //! Every emulated device writes through a [`PtyDevice`] whose [`WriteLog`] keeps each chunk with the monotonic
@@ -88,18 +90,21 @@ const CASES: [Case; 6] = [
 struct Options {
     seconds: f64,
     only: Option<Vec<String>>,
+    zenoh_router: Option<String>,
 }
 
 fn options() -> Options {
     let mut o = Options {
         seconds: 20.0,
         only: None,
+        zenoh_router: None,
     };
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--seconds" => o.seconds = args.next().and_then(|s| s.parse().ok()).expect("--seconds N"),
             "--only" => o.only = args.next().map(|s| s.split(',').map(str::to_string).collect()),
+            "--zenoh" => o.zenoh_router = Some(args.next().expect("--zenoh tcp/HOST:PORT")),
             // cargo bench passes --bench; criterion-style filters are not used here.
             _ => {}
         }
@@ -124,7 +129,12 @@ fn main() {
     println!("load before: {}", proc_stats::loadavg());
     let mut reports = Vec::new();
     for case in CASES.iter().filter(|c| wanted(&o, c.name)) {
-        match case::run_case(&locd, case, Duration::from_secs_f64(o.seconds)) {
+        match case::run_case(
+            &locd,
+            case,
+            Duration::from_secs_f64(o.seconds),
+            o.zenoh_router.as_deref(),
+        ) {
             Ok(r) => {
                 r.print();
                 reports.push(r);

@@ -23,6 +23,10 @@ mod navigation;
 mod robot_safety;
 mod robot_task;
 mod startup_faults;
+#[cfg(feature = "zenoh")]
+mod zenoh_fleet;
+#[cfg(feature = "zenoh")]
+mod zenoh_ros;
 
 use std::time::Duration;
 

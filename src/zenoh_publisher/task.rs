@@ -1,0 +1,341 @@
+//! The Zenoh session and what it publishes, on a thread of its own.
+//!
+//! The daemon runs on one current-thread runtime, which Zenoh does not support; the session gets a thread with a
+//! one-worker runtime instead (Zenoh adds its own I/O threads). Nothing crosses back to the daemon but what it
+//! already shares with every reader: the pose `watch` channel (the newest snapshot is taken at each tick of
+//! `rate_hz`; a snapshot published in between is skipped, never queued), the devices' status channels, and the
+//! landmark queue for a marks query (`try_send`: a full queue answers the query with an error instead of waiting).
+//! Every put uses congestion control "drop": a sample that finds the link's queue full (a stalled or slow network)
+//! is dropped, never waited for. A router that goes away is reconnected by Zenoh's own connector (retried every
+//! 250 ms to 1 s), and the liveliness tokens and publishers are declared again on the new link. So nothing here can
+//! hold up the fusion task or a socket client.
+
+use super::rmw_keys::{self, PublisherQos, RosGraph, RosType};
+use super::ros_messages::{self, Stamp};
+use super::{ZenohConfig, ZenohMode};
+use crate::devices::status::DeviceStatus;
+use crate::protocol::reply::{MarksReply, Reply};
+use crate::protocol::snapshot::PoseSnapshot;
+use crate::server::MarkQuery;
+use std::sync::Arc;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use tokio::sync::{mpsc, oneshot, watch};
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+use zenoh::bytes::Encoding;
+use zenoh::pubsub::Publisher;
+use zenoh::qos::CongestionControl;
+use zenoh::Session;
+
+/// What the publisher reads.
+pub struct ZenohSources {
+    pub pose: watch::Receiver<Arc<PoseSnapshot>>,
+    pub devices: Vec<watch::Receiver<DeviceStatus>>,
+    pub marks: mpsc::Sender<MarkQuery>,
+}
+
+/// Why the publisher's thread did not start.
+#[derive(Debug, thiserror::Error)]
+#[error("starting the Zenoh publisher's thread: {0}")]
+pub struct ZenohStartError(#[source] std::io::Error);
+
+/// How long a marks query waits for the landmark store's answer.
+const MARKS_TIMEOUT: Duration = Duration::from_secs(2);
+/// Between two attempts to open the session when opening fails (an endpoint to listen on is taken, ...).
+const REOPEN_PERIOD: Duration = Duration::from_secs(2);
+/// The history depth the publishers declare (ROS's default profile: reliable, volatile, keep last 10).
+const QOS: PublisherQos = PublisherQos { depth: 10 };
+
+/// Starts the publisher's thread; a task on `tracker` ends when the thread does, so shutdown waits for it.
+pub fn spawn(
+    config: ZenohConfig,
+    sources: ZenohSources,
+    cancel: CancellationToken,
+    tracker: &TaskTracker,
+) -> Result<(), ZenohStartError> {
+    let (done_tx, done) = oneshot::channel::<()>();
+    let stop = cancel.clone();
+    std::thread::Builder::new()
+        .name("locd-zenoh".into())
+        .spawn(move || {
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(1)
+                .thread_name("locd-zenoh-rt")
+                .enable_all()
+                .build();
+            match runtime {
+                Ok(runtime) => runtime.block_on(run(config, sources, stop)),
+                Err(e) => tracing::error!("zenoh: no runtime for the publisher: {e}"),
+            }
+            let _ = done_tx.send(());
+        })
+        .map_err(ZenohStartError)?;
+    tracker.spawn(async move {
+        let _ = done.await;
+    });
+    Ok(())
+}
+
+/// The Zenoh configuration of `[zenoh]`.
+fn session_config(config: &ZenohConfig) -> zenoh::Result<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    let list = |endpoints: &[String]| serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".into());
+    c.insert_json5("mode", &format!("{:?}", mode_name(config.mode)))?;
+    c.insert_json5("connect/endpoints", &list(&config.connect))?;
+    c.insert_json5("listen/endpoints", &list(&config.listen))?;
+    // Open at once whether a router answers or not, and keep trying it: the robot does not wait for the network.
+    c.insert_json5("connect/timeout_ms", "0")?;
+    c.insert_json5("connect/exit_on_failure", "false")?;
+    c.insert_json5(
+        "connect/retry",
+        r#"{ period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2 }"#,
+    )?;
+    // Routers are configured, not looked for on the robot's network; rmw_zenoh's nodes do the same.
+    c.insert_json5("scouting/multicast/enabled", "false")?;
+    Ok(c)
+}
+
+fn mode_name(mode: ZenohMode) -> &'static str {
+    match mode {
+        ZenohMode::Peer => "peer",
+        ZenohMode::Client => "client",
+    }
+}
+
+async fn open(config: &ZenohConfig, cancel: &CancellationToken) -> Option<Session> {
+    loop {
+        let attempt = async {
+            let c = session_config(config)?;
+            zenoh::open(c).await
+        };
+        match attempt.await {
+            Ok(session) => return Some(session),
+            Err(e) => tracing::warn!("zenoh: cannot open the session ({e}); trying again in {REOPEN_PERIOD:?}"),
+        }
+        tokio::select! {
+            _ = cancel.cancelled() => return None,
+            _ = tokio::time::sleep(REOPEN_PERIOD) => {}
+        }
+    }
+}
+
+/// One ROS topic: its publisher, its GID and how many samples it has put.
+struct RosTopic {
+    publisher: Publisher<'static>,
+    gid: [u8; 16],
+    sequence: i64,
+}
+
+impl RosTopic {
+    async fn put(&mut self, payload: Vec<u8>) {
+        self.sequence += 1;
+        let attachment = rmw_keys::attachment(self.sequence, now_ns(), &self.gid);
+        let put = self
+            .publisher
+            .put(payload)
+            .encoding(Encoding::APPLICATION_CDR)
+            .attachment(attachment.to_vec());
+        if let Err(e) = put.await {
+            tracing::debug!("zenoh: {} not put: {e}", self.publisher.key_expr());
+        }
+    }
+}
+
+fn now_ns() -> i64 {
+    let since = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
+    i64::try_from(since.as_nanos()).unwrap_or(i64::MAX)
+}
+
+/// Everything declared on the session; dropping it undeclares it all.
+struct Declared {
+    odom: RosTopic,
+    pose: RosTopic,
+    fix: RosTopic,
+    tf: RosTopic,
+    diagnostics: RosTopic,
+    json_pose: RosTopic,
+    marks: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
+    marks_key: String,
+    _tokens: Vec<zenoh::liveliness::LivelinessToken>,
+}
+
+/// Declares the ROS publishers, each with its liveliness token and its entity id.
+struct RosDeclarer<'a> {
+    session: &'a Session,
+    graph: &'a RosGraph,
+    zid: [u8; 16],
+    tokens: &'a mut Vec<zenoh::liveliness::LivelinessToken>,
+    entity: u32,
+}
+
+impl RosDeclarer<'_> {
+    async fn topic(&mut self, topic: &str, ty: RosType) -> zenoh::Result<RosTopic> {
+        self.entity += 1;
+        let token = self.graph.publisher_token(self.entity, topic, &ty, QOS);
+        self.tokens.push(self.session.liveliness().declare_token(token).await?);
+        let publisher = self
+            .session
+            .declare_publisher(self.graph.topic_key(topic, &ty))
+            .congestion_control(CongestionControl::Drop)
+            .await?;
+        Ok(RosTopic {
+            publisher,
+            gid: rmw_keys::publisher_gid(&self.zid, self.entity),
+            sequence: 0,
+        })
+    }
+}
+
+async fn declare(session: &Session, config: &ZenohConfig) -> zenoh::Result<Declared> {
+    let zid = session.zid();
+    let graph = RosGraph {
+        domain_id: config.domain_id,
+        session_id: zid.to_string(),
+        namespace: config.namespace.clone(),
+    };
+    let mut tokens = vec![session.liveliness().declare_token(graph.node_token()).await?];
+    let mut ros = RosDeclarer {
+        session,
+        graph: &graph,
+        zid: zid.to_le_bytes(),
+        tokens: &mut tokens,
+        entity: 0,
+    };
+    let odom = ros.topic("odom", rmw_keys::ODOMETRY).await?;
+    let pose = ros.topic("pose", rmw_keys::POSE_WITH_COVARIANCE_STAMPED).await?;
+    let fix = ros.topic("fix", rmw_keys::NAV_SAT_FIX).await?;
+    let tf = ros.topic("tf", rmw_keys::TF_MESSAGE).await?;
+    let diagnostics = ros.topic("diagnostics", rmw_keys::DIAGNOSTIC_ARRAY).await?;
+    let zid = ros.zid;
+    let ns = &config.namespace;
+    let json_pose = RosTopic {
+        publisher: session
+            .declare_publisher(format!("locd/{ns}/pose"))
+            .congestion_control(CongestionControl::Drop)
+            .encoding(Encoding::APPLICATION_JSON)
+            .await?,
+        gid: rmw_keys::publisher_gid(&zid, 0),
+        sequence: 0,
+    };
+    let marks_key = format!("locd/{ns}/marks");
+    let marks = session.declare_queryable(marks_key.clone()).await?;
+    Ok(Declared {
+        odom,
+        pose,
+        fix,
+        tf,
+        diagnostics,
+        json_pose,
+        marks,
+        marks_key,
+        _tokens: tokens,
+    })
+}
+
+async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: CancellationToken) {
+    let Some(session) = open(&config, &cancel).await else {
+        return;
+    };
+    let mut declared = match declare(&session, &config).await {
+        Ok(d) => d,
+        Err(e) => {
+            tracing::error!("zenoh: declaring the topics failed ({e}); nothing is published");
+            let _ = session.close().await;
+            return;
+        }
+    };
+    tracing::info!(
+        "zenoh: publishing /{ns}/odom, /{ns}/pose, /{ns}/fix, /{ns}/tf, /{ns}/diagnostics (ROS domain {}) and \
+         locd/{ns}/pose as {} {}",
+        config.domain_id,
+        session.zid(),
+        mode_name(config.mode),
+        ns = config.namespace
+    );
+    let mut poses = tokio::time::interval(Duration::from_secs_f64(1.0 / config.rate_hz));
+    poses.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut diagnostics = tokio::time::interval(Duration::from_secs_f64(1.0 / config.diagnostics_rate_hz));
+    diagnostics.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut published_seq = 0u64;
+    loop {
+        tokio::select! {
+            biased;
+            _ = cancel.cancelled() => break,
+            query = declared.marks.recv_async() => match query {
+                Ok(query) => {
+                    tokio::spawn(answer_marks(query, declared.marks_key.clone(), sources.marks.clone()));
+                }
+                Err(_) => break,
+            },
+            _ = poses.tick() => {
+                let snapshot = sources.pose.borrow_and_update().clone();
+                if snapshot.seq != published_seq && snapshot.seq != 0 {
+                    published_seq = snapshot.seq;
+                    publish_pose(&mut declared, &snapshot).await;
+                }
+            }
+            _ = diagnostics.tick() => {
+                let snapshot = sources.pose.borrow().clone();
+                let devices: Vec<DeviceStatus> = sources.devices.iter().map(|d| d.borrow().clone()).collect();
+                let stamp = Stamp::of(snapshot.wall.unwrap_or_else(SystemTime::now));
+                declared.diagnostics.put(ros_messages::diagnostics(&devices, &snapshot, stamp)).await;
+            }
+        }
+    }
+    drop(declared);
+    let _ = session.close().await;
+}
+
+async fn publish_pose(declared: &mut Declared, snapshot: &PoseSnapshot) {
+    let Some(wall) = snapshot.wall else {
+        return;
+    };
+    let stamp = Stamp::of(wall);
+    declared.odom.put(ros_messages::odometry(snapshot, stamp)).await;
+    declared.tf.put(ros_messages::tf(snapshot, stamp)).await;
+    if let Some(pose) = ros_messages::global_pose(snapshot, stamp) {
+        declared.pose.put(pose).await;
+    }
+    if let Some(fix) = ros_messages::nav_sat_fix(snapshot, stamp) {
+        declared.fix.put(fix).await;
+    }
+    declared.json_pose.put_json(snapshot.pose_line().to_vec()).await;
+}
+
+impl RosTopic {
+    /// A JSON sample: the same attachment, the publisher's JSON encoding.
+    async fn put_json(&mut self, payload: Vec<u8>) {
+        self.sequence += 1;
+        let attachment = rmw_keys::attachment(self.sequence, now_ns(), &self.gid);
+        if let Err(e) = self.publisher.put(payload).attachment(attachment.to_vec()).await {
+            tracing::debug!("zenoh: {} not put: {e}", self.publisher.key_expr());
+        }
+    }
+}
+
+/// Answers one marks query with the socket's MARKS line, or with why there is none.
+/// The reply is keyed `key`, the queryable's own key, whatever wildcard the query used.
+async fn answer_marks(query: zenoh::query::Query, key: String, marks: mpsc::Sender<MarkQuery>) {
+    let (reply, answer) = oneshot::channel();
+    let line = match marks.try_send(MarkQuery::List { reply }) {
+        Err(mpsc::error::TrySendError::Full(_)) => Err("the estimator is busy; try again"),
+        Err(mpsc::error::TrySendError::Closed(_)) => Err("landmarks are unavailable (the estimator is not running)"),
+        Ok(()) => match tokio::time::timeout(MARKS_TIMEOUT, answer).await {
+            Ok(Ok(marks)) => Ok(Reply::Marks(MarksReply { marks }).to_line()),
+            Ok(Err(_)) => Err("landmarks are unavailable (the estimator is not running)"),
+            Err(_) => Err("the estimator did not answer in time"),
+        },
+    };
+    let sent = match line {
+        Ok(line) => {
+            query
+                .reply(key, line.to_vec())
+                .encoding(Encoding::APPLICATION_JSON)
+                .await
+        }
+        Err(message) => query.reply_err(message).await,
+    };
+    if let Err(e) = sent {
+        tracing::debug!("zenoh: marks query not answered: {e}");
+    }
+}
