@@ -7,7 +7,7 @@
 //! landmark queue for a marks query (`try_send`: a full queue answers the query with an error instead of waiting).
 //! Every put uses congestion control "drop": a sample that finds the link's queue full (a stalled or slow network)
 //! is dropped, never waited for. A router that goes away is reconnected by Zenoh's own connector (retried every
-//! 250 ms to 1 s), and the liveliness tokens and publishers are declared again on the new link. So nothing here can
+//! 200 to 500 ms), and the liveliness tokens and publishers are declared again on the new link. So nothing here can
 //! hold up the fusion task or a socket client.
 
 use super::rmw_keys::{self, PublisherQos, RosGraph, RosType};
@@ -88,7 +88,7 @@ fn session_config(config: &ZenohConfig) -> zenoh::Result<zenoh::Config> {
     c.insert_json5("connect/exit_on_failure", "false")?;
     c.insert_json5(
         "connect/retry",
-        r#"{ period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2 }"#,
+        r#"{ period_init_ms: 200, period_max_ms: 500, period_increase_factor: 2 }"#,
     )?;
     // Routers are configured, not looked for on the robot's network; rmw_zenoh's nodes do the same.
     c.insert_json5("scouting/multicast/enabled", "false")?;

@@ -21,9 +21,7 @@ import sys
 import threading
 import time
 
-import numpy
 import zenoh
-from rosbags.typesys import Stores, get_typestore
 
 TOPICS = {
     "odom": "nav_msgs/msg/Odometry",
@@ -45,6 +43,8 @@ def session_config(mode, **endpoints):
 
 def plain(value):
     """A decoded message as JSON-able values: dataclasses as dicts, arrays as lists, NaN as null."""
+    import numpy
+
     if hasattr(value, "__dataclass_fields__"):
         return {name: plain(getattr(value, name)) for name in value.__dataclass_fields__ if not name.startswith("__")}
     if isinstance(value, numpy.ndarray):
@@ -74,6 +74,9 @@ def dds_name(ros_type):
 
 
 def ros(endpoint, namespace, domain, count):
+    # Imported here: the router starts without them, quickly.
+    from rosbags.typesys import Stores, get_typestore
+
     store = get_typestore(Stores.ROS2_JAZZY)
     hashes = {ros_type: store.hash_rihs01(ros_type) for ros_type in TOPICS.values()}
     got = {topic: [] for topic in TOPICS}

@@ -137,8 +137,9 @@ fn a_router_that_dies_and_returns_costs_the_socket_nothing() {
     router.kill();
     std::thread::sleep(Duration::from_secs(3));
     let second_log = scratch.path("router-2.log");
-    let restart = Instant::now();
     let router = Router::start(&python, port, &second_log);
+    // From the moment the new router listens (its process start, Python's included, is not the daemon's doing).
+    let restart = Instant::now();
     let restarted = unix_now();
     let resumed =
         wait_blocking(Duration::from_secs(10), || !Router::samples(&second_log).is_empty()).map(|_| restart.elapsed());

@@ -28,7 +28,6 @@ pub fn client_python() -> PathBuf {
 pub struct Router {
     child: Child,
     pub endpoint: String,
-    pub log: PathBuf,
 }
 
 impl Router {
@@ -45,11 +44,7 @@ impl Router {
         let mut ready = String::new();
         std::io::BufRead::read_line(&mut std::io::BufReader::new(child.stdout.take().unwrap()), &mut ready).unwrap();
         assert_eq!(ready.trim(), "ready", "the router did not start");
-        Router {
-            child,
-            endpoint,
-            log: log.to_path_buf(),
-        }
+        Router { child, endpoint }
     }
 
     /// Kills the router at once (no goodbye to its sessions), as a crash or a pulled cable would.
