@@ -388,7 +388,8 @@ mod tests {
         assert_eq!(r.take(2), &[1, 0]);
         assert_eq!([r.f64(), r.f64(), r.f64()], [34.02, -118.28, 71.5]);
         let cov: Vec<f64> = (0..9).map(|_| r.f64()).collect();
-        assert_eq!([cov[0], cov[1], cov[4], cov[8]], [0.04, 0.01, 0.09, 0.0]);
+        // The height's variance is not estimated: it is the larger horizontal one.
+        assert_eq!([cov[0], cov[1], cov[4], cov[8]], [0.04, 0.01, 0.09, 0.09]);
         assert_eq!(r.take(1), &[COVARIANCE_TYPE_APPROXIMATED]);
         r.done();
     }

@@ -314,7 +314,7 @@ fn an_independent_ros2_client_sees_the_sockets_poses_over_zenoh() {
             (e[0] * e[4] - e[1] * e[3] - (g[0] * g[4] - g[1] * g[3])).abs() < 1e-12,
             "{e:?} {g:?}"
         );
-        assert_eq!((e[1], e[8]), (e[3], 0.0));
+        assert_eq!((e[1], e[8]), (e[3], e[0].max(e[4])));
     }
 
     for m in topics["tf"].as_array().unwrap() {
