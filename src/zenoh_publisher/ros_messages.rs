@@ -373,12 +373,11 @@ mod tests {
     fn the_global_messages_wait_for_a_global_pose() {
         let s = snapshot(false);
         assert!(global_pose(&s, STAMP).is_none() && nav_sat_fix(&s, STAMP).is_none());
-        let mut r_bytes = tf(&s, STAMP);
-        let mut r = Reader::new(&r_bytes);
+        let bytes = tf(&s, STAMP);
+        let mut r = Reader::new(&bytes);
         assert_eq!(r.u32(), 1);
         assert_eq!(r.header().2, "odom");
         assert_eq!(r.string(), "base_link");
-        r_bytes.clear();
 
         let s = snapshot(true);
         let bytes = nav_sat_fix(&s, STAMP).unwrap();
