@@ -25,7 +25,9 @@ use tokio_util::sync::CancellationToken;
 
 #[derive(Clone, Debug, clap::Args)]
 pub struct DemoArgs {
-    /// A built-in scenario (`locd-emu list`: square, triangle, loop, out-and-back, corridors, outdoor) or a file.
+    /// A built-in scenario (`locd-emu list`: square, triangle, loop, out-and-back, corridors, outdoor, figure5) or a
+    /// file. A scenario without a scripted trajectory (figure5) is driven by the daemon along the route file beside it
+    /// (`NAME-route.toml`).
     #[arg(long, default_value = "square")]
     pub scenario: String,
     #[cfg(feature = "plots")]

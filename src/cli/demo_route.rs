@@ -238,8 +238,11 @@ async fn drive(
                     started = true;
                 }
                 let t = v["t"].as_f64().unwrap_or(f64::NAN);
-                if !(t - last_print < 1.0) {
-                    last_print = t;
+                // A pose without a time is printed too.
+                if t.is_nan() || t - last_print >= 1.0 {
+                    if t.is_finite() {
+                        last_print = t;
+                    }
                     writeln!(output::stdout(), "{}  {nav}", render(&v, &world.truth()))?;
                 }
             }

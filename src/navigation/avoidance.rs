@@ -90,6 +90,8 @@ struct Echo {
     y: f64,
     /// Its disc has reported since, looking elsewhere: not a current echo, but the obstacle may still be there.
     superseded: bool,
+    /// The robot's dead-reckoned heading then, rad.
+    theta: f64,
 }
 
 /// An echo that closed on its disc faster than the robot's motion explains.
@@ -155,6 +157,9 @@ impl Progress {
         self.v0 * ramp + 0.5 * change.signum() * self.accel * ramp * ramp + self.top * (t - ramp)
     }
 }
+
+/// The most the robot may have turned between a disc's two echoes for their ranges to be compared, radians.
+const STEADY_HEADING_RAD: f64 = 3.0 * std::f64::consts::PI / 180.0;
 
 /// How far a disc's new echo may lie from its previous one to count as the same thing having moved, metres: the
 /// range noise and the beam's width at a few metres, plus what a person walks between two readings (below).
@@ -244,6 +249,7 @@ impl Avoidance {
                 x: local.x + px * f.0 + py * l.0,
                 y: local.y + px * f.1 + py * l.1,
                 superseded: false,
+                theta: local.theta,
             };
             if let Some(p) = previous {
                 if let Some(closing_mps) = own_closing_speed(&p, &echo, origin, axis, r.range_m, cfg) {
@@ -518,8 +524,8 @@ fn walking_velocity(local: &PlanarPose, echo: &Echo, closing_mps: f64) -> (f64, 
 /// closed on the disc by itself since `previous`, that disc's last echo, when it is above the configured approach
 /// speed. The previous echo, a fixed point of the dead-reckoning frame, is where a still thing would be: seen from
 /// the disc now it lies at a range the robot's own motion explains, and the new range is that much shorter only if
-/// the thing came nearer. Only when the previous echo is still inside the beam (the robot has not turned the disc
-/// away from it) and the new one near enough to it to be the same thing.
+/// the thing came nearer. Only when the robot kept its heading in between (within [`STEADY_HEADING_RAD`]), the
+/// previous echo is still inside the beam and the new one near enough to it to be the same thing.
 fn own_closing_speed(
     previous: &Echo,
     new: &Echo,
@@ -530,6 +536,12 @@ fn own_closing_speed(
 ) -> Option<f64> {
     let dt = new.t - previous.t;
     if !(dt > 0.0 && dt <= cfg.sonar_memory_s) {
+        return None;
+    }
+    // A turning robot sweeps its beams over the surfaces around it, and a nearer part of the same wall or car comes
+    // into the cone: only a disc that kept its direction compares like with like.
+    let turned = (new.theta - previous.theta).sin().abs();
+    if turned > STEADY_HEADING_RAD.sin() {
         return None;
     }
     let offset = (previous.x - origin.0, previous.y - origin.1);

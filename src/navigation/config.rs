@@ -82,8 +82,10 @@ pub struct AvoidanceConfig {
     /// disc at a time, so this must cover a whole ring cycle. Default 1.0.
     pub sonar_memory_s: f64,
     /// An echo whose range shrinks faster than the robot's own motion explains by more than this is something moving
-    /// toward the robot, m/s. Default 0.3: over a P2-AT's ring cycle of 0.64 s that is 0.19 m, about four times the
-    /// noise of the difference of two ranges at 2 m, and a quarter of a walker's pace.
+    /// toward the robot, m/s. Default 0.6: over a P2-AT's ring cycle of 0.64 s that is 0.38 m, about eight times the
+    /// noise of the difference of two ranges at 2 m and above what a cone sliding along an oblique wall shows (up to
+    /// 0.55 m/s in the closed-loop tests); a walker crossing at 1.2 m/s closes faster than that from 30 degrees off
+    /// the bow outward.
     pub approach_speed_mps: f64,
     /// The robot stands still while such an echo lies within this distance of the ring's front, ahead of it, metres.
     /// Default 4.0, nearly the sonar's range: a walker crossing at 1.2 m/s toward a point of the path the robot would
@@ -108,7 +110,7 @@ impl Default for AvoidanceConfig {
             clear_distance_m: 2.0,
             sonar_max_range_m: 4.3,
             sonar_memory_s: 1.0,
-            approach_speed_mps: 0.3,
+            approach_speed_mps: 0.6,
             yield_distance_m: 4.0,
             yield_hold_s: 3.0,
         }

@@ -280,7 +280,7 @@ impl RouteFigure {
                                 plotters::style::text_anchor::HPos::Center,
                                 plotters::style::text_anchor::VPos::Center,
                             ));
-                        area.draw(&Text::new(label.clone(), at_in(area, &body, at), style))?;
+                        area.draw(&Text::new(label.clone(), in_area(area, at), style))?;
                     }
                 }
             }
@@ -300,7 +300,7 @@ impl RouteFigure {
             if !shown.contains((*wx, *wy)) {
                 continue;
             }
-            let at = at_in(area, &body, chart.backend_coord(&(*wx, *wy)));
+            let at = in_area(area, chart.backend_coord(&(*wx, *wy)));
             draw_marker(area, MarkerKind::Square, WAYPOINT, at)?;
             area.draw(&Text::new(
                 label.clone(),
@@ -317,7 +317,7 @@ impl RouteFigure {
             } else {
                 (MarkerKind::Circle, REGAINED)
             };
-            let at = at_in(area, &body, chart.backend_coord(&(s.x, s.y)));
+            let at = in_area(area, chart.backend_coord(&(s.x, s.y)));
             draw_marker(area, kind, colour, at)?;
             if labels {
                 // Outbound switches to the east of the track, the return's to the west, clear of the lines.
@@ -331,7 +331,7 @@ impl RouteFigure {
         }
         for &c in &self.collisions {
             if shown.contains(c) {
-                let at = at_in(area, &body, chart.backend_coord(&c));
+                let at = in_area(area, chart.backend_coord(&c));
                 area.draw(&Circle::new(at, 6, COLLISION.filled()))?;
             }
         }
@@ -368,14 +368,25 @@ impl RouteFigure {
     }
 }
 
-/// A pixel of `inner` (a sub-area of `outer`) in `outer`'s pixels.
-fn at_in<DB: DrawingBackend>(
-    outer: &DrawingArea<DB, Shift>,
-    inner: &DrawingArea<DB, Shift>,
-    at: (i32, i32),
-) -> (i32, i32) {
-    let (o, i) = (outer.get_base_pixel(), inner.get_base_pixel());
-    (at.0 + i.0 - o.0, at.1 + i.1 - o.1)
+/// A backend pixel (what `backend_coord` gives) in `area`'s own pixels, which its `draw` takes.
+fn in_area<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, at: (i32, i32)) -> (i32, i32) {
+    let base = area.get_base_pixel();
+    (at.0 - base.0, at.1 - base.1)
+}
+
+/// `text` broken at spaces into lines of at most `width` characters (a longer word keeps its own line).
+fn wrapped(text: &str, width: usize) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    for word in text.split_whitespace() {
+        match lines.last_mut() {
+            Some(line) if line.len() + 1 + word.len() <= width => {
+                line.push(' ');
+                line.push_str(word);
+            }
+            _ => lines.push(word.to_string()),
+        }
+    }
+    lines
 }
 
 impl Figure for RouteFigure {
@@ -401,8 +412,11 @@ impl Figure for RouteFigure {
         legend::draw(&key, MARGIN as i32, &self.legend())?;
         let text = (FONT, 13).into_font().color(&TEXT);
         let top = MARGIN as i32 + 24 * self.legend().len() as i32 + 16;
-        for (i, note) in self.notes.iter().enumerate() {
-            key.draw(&Text::new(note.clone(), (8, top + 19 * i as i32), text.clone()))?;
+        // About 7 pixels a character at this size.
+        let width = (LEGEND as usize - 16) / 7;
+        let lines = self.notes.iter().flat_map(|n| wrapped(n, width));
+        for (i, line) in lines.enumerate() {
+            key.draw(&Text::new(line, (8, top + 19 * i as i32), text.clone()))?;
         }
         Ok(())
     }
@@ -425,6 +439,14 @@ mod tests {
         let b = Bounds::of(clipped.iter().copied()).unwrap();
         assert_eq!((b.x0, b.x1, b.y0, b.y1), (0.0, 5.0, 2.0, 8.0));
         assert!(clip_polygon(&[(20.0, 20.0), (30.0, 20.0), (30.0, 30.0)], &view).is_empty());
+    }
+
+    #[test]
+    fn notes_are_wrapped_at_spaces() {
+        assert_eq!(
+            wrapped("aborted: position uncertainty 3.00 m", 20),
+            ["aborted: position", "uncertainty 3.00 m"]
+        );
     }
 
     #[test]

@@ -56,7 +56,7 @@ struct SeedRun {
     /// Each switch: when the event arrived, the controller switched to.
     switches: Vec<(Instant, String)>,
     shadows: Vec<Passage>,
-    /// Whether avoidance reported `stopped` while the robot was near the pedestrian's crossing.
+    /// Whether avoidance reported `stopped` or `yielding` while the robot was near the pedestrian's crossing.
     stopped_for_person: bool,
     collisions: u64,
     collision_log: String,
@@ -233,7 +233,8 @@ fn run_seed(seed: u64, scratch: &Scratch) -> SeedRun {
                 Some(_) => {}
                 None => {
                     let truth = emu.rig.world.truth();
-                    if line["avoidance"]["state"] == "stopped" && (truth.y - 100.0).abs() < 6.0 {
+                    let state = &line["avoidance"]["state"];
+                    if (state == "stopped" || state == "yielding") && (truth.y - 100.0).abs() < 6.0 {
                         run.stopped_for_person = true;
                     }
                 }
