@@ -4,7 +4,9 @@
 //! the same NMEA stream.
 //!
 //! Run it through `hil-tests/benches/e2e.sh` (which installs gpsd and builds everything in release mode), or directly:
-//! `cargo bench --bench e2e -- [--seconds N] [--only NAME[,NAME..]]`. It prints figures and never fails on them.
+//! `cargo bench --bench e2e -- [--seconds N] [--only NAME[,NAME..]] [--zenoh tcp/HOST:PORT]`. It prints figures and
+//! never fails on them. `--zenoh` (with a locd built `--features zenoh`) has the daemon publish over Zenoh through
+//! that router as well (docs/fleet.md), to measure what the publisher costs.
 //!
 //! # How latency is measured
 //! Every emulated device writes through a [`PtyDevice`] whose [`WriteLog`] keeps each chunk with the monotonic
@@ -88,18 +90,21 @@ const CASES: [Case; 6] = [
 struct Options {
     seconds: f64,
     only: Option<Vec<String>>,
+    zenoh_router: Option<String>,
 }
 
 fn options() -> Options {
     let mut o = Options {
         seconds: 20.0,
         only: None,
+        zenoh_router: None,
     };
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--seconds" => o.seconds = args.next().and_then(|s| s.parse().ok()).expect("--seconds N"),
             "--only" => o.only = args.next().map(|s| s.split(',').map(str::to_string).collect()),
+            "--zenoh" => o.zenoh_router = Some(args.next().expect("--zenoh tcp/HOST:PORT")),
             // cargo bench passes --bench; criterion-style filters are not used here.
             _ => {}
         }
@@ -110,7 +115,7 @@ fn options() -> Options {
 fn wanted(o: &Options, name: &str) -> bool {
     o.only
         .as_ref()
-        .is_none_or(|only| only.iter().any(|w| name.contains(w.as_str())))
+        .is_none_or(|only| only.iter().any(|w| name.contains(w.as_str()) || case::slug(name) == *w))
 }
 
 fn main() {
@@ -124,7 +129,12 @@ fn main() {
     println!("load before: {}", proc_stats::loadavg());
     let mut reports = Vec::new();
     for case in CASES.iter().filter(|c| wanted(&o, c.name)) {
-        match case::run_case(&locd, case, Duration::from_secs_f64(o.seconds)) {
+        match case::run_case(
+            &locd,
+            case,
+            Duration::from_secs_f64(o.seconds),
+            o.zenoh_router.as_deref(),
+        ) {
             Ok(r) => {
                 r.print();
                 reports.push(r);
@@ -135,11 +145,23 @@ fn main() {
     if !reports.is_empty() {
         case::print_table(&reports);
     }
+    let mut comparison = None;
     if wanted(&o, "gpsd") {
         match gpsd_compare::run(&locd, Duration::from_secs_f64(o.seconds)) {
-            Ok(r) => r.print(),
+            Ok(r) => {
+                r.print();
+                comparison = Some(r);
+            }
             Err(e) => println!("\n== locd vs gpsd: FAILED to run: {e:#}"),
         }
     }
     println!("\nload after: {}", proc_stats::loadavg());
+    // The figures again, one per line, for scripts: `key=value` fields after the line's kind and name.
+    println!();
+    if let Some(line) = comparison.as_ref().and_then(gpsd_compare::Comparison::figures_line) {
+        println!("{line}");
+    }
+    for r in &reports {
+        println!("{}", r.figures_line());
+    }
 }
