@@ -85,6 +85,9 @@ const BOUNDS: [Bound; 5] = [
     },
 ];
 
+/// The emulated receiver's 99.9 % radial error, metres: 0.8 m per axis, sqrt(-2 ln 0.001) = 3.72 sigmas.
+const RECEIVER_RADIAL_999_M: f64 = 3.0;
+
 /// Largest error of the global pose while dead reckoning, metres (measured 0.85-0.86 m and 1.16-1.64 m through the
 /// two outages, 5.5-6.2 m bridged each; it includes the error of the fix the outage started from).
 const OUTAGE_MAX_ERROR_M: f64 = 2.5;
@@ -208,14 +211,21 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
             m.first_unmatched.as_deref().unwrap_or("-")
         );
         let relative = r.score.final_error / r.distance_m;
+        // With GPS the final pose stands on the receiver's fixes, so its error is the receiver's: on the 97 m route
+        // 2 % (1.94 m) is inside the receiver's own 95 % radial error (1.96 m at 0.8 m per axis).
+        let bound = if b.gps {
+            b.final_over_distance.max(RECEIVER_RADIAL_999_M / r.distance_m)
+        } else {
+            b.final_over_distance
+        };
         assert!(
-            relative <= b.final_over_distance,
-            "{}: final error {:.3} m over {:.2} m = {:.2} %, bound {:.1} %",
+            relative <= bound,
+            "{}: final error {:.3} m over {:.2} m = {:.2} %, bound {:.2} %",
             r.scenario,
             r.score.final_error,
             r.distance_m,
             100.0 * relative,
-            100.0 * b.final_over_distance
+            100.0 * bound
         );
         if let Some(max) = b.max_error_m {
             assert!(
