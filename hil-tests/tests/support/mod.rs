@@ -500,6 +500,11 @@ pub fn python_venv(name: &str, packages: &[&str]) -> PathBuf {
     let python = venv.join("bin/python");
     let ready = venv.join(".installed");
     let wanted = packages.join(" ");
+    // Tests that share a venv start together (threads of one binary, or binaries side by side): one makes it while
+    // the others wait, or each would clear what another was installing.
+    std::fs::create_dir_all(env!("CARGO_TARGET_TMPDIR")).unwrap();
+    let lock = std::fs::File::create(Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("venv-{name}.lock"))).unwrap();
+    lock.lock().unwrap();
     if std::fs::read_to_string(&ready).ok().as_deref() == Some(wanted.as_str()) {
         return python;
     }
