@@ -403,6 +403,12 @@ fn a_full_disk_fails_the_recording_visibly_and_it_resumes_in_a_new_file_once_spa
     assert_ne!(resumed["file"], first_file.as_str(), "a new file");
     assert_eq!(resumed["files"], 2);
     assert!(resumed["dropped"].as_u64().unwrap() > 0, "{resumed}");
+    // The second file must hold well over the 50 poses asserted below, whatever the machine's speed: two seconds of
+    // poses after the resume, then one more write.
+    let t_resumed = c.ask("?POSE;", "POSE")["t"].as_f64().unwrap();
+    c.ask_until("?POSE;", "POSE", Duration::from_secs(10), |p| {
+        p["t"].as_f64().is_some_and(|t| t > t_resumed + 2.0)
+    });
     let (status, _) = c.ask_until("?STATUS;", "STATUS", Duration::from_secs(5), |s| {
         s["recording"]["bytes"].as_u64() > resumed["bytes"].as_u64()
     });
