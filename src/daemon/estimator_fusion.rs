@@ -55,6 +55,10 @@ impl Fusion for EstimatorFusion {
                 details.insert(key.to_string(), value);
             }
         }
+        // The fused global filter's counters (rejected fixes, resets, its bias), once `mode = "fuse"` has started it.
+        if let Some(Ok(value)) = status.fused.map(serde_json::to_value) {
+            details.insert("fused".to_string(), value);
+        }
         EstimatorReport {
             source: pose.source,
             heading_source: status.heading_source,

@@ -13,6 +13,10 @@ use std::path::Path;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
+    /// How GPS makes the global pose: `switch` (the paper's, section 4.2: anchored on every good fix, dead
+    /// reckoning in between) or `fuse` (an EKF on the planar pose and the gyro bias, the fixes gated measurements;
+    /// `fusion::fused_global`). Default `switch`.
+    pub mode: EstimatorMode,
     pub odometry: OdometryConfig,
     pub kalman: KalmanConfig,
     pub gyro: GyroBiasConfig,
@@ -22,6 +26,17 @@ pub struct EstimatorConfig {
     /// orientation aligned from the GPS track.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub datum: Option<Datum>,
+}
+
+/// How GPS makes the global pose (`estimator.mode`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorMode {
+    /// The paper's GPS switched in time; the filter is exactly the paper's.
+    #[default]
+    Switch,
+    /// GPS positions fused in an EKF with the gyro bias in its state; the local pose is the same as in `switch`.
+    Fuse,
 }
 
 /// Calibrated odometry, paper section 2.
@@ -149,9 +164,15 @@ pub struct GyroBiasConfig {
     /// deg/s, and the wheels move. Default 3.
     pub straight_max_rate_deg_s: f64,
     /// When a rest measures the bias, integrate the stretch driven since the previous rest again with it
-    /// (`fusion::rest_correction`): the pose moves once, while the robot stands, to where the measured bias says it
-    /// drove. Default true.
+    /// (`fusion::rest_correction`): the global pose moves once, while the robot stands, to where the measured bias
+    /// says it drove (unless GPS has anchored or turned it since the stretch began: then the GPS track corrects it).
+    /// Default true.
     pub rest_correction: bool,
+    /// ... and move the local pose too. Default false: the local pose is ROS's `odom`, which must stay continuous
+    /// (REP 105: no discrete jumps, so a controller following it never sees the robot leap metres while it
+    /// stands); the global pose (ROS's `map`) is the one allowed to jump. Set it where nothing consumes the local
+    /// pose as `odom` and there is no global frame (no datum, no GPS) to carry the correction.
+    pub rest_correction_local: bool,
     /// The longest stretch kept for that, seconds; older steps stay as they were integrated. Default 900.
     pub rest_correction_max_s: f64,
     /// A gyro silent for longer than this, seconds, is no longer used for heading. Default 0.25 s (kept below
@@ -178,6 +199,7 @@ impl Default for GyroBiasConfig {
             straight_yaw_sigma_deg_s: 1.2,
             straight_max_rate_deg_s: 3.0,
             rest_correction: true,
+            rest_correction_local: false,
             rest_correction_max_s: 900.0,
             timeout_s: 0.25,
             wheels_timeout_s: 0.5,
@@ -224,6 +246,27 @@ pub struct GpsSwitchConfig {
     /// against it. The GPS track refines it like any other. Default 2 (a start heading set by eye along a
     /// landmark).
     pub bearing_sigma_deg: f64,
+    /// `mode = "fuse"`: a fix whose Mahalanobis distance from the fused filter's prediction (the innovation
+    /// against its covariance, fix and state together) exceeds this is rejected. Default 5.
+    pub fuse_gate_sigmas: f64,
+    /// `mode = "fuse"`: once rejected fixes that agree with each other (the filter, not the receiver, is off) have
+    /// gone on this long, seconds, each further one inflates the fixes' variance by `fuse_inflation` (so a filter
+    /// that drifted takes the fixes back in, with less weight); a fix inside the plain gate ends it. Default 3.
+    pub fuse_inflate_after_s: f64,
+    /// ... by this factor per rejection, > 1. Default 2.
+    pub fuse_inflation: f64,
+    /// ... up to this factor in all. Default 16 (the fix's sigma times 4).
+    pub fuse_max_inflation: f64,
+    /// `mode = "fuse"`: the re-anchoring after `reset_after_rejections` agreeing fixes also needs them to span at
+    /// least this long, seconds (multipath repeats one reflection over the fixes of a second or so). Default 10.
+    pub fuse_reset_min_s: f64,
+    /// `mode = "fuse"`: correlation time of the receiver's position error, seconds: the fixes' error is modelled
+    /// as wandering with this time constant (its size the reported sigma) plus `fuse_white_sigma_m`. Default 30
+    /// (single-frequency and SBAS receivers' errors, from satellite geometry, the ionosphere and multipath, stay
+    /// correlated over tens of seconds to minutes; the shorter end lets the filter trust the fixes more).
+    pub fuse_error_correlation_s: f64,
+    /// `mode = "fuse"`: the white part of a fix's error per axis, metres (epoch-to-epoch noise). Default 0.1.
+    pub fuse_white_sigma_m: f64,
 }
 
 impl Default for GpsSwitchConfig {
@@ -242,6 +285,13 @@ impl Default for GpsSwitchConfig {
             align_max_turn_deg: 10.0,
             heading_gate_sigmas: 3.0,
             bearing_sigma_deg: 2.0,
+            fuse_gate_sigmas: 5.0,
+            fuse_inflate_after_s: 3.0,
+            fuse_reset_min_s: 10.0,
+            fuse_inflation: 2.0,
+            fuse_max_inflation: 16.0,
+            fuse_error_correlation_s: 30.0,
+            fuse_white_sigma_m: 0.1,
         }
     }
 }
@@ -405,6 +455,21 @@ impl Validate for GpsSwitchConfig {
         positive(check, "align_max_turn_deg", self.align_max_turn_deg);
         positive(check, "heading_gate_sigmas", self.heading_gate_sigmas);
         non_negative(check, "bearing_sigma_deg", self.bearing_sigma_deg);
+        positive(check, "fuse_gate_sigmas", self.fuse_gate_sigmas);
+        check.require(
+            "fuse_inflation",
+            self.fuse_inflation.is_finite() && self.fuse_inflation > 1.0,
+            || format!("must be a finite number > 1, got {}", self.fuse_inflation),
+        );
+        check.require(
+            "fuse_max_inflation",
+            self.fuse_max_inflation.is_finite() && self.fuse_max_inflation >= 1.0,
+            || format!("must be a finite number >= 1, got {}", self.fuse_max_inflation),
+        );
+        positive(check, "fuse_error_correlation_s", self.fuse_error_correlation_s);
+        non_negative(check, "fuse_inflate_after_s", self.fuse_inflate_after_s);
+        non_negative(check, "fuse_reset_min_s", self.fuse_reset_min_s);
+        positive(check, "fuse_white_sigma_m", self.fuse_white_sigma_m);
     }
 }
 

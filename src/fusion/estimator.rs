@@ -18,13 +18,14 @@
 //! - While the wheels report standing still, the pose is held (zero-velocity update) and the gyro bias re-estimated.
 //! - If SIPs stop while the gyro goes on, the heading keeps following the gyro and the position is held.
 
-use super::config::EstimatorConfig;
+use super::config::{EstimatorConfig, EstimatorMode};
 use super::dead_reckoning::{CovariantPose, Step, StepHeading};
+use super::fused_global::{FixOutcome, FusedGlobal, FusedStatus};
 use super::gps_switch::{DeadReckoningAt, GpsState, GpsStatus, GpsSwitch};
 use super::gyro_bias::{GyroBiasEstimator, GyroBiasStatus};
 use super::kalman::{LinearKalman, PaperModel, V_LEFT, V_RIGHT, YAW_RATE};
 use super::odometry::{kinematic_step, CalibratedOdometry, Pose2, WheelRates};
-use super::rest_correction::RestCorrection;
+use super::rest_correction::{RestBias, RestCorrection, STEPS_PER_INPUT};
 use crate::landmarks::Landmark;
 use crate::measurement::{GpsFix, GyroRate, Measurement, Seconds, WheelSpeeds};
 use crate::pose::{FixAge, HeadingSource, PlanarPose, Pose, PoseSource};
@@ -62,11 +63,15 @@ pub struct EstimatorStatus {
     pub filter_rejects: u64,
     /// rests after which the stretch before them was integrated again with the bias they measured
     pub rest_corrections: u64,
-    /// how far the last of those moved the local pose, metres
+    /// how far the last of those moved the pose it corrected (the local one with `gyro.rest_correction_local`, else
+    /// the global one), metres
     pub rest_correction_m: f64,
     /// the filter, while it runs (trusted gyro)
     #[serde(skip_serializing_if = "Option::is_none")]
     pub filter: Option<FilterState>,
+    /// `mode = "fuse"`: the fused global filter, once GPS has placed and aligned it
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fused: Option<FusedStatus>,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -108,6 +113,8 @@ pub struct Estimator {
     rests_seen: u32,
     rest_corrections: u64,
     rest_correction_m: f64,
+    /// `mode = "fuse"`: the global pose's filter, from the first good fix once the heading is aligned
+    fused: Option<FusedGlobal>,
 }
 
 impl Estimator {
@@ -138,6 +145,7 @@ impl Estimator {
             rests_seen: 0,
             rest_corrections: 0,
             rest_correction_m: 0.0,
+            fused: None,
             cfg,
         };
         est.rest_correction.start(&est.local, Some(est.gps.dead_reckoned()));
@@ -167,6 +175,7 @@ impl Estimator {
             Measurement::Gyro(g) => self.on_gyro(g),
             Measurement::Gps(f) => self.on_fix(f),
         }
+        self.continue_rest_correction();
     }
 
     fn on_wheels(&mut self, w: &WheelSpeeds) {
@@ -253,42 +262,71 @@ impl Estimator {
         self.bias.variance() * (std::f64::consts::PI / 180.0).powi(2)
     }
 
-    /// A rest has just measured the bias: the stretch since the previous rest is integrated again with it
-    /// (`rest_correction`), and the next stretch starts here.
+    /// A rest has just measured the bias: the stretch since the previous rest becomes a job integrating it again
+    /// with that bias (`rest_correction`), worked through a bounded number of steps per measurement
+    /// (`continue_rest_correction`), and the next stretch starts here.
     fn correct_at_rest(&mut self, t: Seconds) {
-        if let (true, Some(bias)) = (self.cfg.gyro.rest_correction, self.bias.bias()) {
-            let deg = std::f64::consts::PI / 180.0;
-            let (_, revision) = self.gps.dead_reckoned();
-            let (local, global, steps) = self.rest_correction.corrected(
-                bias * deg,
-                self.bias_var_rad(),
-                (self.cfg.gyro.bias_walk_deg_s_per_sqrt_s * deg).powi(2),
-                t,
-                revision,
-                &self.cfg.pose_noise,
-            );
-            if steps > 0 {
-                let moved = (local.pose.x - self.local.pose.x).hypot(local.pose.y - self.local.pose.y);
-                let turned = local.pose.theta - self.local.pose.theta;
-                self.local = local;
-                self.local.restart_bias_time();
-                if let Some(mut global) = global {
-                    global.restart_bias_time();
-                    self.gps.replace_dead_reckoned(global);
-                }
-                self.rest_corrections += 1;
-                self.rest_correction_m = moved;
-                tracing::info!(
-                    t,
-                    bias_deg_s = bias,
-                    steps,
-                    moved_m = moved,
-                    turned_deg = turned.to_degrees(),
-                    "gyro bias measured at rest; the stretch since the previous rest integrated again with it"
-                );
-            }
+        let Some(bias) = self.bias.bias() else { return };
+        if !self.cfg.gyro.rest_correction {
+            return;
         }
-        self.rest_correction.start(&self.local, Some(self.gps.dead_reckoned()));
+        let deg = std::f64::consts::PI / 180.0;
+        let rest = RestBias {
+            bias: bias * deg,
+            bias_var: self.bias_var_rad(),
+            walk_var: (self.cfg.gyro.bias_walk_deg_s_per_sqrt_s * deg).powi(2),
+            t,
+        };
+        if let Some(fused) = &mut self.fused {
+            fused.observe_bias(rest.bias, rest.bias_var);
+        }
+        let started = self.rest_correction.on_rest(
+            rest,
+            self.cfg.gyro.rest_correction_local,
+            &self.local,
+            self.gps.dead_reckoned(),
+        );
+        if !started {
+            tracing::debug!(
+                t,
+                "gyro bias measured at rest; nothing of the stretch before it to integrate again"
+            );
+        }
+    }
+
+    /// Works on a rest correction for at most `rest_correction::STEPS_PER_INPUT` steps, and once it is done moves
+    /// the poses it corrected.
+    fn continue_rest_correction(&mut self) {
+        let (_, revision) = self.gps.dead_reckoned();
+        let Some(done) = self
+            .rest_correction
+            .advance(STEPS_PER_INPUT, revision, &self.cfg.pose_noise)
+        else {
+            return;
+        };
+        if done.steps == 0 {
+            return;
+        }
+        let mut moved = 0.0;
+        if let Some(global) = done.global {
+            let (before, _) = self.gps.dead_reckoned();
+            moved = (global.pose.x - before.pose.x).hypot(global.pose.y - before.pose.y);
+            self.gps.replace_dead_reckoned(global);
+        }
+        if let Some(local) = done.local {
+            moved = (local.pose.x - self.local.pose.x).hypot(local.pose.y - self.local.pose.y);
+            self.local = local;
+        }
+        self.rest_corrections += 1;
+        self.rest_correction_m = moved;
+        tracing::info!(
+            t = self.t_latest,
+            steps = done.steps,
+            moved_m = moved,
+            local = done.local.is_some(),
+            global = done.global.is_some(),
+            "the stretch before the last rest integrated again with the bias the rest measured"
+        );
     }
 
     fn on_fix(&mut self, f: &GpsFix) {
@@ -303,6 +341,54 @@ impl Estimator {
             distance: self.distance,
         };
         self.gps.on_fix(f, &dr);
+        if self.cfg.mode == EstimatorMode::Fuse {
+            self.fuse_fix(f, &dr);
+        }
+    }
+
+    /// `mode = "fuse"`: the fix as a measurement of the fused filter, which starts on the first fix that anchors an
+    /// aligned global pose.
+    fn fuse_fix(&mut self, f: &GpsFix, dr: &DeadReckoningAt) {
+        if self.fused.is_none() {
+            let (global, _) = self.gps.dead_reckoned();
+            if self.gps.state() == GpsState::Good && self.gps.status().heading_aligned {
+                // The bias the gyro steps will have used: the filter's own starts there, as uncertain.
+                let bias = self.bias.bias().map_or(0.0, f64::to_radians);
+                let walk = (self.cfg.gyro.bias_walk_deg_s_per_sqrt_s.to_radians()).powi(2);
+                self.fused = Some(FusedGlobal::new(
+                    &self.cfg.gps,
+                    global,
+                    f.sigma,
+                    bias,
+                    self.bias_var_rad(),
+                    walk,
+                ));
+                tracing::info!(t = f.t, "fused global filter started on an anchored, aligned fix");
+            }
+            return;
+        }
+        let Some(position) = self.gps.usable_fix_position(f) else {
+            return;
+        };
+        let Some(fused) = &mut self.fused else { return };
+        // The dead reckoning between the fix's time and now, turned into the datum frame by the fused heading.
+        let turn = fused.pose().pose.theta - dr.now.theta;
+        let since_fix =
+            nalgebra::Rotation2::new(turn) * nalgebra::Vector2::new(dr.now.x - dr.at_fix.x, dr.now.y - dr.at_fix.y);
+        match fused.on_fix(f.t, position, f.sigma, since_fix) {
+            FixOutcome::Fused | FixOutcome::FusedInflated => {}
+            FixOutcome::Rejected { mahalanobis } => {
+                tracing::debug!(
+                    t = f.t,
+                    mahalanobis,
+                    "GPS fix outside the fused filter's gate; not used"
+                )
+            }
+            FixOutcome::Reset => tracing::warn!(
+                t = f.t,
+                "GPS fixes agreed with each other outside the fused filter's gate for too long; re-anchored on them"
+            ),
+        }
     }
 
     /// Whether the wheels report standing still at time t (None: no recent SIP to tell).
@@ -364,11 +450,14 @@ impl Estimator {
         };
         self.local.advance(&step, &self.cfg.pose_noise);
         self.gps.on_step(&step);
+        let bias = match (heading, self.bias.bias()) {
+            (StepHeading::Gyro, Some(b)) => b.to_radians(),
+            _ => 0.0,
+        };
+        if let Some(fused) = &mut self.fused {
+            fused.predict(&step, bias, &self.cfg.pose_noise);
+        }
         if self.cfg.gyro.rest_correction {
-            let bias = match (heading, self.bias.bias()) {
-                (StepHeading::Gyro, Some(b)) => b.to_radians(),
-                _ => 0.0,
-            };
             self.rest_correction.on_step(
                 t0.max(t),
                 &step,
@@ -392,7 +481,10 @@ impl Estimator {
         Pose {
             t: self.t_latest,
             local,
-            global: self.gps.global(&self.local),
+            global: match &self.fused {
+                Some(fused) => self.gps.global_of(&fused.pose()),
+                None => self.gps.global(&self.local),
+            },
             source: if self.gps.state() == GpsState::Good {
                 PoseSource::Gps
             } else {
@@ -432,6 +524,7 @@ impl Estimator {
             rest_corrections: self.rest_corrections,
             rest_correction_m: self.rest_correction_m,
             filter: self.filter_state(),
+            fused: self.fused.as_ref().map(FusedGlobal::status),
         }
     }
 

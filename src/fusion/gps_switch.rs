@@ -220,19 +220,45 @@ impl GpsSwitch {
 
     /// The global pose, in the datum frame and in WGS-84, once a datum exists.
     pub fn global(&self, local: &CovariantPose) -> Option<GlobalPose> {
+        self.in_datum_frame(&self.global, local.pose.theta + self.delta)
+    }
+
+    /// Another estimate of the global pose (`fusion::fused_global`'s), with its own heading, in both
+    /// representations, once a datum exists.
+    pub fn global_of(&self, pose: &CovariantPose) -> Option<GlobalPose> {
+        self.in_datum_frame(pose, pose.pose.theta)
+    }
+
+    fn in_datum_frame(&self, pose: &CovariantPose, theta: f64) -> Option<GlobalPose> {
         let frame = self.frame.as_ref()?;
-        let g = frame.to_geodetic_at_datum_height(self.global.pose.x, self.global.pose.y);
+        let g = frame.to_geodetic_at_datum_height(pose.pose.x, pose.pose.y);
         Some(GlobalPose {
             pose: crate::pose::PlanarPose {
-                x: self.global.pose.x,
-                y: self.global.pose.y,
-                theta: local.pose.theta + self.delta,
-                cov: self.global.cov_array(),
+                x: pose.pose.x,
+                y: pose.pose.y,
+                theta,
+                cov: pose.cov_array(),
             },
             lat: g.lat,
             lon: g.lon,
             height: self.height_known.then_some(g.height),
         })
+    }
+
+    /// The position of a fix in the datum frame, metres, if it is one to use: valid, once the frame exists, and not
+    /// of poor quality (status, sigma, satellites).
+    pub fn usable_fix_position(&self, fix: &GpsFix) -> Option<Vector2<f64>> {
+        let frame = self.frame.as_ref()?;
+        if !valid(fix) || self.classify(fix) == FixClass::Poor {
+            return None;
+        }
+        let height = fix.height.unwrap_or(frame.datum().origin.height);
+        let p = frame.to_local(&Geodetic {
+            lat: fix.lat,
+            lon: fix.lon,
+            height,
+        });
+        Some(Vector2::new(p.x, p.y))
     }
 
     fn classify(&self, fix: &GpsFix) -> FixClass {
@@ -248,14 +274,7 @@ impl GpsSwitch {
 
     /// One fix from the receiver.
     pub fn on_fix(&mut self, fix: &GpsFix, dr: &DeadReckoningAt) {
-        let valid = fix.lat.is_finite()
-            && fix.lon.is_finite()
-            && fix.lat.abs() <= 90.0
-            && fix.lon.abs() <= 180.0
-            && fix.sigma.is_finite()
-            && fix.sigma >= 0.0
-            && fix.height.is_none_or(f64::is_finite);
-        if !valid {
+        if !valid(fix) {
             self.status.fixes_invalid += 1;
             tracing::warn!(?fix, "GPS fix with impossible values rejected");
             return;
@@ -445,6 +464,17 @@ impl GpsSwitch {
             }
         }
     }
+}
+
+/// Whether a fix's values are possible at all.
+fn valid(fix: &GpsFix) -> bool {
+    fix.lat.is_finite()
+        && fix.lon.is_finite()
+        && fix.lat.abs() <= 90.0
+        && fix.lon.abs() <= 180.0
+        && fix.sigma.is_finite()
+        && fix.sigma >= 0.0
+        && fix.height.is_none_or(f64::is_finite)
 }
 
 fn xy(p: &Pose2) -> Vector2<f64> {

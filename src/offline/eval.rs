@@ -3,8 +3,9 @@
 //! print and the accuracy tests assert on.
 //!
 //! The techniques differ only in configuration: simple odometry has alpha = beta = 1 and no gyro, calibrated
-//! odometry has the configured alpha and beta and no gyro, the Kalman filter is the configuration as given. All
-//! three see the same wheels and GPS; only the filter sees the gyro. Each is scored on its global pose where a datum
+//! odometry has the configured alpha and beta and no gyro, the Kalman filter is the configuration as given in
+//! `mode = "switch"` (the paper's), the fused one the same in `mode = "fuse"`. All see the same wheels and GPS; only
+//! the last two see the gyro. Each is scored on its global pose where a datum
 //! exists (the truth is in the datum's frame), else on its local pose.
 //!
 //! Beside them the *oracle*: the calibrated wheel distance integrated along the true heading. No estimator that
@@ -15,7 +16,7 @@
 //! reported position covariance (`Nees`), for the scored pose and for the local one.
 
 use crate::fusion::odometry::{kinematic_step, CalibratedOdometry, Pose2};
-use crate::fusion::{Estimator, EstimatorConfig};
+use crate::fusion::{Estimator, EstimatorConfig, EstimatorMode};
 use crate::measurement::Measurement;
 use crate::pose::{PlanarPose, Pose, PoseSource};
 use locd_types::Truth;
@@ -35,19 +36,23 @@ pub enum EvalError {
     NoTravel,
 }
 
-/// The three techniques of Table 1.
+/// The three techniques of Table 1, and the fused mode beside them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Technique {
     SimpleOdometry,
     CalibratedOdometry,
+    /// the paper's filter with GPS switched in time (`estimator.mode = "switch"`)
     KalmanFilter,
+    /// the same local pose, the global one from the fused EKF (`estimator.mode = "fuse"`)
+    Fused,
 }
 
 impl Technique {
-    pub const ALL: [Technique; 3] = [
+    pub const ALL: [Technique; 4] = [
         Technique::SimpleOdometry,
         Technique::CalibratedOdometry,
         Technique::KalmanFilter,
+        Technique::Fused,
     ];
 
     pub fn name(self) -> &'static str {
@@ -55,6 +60,7 @@ impl Technique {
             Technique::SimpleOdometry => "simple odometry",
             Technique::CalibratedOdometry => "calibrated odometry",
             Technique::KalmanFilter => "Kalman filter (gyro + calibrated odometry)",
+            Technique::Fused => "fused EKF (filter + GPS as measurements)",
         }
     }
 
@@ -64,6 +70,7 @@ impl Technique {
             Technique::SimpleOdometry => "simple",
             Technique::CalibratedOdometry => "calibrated",
             Technique::KalmanFilter => "kalman",
+            Technique::Fused => "fuse",
         }
     }
 
@@ -78,7 +85,8 @@ impl Technique {
                 c.gyro.enabled = false;
             }
             Technique::CalibratedOdometry => c.gyro.enabled = false,
-            Technique::KalmanFilter => {}
+            Technique::KalmanFilter => c.mode = EstimatorMode::Switch,
+            Technique::Fused => c.mode = EstimatorMode::Fuse,
         }
         c
     }

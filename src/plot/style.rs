@@ -34,7 +34,7 @@ pub const TEXT: RGBColor = RGBColor(40, 40, 40);
 pub const MUTED: RGBColor = RGBColor(110, 110, 110);
 
 /// The paper's Figure 4: uncalibrated odometry dashed, calibrated dash-dotted (here short dashes), the Kalman filter
-/// solid.
+/// solid; the fused mode, which the paper does not have, solid orange.
 pub fn technique_look(t: Technique) -> LineLook {
     match t {
         Technique::SimpleOdometry => LineLook {
@@ -49,6 +49,11 @@ pub fn technique_look(t: Technique) -> LineLook {
         },
         Technique::KalmanFilter => LineLook {
             colour: BLACK,
+            width: 2,
+            dash: None,
+        },
+        Technique::Fused => LineLook {
+            colour: RGBColor(200, 90, 0),
             width: 2,
             dash: None,
         },

@@ -128,23 +128,42 @@ fn a_rest_after_driving_off_at_once_turns_the_stretch_before_it_back_by_the_meas
         ],
         4,
     ));
-    let run = |rest_correction: bool| {
+    let run_with = |rest_correction: bool, local: bool, datum: Option<locd_types::Datum>| {
         let mut cfg = config();
         cfg.gyro.rest_correction = rest_correction;
+        cfg.gyro.rest_correction_local = local;
+        cfg.datum = datum;
         let mut est = Estimator::new(cfg);
         for m in &ms {
             est.handle(m);
         }
         est
     };
+    let run = |rest_correction: bool, local: bool| run_with(rest_correction, local, None);
     let tr = truth.last().unwrap();
     let heading_error = |est: &Estimator| (est.local_pose().theta - tr.theta).to_degrees();
     let position_error = |est: &Estimator| {
         let p = est.local_pose();
         (p.x - tr.x).hypot(p.y - tr.y)
     };
-    let without = run(false);
-    let with = run(true);
+    let without = run(false, false);
+    let with = run(true, true);
+    // By default the local pose (ROS's odom) is left continuous: the correction has nothing else to move here (no
+    // datum, no GPS), so the local pose is the uncorrected one, bit for bit.
+    let default = run(true, false);
+    assert_eq!(default.local_pose(), without.local_pose());
+    assert_eq!(default.status().rest_corrections, 1, "{:?}", default.status());
+    // With a datum (the robot starting at its origin facing its bearing) the global pose carries the correction.
+    let datum = locd_types::Datum {
+        y_axis_bearing_deg: Some(0.0),
+        ..locd_types::Datum::default()
+    };
+    let global = run_with(true, false, Some(datum)).pose().global.unwrap().pose;
+    let corrected = with.local_pose();
+    assert!(
+        (global.x - corrected.x).abs() < 1e-9 && (global.y - corrected.y).abs() < 1e-9,
+        "{global:?} vs {corrected:?}"
+    );
     assert_eq!(without.status().rest_corrections, 0);
     assert_eq!(with.status().rest_corrections, 1, "{:?}", with.status());
     // Uncorrected, most of the bias stays in the heading (the straights alone learn it to a fraction of a

@@ -1,0 +1,494 @@
+//! The global pose of `estimator.mode = "fuse"`: an extended Kalman filter on the planar pose in the datum frame,
+//! the gyro's bias and the receiver's slowly wandering error, predicted by the same dead-reckoning steps as the local
+//! pose and corrected by the GPS fixes as measurements of its position.
+//!
+//! State [x m, y m, theta rad, b rad/s, ex m, ey m]. A gyro step turned the local heading by `turn`, the gyro's rate
+//! minus the bias the step used (`bias_used`) integrated over dt; here the turn is taken with the filter's own bias
+//! instead, `turn + (bias_used - b) dt`, so the position's error through the heading is correlated with b and every
+//! fix that pulls the position also learns the bias (while the robot moves: at rest the position says nothing of the
+//! heading). Steps on the wheels' heading do not involve b. A rest's measurement of the bias is a direct observation
+//! of b.
+//!
+//! The receiver's error is not white: satellite geometry, the ionosphere and multipath make it wander over tens of
+//! seconds (`gps.fuse_error_correlation_s`), with a small white part on top (`gps.fuse_white_sigma_m`). Fusing 10 fixes
+//! a second as if independent would make the filter follow that wander while believing itself to centimetres. So
+//! (ex, ey) is a first-order Gauss-Markov process of the fix's reported sigma, decaying by exp(-dt / tau), and a
+//! fix measures position plus that error, z = (x + ex, y + ey) + white. While the robot moves, the dead reckoning's
+//! track between fixes tells the wander from the motion; the longer the correlation, the more of it is averaged out.
+//!
+//! Fixes: the innovation (the fix minus the predicted x + e at the fix's time) against its covariance S is gated on
+//! its Mahalanobis distance (`gps.fuse_gate_sigmas`); a fix outside is rejected and counted. Rejected fixes *agree*
+//! while each lies within `gps.gate_sigmas` fix sigmas (times sqrt 2, plus `gps.gate_margin_m`) of the first one's
+//! offset from the prediction: a filter that drifted puts every fix off by the same offset, multipath throws them
+//! about by metres from one to the next, every second or so. Once a run of agreeing fixes has lasted
+//! `gps.fuse_inflate_after_s`, the fixes' variance is inflated (`gps.fuse_inflation` times more of the fix's sigma²
+//! per further fix, at most `gps.fuse_max_inflation` in all), so the drifted filter takes them in, with less
+//! weight, rather than never; a fix inside the gate without inflation ends the run. After
+//! `gps.reset_after_rejections` agreeing fixes outside the plain gate over at least `gps.fuse_reset_min_s` the
+//! position re-anchors on the fix: the track, not the receiver, was wrong. Runs are measured in time as well as
+//! fixes because a receiver giving 10 fixes a second repeats one reflection ten times.
+//!
+//! Pure: steps, fixes and rests in, the pose out; no time of its own.
+
+use super::config::{GpsSwitchConfig, PoseNoiseConfig};
+use super::dead_reckoning::{turn_variance, CovariantPose, Step, StepHeading};
+use super::odometry::{kinematic_step, Pose2};
+use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
+use serde::Serialize;
+
+type Vector6 = SVector<f64, 6>;
+type Matrix6 = SMatrix<f64, 6, 6>;
+
+/// What the fused filter reports (STATUS `fused`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct FusedStatus {
+    /// fixes used as measurements
+    pub fixes_fused: u64,
+    /// ... of which only with their variance inflated (a run of rejected fixes that agree with each other)
+    pub fixes_fused_inflated: u64,
+    /// fixes outside the Mahalanobis gate, not used
+    pub fixes_rejected: u64,
+    /// fixes outside the plain gate in a row now
+    pub rejected_in_a_row: u32,
+    /// the factor on the fix's sigma² the fixes' variance has now
+    pub inflation: f64,
+    /// re-anchorings on fixes that agreed with each other
+    pub resets: u64,
+    /// the filter's gyro bias, deg/s, and its 1-sigma
+    pub bias_deg_s: f64,
+    pub bias_sigma_deg_s: f64,
+    /// 1-sigma of the fused heading, degrees
+    pub heading_sigma_deg: f64,
+}
+
+/// What one fix did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum FixOutcome {
+    Fused,
+    /// fused with the fix's variance inflated: outside the plain gate, in a run of fixes that agree
+    FusedInflated,
+    Rejected {
+        mahalanobis: f64,
+    },
+    /// the position re-anchored on the fix after a run of fixes outside the gate that agreed with each other
+    Reset,
+}
+
+/// The fused filter.
+#[derive(Clone, Debug)]
+pub struct FusedGlobal {
+    cfg: GpsSwitchConfig,
+    x: Vector6,
+    p: Matrix6,
+    /// bias random walk, (rad/s)^2 per second
+    walk_var: f64,
+    /// the receiver's error's variance per axis, m^2: the last fix's sigma²
+    error_var: f64,
+    /// the first offset from the prediction in the current run of fixes outside the plain gate
+    run_offset: Vector2<f64>,
+    /// fixes outside the plain gate in a row that agree with `run_offset`
+    agreeing: u32,
+    /// the time of the run's first fix, seconds
+    run_start: f64,
+    status: FusedStatus,
+}
+
+const X: usize = 0;
+const Y: usize = 1;
+const THETA: usize = 2;
+const BIAS: usize = 3;
+const EX: usize = 4;
+const EY: usize = 5;
+
+impl FusedGlobal {
+    /// Starts at `pose` (datum frame, with its covariance), anchored on a fix of 1-sigma `fix_sigma`, and the bias
+    /// `bias` (rad/s) of variance `bias_var`.
+    pub fn new(
+        cfg: &GpsSwitchConfig,
+        pose: &CovariantPose,
+        fix_sigma: f64,
+        bias: f64,
+        bias_var: f64,
+        walk_var: f64,
+    ) -> Self {
+        let mut p = Matrix6::zeros();
+        p.fixed_view_mut::<3, 3>(0, 0).copy_from(&pose.cov);
+        p[(BIAS, BIAS)] = bias_var;
+        let mut f = FusedGlobal {
+            cfg: cfg.clone(),
+            x: Vector6::new(pose.pose.x, pose.pose.y, pose.pose.theta, bias, 0.0, 0.0),
+            p,
+            walk_var,
+            error_var: fix_sigma * fix_sigma,
+            run_offset: Vector2::zeros(),
+            agreeing: 0,
+            run_start: 0.0,
+            status: FusedStatus {
+                inflation: 1.0,
+                ..FusedStatus::default()
+            },
+        };
+        f.anchor_position(Vector2::new(pose.pose.x, pose.pose.y));
+        f
+    }
+
+    /// The position on a fix: the fix's error is the receiver's wander (of its variance) plus the white part, and
+    /// the wander's estimate starts at 0, so the position's error and the wander's are the same but for the white
+    /// part. Correlations with the heading and the bias are dropped.
+    fn anchor_position(&mut self, position: Vector2<f64>) {
+        let white = self.cfg.fuse_white_sigma_m.powi(2);
+        self.x[X] = position.x;
+        self.x[Y] = position.y;
+        self.x[EX] = 0.0;
+        self.x[EY] = 0.0;
+        for k in 0..6 {
+            for i in [X, Y, EX, EY] {
+                self.p[(i, k)] = 0.0;
+                self.p[(k, i)] = 0.0;
+            }
+        }
+        for (pos, err) in [(X, EX), (Y, EY)] {
+            self.p[(pos, pos)] = self.error_var + white;
+            self.p[(err, err)] = self.error_var;
+            self.p[(pos, err)] = -self.error_var;
+            self.p[(err, pos)] = -self.error_var;
+        }
+    }
+
+    /// The fused pose and its covariance over (x, y, theta).
+    pub fn pose(&self) -> CovariantPose {
+        CovariantPose {
+            pose: Pose2 {
+                x: self.x[X],
+                y: self.x[Y],
+                theta: self.x[THETA],
+            },
+            cov: self.p.fixed_view::<3, 3>(0, 0).into_owned(),
+            gyro_time: 0.0,
+        }
+    }
+
+    /// The filter's bias, rad/s.
+    pub fn bias(&self) -> f64 {
+        self.x[BIAS]
+    }
+
+    pub fn status(&self) -> FusedStatus {
+        FusedStatus {
+            bias_deg_s: self.x[BIAS].to_degrees(),
+            bias_sigma_deg_s: self.p[(BIAS, BIAS)].max(0.0).sqrt().to_degrees(),
+            heading_sigma_deg: self.p[(THETA, THETA)].max(0.0).sqrt().to_degrees(),
+            ..self.status
+        }
+    }
+
+    /// One dead-reckoning step, whose gyro rate (if any) was corrected by `bias_used` (rad/s).
+    pub fn predict(&mut self, step: &Step, bias_used: f64, noise: &PoseNoiseConfig) {
+        let gyro = step.heading == StepHeading::Gyro;
+        let turn = if gyro {
+            step.turn + (bias_used - self.x[BIAS]) * step.dt
+        } else {
+            step.turn
+        };
+        let here = Pose2 {
+            x: self.x[X],
+            y: self.x[Y],
+            theta: self.x[THETA],
+        };
+        let next = kinematic_step(here, step.distance, turn);
+        let (s, c) = next.theta.sin_cos();
+        let d = step.distance;
+        let dt = step.dt.max(0.0);
+        // x' = x - d sin(theta'), y' = y + d cos(theta'), theta' = theta + turn(b); d theta' / d b = -dt (gyro).
+        let db = if gyro { -dt } else { 0.0 };
+        let decay = (-dt / self.cfg.fuse_error_correlation_s).exp();
+        let mut f = Matrix6::identity();
+        f[(X, THETA)] = -d * c;
+        f[(Y, THETA)] = -d * s;
+        f[(X, BIAS)] = -d * c * db;
+        f[(Y, BIAS)] = -d * s * db;
+        f[(THETA, BIAS)] = db;
+        f[(EX, EX)] = decay;
+        f[(EY, EY)] = decay;
+        // Noise in (distance, turn): the bias's part of the turn's error is in the state, so none held over time.
+        let var_distance = noise.distance_sigma_per_sqrt_m.powi(2) * d.abs();
+        let var_turn = turn_variance(&Step { bias_var: 0.0, ..*step }, noise, 0.0);
+        let mut q = Matrix6::zeros();
+        let g = [(-s, -d * c), (c, -d * s), (0.0, 1.0)];
+        for (i, gi) in g.iter().enumerate() {
+            for (j, gj) in g.iter().enumerate() {
+                q[(i, j)] = gi.0 * gj.0 * var_distance + gi.1 * gj.1 * var_turn;
+            }
+        }
+        q[(BIAS, BIAS)] = self.walk_var * dt;
+        let wander = self.error_var * (1.0 - decay * decay);
+        q[(EX, EX)] = wander;
+        q[(EY, EY)] = wander;
+        let p = f * self.p * f.transpose() + q;
+        self.p = (p + p.transpose()) * 0.5;
+        self.x = Vector6::new(
+            next.x,
+            next.y,
+            next.theta,
+            self.x[BIAS],
+            decay * self.x[EX],
+            decay * self.x[EY],
+        );
+    }
+
+    /// A rest measured the bias: `bias` rad/s of variance `var`.
+    pub fn observe_bias(&mut self, bias: f64, var: f64) {
+        let s = self.p[(BIAS, BIAS)] + var;
+        if !(s > 0.0 && s.is_finite()) {
+            return;
+        }
+        let k: Vector6 = self.p.column(BIAS) / s;
+        self.x += k * (bias - self.x[BIAS]);
+        let mut i_kh = Matrix6::identity();
+        for r in 0..6 {
+            i_kh[(r, BIAS)] -= k[r];
+        }
+        let p = i_kh * self.p * i_kh.transpose() + k * k.transpose() * var;
+        self.p = (p + p.transpose()) * 0.5;
+    }
+
+    /// The innovation's covariance for a fix of white variance `r` per axis.
+    fn innovation_cov(&self, r: f64) -> Matrix2<f64> {
+        let pick = |a: usize, b: usize| self.p[(a, b)];
+        let sxx = pick(X, X) + 2.0 * pick(X, EX) + pick(EX, EX);
+        let syy = pick(Y, Y) + 2.0 * pick(Y, EY) + pick(EY, EY);
+        let sxy = pick(X, Y) + pick(X, EY) + pick(EX, Y) + pick(EX, EY);
+        Matrix2::new(sxx + r, sxy, sxy, syy + r)
+    }
+
+    /// A fix at time `t` (seconds) at `position` (datum frame, metres) of 1-sigma `sigma` per axis, taken
+    /// `since_fix` (datum frame, metres) before where the filter stands now (the dead reckoning between the fix's
+    /// time and now).
+    pub fn on_fix(&mut self, t: f64, position: Vector2<f64>, sigma: f64, since_fix: Vector2<f64>) -> FixOutcome {
+        self.error_var = sigma * sigma;
+        let white = self.cfg.fuse_white_sigma_m.powi(2);
+        let predicted = Vector2::new(self.x[X] + self.x[EX], self.x[Y] + self.x[EY]) - since_fix;
+        let innovation = position - predicted;
+        let mahalanobis = |s: Matrix2<f64>| {
+            s.cholesky()
+                .map(|c| innovation.dot(&c.solve(&innovation)).max(0.0).sqrt())
+                .unwrap_or(f64::INFINITY)
+        };
+        let plain = mahalanobis(self.innovation_cov(white));
+        if plain <= self.cfg.fuse_gate_sigmas {
+            self.update_position(innovation, white);
+            self.status.fixes_fused += 1;
+            self.status.rejected_in_a_row = 0;
+            self.status.inflation = 1.0;
+            self.agreeing = 0;
+            return FixOutcome::Fused;
+        }
+        // Outside the plain gate: part of a run of fixes that agree with each other, or not.
+        self.status.rejected_in_a_row += 1;
+        let agree = self.cfg.gate_sigmas * std::f64::consts::SQRT_2 * sigma + self.cfg.gate_margin_m;
+        if self.agreeing == 0 || (innovation - self.run_offset).norm() > agree {
+            self.run_offset = innovation;
+            self.run_start = t;
+            self.agreeing = 0;
+            self.status.inflation = 1.0;
+        }
+        self.agreeing += 1;
+        let run_s = t - self.run_start;
+        if self.agreeing > self.cfg.reset_after_rejections && run_s >= self.cfg.fuse_reset_min_s {
+            // The track is what is wrong: the position moves onto the fix; the heading and the bias keep what
+            // they know.
+            self.anchor_position(position + since_fix);
+            self.status.resets += 1;
+            self.status.rejected_in_a_row = 0;
+            self.status.inflation = 1.0;
+            self.agreeing = 0;
+            return FixOutcome::Reset;
+        }
+        // Only fixes that agree with each other say the filter drifted; multipath's do not, and inflating for them
+        // would let them in.
+        if run_s >= self.cfg.fuse_inflate_after_s {
+            self.status.inflation =
+                (self.status.inflation * self.cfg.fuse_inflation).min(self.cfg.fuse_max_inflation.max(1.0));
+        }
+        if self.status.inflation > 1.0 {
+            let r = white + (self.status.inflation - 1.0) * self.error_var;
+            if mahalanobis(self.innovation_cov(r)) <= self.cfg.fuse_gate_sigmas {
+                self.update_position(innovation, r);
+                self.status.fixes_fused += 1;
+                self.status.fixes_fused_inflated += 1;
+                return FixOutcome::FusedInflated;
+            }
+        }
+        self.status.fixes_rejected += 1;
+        FixOutcome::Rejected { mahalanobis: plain }
+    }
+
+    /// The Kalman update with H = [I2 0 I2] (position plus the receiver's wander), white variance `r` per axis;
+    /// Joseph form.
+    fn update_position(&mut self, innovation: Vector2<f64>, r: f64) {
+        let mut h = SMatrix::<f64, 2, 6>::zeros();
+        h[(0, X)] = 1.0;
+        h[(0, EX)] = 1.0;
+        h[(1, Y)] = 1.0;
+        h[(1, EY)] = 1.0;
+        let rm = Matrix2::identity() * r;
+        let s = h * self.p * h.transpose() + rm;
+        let Some(s_inv) = s.try_inverse() else { return };
+        let k = self.p * h.transpose() * s_inv;
+        self.x += k * innovation;
+        let i_kh = Matrix6::identity() - k * h;
+        let p = i_kh * self.p * i_kh.transpose() + k * rm * k.transpose();
+        self.p = (p + p.transpose()) * 0.5;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn start(cfg: &GpsSwitchConfig, bias: f64, bias_sigma: f64) -> FusedGlobal {
+        let pose = CovariantPose {
+            cov: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(0.64, 0.64, 1e-4)),
+            ..CovariantPose::default()
+        };
+        FusedGlobal::new(cfg, &pose, 0.8, bias, bias_sigma * bias_sigma, 1e-12)
+    }
+
+    /// A 100 Hz gyro step at 0.5 m/s, with the turn the gyro gave minus `bias_used`.
+    fn step(turn: f64) -> Step {
+        Step {
+            distance: 0.005,
+            turn,
+            dt: 0.01,
+            heading: StepHeading::Gyro,
+            bias_var: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_multipath_fix_is_rejected_and_counted_and_does_not_move_the_pose() {
+        let cfg = GpsSwitchConfig::default();
+        let noise = PoseNoiseConfig::default();
+        let mut f = start(&cfg, 0.0, 1e-3);
+        for k in 0..400 {
+            f.predict(&step(0.0), 0.0, &noise);
+            if k % 40 == 39 {
+                let y = f.pose().pose.y;
+                assert_eq!(
+                    f.on_fix(k as f64 * 0.01, Vector2::new(0.0, y), 0.8, Vector2::zeros()),
+                    FixOutcome::Fused
+                );
+            }
+        }
+        let before = f.pose();
+        let outcome = f.on_fix(4.0, Vector2::new(15.0, before.pose.y), 0.8, Vector2::zeros());
+        assert!(
+            matches!(outcome, FixOutcome::Rejected { mahalanobis } if mahalanobis > 5.0),
+            "{outcome:?}"
+        );
+        assert_eq!(f.pose().pose, before.pose);
+        assert_eq!((f.status().fixes_rejected, f.status().fixes_fused), (1, 10));
+        // Multipath fixes thrown about never make a run that re-anchors, however long it lasts; the inflation
+        // stays capped.
+        // (Ten fixes a second, the reflection changing every second, as in the emulated multipath zone.)
+        for k in 0..600 {
+            let off = if (k / 10) % 2 == 0 { 15.0 } else { -12.0 };
+            let y = f.pose().pose.y;
+            let outcome = f.on_fix(4.1 + 0.1 * k as f64, Vector2::new(off, y), 0.8, Vector2::zeros());
+            assert!(matches!(outcome, FixOutcome::Rejected { .. }), "{k}: {outcome:?}");
+        }
+        assert_eq!(f.status().resets, 0);
+        assert_eq!(f.status().inflation, 1.0);
+        assert_eq!(f.status().fixes_fused, 10);
+        assert!(f.pose().pose.x.abs() < 1e-9, "{:?}", f.pose().pose);
+    }
+
+    #[test]
+    fn fixes_that_agree_with_each_other_are_taken_in_inflated_then_re_anchor_the_position() {
+        let cfg = GpsSwitchConfig::default();
+        let noise = PoseNoiseConfig::default();
+        let outcomes = |offset: f64| {
+            let mut f = start(&cfg, 0.0, 1e-3);
+            let mut outcomes = Vec::new();
+            // Fixes at 2.5 Hz, as the receiver gives them.
+            for k in 0..40 {
+                f.predict(&step(0.0), 0.0, &noise);
+                let y = f.pose().pose.y;
+                outcomes.push(f.on_fix(0.4 * k as f64, Vector2::new(offset, y), 0.8, Vector2::zeros()));
+            }
+            (outcomes, f)
+        };
+        // 6 m off, the filter sure of itself: rejected, then (after 3 s) taken in with their variance inflated
+        // (with little weight), and after `reset_after_rejections` fixes over at least 10 s the position
+        // re-anchors on them: at the 26th fix (10 s at 2.5 Hz).
+        let (near, f) = outcomes(6.0);
+        let first_inflated = near.iter().position(|o| *o == FixOutcome::FusedInflated).unwrap();
+        assert!((9..=11).contains(&first_inflated), "{near:?}");
+        assert!(near[..first_inflated]
+            .iter()
+            .all(|o| matches!(o, FixOutcome::Rejected { .. })));
+        assert_eq!(near.iter().position(|o| *o == FixOutcome::Reset), Some(25), "{near:?}");
+        assert!((f.pose().pose.x - 6.0).abs() < 0.5, "{:?}", f.pose().pose);
+        // 40 m off: never inside even the inflated gate; the reset all the same.
+        let (far, f) = outcomes(40.0);
+        assert!(!far.contains(&FixOutcome::FusedInflated), "{far:?}");
+        assert_eq!(far.iter().position(|o| *o == FixOutcome::Reset), Some(25), "{far:?}");
+        assert!((f.pose().pose.x - 40.0).abs() < 0.5, "{:?}", f.pose().pose);
+        assert_eq!(f.status().resets, 1);
+    }
+
+    #[test]
+    fn an_outage_is_bridged_by_the_gyro_and_the_fixes_are_taken_back() {
+        let cfg = GpsSwitchConfig::default();
+        let noise = PoseNoiseConfig::default();
+        let mut f = start(&cfg, 0.0, 1e-3);
+        // 60 s straight without fixes, then a fix where the truth is (y = 30 m).
+        for _ in 0..6000 {
+            f.predict(&step(0.0), 0.0, &noise);
+        }
+        let sigma_before = f.pose().cov[(0, 0)].sqrt();
+        assert!(sigma_before > 0.8, "{sigma_before}");
+        assert_eq!(
+            f.on_fix(60.0, Vector2::new(0.3, 30.2), 0.8, Vector2::zeros()),
+            FixOutcome::Fused
+        );
+        let after = f.pose();
+        assert!(after.cov[(0, 0)].sqrt() < sigma_before);
+        assert!(
+            (after.pose.y - 30.0).abs() < 0.3 && after.pose.x.abs() < 0.3,
+            "{:?}",
+            after.pose
+        );
+    }
+
+    #[test]
+    fn the_bias_is_learned_from_the_fixes_while_driving() {
+        let cfg = GpsSwitchConfig::default();
+        let noise = PoseNoiseConfig::default();
+        // The gyro reads 0.4 deg/s too high and nothing has told the filter: it starts at 0 with 1 deg/s sigma.
+        let true_bias = 0.4f64.to_radians();
+        let mut f = start(&cfg, 0.0, 1f64.to_radians());
+        let mut truth = Pose2::default();
+        // Straight, at 0.5 m/s, for 300 s, fixes at 1 Hz exact to well within their stated sigma (a fixed
+        // sequence of offsets below 0.5 m).
+        for k in 0..30_000 {
+            truth = kinematic_step(truth, 0.005, 0.0);
+            f.predict(&step(true_bias * 0.01), 0.0, &noise);
+            if k % 100 == 99 {
+                let e = 0.1 * ((k / 100) as f64 * 1.7).sin();
+                let fix = Vector2::new(truth.x + e, truth.y - 0.5 * e);
+                f.on_fix(k as f64 * 0.01, fix, 0.8, Vector2::zeros());
+            }
+        }
+        let learned = f.status().bias_deg_s;
+        assert!((learned - 0.4).abs() < 0.05, "{learned}");
+        assert!(f.status().bias_sigma_deg_s < 0.1, "{}", f.status().bias_sigma_deg_s);
+        // A rest's measurement takes over.
+        f.observe_bias(0.41f64.to_radians(), 0.003f64.to_radians().powi(2));
+        assert!(
+            (f.status().bias_deg_s - 0.41).abs() < 0.005,
+            "{}",
+            f.status().bias_deg_s
+        );
+    }
+}
