@@ -60,7 +60,7 @@ impl Technique {
             Technique::SimpleOdometry => "simple odometry",
             Technique::CalibratedOdometry => "calibrated odometry",
             Technique::KalmanFilter => "Kalman filter (gyro + calibrated odometry)",
-            Technique::Fused => "fused EKF (filter + GPS as measurements)",
+            Technique::Fused => "fused EKF (filter, fixes as measurements)",
         }
     }
 
@@ -803,7 +803,7 @@ mod tests {
             .map(|l| serde_json::from_str(l).unwrap())
             .collect();
         let keys: Vec<&str> = lines.iter().map(|l| l["technique"].as_str().unwrap()).collect();
-        assert_eq!(keys, ["simple", "calibrated", "kalman", "oracle"]);
+        assert_eq!(keys, ["simple", "calibrated", "kalman", "fuse", "oracle"]);
         let runs = ev.runs.iter().map(|r| (r.final_error, r.score));
         for (line, (final_error, score)) in lines.iter().zip(runs.chain([(ev.oracle.final_error, ev.oracle.score)])) {
             assert_eq!(line["final_error_m"].as_f64(), Some(final_error));
