@@ -11,6 +11,7 @@ pub mod config;
 pub mod daemon;
 pub mod device_kind;
 pub mod devices;
+pub mod draining_read;
 pub mod fusion;
 pub mod geodesy;
 pub mod landmarks;

@@ -3,10 +3,8 @@
 //!
 //! Why not tokio-serial's `SerialStream`: its read keeps the descriptor's readiness after a read that drained the
 //! line, so every wake-up cost a second `read` that returned `EAGAIN` before the task could wait again (one extra
-//! syscall per read of the port, and on the latency path of the frame that follows). Here a read that returns
-//! fewer bytes than asked for has emptied the tty's input queue, so the readiness is cleared with it, as tokio's
-//! own sockets do; tokio clears it only if no new readiness event arrived meanwhile, so bytes that arrive right
-//! after the read still wake the task. A full buffer keeps the readiness and the next read takes the rest.
+//! syscall per read of the port, and on the latency path of the frame that follows). Reads here go through
+//! `draining_read`, which clears the readiness when a short read emptied the tty's input queue.
 //!
 //! The port is opened by serialport (`devices::port::open_serial`: O_NOCTTY, TIOCEXCL and flock, raw 8N1); this
 //! type only owns the descriptor it hands over.
@@ -51,25 +49,9 @@ impl AsFd for SerialPort {
 
 impl AsyncRead for SerialPort {
     fn poll_read(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
-        loop {
-            let mut guard = ready!(self.fd.poll_read_ready(cx))?;
-            let unfilled = buf.initialize_unfilled();
-            let wanted = unfilled.len();
-            match guard.try_io(|fd| rustix::io::read(fd.get_ref(), &mut *unfilled).map_err(io::Error::from)) {
-                Ok(Ok(n)) => {
-                    // A short read emptied the input queue: wait for the next readiness event rather than find
-                    // that out with a read that fails. A 0-byte read (hang-up) keeps it, so the session sees it.
-                    if n > 0 && n < wanted {
-                        guard.clear_ready();
-                    }
-                    buf.advance(n);
-                    return Poll::Ready(Ok(()));
-                }
-                Ok(Err(e)) => return Poll::Ready(Err(e)),
-                // EAGAIN: readiness was stale; `try_io` cleared it, so wait again.
-                Err(_would_block) => continue,
-            }
-        }
+        crate::draining_read::poll_read_draining(&self.fd, cx, buf, |fd, bytes| {
+            rustix::io::read(fd, bytes).map_err(io::Error::from)
+        })
     }
 }
 

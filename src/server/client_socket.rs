@@ -48,23 +48,7 @@ fn register(stream: UnixStream, interest: Interest) -> io::Result<AsyncFd<UnixSt
 
 impl AsyncRead for ClientSocket {
     fn poll_read(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
-        loop {
-            let mut guard = ready!(self.read.poll_read_ready(cx))?;
-            let unfilled = buf.initialize_unfilled();
-            let wanted = unfilled.len();
-            match guard.try_io(|s| (&mut s.get_ref()).read(unfilled)) {
-                Ok(Ok(n)) => {
-                    // A short read emptied the receive queue; a 0-byte read (the client closed) keeps the readiness.
-                    if n > 0 && n < wanted {
-                        guard.clear_ready();
-                    }
-                    buf.advance(n);
-                    return Poll::Ready(Ok(()));
-                }
-                Ok(Err(e)) => return Poll::Ready(Err(e)),
-                Err(_would_block) => continue,
-            }
-        }
+        crate::draining_read::poll_read_draining(&self.read, cx, buf, |mut s, bytes| s.read(bytes))
     }
 }
 
