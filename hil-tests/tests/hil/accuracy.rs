@@ -1,10 +1,10 @@
 //! Accuracy through the daemon: each of the paper's runs (the four indoor runs of Figure 4 and the outdoor run of
-//! Figure 5) driven by the emulated world on ptys, the real daemon on them with the calibrated `config/sim.toml`
-//! estimator and `--record`, a client watching every pose. Each run is scored against the world's ground truth and
+//! Figure 5, that one twice: GPS switched and GPS fused) driven by the emulated world on ptys, the real daemon on
+//! them with the calibrated `config/sim.toml` estimator and `--record`, a client watching every pose. Each run is scored against the world's ground truth and
 //! held under a bound; then `locd replay` on the daemon's own recording must give every streamed pose again, bit for
 //! bit.
 //!
-//! The five runs take up to five minutes of real time each, so they run at once, in one test whose name sorts first
+//! The six runs take up to five minutes of real time each, so they run at once, in one test whose name sorts first
 //! in this binary: libtest starts it before the others, which then run beside it.
 
 use std::collections::HashMap;
@@ -16,6 +16,7 @@ use hil_tests::rig::RigOptions;
 use hil_tests::scenario::Scenario;
 use locd::config::emulated::EmulatedConfig;
 use locd::config::Config;
+use locd::fusion::EstimatorMode;
 use locd::geodesy::{Datum, Geodetic, LocalFrame};
 use locd::measurement::{GpsQuality, Measurement};
 use locd::offline::eval::{distance_at, evaluate, truth_at, Technique, TrackScore};
@@ -34,7 +35,11 @@ use crate::support::{Client, Daemon, EmulatedRobot, Scratch, LOCD};
 /// each run is one draw of the world's random slip (stepped in real time, so no two runs draw alike) and, outdoors,
 /// of the receiver's wandering error and multipath jumps; the indoor bounds stay at or below the paper's 2.6 %.
 struct Bound {
+    /// The run's name in reports (the scenario's, or with the mode where it is not the default).
+    label: &'static str,
     scenario: &'static str,
+    /// `estimator.mode` of the daemon's config.
+    mode: EstimatorMode,
     /// Outdoors: the GPS receiver is emulated and the daemon has the scenario's datum.
     gps: bool,
     /// Table 1's metric for the daemon's pose: final position error over distance travelled.
@@ -46,30 +51,38 @@ struct Bound {
     rms_error_m: Option<f64>,
 }
 
-const BOUNDS: [Bound; 5] = [
+const BOUNDS: [Bound; 6] = [
     Bound {
+        label: "triangle",
         scenario: "triangle",
+        mode: EstimatorMode::Switch,
         gps: false,
         final_over_distance: 0.02,
         max_error_m: None,
         rms_error_m: None,
     },
     Bound {
+        label: "loop",
         scenario: "loop",
+        mode: EstimatorMode::Switch,
         gps: false,
         final_over_distance: 0.02,
         max_error_m: None,
         rms_error_m: None,
     },
     Bound {
+        label: "out-and-back",
         scenario: "out-and-back",
+        mode: EstimatorMode::Switch,
         gps: false,
         final_over_distance: 0.015,
         max_error_m: None,
         rms_error_m: None,
     },
     Bound {
+        label: "corridors",
         scenario: "corridors",
+        mode: EstimatorMode::Switch,
         gps: false,
         final_over_distance: 0.026,
         max_error_m: None,
@@ -77,7 +90,19 @@ const BOUNDS: [Bound; 5] = [
     },
     // The issue's target for the outdoor run: within 2 % of distance through both outages.
     Bound {
+        label: "outdoor",
         scenario: "outdoor",
+        mode: EstimatorMode::Switch,
+        gps: true,
+        final_over_distance: 0.02,
+        max_error_m: Some(12.0),
+        rms_error_m: Some(2.5),
+    },
+    // The same run with GPS fused (`estimator.mode = "fuse"`): the same bounds, and replay equality in that mode.
+    Bound {
+        label: "outdoor-fuse",
+        scenario: "outdoor",
+        mode: EstimatorMode::Fuse,
         gps: true,
         final_over_distance: 0.02,
         max_error_m: Some(12.0),
@@ -138,7 +163,7 @@ struct RunReport {
     dead_reckoning: TrackScore,
     /// The paper's three techniques on the measurements the daemon handled: (simple, calibrated, Kalman) final
     /// errors over distance.
-    table1: [f64; 3],
+    table1: [f64; 4],
     /// See [`Offline::worst_good_fix`].
     worst_good_fix: Option<(f64, f64, f64)>,
     /// World time of the daemon pose's largest error, seconds.
@@ -153,15 +178,15 @@ struct RunReport {
 
 #[test]
 fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
-    // Scratch directories (each holding a rig slot) are made here: this thread's slot covers all five runs, so they
+    // Scratch directories (each holding a rig slot) are made here: this thread's slot covers all six runs, so they
     // start together instead of queueing behind the binary's three-rig cap.
     // LOCD_ACCURACY_ONLY=NAME runs one scenario (while working on it).
     let only = std::env::var("LOCD_ACCURACY_ONLY").ok();
     let bounds: Vec<&Bound> = BOUNDS
         .iter()
-        .filter(|b| only.as_deref().is_none_or(|o| o == b.scenario))
+        .filter(|b| only.as_deref().is_none_or(|o| o == b.label))
         .collect();
-    let scratches: Vec<Scratch> = bounds.iter().map(|b| Scratch::new(b.scenario)).collect();
+    let scratches: Vec<Scratch> = bounds.iter().map(|b| Scratch::new(b.label)).collect();
     let cpu_before = cpu_seconds("self");
     let started = Instant::now();
     let results: Vec<std::thread::Result<RunReport>> = std::thread::scope(|s| {
@@ -180,7 +205,7 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
     for (b, r) in bounds.iter().zip(results) {
         match r {
             Ok(report) => reports.push(report),
-            Err(p) => panics.push((b.scenario, p)),
+            Err(p) => panics.push((b.label, p)),
         }
     }
     let daemons_cpu: f64 = reports.iter().map(|r| r.daemon_cpu_s).sum();
@@ -256,49 +281,55 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
         // recording runs on past the client's last pose, and the pose it ends on has re-anchored on the fixes read
         // in between (the bit-for-bit check above is the equality); those fixes move it by centimetres to decimetres.
         let tolerance_m = if b.gps { 0.3 } else { 0.01 };
+        let offline = match b.mode {
+            EstimatorMode::Switch => r.table1[2],
+            EstimatorMode::Fuse => r.table1[3],
+        };
         assert!(
-            (r.table1[2] * r.distance_m - r.score.final_error).abs() < tolerance_m,
-            "{}: offline Kalman filter {:.3} m, daemon {:.3} m",
+            (offline * r.distance_m - r.score.final_error).abs() < tolerance_m,
+            "{}: offline {:?} {:.3} m, daemon {:.3} m",
             r.scenario,
-            r.table1[2] * r.distance_m,
+            b.mode,
+            offline * r.distance_m,
             r.score.final_error
         );
     }
-    let Some(outdoor) = reports.iter().find(|r| r.scenario == "outdoor") else {
-        return;
-    };
-    // On GPS the pose is never further off than the worst fix the receiver called good (plus the motion between a
-    // fix and the poses dead-reckoned on from it); through the outages dead reckoning stays close.
-    let (_, worst_fix, _) = outdoor.worst_good_fix.expect("outdoor: good fixes");
-    assert!(
-        outdoor.on_gps.max_error <= worst_fix + 0.5,
-        "outdoor: on GPS {:.2} m off, the worst good fix {worst_fix:.2} m",
-        outdoor.on_gps.max_error
-    );
-    assert!(
-        outdoor.dead_reckoning.max_error <= OUTAGE_MAX_ERROR_M,
-        "outdoor: dead reckoning {:.2} m off",
-        outdoor.dead_reckoning.max_error
-    );
-    assert_eq!(outdoor.outages.len(), 2, "outdoor: {:?}", outdoor.outages);
-    for o in &outdoor.outages {
+    // Both outdoor runs (switched and fused GPS).
+    for outdoor in reports.iter().filter(|r| r.scenario.starts_with("outdoor")) {
+        let name = outdoor.scenario;
+        // On GPS the pose is never further off than the worst fix the receiver called good (plus the motion between
+        // a fix and the poses dead-reckoned on from it); through the outages dead reckoning stays close.
+        let (_, worst_fix, _) = outdoor.worst_good_fix.expect("outdoor: good fixes");
         assert!(
-            o.jump_m < 0.05,
-            "outdoor: the pose jumped at a switch to dead reckoning: {o:?}"
+            outdoor.on_gps.max_error <= worst_fix + 0.5,
+            "{name}: on GPS {:.2} m off, the worst good fix {worst_fix:.2} m",
+            outdoor.on_gps.max_error
         );
-        assert!(o.bridged_m > 2.0, "outdoor: the outage bridged too little: {o:?}");
         assert!(
-            o.max_error_m < OUTAGE_MAX_ERROR_M,
-            "outdoor: dead reckoning drifted through the outage: {o:?}"
+            outdoor.dead_reckoning.max_error <= OUTAGE_MAX_ERROR_M,
+            "{name}: dead reckoning {:.2} m off",
+            outdoor.dead_reckoning.max_error
         );
+        assert_eq!(outdoor.outages.len(), 2, "{name}: {:?}", outdoor.outages);
+        for o in &outdoor.outages {
+            assert!(
+                o.jump_m < 0.05,
+                "{name}: the pose jumped at a switch to dead reckoning: {o:?}"
+            );
+            assert!(o.bridged_m > 2.0, "{name}: the outage bridged too little: {o:?}");
+            assert!(
+                o.max_error_m < OUTAGE_MAX_ERROR_M,
+                "{name}: dead reckoning drifted through the outage: {o:?}"
+            );
+        }
     }
 }
 
 fn print_report(r: &RunReport) {
     eprintln!(
         "accuracy: {}: {:.2} m travelled; daemon final error {:.3} m = {:.2} % of distance, max {:.3} m, rms {:.3} m \
-         over {} poses; Table 1 on its measurements: simple {:.2} %, calibrated {:.2} %, Kalman {:.2} %; daemon \
-         CPU {:.1} s over {:.0} s; daemon clock + {:.3} s = world clock",
+         over {} poses; Table 1 on its measurements: simple {:.2} %, calibrated {:.2} %, Kalman {:.2} %, fused {:.2} %; \
+         daemon CPU {:.1} s over {:.0} s; daemon clock + {:.3} s = world clock",
         r.scenario,
         r.distance_m,
         r.score.final_error,
@@ -309,6 +340,7 @@ fn print_report(r: &RunReport) {
         100.0 * r.table1[0],
         100.0 * r.table1[1],
         100.0 * r.table1[2],
+        100.0 * r.table1[3],
         r.daemon_cpu_s,
         r.wall_s,
         r.offset_s,
@@ -355,11 +387,13 @@ fn print_report(r: &RunReport) {
     );
 }
 
-/// The daemon's config: `config/sim.toml` (the calibrated estimator) with the devices on the rig's links, the socket
-/// and state in `dir`, no TCP listener, no GPS indoors, and for the outdoor run the scenario's datum.
-fn daemon_config(dir: &Path, emu: &EmulatedRobot, scenario: &Scenario) -> PathBuf {
+/// The daemon's config: `config/sim.toml` (the calibrated estimator) in `mode` with the devices on the rig's links, the
+/// socket and state in `dir`, no TCP listener, no GPS indoors, and for the outdoor run the scenario's datum.
+fn daemon_config(dir: &Path, emu: &EmulatedRobot, scenario: &Scenario, mode: EstimatorMode) -> PathBuf {
     let sim = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/config/sim.toml"))).unwrap();
-    let mut config = EmulatedConfig::new(sim, dir).links(emu.links());
+    let mut config = EmulatedConfig::new(sim, dir)
+        .links(emu.links())
+        .with(|c| c.estimator.mode = mode);
     if emu.rig.gps.is_some() {
         config = config.world_datum(scenario.datum);
     }
@@ -387,8 +421,8 @@ fn scored_xy(pose: &Value) -> Option<(f64, f64)> {
 
 fn run_scenario(bound: &Bound, scratch: &Scratch) -> RunReport {
     let started = Instant::now();
-    let name = bound.scenario;
-    let scenario = Scenario::load(name).unwrap();
+    let name = bound.label;
+    let scenario = Scenario::load(bound.scenario).unwrap();
     let script = scenario.duration().expect("a scripted scenario");
     let truth_path = scratch.path("truth.jsonl");
     let options = RigOptions {
@@ -397,7 +431,7 @@ fn run_scenario(bound: &Bound, scratch: &Scratch) -> RunReport {
         ..RigOptions::default()
     };
     let emu = EmulatedRobot::start_scenario(&scratch.dir, &scenario, options);
-    let config = daemon_config(&scratch.dir, &emu, &scenario);
+    let config = daemon_config(&scratch.dir, &emu, &scenario, bound.mode);
     let recordings = scratch.path("rec");
     let mut daemon = Daemon::start_with(
         &config,
@@ -549,7 +583,7 @@ fn outages(poses: &[&Streamed], truth: &[Truth], offset_s: f64) -> Vec<Outage> {
 struct Offline {
     /// The paper's three techniques (`locd eval`'s, `locd demo`'s scoring), with the truth moved onto the daemon's
     /// clock: (simple, calibrated, Kalman) final errors over distance.
-    table1: [f64; 3],
+    table1: [f64; 4],
     /// With a datum: the receiver's worst fix among those it reported good enough to anchor on (quality good,
     /// sigma within `gps.good_sigma_m`): (world time s, error m, reported sigma m).
     worst_good_fix: Option<(f64, f64, f64)>,
@@ -606,6 +640,7 @@ fn score_recording(config: &Path, recording: &Path, truth: &[Truth], offset_s: f
             relative(Technique::SimpleOdometry),
             relative(Technique::CalibratedOdometry),
             relative(Technique::KalmanFilter),
+            relative(Technique::Fused),
         ],
         worst_good_fix,
     }
