@@ -412,10 +412,22 @@ pub fn evaluate_in(
     if distance.is_nan() || distance <= 0.0 {
         return Err(EvalError::NoTravel);
     }
-    let runs = Technique::ALL
+    // The fused filter starts on a good fix; without one its run is the Kalman filter's, pose for pose, and is not
+    // computed twice.
+    let good_fix = measurements
         .iter()
-        .map(|&technique| estimated_run(technique, cfg, measurements, &truth, interval, frame))
-        .collect();
+        .any(|m| matches!(m, Measurement::Gps(f) if f.quality == locd_types::measurement::GpsQuality::Good));
+    let mut runs: Vec<Run> = Vec::with_capacity(Technique::ALL.len());
+    for technique in Technique::ALL {
+        let run = match (technique, runs.last()) {
+            (Technique::Fused, Some(kalman)) if !good_fix && kalman.technique == Technique::KalmanFilter => Run {
+                technique,
+                ..kalman.clone()
+            },
+            _ => estimated_run(technique, cfg, measurements, &truth, interval, frame),
+        };
+        runs.push(run);
+    }
     let oracle = oracle_run(cfg, measurements, &truth, interval);
     Ok(Evaluation {
         runs,
@@ -804,6 +816,10 @@ mod tests {
             .collect();
         let keys: Vec<&str> = lines.iter().map(|l| l["technique"].as_str().unwrap()).collect();
         assert_eq!(keys, ["simple", "calibrated", "kalman", "fuse", "oracle"]);
+        // No good fix: the fused mode's run is the Kalman filter's.
+        assert_eq!(ev.runs[3].technique, Technique::Fused);
+        assert_eq!(ev.runs[3].track, ev.runs[2].track);
+        assert_eq!(ev.runs[3].score, ev.runs[2].score);
         let runs = ev.runs.iter().map(|r| (r.final_error, r.score));
         for (line, (final_error, score)) in lines.iter().zip(runs.chain([(ev.oracle.final_error, ev.oracle.score)])) {
             assert_eq!(line["final_error_m"].as_f64(), Some(final_error));
