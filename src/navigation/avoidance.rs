@@ -173,6 +173,27 @@ const FASTEST_WALK_MPS: f64 = 2.0;
 /// width aside at its speed (four seconds at the defaults' 0.2 m/s and 1 s memory).
 const SUPERSEDED_MEMORY: f64 = 4.0;
 
+/// The edge of what is being followed, beside the body.
+#[derive(Clone, Copy, Debug)]
+struct Edge {
+    /// From the centre line to the nearest echo, metres.
+    distance_m: f64,
+    /// The face's direction against the robot's heading, counter-clockwise, radians; when its echoes span enough of
+    /// it to tell.
+    direction_rad: Option<f64>,
+}
+
+/// Echoes this much farther out than the nearest one beside the body are taken to lie on the same face, metres.
+const SAME_FACE_M: f64 = 0.3;
+/// The least span along the body of a face's echoes that gives its direction, metres (the P2-AT's side discs stand
+/// 0.29 m apart).
+const MIN_FACE_SPAN_M: f64 = 0.2;
+/// How steeply the robot approaches or leaves a face it follows, radians per metre off the follow distance ...
+const FACE_APPROACH_PER_M: f64 = 1.0;
+/// ... and at most (20 degrees): a side disc (30 degree cone) still hears a flat face its axis meets up to 35 degrees
+/// off the normal, since sound comes back from within 20 degrees of it.
+const MAX_FACE_APPROACH_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
+
 /// Half the sonar beam's cone, radians: the emulated and the real Pioneer discs cover about 30 degrees.
 const BEAM_HALF_ANGLE_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
 
@@ -315,12 +336,49 @@ impl Avoidance {
             .min_by(|a, b| a.0.total_cmp(&b.0))
     }
 
-    /// The nearest echo beside the body on `side`: its lateral distance from the centre line.
-    fn edge_distance(&self, local: &PlanarPose, side: Side, reach: f64) -> Option<f64> {
-        self.points(local, false)
-            .filter(|&(x, y)| x > -reach && x < self.front_x + reach && y * side.sign() > 0.0)
-            .map(|(_, y)| y.abs())
-            .min_by(f64::total_cmp)
+    /// The edge beside the body on `side`, from the current echoes there, or the superseded ones when there are
+    /// none: sound reflects off a flat face specularly, so a disc that looks at a face obliquely hears nothing
+    /// although the face is still there.
+    fn edge(&self, local: &PlanarPose, side: Side, reach: f64) -> Option<Edge> {
+        self.edge_within(local, side, -reach, self.front_x + reach)
+    }
+
+    /// The edge on `side` from the echoes between `from` and `to` along the body (forward, metres).
+    fn edge_within(&self, local: &PlanarPose, side: Side, from: f64, to: f64) -> Option<Edge> {
+        let beside = |superseded| -> Vec<(f64, f64)> {
+            self.points(local, superseded)
+                .filter(|&(x, y)| x > from && x < to && y * side.sign() > 0.0)
+                .collect()
+        };
+        let mut points = beside(false);
+        if points.is_empty() {
+            points = beside(true);
+        }
+        let distance_m = points.iter().map(|&(_, y)| y.abs()).min_by(f64::total_cmp)?;
+        // The face's direction: the least-squares line through the echoes of the face nearest the body.
+        let face: Vec<(f64, f64)> = points
+            .into_iter()
+            .filter(|&(_, y)| y.abs() <= distance_m + SAME_FACE_M)
+            .collect();
+        let (lo, hi) = face
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &(x, _)| {
+                (lo.min(x), hi.max(x))
+            });
+        let direction_rad = (hi - lo >= MIN_FACE_SPAN_M).then(|| {
+            let n = face.len() as f64;
+            let (mx, my) = face
+                .iter()
+                .fold((0.0, 0.0), |(sx, sy), &(x, y)| (sx + x / n, sy + y / n));
+            let (sxy, sxx) = face.iter().fold((0.0, 0.0), |(sxy, sxx), &(x, y)| {
+                (sxy + (x - mx) * (y - my), sxx + (x - mx) * (x - mx))
+            });
+            sxy.atan2(sxx)
+        });
+        Some(Edge {
+            distance_m,
+            direction_rad,
+        })
     }
 
     /// Whether the robot should stand still for something that closed on it by itself: its distance from the ring's
@@ -423,10 +481,25 @@ impl Avoidance {
             AvoidanceState::Stopped { obstacle, .. } | AvoidanceState::Following { obstacle, .. } => Some(obstacle),
             AvoidanceState::Clear | AvoidanceState::Slowing { .. } | AvoidanceState::Yielding { .. } => None,
         };
-        let bypassing = bypassing.filter(|_| {
-            // The bypass ends when the waypoint's bearing is clear.
-            !(self.goal_bearing_clear(local, goal, a) && ahead_m >= a.stop_distance_m)
+        let bypassing = bypassing.filter(|&side| {
+            // The bypass ends when the waypoint's bearing is clear and turning to it does not cut across the edge
+            // being followed: a waypoint on the obstacle's side waits until that edge is no longer beside the body.
+            // Sound reflects off a flat face specularly, so the part of a face ahead of the body, seen obliquely,
+            // gives no echo and the bearing looks clear through it; only the part abeam echoes.
+            let toward_edge =
+                goal.heading_error_rad * side.sign() > 0.0 && self.edge(local, side, a.follow_distance_m).is_some();
+            !(self.goal_bearing_clear(local, goal, a) && ahead_m >= a.stop_distance_m && !toward_edge)
         });
+        // A face beside the body nearer than the follow distance, on the side the waypoint lies: the controller would
+        // turn into it, and the part of it ahead gives no echo (above). Follow it instead.
+        let captured = bypassing
+            .is_none()
+            .then(|| self.edge_toward_goal(local, goal, a))
+            .flatten();
+        if let Some(obstacle) = captured {
+            self.state = AvoidanceState::Following { obstacle, edge_m: None };
+        }
+        let bypassing = bypassing.or(captured);
         if bypassing.is_none() {
             self.state = AvoidanceState::Clear;
         }
@@ -476,11 +549,27 @@ impl Avoidance {
                 turn_rate_rad_s: -obstacle.sign() * cfg.max_turn_rate_rad_s,
             },
             AvoidanceState::Following { obstacle, .. } => {
-                let edge = self.edge_distance(local, obstacle, a.follow_distance_m);
-                self.state = AvoidanceState::Following { obstacle, edge_m: edge };
+                let edge = self.edge(local, obstacle, a.follow_distance_m);
+                self.state = AvoidanceState::Following {
+                    obstacle,
+                    edge_m: edge.map(|e| e.distance_m),
+                };
                 let turn = match edge {
-                    // Toward the edge when too far from it, away when too near.
-                    Some(d) => obstacle.sign() * cfg.heading_gain_per_s * (d - a.follow_distance_m),
+                    // Along the face, approaching it when too far from it and leaving it when too near, at an angle
+                    // small enough for the discs beside to keep hearing it. Steering on the distance alone weaves
+                    // (nothing damps the heading), and a weaving robot swings its rear corner into the face.
+                    Some(Edge {
+                        distance_m: d,
+                        direction_rad: Some(face),
+                    }) => {
+                        let approach = (FACE_APPROACH_PER_M * (d - a.follow_distance_m))
+                            .clamp(-MAX_FACE_APPROACH_RAD, MAX_FACE_APPROACH_RAD);
+                        cfg.heading_gain_per_s * (face + obstacle.sign() * approach)
+                    }
+                    // One echo, no direction: toward the edge when too far from it, away when too near.
+                    Some(Edge { distance_m: d, .. }) => {
+                        obstacle.sign() * cfg.heading_gain_per_s * (d - a.follow_distance_m)
+                    }
                     // Past a corner: wrap around it on a circle of the follow distance.
                     None => obstacle.sign() * a.bypass_speed_mps / a.follow_distance_m,
                 };
@@ -490,6 +579,17 @@ impl Avoidance {
                 }
             }
         }
+    }
+
+    /// The side on which a face lies abeam, between the ring's rear and front, nearer than the follow distance while
+    /// the waypoint lies on that side too. (Something ahead is the corridor's business: slow, stop, turn away.)
+    fn edge_toward_goal(&self, local: &PlanarPose, goal: &GoalOffset, a: &AvoidanceConfig) -> Option<Side> {
+        [Side::Left, Side::Right].into_iter().find(|&side| {
+            goal.heading_error_rad * side.sign() > 0.0
+                && self
+                    .edge_within(local, side, self.rear_x, self.front_x)
+                    .is_some_and(|e| e.distance_m < a.follow_distance_m)
+        })
     }
 
     fn goal_bearing_clear(&self, local: &PlanarPose, goal: &GoalOffset, a: &AvoidanceConfig) -> bool {

@@ -1,7 +1,9 @@
 //! The navigator in a closed loop with a simulated robot: a kinematic unicycle integrating the commands, an
 //! estimator stand-in whose global pose is GPS-anchored inside GPS windows and drifts by dead reckoning outside
-//! them, and a sonar ring ranging disc obstacles (a person; a wall as a row of small discs) with a 30 degree cone, a
-//! few discs fired per step.
+//! them, and a sonar ring ranging disc obstacles (a person; a wall as a row of small discs) and flat-sided blocks (a
+//! parked car) with a 30 degree cone, a few discs fired per step. A block's faces reflect sound specularly, as the
+//! HIL world's sonar does: a ray echoes off a face only within 20 degrees of its normal, so a face seen obliquely, and
+//! a corner seen across its diagonal, give no echo.
 
 use super::avoidance::{AvoidanceState, DiscPose, SonarReading};
 use super::config::NavigationConfig;
@@ -22,6 +24,8 @@ const HALF_WIDTH: f64 = 0.2525;
 const GPS_NOISE_M: f64 = 0.2;
 /// Dead-reckoning drift outside GPS windows, metres per metre travelled.
 const DRIFT_PER_M: f64 = 0.02;
+/// The largest angle between a ray and a block face's normal that still echoes back (the HIL world's sonar).
+const MAX_INCIDENCE_DEG: f64 = 20.0;
 
 /// The P2-AT's 16 sonar discs (specs/p2os.md section 3), metres and radians.
 fn p2at_discs() -> Vec<DiscPose> {
@@ -82,14 +86,89 @@ impl Walk {
     }
 }
 
+/// A flat-sided obstacle (a parked car): its corners in the local frame, metres, in order around it.
+type Block = Vec<(f64, f64)>;
+
+fn cross(a: (f64, f64), b: (f64, f64)) -> f64 {
+    a.0 * b.1 - a.1 * b.0
+}
+
+/// Where a ray from `p` along the unit vector `d` first meets the polygon, and the cosine of its incidence there.
+fn ray_block(p: (f64, f64), d: (f64, f64), block: &[(f64, f64)]) -> Option<(f64, f64)> {
+    let n = block.len();
+    (0..n)
+        .filter_map(|k| {
+            let (a, b) = (block[k], block[(k + 1) % n]);
+            let e = (b.0 - a.0, b.1 - a.1);
+            let denom = cross(d, e);
+            if denom.abs() < 1e-12 {
+                return None;
+            }
+            let w = (a.0 - p.0, a.1 - p.1);
+            let (t, u) = (cross(w, e) / denom, cross(w, d) / denom);
+            (t > 0.0 && (0.0..=1.0).contains(&u)).then(|| (t, denom.abs() / e.0.hypot(e.1)))
+        })
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+}
+
+fn segment_distance(p: (f64, f64), a: (f64, f64), b: (f64, f64)) -> f64 {
+    let e = (b.0 - a.0, b.1 - a.1);
+    let u = (((p.0 - a.0) * e.0 + (p.1 - a.1) * e.1) / (e.0 * e.0 + e.1 * e.1)).clamp(0.0, 1.0);
+    (p.0 - a.0 - u * e.0).hypot(p.1 - a.1 - u * e.1)
+}
+
+fn segments_cross(a: (f64, f64), b: (f64, f64), c: (f64, f64), d: (f64, f64)) -> bool {
+    let side = |p: (f64, f64), q: (f64, f64), r: (f64, f64)| cross((q.0 - p.0, q.1 - p.1), (r.0 - p.0, r.1 - p.1));
+    side(a, b, c) * side(a, b, d) < 0.0 && side(c, d, a) * side(c, d, b) < 0.0
+}
+
+fn inside(polygon: &[(f64, f64)], p: (f64, f64)) -> bool {
+    let n = polygon.len();
+    (0..n).fold(false, |inside, k| {
+        let (a, b) = (polygon[k], polygon[(k + 1) % n]);
+        if (a.1 > p.1) != (b.1 > p.1) && p.0 < a.0 + (p.1 - a.1) / (b.1 - a.1) * (b.0 - a.0) {
+            !inside
+        } else {
+            inside
+        }
+    })
+}
+
+/// The distance between two polygons, 0 when they touch or overlap.
+fn polygon_distance(a: &[(f64, f64)], b: &[(f64, f64)]) -> f64 {
+    let edges = |p: &[(f64, f64)]| {
+        let n = p.len();
+        (0..n).map(|k| (p[k], p[(k + 1) % n])).collect::<Vec<_>>()
+    };
+    let (ea, eb) = (edges(a), edges(b));
+    let overlap = a.iter().any(|&p| inside(b, p))
+        || b.iter().any(|&p| inside(a, p))
+        || ea
+            .iter()
+            .any(|&(p, q)| eb.iter().any(|&(r, s)| segments_cross(p, q, r, s)));
+    if overlap {
+        return 0.0;
+    }
+    let one_way = |pts: &[(f64, f64)], es: &[((f64, f64), (f64, f64))]| {
+        pts.iter()
+            .flat_map(|&p| es.iter().map(move |&(q, r)| segment_distance(p, q, r)))
+            .fold(f64::INFINITY, f64::min)
+    };
+    one_way(a, &eb).min(one_way(b, &ea))
+}
+
 struct World {
     frame: LocalFrame,
     truth: PlanarPose,
     /// Estimate error of the global pose, and the drift of the local (dead-reckoning) pose.
     global_error: (f64, f64),
     local_error: (f64, f64),
+    /// A constant part of the GPS-anchored estimate's error: the receiver's slowly wandering error, which the GPS
+    /// controller follows.
+    gps_bias: (f64, f64),
     gps: bool,
     obstacles: Vec<Disc>,
+    blocks: Vec<Block>,
     discs: Vec<DiscPose>,
     next_disc: usize,
     rng: StdRng,
@@ -103,8 +182,10 @@ impl World {
             truth: PlanarPose::default(),
             global_error: (0.0, 0.0),
             local_error: (0.0, 0.0),
+            gps_bias: (0.0, 0.0),
             gps: true,
             obstacles,
+            blocks: Vec::new(),
             discs: p2at_discs(),
             next_disc: 0,
             rng: StdRng::seed_from_u64(seed),
@@ -131,8 +212,8 @@ impl World {
         self.local_error.0 += DRIFT_PER_M * d;
         if self.gps {
             self.global_error = (
-                self.rng.random_range(-GPS_NOISE_M..GPS_NOISE_M),
-                self.rng.random_range(-GPS_NOISE_M..GPS_NOISE_M),
+                self.gps_bias.0 + self.rng.random_range(-GPS_NOISE_M..GPS_NOISE_M),
+                self.gps_bias.1 + self.rng.random_range(-GPS_NOISE_M..GPS_NOISE_M),
             );
         } else {
             self.global_error.0 += DRIFT_PER_M * d;
@@ -182,6 +263,7 @@ impl World {
                 .obstacles
                 .iter()
                 .filter_map(|&o| self.range(disc, o))
+                .chain(self.block_range(disc))
                 .min_by(f64::total_cmp)
                 .unwrap_or(5.0);
             let noise = self.rng.random_range(-0.01..0.01);
@@ -209,6 +291,53 @@ impl World {
             })
             .min_by(f64::total_cmp)
             .filter(|&r| r < 5.0)
+    }
+
+    /// The disc's echo off the blocks: the nearest face each ray meets echoes only near its normal.
+    fn block_range(&self, disc: DiscPose) -> Option<f64> {
+        let th = self.truth.theta;
+        let (f, l) = ((-th.sin(), th.cos()), (-th.cos(), -th.sin()));
+        let p = (
+            self.truth.x + disc.x_m * f.0 + disc.y_m * l.0,
+            self.truth.y + disc.x_m * f.1 + disc.y_m * l.1,
+        );
+        let max_incidence_cos = MAX_INCIDENCE_DEG.to_radians().cos();
+        (-6..=6)
+            .filter_map(|i| {
+                let a = disc.theta_rad + (i as f64 * 2.5).to_radians();
+                let d = (a.cos() * f.0 + a.sin() * l.0, a.cos() * f.1 + a.sin() * l.1);
+                self.blocks
+                    .iter()
+                    .filter_map(|b| ray_block(p, d, b))
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .filter(|&(_, cos_incidence)| cos_incidence >= max_incidence_cos)
+                    .map(|(r, _)| r)
+            })
+            .min_by(f64::total_cmp)
+            .filter(|&r| r < 5.0)
+    }
+
+    /// The body's rectangle in the local frame.
+    fn body(&self) -> [(f64, f64); 4] {
+        let th = self.truth.theta;
+        let (f, l) = ((-th.sin(), th.cos()), (-th.cos(), -th.sin()));
+        let at = |a: f64, b: f64| (self.truth.x + a * f.0 + b * l.0, self.truth.y + a * f.1 + b * l.1);
+        [
+            at(HALF_LENGTH, HALF_WIDTH),
+            at(-HALF_LENGTH, HALF_WIDTH),
+            at(-HALF_LENGTH, -HALF_WIDTH),
+            at(HALF_LENGTH, -HALF_WIDTH),
+        ]
+    }
+
+    /// Distance between the body's rectangle and the nearest obstacle or block, metres.
+    fn nearest(&self) -> Option<f64> {
+        let body = self.body();
+        self.obstacles
+            .iter()
+            .map(|&o| self.clearance(o))
+            .chain(self.blocks.iter().map(|b| polygon_distance(&body, b)))
+            .min_by(f64::total_cmp)
     }
 
     /// Distance between the body's rectangle and the obstacle, metres.
@@ -315,12 +444,7 @@ fn run_with(
         if r.avoidance_states.last() != Some(&state) {
             r.avoidance_states.push(state);
         }
-        if let Some(clearance) = world
-            .obstacles
-            .iter()
-            .map(|&o| world.clearance(o))
-            .min_by(f64::total_cmp)
-        {
+        if let Some(clearance) = world.nearest() {
             r.min_clearance = r.min_clearance.min(clearance);
             if matches!(state, AvoidanceState::Stopped { .. }) && out.command.speed_mps == 0.0 {
                 r.stop_clearance.get_or_insert(clearance);
@@ -463,6 +587,7 @@ fn stops_before_a_person_in_the_path_goes_around_and_arrives() {
     };
     // docs/navigation.md quotes these (min, median, max) over the 40 runs.
     let (stop, pass) = (spread(&mut stops), spread(&mut passes));
+    println!("person in the path: stopped {stop:.2?} m, passed {pass:.2?} m from them (min, median, max)");
     assert!(stop.0 >= 0.3 && pass.0 >= 0.3, "stop {stop:?}, pass {pass:?}");
 }
 
@@ -543,6 +668,7 @@ fn without_range_rates_the_crossing_person_walks_into_the_robot() {
 #[test]
 fn follows_a_wall_across_the_path_around_its_end_and_arrives() {
     let cfg = NavigationConfig::default();
+    let mut passes = Vec::new();
     for seed in 1..=10 {
         // A 5 m wall (a row of 0.1 m discs) across the line to B, its left end 2 m left of the line; the waypoint is
         // 6 m behind it.
@@ -576,7 +702,49 @@ fn follows_a_wall_across_the_path_around_its_end_and_arrives() {
             "{what}"
         );
         assert_limits_kept(&r.commands, &cfg);
+        passes.push(r.min_clearance);
     }
+    passes.sort_by(f64::total_cmp);
+    println!(
+        "wall: closest {:.2} / {:.2} / {:.2} m (min / median / max)",
+        passes[0], passes[5], passes[9]
+    );
+}
+
+/// Figure 5's parked car (1.8 by 4.5 m, its south-west corner at (1.0, 14.0)) across the way from A (0, 0) to a1
+/// (3, 30), a block whose faces echo only near their normals. The GPS controller follows the receiver's slowly
+/// wandering error, so over the seeds the robot meets the car up to 0.8 m either side of the line (a constant
+/// offset of the estimate from -0.76 to +0.76 m east).
+fn past_the_parked_car(cfg: &NavigationConfig, seed: u64) -> Run {
+    let mut world = World::new(seed, Vec::new());
+    world.blocks = vec![vec![(1.0, 14.0), (2.8, 14.0), (2.8, 18.5), (1.0, 18.5)]];
+    world.gps_bias = (0.08 * (seed as f64 - 10.5), 0.0);
+    run_with(cfg, vec![local("a1", 3.0, 30.0, 0.5)], &mut world, &[(0.0, 1e9)], 300.0)
+}
+
+#[test]
+fn goes_around_the_parked_car_and_arrives() {
+    let cfg = NavigationConfig::default();
+    let mut passes = Vec::new();
+    for seed in 1..=20 {
+        let r = past_the_parked_car(&cfg, seed);
+        let kinds = state_kinds(&r.avoidance_states);
+        let what = format!("seed {seed}");
+        assert_eq!(r.final_state, NavState::Arrived, "{what}: {kinds:?}");
+        assert!(
+            r.min_clearance >= 0.3,
+            "{what}: passed {:.2} m from the car; {kinds:?}",
+            r.min_clearance
+        );
+        assert_limits_kept(&r.commands, &cfg);
+        passes.push(r.min_clearance);
+    }
+    passes.sort_by(f64::total_cmp);
+    // docs/navigation.md quotes these over the 20 seeds.
+    println!(
+        "parked car: closest {:.2} / {:.2} / {:.2} m (min / median / max)",
+        passes[0], passes[10], passes[19]
+    );
 }
 
 #[test]

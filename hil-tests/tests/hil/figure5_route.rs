@@ -62,6 +62,55 @@ struct SeedRun {
     collision_log: String,
     min_person_clearance_m: Option<f64>,
     wall_s: f64,
+    /// At an abort: the global pose the navigator steered on against the truth.
+    abort_pose: Option<PoseAgainstTruth>,
+}
+
+/// The daemon's global pose right after an abort, against the world's truth at that moment.
+#[derive(Debug)]
+struct PoseAgainstTruth {
+    /// metres between the global position and the truth
+    error_m: f64,
+    /// the 1-sigma semi-major axis of the global position's covariance, metres (what the navigator checks)
+    sigma_m: f64,
+    /// degrees between the global heading and the truth's, and the heading's 1-sigma
+    heading_error_deg: f64,
+    heading_sigma_deg: f64,
+    /// metres and seconds since the last good fix
+    since_fix_m: f64,
+    since_fix_s: f64,
+}
+
+impl PoseAgainstTruth {
+    fn measure(c: &mut Client, truth: &locd_types::Truth) -> Option<PoseAgainstTruth> {
+        let pose = c.ask("?POSE;", "POSE");
+        let g = &pose["global"];
+        let cov: Vec<f64> = g["cov"].as_array()?.iter().filter_map(|v| v.as_f64()).collect();
+        let (a, b, d) = (cov[0], 0.5 * (cov[1] + cov[3]), cov[4]);
+        let sigma_m = (0.5 * (a + d) + (0.25 * (a - d).powi(2) + b * b).sqrt()).sqrt();
+        let dtheta = g["theta"].as_f64()? - truth.theta;
+        Some(PoseAgainstTruth {
+            error_m: (g["x"].as_f64()? - truth.x).hypot(g["y"].as_f64()? - truth.y),
+            sigma_m,
+            heading_error_deg: dtheta.sin().atan2(dtheta.cos()).to_degrees(),
+            heading_sigma_deg: cov[8].sqrt().to_degrees(),
+            since_fix_m: pose["since_good_fix"]["metres"].as_f64().unwrap_or(f64::NAN),
+            since_fix_s: pose["since_good_fix"]["seconds"].as_f64().unwrap_or(f64::NAN),
+        })
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "{:.2} m from the truth at a reported 1-sigma of {:.2} m, heading {:+.1} degrees off at a reported \
+             {:.1}, {:.1} m and {:.1} s after the last good fix",
+            self.error_m,
+            self.sigma_m,
+            self.heading_error_deg,
+            self.heading_sigma_deg,
+            self.since_fix_m,
+            self.since_fix_s
+        )
+    }
 }
 
 impl SeedRun {
@@ -200,6 +249,7 @@ fn run_seed(seed: u64, scratch: &Scratch) -> SeedRun {
             collision_log: String::new(),
             min_person_clearance_m: None,
             wall_s: 0.0,
+            abort_pose: None,
         };
         loop {
             assert!(started.elapsed() < RUN_LIMIT, "seed {seed}: the route took too long");
@@ -228,6 +278,8 @@ fn run_seed(seed: u64, scratch: &Scratch) -> SeedRun {
                 }
                 Some("aborted") => {
                     run.end = line.to_string();
+                    let truth = emu.rig.world.truth();
+                    run.abort_pose = PoseAgainstTruth::measure(&mut c, &truth);
                     break;
                 }
                 Some(_) => {}
@@ -330,7 +382,7 @@ fn the_daemon_drives_figure5_a_to_b_to_a_on_every_seed() {
             .collect();
         println!(
             "figure5 seed {}: {} in {:.0} s, {} collisions, pedestrian clearance {:.2?} m (stopped for it: {}), \
-             arrivals by truth (by the daemon) {}; shadow passages {}; end {}; collisions {}",
+             arrivals by truth (by the daemon) {}; shadow passages {}; end {}; pose at the end {:?}; collisions {}",
             r.seed,
             if r.completed { "A-B-A complete" } else { "NOT complete" },
             r.wall_s,
@@ -340,6 +392,7 @@ fn the_daemon_drives_figure5_a_to_b_to_a_on_every_seed() {
             arrivals.join(", "),
             lags.join("; "),
             r.end,
+            r.abort_pose.as_ref().map(PoseAgainstTruth::describe),
             r.collision_log
         );
     }

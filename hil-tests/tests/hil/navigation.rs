@@ -241,9 +241,11 @@ fn a_person_stepping_into_the_path_stops_the_robot_short_and_it_goes_round_and_a
     let clearance = stats.min_person_clearance_m.expect("a person in the world");
     assert!(clearance >= 0.3, "clearance {clearance:.2} m");
     assert_eq!(stats.collisions, 0, "{:?}", stats.collision_log);
-    // Dead reckoning over 12 m with a bypass: the 0.5 m tolerance and the wheels' random slip.
+    // The robot stops once its own pose is within the 0.5 m tolerance, so by the truth it arrives that plus the
+    // pose's error away: dead reckoning over the 14 m driven, two turns in place included, drifts 0.84 to 0.95 m
+    // across the way (the estimator's part: five runs, docs/navigation.md).
     let off = truth.x.hypot(truth.y - 10.0);
-    assert!(off < 1.0, "arrived {off:.2} m from the waypoint");
+    assert!(off < 1.2, "arrived {off:.2} m from the waypoint");
     drop(c);
     daemon.stop(rustix::process::Signal::TERM);
     emu.stop();
