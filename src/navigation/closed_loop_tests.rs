@@ -149,7 +149,8 @@ fn polygon_distance(a: &[(f64, f64)], b: &[(f64, f64)]) -> f64 {
     if overlap {
         return 0.0;
     }
-    let one_way = |pts: &[(f64, f64)], es: &[((f64, f64), (f64, f64))]| {
+    type Edge = ((f64, f64), (f64, f64));
+    let one_way = |pts: &[(f64, f64)], es: &[Edge]| {
         pts.iter()
             .flat_map(|&p| es.iter().map(move |&(q, r)| segment_distance(p, q, r)))
             .fold(f64::INFINITY, f64::min)
