@@ -134,11 +134,14 @@ fn inside(polygon: &[(f64, f64)], p: (f64, f64)) -> bool {
     })
 }
 
+/// A polygon's side: its two ends.
+type Segment = ((f64, f64), (f64, f64));
+
 /// The distance between two polygons, 0 when they touch or overlap.
 fn polygon_distance(a: &[(f64, f64)], b: &[(f64, f64)]) -> f64 {
     let edges = |p: &[(f64, f64)]| {
         let n = p.len();
-        (0..n).map(|k| (p[k], p[(k + 1) % n])).collect::<Vec<_>>()
+        (0..n).map(|k| (p[k], p[(k + 1) % n])).collect::<Vec<Segment>>()
     };
     let (ea, eb) = (edges(a), edges(b));
     let overlap = a.iter().any(|&p| inside(b, p))
@@ -149,7 +152,7 @@ fn polygon_distance(a: &[(f64, f64)], b: &[(f64, f64)]) -> f64 {
     if overlap {
         return 0.0;
     }
-    let one_way = |pts: &[(f64, f64)], es: &[((f64, f64), (f64, f64))]| {
+    let one_way = |pts: &[(f64, f64)], es: &[Segment]| {
         pts.iter()
             .flat_map(|&p| es.iter().map(move |&(q, r)| segment_distance(p, q, r)))
             .fold(f64::INFINITY, f64::min)

@@ -45,6 +45,11 @@ struct Arrival {
 struct Passage {
     entered: Instant,
     left: Option<Instant>,
+    /// Where the truth left the shadow.
+    left_at: Option<(f64, f64)>,
+    /// When the truth, after leaving, was first clear of every zone of the receiver's, the towers' multipath bands
+    /// (reported as good fixes, 10 to 30 m off) included.
+    clear_of_zones: Option<Instant>,
 }
 
 #[derive(Debug)]
@@ -62,6 +67,10 @@ struct SeedRun {
     collision_log: String,
     min_person_clearance_m: Option<f64>,
     wall_s: f64,
+    /// The truth where each controller switch happened.
+    switch_truth: Vec<String>,
+    /// The avoidance states past the parked car, with the truth.
+    car_states: Vec<String>,
     /// At an abort: the global pose the navigator steered on against the truth.
     abort_pose: Option<PoseAgainstTruth>,
 }
@@ -226,10 +235,21 @@ fn run_seed(seed: u64, scratch: &Scratch) -> SeedRun {
                     shadows.push(Passage {
                         entered: Instant::now(),
                         left: None,
+                        left_at: None,
+                        clear_of_zones: None,
                     });
                 } else if !now && inside {
                     if let Some(p) = shadows.last_mut() {
                         p.left = Some(Instant::now());
+                        p.left_at = Some((t.x, t.y));
+                    }
+                }
+                if let Some(p) = shadows
+                    .last_mut()
+                    .filter(|p| p.left.is_some() && p.clear_of_zones.is_none())
+                {
+                    if scenario.gps_zone_at(t.x, t.y).is_none() {
+                        p.clear_of_zones = Some(Instant::now());
                     }
                 }
                 inside = now;
@@ -250,6 +270,8 @@ fn run_seed(seed: u64, scratch: &Scratch) -> SeedRun {
             min_person_clearance_m: None,
             wall_s: 0.0,
             abort_pose: None,
+            switch_truth: Vec::new(),
+            car_states: Vec::new(),
         };
         loop {
             assert!(started.elapsed() < RUN_LIMIT, "seed {seed}: the route took too long");
@@ -258,9 +280,18 @@ fn run_seed(seed: u64, scratch: &Scratch) -> SeedRun {
                 continue;
             }
             match line["event"].as_str() {
-                Some("controller_switch") => run
-                    .switches
-                    .push((Instant::now(), line["to"].as_str().unwrap_or("?").to_string())),
+                Some("controller_switch") => {
+                    let truth = emu.rig.world.truth();
+                    let to = line["to"].as_str().unwrap_or("?").to_string();
+                    run.switch_truth.push(format!(
+                        "{to} at ({:.1}, {:.1}), pose ({:.1}, {:.1})",
+                        truth.x,
+                        truth.y,
+                        line["x"].as_f64().unwrap_or(f64::NAN),
+                        line["y"].as_f64().unwrap_or(f64::NAN)
+                    ));
+                    run.switches.push((Instant::now(), to));
+                }
                 Some("arrived") => {
                     let truth = emu.rig.world.truth();
                     let index = line["index"].as_u64().unwrap() as usize;
@@ -288,6 +319,16 @@ fn run_seed(seed: u64, scratch: &Scratch) -> SeedRun {
                     let state = &line["avoidance"]["state"];
                     if (state == "stopped" || state == "yielding") && (truth.y - 100.0).abs() < 6.0 {
                         run.stopped_for_person = true;
+                    }
+                    // Past the parked car (y 14 to 18.5): each change of the avoidance state, with the truth.
+                    let kind = state.as_str().unwrap_or("?");
+                    if (10.0..22.0).contains(&truth.y) && !run.car_states.last().is_some_and(|s| s.starts_with(kind)) {
+                        run.car_states.push(format!(
+                            "{kind} at ({:.2}, {:.2}, {:.0} deg)",
+                            truth.x,
+                            truth.y,
+                            truth.theta.to_degrees()
+                        ));
                     }
                 }
             }
@@ -378,11 +419,35 @@ fn the_daemon_drives_figure5_a_to_b_to_a_on_every_seed() {
         let lags: Vec<String> = r
             .switch_lags()
             .iter()
-            .map(|(i, o)| format!("in {i:+.2?} s out {o:+.2?} s"))
+            .zip(&r.shadows)
+            .map(|((i, o), p)| {
+                let gps_after_clear = p.clear_of_zones.and_then(|clear| {
+                    r.switches
+                        .iter()
+                        .find(|(at, to)| *at >= clear - Duration::from_secs(10) && to == "gps")
+                        .map(|(at, _)| {
+                            if *at >= clear {
+                                at.duration_since(clear).as_secs_f64()
+                            } else {
+                                -clear.duration_since(*at).as_secs_f64()
+                            }
+                        })
+                });
+                let through_bands = match (p.left, p.clear_of_zones) {
+                    (Some(left), Some(clear)) => clear.duration_since(left).as_secs_f64(),
+                    _ => f64::NAN,
+                };
+                format!(
+                    "in {i:+.2?} s out {o:+.2?} s (left at {:.1?}, then {through_bands:.1} s in the multipath band; \
+                     GPS {gps_after_clear:+.2?} s after clear of every zone)",
+                    p.left_at
+                )
+            })
             .collect();
         println!(
             "figure5 seed {}: {} in {:.0} s, {} collisions, pedestrian clearance {:.2?} m (stopped for it: {}), \
-             arrivals by truth (by the daemon) {}; shadow passages {}; end {}; pose at the end {:?}; collisions {}",
+             arrivals by truth (by the daemon) {}; shadow passages {}; switches {}; end {}; pose at the end {:?}; \
+             collisions {}",
             r.seed,
             if r.completed { "A-B-A complete" } else { "NOT complete" },
             r.wall_s,
@@ -391,10 +456,14 @@ fn the_daemon_drives_figure5_a_to_b_to_a_on_every_seed() {
             r.stopped_for_person,
             arrivals.join(", "),
             lags.join("; "),
+            r.switch_truth.join(", "),
             r.end,
             r.abort_pose.as_ref().map(PoseAgainstTruth::describe),
             r.collision_log
         );
+        if r.collision_log.contains("parked car") {
+            println!("figure5 seed {}: past the car {}", r.seed, r.car_states.join(", "));
+        }
     }
     for r in &runs {
         assert!(r.completed, "seed {}: the route ended with {}", r.seed, r.end);
