@@ -43,11 +43,7 @@ impl Default for FoxgloveConfig {
 
 impl Validate for FoxgloveConfig {
     fn validate(&self, check: &mut Checker) {
-        check.require("listen", cfg!(feature = "foxglove"), || {
-            "this locd was built without the live view (cargo feature `foxglove`); remove [foxglove] or rebuild \
-             with --features foxglove"
-                .into()
-        });
+        check.require_feature("listen", cfg!(feature = "foxglove"), "foxglove", "the live view");
         check.require(
             "listen",
             self.listen.ip().is_loopback() || self.allow_non_loopback,

@@ -96,6 +96,15 @@ impl Checker {
         }
     }
 
+    /// A section whose cargo feature this build lacks (`built` is `cfg!(feature = ...)`; the section and its
+    /// feature share `name`): reported against `key`, so that a config stays valid across builds yet is never
+    /// silently ignored by one that cannot serve it. `what` names what the feature adds.
+    pub fn require_feature(&mut self, key: &str, built: bool, name: &str, what: &str) {
+        self.require(key, built, || {
+            format!("this locd was built without {what} (cargo feature `{name}`); remove [{name}] or rebuild with --features {name}")
+        });
+    }
+
     /// `value` must lie in `range` (inclusive); `unit` is shown in the message.
     pub fn range<T: PartialOrd + fmt::Display + Copy>(&mut self, key: &str, value: T, min: T, max: T, unit: &str) {
         // Written so that NaN fails too.

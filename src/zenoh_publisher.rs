@@ -94,11 +94,7 @@ fn is_ros_token(name: &str) -> bool {
 
 impl Validate for ZenohConfig {
     fn validate(&self, check: &mut Checker) {
-        check.require("mode", cfg!(feature = "zenoh"), || {
-            "this locd was built without the Zenoh publisher (cargo feature `zenoh`); remove [zenoh] or rebuild \
-             with --features zenoh"
-                .into()
-        });
+        check.require_feature("mode", cfg!(feature = "zenoh"), "zenoh", "the Zenoh publisher");
         check.require("connect", !self.connect.is_empty() || !self.listen.is_empty(), || {
             "no endpoint: give a router to connect to (tcp/HOST:PORT), or one to listen on".into()
         });

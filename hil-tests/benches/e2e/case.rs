@@ -129,6 +129,10 @@ pub struct CaseReport {
     pub poses_received: usize,
     pub cpu_s: f64,
     pub sched_cpu_s: Option<f64>,
+    /// On-CPU seconds of the daemon's threads over the window, by thread name, most first (schedstat).
+    pub threads: Vec<(String, f64)>,
+    /// Of those, the Zenoh publisher's threads' ([`is_zenoh_thread`]), when the daemon publishes.
+    pub zenoh_cpu_s: Option<f64>,
     pub frames_in: usize,
     pub vm_hwm_kb: Option<u64>,
     pub devices: Vec<(&'static str, DeviceFigures)>,
@@ -226,10 +230,26 @@ pub fn run_case(locd: &Path, case: &Case, measure: Duration, zenoh_router: Optio
     let w0 = Instant::now();
     let cpu0 = proc_stats::cpu_seconds(pid).context("reading the daemon's /proc stat")?;
     let sched0 = proc_stats::schedstat_seconds(pid);
+    let threads0 = proc_stats::thread_seconds(pid);
     std::thread::sleep(measure);
     let w1 = Instant::now();
     let cpu1 = proc_stats::cpu_seconds(pid).context("reading the daemon's /proc stat")?;
     let sched1 = proc_stats::schedstat_seconds(pid);
+    let mut threads: Vec<(String, f64)> = proc_stats::thread_seconds(pid)
+        .into_iter()
+        .map(|(name, s)| {
+            let before = threads0.get(&name).copied().unwrap_or(0.0);
+            (name, s - before)
+        })
+        .collect();
+    threads.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let zenoh_cpu_s = zenoh_router.map(|_| {
+        threads
+            .iter()
+            .filter(|(name, _)| is_zenoh_thread(name))
+            .map(|(_, s)| s)
+            .sum()
+    });
     // Poses for the window's last frames may still be on their way.
     std::thread::sleep(Duration::from_millis(500));
     stop.cancel();
@@ -301,6 +321,8 @@ pub fn run_case(locd: &Path, case: &Case, measure: Duration, zenoh_router: Optio
         poses_received: logs.iter().map(|l| l.poses.len()).sum(),
         cpu_s: cpu1 - cpu0,
         sched_cpu_s: sched0.zip(sched1).map(|(a, b)| b - a),
+        threads,
+        zenoh_cpu_s,
         frames_in,
         vm_hwm_kb,
         devices,
@@ -309,6 +331,15 @@ pub fn run_case(locd: &Path, case: &Case, measure: Duration, zenoh_router: Optio
         pose_rtt,
         flood,
     })
+}
+
+/// The threads the Zenoh publisher adds to the daemon (src/zenoh_publisher/task.rs): its own `locd-zenoh` and its
+/// runtime's `locd-zenoh-rt`, and Zenoh's runtimes' `app-N`, `acc-N`, `tx-N`, `rx-N` and `net-N`.
+pub fn is_zenoh_thread(name: &str) -> bool {
+    name.starts_with("locd-zenoh")
+        || name.rsplit_once('-').is_some_and(|(runtime, n)| {
+            ["app", "acc", "tx", "rx", "net"].contains(&runtime) && n.parse::<u32>().is_ok()
+        })
 }
 
 /// Waits until `?STATUS;` says the robot and gyro are connected and the heading comes from the gyro filter.
@@ -388,6 +419,19 @@ impl CaseReport {
                 ))
                 .unwrap_or_default()
         );
+        let busiest: Vec<String> = self
+            .threads
+            .iter()
+            .take(8)
+            .map(|(name, s)| format!("{name} {:.3}", s))
+            .collect();
+        println!("  CPU by thread, s: {}", busiest.join(", "));
+        if let Some(z) = self.zenoh_cpu_s {
+            println!(
+                "  the Zenoh publisher's threads: {z:.3} s = {:.3} % of one core",
+                100.0 * z / self.seconds
+            );
+        }
         println!(
             "  peak RSS (VmHWM) {}; exit on SIGTERM {}",
             self.vm_hwm_kb
@@ -399,17 +443,22 @@ impl CaseReport {
 }
 
 impl CaseReport {
-    /// `case NAME p99_ms=X cpu_pct=Y rss_mb=Z dropped=N`: NAME is the case's name in lower case with `_` for every
+    /// `case NAME p99_ms=X cpu_pct=Y rss_mb=Z dropped=N [zenoh_cpu_pct=W]`: NAME is the case's name in lower case with `_` for every
     /// run of other characters; the CPU is schedstat's where the kernel has it (exact), else stat's (10 ms ticks);
-    /// dropped counts frames no pose included, at every client that stayed to the end.
+    /// dropped counts frames no pose included, at every client that stayed to the end; zenoh_cpu_pct is the Zenoh
+    /// publisher's threads' share, when it publishes.
     pub fn figures_line(&self) -> String {
         let dropped: usize = self.devices.iter().map(|(_, f)| f.dropped).sum();
         let cpu_s = self.sched_cpu_s.unwrap_or(self.cpu_s);
         let rss_mb = self
             .vm_hwm_kb
             .map_or("unknown".to_string(), |k| format!("{:.1}", k as f64 / 1024.0));
+        let zenoh = self
+            .zenoh_cpu_s
+            .map(|z| format!(" zenoh_cpu_pct={:.3}", 100.0 * z / self.seconds))
+            .unwrap_or_default();
         format!(
-            "case {} p99_ms={:.3} cpu_pct={:.2} rss_mb={rss_mb} dropped={dropped}",
+            "case {} p99_ms={:.3} cpu_pct={:.2} rss_mb={rss_mb} dropped={dropped}{zenoh}",
             slug(self.case.name),
             self.all.p99 * 1e3,
             100.0 * cpu_s / self.seconds,

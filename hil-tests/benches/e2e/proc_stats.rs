@@ -1,5 +1,6 @@
 //! CPU time and peak memory of another process, from /proc.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Clock ticks per second of /proc/<pid>/stat (USER_HZ; 100 on every Linux architecture this runs on, checked at
@@ -36,6 +37,26 @@ pub fn schedstat_seconds(pid: u32) -> Option<f64> {
         total += text.split_whitespace().next()?.parse::<u64>().ok()?;
     }
     Some(total as f64 * 1e-9)
+}
+
+/// On-CPU seconds of each live thread of the process by its name (/proc/<pid>/task/*/comm), threads of one name
+/// summed; empty where the kernel keeps no schedstat.
+pub fn thread_seconds(pid: u32) -> BTreeMap<String, f64> {
+    let mut threads = BTreeMap::new();
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return threads;
+    };
+    for task in tasks.flatten() {
+        let read = |file: &str| std::fs::read_to_string(task.path().join(file)).ok();
+        let (Some(name), Some(schedstat)) = (read("comm"), read("schedstat")) else {
+            continue;
+        };
+        let Some(ns) = schedstat.split_whitespace().next().and_then(|n| n.parse::<u64>().ok()) else {
+            continue;
+        };
+        *threads.entry(name.trim().to_string()).or_insert(0.0) += ns as f64 * 1e-9;
+    }
+    threads
 }
 
 /// A `Vm*` line of /proc/<pid>/status, in kB.

@@ -3,38 +3,18 @@
 //! protobuf from PyPI). What it decodes must be what the Unix socket's POSE objects say.
 
 use std::collections::HashSet;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Duration;
 
 use serde_json::Value;
 
 use crate::free_port;
-use crate::support::{Client, Daemon, EmulatedRobot, Scratch};
+use crate::support::{Client, Daemon, EmulatedRobot, Scratch, SocketPoses};
 
 /// The client's interpreter, in a virtual environment of its own under the target directory.
 fn client_python() -> PathBuf {
     crate::support::python_venv("foxglove-client", &["websockets>=13", "protobuf>=5"])
-}
-
-/// Every POSE the Unix socket streams until stopped.
-fn pose_log(socket: &Path, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Vec<Value>> {
-    let mut c = Client::connect(socket);
-    c.next();
-    c.request(r#"?WATCH={"enable":true,"pose":true}"#);
-    std::thread::spawn(move || {
-        let mut poses = Vec::new();
-        while !stop.load(Ordering::Relaxed) {
-            match c.next() {
-                Some(p) if p["class"] == "POSE" => poses.push(p),
-                Some(_) => {}
-                None => break,
-            }
-        }
-        poses
-    })
 }
 
 fn f(v: &Value) -> f64 {
@@ -63,8 +43,7 @@ fn an_independent_foxglove_client_sees_the_sockets_poses() {
     c.next();
     c.ask_until("?POSE;", "POSE", Duration::from_secs(20), |p| p["source"] == "gps");
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let poses = pose_log(&scratch.socket(), stop.clone());
+    let poses = SocketPoses::start(&scratch.socket());
     let topics = "/pose/local,/pose/global/location,/gps/fix,/track/local,/devices";
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/hil-tests/tests/hil/foxglove_client.py");
     let out = Command::new("timeout")
@@ -73,8 +52,7 @@ fn an_independent_foxglove_client_sees_the_sockets_poses() {
         .args([script, &format!("ws://127.0.0.1:{port}"), topics, "5"])
         .output()
         .expect("the client runs");
-    stop.store(true, Ordering::Relaxed);
-    let poses = poses.join().unwrap();
+    let poses = poses.finish();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let got: Value = serde_json::from_slice(&out.stdout).expect("the client's JSON");
 

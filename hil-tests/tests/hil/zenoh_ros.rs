@@ -5,8 +5,6 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use locd::zenoh_publisher::rmw_keys;
@@ -14,7 +12,7 @@ use locd::zenoh_publisher::{ZenohConfig, ZenohMode};
 use serde_json::Value;
 
 use crate::free_port;
-use crate::support::{Client, Daemon, EmulatedRobot, Scratch};
+use crate::support::{Client, Daemon, EmulatedRobot, Scratch, SocketPoses};
 
 pub const CLIENT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/hil-tests/tests/hil/zenoh_client.py");
 
@@ -86,24 +84,6 @@ pub fn zenoh_config(router: &str, namespace: &str, domain_id: u32, rate_hz: f64)
         rate_hz,
         ..ZenohConfig::default()
     }
-}
-
-/// Every POSE the Unix socket streams until stopped.
-fn pose_log(socket: &Path, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Vec<Value>> {
-    let mut c = Client::connect(socket);
-    c.next();
-    c.request(r#"?WATCH={"enable":true,"pose":true}"#);
-    std::thread::spawn(move || {
-        let mut poses = Vec::new();
-        while !stop.load(Ordering::Relaxed) {
-            match c.next() {
-                Some(p) if p["class"] == "POSE" => poses.push(p),
-                Some(_) => {}
-                None => break,
-            }
-        }
-        poses
-    })
 }
 
 fn f(v: &Value) -> f64 {
@@ -190,8 +170,7 @@ fn an_independent_ros2_client_sees_the_sockets_poses_over_zenoh() {
     assert_eq!(c.request(r#"?MARK={"label":"dock"}"#)["class"], "MARK");
     let marks = c.ask("?MARKS;", "MARKS");
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let poses = pose_log(&scratch.socket(), stop.clone());
+    let poses = SocketPoses::start(&scratch.socket());
     let out = Command::new("timeout")
         .arg("90")
         .arg(&python)
@@ -199,8 +178,7 @@ fn an_independent_ros2_client_sees_the_sockets_poses_over_zenoh() {
         .output()
         .expect("the client runs");
     std::thread::sleep(Duration::from_millis(300));
-    stop.store(true, Ordering::Relaxed);
-    let poses = poses.join().unwrap();
+    let poses = poses.finish();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let got: Value = serde_json::from_slice(&out.stdout).expect("the client's JSON");
 

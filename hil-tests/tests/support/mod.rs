@@ -10,7 +10,8 @@ use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use locd::clock::Clock;
@@ -388,6 +389,43 @@ impl Client {
             );
             std::thread::sleep(Duration::from_millis(20));
         }
+    }
+}
+
+/// Every POSE object a client of the Unix socket receives (it watches the pose) from `start` until `finish`, to
+/// compare with what another interface published meanwhile.
+pub struct SocketPoses {
+    stop: Arc<AtomicBool>,
+    thread: std::thread::JoinHandle<Vec<Value>>,
+}
+
+impl SocketPoses {
+    pub fn start(socket: &Path) -> SocketPoses {
+        let mut c = Client::connect(socket);
+        c.next();
+        c.request(r#"?WATCH={"enable":true,"pose":true}"#);
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = std::thread::spawn({
+            let stop = stop.clone();
+            move || {
+                let mut poses = Vec::new();
+                while !stop.load(Ordering::Relaxed) {
+                    match c.next() {
+                        Some(p) if p["class"] == "POSE" => poses.push(p),
+                        Some(_) => {}
+                        None => break,
+                    }
+                }
+                poses
+            }
+        });
+        SocketPoses { stop, thread }
+    }
+
+    /// The poses received so far (the client stops at the next line it reads).
+    pub fn finish(self) -> Vec<Value> {
+        self.stop.store(true, Ordering::Relaxed);
+        self.thread.join().unwrap()
     }
 }
 
