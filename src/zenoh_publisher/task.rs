@@ -1,7 +1,7 @@
 //! The Zenoh session and what it publishes, on a thread of its own.
 //!
 //! The daemon runs on one current-thread runtime, which Zenoh does not support; the session gets a thread with a
-//! one-worker runtime instead (Zenoh adds its own I/O threads). Nothing crosses back to the daemon but what it
+//! one-worker runtime instead, the publisher running on its worker (Zenoh adds its own I/O threads). Nothing crosses back to the daemon but what it
 //! already shares with every reader: the pose `watch` channel (the newest snapshot is taken at each tick of
 //! `rate_hz`; a snapshot published in between is skipped, never queued), the devices' status channels, and the
 //! landmark queue for a marks query (`try_send`: a full queue answers the query with an error instead of waiting).
@@ -64,7 +64,15 @@ pub fn spawn(
                 .enable_all()
                 .build();
             match runtime {
-                Ok(runtime) => runtime.block_on(run(config, sources, stop)),
+                // On the worker, not on this thread: the worker also drives the runtime's timers and sockets, so a
+                // tick wakes one thread instead of the worker and then this one (wake-ups, not the messages, are
+                // most of the publisher's CPU).
+                Ok(runtime) => {
+                    let publisher = runtime.spawn(run(config, sources, stop));
+                    if let Err(e) = runtime.block_on(publisher) {
+                        tracing::error!("zenoh: the publisher failed: {e}");
+                    }
+                }
                 Err(e) => tracing::error!("zenoh: no runtime for the publisher: {e}"),
             }
             let _ = done_tx.send(());
