@@ -34,6 +34,28 @@ fn watch_poses(socket: &std::path::Path, period: Duration) -> Vec<(Instant, f64)
     poses
 }
 
+/// How many POSE lines one watcher receives in `period`. The 200 background watchers only count: parsing every line
+/// in 200 threads of the test's unoptimised build costs more CPU than the daemon does, and on a 2-core machine beside
+/// the accuracy runs it slowed the reference watcher's own reads, which is not what the test measures.
+fn count_poses(socket: &std::path::Path, period: Duration) -> usize {
+    let s = UnixStream::connect(socket).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut out = s.try_clone().unwrap();
+    out.write_all(b"?WATCH={\"enable\":true,\"pose\":true}\n").unwrap();
+    let mut lines = BufReader::new(s);
+    let end = Instant::now() + period;
+    let mut line = Vec::new();
+    let mut poses = 0;
+    while Instant::now() < end {
+        line.clear();
+        if lines.read_until(b'\n', &mut line).unwrap_or(0) == 0 {
+            break;
+        }
+        poses += usize::from(line.starts_with(b"{\"class\":\"POSE\""));
+    }
+    poses
+}
+
 /// Delay of each pose past the earliest (arrival since the first minus daemon time since the first), sorted, ms.
 fn delays_ms(poses: &[(Instant, f64)]) -> Vec<f64> {
     let (a0, t0) = poses[0];
@@ -99,7 +121,7 @@ fn two_hundred_watchers_and_bad_clients_do_not_delay_anyone() {
     let watchers: Vec<_> = (0..200)
         .map(|_| {
             let socket = socket.clone();
-            std::thread::spawn(move || watch_poses(&socket, period).len())
+            std::thread::spawn(move || count_poses(&socket, period))
         })
         .collect();
     let loaded = delays_ms(&watch_poses(&socket, period));
