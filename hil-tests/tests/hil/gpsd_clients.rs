@@ -5,17 +5,13 @@
 use std::collections::HashSet;
 use std::io::{Read, Write};
 use std::os::fd::OwnedFd;
-use std::path::Path;
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
 use crate::free_port;
-use crate::support::{Client, Daemon, EmulatedRobot, Scratch};
+use crate::support::{Client, Daemon, EmulatedRobot, Scratch, SocketPoses};
 
 /// The interpreter Debian's python3-gps installs into (a `python3` earlier on PATH may be another one).
 const DEBIAN_PYTHON: &str = "/usr/bin/python3";
@@ -29,39 +25,16 @@ fn require(program: &str, package: &str) {
     assert!(found, "{program} is not installed although its package {package} is");
 }
 
-/// The global positions (lat, lon bits) of every POSE the Unix socket streams until stopped, and how many.
-struct PoseLog {
-    stop: Arc<AtomicBool>,
-    thread: JoinHandle<HashSet<(u64, u64)>>,
-}
-
-impl PoseLog {
-    fn start(socket: &Path) -> PoseLog {
-        let mut c = Client::connect(socket);
-        c.next();
-        c.request(r#"?WATCH={"enable":true,"pose":true}"#);
-        let stop = Arc::new(AtomicBool::new(false));
-        let thread = std::thread::spawn({
-            let stop = stop.clone();
-            move || {
-                let mut seen = HashSet::new();
-                while !stop.load(Ordering::Relaxed) {
-                    let Some(pose) = c.next() else { break };
-                    let global = &pose["global"];
-                    if let (Some(lat), Some(lon)) = (global["lat"].as_f64(), global["lon"].as_f64()) {
-                        seen.insert((lat.to_bits(), lon.to_bits()));
-                    }
-                }
-                seen
-            }
-        });
-        PoseLog { stop, thread }
-    }
-
-    fn finish(self) -> HashSet<(u64, u64)> {
-        self.stop.store(true, Ordering::Relaxed);
-        self.thread.join().unwrap()
-    }
+/// The global positions (lat, lon bits) of the poses the Unix socket streamed.
+fn global_positions(poses: SocketPoses) -> HashSet<(u64, u64)> {
+    poses
+        .finish()
+        .iter()
+        .filter_map(|pose| {
+            let global = &pose["global"];
+            Some((global["lat"].as_f64()?.to_bits(), global["lon"].as_f64()?.to_bits()))
+        })
+        .collect()
 }
 
 /// Whether `x` is a 32-bit float widened to 64 bits and printed with the noise that adds (1.600000023841858).
@@ -115,7 +88,7 @@ fn gpspipe_cgps_and_python_gps_read_locd_as_they_read_gpsd() {
     let epoch_rate = locd::devices::gps::GpsConfig::default().rate_hz;
 
     // gpspipe -w for three seconds, beside a POSE watcher on the Unix socket.
-    let poses = PoseLog::start(&scratch.socket());
+    let poses = SocketPoses::start(&scratch.socket());
     let window = 3.0;
     let out = Command::new("timeout")
         .args([
@@ -159,7 +132,7 @@ fn gpspipe_cgps_and_python_gps_read_locd_as_they_read_gpsd() {
         numbers(tpv, &mut values);
         assert!(!values.iter().any(|&x| widened_f32(x)), "widened float in {tpv}");
     }
-    let seen = poses.finish();
+    let seen = global_positions(poses);
     let matched = tpvs
         .iter()
         .filter(|t| {
@@ -177,7 +150,7 @@ fn gpspipe_cgps_and_python_gps_read_locd_as_they_read_gpsd() {
     );
 
     // Python's gps module: VERSION and five fixes, each a position the POSE stream carried.
-    let poses = PoseLog::start(&scratch.socket());
+    let poses = SocketPoses::start(&scratch.socket());
     let script = r#"
 import gps, json, sys
 session = gps.gps(host="127.0.0.1", port=int(sys.argv[1]), mode=gps.WATCH_ENABLE | gps.WATCH_JSON)
@@ -195,7 +168,7 @@ print(json.dumps({"version": dict(session.version), "fixes": fixes}))
         .output()
         .expect("python runs");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let seen = poses.finish();
+    let seen = global_positions(poses);
     let report: Value = serde_json::from_slice(&out.stdout).expect("the script's JSON");
     assert_eq!(report["version"]["proto_major"], 3, "{report}");
     let fixes = report["fixes"].as_array().unwrap();
@@ -215,11 +188,11 @@ print(json.dumps({"version": dict(session.version), "fixes": fixes}))
     eprintln!("python gps: {}", fixes[0]);
 
     // cgps on a terminal: no version warning, and the position it shows is one the daemon sent.
-    let poses = PoseLog::start(&scratch.socket());
+    let poses = SocketPoses::start(&scratch.socket());
     let mut cgps = Command::new("cgps");
     cgps.arg(format!("127.0.0.1:{port}"));
     let screen = run_on_terminal(cgps, Duration::from_secs(4));
-    let seen = poses.finish();
+    let seen = global_positions(poses);
     let text = strip_terminal_controls(&screen);
     assert!(!text.contains("WARNING"), "cgps warned:\n{text}");
     let lat = shown_number_before(&text, " N").unwrap_or_else(|| panic!("no latitude on cgps's screen:\n{text}"));
