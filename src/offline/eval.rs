@@ -251,6 +251,17 @@ pub struct Evaluation {
     pub interval: f64,
 }
 
+impl Evaluation {
+    /// The runs a figure draws: all but a fused run that is the Kalman filter's pose for pose (no good fix, so the
+    /// fused filter never started), which would only hide the Kalman filter's line under its own.
+    pub fn distinct_runs(&self) -> impl Iterator<Item = &Run> {
+        let kalman = self.runs.iter().find(|r| r.technique == Technique::KalmanFilter);
+        self.runs
+            .iter()
+            .filter(move |r| !(r.technique == Technique::Fused && kalman.is_some_and(|k| k.track == r.track)))
+    }
+}
+
 impl Run {
     /// Table 1's metric: final position error over distance travelled.
     pub fn relative_error(&self, distance: f64) -> f64 {
@@ -820,6 +831,16 @@ mod tests {
         assert_eq!(ev.runs[3].technique, Technique::Fused);
         assert_eq!(ev.runs[3].track, ev.runs[2].track);
         assert_eq!(ev.runs[3].score, ev.runs[2].score);
+        // ... so the figures leave it out rather than draw it over the Kalman filter's line.
+        let drawn: Vec<Technique> = ev.distinct_runs().map(|r| r.technique).collect();
+        assert_eq!(
+            drawn,
+            [
+                Technique::SimpleOdometry,
+                Technique::CalibratedOdometry,
+                Technique::KalmanFilter
+            ]
+        );
         let runs = ev.runs.iter().map(|r| (r.final_error, r.score));
         for (line, (final_error, score)) in lines.iter().zip(runs.chain([(ev.oracle.final_error, ev.oracle.score)])) {
             assert_eq!(line["final_error_m"].as_f64(), Some(final_error));

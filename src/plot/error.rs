@@ -22,7 +22,7 @@ const LEGEND: u32 = 340;
 
 impl Figure for ErrorFigure<'_> {
     fn size(&self) -> (u32, u32) {
-        (WIDTH, TITLE + PANEL * self.eval.runs.len().max(1) as u32)
+        (WIDTH, TITLE + PANEL * self.eval.distinct_runs().count().max(1) as u32)
     }
 
     fn draw<DB: DrawingBackend>(
@@ -30,7 +30,7 @@ impl Figure for ErrorFigure<'_> {
         root: &DrawingArea<DB, Shift>,
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
         let (plots, key) = style::layout(root, &self.title, LEGEND)?;
-        let runs = &self.eval.runs;
+        let runs: Vec<_> = self.eval.distinct_runs().collect();
         let distance = Axis::new(0.0, self.eval.distance, 10, "distance travelled (m)");
         let mut entries = Vec::new();
         let areas = plots.split_evenly((runs.len().max(1), 1));

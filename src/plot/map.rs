@@ -128,8 +128,7 @@ impl MapFigure<'_> {
         let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
         let tracks = self
             .eval
-            .runs
-            .iter()
+            .distinct_runs()
             .flat_map(|r| r.track.iter().map(|&(_, x, y)| (x, y)));
         let truth = self.eval.truth.iter().map(|t| (t.x, t.y));
         let fixes = self.gps_fixes.iter().map(|f| (f.x, f.y));
@@ -168,7 +167,7 @@ impl MapFigure<'_> {
         let mut entries =
             vec![Entry::new(Sample::Line(TRUTH), "ground truth")
                 .detail(format!("{:.1} m travelled", self.eval.distance))];
-        for r in &self.eval.runs {
+        for r in self.eval.distinct_runs() {
             entries.push(
                 Entry::new(Sample::Line(technique_look(r.technique)), r.technique.name()).detail(format!(
                     "final error {:.2} m, {:.2} % of distance",
@@ -237,7 +236,7 @@ impl Figure for MapFigure<'_> {
                 Circle::new((f.x, f.y), 2, colour.filled())
             }))?;
         }
-        for r in &self.eval.runs {
+        for r in self.eval.distinct_runs() {
             let track = r.track.iter().map(|&(_, x, y)| (x, y));
             style::draw_line(&mut chart, track, technique_look(r.technique))?;
         }
