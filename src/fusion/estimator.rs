@@ -25,7 +25,7 @@ use super::gps_switch::{DeadReckoningAt, GpsState, GpsStatus, GpsSwitch};
 use super::gyro_bias::{GyroBiasEstimator, GyroBiasStatus};
 use super::kalman::{LinearKalman, PaperModel, V_LEFT, V_RIGHT, YAW_RATE};
 use super::odometry::{kinematic_step, CalibratedOdometry, Pose2, WheelRates};
-use super::rest_correction::{RestBias, RestCorrection, STEPS_PER_INPUT};
+use super::rest_correction::{RestBias, RestCorrection, RUNS_PER_INPUT};
 use crate::landmarks::Landmark;
 use crate::measurement::{GpsFix, GyroRate, Measurement, Seconds, WheelSpeeds};
 use crate::pose::{FixAge, HeadingSource, PlanarPose, Pose, PoseSource};
@@ -294,14 +294,11 @@ impl Estimator {
         }
     }
 
-    /// Works on a rest correction for at most `rest_correction::STEPS_PER_INPUT` steps, and once it is done moves
+    /// Works on a rest correction for at most `rest_correction::RUNS_PER_INPUT` runs of steps, and once it is done moves
     /// the poses it corrected.
     fn continue_rest_correction(&mut self) {
         let (_, revision) = self.gps.dead_reckoned();
-        let Some(done) = self
-            .rest_correction
-            .advance(STEPS_PER_INPUT, revision, &self.cfg.pose_noise)
-        else {
+        let Some(done) = self.rest_correction.advance(RUNS_PER_INPUT, revision) else {
             return;
         };
         if done.steps == 0 {
