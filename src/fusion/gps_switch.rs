@@ -195,8 +195,11 @@ impl GpsSwitch {
     }
 
     /// Replaces the global pose with the same steps integrated again (`rest_correction`); only while GPS has not
-    /// changed it since they began.
+    /// changed it since they began. The correction turns the global heading against the dead-reckoning frame's,
+    /// so the rotation between the two frames turns with it: the reported heading is the local one plus delta,
+    /// and the next fix carries the dead reckoning since it into the datum frame by delta.
     pub fn replace_dead_reckoned(&mut self, global: CovariantPose) {
+        self.delta += global.pose.theta - self.global.pose.theta;
         self.global = global;
     }
 

@@ -164,6 +164,11 @@ fn a_rest_after_driving_off_at_once_turns_the_stretch_before_it_back_by_the_meas
         (global.x - corrected.x).abs() < 1e-9 && (global.y - corrected.y).abs() < 1e-9,
         "{global:?} vs {corrected:?}"
     );
+    // ... its heading too: the rotation between the local frame and the datum's turns with the correction.
+    assert!(
+        (global.theta - corrected.theta).abs() < 1e-9,
+        "{global:?} vs {corrected:?}"
+    );
     assert_eq!(without.status().rest_corrections, 0);
     assert_eq!(with.status().rest_corrections, 1, "{:?}", with.status());
     // Uncorrected, most of the bias stays in the heading (the straights alone learn it to a fraction of a
