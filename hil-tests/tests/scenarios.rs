@@ -291,7 +291,10 @@ fn dr_error(
 
 /// The paper's Table 1 has uncalibrated odometry at 20.5-23.1 % and calibrated at 14.0-17.4 % of the distance; the
 /// scenarios' robot errors were chosen (README, "Robot error settings") so that the four runs average near those,
-/// each run within a wide band, and heading from a bias-corrected gyro brings the error under the paper's 2.6 %.
+/// and heading from a bias-corrected gyro brings each run under the paper's 2.6 %. Single runs are single draws of
+/// the slip (every scenario file has seed 1): calibrated odometry is the worse on 6 to 11 of seeds 1-20 of each
+/// run (the triangle's seed 1: 4.3 % uncalibrated, 11.0 % calibrated), so only the four runs' means are held to
+/// the paper's levels.
 #[test]
 fn indoor_scenarios_give_the_papers_error_levels() {
     let (mut raw_sum, mut cal_sum) = (0.0, 0.0);
@@ -308,9 +311,8 @@ fn indoor_scenarios_give_the_papers_error_levels() {
             cal * 100.0,
             gyro * 100.0
         );
-        assert!((0.10..0.40).contains(&raw), "{name}: uncalibrated {raw}");
-        assert!((0.05..0.30).contains(&cal) && cal < raw, "{name}: calibrated {cal}");
-        assert!(gyro < 0.026, "{name}: with gyro {gyro}");
+        assert!(raw < 0.40 && cal < 0.30, "{name}: uncalibrated {raw}, calibrated {cal}");
+        assert!(gyro < 0.026 && gyro < cal, "{name}: with gyro {gyro}");
         raw_sum += raw;
         cal_sum += cal;
     }

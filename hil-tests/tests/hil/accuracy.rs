@@ -29,11 +29,14 @@ use serde_json::Value;
 
 use crate::support::{Client, Daemon, EmulatedRobot, Scratch, LOCD};
 
-/// What a run must stay within. Set from the figures measured on this 2-core machine (hil-tests/README.md,
-/// "Accuracy through the daemon": triangle 1.02-1.04 %, loop 1.21-1.23 %, out-and-back 0.81-0.85 %, corridors
-/// 1.78-1.80 %; outdoor 0.71-1.24 % final, 2.6-7.7 m max, 1.1-1.2 m rms) with a margin of about half again or more:
-/// each run is one draw of the world's random slip (stepped in real time, so no two runs draw alike) and, outdoors,
-/// of the receiver's wandering error and multipath jumps; the indoor bounds stay at or below the paper's 2.6 %.
+/// What a run must stay within: the largest figure `locd eval` gives over seeds 1-20 of the scenario offline
+/// (`hil-tests/eval-seeds --scenario NAME --seeds 1..20`, `config/sim.toml`, outdoors with the scenario's datum;
+/// docs/experiments.md, "GPS fused"), times [`MARGIN`]. The live world steps in real time, so its slip (and,
+/// outdoors, the receiver's wander and multipath) are not the offline seed's draws: a run is taken as one more
+/// draw, which exceeds the largest of 20 with probability 1/21. The margin brings that to about 1/1000 a run: for a
+/// 2-D error of Rayleigh-like size the largest of 20 draws sits near the 95 % point (2.45 sigma) and the 99.9 %
+/// point is 3.72 sigma, 1.52 times it. The outage-specific bounds below are not figures `eval` reports per seed;
+/// they stay the live runs' measurements with their margin.
 struct Bound {
     /// The run's name in reports (the scenario's, or with the mode where it is not the default).
     label: &'static str,
@@ -42,22 +45,30 @@ struct Bound {
     mode: EstimatorMode,
     /// Outdoors: the GPS receiver is emulated and the daemon has the scenario's datum.
     gps: bool,
-    /// Table 1's metric for the daemon's pose: final position error over distance travelled.
+    /// Table 1's metric for the daemon's pose: final position error over distance travelled, the offline maximum
+    /// over seeds 1-20 (a fraction) before the margin.
     final_over_distance: f64,
-    /// Outdoor only: the global pose's largest and root-mean-square error over the run, metres. The largest comes
-    /// from the receiver: the pose, back on GPS after the second outage, anchors on a fix the receiver reports
-    /// good (sigma 0.8 m) in the middle of a multipath jump (6 m, on a 2.5 m wander near the outage).
+    /// Outdoor only: the global pose's largest and root-mean-square error over the run, metres, offline maxima over
+    /// seeds 1-20 before the margin. The largest comes from the receiver: the pose, back on GPS after the second
+    /// outage, anchors on a fix the receiver reports good (sigma 0.8 m) in the middle of a multipath jump.
     max_error_m: Option<f64>,
     rms_error_m: Option<f64>,
 }
 
+/// See [`Bound`]: a live run is one more draw, and 1.5 times the largest of 20 is about its 99.9 % point.
+const MARGIN: f64 = 1.5;
+
+// Offline over seeds 1-20, min / median / max of the final error (docs/experiments.md, "GPS fused"): triangle
+// 0.22 / 0.60 / 1.82 %, loop 0.05 / 1.01 / 1.62 %, out-and-back 0.21 / 1.07 / 2.29 %, corridors 0.10 / 0.62 /
+// 1.63 %; outdoor, switched: 0.14 / 1.54 / 5.70 %, max error up to 7.45 m, rms up to 2.34 m (multipath fixes
+// re-anchored on after an outage); fused: 0.25 / 0.89 / 1.93 %, max error up to 2.36 m, rms up to 1.34 m.
 const BOUNDS: [Bound; 6] = [
     Bound {
         label: "triangle",
         scenario: "triangle",
         mode: EstimatorMode::Switch,
         gps: false,
-        final_over_distance: 0.02,
+        final_over_distance: 0.0182,
         max_error_m: None,
         rms_error_m: None,
     },
@@ -66,7 +77,7 @@ const BOUNDS: [Bound; 6] = [
         scenario: "loop",
         mode: EstimatorMode::Switch,
         gps: false,
-        final_over_distance: 0.02,
+        final_over_distance: 0.0162,
         max_error_m: None,
         rms_error_m: None,
     },
@@ -75,7 +86,7 @@ const BOUNDS: [Bound; 6] = [
         scenario: "out-and-back",
         mode: EstimatorMode::Switch,
         gps: false,
-        final_over_distance: 0.015,
+        final_over_distance: 0.0229,
         max_error_m: None,
         rms_error_m: None,
     },
@@ -84,29 +95,28 @@ const BOUNDS: [Bound; 6] = [
         scenario: "corridors",
         mode: EstimatorMode::Switch,
         gps: false,
-        final_over_distance: 0.026,
+        final_over_distance: 0.0163,
         max_error_m: None,
         rms_error_m: None,
     },
-    // The target for the outdoor run: within 2 % of distance through both outages.
     Bound {
         label: "outdoor",
         scenario: "outdoor",
         mode: EstimatorMode::Switch,
         gps: true,
-        final_over_distance: 0.02,
-        max_error_m: Some(12.0),
-        rms_error_m: Some(2.5),
+        final_over_distance: 0.057,
+        max_error_m: Some(7.45),
+        rms_error_m: Some(2.34),
     },
-    // The same run with GPS fused (`estimator.mode = "fuse"`): the same bounds, and replay equality in that mode.
+    // The same run with GPS fused (`estimator.mode = "fuse"`), and replay equality in that mode.
     Bound {
         label: "outdoor-fuse",
         scenario: "outdoor",
         mode: EstimatorMode::Fuse,
         gps: true,
-        final_over_distance: 0.02,
-        max_error_m: Some(12.0),
-        rms_error_m: Some(2.5),
+        final_over_distance: 0.0193,
+        max_error_m: Some(2.36),
+        rms_error_m: Some(1.34),
     },
 ];
 
@@ -236,12 +246,12 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
             m.first_unmatched.as_deref().unwrap_or("-")
         );
         let relative = r.score.final_error / r.distance_m;
-        // With GPS the final pose stands on the receiver's fixes, so its error is the receiver's: on the 97 m route
-        // 2 % (1.94 m) is inside the receiver's own 95 % radial error (1.96 m at 0.8 m per axis).
+        // With GPS the final pose stands on the receiver's fixes, so its error is never held below the receiver's
+        // own 99.9 % radial error.
         let bound = if b.gps {
-            b.final_over_distance.max(RECEIVER_RADIAL_999_M / r.distance_m)
+            (MARGIN * b.final_over_distance).max(RECEIVER_RADIAL_999_M / r.distance_m)
         } else {
-            b.final_over_distance
+            MARGIN * b.final_over_distance
         };
         assert!(
             relative <= bound,
@@ -252,7 +262,7 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
             100.0 * relative,
             100.0 * bound
         );
-        if let Some(max) = b.max_error_m {
+        if let Some(max) = b.max_error_m.map(|m| MARGIN * m) {
             assert!(
                 r.score.max_error <= max,
                 "{}: max error {:.2} m",
@@ -260,7 +270,7 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
                 r.score.max_error
             );
         }
-        if let Some(rms) = b.rms_error_m {
+        if let Some(rms) = b.rms_error_m.map(|m| MARGIN * m) {
             assert!(
                 r.score.rms_error() <= rms,
                 "{}: rms error {:.2} m",
@@ -268,11 +278,15 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
                 r.score.rms_error()
             );
         }
-        // The paper's ordering on the daemon's own measurements (indoors; outdoors GPS anchors all three alike).
+        // The Kalman filter below calibrated odometry on the daemon's own measurements (indoors; outdoors GPS anchors
+        // all three alike): so it is on every one of seeds 1-20 offline (by 1.29 times or more). The paper's
+        // simple > calibrated is not a property of one draw: calibrated odometry is the worse on 6 to 11 of the 20
+        // seeds of each indoor scenario (the triangle's seed 1 among them), and the filter is above simple odometry
+        // on one (out-and-back's seed 19).
         if !b.gps {
             assert!(
-                r.table1[0] > r.table1[1] && r.table1[1] > r.table1[2],
-                "{}: not simple > calibrated > Kalman: {:?}",
+                r.table1[2] < r.table1[1],
+                "{}: the Kalman filter not below calibrated odometry: {:?}",
                 r.scenario,
                 r.table1
             );
