@@ -1,8 +1,14 @@
 //! `locd calibrate alpha|beta|gyro-bias FILE`: the calibration fits on data files (docs/calibration.md), printed
-//! with their quality and as the config lines to paste into `[estimator.odometry]`.
+//! with their quality and as the config lines to paste into `[estimator.odometry]`; `locd calibrate beta
+//! --from-recording REC --config CONFIG`: the effective axle the estimator learns from the gyro while turning, over
+//! a daemon recording.
 
 use super::output;
 use crate::calibration::{fit_alpha, fit_beta, fit_gyro_bias, parse_gyro_samples, parse_speed_pairs, parse_turn_pairs};
+use crate::config::Config;
+use crate::fusion::{EffectiveAxleStatus, Estimator};
+use crate::offline::replay::recorded_measurements;
+use crate::recorder::sequence::{open_sequence, recording_files};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 
@@ -16,9 +22,19 @@ pub struct Args {
 pub enum What {
     /// Encoder vs tachometer speeds (wheels in the air) -> alpha per wheel pair.
     Alpha { file: PathBuf },
-    /// Encoder-predicted vs measured turn angles -> beta.
+    /// Encoder-predicted vs measured turn angles -> beta; or, with --from-recording, beta learned from the gyro
+    /// while turning over a daemon recording.
     Beta {
-        file: PathBuf,
+        #[arg(required_unless_present = "from_recording", conflicts_with = "from_recording")]
+        file: Option<PathBuf>,
+        /// A daemon recording (`locd run --record`: files or directories, one run) to learn beta from: the
+        /// estimator replays it and reports the effective axle it learned from the gyro's turns.
+        #[arg(long, value_name = "RECORDING", requires = "config", num_args = 1..)]
+        from_recording: Vec<PathBuf>,
+        /// The daemon config the recording was made with (its devices decode the recording; its alpha and axle
+        /// length are what the printed beta is relative to).
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// The predicted angles were computed from encoder speeds already multiplied by this alpha (default 1: raw
         /// encoder speeds, as the robot's own odometry reports them).
         #[arg(long, default_value_t = 1.0)]
@@ -60,7 +76,31 @@ pub fn report(what: &What) -> anyhow::Result<String> {
             );
             s
         }
-        What::Beta { file, prediction_alpha } => {
+        What::Beta {
+            from_recording,
+            config: Some(config),
+            ..
+        } if !from_recording.is_empty() => {
+            let learned = learn_beta(from_recording, config)?;
+            let shown: Vec<String> = from_recording.iter().map(|p| p.display().to_string()).collect();
+            if learned.turns == 0 {
+                anyhow::bail!(
+                    "{}: no turning spell the effective axle could be learned from (the gyro must be trusted and the \
+                     robot turn at [estimator.axle] min_turn_rate_deg_s or faster through min_spell_turn_deg)",
+                    shown.join(" ")
+                );
+            }
+            format!(
+                "# beta = {:.5} +- {:.5} (1-sigma) learned from the gyro over {} turning spells ({} refused as slip), \
+                 effective axle {:.4} m\n[estimator.odometry]\nbeta = {:.6}\n",
+                learned.beta, learned.beta_sigma, learned.turns, learned.rejected, learned.axle_m, learned.beta
+            )
+        }
+        What::Beta {
+            file: Some(file),
+            prediction_alpha,
+            ..
+        } => {
             if !(prediction_alpha.is_finite() && *prediction_alpha > 0.0) {
                 anyhow::bail!("--prediction-alpha must be > 0");
             }
@@ -72,6 +112,7 @@ pub fn report(what: &What) -> anyhow::Result<String> {
                 fit.n, fit.factor, fit.residual_rms
             )
         }
+        What::Beta { .. } => anyhow::bail!("calibrate beta needs a turns FILE, or --from-recording with --config"),
         What::GyroBias { file } => {
             let samples = parse_gyro_samples(&read(file)?).with_context(|| ctx(file))?;
             let b = fit_gyro_bias(&samples).with_context(|| ctx(file))?;
@@ -84,6 +125,20 @@ pub fn report(what: &What) -> anyhow::Result<String> {
             )
         }
     })
+}
+
+/// Replays a daemon recording through the estimator of its config, learning the effective axle on, and returns what
+/// it learned.
+fn learn_beta(recording: &[PathBuf], config: &Path) -> anyhow::Result<EffectiveAxleStatus> {
+    let config = Config::load(config)?;
+    let mut cfg = config.estimator.clone();
+    cfg.axle.learn = true;
+    let mut estimator = Estimator::new(cfg);
+    let shown: Vec<String> = recording.iter().map(|p| p.display().to_string()).collect();
+    for m in recorded_measurements(&config, open_sequence(recording_files(recording)?)) {
+        estimator.handle(&m.with_context(|| shown.join(" "))?);
+    }
+    Ok(estimator.status().effective_axle)
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {

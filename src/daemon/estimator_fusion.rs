@@ -45,6 +45,7 @@ impl Fusion for EstimatorFusion {
         for (key, value) in [
             ("gyro_bias_status", serde_json::to_value(status.gyro_bias)),
             ("gps_status", serde_json::to_value(status.gps)),
+            ("effective_axle", serde_json::to_value(status.effective_axle)),
             ("rejected", serde_json::to_value(status.rejected)),
             ("saturated", serde_json::to_value(status.saturated)),
             ("late", serde_json::to_value(status.late)),

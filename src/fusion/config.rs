@@ -22,6 +22,9 @@ pub struct EstimatorConfig {
     pub gyro: GyroBiasConfig,
     pub gps: GpsSwitchConfig,
     pub pose_noise: PoseNoiseConfig,
+    /// The effective axle learned from the gyro while turning, used by the odometry fallback when the gyro is lost
+    /// (`fusion::effective_axle`).
+    pub axle: EffectiveAxleConfig,
     /// Geodetic origin and orientation of the local frame. Absent: taken from the first good fix, with the
     /// orientation aligned from the GPS track.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -207,6 +210,53 @@ impl Default for GyroBiasConfig {
     }
 }
 
+/// The effective axle learned online (`[estimator.axle]`): the gyro's turn against the wheels' speed difference
+/// over each turning spell observes alpha beta l; the odometry fallback uses it when the gyro is lost. The paper's
+/// filter keeps the configured `odometry.beta`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EffectiveAxleConfig {
+    /// Learn it at all. Default true.
+    pub learn: bool,
+    /// The odometry fallback (gyro lost or silent) takes its yaw rate from the learned axle instead of
+    /// `odometry.beta` once `min_turns` spells observed it. Default true.
+    pub use_in_fallback: bool,
+    /// A gyro sample belongs to a turning spell while its bias-corrected rate is at least this, deg/s, the wheels
+    /// move and a SIP is fresh. Default 10 (well above the wheels' slip on straights, 1.5 deg/s in the emulated
+    /// world, and the bias's uncertainty).
+    pub min_turn_rate_deg_s: f64,
+    /// A spell observes the axle only if the gyro turned at least this much over it, degrees. Default 20.
+    pub min_spell_turn_deg: f64,
+    /// A longer turn (spinning in place) is cut into spells of at most this long, seconds. Default 10.
+    pub max_spell_s: f64,
+    /// Relative 1-sigma of one spell's ratio from the turn's slip. Default 0.05 (the emulated world's turn slip,
+    /// 5 %; the paper's robot scattered about as much between its calibration turns).
+    pub turn_slip_sigma: f64,
+    /// Relative 1-sigma of the configured beta before any turn observed it. Default 0.2.
+    pub prior_sigma: f64,
+    /// A spell farther than this many combined sigmas from the estimate slipped unlike the usual (a spinning side, a
+    /// push) and is refused, counted. Default 4.
+    pub gate_sigmas: f64,
+    /// Spells needed before the fallback uses the learned axle. Default 3.
+    pub min_turns: u32,
+}
+
+impl Default for EffectiveAxleConfig {
+    fn default() -> Self {
+        EffectiveAxleConfig {
+            learn: true,
+            use_in_fallback: true,
+            min_turn_rate_deg_s: 10.0,
+            min_spell_turn_deg: 20.0,
+            max_spell_s: 10.0,
+            turn_slip_sigma: 0.05,
+            prior_sigma: 0.2,
+            gate_sigmas: 4.0,
+            min_turns: 3,
+        }
+    }
+}
+
 /// GPS switching in time (paper section 4.2) with hysteresis, gating and heading alignment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -379,6 +429,7 @@ impl Validate for EstimatorConfig {
         check.nested("gyro", &self.gyro);
         check.nested("gps", &self.gps);
         check.nested("pose_noise", &self.pose_noise);
+        check.nested("axle", &self.axle);
         if let Some(datum) = &self.datum {
             check.section("datum", |check| validate_datum(datum, check));
         }
@@ -470,6 +521,17 @@ impl Validate for GpsSwitchConfig {
         non_negative(check, "fuse_inflate_after_s", self.fuse_inflate_after_s);
         non_negative(check, "fuse_reset_min_s", self.fuse_reset_min_s);
         positive(check, "fuse_white_sigma_m", self.fuse_white_sigma_m);
+    }
+}
+
+impl Validate for EffectiveAxleConfig {
+    fn validate(&self, check: &mut Checker) {
+        positive(check, "min_turn_rate_deg_s", self.min_turn_rate_deg_s);
+        positive(check, "min_spell_turn_deg", self.min_spell_turn_deg);
+        positive(check, "max_spell_s", self.max_spell_s);
+        positive(check, "turn_slip_sigma", self.turn_slip_sigma);
+        positive(check, "prior_sigma", self.prior_sigma);
+        positive(check, "gate_sigmas", self.gate_sigmas);
     }
 }
 

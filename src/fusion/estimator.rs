@@ -20,6 +20,7 @@
 
 use super::config::{EstimatorConfig, EstimatorMode};
 use super::dead_reckoning::{CovariantPose, Step, StepHeading};
+use super::effective_axle::{EffectiveAxleEstimator, EffectiveAxleStatus};
 use super::fused_global::{FixOutcome, FusedGlobal, FusedStatus};
 use super::gps_switch::{DeadReckoningAt, GpsState, GpsStatus, GpsSwitch};
 use super::gyro_bias::{GyroBiasEstimator, GyroBiasStatus};
@@ -46,6 +47,8 @@ pub struct FilterState {
 pub struct EstimatorStatus {
     pub heading_source: HeadingSource,
     pub gyro_bias: GyroBiasStatus,
+    /// the effective axle learned while turning, for the odometry fallback
+    pub effective_axle: EffectiveAxleStatus,
     pub gps: GpsStatus,
     /// metres travelled since start
     pub distance: f64,
@@ -89,6 +92,7 @@ pub struct Estimator {
     model: PaperModel,
     filter: Option<LinearKalman<3>>,
     bias: GyroBiasEstimator,
+    axle: EffectiveAxleEstimator,
     gps: GpsSwitch,
     local: CovariantPose,
     /// time the pose was integrated to
@@ -125,6 +129,7 @@ impl Estimator {
             odometry,
             filter: None,
             bias: GyroBiasEstimator::new(&cfg.gyro),
+            axle: EffectiveAxleEstimator::new(&cfg.axle, odometry.alpha_l_mm(), odometry.beta_l_mm()),
             gps: GpsSwitch::new(&cfg.gps, &cfg.pose_noise, cfg.datum.as_ref()),
             local: CovariantPose::default(),
             t_pose: None,
@@ -188,7 +193,12 @@ impl Estimator {
             let (v, yaw, heading) = if still && self.cfg.odometry.zero_rate_when_still {
                 (0.0, 0.0, StepHeading::Still)
             } else {
-                (rates.v_total(), rates.yaw_rate, StepHeading::Odometry)
+                // The gyro lost (or not yet trusted): the axle it taught while turning, once it has, else beta.
+                let yaw = self
+                    .axle
+                    .fallback_gain()
+                    .map_or(rates.yaw_rate, |k| (rates.v_right - rates.v_left) * k);
+                (rates.v_total(), yaw, StepHeading::Odometry)
             };
             self.integrate_to(w.t, v, yaw, heading);
         }
@@ -212,7 +222,7 @@ impl Estimator {
             self.bias
                 .on_moving_sample(g.t, g.rate, held.rates.yaw_rate.to_degrees());
         }
-        self.last_gyro = Some(g.t);
+        let previous_gyro = self.last_gyro.replace(g.t);
         self.refresh_heading_source(g.t);
         if self.heading_source != HeadingSource::Gyro {
             return;
@@ -223,6 +233,16 @@ impl Estimator {
             v_right: 0.0,
             yaw_rate: 0.0,
         });
+        let wheels_fresh = self.wheels.is_some_and(|h| g.t - h.t <= self.cfg.gyro.wheels_timeout_s);
+        // Learning the axle only reads the gyro and the wheels: nothing below depends on it.
+        self.axle.on_sample(
+            g.t,
+            (g.rate - bias).to_radians(),
+            held.v_right - held.v_left,
+            previous_gyro.map_or(0.0, |t0| (g.t - t0).clamp(0.0, self.cfg.gyro.timeout_s)),
+            self.bias_var_rad(),
+            wheels_fresh && still == Some(false),
+        );
         let z = SVector::<f64, 3>::new(held.v_left, held.v_right, (g.rate - bias).to_radians());
         let p0 = SMatrix::from_diagonal(&SVector::from(self.cfg.kalman.p0));
         let filter = self.filter.get_or_insert_with(|| {
@@ -243,7 +263,6 @@ impl Estimator {
             );
         }
         let x = filter.x;
-        let wheels_fresh = self.wheels.is_some_and(|h| g.t - h.t <= self.cfg.gyro.wheels_timeout_s);
         let (v, yaw, heading) = if still == Some(true) && self.cfg.odometry.zero_rate_when_still {
             (0.0, 0.0, StepHeading::Still)
         } else {
@@ -510,6 +529,7 @@ impl Estimator {
         EstimatorStatus {
             heading_source: self.heading_source,
             gyro_bias: self.bias.status(),
+            effective_axle: self.axle.status(),
             gps: self.gps.status(),
             distance: self.distance,
             measurements: self.measurements,

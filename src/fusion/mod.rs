@@ -4,6 +4,7 @@
 
 pub mod config;
 pub mod dead_reckoning;
+pub mod effective_axle;
 pub mod estimator;
 pub mod fused_global;
 pub mod gps_switch;
@@ -14,6 +15,7 @@ pub mod odometry;
 pub mod rest_correction;
 
 pub use config::{EstimatorConfig, EstimatorMode};
+pub use effective_axle::EffectiveAxleStatus;
 pub use estimator::{Estimator, EstimatorStatus, FilterState};
 pub use fused_global::FusedStatus;
 pub use gps_switch::{GpsState, GpsStatus};

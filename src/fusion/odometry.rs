@@ -49,6 +49,11 @@ impl CalibratedOdometry {
         0.5 * (self.alpha_left + self.alpha_right) * self.beta * self.axle_mm
     }
 
+    /// alpha l, mm (mean alpha): the effective axle is beta times this.
+    pub fn alpha_l_mm(&self) -> f64 {
+        0.5 * (self.alpha_left + self.alpha_right) * self.axle_mm
+    }
+
     /// Applies alpha to raw encoder speeds (mm/s), and equation 6 for the yaw rate. With equal alphas the yaw rate
     /// is exactly the paper's (vR_enc - vL_enc) / (beta l).
     pub fn rates(&self, left_mm_s: f64, right_mm_s: f64) -> WheelRates {

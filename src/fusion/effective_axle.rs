@@ -1,0 +1,270 @@
+//! The effective axle (the paper's beta times the nominal axle) learned online from the gyro while the robot turns.
+//!
+//! Equation 6 says the yaw rate is (vR - vL) / B, with B = alpha beta l on calibrated speeds. While the gyro is
+//! trusted and the robot turns, the gyro's bias-corrected turn G over a spell and the wheels' speed difference
+//! integrated over the same spell, D = sum (vR - vL) dt, observe k = 1 / B as G / D. One spell is one observation,
+//! not one sample per gyro reading: what leaves G / D off the chassis's k is the turn's slip, which stays correlated
+//! over a turn (the gyro's own noise, 0.06 deg/s, averages out within a spell), so counting samples would claim an
+//! accuracy the data do not have. The observations are combined as a scalar Kalman filter on k, starting from the
+//! configured beta, with each spell's variance
+//!
+//!   var(k_obs) = (turn_slip_sigma k)^2 + var(bias) T^2 / D^2,
+//!
+//! the second term being a bias error held over the spell's T seconds, which turns G by bias T.
+//!
+//! Slip spells. A skid-steer robot's turn slip is a property of the chassis on its floor, and the effective axle is
+//! exactly that; but a spell where one side spins (a loose patch, a wheel off the ground) or the robot is pushed
+//! gives a ratio that says nothing about the chassis. Such a spell lies far outside what the usual slip makes: an
+//! observation farther than `gate_sigmas` combined sigmas from the estimate is not used and is counted. A spell
+//! whose wheels turn the other way from the gyro is always refused.
+//!
+//! What it is for: the odometry fallback when the gyro is lost uses the learned k instead of the configured beta
+//! (once `min_turns` spells observed it); the paper's filter keeps the configured beta, so with the gyro present
+//! nothing the estimator streams changes.
+
+use super::config::EffectiveAxleConfig;
+use serde::Serialize;
+
+/// What the estimator reports about the learned effective axle (STATUS `effective_axle`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct EffectiveAxleStatus {
+    /// The learned beta in the paper's definition (on encoder speeds), what `[estimator.odometry] beta` means.
+    pub beta: f64,
+    /// Its 1-sigma.
+    pub beta_sigma: f64,
+    /// The learned effective axle alpha beta l, metres (the divisor of equation 6 for calibrated speeds).
+    pub axle_m: f64,
+    /// Turning spells that observed it.
+    pub turns: u32,
+    /// Spells refused: outside the gate (slip unlike the usual) or wheels turning against the gyro.
+    pub rejected: u32,
+    /// Whether the odometry fallback uses it (enough turns, `axle.use_in_fallback`).
+    pub in_use: bool,
+}
+
+/// A turning spell being integrated.
+#[derive(Clone, Copy, Debug)]
+struct TurnSpell {
+    start: f64,
+    /// the gyro's bias-corrected turn, rad
+    turn: f64,
+    /// (vR - vL) dt summed, mm
+    wheels: f64,
+    /// sign of the turn
+    sign: f64,
+}
+
+/// The online estimate of k = 1 / B, rad per mm of wheel-speed difference integrated.
+#[derive(Clone, Debug)]
+pub struct EffectiveAxleEstimator {
+    cfg: EffectiveAxleConfig,
+    /// alpha l, mm: B = alpha beta l, so beta = 1 / (k alpha l)
+    alpha_l_mm: f64,
+    k: f64,
+    var: f64,
+    spell: Option<TurnSpell>,
+    turns: u32,
+    rejected: u32,
+}
+
+impl EffectiveAxleEstimator {
+    /// Starts at the configured effective axle `beta_l_mm` (alpha beta l), with `prior_sigma` relative 1-sigma.
+    pub fn new(cfg: &EffectiveAxleConfig, alpha_l_mm: f64, beta_l_mm: f64) -> Self {
+        let k = 1.0 / beta_l_mm;
+        EffectiveAxleEstimator {
+            cfg: cfg.clone(),
+            alpha_l_mm,
+            k,
+            var: (cfg.prior_sigma * k).powi(2),
+            spell: None,
+            turns: 0,
+            rejected: 0,
+        }
+    }
+
+    /// One trusted gyro sample while the wheels move: the bias-corrected rate (rad/s), the held wheels' vR - vL
+    /// (calibrated, mm/s), the interval it covers (s) and the bias's variance ((rad/s)^2). `moving` false (a stop,
+    /// a stale SIP, the gyro untrusted) ends any spell.
+    pub fn on_sample(&mut self, t: f64, rate: f64, speed_difference: f64, dt: f64, bias_var: f64, moving: bool) {
+        if !self.cfg.learn {
+            return;
+        }
+        let turning = moving && rate.abs() >= self.cfg.min_turn_rate_deg_s.to_radians();
+        let same_turn = self
+            .spell
+            .is_some_and(|s| turning && s.sign == rate.signum() && t - s.start < self.cfg.max_spell_s);
+        if !same_turn {
+            self.end_spell(t, bias_var);
+        }
+        if turning {
+            let spell = self.spell.get_or_insert(TurnSpell {
+                start: t,
+                turn: 0.0,
+                wheels: 0.0,
+                sign: rate.signum(),
+            });
+            spell.turn += rate * dt;
+            spell.wheels += speed_difference * dt;
+        }
+    }
+
+    fn end_spell(&mut self, t: f64, bias_var: f64) {
+        let Some(spell) = self.spell.take() else { return };
+        if spell.turn.abs() < self.cfg.min_spell_turn_deg.to_radians() {
+            return;
+        }
+        if spell.wheels * spell.turn <= 0.0 {
+            self.rejected += 1;
+            tracing::debug!(
+                turn_deg = spell.turn.to_degrees(),
+                wheels_mm = spell.wheels,
+                "turn with the wheels against the gyro; not used for the effective axle"
+            );
+            return;
+        }
+        let z = spell.turn / spell.wheels;
+        let held = (t - spell.start).max(0.0);
+        let r = (self.cfg.turn_slip_sigma * self.k).powi(2) + bias_var * held * held / (spell.wheels * spell.wheels);
+        let innovation = z - self.k;
+        if innovation * innovation > self.cfg.gate_sigmas.powi(2) * (self.var + r) {
+            self.rejected += 1;
+            tracing::debug!(
+                observed_beta = self.beta_of(z),
+                beta = self.beta_of(self.k),
+                "turn slipping unlike the usual; not used for the effective axle"
+            );
+            return;
+        }
+        let gain = self.var / (self.var + r);
+        self.k += gain * innovation;
+        self.var *= 1.0 - gain;
+        self.turns += 1;
+        tracing::debug!(
+            observed_beta = self.beta_of(z),
+            beta = self.beta_of(self.k),
+            turns = self.turns,
+            "effective axle observed on a turn"
+        );
+    }
+
+    fn beta_of(&self, k: f64) -> f64 {
+        1.0 / (k * self.alpha_l_mm)
+    }
+
+    /// The learned yaw rate per mm/s of vR - vL (rad/mm) once `min_turns` spells observed it and the fallback is
+    /// to use it.
+    pub fn fallback_gain(&self) -> Option<f64> {
+        (self.cfg.use_in_fallback && self.turns >= self.cfg.min_turns).then_some(self.k)
+    }
+
+    pub fn status(&self) -> EffectiveAxleStatus {
+        let beta = self.beta_of(self.k);
+        EffectiveAxleStatus {
+            beta,
+            // beta = 1 / (k alpha l): d beta / d k = -beta / k
+            beta_sigma: beta * self.var.sqrt() / self.k,
+            axle_m: 1e-3 / self.k,
+            turns: self.turns,
+            rejected: self.rejected,
+            in_use: self.fallback_gain().is_some(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    const ALPHA_L: f64 = 600.0;
+
+    /// Turns of 45 to 180 degrees at 30 deg/s, each with its own slip (relative, `slip` 1-sigma) against the
+    /// chassis's true effective axle, 100 Hz samples with 0.06 deg/s gyro noise, straights between them.
+    fn learn(true_beta: f64, slip: f64, turns: usize, seed: u64) -> EffectiveAxleEstimator {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let slip_of = Normal::new(0.0, slip).unwrap();
+        let noise = Normal::new(0.0, 0.06f64.to_radians()).unwrap();
+        let cfg = EffectiveAxleConfig::default();
+        let mut est = EffectiveAxleEstimator::new(&cfg, ALPHA_L, ALPHA_L);
+        let (dt, mut t) = (0.01, 0.0);
+        for i in 0..turns {
+            let rate = 30f64.to_radians() * if i % 2 == 0 { 1.0 } else { -1.0 };
+            let angle = (45.0 + 135.0 * (i % 4) as f64 / 3.0).to_radians();
+            // The wheels report the turn the chassis's effective axle gives, off by this turn's slip.
+            let difference = rate * true_beta * ALPHA_L * (1.0 + slip_of.sample(&mut rng));
+            for _ in 0..(angle / rate.abs() / dt) as usize {
+                est.on_sample(t, rate + noise.sample(&mut rng), difference, dt, 1e-8, true);
+                t += dt;
+            }
+            for _ in 0..300 {
+                est.on_sample(t, noise.sample(&mut rng), 0.0, dt, 1e-8, true);
+                t += dt;
+            }
+        }
+        est
+    }
+
+    #[test]
+    fn a_known_axle_is_recovered_within_its_reported_uncertainty() {
+        // beta 1.2 against a configured 1, over seeds 1-20: the error within 3 reported sigmas on every seed, and
+        // the reported sigma consistent with the spread of the errors (their rms within a factor of 2 of it).
+        let true_beta = 1.2;
+        let mut sum_sq = 0.0;
+        let mut sigma = 0.0;
+        for seed in 1..=20 {
+            let s = learn(true_beta, 0.05, 20, seed).status();
+            // A 4-sigma slip is refused as the gate means to (seed 9 draws one, a 21 % slip).
+            assert!(s.turns + s.rejected == 20 && s.rejected <= 1, "seed {seed}: {s:?}");
+            assert!(s.in_use);
+            assert!((s.beta - true_beta).abs() < 3.0 * s.beta_sigma, "seed {seed}: {s:?}");
+            assert!(s.beta_sigma < 0.02 && s.beta_sigma > 0.005, "seed {seed}: {s:?}");
+            sum_sq += (s.beta - true_beta).powi(2);
+            sigma = s.beta_sigma;
+        }
+        let rms = (sum_sq / 20.0).sqrt();
+        assert!(
+            rms < 2.0 * sigma && rms > 0.5 * sigma,
+            "rms {rms} against sigma {sigma}"
+        );
+    }
+
+    #[test]
+    fn a_spinning_wheel_spell_is_refused_and_counted() {
+        let mut est = learn(1.1, 0.02, 10, 3);
+        let before = est.status();
+        // One side spins: the wheels report three times the turn the gyro sees.
+        let (dt, rate) = (0.01, 30f64.to_radians());
+        let t0 = 1000.0;
+        for i in 0..300 {
+            est.on_sample(t0 + i as f64 * dt, rate, 3.0 * rate * 1.1 * ALPHA_L, dt, 1e-8, true);
+        }
+        est.on_sample(t0 + 3.0, 0.0, 0.0, dt, 1e-8, true);
+        // And one whose wheels turn the other way.
+        for i in 0..300 {
+            est.on_sample(t0 + 10.0 + i as f64 * dt, rate, -rate * 1.1 * ALPHA_L, dt, 1e-8, true);
+        }
+        est.on_sample(t0 + 13.0, 0.0, 0.0, dt, 1e-8, false);
+        let after = est.status();
+        assert_eq!(after.rejected, before.rejected + 2);
+        assert_eq!(after.turns, before.turns);
+        assert_eq!(after.beta, before.beta);
+    }
+
+    #[test]
+    fn nothing_is_learned_below_the_turn_rate_or_before_min_turns() {
+        let cfg = EffectiveAxleConfig::default();
+        let mut est = EffectiveAxleEstimator::new(&cfg, ALPHA_L, ALPHA_L);
+        let rate = (cfg.min_turn_rate_deg_s * 0.9).to_radians();
+        for i in 0..2000 {
+            est.on_sample(i as f64 * 0.01, rate, rate * 1.3 * ALPHA_L, 0.01, 0.0, true);
+        }
+        est.on_sample(20.0, 0.0, 0.0, 0.01, 0.0, true);
+        assert_eq!(est.status().turns, 0);
+        assert_eq!(est.status().beta, 1.0);
+        assert!(est.fallback_gain().is_none());
+        let est = learn(1.2, 0.05, cfg.min_turns as usize - 1, 1);
+        assert!(est.fallback_gain().is_none());
+        assert!(!est.status().in_use);
+    }
+}
