@@ -4,6 +4,7 @@
 mod accuracy;
 mod calibrate;
 mod capture;
+mod effective_axle;
 mod eval_cli;
 mod filter;
 mod golden;
