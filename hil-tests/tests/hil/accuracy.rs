@@ -163,6 +163,49 @@ struct ReplayMatch {
     first_unmatched: Option<String>,
 }
 
+/// What `locd calibrate beta --from-recording` printed.
+#[derive(Debug)]
+struct LearnedBeta {
+    beta: f64,
+    sigma: f64,
+    turns: u32,
+}
+
+/// `locd calibrate beta --from-recording` on a daemon recording: None when it learned nothing (no turn).
+fn learned_beta(config: &Path, recording: &Path) -> Option<LearnedBeta> {
+    let out = Command::new(LOCD)
+        .args(["calibrate", "beta", "--config"])
+        .arg(config)
+        .arg("--from-recording")
+        .arg(recording)
+        .output()
+        .expect("locd calibrate runs");
+    let text = String::from_utf8(out.stdout).unwrap();
+    if !out.status.success() {
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("no turning spell"), "locd calibrate beta: {stderr}");
+        return None;
+    }
+    // "# beta = 1.10512 +- 0.02291 (1-sigma) learned from the gyro over 6 turning spells ..."
+    let line = text.lines().next().unwrap_or_default();
+    let words: Vec<&str> = line.split_whitespace().collect();
+    let number = |after: &str| -> f64 {
+        let i = words
+            .iter()
+            .position(|w| *w == after)
+            .unwrap_or_else(|| panic!("{after} in {text}"));
+        words[i + 1].parse().unwrap()
+    };
+    let turns = words[words.iter().position(|w| *w == "over").unwrap() + 1]
+        .parse()
+        .unwrap();
+    Some(LearnedBeta {
+        beta: number("="),
+        sigma: number("+-"),
+        turns,
+    })
+}
+
 /// Everything one run measured.
 struct RunReport {
     scenario: &'static str,
@@ -180,6 +223,10 @@ struct RunReport {
     worst_at: f64,
     outages: Vec<Outage>,
     replay: ReplayMatch,
+    /// `locd calibrate beta --from-recording` on the daemon's recording, and the world's true beta relative to the
+    /// config's alpha and axle length.
+    learned_beta: Option<LearnedBeta>,
+    true_beta: f64,
     /// Daemon clock to world clock, seconds.
     offset_s: f64,
     daemon_cpu_s: f64,
@@ -283,6 +330,21 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
         // simple > calibrated is not a property of one draw: calibrated odometry is the worse on 6 to 11 of the 20
         // seeds of each indoor scenario (the triangle's seed 1 among them), and the filter is above simple odometry
         // on one (out-and-back's seed 19).
+        // Indoors the robot turns through 450 degrees or more: the beta the estimator learned from the gyro on the
+        // daemon's own recording is the world's within 3 of its reported sigmas (offline, seeds 1-20 of six turns:
+        // within 2.7).
+        if !b.gps {
+            let learned = r
+                .learned_beta
+                .as_ref()
+                .unwrap_or_else(|| panic!("{}: no beta learned", r.scenario));
+            assert!(
+                learned.turns >= 3 && (learned.beta - r.true_beta).abs() < 3.0 * learned.sigma,
+                "{}: learned {learned:?}, the world's {:.5}",
+                r.scenario,
+                r.true_beta
+            );
+        }
         if !b.gps {
             assert!(
                 r.table1[2] < r.table1[1],
@@ -359,6 +421,12 @@ fn print_report(r: &RunReport) {
         r.wall_s,
         r.offset_s,
     );
+    if let Some(learned) = &r.learned_beta {
+        eprintln!(
+            "accuracy: {}: beta learned from the gyro on the recording {:.5} +- {:.5} over {} turns, the world's {:.5}",
+            r.scenario, learned.beta, learned.sigma, learned.turns, r.true_beta
+        );
+    }
     if r.on_gps.samples > 0 {
         eprintln!(
             "accuracy: {}: largest error at {:.1} s; on GPS {} poses, max error {:.3} m, rms {:.3} m; dead \
@@ -523,6 +591,10 @@ fn run_scenario(bound: &Bound, scratch: &Scratch) -> RunReport {
     let outages = outages(&measured, &truth, offset_s);
     let replay = compare_with_replay(&config, &recording, &streamed);
     let offline = score_recording(&config, &recording, &truth, offset_s);
+    let learned_beta = learned_beta(&config, &recording);
+    let odometry = Config::load(&config).unwrap().estimator.odometry;
+    let true_beta = scenario.robot.effective_axle_m()
+        / (0.5 * (odometry.alpha_left + odometry.alpha_right) * odometry.axle_length_m);
 
     RunReport {
         scenario: name,
@@ -535,6 +607,8 @@ fn run_scenario(bound: &Bound, scratch: &Scratch) -> RunReport {
         worst_at: worst.0,
         outages,
         replay,
+        learned_beta,
+        true_beta,
         offset_s,
         daemon_cpu_s,
         wall_s: started.elapsed().as_secs_f64(),
