@@ -232,6 +232,10 @@ pub struct EffectiveAxleConfig {
     /// Relative 1-sigma of one spell's ratio from the turn's slip. Default 0.05 (the emulated world's turn slip,
     /// 5 %; the paper's robot scattered about as much between its calibration turns).
     pub turn_slip_sigma: f64,
+    /// Relative 1-sigma of each side's own slip, correlated over longer than a turn: it errs the speed difference by
+    /// this times each side's speed, which on an arc (both sides rolling forward) is most of the error. Default
+    /// 0.035 (the emulated world's per-side slip).
+    pub side_slip_sigma: f64,
     /// Relative 1-sigma of the configured beta before any turn observed it. Default 0.2.
     pub prior_sigma: f64,
     /// A spell farther than this many combined sigmas from the estimate slipped unlike the usual (a spinning side, a
@@ -250,6 +254,7 @@ impl Default for EffectiveAxleConfig {
             min_spell_turn_deg: 20.0,
             max_spell_s: 10.0,
             turn_slip_sigma: 0.05,
+            side_slip_sigma: 0.035,
             prior_sigma: 0.2,
             gate_sigmas: 4.0,
             min_turns: 3,
@@ -530,6 +535,7 @@ impl Validate for EffectiveAxleConfig {
         positive(check, "min_spell_turn_deg", self.min_spell_turn_deg);
         positive(check, "max_spell_s", self.max_spell_s);
         positive(check, "turn_slip_sigma", self.turn_slip_sigma);
+        positive(check, "side_slip_sigma", self.side_slip_sigma);
         positive(check, "prior_sigma", self.prior_sigma);
         positive(check, "gate_sigmas", self.gate_sigmas);
     }

@@ -8,9 +8,13 @@
 //! accuracy the data do not have. The observations are combined as a scalar Kalman filter on k, starting from the
 //! configured beta, with each spell's variance
 //!
-//!   var(k_obs) = (turn_slip_sigma k)^2 + var(bias) T^2 / D^2,
+//!   var(k_obs) = k^2 (turn_slip_sigma^2 + side_slip_sigma^2 (L^2 + R^2) / D^2) + var(bias) T^2 / D^2,
 //!
-//! the second term being a bias error held over the spell's T seconds, which turns G by bias T.
+//! L and R being each side's speed integrated over the spell. The first term is the turn's own slip (the chassis
+//! skids more or less through this turn than on average); the second each side's slip, correlated over longer than a
+//! turn, which puts side_slip L and side_slip R of error into D: small against D when turning in place (L = -R =
+//! D / 2), but on an arc, where both sides roll forward and D is their small difference, the larger part; the third a
+//! bias error held over the spell's T seconds, which turns G by bias T.
 //!
 //! Slip spells. A skid-steer robot's turn slip is a property of the chassis on its floor, and the effective axle is
 //! exactly that; but a spell where one side spins (a loose patch, a wheel off the ground) or the robot is pushed
@@ -50,6 +54,9 @@ struct TurnSpell {
     turn: f64,
     /// (vR - vL) dt summed, mm
     wheels: f64,
+    /// vL dt and vR dt summed, mm
+    left: f64,
+    right: f64,
     /// sign of the turn
     sign: f64,
 }
@@ -82,10 +89,10 @@ impl EffectiveAxleEstimator {
         }
     }
 
-    /// One trusted gyro sample while the wheels move: the bias-corrected rate (rad/s), the held wheels' vR - vL
-    /// (calibrated, mm/s), the interval it covers (s) and the bias's variance ((rad/s)^2). `moving` false (a stop,
-    /// a stale SIP, the gyro untrusted) ends any spell.
-    pub fn on_sample(&mut self, t: f64, rate: f64, speed_difference: f64, dt: f64, bias_var: f64, moving: bool) {
+    /// One trusted gyro sample while the wheels move: the bias-corrected rate (rad/s), the held wheels' calibrated
+    /// speeds (vL, vR, mm/s), the interval it covers (s) and the bias's variance ((rad/s)^2). `moving` false (a
+    /// stop, a stale SIP, the gyro untrusted) ends any spell.
+    pub fn on_sample(&mut self, t: f64, rate: f64, wheels: (f64, f64), dt: f64, bias_var: f64, moving: bool) {
         if !self.cfg.learn {
             return;
         }
@@ -101,10 +108,15 @@ impl EffectiveAxleEstimator {
                 start: t,
                 turn: 0.0,
                 wheels: 0.0,
+                left: 0.0,
+                right: 0.0,
                 sign: rate.signum(),
             });
+            let (v_left, v_right) = wheels;
             spell.turn += rate * dt;
-            spell.wheels += speed_difference * dt;
+            spell.wheels += (v_right - v_left) * dt;
+            spell.left += v_left * dt;
+            spell.right += v_right * dt;
         }
     }
 
@@ -124,7 +136,10 @@ impl EffectiveAxleEstimator {
         }
         let z = spell.turn / spell.wheels;
         let held = (t - spell.start).max(0.0);
-        let r = (self.cfg.turn_slip_sigma * self.k).powi(2) + bias_var * held * held / (spell.wheels * spell.wheels);
+        let d2 = spell.wheels * spell.wheels;
+        let sides = (spell.left * spell.left + spell.right * spell.right) / d2;
+        let r = self.k * self.k * (self.cfg.turn_slip_sigma.powi(2) + self.cfg.side_slip_sigma.powi(2) * sides)
+            + bias_var * held * held / d2;
         let innovation = z - self.k;
         if innovation * innovation > self.cfg.gate_sigmas.powi(2) * (self.var + r) {
             self.rejected += 1;
@@ -185,20 +200,24 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
         let slip_of = Normal::new(0.0, slip).unwrap();
         let noise = Normal::new(0.0, 0.06f64.to_radians()).unwrap();
-        let cfg = EffectiveAxleConfig::default();
+        // The turns' slip is all this test draws: the sides' own slip is left out of the reported sigma.
+        let cfg = EffectiveAxleConfig {
+            side_slip_sigma: 1e-9,
+            ..EffectiveAxleConfig::default()
+        };
         let mut est = EffectiveAxleEstimator::new(&cfg, ALPHA_L, ALPHA_L);
         let (dt, mut t) = (0.01, 0.0);
         for i in 0..turns {
             let rate = 30f64.to_radians() * if i % 2 == 0 { 1.0 } else { -1.0 };
             let angle = (45.0 + 135.0 * (i % 4) as f64 / 3.0).to_radians();
             // The wheels report the turn the chassis's effective axle gives, off by this turn's slip.
-            let difference = rate * true_beta * ALPHA_L * (1.0 + slip_of.sample(&mut rng));
+            let half = 0.5 * rate * true_beta * ALPHA_L * (1.0 + slip_of.sample(&mut rng));
             for _ in 0..(angle / rate.abs() / dt) as usize {
-                est.on_sample(t, rate + noise.sample(&mut rng), difference, dt, 1e-8, true);
+                est.on_sample(t, rate + noise.sample(&mut rng), (-half, half), dt, 1e-8, true);
                 t += dt;
             }
             for _ in 0..300 {
-                est.on_sample(t, noise.sample(&mut rng), 0.0, dt, 1e-8, true);
+                est.on_sample(t, noise.sample(&mut rng), (300.0, 300.0), dt, 1e-8, true);
                 t += dt;
             }
         }
@@ -237,14 +256,16 @@ mod tests {
         let (dt, rate) = (0.01, 30f64.to_radians());
         let t0 = 1000.0;
         for i in 0..300 {
-            est.on_sample(t0 + i as f64 * dt, rate, 3.0 * rate * 1.1 * ALPHA_L, dt, 1e-8, true);
+            let half = 1.5 * rate * 1.1 * ALPHA_L;
+            est.on_sample(t0 + i as f64 * dt, rate, (-half, half), dt, 1e-8, true);
         }
-        est.on_sample(t0 + 3.0, 0.0, 0.0, dt, 1e-8, true);
+        est.on_sample(t0 + 3.0, 0.0, (0.0, 0.0), dt, 1e-8, true);
         // And one whose wheels turn the other way.
         for i in 0..300 {
-            est.on_sample(t0 + 10.0 + i as f64 * dt, rate, -rate * 1.1 * ALPHA_L, dt, 1e-8, true);
+            let half = 0.5 * rate * 1.1 * ALPHA_L;
+            est.on_sample(t0 + 10.0 + i as f64 * dt, rate, (half, -half), dt, 1e-8, true);
         }
-        est.on_sample(t0 + 13.0, 0.0, 0.0, dt, 1e-8, false);
+        est.on_sample(t0 + 13.0, 0.0, (0.0, 0.0), dt, 1e-8, false);
         let after = est.status();
         assert_eq!(after.rejected, before.rejected + 2);
         assert_eq!(after.turns, before.turns);
@@ -257,9 +278,10 @@ mod tests {
         let mut est = EffectiveAxleEstimator::new(&cfg, ALPHA_L, ALPHA_L);
         let rate = (cfg.min_turn_rate_deg_s * 0.9).to_radians();
         for i in 0..2000 {
-            est.on_sample(i as f64 * 0.01, rate, rate * 1.3 * ALPHA_L, 0.01, 0.0, true);
+            let half = 0.5 * rate * 1.3 * ALPHA_L;
+            est.on_sample(i as f64 * 0.01, rate, (-half, half), 0.01, 0.0, true);
         }
-        est.on_sample(20.0, 0.0, 0.0, 0.01, 0.0, true);
+        est.on_sample(20.0, 0.0, (0.0, 0.0), 0.01, 0.0, true);
         assert_eq!(est.status().turns, 0);
         assert_eq!(est.status().beta, 1.0);
         assert!(est.fallback_gain().is_none());

@@ -238,7 +238,7 @@ impl Estimator {
         self.axle.on_sample(
             g.t,
             (g.rate - bias).to_radians(),
-            held.v_right - held.v_left,
+            (held.v_left, held.v_right),
             previous_gyro.map_or(0.0, |t0| (g.t - t0).clamp(0.0, self.cfg.gyro.timeout_s)),
             self.bias_var_rad(),
             wheels_fresh && still == Some(false),

@@ -331,8 +331,8 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
         // seeds of each indoor scenario (the triangle's seed 1 among them), and the filter is above simple odometry
         // on one (out-and-back's seed 19).
         // Indoors the robot turns through 450 degrees or more: the beta the estimator learned from the gyro on the
-        // daemon's own recording is the world's within 3 of its reported sigmas (offline, seeds 1-20 of six turns:
-        // within 2.7).
+        // daemon's own recording is the world's within 3 of its reported sigmas (offline, seeds 1-20 of each indoor
+        // scenario: within 2.33; docs/estimator.md).
         if !b.gps {
             let learned = r
                 .learned_beta
