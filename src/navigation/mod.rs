@@ -17,6 +17,8 @@ pub mod waypoint;
 
 #[cfg(test)]
 mod closed_loop_tests;
+#[cfg(all(test, feature = "emulator"))]
+mod figure5_offline_tests;
 
 pub use avoidance::{AvoidanceState, DiscPose, SonarReading};
 pub use config::NavigationConfig;

@@ -1,0 +1,339 @@
+//! Figure 5 in a closed loop without ptys or clocks: the emulated figure5 world (the P2-AT's motor controller, wheel
+//! slip, its sonar ring against the buildings, the parked car and the crossing pedestrian, the QRS14 gyro, the
+//! receiver's error model with the towers' zones), the real estimator on its measurements (config/sim.toml's
+//! calibration and the scenario's datum, as the HIL test's daemon has them) and the navigator on the estimator's
+//! pose, driving the scenario's route A to B to A as fast as the CPU allows. What the HIL test
+//! (hil-tests/tests/hil/figure5_route.rs) measures through the daemon in nine minutes, this measures in seconds per
+//! seed, so both estimator modes can be compared over seeds 1 to 20. The daemon's pipes, lags and protocol
+//! conversions are not here; the HIL run is the check of those.
+//!
+//! `#[ignore]`d (a minute and more of CPU over the seeds): `cargo test -p locd --lib figure5_offline -- --ignored
+//! --nocapture`; `LOCD_FIGURE5_SEEDS=3,7` runs those seeds only.
+
+use super::avoidance::{DiscPose, SonarReading};
+use super::config::NavigationConfig;
+use super::navigator::{ControllerKind, NavEvent, NavInput, NavState, Navigator};
+use super::route::load_route;
+use super::waypoint::Waypoint;
+use crate::config::Config;
+use crate::fusion::{Estimator, EstimatorConfig, EstimatorMode};
+use crate::measurement::{GpsFix, GpsQuality, GyroRate, GyroSource, Measurement, WheelSpeeds};
+use crate::pose::PoseSource;
+use hil_tests::geo_frame::GpsZoneKind;
+use hil_tests::geodesy_ref::local_to_geodetic;
+use hil_tests::motor_control::DriveCommand;
+use hil_tests::scenario::Scenario;
+use hil_tests::sensors::encoders::wheel_speeds;
+use hil_tests::sensors::gps::{GpsErrorModel, GpsRegime};
+use hil_tests::sensors::gyro::GyroSensor;
+use hil_tests::sensors::sonar::SonarRing;
+use hil_tests::world::World;
+use p2os::model::P2AT_SONAR;
+use std::path::Path;
+
+/// The world's step, seconds.
+const STEP_S: f64 = 0.001;
+/// The longest run: 250 m at 0.4 m/s, the turns, two bypasses and the waits.
+const RUN_LIMIT_S: f64 = 1200.0;
+
+fn stream_seed(seed: u64, stream: u64) -> u64 {
+    seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
+fn estimator_config(scenario: &Scenario, mode: EstimatorMode) -> EstimatorConfig {
+    let sim = Config::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/config/sim.toml"))).unwrap();
+    let mut cfg = sim.estimator;
+    cfg.datum = Some(scenario.datum.with_known_bearing());
+    cfg.mode = mode;
+    cfg
+}
+
+/// One seed's run, scored by the world's truth.
+#[derive(Debug)]
+pub struct Figure5Run {
+    pub seed: u64,
+    pub completed: bool,
+    pub end: String,
+    /// Each arrival's label and its distance from the waypoint by the truth, metres.
+    pub arrivals: Vec<(String, f64)>,
+    pub collisions: Vec<String>,
+    pub min_person_clearance_m: f64,
+    /// Seconds from the truth's entering the shadow (outage or degraded mouths) to the switch to dead reckoning.
+    pub to_dead_reckoning_s: Vec<f64>,
+    /// Seconds from the truth's leaving the shadow to the switch back to GPS.
+    pub back_to_gps_s: Vec<f64>,
+}
+
+fn in_shadow(scenario: &Scenario, x: f64, y: f64) -> bool {
+    matches!(
+        scenario.gps_zone_at(x, y),
+        Some(GpsZoneKind::Outage | GpsZoneKind::Degraded)
+    )
+}
+
+/// The driver's verdict on an observation, as hil_tests::offline gives it.
+fn quality(o: &hil_tests::sensors::gps::GpsObservation) -> GpsQuality {
+    match o.regime {
+        GpsRegime::Outage => GpsQuality::None,
+        _ if o.satellites_used < 5 || o.reported_sigma > 2.0 => GpsQuality::Degraded,
+        _ => GpsQuality::Good,
+    }
+}
+
+pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -> Figure5Run {
+    let scenario = Scenario::load("figure5").unwrap();
+    let route: Vec<Waypoint> = load_route(
+        Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/hil-tests/scenarios/figure5-route.toml")),
+        &Vec::new(),
+    )
+    .unwrap();
+    let targets: Vec<(f64, f64)> = route
+        .iter()
+        .map(|w| w.local.map(|p| (p.x, p.y)).unwrap())
+        .collect();
+    let mut world = World::commanded(scenario.robot, seed);
+    world.set_footprint(hil_tests::emu::robot::RobotModel::P2at.footprint());
+    world.set_obstacles(scenario.obstacle_field());
+    world.command(DriveCommand::Enable(true));
+    let mut gyro_params = scenario.gyro_board_params().unwrap().sensor;
+    gyro_params.seed = stream_seed(seed, 1);
+    let conversion = gyro_params.electrical;
+    let mut gyro = GyroSensor::new(gyro_params);
+    let gps_settings = scenario.gps_receiver_settings().unwrap();
+    let mut gps = GpsErrorModel::new(gps_settings.errors, stream_seed(seed, 2));
+    let mut last_fix = (scenario.datum.lat, scenario.datum.lon);
+    let mut sonar = SonarRing::new(scenario.sonar.clone(), &P2AT_SONAR, seed);
+    let sonar_every = scenario.sonar.cycle_ms.max(1);
+    let mut estimator = Estimator::new(estimator_config(&scenario, mode));
+    let mut nav = Navigator::new(nav_cfg.clone());
+    let quantum = scenario.robot.quantization_mm_s;
+    let mut snapshot = world.encoder_snapshot();
+    let mut readings: Vec<SonarReading> = Vec::new();
+    let mut run = Figure5Run {
+        seed,
+        completed: false,
+        end: "time limit".into(),
+        arrivals: Vec::new(),
+        collisions: Vec::new(),
+        min_person_clearance_m: f64::INFINITY,
+        to_dead_reckoning_s: Vec::new(),
+        back_to_gps_s: Vec::new(),
+    };
+    let mut started = false;
+    let mut shadow = false;
+    let mut shadow_since = 0.0;
+    let mut waiting_for: Option<(ControllerKind, f64)> = None;
+    let mut controller = None;
+    let steps = (RUN_LIMIT_S / STEP_S) as u64;
+    for k in 1..=steps {
+        world.advance_to(k as f64 * STEP_S, STEP_S);
+        let now = world.truth();
+        let t = (now.t * 1000.0).round() / 1000.0;
+        if k % 10 == 0 {
+            let counts = gyro.sample(now.t, now.yaw_rate);
+            estimator.handle(&Measurement::Gyro(GyroRate {
+                t,
+                rate: conversion.reading(counts).dps,
+                saturated: false,
+                source: GyroSource::Adc,
+            }));
+        }
+        if k % sonar_every == 0 {
+            if let Some(echo) = sonar.fire(&now, world.obstacles()) {
+                let p = P2AT_SONAR[echo.disc as usize];
+                readings.push(SonarReading {
+                    range_m: echo.range_m,
+                    disc: DiscPose {
+                        x_m: p.x_mm / 1000.0,
+                        y_m: p.y_mm / 1000.0,
+                        theta_rad: p.heading_deg.to_radians(),
+                    },
+                });
+            }
+        }
+        if k % 100 != 0 {
+            continue;
+        }
+        let s = world.encoder_snapshot();
+        let speeds = wheel_speeds(&snapshot, &s, quantum);
+        snapshot = s;
+        estimator.handle(&Measurement::Wheels(WheelSpeeds {
+            t,
+            left: speeds.left,
+            right: speeds.right,
+            odometry: None,
+        }));
+        let o = gps.observe(now.t, now.x, now.y, &scenario.gps_zones);
+        let q = quality(&o);
+        if q != GpsQuality::None {
+            let (lat, lon, _) = local_to_geodetic(&scenario.datum, o.x, o.y, o.up_error);
+            last_fix = (lat, lon);
+        }
+        estimator.handle(&Measurement::Gps(GpsFix::position(
+            t,
+            last_fix.0,
+            last_fix.1,
+            o.reported_sigma,
+            q,
+        )));
+        let pose = estimator.pose();
+        if !started {
+            // The demo and the HIL test start the route once the pose comes from GPS.
+            if pose.source != PoseSource::Gps || pose.global.is_none() {
+                continue;
+            }
+            nav.start(route.clone()).unwrap();
+            started = true;
+        }
+        let out = nav.update(&NavInput {
+            t,
+            pose: &pose,
+            datum: estimator.status().gps.datum,
+            sonar: &readings,
+        });
+        readings.clear();
+        let in_zone = in_shadow(&scenario, now.x, now.y);
+        if in_zone != shadow {
+            shadow = in_zone;
+            shadow_since = t;
+            let want = if in_zone {
+                ControllerKind::DeadReckoning
+            } else {
+                ControllerKind::Gps
+            };
+            waiting_for = (controller != Some(want)).then_some((want, t));
+        }
+        let mut done = false;
+        for e in &out.events {
+            match e {
+                NavEvent::ControllerSwitch { to, .. } => {
+                    controller = Some(*to);
+                    // A switch before the truth got there counts as early (negative).
+                    let lag = match waiting_for {
+                        Some((want, since)) if want == *to => Some(t - since),
+                        _ if *to == ControllerKind::Gps && !shadow && t - shadow_since < 5.0 => None,
+                        _ => None,
+                    };
+                    if let Some(lag) = lag {
+                        match to {
+                            ControllerKind::DeadReckoning => run.to_dead_reckoning_s.push(lag),
+                            ControllerKind::Gps => run.back_to_gps_s.push(lag),
+                        }
+                        waiting_for = None;
+                    }
+                }
+                NavEvent::Arrived { index, label, .. } => {
+                    let (x, y) = targets[*index];
+                    run.arrivals.push((label.clone(), (now.x - x).hypot(now.y - y)));
+                }
+                NavEvent::RouteComplete { .. } => {
+                    run.completed = true;
+                    run.end = "complete".into();
+                    done = true;
+                }
+                NavEvent::Aborted { message, .. } => {
+                    run.end = format!("aborted at {t:.1} s: {message}");
+                    done = true;
+                }
+            }
+        }
+        if let Some(c) = controller {
+            let _ = c;
+        }
+        let cmd = out.command;
+        world.command(DriveCommand::Vel(cmd.speed_mps * 1000.0));
+        world.command(DriveCommand::RotVel(cmd.turn_rate_rad_s.to_degrees()));
+        if done || matches!(nav.status().state, NavState::Aborted { .. }) {
+            break;
+        }
+    }
+    let stats = world.stats();
+    run.collisions = stats
+        .collision_log
+        .iter()
+        .map(|c| format!("{} at t {:.1} ({:.2}, {:.2})", c.obstacle, c.t, c.x, c.y))
+        .collect();
+    run.min_person_clearance_m = stats.min_person_clearance_m.unwrap_or(f64::INFINITY);
+    run
+}
+
+fn seeds() -> Vec<u64> {
+    match std::env::var("LOCD_FIGURE5_SEEDS") {
+        Ok(s) => s.split(',').map(|v| v.trim().parse().expect("seed")).collect(),
+        Err(_) => (1..=20).collect(),
+    }
+}
+
+fn spread(mut v: Vec<f64>) -> String {
+    if v.is_empty() {
+        return "none".into();
+    }
+    v.sort_by(f64::total_cmp);
+    format!(
+        "{:.2} / {:.2} / {:.2} (n {})",
+        v[0],
+        v[v.len() / 2],
+        v[v.len() - 1],
+        v.len()
+    )
+}
+
+fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
+    let cfg = NavigationConfig::default();
+    let runs: Vec<Figure5Run> = std::thread::scope(|s| {
+        let handles: Vec<_> = seeds()
+            .into_iter()
+            .map(|seed| {
+                let cfg = &cfg;
+                s.spawn(move || run_figure5(seed, mode, cfg))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for r in &runs {
+        println!(
+            "{mode:?} seed {}: {}; arrivals {:?}; collisions {:?}; person {:.2} m; to DR {:?} s; to GPS {:?} s",
+            r.seed,
+            r.end,
+            r.arrivals
+                .iter()
+                .map(|(l, d)| format!("{l} {d:.2}"))
+                .collect::<Vec<_>>(),
+            r.collisions,
+            r.min_person_clearance_m,
+            r.to_dead_reckoning_s
+                .iter()
+                .map(|v| (v * 100.0).round() / 100.0)
+                .collect::<Vec<_>>(),
+            r.back_to_gps_s
+                .iter()
+                .map(|v| (v * 100.0).round() / 100.0)
+                .collect::<Vec<_>>(),
+        );
+    }
+    let completed = runs.iter().filter(|r| r.completed).count();
+    let collisions: usize = runs.iter().map(|r| r.collisions.len()).sum();
+    let arrivals: Vec<f64> = runs.iter().flat_map(|r| r.arrivals.iter().map(|a| a.1)).collect();
+    let over = arrivals.iter().filter(|&&d| d > 2.5).count();
+    println!(
+        "{mode:?}: {completed} of {} complete, {collisions} collisions; arrivals {} m, {over} over 2.5 m; \
+         to dead reckoning {} s; back to GPS {} s",
+        runs.len(),
+        spread(arrivals.clone()),
+        spread(runs.iter().flat_map(|r| r.to_dead_reckoning_s.clone()).collect()),
+        spread(runs.iter().flat_map(|r| r.back_to_gps_s.clone()).collect()),
+    );
+    runs
+}
+
+#[test]
+#[ignore = "a minute and more of CPU: run on demand"]
+fn figure5_offline_switch() {
+    report(EstimatorMode::Switch);
+}
+
+#[test]
+#[ignore = "a minute and more of CPU: run on demand"]
+fn figure5_offline_fuse() {
+    report(EstimatorMode::Fuse);
+}
