@@ -94,16 +94,27 @@ struct Echo {
     theta: f64,
 }
 
-/// An echo that closed on its disc faster than the robot's motion explains.
+/// Where a thing that closed on a disc may be and how it is taken to move: one bearing across the beam.
 #[derive(Clone, Copy, Debug)]
-struct Approach {
-    t: f64,
-    /// Where the echo was, in the dead-reckoning frame.
+struct Walker {
+    /// In the dead-reckoning frame, metres.
     x: f64,
     y: f64,
     /// How it is taken to move, m/s in the dead-reckoning frame ([`walking_velocity`]).
     vx: f64,
     vy: f64,
+}
+
+/// Bearings across the beam at which an approaching echo is followed, in half cones from the disc's axis.
+const BEARINGS_ACROSS_BEAM: [f64; 5] = [-1.0, -0.5, 0.0, 0.5, 1.0];
+
+/// An echo that closed on its disc faster than the robot's motion explains. A sonar measures range only: the thing
+/// is somewhere on the arc of that range across the 30 degree beam, so it is followed at bearings across the whole
+/// arc (at the beam's edge it may be a metre from the axis at 4 m, and crossing a second earlier or later).
+#[derive(Clone, Copy, Debug)]
+struct Approach {
+    t: f64,
+    across: [Walker; BEARINGS_ACROSS_BEAM.len()],
     /// Its own closing speed along the disc's line of sight, m/s.
     closing_mps: f64,
 }
@@ -252,13 +263,16 @@ impl Avoidance {
                 .filter(|e| e.disc == d && !e.superseded)
                 .max_by(|a, b| a.t.total_cmp(&b.t))
                 .copied();
+            if !echo {
+                // Silence is no proof of free space: sound off a flat face comes back only near its normal, so a
+                // face the disc heard a moment ago goes silent as the robot comes nearer or turns. What the disc
+                // echoed stays until it is too old or a farther echo shows its beam clear.
+                continue;
+            }
             self.echoes
                 .retain(|e| e.disc != d || !in_beam((e.x - origin.0, e.y - origin.1), axis, seen_to));
             for e in self.echoes.iter_mut().filter(|e| e.disc == d) {
                 e.superseded = true;
-            }
-            if !echo {
-                continue;
             }
             let (px, py) = (
                 d.x_m + r.range_m * d.theta_rad.cos(),
@@ -274,13 +288,16 @@ impl Avoidance {
             };
             if let Some(p) = previous {
                 if let Some(closing_mps) = own_closing_speed(&p, &echo, origin, axis, r.range_m, cfg) {
-                    let (vx, vy) = walking_velocity(local, &echo, closing_mps);
+                    let across = BEARINGS_ACROSS_BEAM.map(|k| {
+                        let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
+                        let (px, py) = (d.x_m + r.range_m * a.cos(), d.y_m + r.range_m * a.sin());
+                        let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
+                        let (vx, vy) = walking_velocity(local, (x, y), closing_mps);
+                        Walker { x, y, vx, vy }
+                    });
                     self.approaches.push(Approach {
                         t,
-                        x: echo.x,
-                        y: echo.y,
-                        vx,
-                        vy,
+                        across,
                         closing_mps,
                     });
                 }
@@ -415,33 +432,46 @@ impl Avoidance {
             .iter()
             .filter_map(|p| {
                 let since = (self.t - p.t).max(0.0);
-                let (dx, dy) = (p.x + p.vx * since - local.x, p.y + p.vy * since - local.y);
-                let (ahead, left) = (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1);
-                let (v_ahead, v_left) = (p.vx * f.0 + p.vy * f.1, p.vx * l.0 + p.vy * l.1);
-                // While it is within the corridor (widened by the margin), as it walks on.
-                let (t0, t1) = if v_left * left < 0.0 {
-                    (
-                        ((left.abs() - half_width) / v_left.abs()).max(0.0),
-                        (left.abs() + half_width) / v_left.abs(),
-                    )
-                } else if left.abs() <= half_width {
-                    (0.0, f64::INFINITY)
-                } else {
-                    return None;
-                };
-                let t1 = t1.min(t0 + PREDICTION_HORIZON_S);
-                let separation = |plan: &Progress| {
-                    (0..=PREDICTION_STEPS)
-                        .map(|i| {
-                            let t = t0 + (t1 - t0).max(0.0) * i as f64 / PREDICTION_STEPS as f64;
-                            let relative = ahead + v_ahead * t - plan.distance(t);
-                            (self.rear_x - relative).max(relative - self.front_x).max(0.0)
-                        })
-                        .fold(f64::INFINITY, f64::min)
-                };
-                let (driving, stopping) = (separation(&drive_on), separation(&stop));
-                let distance = (ahead - self.front_x).max(0.0).hypot(left);
-                (driving < SAME_THING_M && stopping > driving && ahead > 0.0 && distance <= a.yield_distance_m)
+                // Each bearing across the beam: the least separation driving on and stopping, and the distance.
+                let across = p.across.iter().filter_map(|w| {
+                    let (dx, dy) = (w.x + w.vx * since - local.x, w.y + w.vy * since - local.y);
+                    let (ahead, left) = (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1);
+                    let distance = (ahead - self.front_x).max(0.0).hypot(left);
+                    if distance > a.yield_distance_m {
+                        return None;
+                    }
+                    // Behind the centre it is no reason to stop, but it still counts against stopping.
+                    let distance = if ahead > 0.0 { distance } else { f64::INFINITY };
+                    let (v_ahead, v_left) = (w.vx * f.0 + w.vy * f.1, w.vx * l.0 + w.vy * l.1);
+                    // While it is within the corridor (widened by the margin), as it walks on.
+                    let (t0, t1) = if v_left * left < 0.0 {
+                        (
+                            ((left.abs() - half_width) / v_left.abs()).max(0.0),
+                            (left.abs() + half_width) / v_left.abs(),
+                        )
+                    } else if left.abs() <= half_width {
+                        (0.0, f64::INFINITY)
+                    } else {
+                        return Some((f64::INFINITY, f64::INFINITY, distance));
+                    };
+                    let t1 = t1.min(t0 + PREDICTION_HORIZON_S);
+                    let separation = |plan: &Progress| {
+                        (0..=PREDICTION_STEPS)
+                            .map(|i| {
+                                let t = t0 + (t1 - t0).max(0.0) * i as f64 / PREDICTION_STEPS as f64;
+                                let relative = ahead + v_ahead * t - plan.distance(t);
+                                (self.rear_x - relative).max(relative - self.front_x).max(0.0)
+                            })
+                            .fold(f64::INFINITY, f64::min)
+                    };
+                    Some((separation(&drive_on), separation(&stop), distance))
+                });
+                // The plan that keeps the walker furthest away wherever on the arc they are.
+                let (driving, stopping, distance) = across.fold(
+                    (f64::INFINITY, f64::INFINITY, f64::INFINITY),
+                    |(d, s, r), (d1, s1, r1)| (d.min(d1), s.min(s1), r.min(r1)),
+                );
+                (driving < SAME_THING_M && stopping > driving && distance.is_finite())
                     .then_some((distance, p.closing_mps))
             })
             .reduce(|(d0, c0), (d1, c1)| (d0.min(d1), c0.max(c1)))
@@ -606,9 +636,9 @@ impl Avoidance {
 /// robot's bow the thing is taken to be crossing the path square to it, as a pedestrian crosses a way, at the
 /// lateral speed whose component along the line of sight is the closing speed (at most a brisk walk); within the
 /// front disc's half cone of the bow, to be coming straight at the robot.
-fn walking_velocity(local: &PlanarPose, echo: &Echo, closing_mps: f64) -> (f64, f64) {
+fn walking_velocity(local: &PlanarPose, at: (f64, f64), closing_mps: f64) -> (f64, f64) {
     let (f, l) = axes(local.theta);
-    let (dx, dy) = (echo.x - local.x, echo.y - local.y);
+    let (dx, dy) = (at.0 - local.x, at.1 - local.y);
     let (ahead, left) = (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1);
     let range = ahead.hypot(left).max(1e-9);
     let sin_bearing = left.abs() / range;
@@ -753,12 +783,20 @@ mod tests {
         let past = PlanarPose { x: 2.0, ..turned };
         assert_eq!(av.command(&past, &goal_left, GO, 0.0, &cfg), GO);
         assert_eq!(av.state(), AvoidanceState::Clear);
-        // A no-echo reading from the same disc forgets its point; old points are forgotten anyway.
+        // A no-echo reading from the same disc keeps its point (a flat face is silent off its normal) ...
+        av.reset();
         av.observe(0.3, &at, &[reading(0.3)], &cfg.avoidance);
         av.observe(0.4, &at, &[reading(5.0)], &cfg.avoidance);
+        assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg).speed_mps, 0.0);
+        // ... an echo beyond it shows the beam clear ...
+        av.reset();
+        av.observe(0.5, &at, &[reading(3.0)], &cfg.avoidance);
         assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg), GO);
-        av.observe(0.5, &at, &[reading(0.3)], &cfg.avoidance);
+        // ... and old points are forgotten anyway.
+        av.observe(0.6, &at, &[reading(0.3)], &cfg.avoidance);
+        av.observe(0.7, &at, &[reading(5.0)], &cfg.avoidance);
         av.observe(2.0, &at, &[], &cfg.avoidance);
+        av.reset();
         assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg), GO);
     }
 

@@ -440,6 +440,24 @@ fn run_with(
                 r.arrivals.push((label.clone(), d));
             }
         }
+        if std::env::var("LOCD_TRACE").is_ok() {
+            let echoes: Vec<String> = sonar
+                .iter()
+                .filter(|r| r.range_m < 4.3)
+                .map(|r| format!("{:.0}:{:.2}", r.disc.theta_rad.to_degrees(), r.range_m))
+                .collect();
+            let w: Vec<String> = world.obstacles.iter().map(|o| format!("({:.2},{:.2})", o.x, o.y)).collect();
+            println!(
+                "t {:.1} truth ({:.2},{:.2}) walker {w:?} near {:.2} echoes {echoes:?} {:?} cmd {:.2} {:.2}",
+                world.t,
+                world.truth.x,
+                world.truth.y,
+                world.nearest().unwrap_or(f64::NAN),
+                nav.status().avoidance,
+                out.command.speed_mps,
+                out.command.turn_rate_rad_s
+            );
+        }
         let done = out.events.iter().any(|e| matches!(e, NavEvent::RouteComplete { .. }));
         r.events.extend(out.events);
         r.commands.push(out.command);
@@ -941,5 +959,32 @@ mod any_input {
                 }
             }
         }
+    }
+}
+
+#[test]
+#[ignore]
+fn explore_blind_gap() {
+    let cfg = NavigationConfig::default();
+    let only: Option<f64> = std::env::var("LOCD_SHORT").ok().map(|v| v.parse().unwrap());
+    for i in 0..=22 {
+        let short = 1.0 + 0.1 * i as f64;
+        if only.is_some_and(|o| (o - short).abs() > 0.01) {
+            continue;
+        }
+        let w = Disc {
+            x: -8.4,
+            y: 12.0,
+            r: 0.25,
+            walk: Some(Walk {
+                vx: 1.2,
+                from: f64::INFINITY,
+                duration: 16.4 / 1.2,
+                start_within_m: Some(8.4f64.hypot(short)),
+            }),
+        };
+        let mut world = World::new(1, vec![w]);
+        let r = run_with(&cfg, vec![local("B", 0.0, 25.0, 0.8)], &mut world, &[(0.0, 1e9)], 300.0);
+        println!("short {short:.1}: closest {:.2} {:?}", r.min_clearance, state_kinds(&r.avoidance_states));
     }
 }

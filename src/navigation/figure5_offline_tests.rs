@@ -120,6 +120,10 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
         back_to_gps_s: Vec::new(),
     };
     let mut started = false;
+    let trace: Option<(f64, f64)> = std::env::var("LOCD_FIGURE5_TRACE").ok().map(|v| {
+        let (a, b) = v.split_once(',').expect("y0,y1");
+        (a.parse().unwrap(), b.parse().unwrap())
+    });
     let mut shadow = false;
     let mut shadow_since = 0.0;
     let mut waiting_for: Option<(ControllerKind, f64)> = None;
@@ -191,6 +195,30 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
             datum: estimator.status().gps.datum,
             sonar: &readings,
         });
+        if let Some((y0, y1)) = trace {
+            if now.y >= y0 && now.y <= y1 {
+                let people: Vec<String> = (0..world.obstacles().people().len())
+                    .map(|i| {
+                        let (c, _) = world.obstacles().person_at(i, now.t);
+                        format!("({:.2},{:.2})", c[0], c[1])
+                    })
+                    .collect();
+                let echoes: Vec<String> = readings
+                    .iter()
+                    .filter(|r| r.range_m < 4.3)
+                    .map(|r| format!("{:.0}:{:.2}", r.disc.theta_rad.to_degrees(), r.range_m))
+                    .collect();
+                println!(
+                    "t {t:.1} truth ({:.2},{:.2},{:.1}) person {people:?} echoes {echoes:?} {:?} cmd {:.2} {:.2}",
+                    now.x,
+                    now.y,
+                    now.theta.to_degrees(),
+                    nav.status().avoidance,
+                    out.command.speed_mps,
+                    out.command.turn_rate_rad_s
+                );
+            }
+        }
         readings.clear();
         let in_zone = in_shadow(&scenario, now.x, now.y);
         if in_zone != shadow {
