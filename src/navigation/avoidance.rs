@@ -180,9 +180,13 @@ const SAME_THING_M: f64 = 0.3;
 /// this allows is something else (an edge coming into the beam), not a range rate.
 const FASTEST_WALK_MPS: f64 = 2.0;
 
-/// How much longer than a current echo a superseded one is kept: long enough for the bypass to take the robot a body's
-/// width aside at its speed (four seconds at the defaults' 0.2 m/s and 1 s memory).
-const SUPERSEDED_MEMORY: f64 = 4.0;
+/// How long a superseded echo is kept at least, seconds: long enough for the bypass to take the robot a body's width
+/// aside at its speed (0.2 m/s).
+const SUPERSEDED_MEMORY_S: f64 = 4.0;
+
+/// The longest time between a disc's two echoes whose ranges are compared for a range rate, seconds: a P2-AT's ring
+/// cycle (0.64 s) and some slack. Older echoes may be of something else.
+const RANGE_RATE_SPAN_S: f64 = 1.0;
 
 /// The edge of what is being followed, beside the body.
 #[derive(Clone, Copy, Debug)]
@@ -310,7 +314,7 @@ impl Avoidance {
         }
         self.echoes.retain(|e| {
             let memory = if e.superseded {
-                SUPERSEDED_MEMORY * cfg.sonar_memory_s
+                SUPERSEDED_MEMORY_S.max(cfg.sonar_memory_s)
             } else {
                 cfg.sonar_memory_s
             };
@@ -665,7 +669,7 @@ fn own_closing_speed(
     cfg: &AvoidanceConfig,
 ) -> Option<f64> {
     let dt = new.t - previous.t;
-    if !(dt > 0.0 && dt <= cfg.sonar_memory_s) {
+    if !(dt > 0.0 && dt <= RANGE_RATE_SPAN_S) {
         return None;
     }
     // A turning robot sweeps its beams over the surfaces around it, and a nearer part of the same wall or car comes
@@ -795,7 +799,7 @@ mod tests {
         // ... and old points are forgotten anyway.
         av.observe(0.6, &at, &[reading(0.3)], &cfg.avoidance);
         av.observe(0.7, &at, &[reading(5.0)], &cfg.avoidance);
-        av.observe(2.0, &at, &[], &cfg.avoidance);
+        av.observe(0.7 + cfg.avoidance.sonar_memory_s + 0.1, &at, &[], &cfg.avoidance);
         av.reset();
         assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg), GO);
     }

@@ -169,6 +169,8 @@ struct World {
     /// A constant part of the GPS-anchored estimate's error: the receiver's slowly wandering error, which the GPS
     /// controller follows.
     gps_bias: (f64, f64),
+    /// How fast that error wanders east, m/s.
+    gps_bias_rate: f64,
     gps: bool,
     obstacles: Vec<Disc>,
     blocks: Vec<Block>,
@@ -186,6 +188,7 @@ impl World {
             global_error: (0.0, 0.0),
             local_error: (0.0, 0.0),
             gps_bias: (0.0, 0.0),
+            gps_bias_rate: 0.0,
             gps: true,
             obstacles,
             blocks: Vec::new(),
@@ -213,6 +216,7 @@ impl World {
             }
         }
         self.local_error.0 += DRIFT_PER_M * d;
+        self.gps_bias.0 += self.gps_bias_rate * DT;
         if self.gps {
             self.global_error = (
                 self.gps_bias.0 + self.rng.random_range(-GPS_NOISE_M..GPS_NOISE_M),
@@ -283,14 +287,17 @@ impl World {
         let (f, l) = ((-th.sin(), th.cos()), (-th.cos(), -th.sin()));
         let px = self.truth.x + disc.x_m * f.0 + disc.y_m * l.0;
         let py = self.truth.y + disc.x_m * f.1 + disc.y_m * l.1;
-        (-6..=6)
+        (-15..=15)
             .filter_map(|i| {
-                let a = disc.theta_rad + (i as f64 * 2.5).to_radians();
+                let a = disc.theta_rad + (i as f64).to_radians();
                 let (dx, dy) = (a.cos() * f.0 + a.sin() * l.0, a.cos() * f.1 + a.sin() * l.1);
                 let (cx, cy) = (o.x - px, o.y - py);
                 let along = cx * dx + cy * dy;
                 let miss2 = cx * cx + cy * cy - along * along;
-                (along > 0.0 && miss2 <= o.r * o.r).then(|| along - (o.r * o.r - miss2).sqrt())
+                // Sound comes back only along rays within MAX_INCIDENCE_DEG of the surface normal, as in the HIL
+                // world: for a disc, rays passing within r sin(20 degrees) of its centre.
+                let echoing = (o.r * MAX_INCIDENCE_DEG.to_radians().sin()).powi(2);
+                (along > 0.0 && miss2 <= echoing).then(|| along - (o.r * o.r - miss2).sqrt())
             })
             .min_by(f64::total_cmp)
             .filter(|&r| r < 5.0)
@@ -305,9 +312,9 @@ impl World {
             self.truth.y + disc.x_m * f.1 + disc.y_m * l.1,
         );
         let max_incidence_cos = MAX_INCIDENCE_DEG.to_radians().cos();
-        (-6..=6)
+        (-15..=15)
             .filter_map(|i| {
-                let a = disc.theta_rad + (i as f64 * 2.5).to_radians();
+                let a = disc.theta_rad + (i as f64).to_radians();
                 let d = (a.cos() * f.0 + a.sin() * l.0, a.cos() * f.1 + a.sin() * l.1);
                 self.blocks
                     .iter()
@@ -986,5 +993,21 @@ fn explore_blind_gap() {
         let mut world = World::new(1, vec![w]);
         let r = run_with(&cfg, vec![local("B", 0.0, 25.0, 0.8)], &mut world, &[(0.0, 1e9)], 300.0);
         println!("short {short:.1}: closest {:.2} {:?}", r.min_clearance, state_kinds(&r.avoidance_states));
+    }
+}
+
+#[test]
+#[ignore]
+fn explore_car() {
+    let cfg = NavigationConfig::default();
+    for b in 0..8 {
+        for r in 0..5 {
+            let mut world = World::new(1, Vec::new());
+            world.blocks = vec![vec![(1.0, 14.0), (2.8, 14.0), (2.8, 18.5), (1.0, 18.5)]];
+            world.gps_bias = (0.1 * b as f64 + 0.2, 0.0);
+            world.gps_bias_rate = -0.005 * r as f64;
+            let run = run_with(&cfg, vec![local("a1", 3.0, 30.0, 0.5)], &mut world, &[(0.0, 1e9)], 300.0);
+            println!("bias {:.2} rate {:.3}: closest {:.2} {:?}", 0.1 * b as f64 + 0.2, -0.005 * r as f64, run.min_clearance, run.final_state);
+        }
     }
 }

@@ -78,8 +78,11 @@ pub struct AvoidanceConfig {
     pub clear_distance_m: f64,
     /// Echoes at or beyond this range are no echo, metres. Default 4.3 (ARIA's SonarMaxRange for a P2-AT).
     pub sonar_max_range_m: f64,
-    /// A disc's echo is forgotten after this long without a new reading from it, seconds. The firmware fires one
-    /// disc at a time, so this must cover a whole ring cycle. Default 1.0.
+    /// A disc's echo is forgotten this long after it was heard, unless an echo from farther out through the same
+    /// beam clears it sooner, seconds. Silence does not clear it: sound off a flat face comes back only near the
+    /// face's normal, so a car's side heard from 1.3 m goes silent as the robot comes nearer, and the robot must
+    /// still stop for it. Default 3.0: at the slow speed near an obstacle (0.15 to 0.3 m/s) the robot covers the
+    /// 0.6 m between the slow and the stop distance in 2 to 4 s; it must cover a whole ring cycle (0.64 s) at least.
     pub sonar_memory_s: f64,
     /// An echo whose range shrinks faster than the robot's own motion explains by more than this is something moving
     /// toward the robot, m/s. Default 0.6: over a P2-AT's ring cycle of 0.64 s that is 0.38 m, about eight times the
@@ -109,7 +112,7 @@ impl Default for AvoidanceConfig {
             follow_distance_m: 0.7,
             clear_distance_m: 2.0,
             sonar_max_range_m: 4.3,
-            sonar_memory_s: 1.0,
+            sonar_memory_s: 3.0,
             approach_speed_mps: 0.6,
             yield_distance_m: 4.0,
             yield_hold_s: 3.0,
