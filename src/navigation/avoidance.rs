@@ -834,4 +834,115 @@ mod tests {
             av.state()
         );
     }
+
+    /// The P2-AT's discs at 10 and -10, -30 and 50 degrees (specs/p2os.md section 3).
+    fn disc(x_mm: f64, y_mm: f64, deg: f64) -> DiscPose {
+        DiscPose {
+            x_m: x_mm / 1000.0,
+            y_m: y_mm / 1000.0,
+            theta_rad: deg.to_radians(),
+        }
+    }
+
+    /// The robot driving along +y under the layer at 10 Hz, its speed changed within the navigation limits, for
+    /// `duration` seconds (or until it first stands still, with `end_at_rest`); `echo` gives each reading of the discs fired at that step
+    /// (time, robot y) and `clearance` the body's distance from the obstacle then. Returns the least clearance and
+    /// whether the layer stopped the robot. (The robot does not turn: what follows a stop is not looked at.)
+    fn drive(
+        discs: &[DiscPose],
+        mut echo: impl FnMut(f64, f64, DiscPose) -> f64,
+        mut clearance: impl FnMut(f64, f64) -> f64,
+        duration: f64,
+        end_at_rest: bool,
+    ) -> (f64, bool) {
+        let cfg = NavigationConfig::default();
+        let mut av = Avoidance::default();
+        let (mut y, mut speed, mut t) = (0.0, 0.4, 0.0);
+        let mut least = f64::INFINITY;
+        let mut stopped = false;
+        let mut next = 0;
+        while !(stopped && end_at_rest) && t < duration {
+            let at = PlanarPose { y, ..PlanarPose::default() };
+            // The firmware fires one disc every 40 ms; of these few, one every fourth step or so.
+            let readings: Vec<SonarReading> = if (t * 10.0f64).round() as usize % 3 == 0 {
+                let d = discs[next % discs.len()];
+                next += 1;
+                vec![SonarReading {
+                    range_m: echo(t, y, d),
+                    disc: d,
+                }]
+            } else {
+                Vec::new()
+            };
+            av.observe(t, &at, &readings, &cfg.avoidance);
+            let c = av.command(&at, &ahead(30.0 - y), GO, speed, &cfg);
+            speed = c.speed_mps.clamp(speed - cfg.max_decel_mps2 * 0.1, speed + cfg.max_accel_mps2 * 0.1);
+            stopped |= speed == 0.0;
+            y += speed * 0.1;
+            t += 0.1;
+            least = least.min(clearance(t, y));
+        }
+        (least, stopped)
+    }
+
+    /// Figure 5's parked car, its south face 3 m ahead and just right of the robot's centre line (its corner 0.1 m
+    /// inside the body's width): the front discs hear the face until they are 1.25 m from it, and then nothing, as
+    /// sound off a flat face comes back only near its normal. The layer stops for the face it no longer hears (it
+    /// drove into it when silence cleared the echoes, and when they were forgotten after a second).
+    #[test]
+    fn a_face_that_goes_silent_as_the_robot_nears_it_still_stops_the_robot() {
+        let face_y = 3.0;
+        let discs = [disc(245.0, -27.0, -10.0), disc(227.0, -79.0, -30.0), disc(245.0, 27.0, 10.0)];
+        let (least, stopped) = drive(
+            &discs,
+            |_, y, d| {
+                let range = (face_y - y - d.x_m) / d.theta_rad.cos();
+                if d.theta_rad < 0.0 && range > 1.25 {
+                    range
+                } else {
+                    5.0
+                }
+            },
+            |_, y| face_y - (y + 0.313),
+            20.0,
+            true,
+        );
+        assert!(stopped, "never stopped");
+        assert!(least >= 0.3, "came within {least:.2} m of the face");
+    }
+
+    /// Figure 5's crossing pedestrian as the HIL world showed it on seeds 8, 13 and 18 (seed 8's geometry): a 0.25 m
+    /// walker crossing from the left at 1.2 m/s, who starts 3.8 m left and 1.75 m ahead of a robot driving at
+    /// 0.4 m/s, on a course to touch its front. The 50 degree disc hears them at the edge of its cone (where the
+    /// sound comes back from their centre line), 15 degrees from its axis: placed on the axis, the echo said they
+    /// would cross a metre ahead, and the robot drove on into them. Followed across the beam, it yields.
+    #[test]
+    fn a_walker_heard_at_the_edge_of_a_beam_is_yielded_to() {
+        let discs = [disc(193.0, 119.0, 50.0), disc(147.0, 136.0, 90.0), disc(245.0, 27.0, 10.0)];
+        let walker = |t: f64| (-3.76 + 1.2 * t, 1.75);
+        let (least, stopped) = drive(
+            &discs,
+            |t, y, d| {
+                // The disc in the world (theta 0 faces +y, left is -x), and the walker's centre from it.
+                let (wx, wy) = walker(t);
+                let (dx, dy) = (wx + d.y_m, wy - (y + d.x_m));
+                let bearing = (-dx).atan2(dy);
+                if (bearing - d.theta_rad).abs() <= BEAM_HALF_ANGLE_RAD {
+                    dx.hypot(dy) - 0.25
+                } else {
+                    5.0
+                }
+            },
+            |t, y| {
+                let (wx, wy) = walker(t);
+                let (ex, ey) = ((wx.abs() - 0.2525).max(0.0), ((wy - y).abs() - 0.313).max(0.0));
+                ex.hypot(ey) - 0.25
+            },
+            // Until the walker is past the robot's right side.
+            (3.76 + 0.25 + 0.2525) / 1.2,
+            false,
+        );
+        assert!(stopped, "never stopped");
+        assert!(least >= 0.3, "the walker passed {least:.2} m from the body");
+    }
 }
