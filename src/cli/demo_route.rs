@@ -8,6 +8,7 @@ use super::demo::{demo_config, render};
 use super::output;
 use crate::config::Config;
 use crate::daemon::{self, RunOptions};
+use crate::fusion::EstimatorMode;
 use crate::navigation::{parse_route_entries, NavigationConfig, RouteEntry};
 use crate::server::control::ControlConfig;
 use anyhow::Context;
@@ -152,6 +153,8 @@ fn route_minutes(entries: &[RouteEntry]) -> f64 {
 /// The demo's config with `[navigation]` at its defaults and motion requests allowed to this user.
 fn navigation_config(mut config: Config) -> Config {
     config.navigation = Some(NavigationConfig::default());
+    // GPS fused rather than switched: docs/navigation.md, "Figure 5 through the daemon".
+    config.estimator.mode = EstimatorMode::Fuse;
     config.control = ControlConfig {
         allowed_uids: vec![rustix::process::getuid().as_raw()],
         allowed_groups: Vec::new(),

@@ -299,11 +299,7 @@ impl Avoidance {
                         let (vx, vy) = walking_velocity(local, (x, y), closing_mps);
                         Walker { x, y, vx, vy }
                     });
-                    self.approaches.push(Approach {
-                        t,
-                        across,
-                        closing_mps,
-                    });
+                    self.approaches.push(Approach { t, across, closing_mps });
                 }
             }
             self.echoes.push(echo);
@@ -862,9 +858,12 @@ mod tests {
         let mut stopped = false;
         let mut next = 0;
         while !(stopped && end_at_rest) && t < duration {
-            let at = PlanarPose { y, ..PlanarPose::default() };
-            // The firmware fires one disc every 40 ms; of these few, one every fourth step or so.
-            let readings: Vec<SonarReading> = if (t * 10.0f64).round() as usize % 3 == 0 {
+            let at = PlanarPose {
+                y,
+                ..PlanarPose::default()
+            };
+            // One of these discs every third step: each fires about once a ring cycle, as on the P2-AT.
+            let readings: Vec<SonarReading> = if ((t * 10.0f64).round() as usize).is_multiple_of(3) {
                 let d = discs[next % discs.len()];
                 next += 1;
                 vec![SonarReading {
@@ -876,7 +875,9 @@ mod tests {
             };
             av.observe(t, &at, &readings, &cfg.avoidance);
             let c = av.command(&at, &ahead(30.0 - y), GO, speed, &cfg);
-            speed = c.speed_mps.clamp(speed - cfg.max_decel_mps2 * 0.1, speed + cfg.max_accel_mps2 * 0.1);
+            speed = c
+                .speed_mps
+                .clamp(speed - cfg.max_decel_mps2 * 0.1, speed + cfg.max_accel_mps2 * 0.1);
             stopped |= speed == 0.0;
             y += speed * 0.1;
             t += 0.1;
@@ -892,7 +893,11 @@ mod tests {
     #[test]
     fn a_face_that_goes_silent_as_the_robot_nears_it_still_stops_the_robot() {
         let face_y = 3.0;
-        let discs = [disc(245.0, -27.0, -10.0), disc(227.0, -79.0, -30.0), disc(245.0, 27.0, 10.0)];
+        let discs = [
+            disc(245.0, -27.0, -10.0),
+            disc(227.0, -79.0, -30.0),
+            disc(245.0, 27.0, 10.0),
+        ];
         let (least, stopped) = drive(
             &discs,
             |_, y, d| {
@@ -918,7 +923,11 @@ mod tests {
     /// would cross a metre ahead, and the robot drove on into them. Followed across the beam, it yields.
     #[test]
     fn a_walker_heard_at_the_edge_of_a_beam_is_yielded_to() {
-        let discs = [disc(193.0, 119.0, 50.0), disc(147.0, 136.0, 90.0), disc(245.0, 27.0, 10.0)];
+        let discs = [
+            disc(193.0, 119.0, 50.0),
+            disc(147.0, 136.0, 90.0),
+            disc(245.0, 27.0, 10.0),
+        ];
         let walker = |t: f64| (-3.76 + 1.2 * t, 1.75);
         let (least, stopped) = drive(
             &discs,

@@ -169,8 +169,6 @@ struct World {
     /// A constant part of the GPS-anchored estimate's error: the receiver's slowly wandering error, which the GPS
     /// controller follows.
     gps_bias: (f64, f64),
-    /// How fast that error wanders east, m/s.
-    gps_bias_rate: f64,
     gps: bool,
     obstacles: Vec<Disc>,
     blocks: Vec<Block>,
@@ -188,7 +186,6 @@ impl World {
             global_error: (0.0, 0.0),
             local_error: (0.0, 0.0),
             gps_bias: (0.0, 0.0),
-            gps_bias_rate: 0.0,
             gps: true,
             obstacles,
             blocks: Vec::new(),
@@ -216,7 +213,6 @@ impl World {
             }
         }
         self.local_error.0 += DRIFT_PER_M * d;
-        self.gps_bias.0 += self.gps_bias_rate * DT;
         if self.gps {
             self.global_error = (
                 self.gps_bias.0 + self.rng.random_range(-GPS_NOISE_M..GPS_NOISE_M),
@@ -446,24 +442,6 @@ fn run_with(
                 let d = (world.truth.x - p.x).hypot(world.truth.y - p.y);
                 r.arrivals.push((label.clone(), d));
             }
-        }
-        if std::env::var("LOCD_TRACE").is_ok() {
-            let echoes: Vec<String> = sonar
-                .iter()
-                .filter(|r| r.range_m < 4.3)
-                .map(|r| format!("{:.0}:{:.2}", r.disc.theta_rad.to_degrees(), r.range_m))
-                .collect();
-            let w: Vec<String> = world.obstacles.iter().map(|o| format!("({:.2},{:.2})", o.x, o.y)).collect();
-            println!(
-                "t {:.1} truth ({:.2},{:.2}) walker {w:?} near {:.2} echoes {echoes:?} {:?} cmd {:.2} {:.2}",
-                world.t,
-                world.truth.x,
-                world.truth.y,
-                world.nearest().unwrap_or(f64::NAN),
-                nav.status().avoidance,
-                out.command.speed_mps,
-                out.command.turn_rate_rad_s
-            );
         }
         let done = out.events.iter().any(|e| matches!(e, NavEvent::RouteComplete { .. }));
         r.events.extend(out.events);
@@ -965,49 +943,6 @@ mod any_input {
                     nav.start(vec![local("B", 0.0, 20.0, 1.0)]).unwrap();
                 }
             }
-        }
-    }
-}
-
-#[test]
-#[ignore]
-fn explore_blind_gap() {
-    let cfg = NavigationConfig::default();
-    let only: Option<f64> = std::env::var("LOCD_SHORT").ok().map(|v| v.parse().unwrap());
-    for i in 0..=22 {
-        let short = 1.0 + 0.1 * i as f64;
-        if only.is_some_and(|o| (o - short).abs() > 0.01) {
-            continue;
-        }
-        let w = Disc {
-            x: -8.4,
-            y: 12.0,
-            r: 0.25,
-            walk: Some(Walk {
-                vx: 1.2,
-                from: f64::INFINITY,
-                duration: 16.4 / 1.2,
-                start_within_m: Some(8.4f64.hypot(short)),
-            }),
-        };
-        let mut world = World::new(1, vec![w]);
-        let r = run_with(&cfg, vec![local("B", 0.0, 25.0, 0.8)], &mut world, &[(0.0, 1e9)], 300.0);
-        println!("short {short:.1}: closest {:.2} {:?}", r.min_clearance, state_kinds(&r.avoidance_states));
-    }
-}
-
-#[test]
-#[ignore]
-fn explore_car() {
-    let cfg = NavigationConfig::default();
-    for b in 0..8 {
-        for r in 0..5 {
-            let mut world = World::new(1, Vec::new());
-            world.blocks = vec![vec![(1.0, 14.0), (2.8, 14.0), (2.8, 18.5), (1.0, 18.5)]];
-            world.gps_bias = (0.1 * b as f64 + 0.2, 0.0);
-            world.gps_bias_rate = -0.005 * r as f64;
-            let run = run_with(&cfg, vec![local("a1", 3.0, 30.0, 0.5)], &mut world, &[(0.0, 1e9)], 300.0);
-            println!("bias {:.2} rate {:.3}: closest {:.2} {:?}", 0.1 * b as f64 + 0.2, -0.005 * r as f64, run.min_clearance, run.final_state);
         }
     }
 }

@@ -83,14 +83,14 @@ fn quality(o: &hil_tests::sensors::gps::GpsObservation) -> GpsQuality {
 pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -> Figure5Run {
     let scenario = Scenario::load("figure5").unwrap();
     let route: Vec<Waypoint> = load_route(
-        Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/hil-tests/scenarios/figure5-route.toml")),
+        Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/hil-tests/scenarios/figure5-route.toml"
+        )),
         &Vec::new(),
     )
     .unwrap();
-    let targets: Vec<(f64, f64)> = route
-        .iter()
-        .map(|w| w.local.map(|p| (p.x, p.y)).unwrap())
-        .collect();
+    let targets: Vec<(f64, f64)> = route.iter().map(|w| w.local.map(|p| (p.x, p.y)).unwrap()).collect();
     let mut world = World::commanded(scenario.robot, seed);
     world.set_footprint(hil_tests::emu::robot::RobotModel::P2at.footprint());
     world.set_obstacles(scenario.obstacle_field());
@@ -125,9 +125,8 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
         (a.parse().unwrap(), b.parse().unwrap())
     });
     let mut shadow = false;
-    let mut shadow_since = 0.0;
     let mut waiting_for: Option<(ControllerKind, f64)> = None;
-    let mut controller = None;
+    let mut last_switch: Option<(ControllerKind, f64)> = None;
     let steps = (RUN_LIMIT_S / STEP_S) as u64;
     for k in 1..=steps {
         world.advance_to(k as f64 * STEP_S, STEP_S);
@@ -223,30 +222,24 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
         let in_zone = in_shadow(&scenario, now.x, now.y);
         if in_zone != shadow {
             shadow = in_zone;
-            shadow_since = t;
             let want = if in_zone {
                 ControllerKind::DeadReckoning
             } else {
                 ControllerKind::Gps
             };
-            waiting_for = (controller != Some(want)).then_some((want, t));
+            // A switch before the truth got there counts as early (negative).
+            match last_switch {
+                Some((kind, at)) if kind == want => run_lag(&mut run, want, at - t),
+                _ => waiting_for = Some((want, t)),
+            }
         }
         let mut done = false;
         for e in &out.events {
             match e {
                 NavEvent::ControllerSwitch { to, .. } => {
-                    controller = Some(*to);
-                    // A switch before the truth got there counts as early (negative).
-                    let lag = match waiting_for {
-                        Some((want, since)) if want == *to => Some(t - since),
-                        _ if *to == ControllerKind::Gps && !shadow && t - shadow_since < 5.0 => None,
-                        _ => None,
-                    };
-                    if let Some(lag) = lag {
-                        match to {
-                            ControllerKind::DeadReckoning => run.to_dead_reckoning_s.push(lag),
-                            ControllerKind::Gps => run.back_to_gps_s.push(lag),
-                        }
+                    last_switch = Some((*to, t));
+                    if let Some((want, since)) = waiting_for.filter(|(want, _)| want == to) {
+                        run_lag(&mut run, want, t - since);
                         waiting_for = None;
                     }
                 }
@@ -265,9 +258,6 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
                 }
             }
         }
-        if let Some(c) = controller {
-            let _ = c;
-        }
         let cmd = out.command;
         world.command(DriveCommand::Vel(cmd.speed_mps * 1000.0));
         world.command(DriveCommand::RotVel(cmd.turn_rate_rad_s.to_degrees()));
@@ -283,6 +273,14 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
         .collect();
     run.min_person_clearance_m = stats.min_person_clearance_m.unwrap_or(f64::INFINITY);
     run
+}
+
+/// A switch `lag` seconds after the truth entered (to dead reckoning) or left (to GPS) the shadow.
+fn run_lag(run: &mut Figure5Run, to: ControllerKind, lag: f64) {
+    match to {
+        ControllerKind::DeadReckoning => run.to_dead_reckoning_s.push(lag),
+        ControllerKind::Gps => run.back_to_gps_s.push(lag),
+    }
 }
 
 fn seeds() -> Vec<u64> {

@@ -19,6 +19,7 @@ use hil_tests::rig::RigOptions;
 use hil_tests::scenario::Scenario;
 use locd::config::emulated::EmulatedConfig;
 use locd::config::Config;
+use locd::fusion::EstimatorMode;
 use locd::navigation::{load_route, NavigationConfig, Waypoint};
 use locd::server::control::ControlConfig;
 
@@ -180,6 +181,8 @@ fn daemon_config(scratch: &Scratch, emu: &EmulatedRobot, scenario: &Scenario) ->
         .links(emu.links())
         .world_datum(scenario.datum)
         .with(|c| {
+            // GPS fused rather than switched: docs/navigation.md, "Figure 5 through the daemon".
+            c.estimator.mode = EstimatorMode::Fuse;
             c.navigation = Some(navigation());
             c.control = ControlConfig {
                 allowed_uids: vec![me],
