@@ -278,25 +278,24 @@ impl World {
         out
     }
 
+    /// The disc's echo off a disc obstacle. Sound comes back only along rays within MAX_INCIDENCE_DEG of the surface
+    /// normal, as in the HIL world: for a disc, rays passing within r sin(20 degrees) of its centre. Of the cone's
+    /// rays the one nearest the centre's direction echoes.
     fn range(&self, disc: DiscPose, o: Disc) -> Option<f64> {
         let th = self.truth.theta;
         let (f, l) = ((-th.sin(), th.cos()), (-th.cos(), -th.sin()));
         let px = self.truth.x + disc.x_m * f.0 + disc.y_m * l.0;
         let py = self.truth.y + disc.x_m * f.1 + disc.y_m * l.1;
-        (-15..=15)
-            .filter_map(|i| {
-                let a = disc.theta_rad + (i as f64).to_radians();
-                let (dx, dy) = (a.cos() * f.0 + a.sin() * l.0, a.cos() * f.1 + a.sin() * l.1);
-                let (cx, cy) = (o.x - px, o.y - py);
-                let along = cx * dx + cy * dy;
-                let miss2 = cx * cx + cy * cy - along * along;
-                // Sound comes back only along rays within MAX_INCIDENCE_DEG of the surface normal, as in the HIL
-                // world: for a disc, rays passing within r sin(20 degrees) of its centre.
-                let echoing = (o.r * MAX_INCIDENCE_DEG.to_radians().sin()).powi(2);
-                (along > 0.0 && miss2 <= echoing).then(|| along - (o.r * o.r - miss2).sqrt())
-            })
-            .min_by(f64::total_cmp)
-            .filter(|&r| r < 5.0)
+        let (c, s) = (disc.theta_rad.cos(), disc.theta_rad.sin());
+        let axis = (c * f.0 + s * l.0, c * f.1 + s * l.1);
+        let (cx, cy) = (o.x - px, o.y - py);
+        let centre = cx.hypot(cy);
+        let off_axis = cross(axis, (cx, cy)).atan2(axis.0 * cx + axis.1 * cy).abs();
+        let off_ray = (off_axis - 15f64.to_radians()).max(0.0);
+        let miss = centre * off_ray.sin();
+        (off_ray < std::f64::consts::FRAC_PI_2 && miss <= o.r * MAX_INCIDENCE_DEG.to_radians().sin())
+            .then(|| centre * off_ray.cos() - (o.r * o.r - miss * miss).sqrt())
+            .filter(|&r| r > 0.0 && r < 5.0)
     }
 
     /// The disc's echo off the blocks: the nearest face each ray meets echoes only near its normal.
@@ -308,9 +307,9 @@ impl World {
             self.truth.y + disc.x_m * f.1 + disc.y_m * l.1,
         );
         let max_incidence_cos = MAX_INCIDENCE_DEG.to_radians().cos();
-        (-15..=15)
+        (-6..=6)
             .filter_map(|i| {
-                let a = disc.theta_rad + (i as f64).to_radians();
+                let a = disc.theta_rad + (i as f64 * 2.5).to_radians();
                 let d = (a.cos() * f.0 + a.sin() * l.0, a.cos() * f.1 + a.sin() * l.1);
                 self.blocks
                     .iter()
