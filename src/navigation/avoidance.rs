@@ -2,10 +2,12 @@
 //! when something is in the corridor ahead, stops it when that is close, and then bypasses the obstacle (turns away
 //! and follows its edge) until the bearing to the waypoint is clear, overriding the controller's command meanwhile.
 //!
-//! The firmware fires one disc at a time, so one reading per disc is kept (the newest; a disc is known by its pose)
-//! and forgotten after `sonar_memory_s`. Each echo is stored as a point of the dead-reckoning frame, whose pose is
-//! smooth, so the points stay where the obstacle is while the robot moves and turns between readings. The front of
-//! the sonar ring stands for the front of the body: distances ahead are measured from the foremost disc.
+//! The firmware fires one disc at a time, so the echoes are remembered (a disc is known by its pose), each for
+//! `sonar_memory_s` after it was heard, as points of the dead-reckoning frame, whose pose is smooth: the points stay
+//! where the obstacle is while the robot moves and turns between readings, and the layer avoids what it remembers. A
+//! disc's next echo clears what its beam held nearer; its silence clears nothing, since a flat face echoes only near
+//! its normal. The front of the sonar ring stands for the front of the body: distances ahead are measured from the
+//! foremost disc.
 //!
 //! Echoes stored as fixed points describe a still world. Something that moves is recognised by its range rate: when a
 //! disc reports an echo where its previous one, seen from where the disc is now, would be nearer than the robot's own
@@ -13,7 +15,8 @@
 //! person walking into the path). The layer then yields: it stops and stands still, neither turning nor driving,
 //! while that thing, followed from where it was seen at the speed it moved, is still on its way across the path
 //! ahead within `yield_distance_m` (for at most `yield_hold_s` after it was last seen), so the person passes in
-//! front instead of being met on a bypass that turns into their way.
+//! front instead of being met on a bypass that turns into their way. A sonar gives no bearing within its beam, so the
+//! thing is followed at bearings across the whole beam, and the plan kept is the one safest wherever it is.
 
 use super::config::{AvoidanceConfig, NavigationConfig};
 use super::goal::GoalOffset;
