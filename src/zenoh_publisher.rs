@@ -12,6 +12,8 @@
 //! | `cdr` | the CDR (XCDR1, little endian) writer the messages are written with |
 //! | `ros_messages` | the five ROS 2 messages built from a pose snapshot and the devices' status (pure) |
 //! | `rmw_keys` | rmw_zenoh's key expressions, liveliness tokens, QoS string and attachment (pure) |
+//! | `schedule` | when the publisher wakes and which topics are due then (pure) |
+//! | `runtimes` | Zenoh's own runtimes on one thread (`ZENOH_RUNTIME`, set before the session opens) |
 //! | `task` | the session on a thread of its own and what it publishes |
 
 #[cfg(feature = "zenoh")]
@@ -20,6 +22,10 @@ pub mod cdr;
 pub mod rmw_keys;
 #[cfg(feature = "zenoh")]
 pub mod ros_messages;
+#[cfg(feature = "zenoh")]
+pub mod runtimes;
+#[cfg(feature = "zenoh")]
+pub mod schedule;
 #[cfg(feature = "zenoh")]
 pub mod task;
 

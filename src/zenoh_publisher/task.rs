@@ -12,20 +12,21 @@
 
 use super::rmw_keys::{self, PublisherQos, RosGraph, RosType};
 use super::ros_messages::{self, Stamp};
+use super::schedule::{period, Schedule};
 use super::{ZenohConfig, ZenohMode};
 use crate::devices::status::DeviceStatus;
 use crate::protocol::reply::{MarksReply, Reply};
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::server::MarkQuery;
 use std::sync::Arc;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::sync::{mpsc, oneshot, watch};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 use zenoh::bytes::Encoding;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
-use zenoh::Session;
+use zenoh::{Session, Wait};
 
 /// What the publisher reads.
 pub struct ZenohSources {
@@ -135,15 +136,17 @@ struct RosTopic {
 }
 
 impl RosTopic {
-    async fn put(&mut self, payload: Vec<u8>) {
+    /// Puts one sample with rmw_zenoh's attachment, in `encoding` if given (else the publisher's own). Synchronous:
+    /// with congestion control "drop", a put that finds no free batch waits at most Zenoh's `wait_before_drop`
+    /// (1 ms) and is dropped.
+    fn put(&mut self, payload: Vec<u8>, encoding: Option<Encoding>) {
         self.sequence += 1;
         let attachment = rmw_keys::attachment(self.sequence, now_ns(), &self.gid);
-        let put = self
-            .publisher
-            .put(payload)
-            .encoding(Encoding::APPLICATION_CDR)
-            .attachment(attachment.to_vec());
-        if let Err(e) = put.await {
+        let mut put = self.publisher.put(payload).attachment(attachment.to_vec());
+        if let Some(encoding) = encoding {
+            put = put.encoding(encoding);
+        }
+        if let Err(e) = put.wait() {
             tracing::debug!("zenoh: {} not put: {e}", self.publisher.key_expr());
         }
     }
@@ -260,12 +263,14 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
         mode_name(config.mode),
         ns = config.namespace
     );
-    let mut poses = tokio::time::interval(Duration::from_secs_f64(1.0 / config.rate_hz));
-    poses.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut diagnostics = tokio::time::interval(Duration::from_secs_f64(1.0 / config.diagnostics_rate_hz));
-    diagnostics.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut schedule = Schedule::new(
+        Instant::now(),
+        period(config.rate_hz),
+        period(config.diagnostics_rate_hz),
+    );
     let mut published_seq = 0u64;
     loop {
+        let wake = tokio::time::Instant::from_std(schedule.next_wake());
         tokio::select! {
             biased;
             _ = cancel.cancelled() => break,
@@ -275,18 +280,20 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
                 }
                 Err(_) => break,
             },
-            _ = poses.tick() => {
+            _ = tokio::time::sleep_until(wake) => {
+                let due = schedule.due(Instant::now());
                 let snapshot = sources.pose.borrow_and_update().clone();
-                if snapshot.seq != published_seq && snapshot.seq != 0 {
+                let mut tick = Tick::default();
+                if due.pose && snapshot.seq != published_seq && snapshot.seq != 0 {
                     published_seq = snapshot.seq;
-                    publish_pose(&mut declared, &snapshot).await;
+                    tick.pose(&snapshot);
                 }
-            }
-            _ = diagnostics.tick() => {
-                let snapshot = sources.pose.borrow().clone();
-                let devices: Vec<DeviceStatus> = sources.devices.iter().map(|d| d.borrow().clone()).collect();
-                let stamp = Stamp::of(snapshot.wall.unwrap_or_else(SystemTime::now));
-                declared.diagnostics.put(ros_messages::diagnostics(&devices, &snapshot, stamp)).await;
+                if due.diagnostics {
+                    let devices: Vec<DeviceStatus> = sources.devices.iter().map(|d| d.borrow().clone()).collect();
+                    let stamp = Stamp::of(snapshot.wall.unwrap_or_else(SystemTime::now));
+                    tick.diagnostics = Some(ros_messages::diagnostics(&devices, &snapshot, stamp));
+                }
+                tick.put(&mut declared);
             }
         }
     }
@@ -294,29 +301,48 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
     let _ = session.close().await;
 }
 
-async fn publish_pose(declared: &mut Declared, snapshot: &PoseSnapshot) {
-    let Some(wall) = snapshot.wall else {
-        return;
-    };
-    let stamp = Stamp::of(wall);
-    declared.odom.put(ros_messages::odometry(snapshot, stamp)).await;
-    declared.tf.put(ros_messages::tf(snapshot, stamp)).await;
-    if let Some(pose) = ros_messages::global_pose(snapshot, stamp) {
-        declared.pose.put(pose).await;
-    }
-    if let Some(fix) = ros_messages::nav_sat_fix(snapshot, stamp) {
-        declared.fix.put(fix).await;
-    }
-    declared.json_pose.put_json(snapshot.pose_line().to_vec()).await;
+/// A tick's samples, built before any is put so that the puts follow each other without a pause and Zenoh's `tx`
+/// worker, woken by the first, finds the others queued behind it: fewer writes to the link than one a sample.
+#[derive(Default)]
+struct Tick {
+    odom: Option<Vec<u8>>,
+    tf: Option<Vec<u8>>,
+    pose: Option<Vec<u8>>,
+    fix: Option<Vec<u8>>,
+    json_pose: Option<Vec<u8>>,
+    diagnostics: Option<Vec<u8>>,
 }
 
-impl RosTopic {
-    /// A JSON sample: the same attachment, the publisher's JSON encoding.
-    async fn put_json(&mut self, payload: Vec<u8>) {
-        self.sequence += 1;
-        let attachment = rmw_keys::attachment(self.sequence, now_ns(), &self.gid);
-        if let Err(e) = self.publisher.put(payload).attachment(attachment.to_vec()).await {
-            tracing::debug!("zenoh: {} not put: {e}", self.publisher.key_expr());
+impl Tick {
+    /// The pose topics of `snapshot` (none before the first pose with a UTC time).
+    fn pose(&mut self, snapshot: &PoseSnapshot) {
+        let Some(wall) = snapshot.wall else {
+            return;
+        };
+        let stamp = Stamp::of(wall);
+        self.odom = Some(ros_messages::odometry(snapshot, stamp));
+        self.tf = Some(ros_messages::tf(snapshot, stamp));
+        self.pose = ros_messages::global_pose(snapshot, stamp);
+        self.fix = ros_messages::nav_sat_fix(snapshot, stamp);
+        self.json_pose = Some(snapshot.pose_line().to_vec());
+    }
+
+    fn put(self, declared: &mut Declared) {
+        let cdr = [
+            (&mut declared.odom, self.odom),
+            (&mut declared.tf, self.tf),
+            (&mut declared.pose, self.pose),
+            (&mut declared.fix, self.fix),
+            (&mut declared.diagnostics, self.diagnostics),
+        ];
+        for (topic, payload) in cdr {
+            if let Some(payload) = payload {
+                topic.put(payload, Some(Encoding::APPLICATION_CDR));
+            }
+        }
+        if let Some(json) = self.json_pose {
+            // The publisher was declared with the JSON encoding.
+            declared.json_pose.put(json, None);
         }
     }
 }

@@ -86,6 +86,15 @@ pub fn zenoh_config(router: &str, namespace: &str, domain_id: u32, rate_hz: f64)
     }
 }
 
+/// The names of a process's threads.
+fn thread_names(pid: u32) -> Vec<String> {
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).expect("the daemon's threads");
+    tasks
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("comm")).ok())
+        .map(|name| name.trim_end().to_string())
+        .collect()
+}
+
 fn f(v: &Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
 }
@@ -94,27 +103,26 @@ fn floats(v: &Value) -> Vec<f64> {
     v.as_array().unwrap().iter().map(f).collect()
 }
 
-/// The POSE whose `part` (`local` or `global`) is at (x, y), to 1e-9 m.
-fn pose_at<'a>(poses: &'a [Value], part: &str, x: f64, y: f64) -> &'a Value {
+/// The UTC time of a decoded header's stamp, as the POSE writes it (milliseconds).
+fn stamp_time(header: &Value) -> String {
+    let stamp = UNIX_EPOCH + Duration::new(f(&header["stamp"]["sec"]) as u64, f(&header["stamp"]["nanosec"]) as u32);
+    let age = SystemTime::now().duration_since(stamp).unwrap();
+    assert!(age < Duration::from_secs(120), "stamp {header} is not UTC now");
+    locd::wall_time::iso8601_utc(stamp).unwrap()
+}
+
+/// The POSE of a message's `header` stamp whose `part` (`local` or `global`) is at (x, y), to 1e-9 m. By time as
+/// well as position: between two SIPs several POSEs (each gyro sample's) share a position.
+fn pose_at<'a>(poses: &'a [Value], part: &str, x: f64, y: f64, header: &Value) -> &'a Value {
+    let time = stamp_time(header);
     poses
         .iter()
         .find(|p| {
-            p[part]["x"].as_f64().is_some_and(|px| (px - x).abs() < 1e-9)
+            p["time"].as_str() == Some(time.as_str())
+                && p[part]["x"].as_f64().is_some_and(|px| (px - x).abs() < 1e-9)
                 && p[part]["y"].as_f64().is_some_and(|py| (py - y).abs() < 1e-9)
         })
-        .unwrap_or_else(|| panic!("({x}, {y}) is no POSE's {part} position"))
-}
-
-/// The stamp of a decoded header, checked against the POSE's UTC time (which has milliseconds).
-fn check_stamp(header: &Value, pose: &Value) {
-    let stamp = UNIX_EPOCH + Duration::new(f(&header["stamp"]["sec"]) as u64, f(&header["stamp"]["nanosec"]) as u32);
-    assert_eq!(
-        locd::wall_time::iso8601_utc(stamp).as_deref(),
-        pose["time"].as_str(),
-        "stamp {header} for {pose}"
-    );
-    let age = SystemTime::now().duration_since(stamp).unwrap();
-    assert!(age < Duration::from_secs(120), "stamp {header} is not UTC now");
+        .unwrap_or_else(|| panic!("({x}, {y}) at {time} is no POSE's {part} position"))
 }
 
 /// The ROS yaw of a quaternion about +z, against the POSE's theta (0 facing +y).
@@ -162,10 +170,20 @@ fn an_independent_ros2_client_sees_the_sockets_poses_over_zenoh() {
             .links(emu.links())
             .with(|c| c.zenoh = Some(zenoh)),
     );
-    let _daemon = Daemon::start(&config, &scratch.socket());
+    let daemon = Daemon::start(&config, &scratch.socket());
     let mut c = Client::connect(&scratch.socket());
     c.next();
     c.ask_until("?POSE;", "POSE", Duration::from_secs(20), |p| p["source"] == "gps");
+    // Zenoh's runtimes are all handed over to `app` (locd::zenoh_publisher::runtimes), the session being open by
+    // now: its worker `app-0` (and any blocking threads, `app-N`), none of the other runtimes' threads.
+    let threads = thread_names(daemon.child.as_ref().unwrap().id());
+    assert!(threads.iter().any(|name| name == "app-0"), "{threads:?}");
+    assert!(
+        !threads
+            .iter()
+            .any(|name| ["acc-", "tx-", "rx-", "net-"].iter().any(|r| name.starts_with(r))),
+        "{threads:?}"
+    );
     emu.drive(300.0);
     assert_eq!(c.request(r#"?MARK={"label":"dock"}"#)["class"], "MARK");
     let marks = c.ask("?MARKS;", "MARKS");
@@ -246,9 +264,8 @@ fn an_independent_ros2_client_sees_the_sockets_poses_over_zenoh() {
             (Some("odom"), Some("base_link"))
         );
         let position = &msg["pose"]["pose"]["position"];
-        let pose = pose_at(&poses, "local", f(&position["x"]), f(&position["y"]));
+        let pose = pose_at(&poses, "local", f(&position["x"]), f(&position["y"]), &msg["header"]);
         assert_eq!(f(&position["z"]), 0.0);
-        check_stamp(&msg["header"], pose);
         check_yaw(&msg["pose"]["pose"]["orientation"], f(&pose["local"]["theta"]));
         check_covariance(&floats(&msg["pose"]["covariance"]), &pose["local"]["cov"]);
         let twist = &msg["twist"]["twist"];
@@ -261,8 +278,7 @@ fn an_independent_ros2_client_sees_the_sockets_poses_over_zenoh() {
         let msg = &m["msg"];
         assert_eq!(msg["header"]["frame_id"], "map");
         let position = &msg["pose"]["pose"]["position"];
-        let pose = pose_at(&poses, "global", f(&position["x"]), f(&position["y"]));
-        check_stamp(&msg["header"], pose);
+        let pose = pose_at(&poses, "global", f(&position["x"]), f(&position["y"]), &msg["header"]);
         check_yaw(&msg["pose"]["pose"]["orientation"], f(&pose["global"]["theta"]));
         check_covariance(&floats(&msg["pose"]["covariance"]), &pose["global"]["cov"]);
     }
@@ -271,11 +287,15 @@ fn an_independent_ros2_client_sees_the_sockets_poses_over_zenoh() {
         let msg = &m["msg"];
         assert_eq!(msg["header"]["frame_id"], "map");
         let (lat, lon) = (f(&msg["latitude"]), f(&msg["longitude"]));
+        let time = stamp_time(&msg["header"]);
         let pose = poses
             .iter()
-            .find(|p| p["global"]["lat"].as_f64() == Some(lat) && p["global"]["lon"].as_f64() == Some(lon))
-            .unwrap_or_else(|| panic!("{msg} is no POSE's WGS-84 position"));
-        check_stamp(&msg["header"], pose);
+            .find(|p| {
+                p["time"].as_str() == Some(time.as_str())
+                    && p["global"]["lat"].as_f64() == Some(lat)
+                    && p["global"]["lon"].as_f64() == Some(lon)
+            })
+            .unwrap_or_else(|| panic!("{msg} is no POSE's WGS-84 position at its stamp"));
         match pose["global"]["height"].as_f64() {
             Some(height) => assert_eq!(f(&msg["altitude"]), height),
             None => assert!(msg["altitude"].is_null(), "{msg}: NaN without a height"),
@@ -314,8 +334,7 @@ fn an_independent_ros2_client_sees_the_sockets_poses_over_zenoh() {
             (Some("odom"), Some("base_link"))
         );
         let t = &odom_base["transform"]["translation"];
-        let pose = pose_at(&poses, "local", f(&t["x"]), f(&t["y"]));
-        check_stamp(&odom_base["header"], pose);
+        let pose = pose_at(&poses, "local", f(&t["x"]), f(&t["y"]), &odom_base["header"]);
         // map -> odom -> base_link is the global pose.
         let mo = &map_odom["transform"];
         let yaw = 2.0 * f(&mo["rotation"]["z"]).atan2(f(&mo["rotation"]["w"]));
