@@ -13,6 +13,7 @@
 //! | `ros_messages` | the five ROS 2 messages built from a pose snapshot and the devices' status (pure) |
 //! | `rmw_keys` | rmw_zenoh's key expressions, liveliness tokens, QoS string and attachment (pure) |
 //! | `schedule` | when the publisher wakes and which topics are due then (pure) |
+//! | `wake_timer` | the timer it wakes by: a timerfd, one wake-up a deadline |
 //! | `runtimes` | Zenoh's own runtimes on one thread (`ZENOH_RUNTIME`, set before the session opens) |
 //! | `task` | the session on a thread of its own and what it publishes |
 
@@ -28,6 +29,8 @@ pub mod runtimes;
 pub mod schedule;
 #[cfg(feature = "zenoh")]
 pub mod task;
+#[cfg(feature = "zenoh")]
+pub mod wake_timer;
 
 use crate::validation::{Checker, Validate};
 use serde::{Deserialize, Serialize};

@@ -66,9 +66,6 @@ pub enum RunError {
     #[cfg(feature = "foxglove")]
     #[error(transparent)]
     LiveView(#[from] crate::live_view::publisher::LiveViewError),
-    #[cfg(feature = "zenoh")]
-    #[error(transparent)]
-    Zenoh(#[from] crate::zenoh_publisher::task::ZenohStartError),
 }
 
 /// Options of `locd run` beyond the config file.
@@ -211,7 +208,7 @@ pub async fn run_until(config: Config, options: RunOptions, stop: CancellationTo
             devices: devices.clone(),
             marks: queries_tx.clone(),
         };
-        spawn(zenoh.clone(), sources, cancel.clone(), &tracker)?;
+        spawn(zenoh.clone(), sources, cancel.clone(), &tracker);
     }
 
     let recording_status = match &recorder {

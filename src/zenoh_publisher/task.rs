@@ -1,8 +1,9 @@
-//! The Zenoh session and what it publishes, on a thread of its own.
+//! The Zenoh session and what it publishes, on Zenoh's own runtime.
 //!
-//! The daemon runs on one current-thread runtime, which Zenoh does not support; the session gets a thread with a
-//! one-worker runtime instead, the publisher running on its worker (Zenoh adds its own I/O threads). Nothing crosses back to the daemon but what it
-//! already shares with every reader: the pose `watch` channel (the newest snapshot is taken at each tick of
+//! The daemon runs on one current-thread runtime, which Zenoh does not support; the publisher runs on Zenoh's `app`
+//! runtime instead, which the daemon hands all of Zenoh's other runtimes over to (`runtimes`): one thread for the
+//! publisher and Zenoh's links alike. Nothing crosses back to the daemon but what it already shares with every
+//! reader: the pose `watch` channel (the newest snapshot is taken at each tick of
 //! `rate_hz`; a snapshot published in between is skipped, never queued), the devices' status channels, and the
 //! landmark queue for a marks query (`try_send`: a full queue answers the query with an error instead of waiting).
 //! Every put uses congestion control "drop": a sample that finds the link's queue full (a stalled or slow network)
@@ -13,6 +14,7 @@
 use super::rmw_keys::{self, PublisherQos, RosGraph, RosType};
 use super::ros_messages::{self, Stamp};
 use super::schedule::{period, Schedule};
+use super::wake_timer::WakeTimer;
 use super::{ZenohConfig, ZenohMode};
 use crate::devices::status::DeviceStatus;
 use crate::protocol::reply::{MarksReply, Reply};
@@ -35,11 +37,6 @@ pub struct ZenohSources {
     pub marks: mpsc::Sender<MarkQuery>,
 }
 
-/// Why the publisher's thread did not start.
-#[derive(Debug, thiserror::Error)]
-#[error("starting the Zenoh publisher's thread: {0}")]
-pub struct ZenohStartError(#[source] std::io::Error);
-
 /// How long a marks query waits for the landmark store's answer.
 const MARKS_TIMEOUT: Duration = Duration::from_secs(2);
 /// Between two attempts to open the session when opening fails (an endpoint to listen on is taken, ...).
@@ -47,42 +44,21 @@ const REOPEN_PERIOD: Duration = Duration::from_secs(2);
 /// The history depth the publishers declare (ROS's default profile: reliable, volatile, keep last 10).
 const QOS: PublisherQos = PublisherQos { depth: 10 };
 
-/// Starts the publisher's thread; a task on `tracker` ends when the thread does, so shutdown waits for it.
-pub fn spawn(
-    config: ZenohConfig,
-    sources: ZenohSources,
-    cancel: CancellationToken,
-    tracker: &TaskTracker,
-) -> Result<(), ZenohStartError> {
-    let (done_tx, done) = oneshot::channel::<()>();
-    let stop = cancel.clone();
-    std::thread::Builder::new()
-        .name("locd-zenoh".into())
-        .spawn(move || {
-            let runtime = tokio::runtime::Builder::new_multi_thread()
-                .worker_threads(1)
-                .thread_name("locd-zenoh-rt")
-                .enable_all()
-                .build();
-            match runtime {
-                // On the worker, not on this thread: the worker also drives the runtime's timers and sockets, so a
-                // tick wakes one thread instead of the worker and then this one (wake-ups, not the messages, are
-                // most of the publisher's CPU).
-                Ok(runtime) => {
-                    let publisher = runtime.spawn(run(config, sources, stop));
-                    if let Err(e) = runtime.block_on(publisher) {
-                        tracing::error!("zenoh: the publisher failed: {e}");
-                    }
-                }
-                Err(e) => tracing::error!("zenoh: no runtime for the publisher: {e}"),
-            }
-            let _ = done_tx.send(());
-        })
-        .map_err(ZenohStartError)?;
+/// Starts the publisher on Zenoh's `app` runtime; a task on `tracker` ends when the publisher does, so shutdown
+/// waits for it.
+///
+/// On Zenoh's runtime, not one of its own: with Zenoh's runtimes handed over to `app`'s one thread
+/// ([`super::runtimes`]), the publisher's timer, its puts and Zenoh's write of them are one thread's work, one
+/// wake-up a tick. A put only queues its sample in the link's batch; the `tx` task that writes the batch runs on the
+/// same thread once the tick's puts are done, so it finds them all there and writes them at once. (With a thread of
+/// its own the publisher woke Zenoh's `tx` thread twice a tick, each wake-up writing part of the tick's samples.)
+pub fn spawn(config: ZenohConfig, sources: ZenohSources, cancel: CancellationToken, tracker: &TaskTracker) {
+    let publisher = zenoh_runtime::ZRuntime::Application.spawn(run(config, sources, cancel));
     tracker.spawn(async move {
-        let _ = done.await;
+        if let Err(e) = publisher.await {
+            tracing::error!("zenoh: the publisher failed: {e}");
+        }
     });
-    Ok(())
 }
 
 /// The Zenoh configuration of `[zenoh]`.
@@ -268,9 +244,9 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
         period(config.rate_hz),
         period(config.diagnostics_rate_hz),
     );
+    let mut timer = WakeTimer::on_current_runtime();
     let mut published_seq = 0u64;
     loop {
-        let wake = tokio::time::Instant::from_std(schedule.next_wake());
         tokio::select! {
             biased;
             _ = cancel.cancelled() => break,
@@ -280,7 +256,7 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
                 }
                 Err(_) => break,
             },
-            _ = tokio::time::sleep_until(wake) => {
+            _ = timer.sleep_until(schedule.next_wake()) => {
                 let due = schedule.due(Instant::now());
                 let snapshot = sources.pose.borrow_and_update().clone();
                 let mut tick = Tick::default();
@@ -301,8 +277,9 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
     let _ = session.close().await;
 }
 
-/// A tick's samples, built before any is put so that the puts follow each other without a pause and Zenoh's `tx`
-/// worker, woken by the first, finds the others queued behind it: fewer writes to the link than one a sample.
+/// A tick's samples, built before any is put so that the puts follow each other without a pause: where Zenoh's
+/// `tx` task runs on another thread than the publisher (a `ZENOH_RUNTIME` of the user's), the first put wakes it
+/// and it then finds most of the others already queued.
 #[derive(Default)]
 struct Tick {
     odom: Option<Vec<u8>>,

@@ -333,8 +333,10 @@ pub fn run_case(locd: &Path, case: &Case, measure: Duration, zenoh_router: Optio
     })
 }
 
-/// The threads the Zenoh publisher adds to the daemon (src/zenoh_publisher/task.rs): its own `locd-zenoh` and its
-/// runtime's `locd-zenoh-rt`, and Zenoh's runtimes' `app-N`, `acc-N`, `tx-N`, `rx-N` and `net-N`.
+/// The threads the Zenoh publisher adds to the daemon: Zenoh's runtimes' `app-N`, `acc-N`, `tx-N`, `rx-N` and
+/// `net-N` (src/zenoh_publisher/runtimes.rs hands them all over to `app`, and the publisher runs there), and
+/// `locd-zenoh`, `locd-zenoh-rt`: the publisher's own thread and runtime in earlier builds, which the benchmark
+/// still measures when comparing with them.
 pub fn is_zenoh_thread(name: &str) -> bool {
     name.starts_with("locd-zenoh")
         || name.rsplit_once('-').is_some_and(|(runtime, n)| {
