@@ -51,7 +51,7 @@ const QOS: PublisherQos = PublisherQos { depth: 10 };
 /// ([`super::runtimes`]), the publisher's timer, its puts and Zenoh's write of them are one thread's work, one
 /// wake-up a tick. A put only queues its sample in the link's batch; the `tx` task that writes the batch runs on the
 /// same thread once the tick's puts are done, so it finds them all there and writes them at once. (With a thread of
-/// its own the publisher woke Zenoh's `tx` thread twice a tick, each wake-up writing part of the tick's samples.)
+/// its own, each tick woke both the publisher's thread and Zenoh's `tx` thread.)
 pub fn spawn(config: ZenohConfig, sources: ZenohSources, cancel: CancellationToken, tracker: &TaskTracker) {
     let publisher = zenoh_runtime::ZRuntime::Application.spawn(run(config, sources, cancel));
     tracker.spawn(async move {
