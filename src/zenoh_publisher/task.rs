@@ -1,8 +1,9 @@
-//! The Zenoh session and what it publishes, on a thread of its own.
+//! The Zenoh session and what it publishes, on Zenoh's own runtime.
 //!
-//! The daemon runs on one current-thread runtime, which Zenoh does not support; the session gets a thread with a
-//! one-worker runtime instead, the publisher running on its worker (Zenoh adds its own I/O threads). Nothing crosses back to the daemon but what it
-//! already shares with every reader: the pose `watch` channel (the newest snapshot is taken at each tick of
+//! The daemon runs on one current-thread runtime, which Zenoh does not support; the publisher runs on Zenoh's `app`
+//! runtime instead, which the daemon hands all of Zenoh's other runtimes over to (`runtimes`): one thread for the
+//! publisher and Zenoh's links alike. Nothing crosses back to the daemon but what it already shares with every
+//! reader: the pose `watch` channel (the newest snapshot is taken at each tick of
 //! `rate_hz`; a snapshot published in between is skipped, never queued), the devices' status channels, and the
 //! landmark queue for a marks query (`try_send`: a full queue answers the query with an error instead of waiting).
 //! Every put uses congestion control "drop": a sample that finds the link's queue full (a stalled or slow network)
@@ -12,20 +13,22 @@
 
 use super::rmw_keys::{self, PublisherQos, RosGraph, RosType};
 use super::ros_messages::{self, Stamp};
+use super::schedule::{period, Schedule};
+use super::wake_timer::WakeTimer;
 use super::{ZenohConfig, ZenohMode};
 use crate::devices::status::DeviceStatus;
 use crate::protocol::reply::{MarksReply, Reply};
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::server::MarkQuery;
 use std::sync::Arc;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::sync::{mpsc, oneshot, watch};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 use zenoh::bytes::Encoding;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
-use zenoh::Session;
+use zenoh::{Session, Wait};
 
 /// What the publisher reads.
 pub struct ZenohSources {
@@ -34,11 +37,6 @@ pub struct ZenohSources {
     pub marks: mpsc::Sender<MarkQuery>,
 }
 
-/// Why the publisher's thread did not start.
-#[derive(Debug, thiserror::Error)]
-#[error("starting the Zenoh publisher's thread: {0}")]
-pub struct ZenohStartError(#[source] std::io::Error);
-
 /// How long a marks query waits for the landmark store's answer.
 const MARKS_TIMEOUT: Duration = Duration::from_secs(2);
 /// Between two attempts to open the session when opening fails (an endpoint to listen on is taken, ...).
@@ -46,42 +44,21 @@ const REOPEN_PERIOD: Duration = Duration::from_secs(2);
 /// The history depth the publishers declare (ROS's default profile: reliable, volatile, keep last 10).
 const QOS: PublisherQos = PublisherQos { depth: 10 };
 
-/// Starts the publisher's thread; a task on `tracker` ends when the thread does, so shutdown waits for it.
-pub fn spawn(
-    config: ZenohConfig,
-    sources: ZenohSources,
-    cancel: CancellationToken,
-    tracker: &TaskTracker,
-) -> Result<(), ZenohStartError> {
-    let (done_tx, done) = oneshot::channel::<()>();
-    let stop = cancel.clone();
-    std::thread::Builder::new()
-        .name("locd-zenoh".into())
-        .spawn(move || {
-            let runtime = tokio::runtime::Builder::new_multi_thread()
-                .worker_threads(1)
-                .thread_name("locd-zenoh-rt")
-                .enable_all()
-                .build();
-            match runtime {
-                // On the worker, not on this thread: the worker also drives the runtime's timers and sockets, so a
-                // tick wakes one thread instead of the worker and then this one (wake-ups, not the messages, are
-                // most of the publisher's CPU).
-                Ok(runtime) => {
-                    let publisher = runtime.spawn(run(config, sources, stop));
-                    if let Err(e) = runtime.block_on(publisher) {
-                        tracing::error!("zenoh: the publisher failed: {e}");
-                    }
-                }
-                Err(e) => tracing::error!("zenoh: no runtime for the publisher: {e}"),
-            }
-            let _ = done_tx.send(());
-        })
-        .map_err(ZenohStartError)?;
+/// Starts the publisher on Zenoh's `app` runtime; a task on `tracker` ends when the publisher does, so shutdown
+/// waits for it.
+///
+/// On Zenoh's runtime, not one of its own: with Zenoh's runtimes handed over to `app`'s one thread
+/// ([`super::runtimes`]), the publisher's timer, its puts and Zenoh's write of them are one thread's work, one
+/// wake-up a tick. A put only queues its sample in the link's batch; the `tx` task that writes the batch runs on the
+/// same thread once the tick's puts are done, so it finds them all there and writes them at once. (With a thread of
+/// its own, each tick woke both the publisher's thread and Zenoh's `tx` thread.)
+pub fn spawn(config: ZenohConfig, sources: ZenohSources, cancel: CancellationToken, tracker: &TaskTracker) {
+    let publisher = zenoh_runtime::ZRuntime::Application.spawn(run(config, sources, cancel));
     tracker.spawn(async move {
-        let _ = done.await;
+        if let Err(e) = publisher.await {
+            tracing::error!("zenoh: the publisher failed: {e}");
+        }
     });
-    Ok(())
 }
 
 /// The Zenoh configuration of `[zenoh]`.
@@ -135,15 +112,17 @@ struct RosTopic {
 }
 
 impl RosTopic {
-    async fn put(&mut self, payload: Vec<u8>) {
+    /// Puts one sample with rmw_zenoh's attachment, in `encoding` if given (else the publisher's own). Synchronous:
+    /// with congestion control "drop", a put that finds no free batch waits at most Zenoh's `wait_before_drop`
+    /// (1 ms) and is dropped.
+    fn put(&mut self, payload: Vec<u8>, encoding: Option<Encoding>) {
         self.sequence += 1;
         let attachment = rmw_keys::attachment(self.sequence, now_ns(), &self.gid);
-        let put = self
-            .publisher
-            .put(payload)
-            .encoding(Encoding::APPLICATION_CDR)
-            .attachment(attachment.to_vec());
-        if let Err(e) = put.await {
+        let mut put = self.publisher.put(payload).attachment(attachment.to_vec());
+        if let Some(encoding) = encoding {
+            put = put.encoding(encoding);
+        }
+        if let Err(e) = put.wait() {
             tracing::debug!("zenoh: {} not put: {e}", self.publisher.key_expr());
         }
     }
@@ -260,10 +239,12 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
         mode_name(config.mode),
         ns = config.namespace
     );
-    let mut poses = tokio::time::interval(Duration::from_secs_f64(1.0 / config.rate_hz));
-    poses.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut diagnostics = tokio::time::interval(Duration::from_secs_f64(1.0 / config.diagnostics_rate_hz));
-    diagnostics.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut schedule = Schedule::new(
+        Instant::now(),
+        period(config.rate_hz),
+        period(config.diagnostics_rate_hz),
+    );
+    let mut timer = WakeTimer::on_current_runtime();
     let mut published_seq = 0u64;
     loop {
         tokio::select! {
@@ -275,18 +256,20 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
                 }
                 Err(_) => break,
             },
-            _ = poses.tick() => {
+            _ = timer.sleep_until(schedule.next_wake()) => {
+                let due = schedule.due(Instant::now());
                 let snapshot = sources.pose.borrow_and_update().clone();
-                if snapshot.seq != published_seq && snapshot.seq != 0 {
+                let mut tick = Tick::default();
+                if due.pose && snapshot.seq != published_seq && snapshot.seq != 0 {
                     published_seq = snapshot.seq;
-                    publish_pose(&mut declared, &snapshot).await;
+                    tick.pose(&snapshot);
                 }
-            }
-            _ = diagnostics.tick() => {
-                let snapshot = sources.pose.borrow().clone();
-                let devices: Vec<DeviceStatus> = sources.devices.iter().map(|d| d.borrow().clone()).collect();
-                let stamp = Stamp::of(snapshot.wall.unwrap_or_else(SystemTime::now));
-                declared.diagnostics.put(ros_messages::diagnostics(&devices, &snapshot, stamp)).await;
+                if due.diagnostics {
+                    let devices: Vec<DeviceStatus> = sources.devices.iter().map(|d| d.borrow().clone()).collect();
+                    let stamp = Stamp::of(snapshot.wall.unwrap_or_else(SystemTime::now));
+                    tick.diagnostics = Some(ros_messages::diagnostics(&devices, &snapshot, stamp));
+                }
+                tick.put(&mut declared);
             }
         }
     }
@@ -294,29 +277,49 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
     let _ = session.close().await;
 }
 
-async fn publish_pose(declared: &mut Declared, snapshot: &PoseSnapshot) {
-    let Some(wall) = snapshot.wall else {
-        return;
-    };
-    let stamp = Stamp::of(wall);
-    declared.odom.put(ros_messages::odometry(snapshot, stamp)).await;
-    declared.tf.put(ros_messages::tf(snapshot, stamp)).await;
-    if let Some(pose) = ros_messages::global_pose(snapshot, stamp) {
-        declared.pose.put(pose).await;
-    }
-    if let Some(fix) = ros_messages::nav_sat_fix(snapshot, stamp) {
-        declared.fix.put(fix).await;
-    }
-    declared.json_pose.put_json(snapshot.pose_line().to_vec()).await;
+/// A tick's samples, built before any is put so that the puts follow each other without a pause: where Zenoh's
+/// `tx` task runs on another thread than the publisher (a `ZENOH_RUNTIME` of the user's), the first put wakes it
+/// and it then finds most of the others already queued.
+#[derive(Default)]
+struct Tick {
+    odom: Option<Vec<u8>>,
+    tf: Option<Vec<u8>>,
+    pose: Option<Vec<u8>>,
+    fix: Option<Vec<u8>>,
+    json_pose: Option<Vec<u8>>,
+    diagnostics: Option<Vec<u8>>,
 }
 
-impl RosTopic {
-    /// A JSON sample: the same attachment, the publisher's JSON encoding.
-    async fn put_json(&mut self, payload: Vec<u8>) {
-        self.sequence += 1;
-        let attachment = rmw_keys::attachment(self.sequence, now_ns(), &self.gid);
-        if let Err(e) = self.publisher.put(payload).attachment(attachment.to_vec()).await {
-            tracing::debug!("zenoh: {} not put: {e}", self.publisher.key_expr());
+impl Tick {
+    /// The pose topics of `snapshot` (none before the first pose with a UTC time).
+    fn pose(&mut self, snapshot: &PoseSnapshot) {
+        let Some(wall) = snapshot.wall else {
+            return;
+        };
+        let stamp = Stamp::of(wall);
+        self.odom = Some(ros_messages::odometry(snapshot, stamp));
+        self.tf = Some(ros_messages::tf(snapshot, stamp));
+        self.pose = ros_messages::global_pose(snapshot, stamp);
+        self.fix = ros_messages::nav_sat_fix(snapshot, stamp);
+        self.json_pose = Some(snapshot.pose_line().to_vec());
+    }
+
+    fn put(self, declared: &mut Declared) {
+        let cdr = [
+            (&mut declared.odom, self.odom),
+            (&mut declared.tf, self.tf),
+            (&mut declared.pose, self.pose),
+            (&mut declared.fix, self.fix),
+            (&mut declared.diagnostics, self.diagnostics),
+        ];
+        for (topic, payload) in cdr {
+            if let Some(payload) = payload {
+                topic.put(payload, Some(Encoding::APPLICATION_CDR));
+            }
+        }
+        if let Some(json) = self.json_pose {
+            // The publisher was declared with the JSON encoding.
+            declared.json_pose.put(json, None);
         }
     }
 }
