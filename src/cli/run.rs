@@ -46,15 +46,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             args.config.display()
         );
     }
-    // One thread: the daemon's work per frame is microseconds, and on a multi-thread runtime each frame's chain of
-    // wake-ups (device task, fusion task, client tasks) crossed threads, unparking idle workers, which cost more than
-    // the work itself (docs/benchmarks.md). File I/O goes to tokio's blocking pool as before.
-    // Here, while the process still has one thread: it changes the environment.
+    // Zenoh reads its runtimes' shape from the environment, which is safe to change only while the process still
+    // has one thread: before the async runtime starts.
     #[cfg(feature = "zenoh")]
     if config.zenoh.is_some() {
         let setting = crate::zenoh_publisher::runtimes::share_one_thread();
         tracing::debug!("zenoh: its runtimes as {setting}");
     }
+    // One thread: the daemon's work per frame is microseconds, and on a multi-thread runtime each frame's chain of
+    // wake-ups (device task, fusion task, client tasks) crossed threads, unparking idle workers, which cost more than
+    // the work itself (docs/benchmarks.md). File I/O goes to tokio's blocking pool.
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
