@@ -2,10 +2,12 @@
 //! when something is in the corridor ahead, stops it when that is close, and then bypasses the obstacle (turns away
 //! and follows its edge) until the bearing to the waypoint is clear, overriding the controller's command meanwhile.
 //!
-//! The firmware fires one disc at a time, so one reading per disc is kept (the newest; a disc is known by its pose)
-//! and forgotten after `sonar_memory_s`. Each echo is stored as a point of the dead-reckoning frame, whose pose is
-//! smooth, so the points stay where the obstacle is while the robot moves and turns between readings. The front of
-//! the sonar ring stands for the front of the body: distances ahead are measured from the foremost disc.
+//! The firmware fires one disc at a time, so the echoes are remembered (a disc is known by its pose), each for
+//! `sonar_memory_s` after it was heard, as points of the dead-reckoning frame, whose pose is smooth: the points stay
+//! where the obstacle is while the robot moves and turns between readings, and the layer avoids what it remembers. A
+//! disc's next echo clears what its beam held nearer; its silence clears nothing, since a flat face echoes only near
+//! its normal. The front of the sonar ring stands for the front of the body: distances ahead are measured from the
+//! foremost disc.
 //!
 //! Echoes stored as fixed points describe a still world. Something that moves is recognised by its range rate: when a
 //! disc reports an echo where its previous one, seen from where the disc is now, would be nearer than the robot's own
@@ -13,7 +15,8 @@
 //! person walking into the path). The layer then yields: it stops and stands still, neither turning nor driving,
 //! while that thing, followed from where it was seen at the speed it moved, is still on its way across the path
 //! ahead within `yield_distance_m` (for at most `yield_hold_s` after it was last seen), so the person passes in
-//! front instead of being met on a bypass that turns into their way.
+//! front instead of being met on a bypass that turns into their way. A sonar gives no bearing within its beam, so the
+//! thing is followed at bearings across the whole beam, and the plan kept is the one safest wherever it is.
 
 use super::config::{AvoidanceConfig, NavigationConfig};
 use super::goal::GoalOffset;
@@ -94,16 +97,27 @@ struct Echo {
     theta: f64,
 }
 
-/// An echo that closed on its disc faster than the robot's motion explains.
+/// Where a thing that closed on a disc may be and how it is taken to move: one bearing across the beam.
 #[derive(Clone, Copy, Debug)]
-struct Approach {
-    t: f64,
-    /// Where the echo was, in the dead-reckoning frame.
+struct Walker {
+    /// In the dead-reckoning frame, metres.
     x: f64,
     y: f64,
     /// How it is taken to move, m/s in the dead-reckoning frame ([`walking_velocity`]).
     vx: f64,
     vy: f64,
+}
+
+/// Bearings across the beam at which an approaching echo is followed, in half cones from the disc's axis.
+const BEARINGS_ACROSS_BEAM: [f64; 5] = [-1.0, -0.5, 0.0, 0.5, 1.0];
+
+/// An echo that closed on its disc faster than the robot's motion explains. A sonar measures range only: the thing
+/// is somewhere on the arc of that range across the 30 degree beam, so it is followed at bearings across the whole
+/// arc (at the beam's edge it may be a metre from the axis at 4 m, and crossing a second earlier or later).
+#[derive(Clone, Copy, Debug)]
+struct Approach {
+    t: f64,
+    across: [Walker; BEARINGS_ACROSS_BEAM.len()],
     /// Its own closing speed along the disc's line of sight, m/s.
     closing_mps: f64,
 }
@@ -169,9 +183,13 @@ const SAME_THING_M: f64 = 0.3;
 /// this allows is something else (an edge coming into the beam), not a range rate.
 const FASTEST_WALK_MPS: f64 = 2.0;
 
-/// How much longer than a current echo a superseded one is kept: long enough for the bypass to take the robot a body's
-/// width aside at its speed (four seconds at the defaults' 0.2 m/s and 1 s memory).
-const SUPERSEDED_MEMORY: f64 = 4.0;
+/// How long a superseded echo is kept at least, seconds: long enough for the bypass to take the robot a body's width
+/// aside at its speed (0.2 m/s).
+const SUPERSEDED_MEMORY_S: f64 = 4.0;
+
+/// The longest time between a disc's two echoes whose ranges are compared for a range rate, seconds: a P2-AT's ring
+/// cycle (0.64 s) and some slack. Older echoes may be of something else.
+const RANGE_RATE_SPAN_S: f64 = 1.0;
 
 /// The edge of what is being followed, beside the body.
 #[derive(Clone, Copy, Debug)]
@@ -252,13 +270,16 @@ impl Avoidance {
                 .filter(|e| e.disc == d && !e.superseded)
                 .max_by(|a, b| a.t.total_cmp(&b.t))
                 .copied();
+            if !echo {
+                // Silence is no proof of free space: sound off a flat face comes back only near its normal, so a
+                // face the disc heard a moment ago goes silent as the robot comes nearer or turns. What the disc
+                // echoed stays until it is too old or a farther echo shows its beam clear.
+                continue;
+            }
             self.echoes
                 .retain(|e| e.disc != d || !in_beam((e.x - origin.0, e.y - origin.1), axis, seen_to));
             for e in self.echoes.iter_mut().filter(|e| e.disc == d) {
                 e.superseded = true;
-            }
-            if !echo {
-                continue;
             }
             let (px, py) = (
                 d.x_m + r.range_m * d.theta_rad.cos(),
@@ -274,15 +295,14 @@ impl Avoidance {
             };
             if let Some(p) = previous {
                 if let Some(closing_mps) = own_closing_speed(&p, &echo, origin, axis, r.range_m, cfg) {
-                    let (vx, vy) = walking_velocity(local, &echo, closing_mps);
-                    self.approaches.push(Approach {
-                        t,
-                        x: echo.x,
-                        y: echo.y,
-                        vx,
-                        vy,
-                        closing_mps,
+                    let across = BEARINGS_ACROSS_BEAM.map(|k| {
+                        let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
+                        let (px, py) = (d.x_m + r.range_m * a.cos(), d.y_m + r.range_m * a.sin());
+                        let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
+                        let (vx, vy) = walking_velocity(local, (x, y), closing_mps);
+                        Walker { x, y, vx, vy }
                     });
+                    self.approaches.push(Approach { t, across, closing_mps });
                 }
             }
             self.echoes.push(echo);
@@ -293,7 +313,7 @@ impl Avoidance {
         }
         self.echoes.retain(|e| {
             let memory = if e.superseded {
-                SUPERSEDED_MEMORY * cfg.sonar_memory_s
+                SUPERSEDED_MEMORY_S.max(cfg.sonar_memory_s)
             } else {
                 cfg.sonar_memory_s
             };
@@ -415,33 +435,46 @@ impl Avoidance {
             .iter()
             .filter_map(|p| {
                 let since = (self.t - p.t).max(0.0);
-                let (dx, dy) = (p.x + p.vx * since - local.x, p.y + p.vy * since - local.y);
-                let (ahead, left) = (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1);
-                let (v_ahead, v_left) = (p.vx * f.0 + p.vy * f.1, p.vx * l.0 + p.vy * l.1);
-                // While it is within the corridor (widened by the margin), as it walks on.
-                let (t0, t1) = if v_left * left < 0.0 {
-                    (
-                        ((left.abs() - half_width) / v_left.abs()).max(0.0),
-                        (left.abs() + half_width) / v_left.abs(),
-                    )
-                } else if left.abs() <= half_width {
-                    (0.0, f64::INFINITY)
-                } else {
-                    return None;
-                };
-                let t1 = t1.min(t0 + PREDICTION_HORIZON_S);
-                let separation = |plan: &Progress| {
-                    (0..=PREDICTION_STEPS)
-                        .map(|i| {
-                            let t = t0 + (t1 - t0).max(0.0) * i as f64 / PREDICTION_STEPS as f64;
-                            let relative = ahead + v_ahead * t - plan.distance(t);
-                            (self.rear_x - relative).max(relative - self.front_x).max(0.0)
-                        })
-                        .fold(f64::INFINITY, f64::min)
-                };
-                let (driving, stopping) = (separation(&drive_on), separation(&stop));
-                let distance = (ahead - self.front_x).max(0.0).hypot(left);
-                (driving < SAME_THING_M && stopping > driving && ahead > 0.0 && distance <= a.yield_distance_m)
+                // Each bearing across the beam: the least separation driving on and stopping, and the distance.
+                let across = p.across.iter().filter_map(|w| {
+                    let (dx, dy) = (w.x + w.vx * since - local.x, w.y + w.vy * since - local.y);
+                    let (ahead, left) = (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1);
+                    let distance = (ahead - self.front_x).max(0.0).hypot(left);
+                    if distance > a.yield_distance_m {
+                        return None;
+                    }
+                    // Behind the centre it is no reason to stop, but it still counts against stopping.
+                    let distance = if ahead > 0.0 { distance } else { f64::INFINITY };
+                    let (v_ahead, v_left) = (w.vx * f.0 + w.vy * f.1, w.vx * l.0 + w.vy * l.1);
+                    // While it is within the corridor (widened by the margin), as it walks on.
+                    let (t0, t1) = if v_left * left < 0.0 {
+                        (
+                            ((left.abs() - half_width) / v_left.abs()).max(0.0),
+                            (left.abs() + half_width) / v_left.abs(),
+                        )
+                    } else if left.abs() <= half_width {
+                        (0.0, f64::INFINITY)
+                    } else {
+                        return Some((f64::INFINITY, f64::INFINITY, distance));
+                    };
+                    let t1 = t1.min(t0 + PREDICTION_HORIZON_S);
+                    let separation = |plan: &Progress| {
+                        (0..=PREDICTION_STEPS)
+                            .map(|i| {
+                                let t = t0 + (t1 - t0).max(0.0) * i as f64 / PREDICTION_STEPS as f64;
+                                let relative = ahead + v_ahead * t - plan.distance(t);
+                                (self.rear_x - relative).max(relative - self.front_x).max(0.0)
+                            })
+                            .fold(f64::INFINITY, f64::min)
+                    };
+                    Some((separation(&drive_on), separation(&stop), distance))
+                });
+                // The plan that keeps the walker furthest away wherever on the arc they are.
+                let (driving, stopping, distance) = across.fold(
+                    (f64::INFINITY, f64::INFINITY, f64::INFINITY),
+                    |(d, s, r), (d1, s1, r1)| (d.min(d1), s.min(s1), r.min(r1)),
+                );
+                (driving < SAME_THING_M && stopping > driving && distance.is_finite())
                     .then_some((distance, p.closing_mps))
             })
             .reduce(|(d0, c0), (d1, c1)| (d0.min(d1), c0.max(c1)))
@@ -606,9 +639,9 @@ impl Avoidance {
 /// robot's bow the thing is taken to be crossing the path square to it, as a pedestrian crosses a way, at the
 /// lateral speed whose component along the line of sight is the closing speed (at most a brisk walk); within the
 /// front disc's half cone of the bow, to be coming straight at the robot.
-fn walking_velocity(local: &PlanarPose, echo: &Echo, closing_mps: f64) -> (f64, f64) {
+fn walking_velocity(local: &PlanarPose, at: (f64, f64), closing_mps: f64) -> (f64, f64) {
     let (f, l) = axes(local.theta);
-    let (dx, dy) = (echo.x - local.x, echo.y - local.y);
+    let (dx, dy) = (at.0 - local.x, at.1 - local.y);
     let (ahead, left) = (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1);
     let range = ahead.hypot(left).max(1e-9);
     let sin_bearing = left.abs() / range;
@@ -635,7 +668,7 @@ fn own_closing_speed(
     cfg: &AvoidanceConfig,
 ) -> Option<f64> {
     let dt = new.t - previous.t;
-    if !(dt > 0.0 && dt <= cfg.sonar_memory_s) {
+    if !(dt > 0.0 && dt <= RANGE_RATE_SPAN_S) {
         return None;
     }
     // A turning robot sweeps its beams over the surfaces around it, and a nearer part of the same wall or car comes
@@ -753,12 +786,20 @@ mod tests {
         let past = PlanarPose { x: 2.0, ..turned };
         assert_eq!(av.command(&past, &goal_left, GO, 0.0, &cfg), GO);
         assert_eq!(av.state(), AvoidanceState::Clear);
-        // A no-echo reading from the same disc forgets its point; old points are forgotten anyway.
+        // A no-echo reading from the same disc keeps its point (a flat face is silent off its normal) ...
+        av.reset();
         av.observe(0.3, &at, &[reading(0.3)], &cfg.avoidance);
         av.observe(0.4, &at, &[reading(5.0)], &cfg.avoidance);
+        assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg).speed_mps, 0.0);
+        // ... an echo beyond it shows the beam clear ...
+        av.reset();
+        av.observe(0.5, &at, &[reading(3.0)], &cfg.avoidance);
         assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg), GO);
-        av.observe(0.5, &at, &[reading(0.3)], &cfg.avoidance);
-        av.observe(2.0, &at, &[], &cfg.avoidance);
+        // ... and old points are forgotten anyway.
+        av.observe(0.6, &at, &[reading(0.3)], &cfg.avoidance);
+        av.observe(0.7, &at, &[reading(5.0)], &cfg.avoidance);
+        av.observe(0.7 + cfg.avoidance.sonar_memory_s + 0.1, &at, &[], &cfg.avoidance);
+        av.reset();
         assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg), GO);
     }
 
@@ -791,5 +832,129 @@ mod tests {
             "{:?}",
             av.state()
         );
+    }
+
+    /// The P2-AT's discs at 10 and -10, -30 and 50 degrees (specs/p2os.md section 3).
+    fn disc(x_mm: f64, y_mm: f64, deg: f64) -> DiscPose {
+        DiscPose {
+            x_m: x_mm / 1000.0,
+            y_m: y_mm / 1000.0,
+            theta_rad: deg.to_radians(),
+        }
+    }
+
+    /// The robot driving along +y under the layer at 10 Hz, its speed changed within the navigation limits, for
+    /// `duration` seconds (or until it first stands still, with `end_at_rest`); `echo` gives each reading of the discs fired at that step
+    /// (time, robot y) and `clearance` the body's distance from the obstacle then. Returns the least clearance and
+    /// whether the layer stopped the robot. (The robot does not turn: what follows a stop is not looked at.)
+    fn drive(
+        discs: &[DiscPose],
+        mut echo: impl FnMut(f64, f64, DiscPose) -> f64,
+        mut clearance: impl FnMut(f64, f64) -> f64,
+        duration: f64,
+        end_at_rest: bool,
+    ) -> (f64, bool) {
+        let cfg = NavigationConfig::default();
+        let mut av = Avoidance::default();
+        let (mut y, mut speed, mut t) = (0.0, 0.4, 0.0);
+        let mut least = f64::INFINITY;
+        let mut stopped = false;
+        let mut next = 0;
+        while !(stopped && end_at_rest) && t < duration {
+            let at = PlanarPose {
+                y,
+                ..PlanarPose::default()
+            };
+            // One of these discs every third step: each fires about once a ring cycle, as on the P2-AT.
+            let readings: Vec<SonarReading> = if ((t * 10.0f64).round() as usize).is_multiple_of(3) {
+                let d = discs[next % discs.len()];
+                next += 1;
+                vec![SonarReading {
+                    range_m: echo(t, y, d),
+                    disc: d,
+                }]
+            } else {
+                Vec::new()
+            };
+            av.observe(t, &at, &readings, &cfg.avoidance);
+            let c = av.command(&at, &ahead(30.0 - y), GO, speed, &cfg);
+            speed = c
+                .speed_mps
+                .clamp(speed - cfg.max_decel_mps2 * 0.1, speed + cfg.max_accel_mps2 * 0.1);
+            stopped |= speed == 0.0;
+            y += speed * 0.1;
+            t += 0.1;
+            least = least.min(clearance(t, y));
+        }
+        (least, stopped)
+    }
+
+    /// Figure 5's parked car, its south face 3 m ahead and just right of the robot's centre line (its corner 0.1 m
+    /// inside the body's width): the front discs hear the face until they are 1.25 m from it, and then nothing, as
+    /// sound off a flat face comes back only near its normal. The layer stops for the face it no longer hears (it
+    /// drove into it when silence cleared the echoes, and when they were forgotten after a second).
+    #[test]
+    fn a_face_that_goes_silent_as_the_robot_nears_it_still_stops_the_robot() {
+        let face_y = 3.0;
+        let discs = [
+            disc(245.0, -27.0, -10.0),
+            disc(227.0, -79.0, -30.0),
+            disc(245.0, 27.0, 10.0),
+        ];
+        let (least, stopped) = drive(
+            &discs,
+            |_, y, d| {
+                let range = (face_y - y - d.x_m) / d.theta_rad.cos();
+                if d.theta_rad < 0.0 && range > 1.25 {
+                    range
+                } else {
+                    5.0
+                }
+            },
+            |_, y| face_y - (y + 0.313),
+            20.0,
+            true,
+        );
+        assert!(stopped, "never stopped");
+        assert!(least >= 0.3, "came within {least:.2} m of the face");
+    }
+
+    /// Figure 5's crossing pedestrian as the HIL world showed it on seeds 8, 13 and 18 (seed 8's geometry): a 0.25 m
+    /// walker crossing from the left at 1.2 m/s, who starts 3.8 m left and 1.75 m ahead of a robot driving at
+    /// 0.4 m/s, on a course to touch its front. The 50 degree disc hears them at the edge of its cone (where the
+    /// sound comes back from their centre line), 15 degrees from its axis: placed on the axis, the echo said they
+    /// would cross a metre ahead, and the robot drove on into them. Followed across the beam, it yields.
+    #[test]
+    fn a_walker_heard_at_the_edge_of_a_beam_is_yielded_to() {
+        let discs = [
+            disc(193.0, 119.0, 50.0),
+            disc(147.0, 136.0, 90.0),
+            disc(245.0, 27.0, 10.0),
+        ];
+        let walker = |t: f64| (-3.76 + 1.2 * t, 1.75);
+        let (least, stopped) = drive(
+            &discs,
+            |t, y, d| {
+                // The disc in the world (theta 0 faces +y, left is -x), and the walker's centre from it.
+                let (wx, wy) = walker(t);
+                let (dx, dy) = (wx + d.y_m, wy - (y + d.x_m));
+                let bearing = (-dx).atan2(dy);
+                if (bearing - d.theta_rad).abs() <= BEAM_HALF_ANGLE_RAD {
+                    dx.hypot(dy) - 0.25
+                } else {
+                    5.0
+                }
+            },
+            |t, y| {
+                let (wx, wy) = walker(t);
+                let (ex, ey) = ((wx.abs() - 0.2525).max(0.0), ((wy - y).abs() - 0.313).max(0.0));
+                ex.hypot(ey) - 0.25
+            },
+            // Until the walker is past the robot's right side.
+            (3.76 + 0.25 + 0.2525) / 1.2,
+            false,
+        );
+        assert!(stopped, "never stopped");
+        assert!(least >= 0.3, "the walker passed {least:.2} m from the body");
     }
 }
