@@ -80,3 +80,47 @@ impl Fusion for EstimatorFusion {
         self.estimator.status().gps.datum
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::measurement::{GyroRate, GyroSource, WheelSpeeds};
+
+    #[test]
+    fn status_reports_the_effective_axle_learned_while_turning() {
+        // Turning in place at 30 deg/s with a true effective axle of 1.2 x 600 mm, against a configured beta of 1:
+        // four 3 s turns, 2 s still between them (the gyro's bias is 0 and measured at the first rest).
+        let mut fusion = EstimatorFusion::new(EstimatorConfig::default());
+        let rate: f64 = 30.0;
+        let half = 0.5 * rate.to_radians() * 1.2 * 600.0;
+        let mut t = 0.0;
+        for turn in 0..5 {
+            for k in 0..500 {
+                let turning = turn > 0 && k < 300;
+                if k % 10 == 0 {
+                    let v = if turning { half } else { 0.0 };
+                    fusion.handle(&Measurement::Wheels(WheelSpeeds {
+                        t,
+                        left: -v,
+                        right: v,
+                        odometry: None,
+                    }));
+                }
+                fusion.handle(&Measurement::Gyro(GyroRate {
+                    t,
+                    rate: if turning { rate } else { 0.0 },
+                    saturated: false,
+                    source: GyroSource::Adc,
+                }));
+                t += 0.01;
+            }
+        }
+        let report = fusion.report();
+        let axle = &report.details["effective_axle"];
+        assert_eq!(axle["turns"], 4, "{axle}");
+        assert_eq!(axle["in_use"], true);
+        let beta = axle["beta"].as_f64().unwrap();
+        assert!((beta - 1.2).abs() < 0.01, "{axle}");
+        assert!(axle["beta_sigma"].as_f64().unwrap() > 0.0);
+    }
+}
