@@ -330,7 +330,7 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
         // simple > calibrated is not a property of one draw: calibrated odometry is the worse on 6 to 11 of the 20
         // seeds of each indoor scenario (the triangle's seed 1 among them), and the filter is above simple odometry
         // on one (out-and-back's seed 19).
-        // Indoors the robot turns through 450 degrees or more: the beta the estimator learned from the gyro on the
+        // Indoors the robot turns (once on out-and-back, up to six times on corridors): the beta the estimator learned from the gyro on the
         // daemon's own recording is the world's within 3 of its reported sigmas (offline, seeds 1-20 of each indoor
         // scenario: within 2.33; docs/estimator.md).
         if !b.gps {
@@ -339,7 +339,7 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
                 .as_ref()
                 .unwrap_or_else(|| panic!("{}: no beta learned", r.scenario));
             assert!(
-                learned.turns >= 3 && (learned.beta - r.true_beta).abs() < 3.0 * learned.sigma,
+                learned.turns >= 1 && (learned.beta - r.true_beta).abs() < 3.0 * learned.sigma,
                 "{}: learned {learned:?}, the world's {:.5}",
                 r.scenario,
                 r.true_beta
