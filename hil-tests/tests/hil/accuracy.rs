@@ -330,9 +330,9 @@ fn accuracy_of_every_scenario_through_the_daemon_and_replay_equality() {
         // simple > calibrated is not a property of one draw: calibrated odometry is the worse on 6 to 11 of the 20
         // seeds of each indoor scenario (the triangle's seed 1 among them), and the filter is above simple odometry
         // on one (out-and-back's seed 19).
-        // Indoors the robot turns (once on out-and-back, up to six times on corridors): the beta the estimator learned from the gyro on the
-        // daemon's own recording is the world's within 3 of its reported sigmas (offline, seeds 1-20 of each indoor
-        // scenario: within 2.33; docs/estimator.md).
+        // Indoors the robot turns (once on out-and-back, up to six times on corridors): the beta the estimator
+        // learned from the gyro on the daemon's own recording is the world's within 3 of its reported sigmas
+        // (offline, seeds 1-20 of each indoor scenario: within 2.33; docs/estimator.md).
         if !b.gps {
             let learned = r
                 .learned_beta
