@@ -1,8 +1,7 @@
 //! The effective axle learned from the gyro while turning, in the emulated world: it recovers the world's axle, and
 //! after the gyro is lost the odometry fallback's heading is better with it than with a wrong configured beta.
 
-use super::support::{generate, straight, turn, wait, Scenario};
-use hil_tests::sensors::gyro::GyroSensorParams;
+use super::support::{generate, indoor_with, straight, turn, wait};
 use hil_tests::world::RobotSettings;
 use locd::fusion::{Estimator, EstimatorConfig};
 use locd::measurement::Measurement;
@@ -44,17 +43,7 @@ fn run(seed: u64) -> (Vec<Measurement>, f64, f64) {
         segments.push(turn(90.0));
     }
     segments.push(straight(0.4));
-    let scenario = Scenario {
-        robot: robot(),
-        segments,
-        gyro: GyroSensorParams {
-            seed,
-            ..Default::default()
-        },
-        gps: None,
-        seed,
-    };
-    let (ms, truth) = generate(&scenario);
+    let (ms, truth) = generate(&indoor_with(robot(), segments, seed));
     // The gyro falls silent once six turns are done: when the world has turned 535 degrees in all.
     let mut turned = 0.0;
     let turns_done = truth

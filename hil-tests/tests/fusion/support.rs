@@ -120,8 +120,13 @@ pub fn indoor_runs() -> Vec<(&'static str, Vec<Segment>)> {
 }
 
 pub fn indoor(segments: Vec<Segment>, seed: u64) -> Scenario {
+    indoor_with(paper_robot(), segments, seed)
+}
+
+/// An indoor run (no GPS) of the given robot, the gyro's noise drawn from the same seed as the world's.
+pub fn indoor_with(robot: RobotSettings, segments: Vec<Segment>, seed: u64) -> Scenario {
     Scenario {
-        robot: paper_robot(),
+        robot,
         segments,
         gyro: GyroSensorParams {
             seed,
