@@ -4,14 +4,10 @@
 //! a daemon recording.
 
 use super::output;
+use super::replay::open_measurements;
 use crate::calibration::{fit_alpha, fit_beta, fit_gyro_bias, parse_gyro_samples, parse_speed_pairs, parse_turn_pairs};
-use crate::config::Config;
-use crate::fusion::{EffectiveAxleStatus, Estimator, EstimatorConfig};
-use crate::offline::replay::recorded_measurements;
-use crate::recorder::is_recording;
-use crate::recorder::sequence::{open_sequence, recording_files};
+use crate::fusion::{EffectiveAxleStatus, Estimator};
 use anyhow::Context;
-use locd_types::json_lines::read_measurements;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
@@ -129,38 +125,16 @@ pub fn report(what: &What) -> anyhow::Result<String> {
     })
 }
 
-/// Replays a daemon recording through the estimator of its config, learning the effective axle on, and returns what
-/// it learned.
-/// A measurement file (`locd replay`'s format, as `locd-emu offline` writes) is taken too, alone.
+/// Replays a daemon recording (or a measurement file, `locd replay`'s input) through the estimator of its config,
+/// learning the effective axle on, and returns what it learned.
 fn learn_beta(recording: &[PathBuf], config: &Path) -> anyhow::Result<EffectiveAxleStatus> {
     let shown: Vec<String> = recording.iter().map(|p| p.display().to_string()).collect();
-    let shown = shown.join(" ");
-    let files = recording_files(recording)?;
-    let mut recordings = 0;
-    for file in &files {
-        recordings += usize::from(is_recording(file).with_context(|| format!("{}: cannot open", file.display()))?);
+    let (mut cfg, measurements) = open_measurements(recording, config)?;
+    cfg.axle.learn = true;
+    let mut estimator = Estimator::new(cfg);
+    for m in measurements {
+        estimator.handle(&m.with_context(|| shown.join(" "))?);
     }
-    let learn = |mut cfg: EstimatorConfig| {
-        cfg.axle.learn = true;
-        Estimator::new(cfg)
-    };
-    let estimator = if recordings == files.len() {
-        let config = Config::load(config)?;
-        let mut estimator = learn(config.estimator.clone());
-        for m in recorded_measurements(&config, open_sequence(files)) {
-            estimator.handle(&m.with_context(|| shown.clone())?);
-        }
-        estimator
-    } else if recordings == 0 && files.len() == 1 {
-        let mut estimator = learn(Config::load_estimator(config)?);
-        let f = std::fs::File::open(&files[0]).with_context(|| format!("{shown}: cannot open"))?;
-        for m in read_measurements(std::io::BufReader::new(f)) {
-            estimator.handle(&m.with_context(|| shown.clone())?);
-        }
-        estimator
-    } else {
-        anyhow::bail!("several inputs must all be recordings; a measurement file is read alone");
-    };
     Ok(estimator.status().effective_axle)
 }
 

@@ -4,6 +4,7 @@
 
 use super::output;
 use crate::config::Config;
+use crate::fusion::EstimatorConfig;
 use crate::measurement::Measurement;
 use crate::offline::capture::{capture_chunks, CaptureSpec};
 use crate::offline::replay::{recorded_measurements, replay, ReplayError};
@@ -12,7 +13,7 @@ use crate::recorder::sequence::{open_sequence, recording_files};
 use anyhow::Context;
 use locd_types::json_lines::read_measurements;
 use std::io::{BufWriter, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -37,14 +38,15 @@ pub struct Args {
     pub inputs: Vec<PathBuf>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut out = BufWriter::new(output::stdout());
-    let stdin = args.inputs.len() == 1 && args.inputs[0].as_os_str() == "-";
-    let files = if stdin {
-        Vec::new()
-    } else {
-        recording_files(&args.inputs)?
-    };
+/// Measurements in time order, the first error ending them.
+pub type MeasurementStream = Box<dyn Iterator<Item = Result<Measurement, ReplayError>>>;
+
+/// The estimator's config and the measurements of `inputs`: recordings (files or directories, one run, decoded by
+/// the daemon config at `config`), or one measurement file (`-` for standard input; `config` a daemon config or the
+/// estimator's tables alone).
+pub fn open_measurements(inputs: &[PathBuf], config: &Path) -> anyhow::Result<(EstimatorConfig, MeasurementStream)> {
+    let stdin = inputs.len() == 1 && inputs[0].as_os_str() == "-";
+    let files = if stdin { Vec::new() } else { recording_files(inputs)? };
     let mut recordings = 0;
     for file in &files {
         recordings += usize::from(is_recording(file).with_context(|| format!("{}: cannot open", file.display()))?);
@@ -52,6 +54,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if recordings > 0 && recordings < files.len() || recordings == 0 && files.len() > 1 {
         anyhow::bail!("several inputs must all be recordings; a measurement file is replayed alone");
     }
+    Ok(if recordings > 0 {
+        let config = Config::load(config)?;
+        let estimator = config.estimator.clone();
+        (
+            estimator,
+            Box::new(recorded_measurements(&config, open_sequence(files))),
+        )
+    } else if stdin {
+        let lines = read_measurements(std::io::stdin().lock()).map(|m| m.map_err(ReplayError::from));
+        (Config::load_estimator(config)?, Box::new(lines))
+    } else {
+        let input = &files[0];
+        let f = std::fs::File::open(input).with_context(|| format!("{}: cannot open", input.display()))?;
+        let lines = read_measurements(std::io::BufReader::new(f)).map(|m| m.map_err(ReplayError::from));
+        (Config::load_estimator(config)?, Box::new(lines))
+    })
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut out = BufWriter::new(output::stdout());
     let shown: Vec<String> = match args.capture.is_empty() {
         true => args.inputs.iter().map(|p| p.display().to_string()).collect(),
         false => args
@@ -61,31 +83,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect(),
     };
     let shown = shown.join(" ");
-    let (estimator, measurements): (_, Box<dyn Iterator<Item = Result<Measurement, ReplayError>>>) =
-        if !args.capture.is_empty() {
-            let config = Config::load(&args.config)?;
-            let chunks = capture_chunks(&config, &args.capture)?;
-            let estimator = config.estimator.clone();
-            (
-                estimator,
-                Box::new(recorded_measurements(&config, chunks.into_iter().map(Ok))),
-            )
-        } else if recordings > 0 {
-            let config = Config::load(&args.config)?;
-            let estimator = config.estimator.clone();
-            (
-                estimator,
-                Box::new(recorded_measurements(&config, open_sequence(files))),
-            )
-        } else if stdin {
-            let lines = read_measurements(std::io::stdin().lock()).map(|m| m.map_err(ReplayError::from));
-            (Config::load_estimator(&args.config)?, Box::new(lines))
-        } else {
-            let input = &files[0];
-            let f = std::fs::File::open(input).with_context(|| format!("{}: cannot open", input.display()))?;
-            let lines = read_measurements(std::io::BufReader::new(f)).map(|m| m.map_err(ReplayError::from));
-            (Config::load_estimator(&args.config)?, Box::new(lines))
-        };
+    let (estimator, measurements): (_, MeasurementStream) = if !args.capture.is_empty() {
+        let config = Config::load(&args.config)?;
+        let chunks = capture_chunks(&config, &args.capture)?;
+        let estimator = config.estimator.clone();
+        (
+            estimator,
+            Box::new(recorded_measurements(&config, chunks.into_iter().map(Ok))),
+        )
+    } else {
+        open_measurements(&args.inputs, &args.config)?
+    };
     if args.measurements {
         let mut n = 0u64;
         for m in measurements {
