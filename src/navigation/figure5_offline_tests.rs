@@ -8,7 +8,9 @@
 //! conversions are not here; the HIL run is the check of those.
 //!
 //! `#[ignore]`d (a minute and more of CPU over the seeds): `cargo test -p locd --lib figure5_offline -- --ignored
-//! --nocapture`; `LOCD_FIGURE5_SEEDS=3,7` runs those seeds only.
+//! --nocapture`; `LOCD_FIGURE5_SEEDS=3,7` runs those seeds only. Each mode's test prints every seed's figures and
+//! then asserts issue 13's targets for them (docs/navigation.md has the last run's figures, which do not all meet
+//! them yet: arrivals beyond 2.5 m in both modes, collisions in the switch mode).
 
 use super::avoidance::{DiscPose, SonarReading};
 use super::config::NavigationConfig;
@@ -352,14 +354,33 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
     runs
 }
 
+/// Issue 13's figures for Figure 5 that this loop measures: every seed completes A-B-A without a collision, every
+/// arrival within 2.5 m of its waypoint by the truth and their median within 1.2 m.
+fn assert_figure5_targets(mode: EstimatorMode, runs: &[Figure5Run]) {
+    let failed: Vec<u64> = runs.iter().filter(|r| !r.completed).map(|r| r.seed).collect();
+    assert!(failed.is_empty(), "{mode:?}: seeds {failed:?} did not complete A-B-A");
+    let hit: Vec<u64> = runs
+        .iter()
+        .filter(|r| !r.collisions.is_empty())
+        .map(|r| r.seed)
+        .collect();
+    assert!(hit.is_empty(), "{mode:?}: collisions on seeds {hit:?}");
+    let mut arrivals: Vec<f64> = runs.iter().flat_map(|r| r.arrivals.iter().map(|a| a.1)).collect();
+    arrivals.sort_by(f64::total_cmp);
+    let worst = arrivals.last().copied().unwrap_or(f64::INFINITY);
+    assert!(worst <= 2.5, "{mode:?}: an arrival {worst:.2} m from its waypoint");
+    let median = arrivals[arrivals.len() / 2];
+    assert!(median <= 1.2, "{mode:?}: median arrival {median:.2} m");
+}
+
 #[test]
 #[ignore = "a minute and more of CPU: run on demand"]
 fn figure5_offline_switch() {
-    report(EstimatorMode::Switch);
+    assert_figure5_targets(EstimatorMode::Switch, &report(EstimatorMode::Switch));
 }
 
 #[test]
 #[ignore = "a minute and more of CPU: run on demand"]
 fn figure5_offline_fuse() {
-    report(EstimatorMode::Fuse);
+    assert_figure5_targets(EstimatorMode::Fuse, &report(EstimatorMode::Fuse));
 }
