@@ -53,12 +53,23 @@ fn samples_of(log: &Path, robot: &str, from: f64, to: f64) -> (Vec<i64>, Vec<f64
         .unzip()
 }
 
+/// Held by each test here: the ten daemons of the fleet test load two cores enough to stretch the socket gaps that
+/// the restart test compares before and during its outage, so the two never overlap.
+static ONE_FLEET_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn one_fleet_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_FLEET_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 fn largest_gap(times: &[f64]) -> f64 {
     times.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max)
 }
 
 #[test]
 fn ten_robots_publish_through_one_router_at_their_rate() {
+    let _alone = one_fleet_at_a_time();
     let python = client_python();
     let base = Scratch::new("zenoh-fleet");
     let log = base.path("router.log");
@@ -103,6 +114,7 @@ fn ten_robots_publish_through_one_router_at_their_rate() {
 
 #[test]
 fn a_router_that_dies_and_returns_costs_the_socket_nothing() {
+    let _alone = one_fleet_at_a_time();
     let python = client_python();
     let scratch = Scratch::new("zenoh-router-restart");
     let port = free_port();
