@@ -95,6 +95,8 @@ struct Echo {
     superseded: bool,
     /// The robot's dead-reckoned heading then, rad.
     theta: f64,
+    /// How long it is remembered after it was heard, seconds ([`Avoidance::memory_for`]).
+    hold_s: f64,
 }
 
 /// Where a thing that closed on a disc may be and how it is taken to move: one bearing across the beam.
@@ -285,16 +287,19 @@ impl Avoidance {
                 d.x_m + r.range_m * d.theta_rad.cos(),
                 d.y_m + r.range_m * d.theta_rad.sin(),
             );
-            let echo = Echo {
+            let mut echo = Echo {
                 disc: d,
                 t,
                 x: local.x + px * f.0 + py * l.0,
                 y: local.y + px * f.1 + py * l.1,
                 superseded: false,
                 theta: local.theta,
+                hold_s: self.memory_for(px, py, cfg),
             };
             if let Some(p) = previous {
                 if let Some(closing_mps) = own_closing_speed(&p, &echo, origin, axis, r.range_m, cfg) {
+                    // Something that moves does not stay where it was heard.
+                    echo.hold_s = cfg.sonar_memory_s;
                     let across = BEARINGS_ACROSS_BEAM.map(|k| {
                         let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
                         let (px, py) = (d.x_m + r.range_m * a.cos(), d.y_m + r.range_m * a.sin());
@@ -313,9 +318,9 @@ impl Avoidance {
         }
         self.echoes.retain(|e| {
             let memory = if e.superseded {
-                SUPERSEDED_MEMORY_S.max(cfg.sonar_memory_s)
+                SUPERSEDED_MEMORY_S.max(e.hold_s)
             } else {
-                cfg.sonar_memory_s
+                e.hold_s
             };
             t - e.t <= memory && e.t <= t
         });
@@ -323,6 +328,22 @@ impl Avoidance {
             // Echoes are pushed in time order: the oldest go.
             self.echoes.drain(..self.echoes.len() - MAX_ECHOES);
         }
+    }
+
+    /// How long an echo at (`ahead`, `left`) on the robot (metres) is remembered. `sonar_memory_s`, or, for an echo
+    /// in the corridor ahead, long enough for the robot to come from there to the stop distance at the slow speed
+    /// (at most the slowing band's worth): a flat face echoes only near its normal, so the discs stop hearing a face
+    /// met obliquely as the robot nears it, and the robot that slowed for it must not forget it before it is close
+    /// enough to stop. (A car's corner 1.6 m ahead was forgotten after 3 s at 0.6 m, when the robot sped up again
+    /// and drove into it.)
+    fn memory_for(&self, ahead: f64, left: f64, a: &AvoidanceConfig) -> f64 {
+        let from_front = ahead - self.front_x;
+        if from_front <= 0.0 || left.abs() > a.corridor_half_width_m {
+            return a.sonar_memory_s;
+        }
+        let slowest = a.slow_speed_mps.max(0.01);
+        let band = (a.slow_distance_m - a.stop_distance_m) / slowest;
+        a.sonar_memory_s + ((from_front - a.stop_distance_m) / slowest).clamp(0.0, band)
     }
 
     /// The remembered echoes in the robot's frame at `local`: (forward, left) metres; the superseded ones too

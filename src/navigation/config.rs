@@ -28,6 +28,13 @@ pub struct NavigationConfig {
     pub turn_in_place_rad: f64,
     /// Arrival tolerance of a waypoint given without one (GOTO), metres. Default 1.0.
     pub default_tolerance_m: f64,
+    /// After GPS comes back from an outage, a waypoint reached on the GPS controller sooner than this is held:
+    /// the robot stands on it (and steers back onto it should the pose move off) until GPS has been good this
+    /// long, seconds. A receiver's error is correlated over tens of seconds and is largest after the degraded
+    /// stretch around a shadow, while it still reports its nominal sigma, so the pose's uncertainty does not tell
+    /// the first fixes from settled ones. Default 60: two of the receiver's 30 s correlation times. 0 arrives at
+    /// once.
+    pub gps_settle_s: f64,
     /// `[navigation.avoidance]`
     pub avoidance: AvoidanceConfig,
     /// `[navigation.safety]`
@@ -46,6 +53,7 @@ impl Default for NavigationConfig {
             heading_gain_per_s: 1.5,
             turn_in_place_rad: 1.0,
             default_tolerance_m: 1.0,
+            gps_settle_s: 60.0,
             avoidance: AvoidanceConfig::default(),
             safety: SafetyConfig::default(),
         }
@@ -168,6 +176,7 @@ impl Validate for NavigationConfig {
             "rad",
         );
         check.range("default_tolerance_m", self.default_tolerance_m, 0.05, 100.0, "m");
+        check.range("gps_settle_s", self.gps_settle_s, 0.0, 600.0, "s");
         check.nested("avoidance", &self.avoidance);
         check.nested("safety", &self.safety);
         let a = &self.avoidance;

@@ -16,6 +16,7 @@ use super::avoidance::{DiscPose, SonarReading};
 use super::config::NavigationConfig;
 use super::navigator::{ControllerKind, NavEvent, NavInput, NavState, Navigator};
 use super::route::load_route;
+use super::safety::position_sigma_m;
 use super::waypoint::Waypoint;
 use crate::config::Config;
 use crate::fusion::{Estimator, EstimatorConfig, EstimatorMode};
@@ -58,6 +59,10 @@ pub struct Figure5Run {
     pub end: String,
     /// Each arrival's label and its distance from the waypoint by the truth, metres.
     pub arrivals: Vec<(String, f64)>,
+    /// At each arrival: the steered pose's distance from the truth and its reported 1-sigma position uncertainty,
+    /// metres, the seconds since the pose last came from GPS after dead reckoning (the outage's end), and the
+    /// receiver's own error then (its latest fix against the truth), metres.
+    pub arrival_pose: Vec<(f64, f64, f64, f64)>,
     pub collisions: Vec<String>,
     pub min_person_clearance_m: f64,
     /// Seconds from the truth's entering the shadow (outage or degraded mouths) to the switch to dead reckoning.
@@ -116,6 +121,7 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
         completed: false,
         end: "time limit".into(),
         arrivals: Vec::new(),
+        arrival_pose: Vec::new(),
         collisions: Vec::new(),
         min_person_clearance_m: f64::INFINITY,
         to_dead_reckoning_s: Vec::new(),
@@ -248,6 +254,15 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
                 NavEvent::Arrived { index, label, .. } => {
                     let (x, y) = targets[*index];
                     run.arrivals.push((label.clone(), (now.x - x).hypot(now.y - y)));
+                    let steered = pose.global.map_or(pose.local, |g| g.pose);
+                    run.arrival_pose.push((
+                        (steered.x - now.x).hypot(steered.y - now.y),
+                        position_sigma_m(&steered),
+                        last_switch
+                            .filter(|(k, _)| *k == ControllerKind::Gps)
+                            .map_or(f64::NAN, |(_, at)| t - at),
+                        (o.x - now.x).hypot(o.y - now.y),
+                    ));
                 }
                 NavEvent::RouteComplete { .. } => {
                     run.completed = true;
@@ -320,12 +335,16 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
     });
     for r in &runs {
         println!(
-            "{mode:?} seed {}: {}; arrivals {:?}; collisions {:?}; person {:.2} m; to DR {:?} s; to GPS {:?} s",
+            "{mode:?} seed {}: {}; arrivals {:?}; pose at arrival (error, sigma, s since GPS, fix error) {:?}; collisions {:?}; person {:.2} m; to DR {:?} s; to GPS {:?} s",
             r.seed,
             r.end,
             r.arrivals
                 .iter()
                 .map(|(l, d)| format!("{l} {d:.2}"))
+                .collect::<Vec<_>>(),
+            r.arrival_pose
+                .iter()
+                .map(|(e, s, since, fix)| format!("{e:.2}/{s:.2}/{since:.0}/{fix:.2}"))
                 .collect::<Vec<_>>(),
             r.collisions,
             r.min_person_clearance_m,
@@ -383,4 +402,150 @@ fn figure5_offline_switch() {
 #[ignore = "a minute and more of CPU: run on demand"]
 fn figure5_offline_fuse() {
     assert_figure5_targets(EstimatorMode::Fuse, &report(EstimatorMode::Fuse));
+}
+
+/// The parked car's corner met obliquely: the robot, on a perfect pose, drives from the origin (facing +y) to a
+/// waypoint 20 m away `heading_deg` left of +y, and the figure5 car (1.8 by 4.5 m) stands with its near corner 12 m
+/// along that line and `offset_m` to its left, the car's near face square to +y and the car extending left of the
+/// corner and away from the robot. This is Figure 5's last leg (b2 to A) turned half round: there the truth ran
+/// south, about 10 degrees east, past the car's north-west corner. Returns the collisions, the least clearance
+/// and whether it arrived.
+fn drive_past_corner(heading_deg: f64, offset_m: f64, seed: u64) -> (usize, f64, bool) {
+    use super::waypoint::{LatLon, LocalPoint};
+    use crate::pose::{PlanarPose, Pose};
+    use hil_tests::obstacles::{ObstacleField, Structure, StructureKind};
+    let scenario = Scenario::load("figure5").unwrap();
+    let (s, c) = heading_deg.to_radians().sin_cos();
+    let (along, left) = ((-s, c), (-c, -s));
+    let corner = (12.0 * along.0 + offset_m * left.0, 12.0 * along.1 + offset_m * left.1);
+    let car = Structure {
+        label: "parked car".into(),
+        kind: StructureKind::Vehicle,
+        polygon: vec![
+            [corner.0 - 1.8, corner.1],
+            [corner.0, corner.1],
+            [corner.0, corner.1 + 4.5],
+            [corner.0 - 1.8, corner.1 + 4.5],
+        ],
+    };
+    let goal = (20.0 * along.0, 20.0 * along.1);
+    let mut world = World::commanded(scenario.robot, seed);
+    world.set_footprint(hil_tests::emu::robot::RobotModel::P2at.footprint());
+    world.set_obstacles(ObstacleField::new(vec![car], vec![]));
+    world.command(DriveCommand::Enable(true));
+    let mut sonar = SonarRing::new(scenario.sonar.clone(), &P2AT_SONAR, seed);
+    let sonar_every = scenario.sonar.cycle_ms.max(1);
+    let mut nav = Navigator::new(NavigationConfig::default());
+    nav.start(vec![Waypoint {
+        label: "goal".into(),
+        geodetic: Some(LatLon { lat: 0.0, lon: 0.0 }),
+        local: Some(LocalPoint { x: goal.0, y: goal.1 }),
+        tolerance_m: 0.5,
+    }])
+    .unwrap();
+    let mut readings: Vec<SonarReading> = Vec::new();
+    let mut arrived = false;
+    for k in 1..=(120.0 / STEP_S) as u64 {
+        world.advance_to(k as f64 * STEP_S, STEP_S);
+        let now = world.truth();
+        if k % sonar_every == 0 {
+            if let Some(echo) = sonar.fire(&now, world.obstacles()) {
+                let p = P2AT_SONAR[echo.disc as usize];
+                readings.push(SonarReading {
+                    range_m: echo.range_m,
+                    disc: DiscPose {
+                        x_m: p.x_mm / 1000.0,
+                        y_m: p.y_mm / 1000.0,
+                        theta_rad: p.heading_deg.to_radians(),
+                    },
+                });
+            }
+        }
+        if k % 100 != 0 {
+            continue;
+        }
+        let t = (now.t * 1000.0).round() / 1000.0;
+        let mut cov = [0.0; 9];
+        (cov[0], cov[4], cov[8]) = (0.01, 0.01, 1e-4);
+        let pose = Pose {
+            t,
+            local: PlanarPose {
+                x: now.x,
+                y: now.y,
+                theta: now.theta,
+                cov,
+            },
+            ..Pose::default()
+        };
+        let out = nav.update(&NavInput {
+            t,
+            pose: &pose,
+            datum: None,
+            sonar: &readings,
+        });
+        if std::env::var("LOCD_CORNER_TRACE").is_ok() {
+            let echoes: Vec<String> = readings
+                .iter()
+                .filter(|r| r.range_m < 4.3)
+                .map(|r| format!("{:.0}:{:.2}", r.disc.theta_rad.to_degrees(), r.range_m))
+                .collect();
+            println!(
+                "t {t:.1} truth ({:.2},{:.2},{:.1}) echoes {echoes:?} {:?} cmd {:.2} {:.2} clearance {:.2}",
+                now.x,
+                now.y,
+                now.theta.to_degrees(),
+                nav.status().avoidance,
+                out.command.speed_mps,
+                out.command.turn_rate_rad_s,
+                world.stats().min_clearance_m.unwrap_or(f64::NAN)
+            );
+        }
+        readings.clear();
+        world.command(DriveCommand::Vel(out.command.speed_mps * 1000.0));
+        world.command(DriveCommand::RotVel(out.command.turn_rate_rad_s.to_degrees()));
+        if out.events.iter().any(|e| matches!(e, NavEvent::RouteComplete { .. })) {
+            arrived = true;
+            break;
+        }
+    }
+    let stats = world.stats();
+    (
+        stats.collision_log.len(),
+        stats.min_clearance_m.unwrap_or(f64::INFINITY),
+        arrived,
+    )
+}
+
+/// The car's corner approached at 0 to 10 degrees off its near face's normal, from centred on the corner to 0.6 m
+/// beside it, on the sonar world of the HIL tests: no contact, at least 0.1 m of clearance, and the robot arrives.
+/// (At 15 degrees and more, with the corner 0.1 to 0.3 m inside the body's width, the front discs last hear the
+/// near face 2 m away, placed on their beam's axis just outside the corridor, and the robot still touches it:
+/// docs/navigation.md.)
+#[test]
+fn an_oblique_corner_is_not_touched() {
+    let cases: Vec<(f64, f64)> = match std::env::var("LOCD_CORNER_CASE") {
+        Ok(v) => {
+            let (h, d) = v.split_once(',').expect("heading_deg,offset_m");
+            vec![(h.parse().unwrap(), d.parse().unwrap())]
+        }
+        Err(_) => [0.0, 5.0, 10.0]
+            .into_iter()
+            .flat_map(|h| (0..=6).map(move |i| (h, 0.1 * i as f64)))
+            .collect(),
+    };
+    let results: Vec<(f64, f64, (usize, f64, bool))> = std::thread::scope(|s| {
+        let handles: Vec<_> = cases
+            .iter()
+            .map(|&(h, d)| s.spawn(move || (h, d, drive_past_corner(h, d, 1))))
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for (h, d, (hits, clearance, arrived)) in &results {
+        println!("heading {h:.0} deg, corner {d:.1} m left: {hits} collisions, clearance {clearance:.2} m, arrived {arrived}");
+    }
+    let bad: Vec<_> = results
+        .iter()
+        .filter(|(_, _, (hits, clearance, arrived))| *hits > 0 || *clearance < 0.1 || !arrived)
+        .collect();
+    assert!(bad.is_empty(), "{bad:?}");
 }

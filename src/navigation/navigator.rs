@@ -154,6 +154,8 @@ pub struct Navigator {
     limiter: VelocityLimiter,
     avoidance: Avoidance,
     pending: Vec<NavEvent>,
+    /// When the pose last came back to GPS from dead reckoning during the route.
+    gps_back_at: Option<f64>,
 }
 
 impl Navigator {
@@ -168,6 +170,7 @@ impl Navigator {
             limiter: VelocityLimiter::default(),
             avoidance: Avoidance::default(),
             pending: Vec::new(),
+            gps_back_at: None,
         }
     }
 
@@ -187,6 +190,7 @@ impl Navigator {
         self.phase = Phase::Driving(0);
         self.controller = None;
         self.goal = None;
+        self.gps_back_at = None;
         self.avoidance.reset();
         Ok(())
     }
@@ -303,6 +307,9 @@ impl Navigator {
                 lat: global.map(|g| g.lat),
                 lon: global.map(|g| g.lon),
             });
+            if kind == ControllerKind::Gps {
+                self.gps_back_at = Some(t);
+            }
         }
         self.controller = Some(kind);
         let frame_bearing = self.frame.map_or(0.0, |f| f.datum().y_axis_bearing_deg);
@@ -315,6 +322,12 @@ impl Navigator {
             _ => local_offset(steered.x, steered.y, steered.theta, frame_bearing, target.local),
         };
         self.goal = Some(goal);
+        let settling =
+            kind == ControllerKind::Gps && self.gps_back_at.is_some_and(|back| t - back < self.cfg.gps_settle_s);
+        if goal.distance_m <= target.tolerance_m && settling {
+            // On the waypoint by fixes that may still carry the outage's error: stand and let them settle.
+            return VelocityCommand::STOP;
+        }
         if goal.distance_m <= target.tolerance_m {
             self.pending.push(NavEvent::Arrived {
                 t,
