@@ -97,6 +97,10 @@ struct Echo {
     theta: f64,
     /// How long it is remembered after it was heard, seconds ([`Avoidance::memory_for`]).
     hold_s: f64,
+    /// Its range, metres, and its disc's axis in the dead-reckoning frame then, radians counter-clockwise from +y:
+    /// the echo came from somewhere on the arc of that range across the beam.
+    range_m: f64,
+    axis_rad: f64,
 }
 
 /// Where a thing that closed on a disc may be and how it is taken to move: one bearing across the beam.
@@ -110,6 +114,9 @@ struct Walker {
     vy: f64,
 }
 
+/// Bearings across the beam at which a still echo may lie, in half cones from the disc's axis.
+const ARC_ACROSS_BEAM: [f64; 7] = [-1.0, -2.0 / 3.0, -1.0 / 3.0, 0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0];
+
 /// Bearings across the beam at which an approaching echo is followed, in half cones from the disc's axis.
 const BEARINGS_ACROSS_BEAM: [f64; 5] = [-1.0, -0.5, 0.0, 0.5, 1.0];
 
@@ -122,12 +129,20 @@ struct Approach {
     across: [Walker; BEARINGS_ACROSS_BEAM.len()],
     /// Its own closing speed along the disc's line of sight, m/s.
     closing_mps: f64,
+    /// Followed until then.
+    until: f64,
 }
+
+/// The pace at which something first heard beside a blind sector is taken to walk toward the path, m/s: a brisk
+/// walker. (With an `approach_speed_mps` above it, nothing at that pace counts as moving.)
+const UNHEARD_WALK_MPS: f64 = 1.4;
 
 /// The layer's memory of echoes and its state.
 #[derive(Clone, Debug)]
 pub struct Avoidance {
     echoes: Vec<Echo>,
+    /// The discs heard from so far.
+    discs: Vec<DiscPose>,
     approaches: Vec<Approach>,
     front_x: f64,
     /// The rearmost disc: the back of the body.
@@ -143,6 +158,7 @@ impl Default for Avoidance {
     fn default() -> Self {
         Avoidance {
             echoes: Vec::new(),
+            discs: Vec::new(),
             approaches: Vec::new(),
             front_x: 0.0,
             rear_x: 0.0,
@@ -256,6 +272,9 @@ impl Avoidance {
             if ![d.x_m, d.y_m, d.theta_rad].iter().all(|v| v.is_finite()) {
                 continue;
             }
+            if !self.discs.contains(&d) && self.discs.len() < MAX_ECHOES {
+                self.discs.push(d);
+            }
             self.front_x = self.front_x.max(d.x_m);
             self.rear_x = self.rear_x.min(d.x_m);
             let echo = r.range_m.is_finite() && r.range_m >= 0.0 && r.range_m < cfg.sonar_max_range_m;
@@ -294,10 +313,42 @@ impl Avoidance {
                 y: local.y + px * f.1 + py * l.1,
                 superseded: false,
                 theta: local.theta,
-                hold_s: self.memory_for(px, py, cfg),
+                hold_s: self.memory_for(d, r.range_m, cfg),
+                range_m: r.range_m,
+                axis_rad: local.theta + d.theta_rad,
             };
+            let closing = previous.and_then(|p| own_closing_speed(&p, &echo, origin, axis, r.range_m, cfg));
+            if closing.is_none()
+                && UNHEARD_WALK_MPS > cfg.approach_speed_mps
+                && self.borders_blind_sector(d)
+                && !self.heard_near(&echo)
+            {
+                // Something heard for the first time by a disc beside a sector the ring does not cover gives no
+                // range rate yet, and a walker on a collision course keeps its bearing there (72 degrees for a
+                // 1.2 m/s walker and a 0.4 m/s robot, between the 50 and 90 degree beams): it may not be heard
+                // again before it is too late. So it is taken to be a walker crossing square toward the path at a
+                // brisk pace until the next readings tell.
+                let across = BEARINGS_ACROSS_BEAM.map(|k| {
+                    let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
+                    let (px, py) = (d.x_m + r.range_m * a.cos(), d.y_m + r.range_m * a.sin());
+                    let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
+                    let toward = -py.signum() * UNHEARD_WALK_MPS;
+                    Walker {
+                        x,
+                        y,
+                        vx: toward * l.0,
+                        vy: toward * l.1,
+                    }
+                });
+                self.approaches.push(Approach {
+                    t,
+                    across,
+                    closing_mps: UNHEARD_WALK_MPS,
+                    until: t + RANGE_RATE_SPAN_S,
+                });
+            }
             if let Some(p) = previous {
-                if let Some(closing_mps) = own_closing_speed(&p, &echo, origin, axis, r.range_m, cfg) {
+                if let Some(closing_mps) = closing.filter(|_| p.disc == d) {
                     // Something that moves does not stay where it was heard.
                     echo.hold_s = cfg.sonar_memory_s;
                     let across = BEARINGS_ACROSS_BEAM.map(|k| {
@@ -307,12 +358,17 @@ impl Avoidance {
                         let (vx, vy) = walking_velocity(local, (x, y), closing_mps);
                         Walker { x, y, vx, vy }
                     });
-                    self.approaches.push(Approach { t, across, closing_mps });
+                    self.approaches.push(Approach {
+                        t,
+                        across,
+                        closing_mps,
+                        until: t + cfg.yield_hold_s,
+                    });
                 }
             }
             self.echoes.push(echo);
         }
-        self.approaches.retain(|a| a.t <= t && t - a.t <= cfg.yield_hold_s);
+        self.approaches.retain(|a| a.t <= t && t <= a.until);
         if self.approaches.len() > MAX_ECHOES {
             self.approaches.drain(..self.approaches.len() - MAX_ECHOES);
         }
@@ -330,20 +386,51 @@ impl Avoidance {
         }
     }
 
-    /// How long an echo at (`ahead`, `left`) on the robot (metres) is remembered. `sonar_memory_s`, or, for an echo
-    /// in the corridor ahead, long enough for the robot to come from there to the stop distance at the slow speed
-    /// (at most the slowing band's worth): a flat face echoes only near its normal, so the discs stop hearing a face
-    /// met obliquely as the robot nears it, and the robot that slowed for it must not forget it before it is close
-    /// enough to stop. (A car's corner 1.6 m ahead was forgotten after 3 s at 0.6 m, when the robot sped up again
-    /// and drove into it.)
-    fn memory_for(&self, ahead: f64, left: f64, a: &AvoidanceConfig) -> f64 {
-        let from_front = ahead - self.front_x;
-        if from_front <= 0.0 || left.abs() > a.corridor_half_width_m {
+    /// How long an echo at `range_m` from disc `d` is remembered. `sonar_memory_s`, or, for an echo that may lie
+    /// in the corridor ahead (anywhere on its arc across the beam), long enough for the robot to come from there to
+    /// the stop distance at the slow speed (at most the slowing band's worth): a flat face echoes only near its
+    /// normal, so the discs stop hearing a face met obliquely as the robot nears it, and the robot that slowed for
+    /// it must not forget it before it is close enough to stop. (A car's corner 1.6 m ahead was forgotten after 3 s
+    /// at 0.6 m, when the robot sped up again and drove into it.)
+    fn memory_for(&self, d: DiscPose, range_m: f64, a: &AvoidanceConfig) -> f64 {
+        let from_front = ARC_ACROSS_BEAM
+            .iter()
+            .map(|k| {
+                let b = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
+                (d.x_m + range_m * b.cos(), d.y_m + range_m * b.sin())
+            })
+            .filter(|&(x, y)| x > self.front_x && y.abs() <= a.corridor_half_width_m)
+            .map(|(x, _)| x - self.front_x)
+            .min_by(f64::total_cmp);
+        let Some(from_front) = from_front else {
             return a.sonar_memory_s;
-        }
+        };
         let slowest = a.slow_speed_mps.max(0.01);
         let band = (a.slow_distance_m - a.stop_distance_m) / slowest;
         a.sonar_memory_s + ((from_front - a.stop_distance_m) / slowest).clamp(0.0, band)
+    }
+
+    /// Whether disc `d`'s beam has no neighbouring beam on one side among the discs heard from: the ring does not
+    /// cover the bearings there (a P2-AT's 50 and 90 degree beams leave 65 to 75 degrees uncovered).
+    fn borders_blind_sector(&self, d: DiscPose) -> bool {
+        let reach = 2.0 * BEAM_HALF_ANGLE_RAD + 1e-3;
+        let beside = |side: f64| {
+            self.discs.iter().any(|o| {
+                let off = (o.theta_rad - d.theta_rad)
+                    .sin()
+                    .atan2((o.theta_rad - d.theta_rad).cos())
+                    * side;
+                off > 1e-6 && off <= reach
+            })
+        };
+        !(beside(1.0) && beside(-1.0))
+    }
+
+    /// Whether a remembered echo lies near `echo` (before it is added): something heard before, not new.
+    fn heard_near(&self, echo: &Echo) -> bool {
+        self.echoes
+            .iter()
+            .any(|e| (e.x - echo.x).hypot(e.y - echo.y) <= 2.0 * SAME_THING_M)
     }
 
     /// The remembered echoes in the robot's frame at `local`: (forward, left) metres; the superseded ones too
@@ -372,6 +459,31 @@ impl Avoidance {
         let (c, s) = (direction.cos(), direction.sin());
         self.points(local, superseded)
             .map(|(x, y)| (x * c + y * s, -x * s + y * c))
+            .filter(|&(x, y)| x > 0.0 && y.abs() <= half_width)
+            .map(|(x, y)| ((x - self.front_x).max(0.0), y))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+    }
+
+    /// The nearest echo in the corridor straight ahead, measured from the front of the ring, with its lateral
+    /// offset, taking each echo anywhere on its arc across the beam. A disc reports the nearest surface inside its
+    /// cone, not where in the cone it lies: sound off a flat face comes back from the part of the cone nearest the
+    /// face's normal, which for a face met obliquely lies toward the robot's centre line from the disc's axis. (A
+    /// car's corner met at 15 degrees was last heard 2.15 m away by the 10 degree disc; on the axis that echo lay
+    /// just outside the corridor, and the robot drove into the corner inside its width.)
+    fn nearest_ahead(&self, local: &PlanarPose, half_width: f64) -> Option<(f64, f64)> {
+        let (f, l) = axes(local.theta);
+        let (x0, y0) = (local.x, local.y);
+        self.echoes
+            .iter()
+            .filter(|e| !e.superseded)
+            .flat_map(|e| {
+                let disc = (e.x + e.range_m * e.axis_rad.sin(), e.y - e.range_m * e.axis_rad.cos());
+                ARC_ACROSS_BEAM.iter().map(move |k| {
+                    let a = e.axis_rad + k * BEAM_HALF_ANGLE_RAD;
+                    let (dx, dy) = (disc.0 - e.range_m * a.sin() - x0, disc.1 + e.range_m * a.cos() - y0);
+                    (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1)
+                })
+            })
             .filter(|&(x, y)| x > 0.0 && y.abs() <= half_width)
             .map(|(x, y)| ((x - self.front_x).max(0.0), y))
             .min_by(|a, b| a.0.total_cmp(&b.0))
@@ -529,7 +641,7 @@ impl Avoidance {
         cfg: &NavigationConfig,
     ) -> VelocityCommand {
         let a = &cfg.avoidance;
-        let ahead = self.nearest_in_corridor(local, 0.0, a.corridor_half_width_m, false);
+        let ahead = self.nearest_ahead(local, a.corridor_half_width_m);
         let ahead_m = ahead.map_or(f64::INFINITY, |(d, _)| d);
         let bypassing = match self.state {
             AvoidanceState::Stopped { obstacle, .. } | AvoidanceState::Following { obstacle, .. } => Some(obstacle),
@@ -723,6 +835,30 @@ mod tests {
         }
     }
 
+    /// A layer that has heard from every disc of a P2-AT's ring (silent readings), so it knows which beams have
+    /// neighbours.
+    fn knowing_the_ring() -> Avoidance {
+        let mut av = Avoidance::default();
+        let silent: Vec<SonarReading> = p2os::model::P2AT_SONAR
+            .iter()
+            .map(|p| SonarReading {
+                range_m: 5.0,
+                disc: DiscPose {
+                    x_m: p.x_mm / 1000.0,
+                    y_m: p.y_mm / 1000.0,
+                    theta_rad: p.heading_deg.to_radians(),
+                },
+            })
+            .collect();
+        av.observe(
+            0.0,
+            &PlanarPose::default(),
+            &silent,
+            &NavigationConfig::default().avoidance,
+        );
+        av
+    }
+
     fn ahead(distance_m: f64) -> GoalOffset {
         GoalOffset {
             distance_m,
@@ -751,7 +887,7 @@ mod tests {
     #[test]
     fn slows_then_stops_then_turns_away_then_follows_and_leaves_when_the_goal_is_clear() {
         let cfg = NavigationConfig::default();
-        let mut av = Avoidance::default();
+        let mut av = knowing_the_ring();
         let at = PlanarPose::default();
         let reading = |range_m| SonarReading {
             range_m,
@@ -760,11 +896,20 @@ mod tests {
         av.observe(0.0, &at, &[reading(3.0)], &cfg.avoidance);
         assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg), GO);
         assert_eq!(av.state(), AvoidanceState::Clear);
-        // 0.9 m from the ring's front: half-way between stop and slow distances.
-        av.observe(0.1, &at, &[reading(0.9 / 10f64.to_radians().cos())], &cfg.avoidance);
+        // 0.9 m from the ring's front on the disc's axis, between stop and slow distances. The echo may lie anywhere
+        // on its arc across the beam: its nearest point inside the corridor is 20 degrees off the bow (10 off the
+        // axis), 0.86 m out.
+        let range = 0.9 / 10f64.to_radians().cos();
+        av.observe(0.1, &at, &[reading(range)], &cfg.avoidance);
         let c = av.command(&at, &ahead(10.0), GO, 0.0, &cfg);
-        assert!((c.speed_mps - 0.275).abs() < 0.01, "{c:?} {:?}", av.state());
-        assert!(matches!(av.state(), AvoidanceState::Slowing { distance_m } if (distance_m - 0.9).abs() < 0.01));
+        let nearest = range * 20f64.to_radians().cos();
+        assert!(
+            matches!(av.state(), AvoidanceState::Slowing { distance_m } if (distance_m - nearest).abs() < 1e-9),
+            "{:?}",
+            av.state()
+        );
+        let capped = 0.15 + (0.4 - 0.15) * (nearest - 0.6) / (1.2 - 0.6);
+        assert!((c.speed_mps - capped).abs() < 1e-9, "{c:?} {:?}", av.state());
         // 0.3 m: stop, and the echo is left of centre, so turn right.
         av.observe(0.2, &at, &[reading(0.3)], &cfg.avoidance);
         let c = av.command(&at, &ahead(10.0), GO, 0.0, &cfg);
@@ -827,7 +972,7 @@ mod tests {
     #[test]
     fn echoes_stay_in_place_while_the_robot_moves() {
         let cfg = NavigationConfig::default();
-        let mut av = Avoidance::default();
+        let mut av = knowing_the_ring();
         let straight = DiscPose {
             x_m: 0.25,
             y_m: 0.0,
@@ -842,14 +987,16 @@ mod tests {
             }],
             &cfg.avoidance,
         );
-        // 1.2 m further along +y the obstacle is 0.8 m ahead of the ring.
+        // 1.2 m further along +y the echo's arc is 0.8 m ahead of the ring on the axis; its nearest point inside the
+        // corridor (0.4 m half-width) is 10 degrees off the axis.
         let moved = PlanarPose {
             y: 1.2,
             ..PlanarPose::default()
         };
         av.command(&moved, &ahead(10.0), GO, 0.0, &cfg);
+        let nearest = 2.0 * 10f64.to_radians().cos() - 1.2;
         assert!(
-            matches!(av.state(), AvoidanceState::Slowing { distance_m } if (distance_m - 0.8).abs() < 1e-9),
+            matches!(av.state(), AvoidanceState::Slowing { distance_m } if (distance_m - nearest).abs() < 1e-9),
             "{:?}",
             av.state()
         );
@@ -876,7 +1023,7 @@ mod tests {
         end_at_rest: bool,
     ) -> (f64, bool) {
         let cfg = NavigationConfig::default();
-        let mut av = Avoidance::default();
+        let mut av = knowing_the_ring();
         let (mut y, mut speed, mut t) = (0.0, 0.4, 0.0);
         let mut least = f64::INFINITY;
         let mut stopped = false;

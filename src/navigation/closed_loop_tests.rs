@@ -541,6 +541,46 @@ fn drives_a_route_through_gps_outages_switching_controllers_without_a_step() {
     assert!(min > 0.5 && median < 1.2 && max < 1.6, "{min} {median} {max}");
 }
 
+/// A waypoint reached on GPS fixes that came back from an outage less than `gps_settle_s` ago is held: the robot
+/// stands on it and arrives once GPS has been good that long; with the settling off it arrives at once. A route
+/// that never lost GPS arrives at once either way.
+#[test]
+fn a_waypoint_reached_soon_after_an_outage_waits_for_gps_to_settle() {
+    let arrival = |settle_s: f64, windows: &[(f64, f64)]| {
+        let cfg = NavigationConfig {
+            gps_settle_s: settle_s,
+            ..NavigationConfig::default()
+        };
+        let mut world = World::new(1, Vec::new());
+        let r = run_with(&cfg, vec![geodetic("B", 0.0, 20.0, 1.0)], &mut world, windows, 300.0);
+        assert_eq!(r.final_state, NavState::Arrived, "{:?}", r.events.last());
+        let t = r
+            .events
+            .iter()
+            .find_map(|e| match e {
+                NavEvent::Arrived { t, .. } => Some(*t),
+                _ => None,
+            })
+            .unwrap();
+        (t, r.commands)
+    };
+    let outage = [(0.0, 10.0), (30.0, 1e9)];
+    let (at_once, _) = arrival(0.0, &outage);
+    assert!(at_once > 30.0 && at_once < 80.0, "arrived at {at_once} s");
+    let (held, commands) = arrival(60.0, &outage);
+    assert!(
+        (held - 90.0).abs() <= DT + 1e-9,
+        "arrived at {held} s, GPS back at 30 s"
+    );
+    // Standing on the waypoint meanwhile.
+    let reached = (at_once / DT).round() as usize + 20;
+    assert!(commands[reached..(held / DT) as usize]
+        .iter()
+        .all(|c| c.speed_mps < 0.05));
+    let (never_lost, _) = arrival(60.0, &[(0.0, 1e9)]);
+    assert!(never_lost < 80.0, "arrived at {never_lost} s without an outage");
+}
+
 #[test]
 fn stops_before_a_person_in_the_path_goes_around_and_arrives() {
     let cfg = NavigationConfig::default();

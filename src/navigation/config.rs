@@ -89,8 +89,9 @@ pub struct AvoidanceConfig {
     /// A disc's echo is forgotten this long after it was heard, unless an echo from farther out through the same
     /// beam clears it sooner, seconds. Silence does not clear it: sound off a flat face comes back only near the
     /// face's normal, so a car's side heard from 1.3 m goes silent as the robot comes nearer, and the robot must
-    /// still stop for it. Default 3.0: at the slow speed near an obstacle (0.15 to 0.3 m/s) the robot covers the
-    /// 0.6 m between the slow and the stop distance in 2 to 4 s; it must cover a whole ring cycle (0.64 s) at least.
+    /// still stop for it. Default 3.0; it must cover a whole ring cycle (0.64 s) at least. An echo that may lie in
+    /// the corridor ahead is kept longer, until the robot could have come from there to the stop distance at the
+    /// slow speed (at most (slow_distance_m - stop_distance_m) / slow_speed_mps more).
     pub sonar_memory_s: f64,
     /// An echo whose range shrinks faster than the robot's own motion explains by more than this is something moving
     /// toward the robot, m/s. Default 0.6: over a P2-AT's ring cycle of 0.64 s that is 0.38 m, about eight times the
