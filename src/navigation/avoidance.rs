@@ -6,7 +6,10 @@
 //! `sonar_memory_s` after it was heard, as points of the dead-reckoning frame, whose pose is smooth: the points stay
 //! where the obstacle is while the robot moves and turns between readings, and the layer avoids what it remembers. A
 //! disc's next echo clears what its beam held nearer; its silence clears nothing, since a flat face echoes only near
-//! its normal. The front of the sonar ring stands for the front of the body: distances ahead are measured from the
+//! its normal. An echo that may lie in the corridor ahead is kept until the robot could have come to its stop
+//! distance at the slow speed, since a face met obliquely goes silent as the robot nears it. For the way ahead each
+//! echo counts anywhere on its arc across the beam: a disc reports the nearest surface in its cone, not where in the
+//! cone it is. The front of the sonar ring stands for the front of the body: distances ahead are measured from the
 //! foremost disc.
 //!
 //! Echoes stored as fixed points describe a still world. Something that moves is recognised by its range rate: when a
@@ -16,7 +19,10 @@
 //! while that thing, followed from where it was seen at the speed it moved, is still on its way across the path
 //! ahead within `yield_distance_m` (for at most `yield_hold_s` after it was last seen), so the person passes in
 //! front instead of being met on a bypass that turns into their way. A sonar gives no bearing within its beam, so the
-//! thing is followed at bearings across the whole beam, and the plan kept is the one safest wherever it is.
+//! thing is followed at bearings across the whole beam, and the plan kept is the one safest wherever it is. Something
+//! first heard by a disc beside a sector the ring does not cover has no range rate yet and may not be heard again in
+//! time (a walker on a collision course keeps its bearing, and at the robot's pace that bearing can lie in the gap):
+//! until its disc's next readings tell, it is followed as a walker crossing toward the path at a brisk pace.
 
 use super::config::{AvoidanceConfig, NavigationConfig};
 use super::goal::GoalOffset;
