@@ -28,6 +28,13 @@ pub struct NavigationConfig {
     pub turn_in_place_rad: f64,
     /// Arrival tolerance of a waypoint given without one (GOTO), metres. Default 1.0.
     pub default_tolerance_m: f64,
+    /// After GPS comes back from an outage, a waypoint reached on the GPS controller sooner than this is held:
+    /// the robot stands on it (and steers back onto it should the pose move off) until GPS has been good this
+    /// long, seconds. A receiver's error is correlated over tens of seconds and is largest after the degraded
+    /// stretch around a shadow, while it still reports its nominal sigma, so the pose's uncertainty does not tell
+    /// the first fixes from settled ones. Default 60: two of the receiver's 30 s correlation times. 0 arrives at
+    /// once.
+    pub gps_settle_s: f64,
     /// `[navigation.avoidance]`
     pub avoidance: AvoidanceConfig,
     /// `[navigation.safety]`
@@ -46,6 +53,7 @@ impl Default for NavigationConfig {
             heading_gain_per_s: 1.5,
             turn_in_place_rad: 1.0,
             default_tolerance_m: 1.0,
+            gps_settle_s: 60.0,
             avoidance: AvoidanceConfig::default(),
             safety: SafetyConfig::default(),
         }
@@ -81,8 +89,9 @@ pub struct AvoidanceConfig {
     /// A disc's echo is forgotten this long after it was heard, unless an echo from farther out through the same
     /// beam clears it sooner, seconds. Silence does not clear it: sound off a flat face comes back only near the
     /// face's normal, so a car's side heard from 1.3 m goes silent as the robot comes nearer, and the robot must
-    /// still stop for it. Default 3.0: at the slow speed near an obstacle (0.15 to 0.3 m/s) the robot covers the
-    /// 0.6 m between the slow and the stop distance in 2 to 4 s; it must cover a whole ring cycle (0.64 s) at least.
+    /// still stop for it. Default 3.0; it must cover a whole ring cycle (0.64 s) at least. An echo that may lie in
+    /// the corridor ahead is kept longer, until the robot could have come from there to the stop distance at the
+    /// slow speed (at most (slow_distance_m - stop_distance_m) / slow_speed_mps more).
     pub sonar_memory_s: f64,
     /// An echo whose range shrinks faster than the robot's own motion explains by more than this is something moving
     /// toward the robot, m/s. Default 0.6: over a P2-AT's ring cycle of 0.64 s that is 0.38 m, about eight times the
@@ -168,6 +177,7 @@ impl Validate for NavigationConfig {
             "rad",
         );
         check.range("default_tolerance_m", self.default_tolerance_m, 0.05, 100.0, "m");
+        check.range("gps_settle_s", self.gps_settle_s, 0.0, 600.0, "s");
         check.nested("avoidance", &self.avoidance);
         check.nested("safety", &self.safety);
         let a = &self.avoidance;
