@@ -322,6 +322,22 @@ pub struct GpsSwitchConfig {
     pub fuse_error_correlation_s: f64,
     /// `mode = "fuse"`: the white part of a fix's error per axis, metres (epoch-to-epoch noise). Default 0.1.
     pub fuse_white_sigma_m: f64,
+    /// `mode = "fuse"`: the gyro's angle random walk, rad/sqrt(s): the heading noise of the raw gyro rate less the
+    /// fused bias, which is what the fused filter integrates (the local pose integrates the paper's filter's yaw
+    /// rate, which mixes in the wheels' and their slip, `pose_noise.gyro_heading_sigma_per_sqrt_s`). The white
+    /// noise of one sample at rest (`locd calibrate gyro-bias`'s spread, deg/s) times the square root of the sample
+    /// period, in radians. Default 0.002 (as the local pose's, for a gyro not measured).
+    pub fuse_gyro_heading_sigma_per_sqrt_s: f64,
+    /// `mode = "fuse"`: the gyro's scale-factor uncertainty as heading noise per square root of the angle turned,
+    /// rad/sqrt(rad) (a scale error s puts s times every turn on the heading; the GPS track between turns takes it
+    /// out again). Default 0.005 (a rate gyro's scale factor is good to 0.1-1 %).
+    pub fuse_gyro_scale_sigma_per_sqrt_rad: f64,
+    /// `mode = "fuse"`: 1-sigma of the slip both sides share (the wheels' distance over the ground's, less one), a
+    /// fraction: a first-order Gauss-Markov state of the fused filter. Default 0 (not modelled: the along-track
+    /// error is `pose_noise.distance_sigma_per_sqrt_m` alone).
+    pub fuse_slip_sigma: f64,
+    /// ... and its correlation time, seconds. Default 10.
+    pub fuse_slip_correlation_s: f64,
 }
 
 impl Default for GpsSwitchConfig {
@@ -347,6 +363,10 @@ impl Default for GpsSwitchConfig {
             fuse_max_inflation: 16.0,
             fuse_error_correlation_s: 30.0,
             fuse_white_sigma_m: 0.1,
+            fuse_gyro_heading_sigma_per_sqrt_s: 0.002,
+            fuse_gyro_scale_sigma_per_sqrt_rad: 0.005,
+            fuse_slip_sigma: 0.0,
+            fuse_slip_correlation_s: 10.0,
         }
     }
 }
@@ -526,6 +546,18 @@ impl Validate for GpsSwitchConfig {
         non_negative(check, "fuse_inflate_after_s", self.fuse_inflate_after_s);
         non_negative(check, "fuse_reset_min_s", self.fuse_reset_min_s);
         positive(check, "fuse_white_sigma_m", self.fuse_white_sigma_m);
+        non_negative(
+            check,
+            "fuse_gyro_heading_sigma_per_sqrt_s",
+            self.fuse_gyro_heading_sigma_per_sqrt_s,
+        );
+        non_negative(
+            check,
+            "fuse_gyro_scale_sigma_per_sqrt_rad",
+            self.fuse_gyro_scale_sigma_per_sqrt_rad,
+        );
+        non_negative(check, "fuse_slip_sigma", self.fuse_slip_sigma);
+        positive(check, "fuse_slip_correlation_s", self.fuse_slip_correlation_s);
     }
 }
 

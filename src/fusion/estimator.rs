@@ -200,7 +200,7 @@ impl Estimator {
                     .map_or(rates.yaw_rate, |k| (rates.v_right - rates.v_left) * k);
                 (rates.v_total(), yaw, StepHeading::Odometry)
             };
-            self.integrate_to(w.t, v, yaw, heading);
+            self.integrate_to(w.t, v, yaw, heading, 0.0);
         }
     }
 
@@ -273,7 +273,7 @@ impl Estimator {
             };
             (v, x[YAW_RATE], StepHeading::Gyro)
         };
-        self.integrate_to(g.t, v, yaw, heading);
+        self.integrate_to(g.t, v, yaw, heading, (g.rate - bias).to_radians());
     }
 
     /// Variance of the gyro bias, (rad/s)^2.
@@ -439,7 +439,9 @@ impl Estimator {
         }
     }
 
-    fn integrate_to(&mut self, t: Seconds, v_mm_s: f64, yaw_rate: f64, heading: StepHeading) {
+    /// One step to `t` at `v_mm_s` and `yaw_rate` (the paper's filter's, or the wheels'); `gyro_rate` is the raw
+    /// gyro rate less the bias, rad/s, on gyro steps (what the fused filter integrates).
+    fn integrate_to(&mut self, t: Seconds, v_mm_s: f64, yaw_rate: f64, heading: StepHeading, gyro_rate: f64) {
         self.v_total = v_mm_s;
         self.yaw_rate = yaw_rate;
         let Some(t0) = self.t_pose else {
@@ -471,7 +473,7 @@ impl Estimator {
             _ => 0.0,
         };
         if let Some(fused) = &mut self.fused {
-            fused.predict(&step, bias, &self.cfg.pose_noise);
+            fused.predict(&step, gyro_rate * dt, bias, &self.cfg.pose_noise);
         }
         if self.cfg.gyro.rest_correction {
             self.rest_correction.on_step(

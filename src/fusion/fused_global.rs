@@ -2,7 +2,10 @@
 //! the gyro's bias and the receiver's slowly wandering error, predicted by the same dead-reckoning steps as the local
 //! pose and corrected by the GPS fixes as measurements of its position.
 //!
-//! State [x m, y m, theta rad, b rad/s, ex m, ey m]. A gyro step turned the local heading by `turn`, the gyro's rate
+//! State [x m, y m, theta rad, b rad/s, ex m, ey m, slip]: slip is the share of the wheels' distance both sides
+//! lose or gain on the ground (the true distance is the calibrated one times 1 + slip), a first-order Gauss-Markov
+//! process (`gps.fuse_slip_sigma`, `gps.fuse_slip_correlation_s`): slip on a surface holds for metres, so the
+//! along-track error of a stretch grows with its length, not with its root, until the slip decorrelates. A gyro step turned the local heading by `turn`, the gyro's rate
 //! minus the bias the step used (`bias_used`) integrated over dt; here the turn is taken with the filter's own bias
 //! instead, `turn + (bias_used - b) dt`, so the position's error through the heading is correlated with b and every
 //! fix that pulls the position also learns the bias (while the robot moves: at rest the position says nothing of the
@@ -36,8 +39,9 @@ use super::odometry::{kinematic_step, Pose2};
 use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 use serde::Serialize;
 
-type Vector6 = SVector<f64, 6>;
-type Matrix6 = SMatrix<f64, 6, 6>;
+const N: usize = 7;
+type StateVector = SVector<f64, N>;
+type StateMatrix = SMatrix<f64, N, N>;
 
 /// What the fused filter reports (STATUS `fused`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
@@ -78,8 +82,8 @@ pub enum FixOutcome {
 #[derive(Clone, Debug)]
 pub struct FusedGlobal {
     cfg: GpsSwitchConfig,
-    x: Vector6,
-    p: Matrix6,
+    x: StateVector,
+    p: StateMatrix,
     /// bias random walk, (rad/s)^2 per second
     walk_var: f64,
     /// the receiver's error's variance per axis, m^2: the last fix's sigma²
@@ -99,6 +103,7 @@ const THETA: usize = 2;
 const BIAS: usize = 3;
 const EX: usize = 4;
 const EY: usize = 5;
+const SLIP: usize = 6;
 
 impl FusedGlobal {
     /// Starts at `pose` (datum frame, with its covariance), anchored on a fix of 1-sigma `fix_sigma`, and the bias
@@ -111,12 +116,13 @@ impl FusedGlobal {
         bias_var: f64,
         walk_var: f64,
     ) -> Self {
-        let mut p = Matrix6::zeros();
+        let mut p = StateMatrix::zeros();
         p.fixed_view_mut::<3, 3>(0, 0).copy_from(&pose.cov);
         p[(BIAS, BIAS)] = bias_var;
+        p[(SLIP, SLIP)] = cfg.fuse_slip_sigma.powi(2);
         let mut f = FusedGlobal {
             cfg: cfg.clone(),
-            x: Vector6::new(pose.pose.x, pose.pose.y, pose.pose.theta, bias, 0.0, 0.0),
+            x: StateVector::from([pose.pose.x, pose.pose.y, pose.pose.theta, bias, 0.0, 0.0, 0.0]),
             p,
             walk_var,
             error_var: fix_sigma * fix_sigma,
@@ -141,7 +147,7 @@ impl FusedGlobal {
         self.x[Y] = position.y;
         self.x[EX] = 0.0;
         self.x[EY] = 0.0;
-        for k in 0..6 {
+        for k in 0..N {
             for i in [X, Y, EX, EY] {
                 self.p[(i, k)] = 0.0;
                 self.p[(k, i)] = 0.0;
@@ -182,11 +188,14 @@ impl FusedGlobal {
         }
     }
 
-    /// One dead-reckoning step, whose gyro rate (if any) was corrected by `bias_used` (rad/s).
-    pub fn predict(&mut self, step: &Step, bias_used: f64, noise: &PoseNoiseConfig) {
+    /// One dead-reckoning step. On a gyro step `gyro_turn` is the raw gyro rate less `bias_used` (rad/s)
+    /// integrated over the step, which the filter takes with its own bias instead, `gyro_turn + (bias_used - b)
+    /// dt`: not the step's turn, whose yaw rate the paper's filter mixed with the wheels', so that their slip, which
+    /// the bias state does not model, would turn the fused heading too.
+    pub fn predict(&mut self, step: &Step, gyro_turn: f64, bias_used: f64, noise: &PoseNoiseConfig) {
         let gyro = step.heading == StepHeading::Gyro;
         let turn = if gyro {
-            step.turn + (bias_used - self.x[BIAS]) * step.dt
+            gyro_turn + (bias_used - self.x[BIAS]) * step.dt
         } else {
             step.turn
         };
@@ -195,14 +204,17 @@ impl FusedGlobal {
             y: self.x[Y],
             theta: self.x[THETA],
         };
-        let next = kinematic_step(here, step.distance, turn);
+        // The wheels' distance is the ground's but for the slip both sides share, d (1 + slip).
+        let measured = step.distance;
+        let d = measured * (1.0 + self.x[SLIP]);
+        let next = kinematic_step(here, d, turn);
         let (s, c) = next.theta.sin_cos();
-        let d = step.distance;
         let dt = step.dt.max(0.0);
         // x' = x - d sin(theta'), y' = y + d cos(theta'), theta' = theta + turn(b); d theta' / d b = -dt (gyro).
         let db = if gyro { -dt } else { 0.0 };
         let decay = (-dt / self.cfg.fuse_error_correlation_s).exp();
-        let mut f = Matrix6::identity();
+        let slip_decay = (-dt / self.cfg.fuse_slip_correlation_s).exp();
+        let mut f = StateMatrix::identity();
         f[(X, THETA)] = -d * c;
         f[(Y, THETA)] = -d * s;
         f[(X, BIAS)] = -d * c * db;
@@ -210,10 +222,19 @@ impl FusedGlobal {
         f[(THETA, BIAS)] = db;
         f[(EX, EX)] = decay;
         f[(EY, EY)] = decay;
-        // Noise in (distance, turn): the bias's part of the turn's error is in the state, so none held over time.
+        f[(X, SLIP)] = -measured * s;
+        f[(Y, SLIP)] = measured * c;
+        f[(SLIP, SLIP)] = slip_decay;
+        // Noise in (distance, turn): the bias's part of the turn's error is in the state, so none held over time;
+        // on the gyro what is left is its angle random walk and its scale factor's uncertainty.
         let var_distance = noise.distance_sigma_per_sqrt_m.powi(2) * d.abs();
-        let var_turn = turn_variance(&Step { bias_var: 0.0, ..*step }, noise, 0.0);
-        let mut q = Matrix6::zeros();
+        let var_turn = if gyro {
+            self.cfg.fuse_gyro_heading_sigma_per_sqrt_s.powi(2) * dt
+                + self.cfg.fuse_gyro_scale_sigma_per_sqrt_rad.powi(2) * turn.abs()
+        } else {
+            turn_variance(&Step { bias_var: 0.0, ..*step }, noise, 0.0)
+        };
+        let mut q = StateMatrix::zeros();
         let g = [(-s, -d * c), (c, -d * s), (0.0, 1.0)];
         for (i, gi) in g.iter().enumerate() {
             for (j, gj) in g.iter().enumerate() {
@@ -224,16 +245,18 @@ impl FusedGlobal {
         let wander = self.error_var * (1.0 - decay * decay);
         q[(EX, EX)] = wander;
         q[(EY, EY)] = wander;
+        q[(SLIP, SLIP)] = self.cfg.fuse_slip_sigma.powi(2) * (1.0 - slip_decay * slip_decay);
         let p = f * self.p * f.transpose() + q;
         self.p = (p + p.transpose()) * 0.5;
-        self.x = Vector6::new(
+        self.x = StateVector::from([
             next.x,
             next.y,
             next.theta,
             self.x[BIAS],
             decay * self.x[EX],
             decay * self.x[EY],
-        );
+            slip_decay * self.x[SLIP],
+        ]);
     }
 
     /// A rest measured the bias: `bias` rad/s of variance `var`.
@@ -242,10 +265,10 @@ impl FusedGlobal {
         if !(s > 0.0 && s.is_finite()) {
             return;
         }
-        let k: Vector6 = self.p.column(BIAS) / s;
+        let k: StateVector = self.p.column(BIAS) / s;
         self.x += k * (bias - self.x[BIAS]);
-        let mut i_kh = Matrix6::identity();
-        for r in 0..6 {
+        let mut i_kh = StateMatrix::identity();
+        for r in 0..N {
             i_kh[(r, BIAS)] -= k[r];
         }
         let p = i_kh * self.p * i_kh.transpose() + k * k.transpose() * var;
@@ -326,7 +349,7 @@ impl FusedGlobal {
     /// The Kalman update with H = [I2 0 I2] (position plus the receiver's wander), white variance `r` per axis;
     /// Joseph form.
     fn update_position(&mut self, innovation: Vector2<f64>, r: f64) {
-        let mut h = SMatrix::<f64, 2, 6>::zeros();
+        let mut h = SMatrix::<f64, 2, N>::zeros();
         h[(0, X)] = 1.0;
         h[(0, EX)] = 1.0;
         h[(1, Y)] = 1.0;
@@ -336,7 +359,7 @@ impl FusedGlobal {
         let Some(s_inv) = s.try_inverse() else { return };
         let k = self.p * h.transpose() * s_inv;
         self.x += k * innovation;
-        let i_kh = Matrix6::identity() - k * h;
+        let i_kh = StateMatrix::identity() - k * h;
         let p = i_kh * self.p * i_kh.transpose() + k * rm * k.transpose();
         self.p = (p + p.transpose()) * 0.5;
     }
@@ -347,11 +370,15 @@ mod tests {
     use super::*;
 
     fn start(cfg: &GpsSwitchConfig, bias: f64, bias_sigma: f64) -> FusedGlobal {
+        start_walking(cfg, bias, bias_sigma, 1e-12)
+    }
+
+    fn start_walking(cfg: &GpsSwitchConfig, bias: f64, bias_sigma: f64, walk_var: f64) -> FusedGlobal {
         let pose = CovariantPose {
             cov: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(0.64, 0.64, 1e-4)),
             ..CovariantPose::default()
         };
-        FusedGlobal::new(cfg, &pose, 0.8, bias, bias_sigma * bias_sigma, 1e-12)
+        FusedGlobal::new(cfg, &pose, 0.8, bias, bias_sigma * bias_sigma, walk_var)
     }
 
     /// A 100 Hz gyro step at 0.5 m/s, with the turn the gyro gave minus `bias_used`.
@@ -371,7 +398,7 @@ mod tests {
         let noise = PoseNoiseConfig::default();
         let mut f = start(&cfg, 0.0, 1e-3);
         for k in 0..400 {
-            f.predict(&step(0.0), 0.0, &noise);
+            f.predict(&step(0.0), 0.0, 0.0, &noise);
             if k % 40 == 39 {
                 let y = f.pose().pose.y;
                 assert_eq!(
@@ -412,7 +439,7 @@ mod tests {
             let mut outcomes = Vec::new();
             // Fixes at 2.5 Hz, as the receiver gives them.
             for k in 0..40 {
-                f.predict(&step(0.0), 0.0, &noise);
+                f.predict(&step(0.0), 0.0, 0.0, &noise);
                 let y = f.pose().pose.y;
                 outcomes.push(f.on_fix(0.4 * k as f64, Vector2::new(offset, y), 0.8, Vector2::zeros()));
             }
@@ -444,7 +471,7 @@ mod tests {
         let mut f = start(&cfg, 0.0, 1e-3);
         // 60 s straight without fixes, then a fix where the truth is (y = 30 m).
         for _ in 0..6000 {
-            f.predict(&step(0.0), 0.0, &noise);
+            f.predict(&step(0.0), 0.0, 0.0, &noise);
         }
         let sigma_before = f.pose().cov[(0, 0)].sqrt();
         assert!(sigma_before > 0.8, "{sigma_before}");
@@ -462,6 +489,72 @@ mod tests {
     }
 
     #[test]
+    fn the_heading_integrates_the_raw_gyro_and_its_noise_is_the_gyros() {
+        let cfg = GpsSwitchConfig {
+            fuse_gyro_heading_sigma_per_sqrt_s: 1e-4,
+            fuse_gyro_scale_sigma_per_sqrt_rad: 0.004,
+            ..GpsSwitchConfig::default()
+        };
+        let noise = PoseNoiseConfig::default();
+        let mut f = start_walking(&cfg, 0.0, 0.0, 0.0);
+        let theta0_var = f.pose().cov[(2, 2)];
+        // 100 s straight: the paper's filter's yaw rate carries 0.02 rad/s of the wheels' slip on every step, the
+        // gyro's none; then a 90 degree turn at 0.3 rad/s.
+        for _ in 0..10_000 {
+            f.predict(&step(0.02 * 0.01), 0.0, 0.0, &noise);
+        }
+        assert!(f.pose().pose.theta.abs() < 1e-12, "{:?}", f.pose().pose);
+        let straight_var = f.pose().cov[(2, 2)] - theta0_var;
+        assert!((straight_var - 1e-8 * 100.0).abs() < 1e-12, "{straight_var}");
+        let quarter = std::f64::consts::FRAC_PI_2;
+        let steps = (quarter / 0.003).round() as usize;
+        for _ in 0..steps {
+            f.predict(&step(0.0), 0.003, 0.0, &noise);
+        }
+        let turned = 0.003 * steps as f64;
+        assert!((f.pose().pose.theta - turned).abs() < 1e-9, "{:?}", f.pose().pose);
+        // The turn adds the scale factor's share, 0.004^2 per radian, beside the random walk over its 5.2 s.
+        let turn_var = f.pose().cov[(2, 2)] - theta0_var - straight_var;
+        let expected = 0.004f64.powi(2) * turned + 1e-8 * 0.01 * steps as f64;
+        assert!(
+            (turn_var - expected).abs() < 1e-3 * expected,
+            "{turn_var} vs {expected}"
+        );
+    }
+
+    #[test]
+    fn slip_shared_by_both_sides_grows_the_along_track_error_as_a_gauss_markov_process() {
+        let (sigma, tau) = (0.025, 10.0);
+        let cfg = GpsSwitchConfig {
+            fuse_slip_sigma: sigma,
+            fuse_slip_correlation_s: tau,
+            ..GpsSwitchConfig::default()
+        };
+        let noise = PoseNoiseConfig {
+            distance_sigma_per_sqrt_m: 0.0,
+            ..PoseNoiseConfig::default()
+        };
+        let drive = |cfg: &GpsSwitchConfig| {
+            let mut f = start_walking(cfg, 0.0, 0.0, 0.0);
+            let along0 = f.pose().cov[(1, 1)];
+            for _ in 0..6000 {
+                f.predict(&step(0.0), 0.0, 0.0, &noise);
+            }
+            (f.pose().cov[(1, 1)] - along0, f.pose().cov[(0, 0)])
+        };
+        // 60 s at 0.5 m/s along +y: the integral of a Gauss-Markov speed error, 2 sigma^2 tau^2 (T/tau - 1 +
+        // exp(-T/tau)) v^2, where a random walk per root metre would give sigma^2 d.
+        let (along, across) = drive(&cfg);
+        let (t, v) = (60.0f64, 0.5);
+        let expected = 2.0 * sigma * sigma * tau * tau * (t / tau - 1.0 + (-t / tau).exp()) * v * v;
+        assert!((along - expected).abs() < 0.01 * expected, "{along} vs {expected}");
+        // Across the track nothing: the slip moves the robot along its heading only.
+        let (no_slip_along, no_slip_across) = drive(&GpsSwitchConfig::default());
+        assert!(no_slip_along.abs() < 1e-12, "{no_slip_along}");
+        assert!((across - no_slip_across).abs() < 1e-12, "{across} vs {no_slip_across}");
+    }
+
+    #[test]
     fn the_bias_is_learned_from_the_fixes_while_driving() {
         let cfg = GpsSwitchConfig::default();
         let noise = PoseNoiseConfig::default();
@@ -473,7 +566,7 @@ mod tests {
         // sequence of offsets below 0.5 m).
         for k in 0..30_000 {
             truth = kinematic_step(truth, 0.005, 0.0);
-            f.predict(&step(true_bias * 0.01), 0.0, &noise);
+            f.predict(&step(true_bias * 0.01), true_bias * 0.01, 0.0, &noise);
             if k % 100 == 99 {
                 let e = 0.1 * ((k / 100) as f64 * 1.7).sin();
                 let fix = Vector2::new(truth.x + e, truth.y - 0.5 * e);
