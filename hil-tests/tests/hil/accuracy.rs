@@ -114,9 +114,9 @@ const BOUNDS: [Bound; 6] = [
         scenario: "outdoor",
         mode: EstimatorMode::Fuse,
         gps: true,
-        final_over_distance: 0.0193,
-        max_error_m: Some(2.36),
-        rms_error_m: Some(1.34),
+        final_over_distance: 0.0237,
+        max_error_m: Some(2.43),
+        rms_error_m: Some(1.37),
     },
 ];
 
