@@ -353,24 +353,22 @@ impl Avoidance {
                     until: t + RANGE_RATE_SPAN_S,
                 });
             }
-            if let Some(p) = previous {
-                if let Some(closing_mps) = closing.filter(|_| p.disc == d) {
-                    // Something that moves does not stay where it was heard.
-                    echo.hold_s = cfg.sonar_memory_s;
-                    let across = BEARINGS_ACROSS_BEAM.map(|k| {
-                        let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
-                        let (px, py) = (d.x_m + r.range_m * a.cos(), d.y_m + r.range_m * a.sin());
-                        let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
-                        let (vx, vy) = walking_velocity(local, (x, y), closing_mps);
-                        Walker { x, y, vx, vy }
-                    });
-                    self.approaches.push(Approach {
-                        t,
-                        across,
-                        closing_mps,
-                        until: t + cfg.yield_hold_s,
-                    });
-                }
+            if let Some(closing_mps) = closing {
+                // Something that moves does not stay where it was heard.
+                echo.hold_s = cfg.sonar_memory_s;
+                let across = BEARINGS_ACROSS_BEAM.map(|k| {
+                    let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
+                    let (px, py) = (d.x_m + r.range_m * a.cos(), d.y_m + r.range_m * a.sin());
+                    let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
+                    let (vx, vy) = walking_velocity(local, (x, y), closing_mps);
+                    Walker { x, y, vx, vy }
+                });
+                self.approaches.push(Approach {
+                    t,
+                    across,
+                    closing_mps,
+                    until: t + cfg.yield_hold_s,
+                });
             }
             self.echoes.push(echo);
         }
