@@ -430,11 +430,16 @@ impl Avoidance {
         !(beside(1.0) && beside(-1.0))
     }
 
-    /// Whether a remembered echo lies near `echo` (before it is added): something heard before, not new.
+    /// Whether a remembered echo could be of the same thing as `echo` (before it is added), so that it is not new:
+    /// one near it, or one heard within the last range-rate span no farther from it than a brisk walker goes in
+    /// between (a walker heard by one disc and then by its neighbour, or by the other disc at the same angle).
     fn heard_near(&self, echo: &Echo) -> bool {
-        self.echoes
-            .iter()
-            .any(|e| (e.x - echo.x).hypot(e.y - echo.y) <= 2.0 * SAME_THING_M)
+        self.echoes.iter().any(|e| {
+            let apart = (e.x - echo.x).hypot(e.y - echo.y);
+            let since = echo.t - e.t;
+            apart <= 2.0 * SAME_THING_M
+                || ((0.0..=RANGE_RATE_SPAN_S).contains(&since) && apart <= SAME_THING_M + FASTEST_WALK_MPS * since)
+        })
     }
 
     /// The remembered echoes in the robot's frame at `local`: (forward, left) metres; the superseded ones too
