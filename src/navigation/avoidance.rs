@@ -353,24 +353,22 @@ impl Avoidance {
                     until: t + RANGE_RATE_SPAN_S,
                 });
             }
-            if let Some(p) = previous {
-                if let Some(closing_mps) = closing.filter(|_| p.disc == d) {
-                    // Something that moves does not stay where it was heard.
-                    echo.hold_s = cfg.sonar_memory_s;
-                    let across = BEARINGS_ACROSS_BEAM.map(|k| {
-                        let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
-                        let (px, py) = (d.x_m + r.range_m * a.cos(), d.y_m + r.range_m * a.sin());
-                        let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
-                        let (vx, vy) = walking_velocity(local, (x, y), closing_mps);
-                        Walker { x, y, vx, vy }
-                    });
-                    self.approaches.push(Approach {
-                        t,
-                        across,
-                        closing_mps,
-                        until: t + cfg.yield_hold_s,
-                    });
-                }
+            if let Some(closing_mps) = closing {
+                // Something that moves does not stay where it was heard.
+                echo.hold_s = cfg.sonar_memory_s;
+                let across = BEARINGS_ACROSS_BEAM.map(|k| {
+                    let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
+                    let (px, py) = (d.x_m + r.range_m * a.cos(), d.y_m + r.range_m * a.sin());
+                    let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
+                    let (vx, vy) = walking_velocity(local, (x, y), closing_mps);
+                    Walker { x, y, vx, vy }
+                });
+                self.approaches.push(Approach {
+                    t,
+                    across,
+                    closing_mps,
+                    until: t + cfg.yield_hold_s,
+                });
             }
             self.echoes.push(echo);
         }
@@ -432,11 +430,16 @@ impl Avoidance {
         !(beside(1.0) && beside(-1.0))
     }
 
-    /// Whether a remembered echo lies near `echo` (before it is added): something heard before, not new.
+    /// Whether a remembered echo could be of the same thing as `echo` (before it is added), so that it is not new:
+    /// one near it, or one heard within the last range-rate span no farther from it than a brisk walker goes in
+    /// between (a walker heard by one disc and then by its neighbour, or by the other disc at the same angle).
     fn heard_near(&self, echo: &Echo) -> bool {
-        self.echoes
-            .iter()
-            .any(|e| (e.x - echo.x).hypot(e.y - echo.y) <= 2.0 * SAME_THING_M)
+        self.echoes.iter().any(|e| {
+            let apart = (e.x - echo.x).hypot(e.y - echo.y);
+            let since = echo.t - e.t;
+            apart <= 2.0 * SAME_THING_M
+                || ((0.0..=RANGE_RATE_SPAN_S).contains(&since) && apart <= SAME_THING_M + FASTEST_WALK_MPS * since)
+        })
     }
 
     /// The remembered echoes in the robot's frame at `local`: (forward, left) metres; the superseded ones too
