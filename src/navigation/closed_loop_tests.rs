@@ -396,6 +396,8 @@ struct Run {
     /// Clearance when the robot first stood still with the avoidance layer stopped.
     stop_clearance: Option<f64>,
     avoidance_states: Vec<AvoidanceState>,
+    /// NAV's `settling_s` of the active waypoint after each update.
+    settling: Vec<Option<f64>>,
     final_state: NavState,
 }
 
@@ -423,6 +425,7 @@ fn run_with(
         min_clearance: f64::INFINITY,
         stop_clearance: None,
         avoidance_states: Vec::new(),
+        settling: Vec::new(),
         final_state: NavState::Idle,
     };
     while world.t < max_t {
@@ -445,7 +448,9 @@ fn run_with(
         let done = out.events.iter().any(|e| matches!(e, NavEvent::RouteComplete { .. }));
         r.events.extend(out.events);
         r.commands.push(out.command);
-        let state = nav.status().avoidance;
+        let status = nav.status();
+        r.settling.push(status.waypoint.and_then(|w| w.settling_s));
+        let state = status.avoidance;
         if r.avoidance_states.last() != Some(&state) {
             r.avoidance_states.push(state);
         }
@@ -562,12 +567,16 @@ fn a_waypoint_reached_soon_after_an_outage_waits_for_gps_to_settle() {
                 _ => None,
             })
             .unwrap();
-        (t, r.commands)
+        (t, r.commands, r.settling)
     };
     let outage = [(0.0, 10.0), (30.0, 1e9)];
-    let (at_once, _) = arrival(0.0, &outage);
+    let (at_once, _, settling) = arrival(0.0, &outage);
     assert!(at_once > 30.0 && at_once < 80.0, "arrived at {at_once} s");
-    let (held, commands) = arrival(60.0, &outage);
+    assert!(
+        settling.iter().all(Option::is_none),
+        "NAV said settling with gps_settle_s 0"
+    );
+    let (held, commands, settling) = arrival(60.0, &outage);
     assert!(
         (held - 90.0).abs() <= DT + 1e-9,
         "arrived at {held} s, GPS back at 30 s"
@@ -577,7 +586,18 @@ fn a_waypoint_reached_soon_after_an_outage_waits_for_gps_to_settle() {
     assert!(commands[reached..(held / DT) as usize]
         .iter()
         .all(|c| c.speed_mps < 0.05));
-    let (never_lost, _) = arrival(60.0, &[(0.0, 1e9)]);
+    // NAV says so, with the time left to GPS's 60 s: what a client sees instead of a robot that stands.
+    for step in reached..(held / DT) as usize - 1 {
+        let left = settling[step].unwrap_or_else(|| panic!("no settling_s at {} s", step as f64 * DT));
+        let expected = 90.0 - step as f64 * DT;
+        assert!(
+            (left - expected).abs() <= DT + 1e-9,
+            "settling_s {left} at {} s",
+            step as f64 * DT
+        );
+    }
+    assert!(settling[..(at_once / DT) as usize - 20].iter().all(Option::is_none));
+    let (never_lost, _, _) = arrival(60.0, &[(0.0, 1e9)]);
     assert!(never_lost < 80.0, "arrived at {never_lost} s without an outage");
 }
 

@@ -88,6 +88,10 @@ pub struct ActiveWaypoint {
     /// degrees clockwise from north
     #[serde(skip_serializing_if = "Option::is_none")]
     pub bearing_deg: Option<f64>,
+    /// While the robot stands on the waypoint waiting for GPS to settle after an outage (`gps_settle_s`): the
+    /// seconds left before it counts as reached. Without it a client would see `driving` and a robot that stands.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub settling_s: Option<f64>,
 }
 
 /// The navigator's state for NAV.
@@ -156,6 +160,11 @@ pub struct Navigator {
     pending: Vec<NavEvent>,
     /// When the pose last came back to GPS from dead reckoning during the route.
     gps_back_at: Option<f64>,
+    /// The waypoint the robot has stood on waiting for GPS to settle: from then until it is reached, NAV shows the
+    /// hold even while the fixes' wander carries the pose a little off it and the robot steers back.
+    held_waypoint: Option<usize>,
+    /// The seconds left of that hold, as of the last update.
+    settling_left_s: Option<f64>,
 }
 
 impl Navigator {
@@ -171,6 +180,8 @@ impl Navigator {
             avoidance: Avoidance::default(),
             pending: Vec::new(),
             gps_back_at: None,
+            held_waypoint: None,
+            settling_left_s: None,
         }
     }
 
@@ -191,6 +202,7 @@ impl Navigator {
         self.controller = None;
         self.goal = None;
         self.gps_back_at = None;
+        self.held_waypoint = None;
         self.avoidance.reset();
         Ok(())
     }
@@ -233,6 +245,7 @@ impl Navigator {
                 label: self.route[index].label.clone(),
                 distance_m: self.goal.map(|g| g.distance_m),
                 bearing_deg: self.goal.map(|g| g.bearing_deg),
+                settling_s: self.settling_left_s,
             }),
             _ => None,
         };
@@ -248,6 +261,7 @@ impl Navigator {
     /// One step: the command to send now and the events since the last update.
     pub fn update(&mut self, input: &NavInput) -> NavOutput {
         let t = input.t;
+        self.settling_left_s = None;
         if let Some(datum) = input.datum {
             if self.frame.as_ref().map(|f| *f.datum()) != Some(datum) {
                 self.frame = Some(LocalFrame::new(datum));
@@ -322,13 +336,23 @@ impl Navigator {
             _ => local_offset(steered.x, steered.y, steered.theta, frame_bearing, target.local),
         };
         self.goal = Some(goal);
-        let settling =
-            kind == ControllerKind::Gps && self.gps_back_at.is_some_and(|back| t - back < self.cfg.gps_settle_s);
-        if goal.distance_m <= target.tolerance_m && settling {
+        let settle_left_s = self
+            .gps_back_at
+            .map(|back| self.cfg.gps_settle_s - (t - back))
+            .filter(|&left| kind == ControllerKind::Gps && left > 0.0);
+        let on_waypoint = goal.distance_m <= target.tolerance_m;
+        match settle_left_s {
+            Some(left) if on_waypoint || self.held_waypoint == Some(index) => {
+                self.held_waypoint = Some(index);
+                self.settling_left_s = Some(left);
+            }
+            _ => self.held_waypoint = None,
+        }
+        if on_waypoint && settle_left_s.is_some() {
             // On the waypoint by fixes that may still carry the outage's error: stand and let them settle.
             return VelocityCommand::STOP;
         }
-        if goal.distance_m <= target.tolerance_m {
+        if on_waypoint {
             self.pending.push(NavEvent::Arrived {
                 t,
                 index,
