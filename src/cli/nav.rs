@@ -157,6 +157,9 @@ pub fn format_nav(v: &Value) -> String {
         ),
         None => state.to_string(),
     };
+    if let Some(left) = v["waypoint"]["settling_s"].as_f64() {
+        out.push_str(&format!(", on it, waiting {left:.0} s for GPS to settle"));
+    }
     if let Some(message) = v["message"].as_str() {
         out.push_str(&format!(" ({message})"));
     }
@@ -185,6 +188,15 @@ mod tests {
         assert_eq!(
             format_nav(&v),
             "driving to door (0): 9.60 m bearing 0.0, gps, avoidance clear, 0.40 m/s 0.00 rad/s"
+        );
+        let v: Value = serde_json::from_str(
+            r#"{"class":"NAV","state":"driving","waypoint":{"index":1,"label":"a2","distance_m":0.4,"bearing_deg":12.0,"settling_s":41.6},"controller":"gps","avoidance":{"state":"clear"},"command":{"speed_mps":0.0,"turn_rate_rad_s":0.0}}"#,
+        )
+        .unwrap();
+        assert_eq!(
+            format_nav(&v),
+            "driving to a2 (1): 0.40 m bearing 12.0, on it, waiting 42 s for GPS to settle, gps, avoidance clear, \
+             0.00 m/s 0.00 rad/s"
         );
         let v: Value = serde_json::from_str(
             r#"{"state":"aborted","message":"stopped by request","avoidance":{"state":"clear"},"command":{"speed_mps":0.0,"turn_rate_rad_s":0.0}}"#,
