@@ -1,9 +1,10 @@
 //! The hardware-in-the-loop suite, one test binary so its tests overlap: the real `locd` binary against the emulated
 //! Pioneer AT, gyro board and NovAtel receiver on ptys, spoken to only through its socket, its signals and its exit
-//! codes (accuracy, clients, device and start-up faults, GPS outages, the robot's safety), and each device task
-//! in-process against its emulator (`robot_task`, `gyro_task`, `gps_task`). Each test has its own scratch
-//! directory, socket and ptys, waits on conditions, and prints what it measured. The accuracy runs take five
-//! minutes of real time; their test sorts first, so the others run beside it.
+//! codes (accuracy, clients, device and start-up faults, GPS outages, the robot's safety), each device task
+//! in-process against its emulator (`robot_task`, `gyro_task`, `gps_task`), and Debian's gpsd on the emulated
+//! receiver (`gpsd_nmea`). Each test has its own scratch directory, socket and ptys, waits on conditions, and prints
+//! what it measured. The accuracy runs take five minutes of real time; their test sorts first, so the others run
+//! beside it.
 
 #[path = "../support/mod.rs"]
 mod support;
@@ -18,6 +19,7 @@ mod foxglove_view;
 mod gps_outage;
 mod gps_task;
 mod gpsd_clients;
+mod gpsd_nmea;
 mod gyro_task;
 mod navigation;
 mod robot_safety;
