@@ -15,7 +15,7 @@
 //! | `schedule` | when the publisher wakes and which topics are due then (pure) |
 //! | `wake_timer` | the timer it wakes by: a timerfd, one wake-up a deadline |
 //! | `runtimes` | Zenoh's own runtimes on one thread (`ZENOH_RUNTIME`, set before the session opens) |
-//! | `task` | the session on a thread of its own and what it publishes |
+//! | `task` | the session on Zenoh's own `app` runtime and what it publishes |
 
 #[cfg(feature = "zenoh")]
 pub mod cdr;

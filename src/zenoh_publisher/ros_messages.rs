@@ -14,10 +14,13 @@
 //! | `fix` | `sensor_msgs/msg/NavSatFix` | the global pose in WGS-84, east-north-up covariance; status FIX while GPS anchors it, NO_FIX while dead reckoning carries it |
 //! | `tf` | `tf2_msgs/msg/TFMessage` | `map` -> `odom` (once there is a global pose) and `odom` -> `base_link` |
 //! | `diagnostics` | `diagnostic_msgs/msg/DiagnosticArray` | each device's state, rate, frames, rejects, losses and reconnects; the estimator's sources |
+//!
+//! Each message is written into a [`CdrWriter`] the caller passes, so that the publisher writes every tick's
+//! messages into the storage of the tick before (`cdr`); text is formatted straight into the message.
 
 use super::cdr::CdrWriter;
 use crate::devices::status::{DeviceState, DeviceStatus};
-use crate::pose::{PlanarPose, PoseSource};
+use crate::pose::{HeadingSource, PlanarPose, PoseSource};
 use crate::protocol::snapshot::PoseSnapshot;
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -80,26 +83,26 @@ fn pose(w: &mut CdrWriter, p: &PlanarPose) {
 }
 
 /// `nav_msgs/msg/Odometry`: the local pose, `odom` to `base_link`, with the speed and yaw rate in `base_link`.
-pub fn odometry(snapshot: &PoseSnapshot, stamp: Stamp) -> Vec<u8> {
+pub fn odometry(w: &mut CdrWriter, snapshot: &PoseSnapshot, stamp: Stamp) {
     let p = &snapshot.pose;
-    let mut w = CdrWriter::new();
-    header(&mut w, stamp, ODOM_FRAME);
+    header(w, stamp, ODOM_FRAME);
     w.string(BASE_FRAME);
-    pose(&mut w, &p.local);
+    pose(w, &p.local);
     w.f64_array(&covariance_6x6(&p.local.cov));
     w.f64_array(&[p.speed, 0.0, 0.0]).f64_array(&[0.0, 0.0, p.yaw_rate]);
     w.f64_array(&[0.0; 36]);
-    w.finish()
 }
 
-/// `geometry_msgs/msg/PoseWithCovarianceStamped`: the global pose in `map`; `None` before there is one.
-pub fn global_pose(snapshot: &PoseSnapshot, stamp: Stamp) -> Option<Vec<u8>> {
-    let global = snapshot.pose.global.as_ref()?;
-    let mut w = CdrWriter::new();
-    header(&mut w, stamp, MAP_FRAME);
-    pose(&mut w, &global.pose);
+/// `geometry_msgs/msg/PoseWithCovarianceStamped`: the global pose in `map`. Writes nothing and returns false before
+/// there is one.
+pub fn global_pose(w: &mut CdrWriter, snapshot: &PoseSnapshot, stamp: Stamp) -> bool {
+    let Some(global) = snapshot.pose.global.as_ref() else {
+        return false;
+    };
+    header(w, stamp, MAP_FRAME);
+    pose(w, &global.pose);
     w.f64_array(&covariance_6x6(&global.pose.cov));
-    Some(w.finish())
+    true
 }
 
 /// `sensor_msgs/msg/NavSatStatus` values.
@@ -109,21 +112,23 @@ const SERVICE_GPS: u16 = 1;
 /// `sensor_msgs/msg/NavSatFix` COVARIANCE_TYPE_APPROXIMATED: the up variance is not estimated.
 const COVARIANCE_TYPE_APPROXIMATED: u8 = 1;
 
-/// `sensor_msgs/msg/NavSatFix`: the global pose in WGS-84 (frame `map`); `None` before there is one.
-pub fn nav_sat_fix(snapshot: &PoseSnapshot, stamp: Stamp) -> Option<Vec<u8>> {
-    let global = snapshot.pose.global.as_ref()?;
+/// `sensor_msgs/msg/NavSatFix`: the global pose in WGS-84 (frame `map`). Writes nothing and returns false before
+/// there is one.
+pub fn nav_sat_fix(w: &mut CdrWriter, snapshot: &PoseSnapshot, stamp: Stamp) -> bool {
+    let Some(global) = snapshot.pose.global.as_ref() else {
+        return false;
+    };
     let bearing = snapshot.datum.map_or(0.0, |d| d.y_axis_bearing_deg);
     let status = match snapshot.pose.source {
         PoseSource::Gps => STATUS_FIX,
         PoseSource::DeadReckoning => STATUS_NO_FIX,
     };
-    let mut w = CdrWriter::new();
-    header(&mut w, stamp, MAP_FRAME);
+    header(w, stamp, MAP_FRAME);
     w.i8(status).u16(SERVICE_GPS);
     w.f64(global.lat).f64(global.lon).f64(global.height.unwrap_or(f64::NAN));
     w.f64_array(&crate::geodesy::east_north_covariance(&global.pose.cov, bearing));
     w.u8(COVARIANCE_TYPE_APPROXIMATED);
-    Some(w.finish())
+    true
 }
 
 /// A planar rigid transform: yaw, then translation.
@@ -163,21 +168,13 @@ fn transform_stamped(w: &mut CdrWriter, stamp: Stamp, parent: &str, child: &str,
 }
 
 /// `tf2_msgs/msg/TFMessage`: `map` -> `odom` once there is a global pose, and `odom` -> `base_link`.
-pub fn tf(snapshot: &PoseSnapshot, stamp: Stamp) -> Vec<u8> {
+pub fn tf(w: &mut CdrWriter, snapshot: &PoseSnapshot, stamp: Stamp) {
     let p = &snapshot.pose;
-    let mut w = CdrWriter::new();
     w.sequence_length(if p.global.is_some() { 2 } else { 1 });
     if let Some(global) = &p.global {
-        transform_stamped(
-            &mut w,
-            stamp,
-            MAP_FRAME,
-            ODOM_FRAME,
-            map_to_odom(&global.pose, &p.local),
-        );
+        transform_stamped(w, stamp, MAP_FRAME, ODOM_FRAME, map_to_odom(&global.pose, &p.local));
     }
-    transform_stamped(&mut w, stamp, ODOM_FRAME, BASE_FRAME, Transform2::of(&p.local));
-    w.finish()
+    transform_stamped(w, stamp, ODOM_FRAME, BASE_FRAME, Transform2::of(&p.local));
 }
 
 /// `diagnostic_msgs/msg/DiagnosticStatus` levels.
@@ -185,12 +182,32 @@ pub const LEVEL_OK: u8 = 0;
 pub const LEVEL_WARN: u8 = 1;
 pub const LEVEL_ERROR: u8 = 2;
 
-/// The word the socket uses for a state (`connected`, `lost`, ...).
-fn state_word(state: DeviceState) -> String {
-    serde_json::to_value(state)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_owned))
-        .unwrap_or_default()
+/// The word the socket uses for a state (`connected`, `lost`, ...: its serde name).
+pub fn state_word(state: DeviceState) -> &'static str {
+    match state {
+        DeviceState::Disabled => "disabled",
+        DeviceState::Absent => "absent",
+        DeviceState::Connecting => "connecting",
+        DeviceState::Connected => "connected",
+        DeviceState::Lost => "lost",
+    }
+}
+
+/// The word the socket uses for a pose source (its serde name).
+pub fn source_word(source: PoseSource) -> &'static str {
+    match source {
+        PoseSource::Gps => "gps",
+        PoseSource::DeadReckoning => "dead_reckoning",
+    }
+}
+
+/// The word the socket uses for a heading source (its serde name).
+pub fn heading_source_word(source: HeadingSource) -> &'static str {
+    match source {
+        HeadingSource::Gyro => "gyro",
+        HeadingSource::GyroBiasPending => "gyro_bias_pending",
+        HeadingSource::Odometry => "odometry",
+    }
 }
 
 /// A device's diagnostic level: delivering or not configured is OK, not yet delivering a warning, lost an error.
@@ -202,68 +219,53 @@ pub fn device_level(state: DeviceState) -> u8 {
     }
 }
 
-fn status(w: &mut CdrWriter, level: u8, name: &str, message: &str, hardware_id: &str, values: &[(String, String)]) {
-    w.u8(level).string(name).string(message).string(hardware_id);
-    w.sequence_length(values.len());
-    for (key, value) in values {
-        w.string(key).string(value);
-    }
+/// One `diagnostic_msgs/msg/KeyValue`.
+fn key_value(w: &mut CdrWriter, key: &str, value: std::fmt::Arguments) {
+    w.string(key).string_fmt(value);
 }
 
-/// `diagnostic_msgs/msg/DiagnosticArray`: one status per device (`locd: robot`, ...) and one for the estimator.
-pub fn diagnostics(devices: &[DeviceStatus], snapshot: &PoseSnapshot, stamp: Stamp) -> Vec<u8> {
-    let mut w = CdrWriter::new();
-    header(&mut w, stamp, "");
+/// `diagnostic_msgs/msg/DiagnosticArray`: one status per device (`locd: robot`, ...) and one for the estimator. The
+/// devices are taken one at a time (`devices` may hand out borrows of their watch channels, each held only while
+/// its status is written).
+pub fn diagnostics<D: std::ops::Deref<Target = DeviceStatus>>(
+    w: &mut CdrWriter,
+    devices: impl ExactSizeIterator<Item = D>,
+    snapshot: &PoseSnapshot,
+    stamp: Stamp,
+) {
+    header(w, stamp, "");
     w.sequence_length(devices.len() + 1);
     for d in devices {
         let state = state_word(d.state);
-        let message = match &d.message {
-            Some(m) => format!("{state}: {m}"),
-            None => state.clone(),
+        w.u8(device_level(d.state))
+            .string_fmt(format_args!("locd: {}", d.device));
+        match &d.message {
+            Some(m) => w.string_fmt(format_args!("{state}: {m}")),
+            None => w.string(state),
         };
-        let mut values = vec![
-            ("state".to_string(), state),
-            ("frames".to_string(), d.frames.to_string()),
-            ("rejects".to_string(), d.rejects.to_string()),
-            ("lost".to_string(), d.lost.to_string()),
-            ("reconnects".to_string(), d.reconnects.to_string()),
-            ("rate_hz".to_string(), format!("{:.2}", d.rate_hz)),
-        ];
-        values.extend(d.identity.iter().map(|(k, v)| (k.clone(), v.clone())));
-        status(
-            &mut w,
-            device_level(d.state),
-            &format!("locd: {}", d.device),
-            &message,
-            &d.path,
-            &values,
-        );
+        w.string(&d.path).sequence_length(6 + d.identity.len());
+        key_value(w, "state", format_args!("{state}"));
+        key_value(w, "frames", format_args!("{}", d.frames));
+        key_value(w, "rejects", format_args!("{}", d.rejects));
+        key_value(w, "lost", format_args!("{}", d.lost));
+        key_value(w, "reconnects", format_args!("{}", d.reconnects));
+        key_value(w, "rate_hz", format_args!("{:.2}", d.rate_hz));
+        for (key, value) in &d.identity {
+            w.string(key).string(value);
+        }
     }
-    let word = |v: serde_json::Result<serde_json::Value>| {
-        v.ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
-    };
     let p = &snapshot.pose;
-    let source = word(serde_json::to_value(p.source));
+    let source = source_word(p.source);
     let degraded = crate::protocol::reply::is_degraded(&snapshot.devices);
-    let values = [
-        ("source".to_string(), source.clone()),
-        (
-            "heading_source".to_string(),
-            word(serde_json::to_value(p.heading_source)),
-        ),
-        ("distance_m".to_string(), format!("{:.3}", p.distance)),
-        ("degraded".to_string(), degraded.to_string()),
-    ];
-    let level = if degraded { LEVEL_WARN } else { LEVEL_OK };
-    status(
-        &mut w,
-        level,
-        "locd: estimator",
-        &format!("global pose from {source}"),
-        "",
-        &values,
-    );
-    w.finish()
+    w.u8(if degraded { LEVEL_WARN } else { LEVEL_OK })
+        .string("locd: estimator")
+        .string_fmt(format_args!("global pose from {source}"))
+        .string("")
+        .sequence_length(4);
+    w.string("source").string(source);
+    w.string("heading_source").string(heading_source_word(p.heading_source));
+    key_value(w, "distance_m", format_args!("{:.3}", p.distance));
+    key_value(w, "degraded", format_args!("{degraded}"));
 }
 
 #[cfg(test)]
@@ -273,6 +275,24 @@ mod tests {
     use crate::pose::{GlobalPose, Pose};
     use std::collections::BTreeMap;
     use std::f64::consts::FRAC_PI_2;
+
+    /// A message written by `write` into a new writer.
+    fn message(write: impl FnOnce(&mut CdrWriter)) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        write(&mut w);
+        w.finish()
+    }
+
+    /// A message that `write` may decline to write (then it must have written nothing).
+    fn optional(write: impl FnOnce(&mut CdrWriter) -> bool) -> Option<Vec<u8>> {
+        let mut w = CdrWriter::new();
+        let written = write(&mut w);
+        let bytes = w.finish();
+        if !written {
+            assert_eq!(bytes, [0, 1, 0, 0], "declined, yet wrote");
+        }
+        written.then_some(bytes)
+    }
 
     /// Reads back what [`CdrWriter`] wrote, by the same alignment rules, for the tests.
     struct Reader<'a> {
@@ -348,7 +368,7 @@ mod tests {
 
     #[test]
     fn odometry_is_the_local_pose_in_odom_with_its_covariance_and_twist() {
-        let bytes = odometry(&snapshot(false), STAMP);
+        let bytes = message(|w| odometry(w, &snapshot(false), STAMP));
         let mut r = Reader::new(&bytes);
         assert_eq!(r.header(), (1_766_000_000, 123_456_789, "odom".into()));
         assert_eq!(r.string(), "base_link");
@@ -372,15 +392,16 @@ mod tests {
     #[test]
     fn the_global_messages_wait_for_a_global_pose() {
         let s = snapshot(false);
-        assert!(global_pose(&s, STAMP).is_none() && nav_sat_fix(&s, STAMP).is_none());
-        let bytes = tf(&s, STAMP);
+        assert!(optional(|w| global_pose(w, &s, STAMP)).is_none());
+        assert!(optional(|w| nav_sat_fix(w, &s, STAMP)).is_none());
+        let bytes = message(|w| tf(w, &s, STAMP));
         let mut r = Reader::new(&bytes);
         assert_eq!(r.u32(), 1);
         assert_eq!(r.header().2, "odom");
         assert_eq!(r.string(), "base_link");
 
         let s = snapshot(true);
-        let bytes = nav_sat_fix(&s, STAMP).unwrap();
+        let bytes = optional(|w| nav_sat_fix(w, &s, STAMP)).unwrap();
         let mut r = Reader::new(&bytes);
         assert_eq!(r.header().2, "map");
         assert_eq!(r.take(1), &[0]);
@@ -404,7 +425,7 @@ mod tests {
         let y = t.y + sn * l.x + cs * l.y;
         assert!((x - g.x).abs() < 1e-12 && (y - g.y).abs() < 1e-12, "{x} {y}");
         assert!((t.yaw + local_yaw - yaw_of(g.theta)).abs() < 1e-12);
-        let bytes = tf(&s, STAMP);
+        let bytes = message(|w| tf(w, &s, STAMP));
         let mut r = Reader::new(&bytes);
         assert_eq!(r.u32(), 2);
         assert_eq!((r.header().2, r.string()), ("map".into(), "odom".into()));
@@ -420,23 +441,86 @@ mod tests {
         let mut gps = DeviceStatus::new(DeviceKind::Gps, "/dev/ttyUSB1");
         gps.state = DeviceState::Lost;
         gps.message = Some("silent for 2 s".into());
-        let bytes = diagnostics(&[robot, gps], &snapshot(true), STAMP);
+        gps.rate_hz = 9.996;
+        gps.identity.insert("receiver".into(), "OEM4".into());
+        let mut s = snapshot(true);
+        s.pose.distance = 12.3456;
+        s.devices.insert(DeviceKind::Gps, DeviceState::Lost);
+        let bytes = message(|w| diagnostics(w, [robot, gps].iter(), &s, STAMP));
         let mut r = Reader::new(&bytes);
-        r.header();
+        assert_eq!(r.header(), (1_766_000_000, 123_456_789, String::new()));
         assert_eq!(r.u32(), 3);
+        let pairs =
+            |r: &mut Reader| -> Vec<(String, String)> { (0..r.u32()).map(|_| (r.string(), r.string())).collect() };
+        let owned = |pairs: &[(&str, &str)]| -> Vec<(String, String)> {
+            pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect()
+        };
         assert_eq!(r.take(1), &[LEVEL_OK]);
         assert_eq!(
             (r.string(), r.string(), r.string()),
             ("locd: robot".into(), "connected".into(), "/dev/ttyS0".into())
         );
-        let values: Vec<(String, String)> = (0..r.u32()).map(|_| (r.string(), r.string())).collect();
-        assert!(values.contains(&("rejects".into(), "3".into())), "{values:?}");
-        assert!(values.contains(&("frames".into(), "120".into())), "{values:?}");
+        assert_eq!(
+            pairs(&mut r),
+            owned(&[
+                ("state", "connected"),
+                ("frames", "120"),
+                ("rejects", "3"),
+                ("lost", "0"),
+                ("reconnects", "0"),
+                ("rate_hz", "0.00")
+            ])
+        );
         assert_eq!(r.take(1), &[LEVEL_ERROR]);
         assert_eq!(
-            (r.string(), r.string()),
-            ("locd: gps".into(), "lost: silent for 2 s".into())
+            (r.string(), r.string(), r.string()),
+            ("locd: gps".into(), "lost: silent for 2 s".into(), "/dev/ttyUSB1".into())
         );
+        let values = pairs(&mut r);
+        assert_eq!(values[0], ("state".into(), "lost".into()));
+        assert_eq!(values[5..], owned(&[("rate_hz", "10.00"), ("receiver", "OEM4")]));
+        assert_eq!(r.take(1), &[LEVEL_WARN]);
+        assert_eq!(
+            (r.string(), r.string(), r.string()),
+            ("locd: estimator".into(), "global pose from gps".into(), String::new())
+        );
+        assert_eq!(
+            pairs(&mut r),
+            owned(&[
+                ("source", "gps"),
+                ("heading_source", "odometry"),
+                ("distance_m", "12.346"),
+                ("degraded", "true")
+            ])
+        );
+        r.done();
+    }
+
+    #[test]
+    fn the_words_are_the_sockets_own() {
+        let serde_word = |v: serde_json::Value| v.as_str().unwrap().to_string();
+        for state in [
+            DeviceState::Disabled,
+            DeviceState::Absent,
+            DeviceState::Connecting,
+            DeviceState::Connected,
+            DeviceState::Lost,
+        ] {
+            assert_eq!(state_word(state), serde_word(serde_json::to_value(state).unwrap()));
+        }
+        for source in [PoseSource::Gps, PoseSource::DeadReckoning] {
+            assert_eq!(source_word(source), serde_word(serde_json::to_value(source).unwrap()));
+        }
+        for source in [
+            HeadingSource::Gyro,
+            HeadingSource::GyroBiasPending,
+            HeadingSource::Odometry,
+        ] {
+            assert_eq!(
+                heading_source_word(source),
+                serde_word(serde_json::to_value(source).unwrap())
+            );
+        }
     }
 
     #[test]

@@ -11,6 +11,7 @@
 //! 200 to 500 ms), and the liveliness tokens and publishers are declared again on the new link. So nothing here can
 //! hold up the fusion task or a socket client.
 
+use super::cdr::CdrWriter;
 use super::rmw_keys::{self, PublisherQos, RosGraph, RosType};
 use super::ros_messages::{self, Stamp};
 use super::schedule::{period, Schedule};
@@ -20,14 +21,16 @@ use crate::devices::status::DeviceStatus;
 use crate::protocol::reply::{MarksReply, Reply};
 use crate::protocol::snapshot::PoseSnapshot;
 use crate::server::MarkQuery;
+use bytes::{Bytes, BytesMut};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::sync::{mpsc, oneshot, watch};
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
-use zenoh::bytes::Encoding;
+use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
+use zenoh::sample::Locality;
 use zenoh::{Session, Wait};
 
 /// What the publisher reads.
@@ -104,24 +107,50 @@ async fn open(config: &ZenohConfig, cancel: &CancellationToken) -> Option<Sessio
     }
 }
 
-/// One ROS topic: its publisher, its GID and how many samples it has put.
-struct RosTopic {
+/// One topic: its publisher, its GID, how many samples it has put, and the storage its messages are written in.
+struct Topic {
     publisher: Publisher<'static>,
     gid: [u8; 16],
     sequence: i64,
+    /// Where the next message is written (the previous message's allocation, once Zenoh has let go of it).
+    storage: BytesMut,
+    /// The previous message's length: room enough for the next one, as a topic's messages keep their size.
+    last_len: usize,
 }
 
-impl RosTopic {
-    /// Puts one sample with rmw_zenoh's attachment, in `encoding` if given (else the publisher's own). Synchronous:
-    /// with congestion control "drop", a put that finds no free batch waits at most Zenoh's `wait_before_drop`
-    /// (1 ms) and is dropped.
-    fn put(&mut self, payload: Vec<u8>, encoding: Option<Encoding>) {
-        self.sequence += 1;
-        let attachment = rmw_keys::attachment(self.sequence, now_ns(), &self.gid);
-        let mut put = self.publisher.put(payload).attachment(attachment.to_vec());
-        if let Some(encoding) = encoding {
-            put = put.encoding(encoding);
+impl Topic {
+    fn new(publisher: Publisher<'static>, gid: [u8; 16]) -> Topic {
+        Topic {
+            publisher,
+            gid,
+            sequence: 0,
+            storage: BytesMut::new(),
+            last_len: 0,
         }
+    }
+
+    /// The message `write` writes (None if it declines), written where the previous one was.
+    fn message(&mut self, write: impl FnOnce(&mut CdrWriter) -> bool) -> Option<Bytes> {
+        let mut w = CdrWriter::reusing(std::mem::take(&mut self.storage), self.last_len);
+        let written = write(&mut w);
+        let (message, storage) = w.split();
+        self.storage = storage;
+        written.then(|| {
+            self.last_len = message.len();
+            message
+        })
+    }
+
+    /// Puts one sample with rmw_zenoh's attachment (source time `time_ns`), in the publisher's encoding.
+    /// Synchronous: with congestion control "drop", a put that finds no free batch waits at most Zenoh's
+    /// `wait_before_drop` (1 ms) and is dropped.
+    fn put(&mut self, payload: Bytes, time_ns: i64) {
+        self.sequence += 1;
+        let attachment = rmw_keys::attachment(self.sequence, time_ns, &self.gid);
+        let put = self
+            .publisher
+            .put(ZBytes::from(payload))
+            .attachment(ZBytes::from(attachment));
         if let Err(e) = put.wait() {
             tracing::debug!("zenoh: {} not put: {e}", self.publisher.key_expr());
         }
@@ -135,15 +164,28 @@ fn now_ns() -> i64 {
 
 /// Everything declared on the session; dropping it undeclares it all.
 struct Declared {
-    odom: RosTopic,
-    pose: RosTopic,
-    fix: RosTopic,
-    tf: RosTopic,
-    diagnostics: RosTopic,
-    json_pose: RosTopic,
-    marks: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
-    marks_key: String,
+    odom: Topic,
+    pose: Topic,
+    fix: Topic,
+    tf: Topic,
+    diagnostics: Topic,
+    json_pose: Topic,
+    _marks: zenoh::query::Queryable<()>,
     _tokens: Vec<zenoh::liveliness::LivelinessToken>,
+}
+
+/// A publisher on `key` as every topic's is declared: its key expression declared first, so that each sample
+/// carries the key's numeric id instead of its text (about 100 bytes for a ROS topic) and the session's routing
+/// finds it by that id; only to other sessions (locd subscribes to nothing of its own); congestion control "drop";
+/// `encoding` for every sample.
+async fn declare_publisher(session: &Session, key: String, encoding: Encoding) -> zenoh::Result<Publisher<'static>> {
+    let key = session.declare_keyexpr(key).await?;
+    session
+        .declare_publisher(key)
+        .congestion_control(CongestionControl::Drop)
+        .allowed_destination(Locality::Remote)
+        .encoding(encoding)
+        .await
 }
 
 /// Declares the ROS publishers, each with its liveliness token and its entity id.
@@ -156,24 +198,17 @@ struct RosDeclarer<'a> {
 }
 
 impl RosDeclarer<'_> {
-    async fn topic(&mut self, topic: &str, ty: RosType) -> zenoh::Result<RosTopic> {
+    async fn topic(&mut self, topic: &str, ty: RosType) -> zenoh::Result<Topic> {
         self.entity += 1;
         let token = self.graph.publisher_token(self.entity, topic, &ty, QOS);
         self.tokens.push(self.session.liveliness().declare_token(token).await?);
-        let publisher = self
-            .session
-            .declare_publisher(self.graph.topic_key(topic, &ty))
-            .congestion_control(CongestionControl::Drop)
-            .await?;
-        Ok(RosTopic {
-            publisher,
-            gid: rmw_keys::publisher_gid(&self.zid, self.entity),
-            sequence: 0,
-        })
+        let key = self.graph.topic_key(topic, &ty);
+        let publisher = declare_publisher(self.session, key, Encoding::APPLICATION_CDR).await?;
+        Ok(Topic::new(publisher, rmw_keys::publisher_gid(&self.zid, self.entity)))
     }
 }
 
-async fn declare(session: &Session, config: &ZenohConfig) -> zenoh::Result<Declared> {
+async fn declare(session: &Session, config: &ZenohConfig, marks: mpsc::Sender<MarkQuery>) -> zenoh::Result<Declared> {
     let zid = session.zid();
     let graph = RosGraph {
         domain_id: config.domain_id,
@@ -195,17 +230,21 @@ async fn declare(session: &Session, config: &ZenohConfig) -> zenoh::Result<Decla
     let diagnostics = ros.topic("diagnostics", rmw_keys::DIAGNOSTIC_ARRAY).await?;
     let zid = ros.zid;
     let ns = &config.namespace;
-    let json_pose = RosTopic {
-        publisher: session
-            .declare_publisher(format!("locd/{ns}/pose"))
-            .congestion_control(CongestionControl::Drop)
-            .encoding(Encoding::APPLICATION_JSON)
-            .await?,
-        gid: rmw_keys::publisher_gid(&zid, 0),
-        sequence: 0,
-    };
+    let json_pose = Topic::new(
+        declare_publisher(session, format!("locd/{ns}/pose"), Encoding::APPLICATION_JSON).await?,
+        rmw_keys::publisher_gid(&zid, 0),
+    );
+    // Answered by a task of their own, started from Zenoh's callback: the publisher's loop waits for its timer
+    // alone.
     let marks_key = format!("locd/{ns}/marks");
-    let marks = session.declare_queryable(marks_key.clone()).await?;
+    let runtime = tokio::runtime::Handle::current();
+    let reply_key = marks_key.clone();
+    let marks = session
+        .declare_queryable(marks_key)
+        .callback(move |query| {
+            runtime.spawn(answer_marks(query, reply_key.clone(), marks.clone()));
+        })
+        .await?;
     Ok(Declared {
         odom,
         pose,
@@ -213,8 +252,7 @@ async fn declare(session: &Session, config: &ZenohConfig) -> zenoh::Result<Decla
         tf,
         diagnostics,
         json_pose,
-        marks,
-        marks_key,
+        _marks: marks,
         _tokens: tokens,
     })
 }
@@ -223,7 +261,7 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
     let Some(session) = open(&config, &cancel).await else {
         return;
     };
-    let mut declared = match declare(&session, &config).await {
+    let mut declared = match declare(&session, &config, sources.marks.clone()).await {
         Ok(d) => d,
         Err(e) => {
             tracing::error!("zenoh: declaring the topics failed ({e}); nothing is published");
@@ -246,31 +284,32 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
     );
     let mut timer = WakeTimer::on_current_runtime();
     let mut published_seq = 0u64;
+    // One wait for the whole run, not one a tick (each would register with the token and unregister again); polled
+    // after the timer, so that a tick's wake-up does not poll it as well.
+    let cancelled = cancel.cancelled();
+    tokio::pin!(cancelled);
     loop {
         tokio::select! {
             biased;
-            _ = cancel.cancelled() => break,
-            query = declared.marks.recv_async() => match query {
-                Ok(query) => {
-                    tokio::spawn(answer_marks(query, declared.marks_key.clone(), sources.marks.clone()));
-                }
-                Err(_) => break,
-            },
             _ = timer.sleep_until(schedule.next_wake()) => {
                 let due = schedule.due(Instant::now());
                 let snapshot = sources.pose.borrow_and_update().clone();
                 let mut tick = Tick::default();
                 if due.pose && snapshot.seq != published_seq && snapshot.seq != 0 {
                     published_seq = snapshot.seq;
-                    tick.pose(&snapshot);
+                    tick.pose(&mut declared, &snapshot);
                 }
                 if due.diagnostics {
-                    let devices: Vec<DeviceStatus> = sources.devices.iter().map(|d| d.borrow().clone()).collect();
                     let stamp = Stamp::of(snapshot.wall.unwrap_or_else(SystemTime::now));
-                    tick.diagnostics = Some(ros_messages::diagnostics(&devices, &snapshot, stamp));
+                    let devices = &sources.devices;
+                    tick.diagnostics = declared.diagnostics.message(|w| {
+                        ros_messages::diagnostics(w, devices.iter().map(|d| d.borrow()), &snapshot, stamp);
+                        true
+                    });
                 }
-                tick.put(&mut declared);
+                tick.put(&mut declared, now_ns());
             }
+            _ = &mut cancelled => break,
         }
     }
     drop(declared);
@@ -282,44 +321,49 @@ async fn run(config: ZenohConfig, mut sources: ZenohSources, cancel: Cancellatio
 /// and it then finds most of the others already queued.
 #[derive(Default)]
 struct Tick {
-    odom: Option<Vec<u8>>,
-    tf: Option<Vec<u8>>,
-    pose: Option<Vec<u8>>,
-    fix: Option<Vec<u8>>,
-    json_pose: Option<Vec<u8>>,
-    diagnostics: Option<Vec<u8>>,
+    odom: Option<Bytes>,
+    tf: Option<Bytes>,
+    pose: Option<Bytes>,
+    fix: Option<Bytes>,
+    json_pose: Option<Bytes>,
+    diagnostics: Option<Bytes>,
 }
 
 impl Tick {
     /// The pose topics of `snapshot` (none before the first pose with a UTC time).
-    fn pose(&mut self, snapshot: &PoseSnapshot) {
+    fn pose(&mut self, declared: &mut Declared, snapshot: &PoseSnapshot) {
         let Some(wall) = snapshot.wall else {
             return;
         };
         let stamp = Stamp::of(wall);
-        self.odom = Some(ros_messages::odometry(snapshot, stamp));
-        self.tf = Some(ros_messages::tf(snapshot, stamp));
-        self.pose = ros_messages::global_pose(snapshot, stamp);
-        self.fix = ros_messages::nav_sat_fix(snapshot, stamp);
-        self.json_pose = Some(snapshot.pose_line().to_vec());
+        self.odom = declared.odom.message(|w| {
+            ros_messages::odometry(w, snapshot, stamp);
+            true
+        });
+        self.tf = declared.tf.message(|w| {
+            ros_messages::tf(w, snapshot, stamp);
+            true
+        });
+        self.pose = declared.pose.message(|w| ros_messages::global_pose(w, snapshot, stamp));
+        self.fix = declared.fix.message(|w| ros_messages::nav_sat_fix(w, snapshot, stamp));
+        // The line the socket's clients were sent, shared rather than copied.
+        self.json_pose = Some(snapshot.pose_line());
     }
 
-    fn put(self, declared: &mut Declared) {
-        let cdr = [
+    /// Puts the samples, all with the source time `time_ns` (the tick's).
+    fn put(self, declared: &mut Declared, time_ns: i64) {
+        let samples = [
             (&mut declared.odom, self.odom),
             (&mut declared.tf, self.tf),
             (&mut declared.pose, self.pose),
             (&mut declared.fix, self.fix),
             (&mut declared.diagnostics, self.diagnostics),
+            (&mut declared.json_pose, self.json_pose),
         ];
-        for (topic, payload) in cdr {
+        for (topic, payload) in samples {
             if let Some(payload) = payload {
-                topic.put(payload, Some(Encoding::APPLICATION_CDR));
+                topic.put(payload, time_ns);
             }
-        }
-        if let Some(json) = self.json_pose {
-            // The publisher was declared with the JSON encoding.
-            declared.json_pose.put(json, None);
         }
     }
 }

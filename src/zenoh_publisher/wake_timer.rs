@@ -75,7 +75,12 @@ async fn wait_fd(fd: &AsyncFd<OwnedFd>, deadline: Instant) -> std::io::Result<()
         let mut ready = fd.readable().await?;
         let mut expirations = [0u8; 8];
         match rustix::io::read(ready.get_inner(), &mut expirations) {
-            Ok(_) => return Ok(()),
+            // The read took the only expiry a one-shot timer has: its readiness is spent, and forgetting it now
+            // spares the next wait a read that would only find nothing (EAGAIN) before waiting.
+            Ok(_) => {
+                ready.clear_ready();
+                return Ok(());
+            }
             // Readiness left from an expiry before the timer was armed again.
             Err(rustix::io::Errno::AGAIN) => ready.clear_ready(),
             Err(e) => return Err(e.into()),
