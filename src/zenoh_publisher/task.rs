@@ -174,10 +174,10 @@ struct Declared {
     _tokens: Vec<zenoh::liveliness::LivelinessToken>,
 }
 
-/// A publisher on `key` as every topic's is declared: its key expression declared first, so that each sample
-/// carries the key's numeric id instead of its text (about 100 bytes for a ROS topic) and the session's routing
-/// finds it by that id; only to other sessions (locd subscribes to nothing of its own); congestion control "drop";
-/// `encoding` for every sample.
+/// A publisher on `key` as every topic's is declared: its key expression declared first, so that a put hands the
+/// session's routing the key's numeric id, by which it finds the key's cached route, instead of its text (about 100
+/// bytes for a ROS topic) to copy and look up chunk by chunk; only to other sessions (locd subscribes to nothing of
+/// its own); congestion control "drop"; `encoding` for every sample.
 async fn declare_publisher(session: &Session, key: String, encoding: Encoding) -> zenoh::Result<Publisher<'static>> {
     let key = session.declare_keyexpr(key).await?;
     session
