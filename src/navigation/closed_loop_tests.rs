@@ -587,8 +587,9 @@ fn a_waypoint_reached_soon_after_an_outage_waits_for_gps_to_settle() {
         .iter()
         .all(|c| c.speed_mps < 0.05));
     // NAV says so, with the time left to GPS's 60 s: what a client sees instead of a robot that stands.
-    for step in reached..(held / DT) as usize - 1 {
-        let left = settling[step].unwrap_or_else(|| panic!("no settling_s at {} s", step as f64 * DT));
+    let held_steps = (held / DT) as usize - 1;
+    for (step, left) in settling.iter().enumerate().take(held_steps).skip(reached) {
+        let left = left.unwrap_or_else(|| panic!("no settling_s at {} s", step as f64 * DT));
         let expected = 90.0 - step as f64 * DT;
         assert!(
             (left - expected).abs() <= DT + 1e-9,
