@@ -29,7 +29,7 @@ use hil_tests::scenario::Scenario;
 use hil_tests::sensors::encoders::wheel_speeds;
 use hil_tests::sensors::gps::{GpsErrorModel, GpsRegime};
 use hil_tests::sensors::gyro::GyroSensor;
-use hil_tests::sensors::sonar::SonarRing;
+use hil_tests::sensors::sonar::{SonarEcho, SonarRing};
 use hil_tests::world::World;
 use p2os::model::P2AT_SONAR;
 use std::path::Path;
@@ -150,17 +150,7 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
             }));
         }
         if k % sonar_every == 0 {
-            if let Some(echo) = sonar.fire(&now, world.obstacles()) {
-                let p = P2AT_SONAR[echo.disc as usize];
-                readings.push(SonarReading {
-                    range_m: echo.range_m,
-                    disc: DiscPose {
-                        x_m: p.x_mm / 1000.0,
-                        y_m: p.y_mm / 1000.0,
-                        theta_rad: p.heading_deg.to_radians(),
-                    },
-                });
-            }
+            readings.extend(sonar.fire(&now, world.obstacles()).map(reading_of));
         }
         if k % 100 != 0 {
             continue;
@@ -210,11 +200,7 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
                         format!("({:.2},{:.2})", c[0], c[1])
                     })
                     .collect();
-                let echoes: Vec<String> = readings
-                    .iter()
-                    .filter(|r| r.range_m < 4.3)
-                    .map(|r| format!("{:.0}:{:.2}", r.disc.theta_rad.to_degrees(), r.range_m))
-                    .collect();
+                let echoes = echoes_for_trace(&readings);
                 println!(
                     "t {t:.1} truth ({:.2},{:.2},{:.1}) person {people:?} echoes {echoes:?} {:?} cmd {:.2} {:.2}",
                     now.x,
@@ -438,6 +424,28 @@ struct TruthRun {
     arrived: bool,
 }
 
+/// The echoes nearer than the ring's reach, as `bearing:range` for a trace line.
+fn echoes_for_trace(readings: &[SonarReading]) -> Vec<String> {
+    readings
+        .iter()
+        .filter(|r| r.range_m < 4.3)
+        .map(|r| format!("{:.0}:{:.2}", r.disc.theta_rad.to_degrees(), r.range_m))
+        .collect()
+}
+
+/// An echo of the emulated p2at's ring as the robot task hands it to the navigator: its range and its disc's pose.
+fn reading_of(echo: SonarEcho) -> SonarReading {
+    let p = P2AT_SONAR[echo.disc as usize];
+    SonarReading {
+        range_m: echo.range_m,
+        disc: DiscPose {
+            x_m: p.x_mm / 1000.0,
+            y_m: p.y_mm / 1000.0,
+            theta_rad: p.heading_deg.to_radians(),
+        },
+    }
+}
+
 /// The figure5 world's robot (its motor controller, wheel slip, its sonar ring) among `field`, the navigator on a
 /// perfect pose driving from the origin (facing +y) to `goal` (0.5 m tolerance), for at most two minutes.
 fn drive_on_truth(field: hil_tests::obstacles::ObstacleField, goal: (f64, f64), seed: u64) -> TruthRun {
@@ -464,17 +472,7 @@ fn drive_on_truth(field: hil_tests::obstacles::ObstacleField, goal: (f64, f64), 
         world.advance_to(k as f64 * STEP_S, STEP_S);
         let now = world.truth();
         if k % sonar_every == 0 {
-            if let Some(echo) = sonar.fire(&now, world.obstacles()) {
-                let p = P2AT_SONAR[echo.disc as usize];
-                readings.push(SonarReading {
-                    range_m: echo.range_m,
-                    disc: DiscPose {
-                        x_m: p.x_mm / 1000.0,
-                        y_m: p.y_mm / 1000.0,
-                        theta_rad: p.heading_deg.to_radians(),
-                    },
-                });
-            }
+            readings.extend(sonar.fire(&now, world.obstacles()).map(reading_of));
         }
         if k % 100 != 0 {
             continue;
@@ -499,11 +497,7 @@ fn drive_on_truth(field: hil_tests::obstacles::ObstacleField, goal: (f64, f64), 
             sonar: &readings,
         });
         if std::env::var("LOCD_TRUTH_TRACE").is_ok() {
-            let echoes: Vec<String> = readings
-                .iter()
-                .filter(|r| r.range_m < 4.3)
-                .map(|r| format!("{:.0}:{:.2}", r.disc.theta_rad.to_degrees(), r.range_m))
-                .collect();
+            let echoes = echoes_for_trace(&readings);
             println!(
                 "t {t:.1} truth ({:.2},{:.2},{:.1}) echoes {echoes:?} {:?} cmd {:.2} {:.2} clearance {:.2}",
                 now.x,
