@@ -332,12 +332,6 @@ pub struct GpsSwitchConfig {
     /// rad/sqrt(rad) (a scale error s puts s times every turn on the heading; the GPS track between turns takes it
     /// out again). Default 0.005 (a rate gyro's scale factor is good to 0.1-1 %).
     pub fuse_gyro_scale_sigma_per_sqrt_rad: f64,
-    /// `mode = "fuse"`: 1-sigma of the slip both sides share (the wheels' distance over the ground's, less one), a
-    /// fraction: a first-order Gauss-Markov state of the fused filter. Default 0 (not modelled: the along-track
-    /// error is `pose_noise.distance_sigma_per_sqrt_m` alone).
-    pub fuse_slip_sigma: f64,
-    /// ... and its correlation time, seconds. Default 10.
-    pub fuse_slip_correlation_s: f64,
 }
 
 impl Default for GpsSwitchConfig {
@@ -365,8 +359,6 @@ impl Default for GpsSwitchConfig {
             fuse_white_sigma_m: 0.1,
             fuse_gyro_heading_sigma_per_sqrt_s: 0.002,
             fuse_gyro_scale_sigma_per_sqrt_rad: 0.005,
-            fuse_slip_sigma: 0.0,
-            fuse_slip_correlation_s: 10.0,
         }
     }
 }
@@ -386,6 +378,12 @@ pub struct PoseNoiseConfig {
     pub odometry_heading_sigma_per_sqrt_rad: f64,
     /// Initial heading variance of a global frame whose bearing is unknown, rad^2. Default pi^2/3 (uniform).
     pub unaligned_heading_var: f64,
+    /// 1-sigma of the slip both wheel pairs share (the ground's distance over the calibrated wheels', less one), a
+    /// fraction, correlated over `slip_correlation_s`: its along-track error grows with a stretch's length, not its
+    /// root, until the slip decorrelates, on top of `distance_sigma_per_sqrt_m`. Default 0 (not modelled).
+    pub slip_sigma: f64,
+    /// ... its correlation time, seconds. Default 10.
+    pub slip_correlation_s: f64,
 }
 
 impl Default for PoseNoiseConfig {
@@ -396,6 +394,8 @@ impl Default for PoseNoiseConfig {
             odometry_heading_sigma_per_sqrt_m: 0.02,
             odometry_heading_sigma_per_sqrt_rad: 0.05,
             unaligned_heading_var: std::f64::consts::PI * std::f64::consts::PI / 3.0,
+            slip_sigma: 0.0,
+            slip_correlation_s: 10.0,
         }
     }
 }
@@ -556,8 +556,6 @@ impl Validate for GpsSwitchConfig {
             "fuse_gyro_scale_sigma_per_sqrt_rad",
             self.fuse_gyro_scale_sigma_per_sqrt_rad,
         );
-        non_negative(check, "fuse_slip_sigma", self.fuse_slip_sigma);
-        positive(check, "fuse_slip_correlation_s", self.fuse_slip_correlation_s);
     }
 }
 
@@ -576,6 +574,8 @@ impl Validate for EffectiveAxleConfig {
 impl Validate for PoseNoiseConfig {
     fn validate(&self, check: &mut Checker) {
         non_negative(check, "distance_sigma_per_sqrt_m", self.distance_sigma_per_sqrt_m);
+        non_negative(check, "slip_sigma", self.slip_sigma);
+        positive(check, "slip_correlation_s", self.slip_correlation_s);
         non_negative(
             check,
             "gyro_heading_sigma_per_sqrt_s",

@@ -9,7 +9,7 @@
 
 use super::config::PoseNoiseConfig;
 use super::odometry::{kinematic_step, Pose2};
-use nalgebra::{Matrix2, Matrix3, Matrix3x2};
+use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector3};
 
 /// How the heading of a step was obtained, which sets how much heading variance it adds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -58,6 +58,10 @@ pub struct CovariantPose {
     /// Seconds the heading has been integrated with the gyro since it was last observed (since start for a pose
     /// whose heading nothing observes): how long a bias error has been acting on it.
     pub gyro_time: f64,
+    /// Covariance of (x, y, theta) with the slip both wheel pairs share now (`pose_noise.slip_sigma`; its own
+    /// variance is the stationary sigma^2): the slip is not estimated, but its correlation over time is what
+    /// makes the along-track error of a stretch grow with its length.
+    pub slip_cov: Vector3<f64>,
 }
 
 impl Default for CovariantPose {
@@ -66,6 +70,7 @@ impl Default for CovariantPose {
             pose: Pose2::default(),
             cov: Matrix3::zeros(),
             gyro_time: 0.0,
+            slip_cov: Vector3::zeros(),
         }
     }
 }
@@ -83,7 +88,17 @@ impl CovariantPose {
         let var_distance = noise.distance_sigma_per_sqrt_m.powi(2) * d.abs();
         let var_turn = turn_variance(step, noise, self.gyro_time);
         let n = Matrix2::new(var_distance, 0.0, 0.0, var_turn);
-        let cov = f * self.cov * f.transpose() + g * n * g.transpose();
+        let mut cov = f * self.cov * f.transpose() + g * n * g.transpose();
+        let slip_var = noise.slip_sigma.powi(2);
+        if slip_var > 0.0 {
+            // The state augmented by the shared slip: the step's distance is d (1 + slip), so d x' / d slip is the
+            // step's displacement; the slip decays as a first-order Gauss-Markov process and keeps its variance.
+            let moved = Vector3::new(-d * s, d * c, 0.0);
+            let carried = f * self.slip_cov;
+            cov += carried * moved.transpose() + moved * carried.transpose() + moved * moved.transpose() * slip_var;
+            let decay = (-step.dt.max(0.0) / noise.slip_correlation_s).exp();
+            self.slip_cov = (carried + moved * slip_var) * decay;
+        }
         self.cov = (cov + cov.transpose()) * 0.5;
         self.pose = next;
         if step.heading == StepHeading::Gyro {
@@ -150,6 +165,45 @@ mod tests {
         );
         assert!((coarse.cov[(0, 0)] - expected).abs() / expected < 0.05);
         assert!(fine.cov.cholesky().is_some());
+    }
+
+    #[test]
+    fn shared_slip_grows_the_along_track_variance_as_an_integrated_gauss_markov_process() {
+        let (sigma, tau) = (0.025, 10.0);
+        let noise = PoseNoiseConfig {
+            distance_sigma_per_sqrt_m: 0.0,
+            slip_sigma: sigma,
+            slip_correlation_s: tau,
+            ..PoseNoiseConfig::default()
+        };
+        let drive = |seconds: f64, noise: &PoseNoiseConfig| {
+            let mut p = CovariantPose::default();
+            let step = Step {
+                distance: 0.004,
+                turn: 0.0,
+                dt: 0.01,
+                heading: StepHeading::Gyro,
+                bias_var: 0.0,
+            };
+            for _ in 0..(seconds / 0.01).round() as usize {
+                p.advance(&step, noise);
+            }
+            p
+        };
+        // At 0.4 m/s: 2 sigma^2 tau^2 (T/tau - 1 + exp(-T/tau)) v^2; over 5 s nearly (sigma v T)^2, growing with
+        // the square of the distance, over 60 s nearly 2 sigma^2 tau v d, with the distance.
+        for t in [5.0f64, 60.0] {
+            let expected = 2.0 * sigma * sigma * tau * tau * (t / tau - 1.0 + (-t / tau).exp()) * 0.16;
+            let along = drive(t, &noise).cov[(1, 1)];
+            assert!(
+                (along - expected).abs() < 0.01 * expected,
+                "{t} s: {along} vs {expected}"
+            );
+        }
+        // Not modelled: the random walk alone, and nothing carried.
+        let without = drive(60.0, &PoseNoiseConfig::default());
+        assert!((without.cov[(1, 1)] - 0.02f64.powi(2) * 24.0).abs() < 1e-9);
+        assert_eq!(without.slip_cov, Vector3::zeros());
     }
 
     #[test]

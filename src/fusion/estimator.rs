@@ -373,6 +373,7 @@ impl Estimator {
                 let walk = (self.cfg.gyro.bias_walk_deg_s_per_sqrt_s.to_radians()).powi(2);
                 self.fused = Some(FusedGlobal::new(
                     &self.cfg.gps,
+                    &self.cfg.pose_noise,
                     global,
                     f.sigma,
                     bias,

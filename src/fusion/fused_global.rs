@@ -4,7 +4,7 @@
 //!
 //! State [x m, y m, theta rad, b rad/s, ex m, ey m, slip]: slip is the share of the wheels' distance both sides
 //! lose or gain on the ground (the true distance is the calibrated one times 1 + slip), a first-order Gauss-Markov
-//! process (`gps.fuse_slip_sigma`, `gps.fuse_slip_correlation_s`): slip on a surface holds for metres, so the
+//! process (`pose_noise.slip_sigma`, `pose_noise.slip_correlation_s`, as for the local pose's covariance): slip on a surface holds for metres, so the
 //! along-track error of a stretch grows with its length, not with its root, until the slip decorrelates. A gyro step turned the local heading by `turn`, the gyro's rate
 //! minus the bias the step used (`bias_used`) integrated over dt; here the turn is taken with the filter's own bias
 //! instead, `turn + (bias_used - b) dt`, so the position's error through the heading is correlated with b and every
@@ -110,6 +110,7 @@ impl FusedGlobal {
     /// `bias` (rad/s) of variance `bias_var`.
     pub fn new(
         cfg: &GpsSwitchConfig,
+        noise: &PoseNoiseConfig,
         pose: &CovariantPose,
         fix_sigma: f64,
         bias: f64,
@@ -119,7 +120,7 @@ impl FusedGlobal {
         let mut p = StateMatrix::zeros();
         p.fixed_view_mut::<3, 3>(0, 0).copy_from(&pose.cov);
         p[(BIAS, BIAS)] = bias_var;
-        p[(SLIP, SLIP)] = cfg.fuse_slip_sigma.powi(2);
+        p[(SLIP, SLIP)] = noise.slip_sigma.powi(2);
         let mut f = FusedGlobal {
             cfg: cfg.clone(),
             x: StateVector::from([pose.pose.x, pose.pose.y, pose.pose.theta, bias, 0.0, 0.0, 0.0]),
@@ -171,6 +172,7 @@ impl FusedGlobal {
             },
             cov: self.p.fixed_view::<3, 3>(0, 0).into_owned(),
             gyro_time: 0.0,
+            slip_cov: nalgebra::Vector3::zeros(),
         }
     }
 
@@ -213,7 +215,7 @@ impl FusedGlobal {
         // x' = x - d sin(theta'), y' = y + d cos(theta'), theta' = theta + turn(b); d theta' / d b = -dt (gyro).
         let db = if gyro { -dt } else { 0.0 };
         let decay = (-dt / self.cfg.fuse_error_correlation_s).exp();
-        let slip_decay = (-dt / self.cfg.fuse_slip_correlation_s).exp();
+        let slip_decay = (-dt / noise.slip_correlation_s).exp();
         let mut f = StateMatrix::identity();
         f[(X, THETA)] = -d * c;
         f[(Y, THETA)] = -d * s;
@@ -245,7 +247,7 @@ impl FusedGlobal {
         let wander = self.error_var * (1.0 - decay * decay);
         q[(EX, EX)] = wander;
         q[(EY, EY)] = wander;
-        q[(SLIP, SLIP)] = self.cfg.fuse_slip_sigma.powi(2) * (1.0 - slip_decay * slip_decay);
+        q[(SLIP, SLIP)] = noise.slip_sigma.powi(2) * (1.0 - slip_decay * slip_decay);
         let p = f * self.p * f.transpose() + q;
         self.p = (p + p.transpose()) * 0.5;
         self.x = StateVector::from([
@@ -374,11 +376,21 @@ mod tests {
     }
 
     fn start_walking(cfg: &GpsSwitchConfig, bias: f64, bias_sigma: f64, walk_var: f64) -> FusedGlobal {
+        start_noisy(cfg, &PoseNoiseConfig::default(), bias, bias_sigma, walk_var)
+    }
+
+    fn start_noisy(
+        cfg: &GpsSwitchConfig,
+        noise: &PoseNoiseConfig,
+        bias: f64,
+        bias_sigma: f64,
+        walk_var: f64,
+    ) -> FusedGlobal {
         let pose = CovariantPose {
             cov: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(0.64, 0.64, 1e-4)),
             ..CovariantPose::default()
         };
-        FusedGlobal::new(cfg, &pose, 0.8, bias, bias_sigma * bias_sigma, walk_var)
+        FusedGlobal::new(cfg, noise, &pose, 0.8, bias, bias_sigma * bias_sigma, walk_var)
     }
 
     /// A 100 Hz gyro step at 0.5 m/s, with the turn the gyro gave minus `bias_used`.
@@ -525,31 +537,32 @@ mod tests {
     #[test]
     fn slip_shared_by_both_sides_grows_the_along_track_error_as_a_gauss_markov_process() {
         let (sigma, tau) = (0.025, 10.0);
-        let cfg = GpsSwitchConfig {
-            fuse_slip_sigma: sigma,
-            fuse_slip_correlation_s: tau,
-            ..GpsSwitchConfig::default()
-        };
+        let cfg = GpsSwitchConfig::default();
         let noise = PoseNoiseConfig {
             distance_sigma_per_sqrt_m: 0.0,
+            slip_sigma: sigma,
+            slip_correlation_s: tau,
             ..PoseNoiseConfig::default()
         };
-        let drive = |cfg: &GpsSwitchConfig| {
-            let mut f = start_walking(cfg, 0.0, 0.0, 0.0);
+        let drive = |noise: &PoseNoiseConfig| {
+            let mut f = start_noisy(&cfg, noise, 0.0, 0.0, 0.0);
             let along0 = f.pose().cov[(1, 1)];
             for _ in 0..6000 {
-                f.predict(&step(0.0), 0.0, 0.0, &noise);
+                f.predict(&step(0.0), 0.0, 0.0, noise);
             }
             (f.pose().cov[(1, 1)] - along0, f.pose().cov[(0, 0)])
         };
         // 60 s at 0.5 m/s along +y: the integral of a Gauss-Markov speed error, 2 sigma^2 tau^2 (T/tau - 1 +
         // exp(-T/tau)) v^2, where a random walk per root metre would give sigma^2 d.
-        let (along, across) = drive(&cfg);
+        let (along, across) = drive(&noise);
         let (t, v) = (60.0f64, 0.5);
         let expected = 2.0 * sigma * sigma * tau * tau * (t / tau - 1.0 + (-t / tau).exp()) * v * v;
         assert!((along - expected).abs() < 0.01 * expected, "{along} vs {expected}");
         // Across the track nothing: the slip moves the robot along its heading only.
-        let (no_slip_along, no_slip_across) = drive(&GpsSwitchConfig::default());
+        let (no_slip_along, no_slip_across) = drive(&PoseNoiseConfig {
+            slip_sigma: 0.0,
+            ..noise.clone()
+        });
         assert!(no_slip_along.abs() < 1e-12, "{no_slip_along}");
         assert!((across - no_slip_across).abs() < 1e-12, "{across} vs {no_slip_across}");
     }

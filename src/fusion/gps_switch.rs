@@ -429,6 +429,8 @@ impl GpsSwitch {
         let var = fix.sigma * fix.sigma;
         let theta_var = self.global.cov[(2, 2)];
         self.global.cov = nalgebra::Matrix3::from_diagonal(&Vector3::new(var, var, theta_var));
+        // The position is the fix's now, whose error has nothing to do with the wheels' slip.
+        self.global.slip_cov = Vector3::zeros();
         self.last_good = Some((fix.t, dr.distance));
         self.status.fixes_used += 1;
         self.revision += 1;

@@ -114,8 +114,8 @@ const BOUNDS: [Bound; 6] = [
         scenario: "outdoor",
         mode: EstimatorMode::Fuse,
         gps: true,
-        final_over_distance: 0.0237,
-        max_error_m: Some(2.43),
+        final_over_distance: 0.0234,
+        max_error_m: Some(2.40),
         rms_error_m: Some(1.37),
     },
 ];
