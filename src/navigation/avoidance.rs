@@ -473,12 +473,16 @@ impl Avoidance {
             .min_by(|a, b| a.0.total_cmp(&b.0))
     }
 
-    /// The nearest echo in the corridor straight ahead, measured from the front of the ring, with its lateral
-    /// offset, taking each echo anywhere on its arc across the beam. A disc reports the nearest surface inside its
-    /// cone, not where in the cone it lies: sound off a flat face comes back from the part of the cone nearest the
-    /// face's normal, which for a face met obliquely lies toward the robot's centre line from the disc's axis. (A
-    /// car's corner met at 15 degrees was last heard 2.15 m away by the 10 degree disc; on the axis that echo lay
-    /// just outside the corridor, and the robot drove into the corner inside its width.)
+    /// The nearest echo in the corridor straight ahead, measured from the front of the ring, with the lateral offset
+    /// of that echo on its disc's axis, taking each echo anywhere on its arc across the beam. A disc reports the
+    /// nearest surface inside its cone, not where in the cone it lies: sound off a flat face comes back from the part
+    /// of the cone nearest the face's normal, which for a face met obliquely lies toward the robot's centre line from
+    /// the disc's axis. (A car's corner met at 15 degrees was last heard 2.15 m away by the 10 degree disc; on the
+    /// axis that echo lay just outside the corridor, and the robot drove into the corner inside its width.) The
+    /// offset is the axis's, the middle of where the thing may be, not that of the arc's point in the corridor: that
+    /// point is often the arc's end on the far side of the centre line, and turning away from it turns toward the
+    /// rest of the arc. (Figure 5's car heard by the -10 degree disc, the arc's point in the corridor 0.26 m left and
+    /// its axis 0.42 m right at the car's corner: the robot turned right, toward the car.)
     fn nearest_ahead(&self, local: &PlanarPose, half_width: f64) -> Option<(f64, f64)> {
         let (f, l) = axes(local.theta);
         let (x0, y0) = (local.x, local.y);
@@ -487,14 +491,15 @@ impl Avoidance {
             .filter(|e| !e.superseded)
             .flat_map(|e| {
                 let disc = (e.x + e.range_m * e.axis_rad.sin(), e.y - e.range_m * e.axis_rad.cos());
+                let axis_left = (e.x - x0) * l.0 + (e.y - y0) * l.1;
                 ARC_ACROSS_BEAM.iter().map(move |k| {
                     let a = e.axis_rad + k * BEAM_HALF_ANGLE_RAD;
                     let (dx, dy) = (disc.0 - e.range_m * a.sin() - x0, disc.1 + e.range_m * a.cos() - y0);
-                    (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1)
+                    (dx * f.0 + dy * f.1, dx * l.0 + dy * l.1, axis_left)
                 })
             })
-            .filter(|&(x, y)| x > 0.0 && y.abs() <= half_width)
-            .map(|(x, y)| ((x - self.front_x).max(0.0), y))
+            .filter(|&(x, y, _)| x > 0.0 && y.abs() <= half_width)
+            .map(|(x, _, axis_left)| ((x - self.front_x).max(0.0), axis_left))
             .min_by(|a, b| a.0.total_cmp(&b.0))
     }
 
@@ -976,6 +981,52 @@ mod tests {
         av.observe(0.7 + cfg.avoidance.sonar_memory_s + 0.1, &at, &[], &cfg.avoidance);
         av.reset();
         assert_eq!(av.command(&at, &ahead(10.0), GO, 0.0, &cfg), GO);
+    }
+
+    /// Figure 5's parked car on seed 17, simplified: the -10 degree disc hears the car's near face 2.58 m out on its
+    /// axis, 0.5 m right of the centre line, and then nothing more (the face is met obliquely). The robot drives 2 m on
+    /// and has turned 3 degrees right: the nearest point of that echo's arc inside the corridor is now the arc's left
+    /// end, 0.24 m left of the centre line, within the stop distance. The rest of the arc, and its axis, lie right:
+    /// the robot turns left, keeping the car on its right.
+    #[test]
+    fn a_stop_turns_away_from_the_side_the_echo_was_heard_on() {
+        let cfg = NavigationConfig::default();
+        let mut av = knowing_the_ring();
+        let right_front = DiscPose {
+            x_m: 0.245,
+            y_m: -0.027,
+            theta_rad: (-10f64).to_radians(),
+        };
+        av.observe(
+            0.1,
+            &PlanarPose::default(),
+            &[SonarReading {
+                range_m: 2.58,
+                disc: right_front,
+            }],
+            &cfg.avoidance,
+        );
+        let on = PlanarPose {
+            y: 2.0,
+            theta: (-3f64).to_radians(),
+            ..PlanarPose::default()
+        };
+        let c = av.command(&on, &ahead(10.0), GO, 0.0, &cfg);
+        assert!(
+            matches!(
+                av.state(),
+                AvoidanceState::Stopped { distance_m, obstacle: Side::Right } if distance_m < cfg.avoidance.stop_distance_m
+            ),
+            "{:?}",
+            av.state()
+        );
+        assert_eq!(
+            c,
+            VelocityCommand {
+                speed_mps: 0.0,
+                turn_rate_rad_s: cfg.max_turn_rate_rad_s
+            }
+        );
     }
 
     #[test]
