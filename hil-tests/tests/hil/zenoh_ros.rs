@@ -111,18 +111,26 @@ fn stamp_time(header: &Value) -> String {
     locd::wall_time::iso8601_utc(stamp).unwrap()
 }
 
-/// The POSE of a message's `header` stamp whose `part` (`local` or `global`) is at (x, y), to 1e-9 m. By time as
-/// well as position: between two SIPs several POSEs (each gyro sample's) share a position.
-fn pose_at<'a>(poses: &'a [Value], part: &str, x: f64, y: f64, header: &Value) -> &'a Value {
+/// The POSEs of a message's `header` stamp whose `part` (`local` or `global`) is at (x, y), to 1e-9 m. By time as
+/// well as position: between two SIPs several POSEs (each gyro sample's) share a position. Even so there can be
+/// two: a fix and a gyro sample handled within one millisecond give two POSEs with one stamp and one local
+/// position, and different global ones.
+fn poses_at<'a>(poses: &'a [Value], part: &str, x: f64, y: f64, header: &Value) -> Vec<&'a Value> {
     let time = stamp_time(header);
-    poses
+    let found: Vec<&Value> = poses
         .iter()
-        .find(|p| {
+        .filter(|p| {
             p["time"].as_str() == Some(time.as_str())
                 && p[part]["x"].as_f64().is_some_and(|px| (px - x).abs() < 1e-9)
                 && p[part]["y"].as_f64().is_some_and(|py| (py - y).abs() < 1e-9)
         })
-        .unwrap_or_else(|| panic!("({x}, {y}) at {time} is no POSE's {part} position"))
+        .collect();
+    assert!(!found.is_empty(), "({x}, {y}) at {time} is no POSE's {part} position");
+    found
+}
+
+fn pose_at<'a>(poses: &'a [Value], part: &str, x: f64, y: f64, header: &Value) -> &'a Value {
+    poses_at(poses, part, x, y, header)[0]
 }
 
 /// The ROS yaw of a quaternion about +z, against the POSE's theta (0 facing +y).
@@ -334,16 +342,18 @@ fn an_independent_ros2_client_sees_the_sockets_poses_over_zenoh() {
             (Some("odom"), Some("base_link"))
         );
         let t = &odom_base["transform"]["translation"];
-        let pose = pose_at(&poses, "local", f(&t["x"]), f(&t["y"]), &odom_base["header"]);
-        // map -> odom -> base_link is the global pose.
+        let candidates = poses_at(&poses, "local", f(&t["x"]), f(&t["y"]), &odom_base["header"]);
+        // map -> odom -> base_link is the global pose of one of them.
         let mo = &map_odom["transform"];
         let yaw = 2.0 * f(&mo["rotation"]["z"]).atan2(f(&mo["rotation"]["w"]));
         let (s, co) = yaw.sin_cos();
         let x = f(&mo["translation"]["x"]) + co * f(&t["x"]) - s * f(&t["y"]);
         let y = f(&mo["translation"]["y"]) + s * f(&t["x"]) + co * f(&t["y"]);
         assert!(
-            (x - f(&pose["global"]["x"])).abs() < 1e-9 && (y - f(&pose["global"]["y"])).abs() < 1e-9,
-            "{m} for {pose}"
+            candidates.iter().any(|pose| {
+                (x - f(&pose["global"]["x"])).abs() < 1e-9 && (y - f(&pose["global"]["y"])).abs() < 1e-9
+            }),
+            "{m} for {candidates:?}"
         );
     }
 
