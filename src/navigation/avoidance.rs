@@ -239,6 +239,24 @@ const MAX_FACE_APPROACH_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
 /// Half the sonar beam's cone, radians: the emulated and the real Pioneer discs cover about 30 degrees.
 const BEAM_HALF_ANGLE_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
 
+/// Something heard by disc `d` at `range_m` from the robot at `local`, put at each of [`BEARINGS_ACROSS_BEAM`]:
+/// where it is in the dead-reckoning frame, moving at `velocity(where, how far left of the robot's centre line)`.
+fn walkers_across_beam(
+    local: &PlanarPose,
+    d: DiscPose,
+    range_m: f64,
+    velocity: impl Fn((f64, f64), f64) -> (f64, f64),
+) -> [Walker; BEARINGS_ACROSS_BEAM.len()] {
+    let (f, l) = axes(local.theta);
+    BEARINGS_ACROSS_BEAM.map(|k| {
+        let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
+        let (px, py) = (d.x_m + range_m * a.cos(), d.y_m + range_m * a.sin());
+        let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
+        let (vx, vy) = velocity((x, y), py);
+        Walker { x, y, vx, vy }
+    })
+}
+
 /// Whether a point at `offset` from a disc looking along `axis` (a unit vector) lies in its beam nearer than `range`
 /// (less a margin for the range noise), so that the disc would have echoed from it.
 fn in_beam(offset: (f64, f64), axis: (f64, f64), range: f64) -> bool {
@@ -334,17 +352,9 @@ impl Avoidance {
                 // 1.2 m/s walker and a 0.4 m/s robot, between the 50 and 90 degree beams): it may not be heard
                 // again before it is too late. So it is taken to be a walker crossing square toward the path at a
                 // brisk pace until the next readings tell.
-                let across = BEARINGS_ACROSS_BEAM.map(|k| {
-                    let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
-                    let (px, py) = (d.x_m + r.range_m * a.cos(), d.y_m + r.range_m * a.sin());
-                    let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
-                    let toward = -py.signum() * UNHEARD_WALK_MPS;
-                    Walker {
-                        x,
-                        y,
-                        vx: toward * l.0,
-                        vy: toward * l.1,
-                    }
+                let across = walkers_across_beam(local, d, r.range_m, |_, across_m| {
+                    let toward = -across_m.signum() * UNHEARD_WALK_MPS;
+                    (toward * l.0, toward * l.1)
                 });
                 self.approaches.push(Approach {
                     t,
@@ -356,13 +366,7 @@ impl Avoidance {
             if let Some(closing_mps) = closing {
                 // Something that moves does not stay where it was heard.
                 echo.hold_s = cfg.sonar_memory_s;
-                let across = BEARINGS_ACROSS_BEAM.map(|k| {
-                    let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
-                    let (px, py) = (d.x_m + r.range_m * a.cos(), d.y_m + r.range_m * a.sin());
-                    let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
-                    let (vx, vy) = walking_velocity(local, (x, y), closing_mps);
-                    Walker { x, y, vx, vy }
-                });
+                let across = walkers_across_beam(local, d, r.range_m, |at, _| walking_velocity(local, at, closing_mps));
                 self.approaches.push(Approach {
                     t,
                     across,
