@@ -230,23 +230,31 @@ fn print_table1(table: &str) -> std::io::Result<()> {
     Ok(())
 }
 
-/// Watches the daemon's poses until the scenario ends (or Ctrl-C), printing one line a second.
-async fn view(
+/// The daemon's socket, once the daemon started beside the demo serves it (it binds it after opening its devices).
+pub(super) async fn connect_when_served(
     socket: &Path,
-    world: &SharedWorld,
     daemon: &tokio::task::JoinHandle<Result<(), daemon::RunError>>,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<tokio::net::UnixStream> {
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-    let stream = loop {
+    loop {
         match tokio::net::UnixStream::connect(socket).await {
-            Ok(s) => break s,
+            Ok(s) => return Ok(s),
             Err(_) if daemon.is_finished() => anyhow::bail!("the daemon stopped before serving"),
             Err(e) if tokio::time::Instant::now() > deadline => {
                 return Err(e).with_context(|| format!("connecting to {}", socket.display()))
             }
             Err(_) => tokio::time::sleep(Duration::from_millis(20)).await,
         }
-    };
+    }
+}
+
+/// Watches the daemon's poses until the scenario ends (or Ctrl-C), printing one line a second.
+async fn view(
+    socket: &Path,
+    world: &SharedWorld,
+    daemon: &tokio::task::JoinHandle<Result<(), daemon::RunError>>,
+) -> anyhow::Result<()> {
+    let stream = connect_when_served(socket, daemon).await?;
     let (read, mut write) = stream.into_split();
     write
         .write_all(b"?WATCH={\"enable\":true,\"pose\":true,\"rate\":1}\n")

@@ -4,7 +4,7 @@
 //! truth, aborts); at the end the route figure shows truth, estimate, waypoints, switch points, structures, the
 //! pedestrian's path and the GPS shadow.
 
-use super::demo::{demo_config, render};
+use super::demo::{connect_when_served, demo_config, render};
 use super::output;
 use crate::config::Config;
 use crate::daemon::{self, RunOptions};
@@ -22,7 +22,6 @@ use locd_types::json_lines::read_truth;
 use serde_json::{json, Value};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio_util::sync::CancellationToken;
 
@@ -186,17 +185,7 @@ async fn drive(
     entries: &[RouteEntry],
     daemon: &tokio::task::JoinHandle<Result<(), daemon::RunError>>,
 ) -> anyhow::Result<Drive> {
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-    let stream = loop {
-        match tokio::net::UnixStream::connect(socket).await {
-            Ok(s) => break s,
-            Err(_) if daemon.is_finished() => anyhow::bail!("the daemon stopped before serving"),
-            Err(e) if tokio::time::Instant::now() > deadline => {
-                return Err(e).with_context(|| format!("connecting to {}", socket.display()))
-            }
-            Err(_) => tokio::time::sleep(Duration::from_millis(20)).await,
-        }
-    };
+    let stream = connect_when_served(socket, daemon).await?;
     let (read, mut write) = stream.into_split();
     write
         .write_all(b"?WATCH={\"enable\":true,\"pose\":true,\"nav\":true,\"rate\":5}\n")
