@@ -23,6 +23,7 @@ pub mod offline;
 pub mod plot;
 pub mod pose;
 pub mod protocol;
+pub mod read_watched;
 pub mod recorder;
 pub mod server;
 pub mod validation;

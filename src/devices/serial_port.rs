@@ -4,7 +4,9 @@
 //! Why not tokio-serial's `SerialStream`: its read keeps the descriptor's readiness after a read that drained the
 //! line, so every wake-up cost a second `read` that returned `EAGAIN` before the task could wait again (one extra
 //! syscall per read of the port, and on the latency path of the frame that follows). Reads here go through
-//! `draining_read`, which clears the readiness when a short read emptied the tty's input queue.
+//! `draining_read`, which clears the readiness when a short read emptied the tty's input queue. And a tty reports
+//! "writable" after every read of its input, so the port is watched for writability only while a write waits for
+//! room in its output queue (`read_watched`).
 //!
 //! The port is opened by serialport (`devices::port::open_serial`: O_NOCTTY, TIOCEXCL and flock, raw 8N1); this
 //! type only owns the descriptor it hands over.
@@ -12,14 +14,15 @@
 use std::io;
 use std::os::fd::{AsFd, BorrowedFd, FromRawFd, IntoRawFd, OwnedFd};
 use std::pin::Pin;
-use std::task::{ready, Context, Poll};
-use tokio::io::unix::AsyncFd;
+use std::task::{Context, Poll};
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
+
+use crate::read_watched::ReadWatched;
 
 /// An open tty, non-blocking, on tokio's reactor.
 #[derive(Debug)]
 pub struct SerialPort {
-    fd: AsyncFd<OwnedFd>,
+    fd: ReadWatched<OwnedFd>,
 }
 
 impl SerialPort {
@@ -27,10 +30,9 @@ impl SerialPort {
     /// the reactor of the current runtime.
     pub fn from_fd(fd: OwnedFd) -> io::Result<SerialPort> {
         rustix::io::ioctl_fionbio(&fd, true)?;
-        // SAFETY: the OwnedFd moves into the AsyncFd, which alone owns and closes it, so the descriptor stays open
-        // and the same for the AsyncFd's whole lifetime.
-        let fd = unsafe { AsyncFd::register(fd) }?;
-        Ok(SerialPort { fd })
+        Ok(SerialPort {
+            fd: ReadWatched::new(fd)?,
+        })
     }
 
     /// Takes over the descriptor of a port serialport opened (its `TTYPort`, which leaves it blocking).
@@ -49,28 +51,16 @@ impl AsFd for SerialPort {
 
 impl AsyncRead for SerialPort {
     fn poll_read(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
-        crate::draining_read::poll_read_draining(&self.fd, cx, buf, |fd, bytes| {
+        self.fd.poll_read(cx, buf, |fd, bytes| {
             rustix::io::read(fd, bytes).map_err(io::Error::from)
         })
     }
 }
 
 impl AsyncWrite for SerialPort {
-    fn poll_write(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
-        loop {
-            let mut guard = ready!(self.fd.poll_write_ready(cx))?;
-            match guard.try_io(|fd| rustix::io::write(fd.get_ref(), buf).map_err(io::Error::from)) {
-                Ok(Ok(n)) => {
-                    // The output queue is full: the next write would fail with EAGAIN.
-                    if n < buf.len() {
-                        guard.clear_ready();
-                    }
-                    return Poll::Ready(Ok(n));
-                }
-                Ok(Err(e)) => return Poll::Ready(Err(e)),
-                Err(_would_block) => continue,
-            }
-        }
+    fn poll_write(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
+        self.fd
+            .poll_send(cx, |fd| rustix::io::write(fd, buf).map_err(io::Error::from))
     }
 
     fn poll_flush(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<io::Result<()>> {

@@ -46,7 +46,7 @@ impl Pty {
 /// Whether the port's descriptor counts as readable without waiting for the reactor.
 fn looks_readable(port: &SerialPort) -> bool {
     let mut cx = Context::from_waker(std::task::Waker::noop());
-    match port.fd.poll_read_ready(&mut cx) {
+    match port.fd.readable().poll_read_ready(&mut cx) {
         Poll::Ready(Ok(_guard)) => true,
         Poll::Ready(Err(e)) => panic!("{e}"),
         Poll::Pending => false,
@@ -142,4 +142,38 @@ async fn the_port_is_exclusive_and_free_again_once_dropped() {
 fn an_absent_port_is_missing() {
     let e = open_serial(std::path::Path::new("/dev/locd-test-no-such-port"), 115_200).unwrap_err();
     assert!(e.is_missing(), "{e}");
+}
+
+#[tokio::test]
+async fn a_write_waits_for_room_while_the_device_lags_then_completes() {
+    let pty = Pty::new();
+    let mut port = open_serial(&pty.path, 115_200).unwrap();
+    // Far more than a pty's queues hold: the writes block until the device end reads.
+    let total = 1 << 20;
+    let master = pty.master.try_clone().unwrap();
+    let reader = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(100));
+        let mut got = 0usize;
+        let mut buf = vec![0u8; 65536];
+        while got < total {
+            let n = rustix::io::read(&master, &mut buf).unwrap();
+            assert!(buf[..n].iter().all(|b| *b == b'x'));
+            got += n;
+        }
+        got
+    });
+    let chunk = vec![b'x'; 4096];
+    let written = async {
+        for _ in 0..total / chunk.len() {
+            port.write_all(&chunk).await.unwrap();
+        }
+    };
+    tokio::time::timeout(Duration::from_secs(10), written)
+        .await
+        .expect("the writes never completed");
+    assert!(
+        !port.fd.waits_for_room(),
+        "a write that completed still watches for room"
+    );
+    assert_eq!(reader.join().unwrap(), total);
 }

@@ -54,7 +54,7 @@ async fn a_write_waits_for_room_while_the_client_lags_then_completes() {
         .await
         .expect("the writes never completed");
     assert!(
-        server.blocked_write.is_none(),
+        !server.io.waits_for_room(),
         "a write that completed still watches for room"
     );
     assert_eq!(reader.join().unwrap(), total);
