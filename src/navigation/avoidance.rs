@@ -129,24 +129,56 @@ const BEARINGS_ACROSS_BEAM: [f64; 5] = [-1.0, -0.5, 0.0, 0.5, 1.0];
 /// An echo that closed on its disc faster than the robot's motion explains. A sonar measures range only: the thing
 /// is somewhere on the arc of that range across the 30 degree beam, so it is followed at bearings across the whole
 /// arc (at the beam's edge it may be a metre from the axis at 4 m, and crossing a second earlier or later).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 struct Approach {
     t: f64,
-    across: [Walker; BEARINGS_ACROSS_BEAM.len()],
+    /// The bearings that agree with what the other discs heard (or did not hear) just before.
+    across: Vec<Walker>,
     /// Its own closing speed along the disc's line of sight, m/s.
     closing_mps: f64,
     /// Followed until then.
     until: f64,
 }
 
+/// What the walkers followed ask of the robot: whether to yield, and whether to back out of their way.
+#[derive(Clone, Copy, Debug)]
+struct Yield {
+    /// From the ring's front to the nearest walker yielded to, metres, and the fastest such walker's closing speed.
+    distance_m: f64,
+    closing_mps: f64,
+    yields: bool,
+    /// A walker yielded to would pass a standing robot within the margin, and backing keeps them further away.
+    wants_back: bool,
+    /// Backing would bring some walker nearer than standing.
+    against_back: bool,
+}
+
 /// The pace at which something first heard beside a blind sector is taken to walk toward the path, m/s: a brisk
 /// walker. (With an `approach_speed_mps` above it, nothing at that pace counts as moving.)
 const UNHEARD_WALK_MPS: f64 = 1.4;
+
+/// A disc's latest reading: where it looked from and how far it saw (to the echo, or to the maximum range when it
+/// heard nothing), in the dead-reckoning frame.
+#[derive(Clone, Copy, Debug)]
+struct View {
+    disc: DiscPose,
+    t: f64,
+    origin: (f64, f64),
+    /// The disc's axis, a unit vector.
+    axis: (f64, f64),
+    seen_to: f64,
+}
+
+/// How far inside another disc's beam, and nearer than its reading, a walker must have been for that reading to rule
+/// the walker out, metres: the range noise and the walker's half width, so that a walker at the beam's edge is not.
+const SEEN_MARGIN_M: f64 = 0.15;
 
 /// The layer's memory of echoes and its state.
 #[derive(Clone, Debug)]
 pub struct Avoidance {
     echoes: Vec<Echo>,
+    /// Each disc's latest reading.
+    views: Vec<View>,
     /// The discs heard from so far.
     discs: Vec<DiscPose>,
     approaches: Vec<Approach>,
@@ -158,12 +190,18 @@ pub struct Avoidance {
     state: AvoidanceState,
     /// Set while yielding; the bypass state underneath it (`state`) resumes afterwards.
     yielding: Option<(f64, f64)>,
+    /// Backing out of a walker's way while yielding.
+    backing: bool,
+    /// The dead-reckoned pose and time of the last readings, and the forward speed measured between the last two.
+    last_pose: Option<(f64, PlanarPose)>,
+    measured_mps: Option<f64>,
 }
 
 impl Default for Avoidance {
     fn default() -> Self {
         Avoidance {
             echoes: Vec::new(),
+            views: Vec::new(),
             discs: Vec::new(),
             approaches: Vec::new(),
             front_x: 0.0,
@@ -171,6 +209,9 @@ impl Default for Avoidance {
             t: 0.0,
             state: AvoidanceState::Clear,
             yielding: None,
+            backing: false,
+            last_pose: None,
+            measured_mps: None,
         }
     }
 }
@@ -246,15 +287,17 @@ fn walkers_across_beam(
     d: DiscPose,
     range_m: f64,
     velocity: impl Fn((f64, f64), f64) -> (f64, f64),
-) -> [Walker; BEARINGS_ACROSS_BEAM.len()] {
+) -> Vec<Walker> {
     let (f, l) = axes(local.theta);
-    BEARINGS_ACROSS_BEAM.map(|k| {
-        let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
-        let (px, py) = (d.x_m + range_m * a.cos(), d.y_m + range_m * a.sin());
-        let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
-        let (vx, vy) = velocity((x, y), py);
-        Walker { x, y, vx, vy }
-    })
+    BEARINGS_ACROSS_BEAM
+        .map(|k| {
+            let a = d.theta_rad + k * BEAM_HALF_ANGLE_RAD;
+            let (px, py) = (d.x_m + range_m * a.cos(), d.y_m + range_m * a.sin());
+            let (x, y) = (local.x + px * f.0 + py * l.0, local.y + px * f.1 + py * l.1);
+            let (vx, vy) = velocity((x, y), py);
+            Walker { x, y, vx, vy }
+        })
+        .to_vec()
 }
 
 /// Whether a point at `offset` from a disc looking along `axis` (a unit vector) lies in its beam nearer than `range`
@@ -263,6 +306,42 @@ fn in_beam(offset: (f64, f64), axis: (f64, f64), range: f64) -> bool {
     let along = offset.0 * axis.0 + offset.1 * axis.1;
     let across = (offset.0 * axis.1 - offset.1 * axis.0).abs();
     along > 0.0 && across <= along * BEAM_HALF_ANGLE_RAD.tan() && along.hypot(across) < range - 0.05
+}
+
+/// The walkers of `across` (one thing heard at time `t`, followed at bearings across its disc's beam) that agree with
+/// the ring's latest readings before it: a walker that, walking back from where it is taken to be at the pace it is
+/// taken to walk, would have been well inside another disc's beam, nearer than that disc then saw, is not there,
+/// since a person's rounded body echoes from any side. A sonar gives no bearing within its beam, but the ring's
+/// other beams, and the same beam a cycle before, say where the thing was not: on a P2-AT the front and rear 90
+/// degree discs, 0.29 m apart on the same side, look along parallel axes, so a walker abeam or behind the front
+/// disc's axis is also in the rear one's beam, and one that the rear disc did not hear is ahead of it, on the
+/// blind gap's side. (A walker first heard at 75 to 78 degrees from the front 90 degree disc, at the edge of the
+/// gap, was followed at every bearing of the beam; behind the centre a stopped robot is in their way, ahead of it a
+/// moving one, and the layer drove on into them.) When no walker agrees (a lost echo), all are kept.
+fn unheard_elsewhere(across: Vec<Walker>, views: &[View], t: f64) -> Vec<Walker> {
+    let (s, c) = BEAM_HALF_ANGLE_RAD.sin_cos();
+    let agreeing: Vec<Walker> = across
+        .iter()
+        .copied()
+        .filter(|w| {
+            !views.iter().any(|v| {
+                let dt = t - v.t;
+                if !(0.0..=RANGE_RATE_SPAN_S).contains(&dt) {
+                    return false;
+                }
+                let offset = (w.x - w.vx * dt - v.origin.0, w.y - w.vy * dt - v.origin.1);
+                let along = offset.0 * v.axis.0 + offset.1 * v.axis.1;
+                let across = (offset.0 * v.axis.1 - offset.1 * v.axis.0).abs();
+                // Inside the cone by the margin (its distance from the cone's edge), and nearer than the reading.
+                along * s - across * c >= SEEN_MARGIN_M && along.hypot(across) <= v.seen_to - SEEN_MARGIN_M
+            })
+        })
+        .collect();
+    if agreeing.is_empty() {
+        across
+    } else {
+        agreeing
+    }
 }
 
 /// The robot's forward and left unit vectors in the dead-reckoning frame (theta 0 faces +y).
@@ -285,10 +364,18 @@ impl Avoidance {
     pub fn reset(&mut self) {
         self.state = AvoidanceState::Clear;
         self.yielding = None;
+        self.backing = false;
     }
 
     /// Takes in `readings` taken at `local` (the dead-reckoned pose) at time `t`.
     pub fn observe(&mut self, t: f64, local: &PlanarPose, readings: &[SonarReading], cfg: &AvoidanceConfig) {
+        if let Some((t0, p0)) = self.last_pose.filter(|(t0, _)| t > *t0) {
+            // The robot's own speed, as its odometry measures it: the firmware brakes and accelerates at its own rates,
+            // so the speed commanded is not the speed driven.
+            let (f0, _) = axes(p0.theta);
+            self.measured_mps = Some(((local.x - p0.x) * f0.0 + (local.y - p0.y) * f0.1) / (t - t0));
+        }
+        self.last_pose = Some((t, *local));
         self.t = t;
         let (f, l) = axes(local.theta);
         for r in readings {
@@ -315,6 +402,18 @@ impl Avoidance {
                 .filter(|e| e.disc == d && !e.superseded)
                 .max_by(|a, b| a.t.total_cmp(&b.t))
                 .copied();
+            let view = View {
+                disc: d,
+                t,
+                origin,
+                axis,
+                seen_to,
+            };
+            let views_before = self.views.clone();
+            self.views.retain(|v| v.disc != d);
+            if self.views.len() < MAX_ECHOES {
+                self.views.push(view);
+            }
             if !echo {
                 // Silence is no proof of free space: sound off a flat face comes back only near its normal, so a
                 // face the disc heard a moment ago goes silent as the robot comes nearer or turns. What the disc
@@ -356,6 +455,7 @@ impl Avoidance {
                     let toward = -across_m.signum() * UNHEARD_WALK_MPS;
                     (toward * l.0, toward * l.1)
                 });
+                let across = unheard_elsewhere(across, &views_before, t);
                 self.approaches.push(Approach {
                     t,
                     across,
@@ -367,6 +467,7 @@ impl Avoidance {
                 // Something that moves does not stay where it was heard.
                 echo.hold_s = cfg.sonar_memory_s;
                 let across = walkers_across_beam(local, d, r.range_m, |at, _| walking_velocity(local, at, closing_mps));
+                let across = unheard_elsewhere(across, &views_before, t);
                 self.approaches.push(Approach {
                     t,
                     across,
@@ -567,24 +668,37 @@ impl Avoidance {
         speed_mps: f64,
         wanted_mps: f64,
         cfg: &NavigationConfig,
-    ) -> Option<(f64, f64)> {
+    ) -> Option<Yield> {
         let a = &cfg.avoidance;
         let (f, l) = axes(local.theta);
-        let v0 = speed_mps.max(0.0);
+        // The speed driven: the odometry's once it has measured one (the firmware lags the command), else the command's.
+        let v0 = self.measured_mps.filter(|v| v.is_finite()).unwrap_or(speed_mps);
         let drive_on = Progress {
             v0,
             top: wanted_mps.max(v0),
             accel: cfg.max_accel_mps2,
         };
+        // The robot brakes at its firmware's rate, whatever the limiter allows the command.
+        let braking = cfg.max_decel_mps2.min(a.braking_mps2);
         let stop = Progress {
             v0,
             top: 0.0,
-            accel: cfg.max_decel_mps2,
+            accel: braking,
         };
+        let back_off = Progress {
+            v0,
+            top: -a.back_off_speed_mps,
+            accel: braking,
+        };
+        // Backing needs the corridor behind clear for what it covers over the prediction and the stop distance.
+        let may_back = a.back_off_speed_mps > 0.0
+            && self
+                .nearest_in_corridor(local, std::f64::consts::PI, a.corridor_half_width_m, true)
+                .is_none_or(|(d, _)| d > a.stop_distance_m + a.back_off_speed_mps * PREDICTION_HORIZON_S);
         let half_width = a.corridor_half_width_m + SAME_THING_M;
         self.approaches
             .iter()
-            .filter_map(|p| {
+            .map(|p| {
                 let since = (self.t - p.t).max(0.0);
                 // Each bearing across the beam: the least separation driving on and stopping, and the distance.
                 let across = p.across.iter().filter_map(|w| {
@@ -606,7 +720,7 @@ impl Avoidance {
                     } else if left.abs() <= half_width {
                         (0.0, f64::INFINITY)
                     } else {
-                        return Some((f64::INFINITY, f64::INFINITY, distance));
+                        return Some((f64::INFINITY, f64::INFINITY, f64::INFINITY, distance));
                     };
                     let t1 = t1.min(t0 + PREDICTION_HORIZON_S);
                     let separation = |plan: &Progress| {
@@ -618,17 +732,33 @@ impl Avoidance {
                             })
                             .fold(f64::INFINITY, f64::min)
                     };
-                    Some((separation(&drive_on), separation(&stop), distance))
+                    let backing = if may_back { separation(&back_off) } else { 0.0 };
+                    Some((separation(&drive_on), separation(&stop), backing, distance))
                 });
                 // The plan that keeps the walker furthest away wherever on the arc they are.
-                let (driving, stopping, distance) = across.fold(
-                    (f64::INFINITY, f64::INFINITY, f64::INFINITY),
-                    |(d, s, r), (d1, s1, r1)| (d.min(d1), s.min(s1), r.min(r1)),
+                let (driving, stopping, backing, distance) = across.fold(
+                    (f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY),
+                    |(d, s, b, r), (d1, s1, b1, r1)| (d.min(d1), s.min(s1), b.min(b1), r.min(r1)),
                 );
-                (driving < SAME_THING_M && stopping > driving && distance.is_finite())
-                    .then_some((distance, p.closing_mps))
+                let yields = driving < SAME_THING_M && stopping.max(backing) > driving && distance.is_finite();
+                Yield {
+                    distance_m: if yields { distance } else { f64::INFINITY },
+                    closing_mps: if yields { p.closing_mps } else { 0.0 },
+                    yields,
+                    // Backing out of the way when standing would leave the walker within the margin.
+                    wants_back: yields && stopping < SAME_THING_M && backing > stopping,
+                    // Backing would bring this one nearer than standing does.
+                    against_back: backing < stopping.min(SAME_THING_M),
+                }
             })
-            .reduce(|(d0, c0), (d1, c1)| (d0.min(d1), c0.max(c1)))
+            .reduce(|y0, y1| Yield {
+                distance_m: y0.distance_m.min(y1.distance_m),
+                closing_mps: y0.closing_mps.max(y1.closing_mps),
+                yields: y0.yields || y1.yields,
+                wants_back: y0.wants_back || y1.wants_back,
+                against_back: y0.against_back || y1.against_back,
+            })
+            .filter(|y| y.yields)
     }
 
     /// The command after avoidance: `wanted` is the controller's, `goal` where the waypoint lies, `speed_mps` the
@@ -641,12 +771,17 @@ impl Avoidance {
         speed_mps: f64,
         cfg: &NavigationConfig,
     ) -> VelocityCommand {
-        self.yielding = self.approaching(local, speed_mps, wanted.speed_mps, cfg);
+        let yielding = self.approaching(local, speed_mps, wanted.speed_mps, cfg);
+        self.yielding = yielding.map(|y| (y.distance_m, y.closing_mps));
+        self.backing = yielding.is_some_and(|y| y.wants_back && !y.against_back);
         let command = self.static_command(local, goal, wanted, cfg);
-        if self.yielding.is_some() {
-            VelocityCommand::STOP
-        } else {
-            command
+        match yielding {
+            Some(_) if self.backing => VelocityCommand {
+                speed_mps: -cfg.avoidance.back_off_speed_mps,
+                turn_rate_rad_s: 0.0,
+            },
+            Some(_) => VelocityCommand::STOP,
+            None => command,
         }
     }
 

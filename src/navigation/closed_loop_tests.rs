@@ -484,7 +484,11 @@ fn assert_limits_kept(commands: &[VelocityCommand], cfg: &NavigationConfig) {
             dw <= cfg.max_turn_accel_rad_s2 * DT + eps,
             "step {i}: turn {a:?} -> {b:?}"
         );
-        assert!(b.speed_mps >= 0.0 && b.speed_mps <= cfg.max_speed_mps + eps, "{b:?}");
+        // Backward only when the avoidance backs out of a walker's way, and no faster than it does.
+        assert!(
+            b.speed_mps >= -cfg.avoidance.back_off_speed_mps - eps && b.speed_mps <= cfg.max_speed_mps + eps,
+            "{b:?}"
+        );
         assert!(b.turn_rate_rad_s.abs() <= cfg.max_turn_rate_rad_s + eps, "{b:?}");
     }
 }
@@ -991,7 +995,7 @@ mod any_input {
                 let c = nav.update(&NavInput { t, pose: &pose, datum: Some(datum()), sonar: &sonar }).command;
                 let elapsed = last_t.map_or(0.0, |l| (t - l).max(0.0));
                 last_t = Some(last_t.map_or(t, |l| l.max(t)));
-                prop_assert!(c.speed_mps >= 0.0 && c.speed_mps <= cfg.max_speed_mps, "{c:?}");
+                prop_assert!(c.speed_mps >= -cfg.avoidance.back_off_speed_mps && c.speed_mps <= cfg.max_speed_mps, "{c:?}");
                 prop_assert!(c.turn_rate_rad_s.abs() <= cfg.max_turn_rate_rad_s, "{c:?}");
                 let dv = c.speed_mps - last.speed_mps;
                 prop_assert!(dv <= cfg.max_accel_mps2 * elapsed + 1e-9 && -dv <= cfg.max_decel_mps2 * elapsed + 1e-9);

@@ -108,6 +108,16 @@ pub struct AvoidanceConfig {
     /// has crossed the path), seconds. Default 3.0: a walker crossing the beams is seen now and then, and crosses
     /// the robot's corridor in about a second.
     pub yield_hold_s: f64,
+    /// The deceleration the robot brakes at, m/s^2, with which the layer predicts where a stop for a walker ends.
+    /// Default 0.3: a Pioneer's firmware slows at its TransDecel (300 mm/s^2 in a P2-AT's FLASH; locd sends no
+    /// SETA) however fast the commanded speed falls, so a stop from 0.4 m/s takes 0.27 m and 1.3 s, not the 0.1 m
+    /// that `max_decel_mps2` allows. The prediction takes the smaller of the two.
+    pub braking_mps2: f64,
+    /// While yielding, the robot backs out of a walker's way at this speed when standing would leave the walker
+    /// within 0.3 m of its body and backing keeps them further away, with the corridor behind clear, m/s. Default
+    /// 0.15 (the slow speed): a walker on a collision course first heard 2 to 3.5 m away crosses within a body's
+    /// length of a robot that stops then, wherever it stops. 0: never back.
+    pub back_off_speed_mps: f64,
 }
 
 impl Default for AvoidanceConfig {
@@ -125,6 +135,8 @@ impl Default for AvoidanceConfig {
             approach_speed_mps: 0.6,
             yield_distance_m: 4.0,
             yield_hold_s: 3.0,
+            braking_mps2: 0.3,
+            back_off_speed_mps: 0.3,
         }
     }
 }
@@ -234,6 +246,8 @@ impl Validate for AvoidanceConfig {
         check.range("approach_speed_mps", self.approach_speed_mps, 0.05, 5.0, "m/s");
         check.range("yield_distance_m", self.yield_distance_m, 0.0, 10.0, "m");
         check.range("yield_hold_s", self.yield_hold_s, 0.0, 10.0, "s");
+        check.range("braking_mps2", self.braking_mps2, 0.01, 5.0, "m/s^2");
+        check.range("back_off_speed_mps", self.back_off_speed_mps, 0.0, 1.0, "m/s");
     }
 }
 

@@ -422,13 +422,16 @@ struct TruthRun {
     clearance_m: f64,
     person_clearance_m: f64,
     arrived: bool,
+    /// The least clearance from anything when a disc first echoed (infinite if none did), metres: 0 when the first
+    /// echo came after a contact.
+    first_echo_clearance_m: f64,
 }
 
 /// The echoes nearer than the ring's reach, as `bearing:range` for a trace line.
 fn echoes_for_trace(readings: &[SonarReading]) -> Vec<String> {
     readings
         .iter()
-        .filter(|r| r.range_m < 4.3)
+        .filter(|r| r.range_m < 4.99)
         .map(|r| format!("{:.0}:{:.2}", r.disc.theta_rad.to_degrees(), r.range_m))
         .collect()
 }
@@ -468,6 +471,7 @@ fn drive_on_truth(field: hil_tests::obstacles::ObstacleField, goal: (f64, f64), 
     .unwrap();
     let mut readings: Vec<SonarReading> = Vec::new();
     let mut arrived = false;
+    let mut first_echo_clearance_m = f64::INFINITY;
     for k in 1..=(120.0 / STEP_S) as u64 {
         world.advance_to(k as f64 * STEP_S, STEP_S);
         let now = world.truth();
@@ -478,6 +482,9 @@ fn drive_on_truth(field: hil_tests::obstacles::ObstacleField, goal: (f64, f64), 
             continue;
         }
         let t = (now.t * 1000.0).round() / 1000.0;
+        if first_echo_clearance_m.is_infinite() && readings.iter().any(|r| r.range_m < 4.3) {
+            first_echo_clearance_m = world.stats().min_clearance_m.unwrap_or(f64::INFINITY);
+        }
         let mut cov = [0.0; 9];
         (cov[0], cov[4], cov[8]) = (0.01, 0.01, 1e-4);
         let pose = Pose {
@@ -523,6 +530,7 @@ fn drive_on_truth(field: hil_tests::obstacles::ObstacleField, goal: (f64, f64), 
         clearance_m: stats.min_clearance_m.unwrap_or(f64::INFINITY),
         person_clearance_m: stats.min_person_clearance_m.unwrap_or(f64::INFINITY),
         arrived,
+        first_echo_clearance_m,
     }
 }
 
@@ -578,6 +586,47 @@ fn meet_walker(start_within_m: f64, seed: u64) -> TruthRun {
         walk: Walk::Once,
     };
     drive_on_truth(ObstacleField::new(vec![], vec![walker]), (0.0, 30.0), seed)
+}
+
+/// The walkers of the test below whose course lies in or beside the blind gap (starts 8.4 to 9.4 m, every 0.1 m),
+/// on the HIL world's sonar: every one the ring hears before touching the robot (all but the start at 8.9 m, whose
+/// course keeps them between the 50 and 90 degree beams until contact) passes without contact, and the robot
+/// arrives. Without the other beams' silence pruning where in the beam they are, the firmware's braking in the stop
+/// plan and backing out of their way, the walkers starting at 8.7 and 8.8 m, first heard 4 m away by the 90 degree
+/// disc at the gap's edge, touch the robot (docs/navigation.md).
+#[test]
+fn walkers_heard_beside_the_blind_gap_pass_the_robot() {
+    let starts: Vec<f64> = (0..=10).map(|i| 8.4 + 0.1 * i as f64).collect();
+    let results: Vec<(f64, TruthRun)> = std::thread::scope(|s| {
+        let handles: Vec<_> = starts
+            .iter()
+            .map(|&d| s.spawn(move || (d, meet_walker(d, 1))))
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for (d, r) in &results {
+        println!(
+            "start within {d:.1} m: first echo at {:.2} m clearance, {} collisions, passed {:.2} m, arrived {}",
+            r.first_echo_clearance_m, r.collisions, r.person_clearance_m, r.arrived
+        );
+    }
+    let heard: Vec<&(f64, TruthRun)> = results.iter().filter(|(_, r)| r.first_echo_clearance_m > 0.0).collect();
+    assert!(
+        heard.len() >= 9,
+        "{} of {} heard before contact",
+        heard.len(),
+        results.len()
+    );
+    let bad: Vec<_> = heard.iter().filter(|(_, r)| r.collisions > 0 || !r.arrived).collect();
+    assert!(bad.is_empty(), "{bad:?}");
+    let least = heard
+        .iter()
+        .map(|(_, r)| r.person_clearance_m)
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        least >= 0.25,
+        "a walker heard in time passed {least:.2} m from the body"
+    );
 }
 
 /// Walkers starting when the robot is 8.4 to 11.4 m from them, every 0.1 m: those near 8.8 m come on a collision

@@ -18,7 +18,8 @@ impl VelocityLimiter {
         // Time that runs backwards (a replay's seek) allows no change at all.
         let dt = self.last_t.map_or(0.0, |last| (t - last).max(0.0));
         self.last_t = Some(self.last_t.map_or(t, |last| last.max(t)));
-        let speed_wanted = finite_or_zero(wanted.speed_mps).clamp(0.0, cfg.max_speed_mps);
+        // Backward only as fast as the avoidance backs out of a walker's way.
+        let speed_wanted = finite_or_zero(wanted.speed_mps).clamp(-cfg.avoidance.back_off_speed_mps, cfg.max_speed_mps);
         let turn_wanted =
             finite_or_zero(wanted.turn_rate_rad_s).clamp(-cfg.max_turn_rate_rad_s, cfg.max_turn_rate_rad_s);
         let speed = self.last.speed_mps;
