@@ -22,7 +22,11 @@
 //! thing is followed at bearings across the whole beam, and the plan kept is the one safest wherever it is. Something
 //! first heard by a disc beside a sector the ring does not cover has no range rate yet and may not be heard again in
 //! time (a walker on a collision course keeps its bearing, and at the robot's pace that bearing can lie in the gap):
-//! until its disc's next readings tell, it is followed as a walker crossing toward the path at a brisk pace.
+//! until its disc's next readings tell, it is followed as a walker crossing toward the path at a brisk pace. The
+//! bearings at which a walker would have been heard by another disc (or by the same disc a cycle before), a
+//! person's rounded body echoing from any side, are dropped. Stops are predicted at the firmware's braking, from the
+//! speed the odometry measures; when standing would still leave a walker within the margin, the robot backs
+//! straight out of their way while the corridor behind is clear.
 
 use super::config::{AvoidanceConfig, NavigationConfig};
 use super::goal::GoalOffset;

@@ -102,7 +102,7 @@ pub struct AvoidanceConfig {
     /// The robot stands still while such an echo lies within this distance of the ring's front, ahead of it, metres.
     /// Default 4.0, nearly the sonar's range: a walker crossing at 1.2 m/s toward a point of the path the robot would
     /// reach at the same time is first seen about 4 m away, 45 degrees aside, two and a half seconds before; standing
-    /// still at once (a stop takes 0.1 m at the top speed) lets them pass about a metre ahead.
+    /// still at once (a stop takes 0.27 m from the top speed at the firmware's braking) lets them pass ahead.
     pub yield_distance_m: f64,
     /// How long an approaching echo is followed after it was seen (where it walks on at the speed it moved, until it
     /// has crossed the path), seconds. Default 3.0: a walker crossing the beams is seen now and then, and crosses

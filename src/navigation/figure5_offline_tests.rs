@@ -427,7 +427,8 @@ struct TruthRun {
     first_echo_clearance_m: f64,
 }
 
-/// The echoes nearer than the ring's reach, as `bearing:range` for a trace line.
+/// The echoes nearer than the emulated sonar's 5 m reach (the layer takes those under `sonar_max_range_m`, 4.3 m), as
+/// `bearing:range` for a trace line.
 fn echoes_for_trace(readings: &[SonarReading]) -> Vec<String> {
     readings
         .iter()
@@ -632,7 +633,8 @@ fn walkers_heard_beside_the_blind_gap_pass_the_robot() {
 /// Walkers starting when the robot is 8.4 to 11.4 m from them, every 0.1 m: those near 8.8 m come on a collision
 /// course at a constant bearing of 72 degrees (1.2 m/s across against 0.4 m/s ahead), in the ring's blind gap
 /// between the 50 and 90 degree discs. It asserts issue 13's target, no contact, which the layer does not meet
-/// yet (walkers starting 8.7 to 8.9 m away touch the robot; docs/navigation.md), so it is run on demand:
+/// (the walker starting 8.9 m away is heard by no disc before touching the robot; docs/navigation.md), so it is
+/// run on demand:
 /// `cargo test -p locd --lib crossing_walkers -- --ignored --nocapture` (`LOCD_WALKER_START=8.8` for one start,
 /// `LOCD_TRUTH_TRACE=1` to print every update).
 #[test]
