@@ -31,10 +31,10 @@ pub struct Step {
     pub bias_var: f64,
 }
 
-/// Heading variance one step adds, rad^2, for a heading integrated with the gyro for `gyro_time` seconds since it was
-/// last known: the random walk of the step's heading source, plus, with the gyro, the bias's uncertainty held over
-/// that time. A bias error held over T seconds puts var(bias) T^2 on the heading, so a step of dt adds
-/// var(bias) ((T + dt)^2 - T^2).
+/// Heading variance one step adds, rad^2, for a heading whose covariance with the bias error is `gyro_time` times
+/// the step's bias variance (`CovariantPose::gyro_time`): the random walk of the step's heading source, plus, with
+/// the gyro, the bias error acting on it. A bias error held over T seconds puts var(bias) T^2 on the heading, so a
+/// step of dt adds var(bias) ((T + dt)^2 - T^2), that is 2 cov(heading, bias) dt + var(bias) dt^2.
 pub fn turn_variance(step: &Step, noise: &PoseNoiseConfig, gyro_time: f64) -> f64 {
     let d = step.distance;
     match step.heading {
@@ -55,9 +55,15 @@ pub fn turn_variance(step: &Step, noise: &PoseNoiseConfig, gyro_time: f64) -> f6
 pub struct CovariantPose {
     pub pose: Pose2,
     pub cov: Matrix3<f64>,
-    /// Seconds the heading has been integrated with the gyro since it was last observed (since start for a pose
-    /// whose heading nothing observes): how long a bias error has been acting on it.
+    /// The covariance of the heading's error with the gyro bias's error over the bias's variance (`bias_var`), s:
+    /// the seconds a bias error of today's variance has been acting on the heading since it was last observed.
+    /// While the bias is only updated, it is the gyro time since then (an update scales both alike); the bias's
+    /// random walk adds variance the heading has not integrated yet, so as the walk grows the variance this time
+    /// shrinks by the ratio (otherwise the walk of the last second would count as held over the whole run:
+    /// 2/3 sigma_walk^2 T^3 on the heading instead of the 1/3 a walk integrates to).
     pub gyro_time: f64,
+    /// The bias variance of the last gyro step, (rad/s)^2 (0 before the first).
+    pub bias_var: f64,
     /// Covariance of (x, y, theta) with the slip both wheel pairs share now (`pose_noise.slip_sigma`; its own
     /// variance is the stationary sigma^2): the slip is not estimated, but its correlation over time is what
     /// makes the along-track error of a stretch grow with its length.
@@ -70,6 +76,7 @@ impl Default for CovariantPose {
             pose: Pose2::default(),
             cov: Matrix3::zeros(),
             gyro_time: 0.0,
+            bias_var: 0.0,
             slip_cov: Vector3::zeros(),
         }
     }
@@ -86,6 +93,9 @@ impl CovariantPose {
         // Jacobian with respect to (distance, turn).
         let g = Matrix3x2::new(-s, -d * c, c, -d * s, 0.0, 1.0);
         let var_distance = noise.distance_sigma_per_sqrt_m.powi(2) * d.abs();
+        if step.heading == StepHeading::Gyro {
+            self.hold_bias_var(step.bias_var);
+        }
         let var_turn = turn_variance(step, noise, self.gyro_time);
         let n = Matrix2::new(var_distance, 0.0, 0.0, var_turn);
         let mut cov = f * self.cov * f.transpose() + g * n * g.transpose();
@@ -104,6 +114,16 @@ impl CovariantPose {
         if step.heading == StepHeading::Gyro {
             self.gyro_time += step.dt;
         }
+    }
+
+    /// The bias's variance is `bias_var` from now: grown by its walk, whose new part is independent of the heading's
+    /// error, so the held time shrinks to keep the covariance; lowered by an update, which scales the covariance
+    /// with the variance, so the time stays.
+    pub fn hold_bias_var(&mut self, bias_var: f64) {
+        if self.bias_var > 0.0 && bias_var > self.bias_var {
+            self.gyro_time *= self.bias_var / bias_var;
+        }
+        self.bias_var = bias_var;
     }
 
     /// A bias error acts on the heading afresh from now: the heading was just observed (its variance set from the
@@ -204,6 +224,40 @@ mod tests {
         let without = drive(60.0, &PoseNoiseConfig::default());
         assert!((without.cov[(1, 1)] - 0.02f64.powi(2) * 24.0).abs() < 1e-9);
         assert_eq!(without.slip_cov, Vector3::zeros());
+    }
+
+    #[test]
+    fn a_walking_bias_puts_a_third_of_its_walk_times_t_cubed_on_the_heading() {
+        // The bias known to s0 at the start, walking by w per root second: the heading's error, the bias error
+        // integrated, has variance s0^2 T^2 + w^2 T^3 / 3, where holding today's variance over the whole time
+        // gave 2/3 for the walk.
+        let noise = PoseNoiseConfig {
+            gyro_heading_sigma_per_sqrt_s: 0.0,
+            ..PoseNoiseConfig::default()
+        };
+        let (s0, w, t) = (1e-4f64, 2e-5f64, 300.0f64);
+        let mut p = CovariantPose::default();
+        let n = 30_000;
+        for k in 1..=n {
+            let dt = t / n as f64;
+            p.advance(
+                &Step {
+                    distance: 0.0,
+                    turn: 0.0,
+                    dt,
+                    heading: StepHeading::Gyro,
+                    bias_var: s0 * s0 + w * w * dt * k as f64,
+                },
+                &noise,
+            );
+        }
+        let expected = s0 * s0 * t * t + w * w * t.powi(3) / 3.0;
+        let got = p.cov[(2, 2)];
+        assert!((got - expected).abs() < 0.01 * expected, "{got} vs {expected}");
+        // An update that halves the bias's variance halves its covariance with the heading: the time stays.
+        let held = p.gyro_time;
+        p.hold_bias_var(p.bias_var * 0.5);
+        assert_eq!(p.gyro_time, held);
     }
 
     #[test]

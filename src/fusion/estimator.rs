@@ -317,7 +317,10 @@ impl Estimator {
     /// the poses it corrected.
     fn continue_rest_correction(&mut self) {
         let (_, revision) = self.gps.dead_reckoned();
-        let Some(done) = self.rest_correction.advance(RUNS_PER_INPUT, revision) else {
+        let Some(done) = self
+            .rest_correction
+            .advance(RUNS_PER_INPUT, revision, &self.cfg.pose_noise)
+        else {
             return;
         };
         if done.steps == 0 {

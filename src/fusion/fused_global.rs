@@ -172,6 +172,7 @@ impl FusedGlobal {
             },
             cov: self.p.fixed_view::<3, 3>(0, 0).into_owned(),
             gyro_time: 0.0,
+            bias_var: 0.0,
             slip_cov: nalgebra::Vector3::zeros(),
         }
     }

@@ -67,14 +67,25 @@ struct StepRun {
     distance_var: [f64; 3],
     /// heading variance from the steps' random walk (not the bias), rad^2
     turn_var: f64,
-    /// With e_k = tau_k^2 - tau_(k-1)^2 and g_k a gyro step's duration: a pose whose bias error has acted for T
-    /// seconds before the run gets the held-bias variance sum v_k (2 T g_k + e_k) from it (`turn_variance`), for
-    /// the steps' own bias variances v_k (sums of v g and v e), or for a rest's, linear in the step's time t_k
-    /// (sums of t g and t e).
-    held_g: f64,
-    held_e: f64,
+    /// As taken, with the steps' own bias variances v_k: the covariance c of the heading's error with the bias's
+    /// (`CovariantPose::gyro_time` times its bias variance) goes through the run as an affine map, c to
+    /// `c_scale` c plus `c_add` (an update of the bias scales it, each gyro step of g_k seconds adds v_k g_k), and
+    /// the held-bias heading variance the run adds, the sum of 2 c g_k and v_k g_k^2, is `held_c` c plus
+    /// `held_free` for the c it started with (after its first step's variance, `first_var`, was taken in).
+    /// `last_var` is the last gyro step's.
+    c_scale: f64,
+    c_add: f64,
+    held_c: f64,
+    held_free: f64,
+    first_var: f64,
+    last_var: f64,
+    /// With e_k = tau_k^2 - tau_(k-1)^2: with a rest's bias variance, linear in the step's time t_k and falling
+    /// towards the rest, a pose whose bias error has acted for T seconds before the run gets sum v_k (2 T g_k +
+    /// e_k) (`turn_variance`; sums of t g and t e).
     t_g: f64,
     t_e: f64,
+    /// seconds the run lasted, s (the shared slip's decay over it)
+    dt: f64,
     /// gyro steps in the run
     gyro_steps: u32,
 }
@@ -92,10 +103,15 @@ impl StepRun {
             p_per_used_bias: [0.0; 2],
             distance_var: [0.0; 3],
             turn_var: 0.0,
-            held_g: 0.0,
-            held_e: 0.0,
+            c_scale: 1.0,
+            c_add: 0.0,
+            held_c: 0.0,
+            held_free: 0.0,
+            first_var: 0.0,
+            last_var: 0.0,
             t_g: 0.0,
             t_e: 0.0,
+            dt: 0.0,
             gyro_steps: 0,
         }
     }
@@ -103,14 +119,25 @@ impl StepRun {
     /// One step ending at `t`, whose gyro rate (if any) was corrected by `bias`, rad/s.
     fn add(&mut self, t: f64, step: &Step, bias: f64, noise: &PoseNoiseConfig) {
         self.t_last = t;
+        self.dt += step.dt.max(0.0);
         self.turn += step.turn;
         if step.heading == StepHeading::Gyro {
             let g = step.dt;
             let e = (self.gyro_dt + g).powi(2) - self.gyro_dt.powi(2);
             self.gyro_dt += g;
             self.used_bias_turn += bias * g;
-            self.held_g += step.bias_var * g;
-            self.held_e += step.bias_var * e;
+            let v = step.bias_var;
+            if self.gyro_steps == 0 {
+                self.first_var = v;
+            } else if v < self.last_var {
+                let r = v / self.last_var;
+                self.c_scale *= r;
+                self.c_add *= r;
+            }
+            self.held_c += 2.0 * self.c_scale * g;
+            self.held_free += (2.0 * self.c_add + v * g) * g;
+            self.c_add += v * g;
+            self.last_var = v;
             self.t_g += t * g;
             self.t_e += t * e;
             self.gyro_steps += 1;
@@ -133,10 +160,33 @@ impl StepRun {
 
     /// Advances `pose` over the run: as its steps were taken (`rest` None), or with every gyro step's bias the
     /// rest's and its bias variance the rest's plus the walk between the step and the rest.
-    fn replay(&self, pose: &mut CovariantPose, rest: Option<&RestBias>) {
+    fn replay(&self, pose: &mut CovariantPose, rest: Option<&RestBias>, noise: &PoseNoiseConfig) {
         let held_time = pose.gyro_time;
+        let gyro = self.gyro_steps > 0;
         let (p, turn, held) = match rest {
-            None => (self.p, self.turn, 2.0 * held_time * self.held_g + self.held_e),
+            None => {
+                // What `CovariantPose::advance` does with the first step's variance, then the run's affine map.
+                let before = if pose.bias_var > 0.0 {
+                    pose.bias_var
+                } else {
+                    self.first_var
+                };
+                let mut c = held_time * before;
+                if gyro && self.first_var < before {
+                    c *= self.first_var / before;
+                }
+                let held = self.held_c * c + self.held_free;
+                if gyro {
+                    let c_end = self.c_scale * c + self.c_add;
+                    pose.gyro_time = if self.last_var > 0.0 {
+                        c_end / self.last_var
+                    } else {
+                        held_time + self.gyro_dt
+                    };
+                    pose.bias_var = self.last_var;
+                }
+                (self.p, self.turn, held)
+            }
             Some(r) => {
                 let p = [
                     self.p[0] + r.bias * self.p_per_bias[0] - self.p_per_used_bias[0],
@@ -147,6 +197,11 @@ impl StepRun {
                 let at_rest = r.bias_var + r.walk_var * r.t;
                 let held = at_rest * (2.0 * held_time * self.gyro_dt + self.gyro_dt.powi(2))
                     - r.walk_var * (2.0 * held_time * self.t_g + self.t_e);
+                // The variance falls towards the rest: the covariance scales with it, the time goes on.
+                if gyro {
+                    pose.gyro_time += self.gyro_dt;
+                    pose.bias_var = r.bias_var + r.walk_var * (r.t - self.t_last);
+                }
                 (p, turn, held.max(0.0))
             }
         };
@@ -168,12 +223,20 @@ impl StepRun {
             0.0,
         );
         let lever = Vector3::new(-dy, dx, 1.0);
-        let cov = f * pose.cov * f.transpose() + distance + lever * lever.transpose() * (self.turn_var + held);
+        let mut cov = f * pose.cov * f.transpose() + distance + lever * lever.transpose() * (self.turn_var + held);
+        let slip_var = noise.slip_sigma.powi(2);
+        if slip_var > 0.0 {
+            // The shared slip as `CovariantPose::advance` carries it, the run taken as one step: within a second
+            // the slip (correlated over `slip_correlation_s`) is the same for all of it.
+            let moved = Vector3::new(dx, dy, 0.0);
+            let carried = f * pose.slip_cov;
+            cov += carried * moved.transpose() + moved * carried.transpose() + moved * moved.transpose() * slip_var;
+            pose.slip_cov = (carried + moved * slip_var) * (-self.dt / noise.slip_correlation_s).exp();
+        }
         pose.cov = (cov + cov.transpose()) * 0.5;
         pose.pose.x += dx;
         pose.pose.y += dy;
         pose.pose.theta += turn;
-        pose.gyro_time += self.gyro_dt;
     }
 }
 
@@ -247,9 +310,9 @@ impl RestCorrection {
             if t - old.t_last <= max_s {
                 break;
             }
-            old.replay(&mut self.local_start, None);
+            old.replay(&mut self.local_start, None, noise);
             if let Some((g, _)) = &mut self.global_start {
-                old.replay(g, None);
+                old.replay(g, None, noise);
             }
             self.runs.pop_front();
         }
@@ -310,7 +373,7 @@ impl RestCorrection {
     /// Works on the job for at most `budget` runs. `revision` is the GPS switch's revision of the global pose now:
     /// a global pose GPS has changed since the job's stretch began is left to GPS. Returns the corrected poses, moved
     /// on by the steps taken since the rest, once the job is done.
-    pub fn advance(&mut self, budget: usize, revision: u64) -> Option<Corrected> {
+    pub fn advance(&mut self, budget: usize, revision: u64, noise: &PoseNoiseConfig) -> Option<Corrected> {
         let job = self.job.as_mut()?;
         if job.global.is_some_and(|(_, r)| r != revision) {
             job.global = None;
@@ -323,10 +386,10 @@ impl RestCorrection {
             let Some(run) = job.runs.pop_front() else { break };
             job.corrected += run.gyro_steps as usize;
             if let Some(l) = &mut job.local {
-                run.replay(l, Some(&job.rest));
+                run.replay(l, Some(&job.rest), noise);
             }
             if let Some((g, _)) = &mut job.global {
-                run.replay(g, Some(&job.rest));
+                run.replay(g, Some(&job.rest), noise);
             }
         }
         if !job.runs.is_empty() {
@@ -338,7 +401,7 @@ impl RestCorrection {
             pose.restart_bias_time();
             let at_rest = pose;
             for run in &self.runs {
-                run.replay(&mut pose, None);
+                run.replay(&mut pose, None, noise);
             }
             (at_rest, pose)
         };
@@ -386,7 +449,7 @@ mod tests {
         let mut calls = 0;
         while c.running() {
             calls += 1;
-            if let Some(done) = c.advance(budget, revision) {
+            if let Some(done) = c.advance(budget, revision, &PoseNoiseConfig::default()) {
                 return (Some(done), calls);
             }
         }
@@ -411,7 +474,7 @@ mod tests {
         assert_eq!(c.len(), 100);
         assert!(c.on_rest(rest(0.03, 100.0), true, &pose, (&pose, 0)));
         // One call does at most its budget of runs: 100 runs take five calls of 20.
-        assert_eq!(c.advance(20, 0), None);
+        assert_eq!(c.advance(20, 0, &PoseNoiseConfig::default()), None);
         let (done, calls) = finish(&mut c, 20, 0);
         assert_eq!(calls, 4);
         let done = done.unwrap();
@@ -459,7 +522,7 @@ mod tests {
         for k in 0..2 {
             pose.advance(&ahead, &noise);
             c.on_step(50.0 + 0.01 * (k + 1) as f64, &ahead, 0.01, 1000.0, &noise);
-            done = c.advance(10, 7);
+            done = c.advance(10, 7, &PoseNoiseConfig::default());
             assert_eq!(done, None);
         }
         let (rest_left, _) = finish(&mut c, 10, 7);
@@ -491,7 +554,7 @@ mod tests {
         }
         // ... or while the job runs: it stops.
         assert!(c.on_rest(rest(0.1, 60.0), false, &pose, (&pose, 4)));
-        assert_eq!(c.advance(RUNS_PER_INPUT, 5), None);
+        assert_eq!(c.advance(RUNS_PER_INPUT, 5, &PoseNoiseConfig::default()), None);
         assert!(!c.running());
     }
 
@@ -537,20 +600,20 @@ mod tests {
             peak = peak.max(c.held_bytes());
         }
         assert!((900..=901).contains(&c.len()), "{}", c.len());
-        // One run of at most 160 bytes per second kept, and the deque's capacity at most twice what it holds:
-        // under 0.3 MB, against 5.8 MB for 64-byte steps at 100 Hz.
-        assert!(std::mem::size_of::<StepRun>() <= 160);
-        assert!(peak <= 2 * 901 * 160, "{peak}");
+        // One run of at most 200 bytes per second kept, and the deque's capacity at most twice what it holds:
+        // under 0.36 MB, against 5.8 MB for 64-byte steps at 100 Hz.
+        assert!(std::mem::size_of::<StepRun>() <= 200);
+        assert!(peak <= 2 * 901 * 200, "{peak}");
         // A job and the new stretch together stay within the same bound.
         assert!(c.on_rest(rest(0.0, 1000.0), false, &pose, (&pose, 0)));
         for k in 0..1000 {
             c.on_step(1000.0 + k as f64 * 0.01, &gyro_step(1e-4), 0.0, 900.0, &noise);
             if k % 100 == 0 {
-                c.advance(RUNS_PER_INPUT / 8, 0);
+                c.advance(RUNS_PER_INPUT / 8, 0, &noise);
             }
             peak = peak.max(c.held_bytes());
         }
-        assert!(peak <= 2 * 901 * 160, "{peak}");
+        assert!(peak <= 2 * 901 * 200, "{peak}");
     }
 
     /// The integration again step by step, as the runs stand for: each gyro step's turn corrected by the rest's
@@ -640,7 +703,7 @@ mod tests {
         let kept: Vec<_> = folded.runs.iter().copied().collect();
         let mut as_taken = folded.local_start;
         for run in &kept {
-            run.replay(&mut as_taken, None);
+            run.replay(&mut as_taken, None, &noise);
         }
         let off = (as_taken.pose.x - pose.pose.x).hypot(as_taken.pose.y - pose.pose.y);
         assert!(off < 1e-9, "{off}");
