@@ -28,7 +28,7 @@ use super::kalman::{LinearKalman, PaperModel, V_LEFT, V_RIGHT, YAW_RATE};
 use super::odometry::{kinematic_step, CalibratedOdometry, Pose2, WheelRates};
 use super::rest_correction::{RestBias, RestCorrection, RUNS_PER_INPUT};
 use crate::landmarks::Landmark;
-use crate::measurement::{GpsFix, GyroRate, Measurement, Seconds, WheelSpeeds};
+use crate::measurement::{GpsFix, GpsQuality, GyroRate, Measurement, Seconds, WheelSpeeds};
 use crate::pose::{FixAge, HeadingSource, PlanarPose, Pose, PoseSource};
 use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
@@ -388,6 +388,10 @@ impl Estimator {
             return;
         }
         let Some(position) = self.gps.usable_fix_position(f) else {
+            // A fix with a solution says how far the receiver's wander has grown; one without says nothing.
+            if let Some(fused) = self.fused.as_mut().filter(|_| f.quality != GpsQuality::None) {
+                fused.on_unusable_fix(f.t, f.sigma);
+            }
             return;
         };
         let Some(fused) = &mut self.fused else { return };
