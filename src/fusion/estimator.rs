@@ -28,7 +28,7 @@ use super::kalman::{LinearKalman, PaperModel, V_LEFT, V_RIGHT, YAW_RATE};
 use super::odometry::{kinematic_step, CalibratedOdometry, Pose2, WheelRates};
 use super::rest_correction::{RestBias, RestCorrection, RUNS_PER_INPUT};
 use crate::landmarks::Landmark;
-use crate::measurement::{GpsFix, GyroRate, Measurement, Seconds, WheelSpeeds};
+use crate::measurement::{GpsFix, GpsQuality, GyroRate, Measurement, Seconds, WheelSpeeds};
 use crate::pose::{FixAge, HeadingSource, PlanarPose, Pose, PoseSource};
 use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
@@ -317,7 +317,10 @@ impl Estimator {
     /// the poses it corrected.
     fn continue_rest_correction(&mut self) {
         let (_, revision) = self.gps.dead_reckoned();
-        let Some(done) = self.rest_correction.advance(RUNS_PER_INPUT, revision) else {
+        let Some(done) = self
+            .rest_correction
+            .advance(RUNS_PER_INPUT, revision, &self.cfg.pose_noise)
+        else {
             return;
         };
         if done.steps == 0 {
@@ -385,6 +388,10 @@ impl Estimator {
             return;
         }
         let Some(position) = self.gps.usable_fix_position(f) else {
+            // A fix with a solution says how far the receiver's wander has grown; one without says nothing.
+            if let Some(fused) = self.fused.as_mut().filter(|_| f.quality != GpsQuality::None) {
+                fused.on_unusable_fix(f.t, f.sigma);
+            }
             return;
         };
         let Some(fused) = &mut self.fused else { return };
