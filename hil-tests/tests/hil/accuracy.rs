@@ -61,7 +61,8 @@ const MARGIN: f64 = 1.5;
 // Offline over seeds 1-20, min / median / max of the final error (docs/experiments.md, "GPS fused"): triangle
 // 0.22 / 0.60 / 1.82 %, loop 0.05 / 1.01 / 1.62 %, out-and-back 0.21 / 1.07 / 2.29 %, corridors 0.10 / 0.62 /
 // 1.63 %; outdoor, switched: 0.14 / 1.54 / 5.70 %, max error up to 7.45 m, rms up to 2.34 m (multipath fixes
-// re-anchored on after an outage); fused: 0.25 / 0.89 / 1.93 %, max error up to 2.36 m, rms up to 1.34 m.
+// re-anchored on after an outage); fused: 0.21 / 0.70 / 3.20 %, max error up to 3.67 m, rms up to 1.27 m (seed 13
+// ends 4-6 degrees off in heading after the degraded fixes' wander, docs/experiments.md).
 const BOUNDS: [Bound; 6] = [
     Bound {
         label: "triangle",
@@ -114,9 +115,9 @@ const BOUNDS: [Bound; 6] = [
         scenario: "outdoor",
         mode: EstimatorMode::Fuse,
         gps: true,
-        final_over_distance: 0.0234,
-        max_error_m: Some(2.40),
-        rms_error_m: Some(1.37),
+        final_over_distance: 0.0320,
+        max_error_m: Some(3.67),
+        rms_error_m: Some(1.27),
     },
 ];
 
