@@ -170,6 +170,18 @@ impl FusedGlobal {
         }
     }
 
+    /// Ends the current run of fixes outside the gate. A re-anchoring takes the fixes' word over the track's
+    /// because a drifted track puts *consecutive* fixes off by one offset. Fixes either side of an outage or of a
+    /// degraded spell do not show that: over the gap the filter's error changed with its dead reckoning and the
+    /// receiver's with its wander (`gps.fuse_error_correlation_s`), and near the buildings that hide the sky a
+    /// receiver reports reflections as good fixes, each a few metres off in its own direction, so two of them a
+    /// minute apart agree within the agreement radius by chance (a 6 m jump and another: one time in three).
+    fn end_run(&mut self) {
+        self.agreeing = 0;
+        self.status.rejected_in_a_row = 0;
+        self.status.inflation = 1.0;
+    }
+
     /// The fused pose and its covariance over (x, y, theta).
     pub fn pose(&self) -> CovariantPose {
         CovariantPose {
@@ -297,6 +309,9 @@ impl FusedGlobal {
     pub fn on_unusable_fix(&mut self, t: f64, sigma: f64) {
         let dt = self.last_fix_t.map_or(0.0, |last| (t - last).max(0.0));
         self.last_fix_t = Some(t);
+        // The receiver said its own solution is poor: the fixes outside the gate before it and after it are not one
+        // row (`end_run`).
+        self.end_run();
         let target = sigma * sigma;
         if !target.is_finite() || target <= self.error_var {
             return;
@@ -336,6 +351,10 @@ impl FusedGlobal {
     /// time and now).
     pub fn on_fix(&mut self, t: f64, position: Vector2<f64>, sigma: f64, since_fix: Vector2<f64>) -> FixOutcome {
         self.error_var = sigma * sigma;
+        if self.last_fix_t.is_none_or(|last| t - last > self.cfg.fix_timeout_s) {
+            // The receiver was silent (an outage): the fixes outside the gate before and after are not one row.
+            self.end_run();
+        }
         self.last_fix_t = Some(t);
         let white = self.cfg.fuse_white_sigma_m.powi(2);
         let predicted = Vector2::new(self.x[X] + self.x[EX], self.x[Y] + self.x[EY]) - since_fix;
@@ -524,6 +543,83 @@ mod tests {
         assert!(var_b > var_a, "{var_b} vs {var_a}");
         // The update shrinks the excess with the wander's variance.
         assert!(b.excess_var < after_degraded.excess_var);
+    }
+
+    /// Figure 5's a2 (seed 4) in small: the robot stands in a corridor's mouth, where the receiver reports
+    /// reflections as good fixes, through an outage; fixes at 10 Hz.
+    #[test]
+    fn reflections_either_side_of_an_outage_do_not_re_anchor_the_position() {
+        let cfg = GpsSwitchConfig::default();
+        let noise = PoseNoiseConfig::default();
+        let mut f = start(&cfg, 0.0, 1e-3);
+        let standing = Step {
+            distance: 0.0,
+            turn: 0.0,
+            dt: 0.01,
+            heading: StepHeading::Gyro,
+            bias_var: 0.0,
+        };
+        let mut t = 0.0;
+        // `seconds` standing at the origin, a fix at the end of every 0.1 s.
+        let mut stand = |f: &mut FusedGlobal, seconds: f64, fix: &mut dyn FnMut(&mut FusedGlobal, f64)| {
+            for _ in 0..(seconds * 10.0).round() as usize {
+                for _ in 0..10 {
+                    f.predict(&standing, 0.0, 0.0, &noise);
+                }
+                t += 0.1;
+                fix(f, t);
+            }
+        };
+        let mut outcomes = Vec::new();
+        let good = |f: &mut FusedGlobal, t: f64, at: Vector2<f64>, outcomes: &mut Vec<FixOutcome>| {
+            outcomes.push(f.on_fix(t, at, 0.8, Vector2::zeros()));
+        };
+        // The receiver's own wander, a few tenths of a metre.
+        let wander = |t: f64| Vector2::new(0.3 * (t / 7.0).sin(), 0.3 * (t / 11.0).cos());
+        stand(&mut f, 20.0, &mut |f, t| good(f, t, wander(t), &mut outcomes));
+        assert!(outcomes.iter().all(|o| *o == FixOutcome::Fused), "{outcomes:?}");
+        // A reflection 6 m off for 3 s, reported good: rejected, and a run of fixes that agree with each other.
+        let reflection = Vector2::new(3.0, 5.2);
+        outcomes.clear();
+        stand(&mut f, 3.0, &mut |f, t| good(f, t, reflection, &mut outcomes));
+        assert!(
+            outcomes.iter().all(|o| matches!(o, FixOutcome::Rejected { .. })),
+            "{outcomes:?}"
+        );
+        // 10 s of degraded fixes, their sigma growing from 2.5 m, 42 s without a fix, 5 s of degraded fixes again.
+        let mut sigma = 2.5;
+        stand(&mut f, 10.0, &mut |f, t| {
+            f.on_unusable_fix(t, sigma);
+            sigma += 0.05;
+        });
+        stand(&mut f, 42.0, &mut |_, _| {});
+        let mut sigma = 2.5;
+        stand(&mut f, 5.0, &mut |f, t| {
+            f.on_unusable_fix(t, sigma);
+            sigma += 0.05;
+        });
+        // Another reflection for 3 s, 3 m from the first one (within the agreement radius, 6.7 m), then 3 s of
+        // degraded fixes and a minute of the receiver's true fixes.
+        outcomes.clear();
+        stand(&mut f, 3.0, &mut |f, t| {
+            good(f, t, Vector2::new(5.2, 3.0), &mut outcomes)
+        });
+        assert!(!outcomes.contains(&FixOutcome::Reset), "{outcomes:?}");
+        let mut sigma = 2.5;
+        stand(&mut f, 3.0, &mut |f, t| {
+            f.on_unusable_fix(t, sigma);
+            sigma += 0.5;
+        });
+        outcomes.clear();
+        stand(&mut f, 60.0, &mut |f, t| good(f, t, wander(t), &mut outcomes));
+        assert_eq!(f.status().resets, 0, "{outcomes:?}");
+        // Within a fix's sigma of the truth (the origin), and so by its own covariance as well.
+        let pose = f.pose();
+        let error = Vector2::new(pose.pose.x, pose.pose.y);
+        assert!(error.norm() < 0.5, "{:?}", pose.pose);
+        let cov = pose.cov.fixed_view::<2, 2>(0, 0).into_owned();
+        let nees = error.dot(&cov.cholesky().unwrap().solve(&error));
+        assert!(nees < 9.0, "{nees} {:?} {cov}", pose.pose);
     }
 
     #[test]
