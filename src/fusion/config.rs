@@ -278,7 +278,8 @@ pub struct GpsSwitchConfig {
     pub regain_fixes: u32,
     /// ... spanning at least this long, seconds. Default 1 s.
     pub regain_min_s: f64,
-    /// No fix for this long, seconds, loses GPS (a receiver that stopped talking). Default 1.5 s.
+    /// No fix for this long, seconds, loses GPS (a receiver that stopped talking). Default 1.5 s. In `mode =
+    /// "fuse"` such a silence also ends a run of fixes outside the gate, as a degraded fix does.
     pub fix_timeout_s: f64,
     /// Gate on the distance between a fix and the predicted global position, in combined sigmas (fix sigma and the
     /// global position covariance). A fix outside is rejected as a multipath jump. Default 5.
