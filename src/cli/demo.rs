@@ -20,7 +20,8 @@ use serde_json::Value;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader, Lines};
+use tokio::net::unix::{OwnedReadHalf, OwnedWriteHalf};
 use tokio_util::sync::CancellationToken;
 
 #[derive(Clone, Debug, clap::Args)]
@@ -254,21 +255,7 @@ async fn view(
     world: &SharedWorld,
     daemon: &tokio::task::JoinHandle<Result<(), daemon::RunError>>,
 ) -> anyhow::Result<()> {
-    let stream = connect_when_served(socket, daemon).await?;
-    let (read, mut write) = stream.into_split();
-    write
-        .write_all(b"?WATCH={\"enable\":true,\"pose\":true,\"rate\":1}\n")
-        .await?;
-    let mut lines = BufReader::new(read).lines();
-    writeln!(
-        output::stdout(),
-        "{:>6}  {:>27}  {:>27}  {:>7}  {:<34} devices",
-        "t s",
-        "estimate x, y m, heading",
-        "truth x, y m, heading",
-        "error m",
-        "position from"
-    )?;
+    let (mut lines, _write) = watch_table(socket, daemon, r#"{"enable":true,"pose":true,"rate":1}"#, "devices").await?;
     let mut finished = tokio::time::interval(Duration::from_millis(200));
     loop {
         tokio::select! {
@@ -287,6 +274,29 @@ async fn view(
             }
         }
     }
+}
+
+/// The watching connection of the live table (`?WATCH=` with `watch`), once its header is printed; the table's last
+/// column is `last_column`.
+pub(super) async fn watch_table(
+    socket: &Path,
+    daemon: &tokio::task::JoinHandle<Result<(), daemon::RunError>>,
+    watch: &str,
+    last_column: &str,
+) -> anyhow::Result<(Lines<BufReader<OwnedReadHalf>>, OwnedWriteHalf)> {
+    let stream = connect_when_served(socket, daemon).await?;
+    let (read, mut write) = stream.into_split();
+    write.write_all(format!("?WATCH={watch}\n").as_bytes()).await?;
+    writeln!(
+        output::stdout(),
+        "{:>6}  {:>27}  {:>27}  {:>7}  {:<34} {last_column}",
+        "t s",
+        "estimate x, y m, heading",
+        "truth x, y m, heading",
+        "error m",
+        "position from"
+    )?;
+    Ok((BufReader::new(read).lines(), write))
 }
 
 pub(super) fn render(pose: &Value, truth: &Truth) -> String {

@@ -4,7 +4,7 @@
 //! truth, aborts); at the end the route figure shows truth, estimate, waypoints, switch points, structures, the
 //! pedestrian's path and the GPS shadow.
 
-use super::demo::{connect_when_served, demo_config, render};
+use super::demo::{demo_config, render, watch_table};
 use super::output;
 use crate::config::Config;
 use crate::daemon::{self, RunOptions};
@@ -22,7 +22,7 @@ use locd_types::json_lines::read_truth;
 use serde_json::{json, Value};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::io::AsyncWriteExt;
 use tokio_util::sync::CancellationToken;
 
 /// What the view saw of the route.
@@ -185,21 +185,13 @@ async fn drive(
     entries: &[RouteEntry],
     daemon: &tokio::task::JoinHandle<Result<(), daemon::RunError>>,
 ) -> anyhow::Result<Drive> {
-    let stream = connect_when_served(socket, daemon).await?;
-    let (read, mut write) = stream.into_split();
-    write
-        .write_all(b"?WATCH={\"enable\":true,\"pose\":true,\"nav\":true,\"rate\":5}\n")
-        .await?;
-    let mut lines = BufReader::new(read).lines();
-    writeln!(
-        output::stdout(),
-        "{:>6}  {:>27}  {:>27}  {:>7}  {:<34} navigation",
-        "t s",
-        "estimate x, y m, heading",
-        "truth x, y m, heading",
-        "error m",
-        "position from"
-    )?;
+    let (mut lines, mut write) = watch_table(
+        socket,
+        daemon,
+        r#"{"enable":true,"pose":true,"nav":true,"rate":5}"#,
+        "navigation",
+    )
+    .await?;
     let mut d = Drive::default();
     let mut started = false;
     let mut last_print = f64::NEG_INFINITY;

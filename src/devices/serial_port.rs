@@ -22,7 +22,7 @@ use crate::read_watched::ReadWatched;
 /// An open tty, non-blocking, on tokio's reactor.
 #[derive(Debug)]
 pub struct SerialPort {
-    fd: ReadWatched<OwnedFd>,
+    io: ReadWatched<OwnedFd>,
 }
 
 impl SerialPort {
@@ -31,7 +31,7 @@ impl SerialPort {
     pub fn from_fd(fd: OwnedFd) -> io::Result<SerialPort> {
         rustix::io::ioctl_fionbio(&fd, true)?;
         Ok(SerialPort {
-            fd: ReadWatched::new(fd)?,
+            io: ReadWatched::new(fd)?,
         })
     }
 
@@ -45,13 +45,13 @@ impl SerialPort {
 
 impl AsFd for SerialPort {
     fn as_fd(&self) -> BorrowedFd<'_> {
-        self.fd.get_ref().as_fd()
+        self.io.get_ref().as_fd()
     }
 }
 
 impl AsyncRead for SerialPort {
     fn poll_read(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
-        self.fd.poll_read(cx, buf, |fd, bytes| {
+        self.io.poll_read(cx, buf, |fd, bytes| {
             rustix::io::read(fd, bytes).map_err(io::Error::from)
         })
     }
@@ -59,7 +59,7 @@ impl AsyncRead for SerialPort {
 
 impl AsyncWrite for SerialPort {
     fn poll_write(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
-        self.fd
+        self.io
             .poll_send(cx, |fd| rustix::io::write(fd, buf).map_err(io::Error::from))
     }
 

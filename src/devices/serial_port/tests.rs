@@ -46,7 +46,7 @@ impl Pty {
 /// Whether the port's descriptor counts as readable without waiting for the reactor.
 fn looks_readable(port: &SerialPort) -> bool {
     let mut cx = Context::from_waker(std::task::Waker::noop());
-    match port.fd.readable().poll_read_ready(&mut cx) {
+    match port.io.readable().poll_read_ready(&mut cx) {
         Poll::Ready(Ok(_guard)) => true,
         Poll::Ready(Err(e)) => panic!("{e}"),
         Poll::Pending => false,
@@ -172,7 +172,7 @@ async fn a_write_waits_for_room_while_the_device_lags_then_completes() {
         .await
         .expect("the writes never completed");
     assert!(
-        !port.fd.waits_for_room(),
+        !port.io.waits_for_room(),
         "a write that completed still watches for room"
     );
     assert_eq!(reader.join().unwrap(), total);
