@@ -69,6 +69,17 @@ pub struct Figure5Run {
     pub to_dead_reckoning_s: Vec<f64>,
     /// Seconds from the truth's leaving the shadow to the switch back to GPS.
     pub back_to_gps_s: Vec<f64>,
+    /// Seconds from the truth's clearing every GPS zone (the shadow and the towers' multipath bands beside the
+    /// mouths) to the switch back to GPS, one per passage, in order.
+    pub back_to_gps_clear_s: Vec<f64>,
+    /// For each passage back to GPS: the seconds the truth spent in a multipath band between leaving the shadow and
+    /// the switch, and the truth's and the steered pose's x where the truth left the shadow, metres.
+    pub leaving: Vec<(f64, f64, f64)>,
+}
+
+/// Whether (x, y) lies in any of the scenario's GPS zones: the shadow or a multipath band.
+fn in_any_zone(scenario: &Scenario, x: f64, y: f64) -> bool {
+    scenario.gps_zone_at(x, y).is_some()
 }
 
 fn in_shadow(scenario: &Scenario, x: f64, y: f64) -> bool {
@@ -126,13 +137,22 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
         min_person_clearance_m: f64::INFINITY,
         to_dead_reckoning_s: Vec::new(),
         back_to_gps_s: Vec::new(),
+        back_to_gps_clear_s: Vec::new(),
+        leaving: Vec::new(),
     };
     let mut started = false;
     let trace: Option<(f64, f64)> = std::env::var("LOCD_FIGURE5_TRACE").ok().map(|v| {
         let (a, b) = v.split_once(',').expect("y0,y1");
         (a.parse().unwrap(), b.parse().unwrap())
     });
+    let gps_trace = std::env::var("LOCD_FIGURE5_GPS_TRACE").is_ok();
     let mut shadow = false;
+    let mut zoned = false;
+    // Since the truth cleared every zone, while GPS has not come back; and, since it left the shadow, the seconds
+    // it spent in a multipath band and where the truth and the steered pose were then.
+    let mut clear_since: Option<f64> = None;
+    let mut entered_shadow_at = f64::NEG_INFINITY;
+    let mut band_s: Option<(f64, f64, f64)> = None;
     let mut waiting_for: Option<(ControllerKind, f64)> = None;
     let mut last_switch: Option<(ControllerKind, f64)> = None;
     let steps = (RUN_LIMIT_S / STEP_S) as u64;
@@ -213,7 +233,46 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
             }
         }
         readings.clear();
+        let steered = pose.global.map_or(pose.local, |g| g.pose);
+        if let Some((s, _, _)) = band_s.as_mut() {
+            if scenario.gps_zone_at(now.x, now.y) == Some(GpsZoneKind::Multipath) {
+                *s += 0.1;
+            }
+        }
+        let any_zone = in_any_zone(&scenario, now.x, now.y);
+        if any_zone != zoned {
+            zoned = any_zone;
+            if !any_zone {
+                match last_switch {
+                    // GPS came back before the truth cleared the bands: the lag is negative.
+                    Some((ControllerKind::Gps, at)) if at > entered_shadow_at => run.back_to_gps_clear_s.push(at - t),
+                    _ => clear_since = Some(t),
+                }
+            }
+        }
+        if gps_trace && (clear_since.is_some() || matches!(waiting_for, Some((ControllerKind::Gps, _)))) {
+            let g = estimator.status().gps;
+            println!(
+                "t {t:.1} truth ({:.2},{:.2}) zone {:?} fix {q:?} {:.2} m off; pose {:?} {:.2} m off; fixes used {} \
+                 poor {} gated {}",
+                now.x,
+                now.y,
+                scenario.gps_zone_at(now.x, now.y),
+                (o.x - now.x).hypot(o.y - now.y),
+                pose.source,
+                (steered.x - now.x).hypot(steered.y - now.y),
+                g.fixes_used,
+                g.fixes_poor,
+                g.fixes_gated
+            );
+        }
         let in_zone = in_shadow(&scenario, now.x, now.y);
+        if in_zone && !shadow {
+            entered_shadow_at = t;
+        }
+        if !in_zone && shadow {
+            band_s = Some((0.0, now.x, steered.x));
+        }
         if in_zone != shadow {
             shadow = in_zone;
             let want = if in_zone {
@@ -232,6 +291,14 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
             match e {
                 NavEvent::ControllerSwitch { to, .. } => {
                     last_switch = Some((*to, t));
+                    if *to == ControllerKind::Gps {
+                        if let Some(since) = clear_since.take() {
+                            run.back_to_gps_clear_s.push(t - since);
+                        }
+                        if let Some(b) = band_s.take() {
+                            run.leaving.push(b);
+                        }
+                    }
                     if let Some((want, since)) = waiting_for.filter(|(want, _)| want == to) {
                         run_lag(&mut run, want, t - since);
                         waiting_for = None;
@@ -240,7 +307,6 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
                 NavEvent::Arrived { index, label, .. } => {
                     let (x, y) = targets[*index];
                     run.arrivals.push((label.clone(), (now.x - x).hypot(now.y - y)));
-                    let steered = pose.global.map_or(pose.local, |g| g.pose);
                     run.arrival_pose.push((
                         (steered.x - now.x).hypot(steered.y - now.y),
                         position_sigma_m(&steered),
@@ -343,18 +409,38 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
                 .map(|v| (v * 100.0).round() / 100.0)
                 .collect::<Vec<_>>(),
         );
+        println!(
+            "{mode:?} seed {}: to GPS after clearing every zone {:?} s; leaving the shadow (s in a multipath band, \
+             truth x, steered x) {:?}",
+            r.seed,
+            r.back_to_gps_clear_s
+                .iter()
+                .map(|v| (v * 100.0).round() / 100.0)
+                .collect::<Vec<_>>(),
+            r.leaving
+                .iter()
+                .map(|(s, x, px)| format!("{s:.1}/{x:.2}/{px:.2}"))
+                .collect::<Vec<_>>(),
+        );
     }
     let completed = runs.iter().filter(|r| r.completed).count();
     let collisions: usize = runs.iter().map(|r| r.collisions.len()).sum();
     let arrivals: Vec<f64> = runs.iter().flat_map(|r| r.arrivals.iter().map(|a| a.1)).collect();
     let over = arrivals.iter().filter(|&&d| d > 2.5).count();
+    let back: Vec<f64> = runs.iter().flat_map(|r| r.back_to_gps_s.clone()).collect();
+    let back_clear: Vec<f64> = runs.iter().flat_map(|r| r.back_to_gps_clear_s.clone()).collect();
+    let late = |v: &[f64]| v.iter().filter(|&&s| s > 2.0).count();
     println!(
         "{mode:?}: {completed} of {} complete, {collisions} collisions; arrivals {} m, {over} over 2.5 m; \
-         to dead reckoning {} s; back to GPS {} s",
+         to dead reckoning {} s; back to GPS after leaving the shadow {} s, {} over 2 s; after clearing every \
+         zone {} s, {} over 2 s",
         runs.len(),
         spread(arrivals.clone()),
         spread(runs.iter().flat_map(|r| r.to_dead_reckoning_s.clone()).collect()),
-        spread(runs.iter().flat_map(|r| r.back_to_gps_s.clone()).collect()),
+        spread(back.clone()),
+        late(&back),
+        spread(back_clear.clone()),
+        late(&back_clear),
     );
     runs
 }
@@ -572,15 +658,15 @@ fn an_oblique_corner_is_not_touched() {
     assert!(bad.is_empty(), "{bad:?}");
 }
 
-/// Figure 5's crossing pedestrian on the HIL world's sonar: a 0.25 m walker at 1.2 m/s crossing square to the
-/// robot's way from 8.4 m left, starting when the robot (on a perfect pose, driving 30 m north) comes within
-/// `start_within_m` of them. Their path crosses the robot's 12 m ahead of its start.
-fn meet_walker(start_within_m: f64, seed: u64) -> TruthRun {
+/// Figure 5's crossing pedestrian on the HIL world's sonar: a 0.25 m walker at `speed_m_s` (Figure 5's: 1.2 m/s)
+/// crossing square to the robot's way from 8.4 m left, starting when the robot (on a perfect pose, driving 30 m
+/// north) comes within `start_within_m` of them. Their path crosses the robot's 12 m ahead of its start.
+fn meet_walker(start_within_m: f64, speed_m_s: f64, seed: u64) -> TruthRun {
     use hil_tests::obstacles::{ObstacleField, Person, Walk};
     let walker = Person {
         label: "crossing pedestrian".into(),
         radius_m: 0.25,
-        speed_m_s: 1.2,
+        speed_m_s,
         path: vec![[-8.4, 12.0], [8.0, 12.0]],
         start_s: None,
         start_when_robot_within_m: Some(start_within_m),
@@ -601,7 +687,7 @@ fn walkers_heard_beside_the_blind_gap_pass_the_robot() {
     let results: Vec<(f64, TruthRun)> = std::thread::scope(|s| {
         let handles: Vec<_> = starts
             .iter()
-            .map(|&d| s.spawn(move || (d, meet_walker(d, 1))))
+            .map(|&d| s.spawn(move || (d, meet_walker(d, 1.2, 1))))
             .collect();
         handles.into_iter().map(|h| h.join().unwrap()).collect()
     });
@@ -630,30 +716,46 @@ fn walkers_heard_beside_the_blind_gap_pass_the_robot() {
     );
 }
 
-/// Walkers starting when the robot is 8.4 to 11.4 m from them, every 0.1 m: those near 8.8 m come on a collision
-/// course at a constant bearing of 72 degrees (1.2 m/s across against 0.4 m/s ahead), in the ring's blind gap
-/// between the 50 and 90 degree discs. It asserts issue 13's target, no contact, which the layer does not meet
-/// (the walker starting 8.9 m away is heard by no disc before touching the robot; docs/navigation.md), so it is
-/// run on demand:
+/// Walkers at 0.9, 1.2 (Figure 5's) and 1.5 m/s, starting when the robot is 8.4 to 11.4 m from them, every 0.1 m:
+/// near 8.6 to 9.2 m they come on a collision course, at a constant bearing of 66 to 75 degrees against the robot's
+/// 0.4 m/s, in or beside the ring's blind gap between the 50 and 90 degree discs. It asserts issue 13's target, no
+/// contact, which the layer does not meet (docs/navigation.md, "The blind gap taken apart": walkers heard late or
+/// never, and one heard at 3.5 m crossing just behind a robot at its top speed), so it is run on demand:
 /// `cargo test -p locd --lib crossing_walkers -- --ignored --nocapture` (`LOCD_WALKER_START=8.8` for one start,
-/// `LOCD_TRUTH_TRACE=1` to print every update).
+/// `LOCD_WALKER_SPEED=1.5` for one speed, `LOCD_TRUTH_TRACE=1` to print every update).
 #[test]
 #[ignore = "does not pass yet: the blind gap (docs/navigation.md)"]
 fn crossing_walkers_in_the_blind_gap() {
-    let cases: Vec<f64> = match std::env::var("LOCD_WALKER_START") {
+    let starts: Vec<f64> = match std::env::var("LOCD_WALKER_START") {
         Ok(v) => vec![v.parse().unwrap()],
         Err(_) => (0..=30).map(|i| 8.4 + 0.1 * i as f64).collect(),
     };
-    let results: Vec<(f64, TruthRun)> = std::thread::scope(|s| {
-        let handles: Vec<_> = cases.iter().map(|&d| s.spawn(move || (d, meet_walker(d, 1)))).collect();
+    let speeds: Vec<f64> = match std::env::var("LOCD_WALKER_SPEED") {
+        Ok(v) => vec![v.parse().unwrap()],
+        Err(_) => vec![0.9, 1.2, 1.5],
+    };
+    let cases: Vec<(f64, f64)> = speeds
+        .iter()
+        .flat_map(|&w| starts.iter().map(move |&d| (w, d)))
+        .collect();
+    let results: Vec<(f64, f64, TruthRun)> = std::thread::scope(|s| {
+        let handles: Vec<_> = cases
+            .iter()
+            .map(|&(w, d)| s.spawn(move || (w, d, meet_walker(d, w, 1))))
+            .collect();
         handles.into_iter().map(|h| h.join().unwrap()).collect()
     });
-    for (d, r) in &results {
+    for (w, d, r) in &results {
         println!(
-            "start within {d:.1} m: {} collisions, the walker passed {:.2} m from the body, arrived {}",
-            r.collisions, r.person_clearance_m, r.arrived
+            "walker {w:.1} m/s, start within {d:.1} m: first echo at {:.2} m clearance, {} collisions, the walker \
+             passed {:.2} m from the body, arrived {}",
+            r.first_echo_clearance_m, r.collisions, r.person_clearance_m, r.arrived
         );
     }
-    let bad: Vec<_> = results.iter().filter(|(_, r)| r.collisions > 0 || !r.arrived).collect();
+    let bad: Vec<_> = results
+        .iter()
+        .filter(|(_, _, r)| r.collisions > 0 || !r.arrived)
+        .collect();
+    println!("{} of {} walkers touched the robot", bad.len(), results.len());
     assert!(bad.is_empty(), "{bad:?}");
 }
