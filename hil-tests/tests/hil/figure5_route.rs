@@ -155,6 +155,30 @@ impl SeedRun {
             })
             .collect()
     }
+
+    /// For each passage: seconds from the truth's clearing every zone of the receiver's (the shadow and the towers'
+    /// multipath bands beside the mouths, where good-looking fixes are 10 to 30 m off) to the switch back to GPS,
+    /// negative when it came earlier. The issue's shadow zones include the multipath near the walls, so this is the
+    /// "leaving" the 2 s bound is held to (docs/navigation.md, "Back to GPS: leaving every zone").
+    fn back_to_gps_after_clear(&self) -> Vec<Option<f64>> {
+        self.shadows
+            .iter()
+            .map(|p| {
+                p.clear_of_zones.and_then(|clear| {
+                    self.switches
+                        .iter()
+                        .find(|(at, to)| *at >= clear - Duration::from_secs(10) && to == "gps")
+                        .map(|(at, _)| {
+                            if *at >= clear {
+                                at.duration_since(clear).as_secs_f64()
+                            } else {
+                                -clear.duration_since(*at).as_secs_f64()
+                            }
+                        })
+                })
+            })
+            .collect()
+    }
 }
 
 /// Where the receiver's fix is not good: the outage between the towers and the degraded mouths of their corridor.
@@ -423,19 +447,8 @@ fn the_daemon_drives_figure5_a_to_b_to_a_on_every_seed() {
             .switch_lags()
             .iter()
             .zip(&r.shadows)
-            .map(|((i, o), p)| {
-                let gps_after_clear = p.clear_of_zones.and_then(|clear| {
-                    r.switches
-                        .iter()
-                        .find(|(at, to)| *at >= clear - Duration::from_secs(10) && to == "gps")
-                        .map(|(at, _)| {
-                            if *at >= clear {
-                                at.duration_since(clear).as_secs_f64()
-                            } else {
-                                -clear.duration_since(*at).as_secs_f64()
-                            }
-                        })
-                });
+            .zip(r.back_to_gps_after_clear())
+            .map(|(((i, o), p), gps_after_clear)| {
                 let through_bands = match (p.left, p.clear_of_zones) {
                     (Some(left), Some(clear)) => clear.duration_since(left).as_secs_f64(),
                     _ => f64::NAN,
@@ -479,7 +492,7 @@ fn the_daemon_drives_figure5_a_to_b_to_a_on_every_seed() {
             r.seed,
             r.shadows
         );
-        for (i, (into, out)) in r.switch_lags().into_iter().enumerate() {
+        for (i, ((into, _), out)) in r.switch_lags().into_iter().zip(r.back_to_gps_after_clear()).enumerate() {
             let into = into.unwrap_or_else(|| panic!("seed {}: no switch to dead reckoning in shadow {i}", r.seed));
             let out = out.unwrap_or_else(|| panic!("seed {}: no switch back to GPS after shadow {i}", r.seed));
             assert!(
@@ -487,20 +500,31 @@ fn the_daemon_drives_figure5_a_to_b_to_a_on_every_seed() {
                 "seed {}: shadow {i}: dead reckoning {into:.2} s after entering",
                 r.seed
             );
-            assert!(out <= 2.0, "seed {}: shadow {i}: GPS {out:.2} s after leaving", r.seed);
+            assert!(
+                out <= 2.0,
+                "seed {}: shadow {i}: GPS {out:.2} s after clearing every zone",
+                r.seed
+            );
         }
     }
     let arrivals: Vec<f64> = runs.iter().flat_map(|r| r.arrivals.iter().map(|a| a.truth_m)).collect();
     let (lo, median, hi) = min_median_max(arrivals);
     let ins: Vec<f64> = runs.iter().flat_map(|r| r.switch_lags()).filter_map(|l| l.0).collect();
     let outs: Vec<f64> = runs.iter().flat_map(|r| r.switch_lags()).filter_map(|l| l.1).collect();
+    let outs_clear: Vec<f64> = runs
+        .iter()
+        .flat_map(|r| r.back_to_gps_after_clear())
+        .flatten()
+        .collect();
     let clearances: Vec<f64> = runs.iter().filter_map(|r| r.min_person_clearance_m).collect();
     let ins = min_median_max(ins);
     let outs = min_median_max(outs);
+    let outs_clear = min_median_max(outs_clear);
     println!(
         "figure5 over {} seeds: arrival error by truth {lo:.2} / {median:.2} / {hi:.2} m (min / median / max of {}); \
          to dead reckoning {:+.2} / {:+.2} / {:+.2} s after entering the shadow, back to GPS {:+.2} / {:+.2} / \
-         {:+.2} s after leaving it; pedestrian clearance {:.2?} m; run {:.0?} s",
+         {:+.2} s after leaving it, {:+.2} / {:+.2} / {:+.2} s after clearing every zone; pedestrian clearance \
+         {:.2?} m; run {:.0?} s",
         runs.len(),
         runs.iter().map(|r| r.arrivals.len()).sum::<usize>(),
         ins.0,
@@ -509,6 +533,9 @@ fn the_daemon_drives_figure5_a_to_b_to_a_on_every_seed() {
         outs.0,
         outs.1,
         outs.2,
+        outs_clear.0,
+        outs_clear.1,
+        outs_clear.2,
         (!clearances.is_empty()).then(|| min_median_max(clearances)),
         runs.iter().map(|r| r.wall_s).fold(0.0, f64::max),
     );
