@@ -22,9 +22,13 @@
 //! observation farther than `gate_sigmas` combined sigmas from the estimate is not used and is counted. A spell
 //! whose wheels turn the other way from the gyro is always refused.
 //!
-//! What it is for: the odometry fallback when the gyro is lost uses the learned k instead of the configured beta
-//! (once `min_turns` spells observed it); the paper's filter keeps the configured beta, so with the gyro present
-//! nothing the estimator streams changes.
+//! What it is for: the local pose's odometry fallback when the gyro is lost uses the learned k instead of the
+//! configured beta (once `min_turns` spells observed it); the paper's filter keeps the configured beta, so with the
+//! gyro present nothing the estimator streams changes. Every spell this learner takes is also handed out
+//! (`TurnSpellObservation`) for `mode = "fuse"`, whose filter carries k as a state beside the gyro bias and takes
+//! the spell as a joint measurement of both (`fusion::fused_global`). The scalar learner stays for the local pose,
+//! which is the same in both modes and must stay so in `switch` mode; it starts at power-up, where the fused filter
+//! starts only on GPS, and gives the fused filter its prior.
 
 use super::config::EffectiveAxleConfig;
 use serde::Serialize;
@@ -44,6 +48,21 @@ pub struct EffectiveAxleStatus {
     pub rejected: u32,
     /// Whether the odometry fallback uses it (enough turns, `axle.use_in_fallback`).
     pub in_use: bool,
+}
+
+/// A turning spell the learner took (inside its gate): what the gyro and the wheels said over it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TurnSpellObservation {
+    /// the gyro's turn over the spell, rad, with the bias the samples were corrected by (which stays the same through
+    /// a spell: the bias estimator moves it only at rests and on straights, both of which end a spell)
+    pub turn: f64,
+    /// the wheels' calibrated speed difference integrated over the spell, vR - vL, metres
+    pub wheels_m: f64,
+    /// the spell's duration, seconds
+    pub duration_s: f64,
+    /// the variance of the turn the wheels give through the true k from the chassis's slip alone, rad^2 (the turn's
+    /// own slip and each side's): k^2 (turn_slip^2 D^2 + side_slip^2 (L^2 + R^2)), at the learner's k
+    pub slip_var: f64,
 }
 
 /// A turning spell being integrated.
@@ -91,18 +110,25 @@ impl EffectiveAxleEstimator {
 
     /// One trusted gyro sample while the wheels move: the bias-corrected rate (rad/s), the held wheels' calibrated
     /// speeds (vL, vR, mm/s), the interval it covers (s) and the bias's variance ((rad/s)^2). `moving` false (a
-    /// stop, a stale SIP, the gyro untrusted) ends any spell.
-    pub fn on_sample(&mut self, t: f64, rate: f64, wheels: (f64, f64), dt: f64, bias_var: f64, moving: bool) {
+    /// stop, a stale SIP, the gyro untrusted) ends any spell. A spell this sample ended and the learner took is
+    /// returned.
+    pub fn on_sample(
+        &mut self,
+        t: f64,
+        rate: f64,
+        wheels: (f64, f64),
+        dt: f64,
+        bias_var: f64,
+        moving: bool,
+    ) -> Option<TurnSpellObservation> {
         if !self.cfg.learn {
-            return;
+            return None;
         }
         let turning = moving && rate.abs() >= self.cfg.min_turn_rate_deg_s.to_radians();
         let same_turn = self
             .spell
             .is_some_and(|s| turning && s.sign == rate.signum() && t - s.start < self.cfg.max_spell_s);
-        if !same_turn {
-            self.end_spell(t, bias_var);
-        }
+        let ended = if same_turn { None } else { self.end_spell(t, bias_var) };
         if turning {
             let spell = self.spell.get_or_insert(TurnSpell {
                 start: t,
@@ -118,12 +144,13 @@ impl EffectiveAxleEstimator {
             spell.left += v_left * dt;
             spell.right += v_right * dt;
         }
+        ended
     }
 
-    fn end_spell(&mut self, t: f64, bias_var: f64) {
-        let Some(spell) = self.spell.take() else { return };
+    fn end_spell(&mut self, t: f64, bias_var: f64) -> Option<TurnSpellObservation> {
+        let spell = self.spell.take()?;
         if spell.turn.abs() < self.cfg.min_spell_turn_deg.to_radians() {
-            return;
+            return None;
         }
         if spell.wheels * spell.turn <= 0.0 {
             self.rejected += 1;
@@ -132,14 +159,14 @@ impl EffectiveAxleEstimator {
                 wheels_mm = spell.wheels,
                 "turn with the wheels against the gyro; not used for the effective axle"
             );
-            return;
+            return None;
         }
         let z = spell.turn / spell.wheels;
         let held = (t - spell.start).max(0.0);
         let d2 = spell.wheels * spell.wheels;
         let sides = (spell.left * spell.left + spell.right * spell.right) / d2;
-        let r = self.k * self.k * (self.cfg.turn_slip_sigma.powi(2) + self.cfg.side_slip_sigma.powi(2) * sides)
-            + bias_var * held * held / d2;
+        let slip = self.k * self.k * (self.cfg.turn_slip_sigma.powi(2) + self.cfg.side_slip_sigma.powi(2) * sides);
+        let r = slip + bias_var * held * held / d2;
         let innovation = z - self.k;
         if innovation * innovation > self.cfg.gate_sigmas.powi(2) * (self.var + r) {
             self.rejected += 1;
@@ -148,7 +175,7 @@ impl EffectiveAxleEstimator {
                 beta = self.beta_of(self.k),
                 "turn slipping unlike the usual; not used for the effective axle"
             );
-            return;
+            return None;
         }
         let gain = self.var / (self.var + r);
         self.k += gain * innovation;
@@ -160,6 +187,17 @@ impl EffectiveAxleEstimator {
             turns = self.turns,
             "effective axle observed on a turn"
         );
+        Some(TurnSpellObservation {
+            turn: spell.turn,
+            wheels_m: spell.wheels * 1e-3,
+            duration_s: held,
+            slip_var: slip * d2,
+        })
+    }
+
+    /// The learned k, rad per mm of wheel-speed difference integrated, and its variance.
+    pub fn gain(&self) -> (f64, f64) {
+        (self.k, self.var)
     }
 
     fn beta_of(&self, k: f64) -> f64 {
@@ -288,5 +326,35 @@ mod tests {
         let est = learn(1.2, 0.05, cfg.min_turns as usize - 1, 1);
         assert!(est.fallback_gain().is_none());
         assert!(!est.status().in_use);
+    }
+
+    #[test]
+    fn a_spell_taken_is_handed_out_with_what_the_gyro_and_the_wheels_said() {
+        let cfg = EffectiveAxleConfig::default();
+        let mut est = EffectiveAxleEstimator::new(&cfg, ALPHA_L, 1.1 * ALPHA_L);
+        // 3 s at 30 deg/s in place, the wheels saying the turn beta 1.1 gives; the sample that ends it hands it out.
+        let (dt, rate) = (0.01, 30f64.to_radians());
+        let half = 0.5 * rate * 1.1 * ALPHA_L;
+        for i in 0..300 {
+            assert_eq!(est.on_sample(i as f64 * dt, rate, (-half, half), dt, 0.0, true), None);
+        }
+        let spell = est.on_sample(3.0, 0.0, (300.0, 300.0), dt, 0.0, true).unwrap();
+        assert!((spell.turn - rate * 3.0).abs() < 1e-9, "{spell:?}");
+        assert!((spell.wheels_m - 2.0 * half * 3.0 * 1e-3).abs() < 1e-9, "{spell:?}");
+        assert!((spell.duration_s - 3.0).abs() < 1e-9, "{spell:?}");
+        // In place, L = -R = D / 2: the turn's slip and half the sides' share, of the turn the wheels give.
+        let k = 1.0 / (1.1 * ALPHA_L);
+        let wheels_turn = k * 2.0 * half * 3.0;
+        let expected = wheels_turn.powi(2) * (cfg.turn_slip_sigma.powi(2) + 0.5 * cfg.side_slip_sigma.powi(2));
+        assert!(
+            (spell.slip_var - expected).abs() < 1e-9 * expected,
+            "{spell:?} vs {expected}"
+        );
+        // A spell whose wheels turn against the gyro is refused and not handed out.
+        for i in 0..300 {
+            est.on_sample(10.0 + i as f64 * dt, rate, (half, -half), dt, 0.0, true);
+        }
+        assert_eq!(est.on_sample(13.0, 0.0, (0.0, 0.0), dt, 0.0, false), None);
+        assert_eq!(est.status().rejected, 1);
     }
 }

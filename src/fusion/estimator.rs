@@ -21,7 +21,7 @@
 use super::config::{EstimatorConfig, EstimatorMode};
 use super::dead_reckoning::{CovariantPose, Step, StepHeading};
 use super::effective_axle::{EffectiveAxleEstimator, EffectiveAxleStatus};
-use super::fused_global::{FixOutcome, FusedGlobal, FusedStatus};
+use super::fused_global::{AxlePrior, BiasPrior, FixOutcome, FusedGlobal, FusedStatus};
 use super::gps_switch::{DeadReckoningAt, GpsState, GpsStatus, GpsSwitch};
 use super::gyro_bias::{GyroBiasEstimator, GyroBiasStatus};
 use super::kalman::{LinearKalman, PaperModel, V_LEFT, V_RIGHT, YAW_RATE};
@@ -200,7 +200,9 @@ impl Estimator {
                     .map_or(rates.yaw_rate, |k| (rates.v_right - rates.v_left) * k);
                 (rates.v_total(), yaw, StepHeading::Odometry)
             };
-            self.integrate_to(w.t, v, yaw, heading, 0.0);
+            // The fused filter turns by its own axle: the wheels' speed difference, m/s.
+            let wheels = (rates.v_right - rates.v_left) * 1e-3;
+            self.integrate_to(w.t, v, yaw, heading, FusedRates { gyro: 0.0, wheels });
         }
     }
 
@@ -219,8 +221,19 @@ impl Estimator {
             self.correct_at_rest(g.t);
         }
         if let (Some(false), Some(held)) = (still, self.wheels) {
-            self.bias
+            let straight = self
+                .bias
                 .on_moving_sample(g.t, g.rate, held.rates.yaw_rate.to_degrees());
+            if let (Some(straight), Some(fused)) = (straight, &mut self.fused) {
+                // The wheels' yaw rate took the configured axle: its speed difference is that over k.
+                let wheels = straight.wheels_yaw_deg_s.to_radians() * self.odometry.beta_l_mm() * 1e-3;
+                fused.observe_straight(
+                    straight.rate_deg_s.to_radians(),
+                    wheels,
+                    straight.duration_s,
+                    straight.var * (std::f64::consts::PI / 180.0).powi(2),
+                );
+            }
         }
         let previous_gyro = self.last_gyro.replace(g.t);
         self.refresh_heading_source(g.t);
@@ -234,8 +247,9 @@ impl Estimator {
             yaw_rate: 0.0,
         });
         let wheels_fresh = self.wheels.is_some_and(|h| g.t - h.t <= self.cfg.gyro.wheels_timeout_s);
-        // Learning the axle only reads the gyro and the wheels: nothing below depends on it.
-        self.axle.on_sample(
+        // Learning the axle only reads the gyro and the wheels: nothing below depends on it but the fused filter,
+        // which takes every spell the learner takes as a measurement of its own bias and axle.
+        let spell = self.axle.on_sample(
             g.t,
             (g.rate - bias).to_radians(),
             (held.v_left, held.v_right),
@@ -243,6 +257,9 @@ impl Estimator {
             self.bias_var_rad(),
             wheels_fresh && still == Some(false),
         );
+        if let (Some(spell), Some(fused)) = (spell, &mut self.fused) {
+            fused.observe_turn_spell(&spell, bias.to_radians());
+        }
         let z = SVector::<f64, 3>::new(held.v_left, held.v_right, (g.rate - bias).to_radians());
         let p0 = SMatrix::from_diagonal(&SVector::from(self.cfg.kalman.p0));
         let filter = self.filter.get_or_insert_with(|| {
@@ -273,7 +290,11 @@ impl Estimator {
             };
             (v, x[YAW_RATE], StepHeading::Gyro)
         };
-        self.integrate_to(g.t, v, yaw, heading, (g.rate - bias).to_radians());
+        let rates = FusedRates {
+            gyro: (g.rate - bias).to_radians(),
+            wheels: 0.0,
+        };
+        self.integrate_to(g.t, v, yaw, heading, rates);
     }
 
     /// Variance of the gyro bias, (rad/s)^2.
@@ -372,16 +393,25 @@ impl Estimator {
             let (global, _) = self.gps.dead_reckoned();
             if self.gps.state() == GpsState::Good && self.gps.status().heading_aligned {
                 // The bias the gyro steps will have used: the filter's own starts there, as uncertain.
-                let bias = self.bias.bias().map_or(0.0, f64::to_radians);
-                let walk = (self.cfg.gyro.bias_walk_deg_s_per_sqrt_s.to_radians()).powi(2);
+                let bias = BiasPrior {
+                    bias: self.bias.bias().map_or(0.0, f64::to_radians),
+                    var: self.bias_var_rad(),
+                    walk_var: (self.cfg.gyro.bias_walk_deg_s_per_sqrt_s.to_radians()).powi(2),
+                };
+                // The axle as the learner knows it now (the configured one before any turn): rad/mm to rad/m.
+                let (k, var) = self.axle.gain();
+                let axle = AxlePrior {
+                    k: k * 1e3,
+                    var: var * 1e6,
+                    alpha_l_m: self.odometry.alpha_l_mm() * 1e-3,
+                };
                 self.fused = Some(FusedGlobal::new(
                     &self.cfg.gps,
                     &self.cfg.pose_noise,
                     global,
                     f.sigma,
                     bias,
-                    self.bias_var_rad(),
-                    walk,
+                    axle,
                 ));
                 tracing::info!(t = f.t, "fused global filter started on an anchored, aligned fix");
             }
@@ -447,9 +477,9 @@ impl Estimator {
         }
     }
 
-    /// One step to `t` at `v_mm_s` and `yaw_rate` (the paper's filter's, or the wheels'); `gyro_rate` is the raw
-    /// gyro rate less the bias, rad/s, on gyro steps (what the fused filter integrates).
-    fn integrate_to(&mut self, t: Seconds, v_mm_s: f64, yaw_rate: f64, heading: StepHeading, gyro_rate: f64) {
+    /// One step to `t` at `v_mm_s` and `yaw_rate` (the paper's filter's, or the wheels'); `fused` what the fused
+    /// filter integrates instead of the yaw rate.
+    fn integrate_to(&mut self, t: Seconds, v_mm_s: f64, yaw_rate: f64, heading: StepHeading, fused: FusedRates) {
         self.v_total = v_mm_s;
         self.yaw_rate = yaw_rate;
         let Some(t0) = self.t_pose else {
@@ -480,8 +510,8 @@ impl Estimator {
             (StepHeading::Gyro, Some(b)) => b.to_radians(),
             _ => 0.0,
         };
-        if let Some(fused) = &mut self.fused {
-            fused.predict(&step, gyro_rate * dt, bias, &self.cfg.pose_noise);
+        if let Some(filter) = &mut self.fused {
+            filter.predict(&step, fused.gyro * dt, bias, fused.wheels * dt, &self.cfg.pose_noise);
         }
         if self.cfg.gyro.rest_correction {
             self.rest_correction.on_step(
@@ -572,6 +602,14 @@ impl Estimator {
     pub fn local_pose(&self) -> Pose2 {
         self.local.pose
     }
+}
+
+/// What the fused filter turns by on a step: the raw gyro rate less the bias the step used (rad/s, gyro steps), or the
+/// wheels' calibrated speed difference (m/s, odometry steps), which it turns by its own axle.
+#[derive(Clone, Copy, Debug)]
+struct FusedRates {
+    gyro: f64,
+    wheels: f64,
 }
 
 fn finite(m: &Measurement) -> bool {

@@ -2,15 +2,23 @@
 //! the gyro's bias and the receiver's slowly wandering error, predicted by the same dead-reckoning steps as the local
 //! pose and corrected by the GPS fixes as measurements of its position.
 //!
-//! State [x m, y m, theta rad, b rad/s, ex m, ey m, slip]: slip is the share of the wheels' distance both sides
+//! State [x m, y m, theta rad, b rad/s, ex m, ey m, slip, k rad/m]: k is the inverse of the effective axle (the
+//! yaw rate per m/s of the wheels' calibrated speed difference, equation 6's 1 / (alpha beta l)); slip is the share of the wheels' distance both sides
 //! lose or gain on the ground (the true distance is the calibrated one times 1 + slip), a first-order Gauss-Markov
 //! process (`pose_noise.slip_sigma`, `pose_noise.slip_correlation_s`, as for the local pose's covariance): slip on a surface holds for metres, so the
 //! along-track error of a stretch grows with its length, not with its root, until the slip decorrelates. A gyro step turned the local heading by `turn`, the gyro's rate
 //! minus the bias the step used (`bias_used`) integrated over dt; here the turn is taken with the filter's own bias
 //! instead, `turn + (bias_used - b) dt`, so the position's error through the heading is correlated with b and every
 //! fix that pulls the position also learns the bias (while the robot moves: at rest the position says nothing of the
-//! heading). Steps on the wheels' heading do not involve b. A rest's measurement of the bias is a direct observation
-//! of b.
+//! heading). A rest's measurement of the bias is a direct observation of b.
+//!
+//! The gyro against the wheels: over a stretch of T seconds the gyro's raw turn is b T plus the true turn, and the
+//! wheels' is k D (D their speed difference integrated), up to their slip, so the raw turn measures b T + k D. On a
+//! straight D is near 0 and the stretch observes b (weakly: the wheels' differential slip); on a turn D is large
+//! and it observes k, with the correlation to b the bias's share of the turn puts there (the learner of
+//! `fusion::effective_axle` decides what a turning spell is and which it refuses as slipping unlike the usual).
+//! Steps on the wheels' heading (the gyro lost) turn by k times the wheels' difference, so the heading's error, and
+//! through it the position's, is correlated with k, and the fixes that follow pull k as well.
 //!
 //! The receiver's error is not white: satellite geometry, the ionosphere and multipath make it wander over tens of
 //! seconds (`gps.fuse_error_correlation_s`), with a small white part on top (`gps.fuse_white_sigma_m`). Fusing 10 fixes
@@ -35,11 +43,12 @@
 
 use super::config::{GpsSwitchConfig, PoseNoiseConfig};
 use super::dead_reckoning::{turn_variance, CovariantPose, Step, StepHeading};
+use super::effective_axle::TurnSpellObservation;
 use super::odometry::{kinematic_step, Pose2};
 use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
 use serde::Serialize;
 
-const N: usize = 7;
+const N: usize = 8;
 type StateVector = SVector<f64, N>;
 type StateMatrix = SMatrix<f64, N, N>;
 
@@ -63,6 +72,33 @@ pub struct FusedStatus {
     pub bias_sigma_deg_s: f64,
     /// 1-sigma of the fused heading, degrees
     pub heading_sigma_deg: f64,
+    /// the filter's effective axle as the paper's beta (on encoder speeds, what `[estimator.odometry] beta`
+    /// means), and its 1-sigma
+    pub beta: f64,
+    pub beta_sigma: f64,
+    /// gyro-against-wheels stretches that observed b and k: turning spells and straights
+    pub turns_observed: u64,
+    pub straights_observed: u64,
+}
+
+/// The gyro bias the fused filter starts from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BiasPrior {
+    /// rad/s, and its variance, (rad/s)^2
+    pub bias: f64,
+    pub var: f64,
+    /// its random walk, (rad/s)^2 per second
+    pub walk_var: f64,
+}
+
+/// The effective axle the fused filter starts from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AxlePrior {
+    /// k = 1 / (alpha beta l), rad per metre of the wheels' speed difference integrated, and its variance
+    pub k: f64,
+    pub var: f64,
+    /// alpha l, metres (beta = 1 / (k alpha l)), for STATUS
+    pub alpha_l_m: f64,
 }
 
 /// What one fix did.
@@ -86,6 +122,8 @@ pub struct FusedGlobal {
     p: StateMatrix,
     /// bias random walk, (rad/s)^2 per second
     walk_var: f64,
+    /// alpha l, metres
+    alpha_l_m: f64,
     /// the receiver's error's variance per axis, m^2: the last fix's sigma²
     error_var: f64,
     /// the part of the wander's variance per axis, m^2, that fixes the filter could not use (degraded, reporting a
@@ -109,28 +147,39 @@ const BIAS: usize = 3;
 const EX: usize = 4;
 const EY: usize = 5;
 const SLIP: usize = 6;
+const AXLE: usize = 7;
 
 impl FusedGlobal {
-    /// Starts at `pose` (datum frame, with its covariance), anchored on a fix of 1-sigma `fix_sigma`, and the bias
-    /// `bias` (rad/s) of variance `bias_var`.
+    /// Starts at `pose` (datum frame, with its covariance), anchored on a fix of 1-sigma `fix_sigma`, with the
+    /// bias and the effective axle their learners know now.
     pub fn new(
         cfg: &GpsSwitchConfig,
         noise: &PoseNoiseConfig,
         pose: &CovariantPose,
         fix_sigma: f64,
-        bias: f64,
-        bias_var: f64,
-        walk_var: f64,
+        bias: BiasPrior,
+        axle: AxlePrior,
     ) -> Self {
         let mut p = StateMatrix::zeros();
         p.fixed_view_mut::<3, 3>(0, 0).copy_from(&pose.cov);
-        p[(BIAS, BIAS)] = bias_var;
+        p[(BIAS, BIAS)] = bias.var;
         p[(SLIP, SLIP)] = noise.slip_sigma.powi(2);
+        p[(AXLE, AXLE)] = axle.var;
         let mut f = FusedGlobal {
             cfg: cfg.clone(),
-            x: StateVector::from([pose.pose.x, pose.pose.y, pose.pose.theta, bias, 0.0, 0.0, 0.0]),
+            x: StateVector::from([
+                pose.pose.x,
+                pose.pose.y,
+                pose.pose.theta,
+                bias.bias,
+                0.0,
+                0.0,
+                0.0,
+                axle.k,
+            ]),
             p,
-            walk_var,
+            walk_var: bias.walk_var,
+            alpha_l_m: axle.alpha_l_m,
             error_var: fix_sigma * fix_sigma,
             excess_var: 0.0,
             last_fix_t: None,
@@ -202,11 +251,21 @@ impl FusedGlobal {
         self.x[BIAS]
     }
 
+    /// The filter's k, rad per metre of the wheels' speed difference, and its variance.
+    pub fn axle(&self) -> (f64, f64) {
+        (self.x[AXLE], self.p[(AXLE, AXLE)])
+    }
+
     pub fn status(&self) -> FusedStatus {
+        let k = self.x[AXLE];
+        let beta = 1.0 / (k * self.alpha_l_m);
         FusedStatus {
             bias_deg_s: self.x[BIAS].to_degrees(),
             bias_sigma_deg_s: self.p[(BIAS, BIAS)].max(0.0).sqrt().to_degrees(),
             heading_sigma_deg: self.p[(THETA, THETA)].max(0.0).sqrt().to_degrees(),
+            beta,
+            // beta = 1 / (k alpha l): d beta / d k = -beta / k
+            beta_sigma: beta * self.p[(AXLE, AXLE)].max(0.0).sqrt() / k.abs(),
             ..self.status
         }
     }
@@ -214,11 +273,16 @@ impl FusedGlobal {
     /// One dead-reckoning step. On a gyro step `gyro_turn` is the raw gyro rate less `bias_used` (rad/s)
     /// integrated over the step, which the filter takes with its own bias instead, `gyro_turn + (bias_used - b)
     /// dt`: not the step's turn, whose yaw rate the paper's filter mixed with the wheels', so that their slip, which
-    /// the bias state does not model, would turn the fused heading too.
-    pub fn predict(&mut self, step: &Step, gyro_turn: f64, bias_used: f64, noise: &PoseNoiseConfig) {
+    /// the bias state does not model, would turn the fused heading too. On the wheels' heading (the gyro lost)
+    /// the turn is the filter's own k times `wheels_m`, the wheels' calibrated speed difference integrated over the
+    /// step (metres), not the step's turn, which took the local pose's axle.
+    pub fn predict(&mut self, step: &Step, gyro_turn: f64, bias_used: f64, wheels_m: f64, noise: &PoseNoiseConfig) {
         let gyro = step.heading == StepHeading::Gyro;
+        let odometry = step.heading == StepHeading::Odometry;
         let turn = if gyro {
             gyro_turn + (bias_used - self.x[BIAS]) * step.dt
+        } else if odometry {
+            self.x[AXLE] * wheels_m
         } else {
             step.turn
         };
@@ -233,8 +297,10 @@ impl FusedGlobal {
         let next = kinematic_step(here, d, turn);
         let (s, c) = next.theta.sin_cos();
         let dt = step.dt.max(0.0);
-        // x' = x - d sin(theta'), y' = y + d cos(theta'), theta' = theta + turn(b); d theta' / d b = -dt (gyro).
+        // x' = x - d sin(theta'), y' = y + d cos(theta'), theta' = theta + turn(b, k); d theta' / d b = -dt (gyro),
+        // d theta' / d k = the wheels' difference (odometry).
         let db = if gyro { -dt } else { 0.0 };
+        let dk = if odometry { wheels_m } else { 0.0 };
         let decay = (-dt / self.cfg.fuse_error_correlation_s).exp();
         let slip_decay = (-dt / noise.slip_correlation_s).exp();
         let mut f = StateMatrix::identity();
@@ -243,19 +309,32 @@ impl FusedGlobal {
         f[(X, BIAS)] = -d * c * db;
         f[(Y, BIAS)] = -d * s * db;
         f[(THETA, BIAS)] = db;
+        f[(X, AXLE)] = -d * c * dk;
+        f[(Y, AXLE)] = -d * s * dk;
+        f[(THETA, AXLE)] = dk;
         f[(EX, EX)] = decay;
         f[(EY, EY)] = decay;
         f[(X, SLIP)] = -measured * s;
         f[(Y, SLIP)] = measured * c;
         f[(SLIP, SLIP)] = slip_decay;
         // Noise in (distance, turn): the bias's part of the turn's error is in the state, so none held over time;
-        // on the gyro what is left is its angle random walk and its scale factor's uncertainty.
+        // on the gyro what is left is its angle random walk and its scale factor's uncertainty. On the wheels the
+        // axle's part is in the state too; the odometry heading noise stands for the slip of each turn and
+        // straight, which k does not explain.
         let var_distance = noise.distance_sigma_per_sqrt_m.powi(2) * d.abs();
         let var_turn = if gyro {
             self.cfg.fuse_gyro_heading_sigma_per_sqrt_s.powi(2) * dt
                 + self.cfg.fuse_gyro_scale_sigma_per_sqrt_rad.powi(2) * turn.abs()
         } else {
-            turn_variance(&Step { bias_var: 0.0, ..*step }, noise, 0.0)
+            turn_variance(
+                &Step {
+                    bias_var: 0.0,
+                    turn,
+                    ..*step
+                },
+                noise,
+                0.0,
+            )
         };
         let mut q = StateMatrix::zeros();
         let g = [(-s, -d * c), (c, -d * s), (0.0, 1.0)];
@@ -280,7 +359,51 @@ impl FusedGlobal {
             decay * self.x[EX],
             decay * self.x[EY],
             slip_decay * self.x[SLIP],
+            self.x[AXLE],
         ]);
+    }
+
+    /// The gyro against the wheels over a stretch of `duration_s`: the gyro's raw turn `raw_turn` (rad, the bias not
+    /// taken off) measures b T + k D, D = `wheels_m` (the wheels' calibrated speed difference integrated, metres),
+    /// with variance `var` (rad^2) from the wheels' slip. A turning spell observes k with it, a straight b.
+    pub fn observe_gyro_against_wheels(&mut self, raw_turn: f64, duration_s: f64, wheels_m: f64, var: f64) {
+        let mut h = StateVector::zeros();
+        h[BIAS] = duration_s;
+        h[AXLE] = wheels_m;
+        let ph: StateVector = self.p * h;
+        let s = h.dot(&ph) + var;
+        if !(s > 0.0 && s.is_finite()) {
+            return;
+        }
+        let k: StateVector = ph / s;
+        let innovation = raw_turn - self.x[BIAS] * duration_s - self.x[AXLE] * wheels_m;
+        self.x += k * innovation;
+        let i_kh = StateMatrix::identity() - k * h.transpose();
+        let p = i_kh * self.p * i_kh.transpose() + k * k.transpose() * var;
+        self.p = (p + p.transpose()) * 0.5;
+    }
+
+    /// A turning spell the effective axle's learner took, `bias_used` (rad/s) the bias its turn was corrected by.
+    pub fn observe_turn_spell(&mut self, spell: &TurnSpellObservation, bias_used: f64) {
+        self.observe_gyro_against_wheels(
+            spell.turn + bias_used * spell.duration_s,
+            spell.duration_s,
+            spell.wheels_m,
+            spell.slip_var,
+        );
+        self.status.turns_observed += 1;
+    }
+
+    /// A straight that observed the bias: mean raw rate `rate` (rad/s), mean wheels' speed difference `wheels`
+    /// (m/s), variance `var` of the wheels' mean yaw rate ((rad/s)^2), over `duration_s`.
+    pub fn observe_straight(&mut self, rate: f64, wheels: f64, duration_s: f64, var: f64) {
+        self.observe_gyro_against_wheels(
+            rate * duration_s,
+            duration_s,
+            wheels * duration_s,
+            var * duration_s * duration_s,
+        );
+        self.status.straights_observed += 1;
     }
 
     /// A rest measured the bias: `bias` rad/s of variance `var`.
@@ -442,6 +565,16 @@ impl FusedGlobal {
 mod tests {
     use super::*;
 
+    /// alpha l 0.636 m, beta 1.12 (k 1 / 0.712 rad/m), 5 % 1-sigma.
+    fn test_axle() -> AxlePrior {
+        let k = 1.0 / (1.12 * 0.636);
+        AxlePrior {
+            k,
+            var: (0.05 * k).powi(2),
+            alpha_l_m: 0.636,
+        }
+    }
+
     fn start(cfg: &GpsSwitchConfig, bias: f64, bias_sigma: f64) -> FusedGlobal {
         start_walking(cfg, bias, bias_sigma, 1e-12)
     }
@@ -461,7 +594,12 @@ mod tests {
             cov: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(0.64, 0.64, 1e-4)),
             ..CovariantPose::default()
         };
-        FusedGlobal::new(cfg, noise, &pose, 0.8, bias, bias_sigma * bias_sigma, walk_var)
+        let bias = BiasPrior {
+            bias,
+            var: bias_sigma * bias_sigma,
+            walk_var,
+        };
+        FusedGlobal::new(cfg, noise, &pose, 0.8, bias, test_axle())
     }
 
     /// A 100 Hz gyro step at 0.5 m/s, with the turn the gyro gave minus `bias_used`.
@@ -481,7 +619,7 @@ mod tests {
         let noise = PoseNoiseConfig::default();
         let mut f = start(&cfg, 0.0, 1e-3);
         for k in 0..400 {
-            f.predict(&step(0.0), 0.0, 0.0, &noise);
+            f.predict(&step(0.0), 0.0, 0.0, 0.0, &noise);
             if k % 40 == 39 {
                 let y = f.pose().pose.y;
                 assert_eq!(
@@ -564,7 +702,7 @@ mod tests {
         let mut stand = |f: &mut FusedGlobal, seconds: f64, fix: &mut dyn FnMut(&mut FusedGlobal, f64)| {
             for _ in 0..(seconds * 10.0).round() as usize {
                 for _ in 0..10 {
-                    f.predict(&standing, 0.0, 0.0, &noise);
+                    f.predict(&standing, 0.0, 0.0, 0.0, &noise);
                 }
                 t += 0.1;
                 fix(f, t);
@@ -631,7 +769,7 @@ mod tests {
             let mut outcomes = Vec::new();
             // Fixes at 2.5 Hz, as the receiver gives them.
             for k in 0..40 {
-                f.predict(&step(0.0), 0.0, 0.0, &noise);
+                f.predict(&step(0.0), 0.0, 0.0, 0.0, &noise);
                 let y = f.pose().pose.y;
                 outcomes.push(f.on_fix(0.4 * k as f64, Vector2::new(offset, y), 0.8, Vector2::zeros()));
             }
@@ -663,7 +801,7 @@ mod tests {
         let mut f = start(&cfg, 0.0, 1e-3);
         // 60 s straight without fixes, then a fix where the truth is (y = 30 m).
         for _ in 0..6000 {
-            f.predict(&step(0.0), 0.0, 0.0, &noise);
+            f.predict(&step(0.0), 0.0, 0.0, 0.0, &noise);
         }
         let sigma_before = f.pose().cov[(0, 0)].sqrt();
         assert!(sigma_before > 0.8, "{sigma_before}");
@@ -693,7 +831,7 @@ mod tests {
         // 100 s straight: the paper's filter's yaw rate carries 0.02 rad/s of the wheels' slip on every step, the
         // gyro's none; then a 90 degree turn at 0.3 rad/s.
         for _ in 0..10_000 {
-            f.predict(&step(0.02 * 0.01), 0.0, 0.0, &noise);
+            f.predict(&step(0.02 * 0.01), 0.0, 0.0, 0.0, &noise);
         }
         assert!(f.pose().pose.theta.abs() < 1e-12, "{:?}", f.pose().pose);
         let straight_var = f.pose().cov[(2, 2)] - theta0_var;
@@ -701,7 +839,7 @@ mod tests {
         let quarter = std::f64::consts::FRAC_PI_2;
         let steps = (quarter / 0.003).round() as usize;
         for _ in 0..steps {
-            f.predict(&step(0.0), 0.003, 0.0, &noise);
+            f.predict(&step(0.0), 0.003, 0.0, 0.0, &noise);
         }
         let turned = 0.003 * steps as f64;
         assert!((f.pose().pose.theta - turned).abs() < 1e-9, "{:?}", f.pose().pose);
@@ -728,7 +866,7 @@ mod tests {
             let mut f = start_noisy(&cfg, noise, 0.0, 0.0, 0.0);
             let along0 = f.pose().cov[(1, 1)];
             for _ in 0..6000 {
-                f.predict(&step(0.0), 0.0, 0.0, noise);
+                f.predict(&step(0.0), 0.0, 0.0, 0.0, noise);
             }
             (f.pose().cov[(1, 1)] - along0, f.pose().cov[(0, 0)])
         };
@@ -759,7 +897,7 @@ mod tests {
         // sequence of offsets below 0.5 m).
         for k in 0..30_000 {
             truth = kinematic_step(truth, 0.005, 0.0);
-            f.predict(&step(true_bias * 0.01), true_bias * 0.01, 0.0, &noise);
+            f.predict(&step(true_bias * 0.01), true_bias * 0.01, 0.0, 0.0, &noise);
             if k % 100 == 99 {
                 let e = 0.1 * ((k / 100) as f64 * 1.7).sin();
                 let fix = Vector2::new(truth.x + e, truth.y - 0.5 * e);
@@ -776,5 +914,210 @@ mod tests {
             "{}",
             f.status().bias_deg_s
         );
+    }
+
+    /// Starts with the effective axle at `beta` (the paper's definition, alpha l 0.636 m) of relative 1-sigma
+    /// `relative_sigma`, the bias at 0 of 1-sigma `bias_sigma` (rad/s).
+    fn start_with_axle(beta: f64, relative_sigma: f64, bias_sigma: f64) -> FusedGlobal {
+        let cfg = GpsSwitchConfig::default();
+        let pose = CovariantPose {
+            cov: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(0.64, 0.64, 1e-4)),
+            ..CovariantPose::default()
+        };
+        let k = 1.0 / (beta * 0.636);
+        let bias = BiasPrior {
+            bias: 0.0,
+            var: bias_sigma * bias_sigma,
+            walk_var: 1e-12,
+        };
+        let axle = AxlePrior {
+            k,
+            var: (relative_sigma * k).powi(2),
+            alpha_l_m: 0.636,
+        };
+        FusedGlobal::new(&cfg, &PoseNoiseConfig::default(), &pose, 0.8, bias, axle)
+    }
+
+    /// A 10 Hz step on the wheels' heading: `wheels_m` of speed difference over it, `distance` along the track;
+    /// `local_turn` is what the local pose turned by (its own axle), which the fused filter does not take.
+    fn wheels_step(distance: f64, local_turn: f64) -> Step {
+        Step {
+            distance,
+            turn: local_turn,
+            dt: 0.1,
+            heading: StepHeading::Odometry,
+            bias_var: 0.0,
+        }
+    }
+
+    /// A 10 Hz gyro step of `distance`, the gyro's turn over it `turn`.
+    fn slow_step(distance: f64, turn: f64) -> Step {
+        Step {
+            distance,
+            turn,
+            dt: 0.1,
+            heading: StepHeading::Gyro,
+            bias_var: 0.0,
+        }
+    }
+
+    /// Ten 90 degree turns in place at 30 deg/s, alternately left and right, each its own slip (a fixed sequence
+    /// within 5 %), with a straight of 10 s between them whose wheels' differential slip is up to 1 deg/s; the gyro
+    /// reads `true_bias` (rad/s) more than the truth and the bias it was corrected by is 0. The world's beta is
+    /// `true_beta`.
+    fn turn_and_go(f: &mut FusedGlobal, true_beta: f64, true_bias: f64) {
+        let noise = PoseNoiseConfig::default();
+        let k_true = 1.0 / (true_beta * 0.636);
+        let rate = 30f64.to_radians();
+        for i in 0..10 {
+            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+            let steps = 30;
+            let mut spell_turn = 0.0;
+            for _ in 0..steps {
+                let raw = (sign * rate + true_bias) * 0.1;
+                spell_turn += raw;
+                f.predict(&slow_step(0.0, raw), raw, 0.0, 0.0, &noise);
+            }
+            let slip = 0.05 * (1.7 * i as f64).sin();
+            let true_turn = sign * rate * 0.1 * steps as f64;
+            let wheels_m = true_turn / k_true * (1.0 + slip);
+            let spell = TurnSpellObservation {
+                turn: spell_turn,
+                wheels_m,
+                duration_s: 3.0,
+                slip_var: (0.05 * true_turn).powi(2),
+            };
+            f.observe_turn_spell(&spell, 0.0);
+            for _ in 0..100 {
+                f.predict(&slow_step(0.05, true_bias * 0.1), true_bias * 0.1, 0.0, 0.0, &noise);
+            }
+            let wheels_yaw = 1f64.to_radians() * (2.3 * i as f64).cos();
+            f.observe_straight(true_bias, wheels_yaw / k_true, 10.0, 1.2f64.to_radians().powi(2));
+        }
+    }
+
+    #[test]
+    fn the_axle_is_learned_from_turns_against_the_gyro_from_a_wrong_start() {
+        // The configured beta 1.12, 7 % short of the world's 1.2; the gyro's bias 0.3 deg/s unknown to the filter.
+        let mut f = start_with_axle(1.12, 0.2, 0.5f64.to_radians());
+        let before = f.status();
+        turn_and_go(&mut f, 1.2, 0.3f64.to_radians());
+        let s = f.status();
+        assert_eq!((s.turns_observed, s.straights_observed), (10, 10));
+        assert!((s.beta - 1.2).abs() < 0.02, "{s:?}");
+        assert!((s.beta - 1.2).abs() < 3.0 * s.beta_sigma, "{s:?}");
+        // Ten spells of 5 % slip: about 5 % / sqrt(10) of beta.
+        assert!(s.beta_sigma > 0.01 && s.beta_sigma < 0.03, "{s:?}");
+        assert!(before.beta_sigma > 0.2, "{before:?}");
+        // The bias: the straights and the turns' sum say it was 0.3 deg/s, only roughly (the wheels' slip).
+        assert!(s.bias_sigma_deg_s < 0.45, "{s:?}");
+        assert!((s.bias_deg_s - 0.3).abs() < 3.0 * s.bias_sigma_deg_s, "{s:?}");
+    }
+
+    #[test]
+    fn the_axle_stays_put_on_straights() {
+        let mut f = start_with_axle(1.12, 0.2, 0.5f64.to_radians());
+        turn_and_go(&mut f, 1.2, 0.3f64.to_radians());
+        let learned = f.status();
+        let noise = PoseNoiseConfig::default();
+        let k_true = 1.0 / (1.2 * 0.636);
+        // 300 s of straights, each 10 s its own differential slip up to 1 deg/s, and a rest's bias measurement.
+        for i in 0..30 {
+            let raw = 0.3f64.to_radians() * 0.1;
+            for _ in 0..100 {
+                f.predict(&slow_step(0.05, raw), raw, 0.0, 0.0, &noise);
+            }
+            let wheels_yaw = 1f64.to_radians() * (0.9 * i as f64).sin();
+            f.observe_straight(
+                0.3f64.to_radians(),
+                wheels_yaw / k_true,
+                10.0,
+                1.2f64.to_radians().powi(2),
+            );
+        }
+        f.observe_bias(0.3f64.to_radians(), 0.003f64.to_radians().powi(2));
+        let s = f.status();
+        assert_eq!(s.straights_observed, learned.straights_observed + 30);
+        assert!((s.bias_deg_s - 0.3).abs() < 0.01, "{s:?}");
+        // The straights do not observe beta (the wheels' difference is near 0 there): what moved the bias (by a
+        // third of its sigma here) moves beta only through the correlation the turns left between them, by a small
+        // part of beta's sigma, and beta's variance freezes (no walk: it is the chassis on its floor).
+        assert!(
+            (s.beta - learned.beta).abs() < 0.25 * learned.beta_sigma,
+            "{s:?} vs {learned:?}"
+        );
+        assert!(
+            (s.beta_sigma - learned.beta_sigma).abs() < 0.02 * learned.beta_sigma,
+            "{s:?} vs {learned:?}"
+        );
+    }
+
+    #[test]
+    fn with_the_gyro_lost_the_heading_turns_by_the_filters_axle_with_its_variance() {
+        // The filter has learned beta 1.2 (to 2 %); the local pose still turns by the configured 1.12.
+        let turn = |sigma: f64| {
+            let mut f = start_with_axle(1.2, sigma, 1e-3);
+            let noise = PoseNoiseConfig::default();
+            let k_learned = 1.0 / (1.2 * 0.636);
+            let k_configured = 1.0 / (1.12 * 0.636);
+            // A quarter turn in place on the wheels, 3 s of 10 Hz SIPs: the learned axle says pi / 2.
+            let wheels_m = std::f64::consts::FRAC_PI_2 / k_learned / 30.0;
+            for _ in 0..30 {
+                f.predict(&wheels_step(0.0, k_configured * wheels_m), 0.0, 0.0, wheels_m, &noise);
+            }
+            (f, 30.0 * wheels_m)
+        };
+        let (f, wheels_m) = turn(0.02);
+        let theta = f.pose().pose.theta;
+        assert!((theta - std::f64::consts::FRAC_PI_2).abs() < 1e-12, "{theta}");
+        // The axle's variance is in the heading's: (sum of D)^2 var(k) beside the turn's own noise.
+        let (_, k_var) = f.axle();
+        let (certain, _) = turn(0.0);
+        let from_axle = f.pose().cov[(2, 2)] - certain.pose().cov[(2, 2)];
+        let expected = wheels_m * wheels_m * k_var;
+        assert!(
+            (from_axle - expected).abs() < 1e-9 * expected,
+            "{from_axle} vs {expected}"
+        );
+        // 2 % of a quarter turn: 1.8 degrees.
+        assert!(
+            (expected.sqrt().to_degrees() - 1.8).abs() < 0.01,
+            "{}",
+            expected.sqrt().to_degrees()
+        );
+    }
+
+    #[test]
+    fn with_the_gyro_lost_fixes_after_turns_on_the_wheels_correct_the_axle() {
+        // The filter's beta 1.12 with 10 %, the world's 1.2; a square driven on the wheels alone (8 m legs at
+        // 0.5 m/s, quarter turns in place to the left), a fix at the truth every second.
+        let mut f = start_with_axle(1.12, 0.1, 1e-3);
+        let noise = PoseNoiseConfig::default();
+        let k_true = 1.0 / (1.2 * 0.636);
+        let mut truth = Pose2::default();
+        let mut t = 0.0;
+        let fix = |f: &mut FusedGlobal, truth: &Pose2, t: f64| {
+            f.on_fix(t, Vector2::new(truth.x, truth.y), 0.8, Vector2::zeros());
+        };
+        for _ in 0..8 {
+            for k in 0..160 {
+                truth = kinematic_step(truth, 0.05, 0.0);
+                f.predict(&wheels_step(0.05, 0.0), 0.0, 0.0, 0.0, &noise);
+                t += 0.1;
+                if k % 10 == 9 {
+                    fix(&mut f, &truth, t);
+                }
+            }
+            let wheels_m = std::f64::consts::FRAC_PI_2 / k_true / 30.0;
+            for _ in 0..30 {
+                truth = kinematic_step(truth, 0.0, k_true * wheels_m);
+                f.predict(&wheels_step(0.0, 0.0), 0.0, 0.0, wheels_m, &noise);
+                t += 0.1;
+            }
+        }
+        let s = f.status();
+        assert!((s.beta - 1.2).abs() < 0.04, "{s:?}");
+        assert!(s.beta_sigma < 0.06, "{s:?}");
+        assert!((s.beta - 1.2).abs() < 3.0 * s.beta_sigma, "{s:?}");
     }
 }

@@ -81,6 +81,21 @@ struct StraightWindow {
     start: f64,
     n: u64,
     sum: f64,
+    /// the wheels' yaw rate summed, deg/s
+    wheels_sum: f64,
+}
+
+/// A straight stretch that observed the bias: what the gyro and the wheels said over it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StraightObservation {
+    /// the raw gyro rate averaged over the stretch, deg/s
+    pub rate_deg_s: f64,
+    /// the wheels' yaw rate (through the configured beta) averaged over the stretch, deg/s
+    pub wheels_yaw_deg_s: f64,
+    /// the stretch's duration, seconds
+    pub duration_s: f64,
+    /// the variance of the wheels' averaged yaw rate from their slip, (deg/s)^2 (`straight_yaw_sigma_deg_s`^2)
+    pub var: f64,
 }
 
 /// The bias estimator. Feed it every raw gyro sample with whether the robot stands still right now, and, while it
@@ -150,22 +165,27 @@ impl GyroBiasEstimator {
 
     /// One raw sample (deg/s) at time t while the wheels move, with the wheels' yaw rate (deg/s, calibrated, from
     /// a fresh SIP). Call after [`GyroBiasEstimator::on_sample`] for the same sample. A straight stretch of
-    /// `straight_window_s` observes the bias by its mean of gyro minus wheels.
-    pub fn on_moving_sample(&mut self, t: f64, rate_deg_s: f64, wheels_yaw_deg_s: f64) {
+    /// `straight_window_s` observes the bias by its mean of gyro minus wheels; the stretch is returned when it does.
+    pub fn on_moving_sample(&mut self, t: f64, rate_deg_s: f64, wheels_yaw_deg_s: f64) -> Option<StraightObservation> {
         let limit = self.cfg.straight_max_rate_deg_s;
         if wheels_yaw_deg_s.abs() > limit || (rate_deg_s - self.mean).abs() > limit {
             self.straight = None;
-            return;
+            return None;
         }
         let window = self.straight.get_or_insert(StraightWindow {
             start: t,
             n: 0,
             sum: 0.0,
+            wheels_sum: 0.0,
         });
         window.n += 1;
         window.sum += rate_deg_s - wheels_yaw_deg_s;
+        window.wheels_sum += wheels_yaw_deg_s;
         if t - window.start >= self.cfg.straight_window_s {
-            let z = window.sum / window.n as f64;
+            let n = window.n as f64;
+            let z = window.sum / n;
+            let wheels = window.wheels_sum / n;
+            let duration_s = t - window.start;
             self.straight = None;
             observe(
                 &mut self.mean,
@@ -175,7 +195,14 @@ impl GyroBiasEstimator {
             );
             self.straight_updates += 1;
             tracing::debug!(observed = z, bias_deg_s = self.mean, "gyro bias observed on a straight");
+            return Some(StraightObservation {
+                rate_deg_s: z + wheels,
+                wheels_yaw_deg_s: wheels,
+                duration_s,
+                var: self.cfg.straight_yaw_sigma_deg_s.powi(2),
+            });
         }
+        None
     }
 
     pub fn status(&self) -> GyroBiasStatus {
