@@ -620,3 +620,167 @@ fn finite(m: &Measurement) -> bool {
         Measurement::Gps(f) => f.t.is_finite(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geodesy::{Geodetic, LocalFrame};
+    use crate::measurement::GyroSource;
+
+    /// A robot whose true beta is `TRUE_BETA` (alpha 1, l 0.6 m), driven by segments of a speed (m/s) and a yaw rate
+    /// ramping between two values (rad/s): its wheels at 10 Hz reporting what the encoders counted over the period
+    /// (no slip), its gyro at 100 Hz reading 0.3 deg/s above the truth while `gyro` says, GPS fixes at the truth at
+    /// 2 Hz while `gps` says.
+    struct Drive {
+        frame: LocalFrame,
+        truth: Pose2,
+        k: u64,
+        /// distance and turn since the last SIP
+        counted: (f64, f64),
+        out: Vec<Measurement>,
+    }
+
+    const TRUE_BETA: f64 = 200.0 / 180.0;
+
+    impl Drive {
+        fn new(datum: crate::geodesy::Datum) -> Self {
+            Drive {
+                frame: LocalFrame::new(datum),
+                truth: Pose2::default(),
+                k: 0,
+                counted: (0.0, 0.0),
+                out: Vec::new(),
+            }
+        }
+
+        fn segment(&mut self, seconds: f64, speed: f64, yaw: (f64, f64), gyro: bool, gps: bool) {
+            let n = (seconds * 100.0).round() as usize;
+            for i in 0..n {
+                self.k += 1;
+                let t = self.k as f64 * 0.01;
+                let yaw_rate = yaw.0 + (yaw.1 - yaw.0) * (i as f64 + 0.5) / n as f64;
+                self.truth = kinematic_step(self.truth, speed * 0.01, yaw_rate * 0.01);
+                self.counted.0 += speed * 0.01;
+                self.counted.1 += yaw_rate * 0.01;
+                if gyro {
+                    self.out.push(Measurement::Gyro(GyroRate {
+                        t,
+                        rate: yaw_rate.to_degrees() + 0.3,
+                        saturated: false,
+                        source: GyroSource::Adc,
+                    }));
+                }
+                if self.k.is_multiple_of(10) {
+                    let (distance, turn) = std::mem::take(&mut self.counted);
+                    let half = 0.5 * turn / 0.1 * TRUE_BETA * 600.0;
+                    self.out.push(Measurement::Wheels(WheelSpeeds {
+                        t,
+                        left: distance / 0.1 * 1e3 - half,
+                        right: distance / 0.1 * 1e3 + half,
+                        odometry: None,
+                    }));
+                }
+                if gps && self.k.is_multiple_of(50) {
+                    let p: Geodetic = self.frame.to_geodetic_at_datum_height(self.truth.x, self.truth.y);
+                    self.out.push(Measurement::Gps(GpsFix {
+                        t,
+                        lat: p.lat,
+                        lon: p.lon,
+                        sigma: 0.8,
+                        quality: GpsQuality::Good,
+                        height: Some(p.height),
+                        satellites: Some(8),
+                        speed: None,
+                        track: None,
+                        gps_time: None,
+                        receiver: None,
+                    }));
+                }
+            }
+        }
+
+        /// A quarter turn to the left in place: 0.5 s speeding up to 30 deg/s, 2.5 s at it, 0.5 s slowing down.
+        fn quarter_turn(&mut self, gyro: bool, gps: bool) {
+            let rate = 30f64.to_radians();
+            self.segment(0.5, 0.0, (0.0, rate), gyro, gps);
+            self.segment(2.5, 0.0, (rate, rate), gyro, gps);
+            self.segment(0.5, 0.0, (rate, 0.0), gyro, gps);
+        }
+    }
+
+    /// `mode = "fuse"`, beta configured 10 % short of the world's, the local fallback told not to use the learned
+    /// axle: rests, drives and six quarter turns with the gyro and GPS, then the gyro and GPS lost for three more.
+    /// Returns the estimator and the truth.
+    fn gyro_lost_after_turns(learn: bool) -> (Estimator, Pose2) {
+        let mut cfg = EstimatorConfig {
+            mode: EstimatorMode::Fuse,
+            ..EstimatorConfig::default()
+        };
+        cfg.odometry.alpha_left = 1.0;
+        cfg.odometry.alpha_right = 1.0;
+        cfg.odometry.beta = 1.0;
+        cfg.odometry.axle_length_m = 0.6;
+        cfg.axle.learn = learn;
+        cfg.axle.use_in_fallback = false;
+        let origin = Geodetic {
+            lat: 34.018552,
+            lon: -118.289507,
+            height: 60.0,
+        };
+        cfg.datum = Some(locd_types::Datum {
+            lat: origin.lat,
+            lon: origin.lon,
+            height: origin.height,
+            y_axis_bearing_deg: Some(0.0),
+        });
+        let mut drive = Drive::new(crate::geodesy::Datum {
+            origin,
+            y_axis_bearing_deg: 0.0,
+        });
+        drive.segment(6.0, 0.0, (0.0, 0.0), true, true);
+        drive.segment(10.0, 0.5, (0.0, 0.0), true, true);
+        for _ in 0..6 {
+            drive.quarter_turn(true, true);
+            drive.segment(4.0, 0.5, (0.0, 0.0), true, true);
+        }
+        // Lost on a straight: the first SIP after the gyro's timeout integrates the time since the last gyro sample
+        // at its own rates, which on a turn's ramp would add a turn of its own.
+        drive.segment(2.0, 0.5, (0.0, 0.0), false, false);
+        for _ in 0..3 {
+            drive.quarter_turn(false, false);
+            drive.segment(4.0, 0.5, (0.0, 0.0), false, false);
+        }
+        let mut est = Estimator::new(cfg);
+        for m in &drive.out {
+            est.handle(m);
+        }
+        (est, drive.truth)
+    }
+
+    #[test]
+    fn with_the_gyro_lost_the_fused_heading_turns_by_the_fused_filters_own_axle() {
+        let (est, truth) = gyro_lost_after_turns(true);
+        let s = est.status();
+        assert_eq!(s.heading_source, HeadingSource::Odometry);
+        let fused = s.fused.expect("the fused filter started on GPS");
+        assert_eq!(fused.turns_observed, 6, "{fused:?}");
+        // Within 1 % (a spell counts the held SIP's speeds of the period before, as the scalar learner does).
+        assert!((fused.beta - TRUE_BETA).abs() < 0.012, "{fused:?}");
+        assert!(fused.beta_sigma < 0.03, "{fused:?}");
+        // The local pose's fallback keeps the configured beta (told so): three quarter turns overturned by 11 %.
+        let local_error = (est.local_pose().theta - truth.theta).to_degrees();
+        assert!((local_error - 30.0).abs() < 1.0, "{local_error}");
+        // The fused heading turned by the axle it learned: off by that 1 % of the 270 degrees.
+        let global = est.pose().global.unwrap().pose;
+        let fused_error = (global.theta - truth.theta).to_degrees();
+        let expected = 270.0 * (fused.beta / TRUE_BETA - 1.0);
+        assert!((fused_error + expected).abs() < 0.3, "{fused_error} vs {expected}");
+        assert!(fused_error.abs() < 4.0, "{fused_error}");
+        // Without learning, the fused filter's axle is the configured one, and its heading as far off as the local.
+        let (est, truth) = gyro_lost_after_turns(false);
+        let unlearned = (est.pose().global.unwrap().pose.theta - truth.theta).to_degrees();
+        assert!((unlearned - 30.0).abs() < 1.0, "{unlearned}");
+        let fused = est.status().fused.unwrap();
+        assert_eq!((fused.turns_observed, fused.beta), (0, 1.0));
+    }
+}
