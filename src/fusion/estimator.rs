@@ -404,6 +404,7 @@ impl Estimator {
                     k: k * 1e3,
                     var: var * 1e6,
                     alpha_l_m: self.odometry.alpha_l_mm() * 1e-3,
+                    min_turn_rate: self.cfg.axle.min_turn_rate_deg_s.to_radians(),
                 };
                 self.fused = Some(FusedGlobal::new(
                     &self.cfg.gps,

@@ -99,6 +99,9 @@ pub struct AxlePrior {
     pub var: f64,
     /// alpha l, metres (beta = 1 / (k alpha l)), for STATUS
     pub alpha_l_m: f64,
+    /// the wheels' yaw rate from which a step on them is a turn, rad/s (`axle.min_turn_rate_deg_s`, what makes a
+    /// turning spell)
+    pub min_turn_rate: f64,
 }
 
 /// What one fix did.
@@ -124,6 +127,8 @@ pub struct FusedGlobal {
     walk_var: f64,
     /// alpha l, metres
     alpha_l_m: f64,
+    /// the wheels' yaw rate from which a step on them involves k, rad/s
+    min_turn_rate: f64,
     /// the receiver's error's variance per axis, m^2: the last fix's sigma²
     error_var: f64,
     /// the part of the wander's variance per axis, m^2, that fixes the filter could not use (degraded, reporting a
@@ -180,6 +185,7 @@ impl FusedGlobal {
             p,
             walk_var: bias.walk_var,
             alpha_l_m: axle.alpha_l_m,
+            min_turn_rate: axle.min_turn_rate,
             error_var: fix_sigma * fix_sigma,
             excess_var: 0.0,
             last_fix_t: None,
@@ -298,9 +304,14 @@ impl FusedGlobal {
         let (s, c) = next.theta.sin_cos();
         let dt = step.dt.max(0.0);
         // x' = x - d sin(theta'), y' = y + d cos(theta'), theta' = theta + turn(b, k); d theta' / d b = -dt (gyro),
-        // d theta' / d k = the wheels' difference (odometry).
+        // d theta' / d k = the wheels' difference (odometry), on a turn. Below a turn's rate the wheels' difference
+        // is their slip, not a turn the axle scales (the reason no straight observes k): there the best k would be
+        // 0 (the robot goes straight whatever the wheels say), and fixes explaining the slip's heading through k
+        // drove the emulated beta from 1.2 to 1.4-2.2 in 600 s with the gyro lost. Its part there, D^2 var(k), is
+        // far below the slip's.
         let db = if gyro { -dt } else { 0.0 };
-        let dk = if odometry { wheels_m } else { 0.0 };
+        let turning = odometry && step.dt > 0.0 && (turn / step.dt).abs() >= self.min_turn_rate;
+        let dk = if turning { wheels_m } else { 0.0 };
         let decay = (-dt / self.cfg.fuse_error_correlation_s).exp();
         let slip_decay = (-dt / noise.slip_correlation_s).exp();
         let mut f = StateMatrix::identity();
@@ -365,11 +376,16 @@ impl FusedGlobal {
 
     /// The gyro against the wheels over a stretch of `duration_s`: the gyro's raw turn `raw_turn` (rad, the bias not
     /// taken off) measures b T + k D, D = `wheels_m` (the wheels' calibrated speed difference integrated, metres),
-    /// with variance `var` (rad^2) from the wheels' slip. A turning spell observes k with it, a straight b.
-    pub fn observe_gyro_against_wheels(&mut self, raw_turn: f64, duration_s: f64, wheels_m: f64, var: f64) {
+    /// with variance `var` (rad^2) from the wheels' slip. A turning spell (`turning`) observes k with it; on a
+    /// straight the wheels' difference is their slip, not a turn k scales, so it observes b alone: taken as a
+    /// measurement of k too, every straight would say k is 0 (the robot went straight whatever the wheels said),
+    /// and the emulated beta came out 5 % high after one turn and a few minutes of straights.
+    fn observe_gyro_against_wheels(&mut self, raw_turn: f64, duration_s: f64, wheels_m: f64, var: f64, turning: bool) {
         let mut h = StateVector::zeros();
         h[BIAS] = duration_s;
-        h[AXLE] = wheels_m;
+        if turning {
+            h[AXLE] = wheels_m;
+        }
         let ph: StateVector = self.p * h;
         let s = h.dot(&ph) + var;
         if !(s > 0.0 && s.is_finite()) {
@@ -390,6 +406,7 @@ impl FusedGlobal {
             spell.duration_s,
             spell.wheels_m,
             spell.slip_var,
+            true,
         );
         self.status.turns_observed += 1;
     }
@@ -402,6 +419,7 @@ impl FusedGlobal {
             duration_s,
             wheels * duration_s,
             var * duration_s * duration_s,
+            false,
         );
         self.status.straights_observed += 1;
     }
@@ -572,6 +590,7 @@ mod tests {
             k,
             var: (0.05 * k).powi(2),
             alpha_l_m: 0.636,
+            min_turn_rate: 10f64.to_radians(),
         }
     }
 
@@ -934,6 +953,7 @@ mod tests {
             k,
             var: (relative_sigma * k).powi(2),
             alpha_l_m: 0.636,
+            min_turn_rate: 10f64.to_radians(),
         };
         FusedGlobal::new(&cfg, &PoseNoiseConfig::default(), &pose, 0.8, bias, axle)
     }
