@@ -14,11 +14,11 @@
 //!
 //! The gyro against the wheels: over a stretch of T seconds the gyro's raw turn is b T plus the true turn, and the
 //! wheels' is k D (D their speed difference integrated), up to their slip, so the raw turn measures b T + k D. On a
-//! straight D is near 0 and the stretch observes b (weakly: the wheels' differential slip); on a turn D is large
-//! and it observes k, with the correlation to b the bias's share of the turn puts there (the learner of
-//! `fusion::effective_axle` decides what a turning spell is and which it refuses as slipping unlike the usual).
-//! Steps on the wheels' heading (the gyro lost) turn by k times the wheels' difference, so the heading's error, and
-//! through it the position's, is correlated with k, and the fixes that follow pull k as well.
+//! turn D is large and it observes k, with the correlation to b the bias's share of the turn puts there (the learner
+//! of `fusion::effective_axle` decides what a turning spell is and which it refuses as slipping unlike the usual).
+//! On a straight the wheels' difference is their slip, which k does not scale, so a straight observes b alone
+//! (weakly). Steps on the wheels' heading (the gyro lost) turn by k times the wheels' difference, so on a turn the
+//! heading's error, and through it the position's, is correlated with k, and the fixes that follow pull k as well.
 //!
 //! The receiver's error is not white: satellite geometry, the ionosphere and multipath make it wander over tens of
 //! seconds (`gps.fuse_error_correlation_s`), with a small white part on top (`gps.fuse_white_sigma_m`). Fusing 10 fixes
