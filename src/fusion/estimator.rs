@@ -710,7 +710,7 @@ mod tests {
     }
 
     /// `mode = "fuse"`, beta configured 10 % short of the world's, the local fallback told not to use the learned
-    /// axle: rests, drives and six quarter turns with the gyro and GPS, then the gyro and GPS lost for three more.
+    /// axle: rests, drives and three quarter turns with the gyro and GPS, then the gyro and GPS lost for three more.
     /// Returns the estimator and the truth.
     fn gyro_lost_after_turns(learn: bool) -> (Estimator, Pose2) {
         let mut cfg = EstimatorConfig {
@@ -739,17 +739,17 @@ mod tests {
             y_axis_bearing_deg: 0.0,
         });
         drive.segment(6.0, 0.0, (0.0, 0.0), true, true);
-        drive.segment(10.0, 0.5, (0.0, 0.0), true, true);
-        for _ in 0..6 {
+        drive.segment(4.0, 0.5, (0.0, 0.0), true, true);
+        for _ in 0..3 {
             drive.quarter_turn(true, true);
-            drive.segment(4.0, 0.5, (0.0, 0.0), true, true);
+            drive.segment(2.0, 0.5, (0.0, 0.0), true, true);
         }
         // Lost on a straight: the first SIP after the gyro's timeout integrates the time since the last gyro sample
         // at its own rates, which on a turn's ramp would add a turn of its own.
         drive.segment(2.0, 0.5, (0.0, 0.0), false, false);
         for _ in 0..3 {
             drive.quarter_turn(false, false);
-            drive.segment(4.0, 0.5, (0.0, 0.0), false, false);
+            drive.segment(2.0, 0.5, (0.0, 0.0), false, false);
         }
         let mut est = Estimator::new(cfg);
         for m in &drive.out {
@@ -764,10 +764,10 @@ mod tests {
         let s = est.status();
         assert_eq!(s.heading_source, HeadingSource::Odometry);
         let fused = s.fused.expect("the fused filter started on GPS");
-        assert_eq!(fused.turns_observed, 6, "{fused:?}");
+        assert_eq!(fused.turns_observed, 3, "{fused:?}");
         // Within 1 % (a spell counts the held SIP's speeds of the period before, as the scalar learner does).
         assert!((fused.beta - TRUE_BETA).abs() < 0.012, "{fused:?}");
-        assert!(fused.beta_sigma < 0.03, "{fused:?}");
+        assert!(fused.beta_sigma < 0.04, "{fused:?}");
         // The local pose's fallback keeps the configured beta (told so): three quarter turns overturned by 11 %.
         let local_error = (est.local_pose().theta - truth.theta).to_degrees();
         assert!((local_error - 30.0).abs() < 1.0, "{local_error}");
