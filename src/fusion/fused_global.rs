@@ -307,8 +307,8 @@ impl FusedGlobal {
         // d theta' / d k = the wheels' difference (odometry), on a turn. Below a turn's rate the wheels' difference
         // is their slip, not a turn the axle scales (the reason no straight observes k): there the best k would be
         // 0 (the robot goes straight whatever the wheels say), and fixes explaining the slip's heading through k
-        // drove the emulated beta from 1.2 to 1.4-2.2 in 600 s with the gyro lost. Its part there, D^2 var(k), is
-        // far below the slip's.
+        // would drive k there (the emulated beta to 1.4-2.2 over 600 s with the gyro lost, against the world's
+        // 1.11; docs/experiments.md). Its part there, D^2 var(k), is far below the slip's.
         let db = if gyro { -dt } else { 0.0 };
         let turning = odometry && step.dt > 0.0 && (turn / step.dt).abs() >= self.min_turn_rate;
         let dk = if turning { wheels_m } else { 0.0 };
@@ -378,8 +378,8 @@ impl FusedGlobal {
     /// taken off) measures b T + k D, D = `wheels_m` (the wheels' calibrated speed difference integrated, metres),
     /// with variance `var` (rad^2) from the wheels' slip. A turning spell (`turning`) observes k with it; on a
     /// straight the wheels' difference is their slip, not a turn k scales, so it observes b alone: taken as a
-    /// measurement of k too, every straight would say k is 0 (the robot went straight whatever the wheels said),
-    /// and the emulated beta came out 5 % high after one turn and a few minutes of straights.
+    /// measurement of k too, every straight would say k is 0 (the robot goes straight whatever the wheels say),
+    /// which puts the emulated beta 5 % high after one turn and a few minutes of straights.
     fn observe_gyro_against_wheels(&mut self, raw_turn: f64, duration_s: f64, wheels_m: f64, var: f64, turning: bool) {
         let mut h = StateVector::zeros();
         h[BIAS] = duration_s;
