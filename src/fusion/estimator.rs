@@ -419,9 +419,9 @@ impl Estimator {
             return;
         }
         let Some(position) = self.gps.usable_fix_position(f) else {
-            // A fix with a solution says how far the receiver's wander has grown; one without says nothing.
+            // A fix with a solution says the receiver is there but poor; one without says nothing.
             if let Some(fused) = self.fused.as_mut().filter(|_| f.quality != GpsQuality::None) {
-                fused.on_unusable_fix(f.t, f.sigma);
+                fused.on_unusable_fix(f.t);
             }
             return;
         };

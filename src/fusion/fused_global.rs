@@ -131,9 +131,6 @@ pub struct FusedGlobal {
     min_turn_rate: f64,
     /// the receiver's error's variance per axis, m^2: the last fix's sigma²
     error_var: f64,
-    /// the part of the wander's variance per axis, m^2, that fixes the filter could not use (degraded, reporting a
-    /// larger sigma) put there beyond the usable fixes' own: it decays as the wander relaxes
-    excess_var: f64,
     /// the time of the last fix seen, usable or not, seconds
     last_fix_t: Option<f64>,
     /// the first offset from the prediction in the current run of fixes outside the plain gate
@@ -187,7 +184,6 @@ impl FusedGlobal {
             alpha_l_m: axle.alpha_l_m,
             min_turn_rate: axle.min_turn_rate,
             error_var: fix_sigma * fix_sigma,
-            excess_var: 0.0,
             last_fix_t: None,
             run_offset: Vector2::zeros(),
             agreeing: 0,
@@ -206,7 +202,6 @@ impl FusedGlobal {
     /// part. Correlations with the heading and the bias are dropped.
     fn anchor_position(&mut self, position: Vector2<f64>) {
         let white = self.cfg.fuse_white_sigma_m.powi(2);
-        self.excess_var = 0.0;
         self.x[X] = position.x;
         self.x[Y] = position.y;
         self.x[EX] = 0.0;
@@ -359,7 +354,6 @@ impl FusedGlobal {
         q[(EX, EX)] = wander;
         q[(EY, EY)] = wander;
         q[(SLIP, SLIP)] = noise.slip_sigma.powi(2) * (1.0 - slip_decay * slip_decay);
-        self.excess_var *= decay * decay;
         let p = f * self.p * f.transpose() + q;
         self.p = (p + p.transpose()) * 0.5;
         self.x = StateVector::from([
@@ -441,41 +435,15 @@ impl FusedGlobal {
     }
 
     /// A fix the filter does not use (degraded: poor quality, a sigma above `gps.lost_sigma_m` or too few
-    /// satellites) at time `t`, reporting 1-sigma `sigma`: the receiver's wander is the same process whatever the
-    /// fix's class, and since the last fix it relaxed toward this fix's variance, not the usable fixes' (the
-    /// emulated receiver's wander grows to 2.5 m in a degraded zone and leaves it with that, reporting 0.8 m at
-    /// once). So the wander's variance takes that growth, (sigma^2 - its own) (1 - e^(-2 dt / tau)), and keeps it
-    /// as it decays: the first usable fixes after a degraded spell then move the position by less, and leave its
-    /// variance larger, as much as their error is the wander carried out of the zone.
-    pub fn on_unusable_fix(&mut self, t: f64, sigma: f64) {
-        let dt = self.last_fix_t.map_or(0.0, |last| (t - last).max(0.0));
+    /// satellites) at time `t`. It does not touch the wander: a receiver's error in a degraded spell comes from the
+    /// satellites the buildings hide and the reflections they make, which are gone once it sees the open sky
+    /// again, so the usable fixes after the spell are as good as any, and taking them at their sigma pulls the
+    /// dead-reckoned position back at once.
+    pub fn on_unusable_fix(&mut self, t: f64) {
         self.last_fix_t = Some(t);
         // The receiver said its own solution is poor: the fixes outside the gate before it and after it are not one
         // row (`end_run`).
         self.end_run();
-        let target = sigma * sigma;
-        if !target.is_finite() || target <= self.error_var {
-            return;
-        }
-        let grown = (target - self.error_var) * (1.0 - (-2.0 * dt / self.cfg.fuse_error_correlation_s).exp());
-        self.p[(EX, EX)] += grown;
-        self.p[(EY, EY)] += grown;
-        self.excess_var += grown;
-    }
-
-    /// The innovation's covariance the gate judges a fix by, for white variance `r` per axis: without the wander
-    /// that degraded fixes added (`on_unusable_fix`). A fix is let in on what it says of itself and what the
-    /// filter knows of its own position; multipath jumps that a receiver in a degraded zone reports with its
-    /// nominal sigma stay out as before (widening the gate by that wander let them in: the outdoor route's final
-    /// error 0.86 % went to 1.07 % at the median).
-    fn gate_cov(&self, r: f64) -> Matrix2<f64> {
-        let s = self.innovation_cov(r);
-        let gated = s - Matrix2::identity() * self.excess_var;
-        if gated.cholesky().is_some() {
-            gated
-        } else {
-            s
-        }
     }
 
     /// The innovation's covariance for a fix of white variance `r` per axis.
@@ -505,7 +473,7 @@ impl FusedGlobal {
                 .map(|c| innovation.dot(&c.solve(&innovation)).max(0.0).sqrt())
                 .unwrap_or(f64::INFINITY)
         };
-        let plain = mahalanobis(self.gate_cov(white));
+        let plain = mahalanobis(self.innovation_cov(white));
         if plain <= self.cfg.fuse_gate_sigmas {
             self.update_position(innovation, white);
             self.status.fixes_fused += 1;
@@ -543,7 +511,7 @@ impl FusedGlobal {
         }
         if self.status.inflation > 1.0 {
             let r = white + (self.status.inflation - 1.0) * self.error_var;
-            if mahalanobis(self.gate_cov(r)) <= self.cfg.fuse_gate_sigmas {
+            if mahalanobis(self.innovation_cov(r)) <= self.cfg.fuse_gate_sigmas {
                 self.update_position(innovation, r);
                 self.status.fixes_fused += 1;
                 self.status.fixes_fused_inflated += 1;
@@ -569,12 +537,6 @@ impl FusedGlobal {
         self.x += k * innovation;
         let i_kh = StateMatrix::identity() - k * h;
         let p = i_kh * self.p * i_kh.transpose() + k * rm * k.transpose();
-        // The update shrinks the wander's variance, the excess with it by the same share.
-        let before = self.p[(EX, EX)].max(self.p[(EY, EY)]);
-        let after = p[(EX, EX)].max(p[(EY, EY)]);
-        if before > 0.0 {
-            self.excess_var *= (after / before).clamp(0.0, 1.0);
-        }
         self.p = (p + p.transpose()) * 0.5;
     }
 }
@@ -671,35 +633,22 @@ mod tests {
     }
 
     #[test]
-    fn degraded_fixes_leave_the_wander_grown_so_the_first_good_fixes_after_them_move_the_pose_less() {
+    fn degraded_fixes_leave_the_filter_as_it_was_so_the_first_good_fix_after_them_is_taken_at_its_sigma() {
         let cfg = GpsSwitchConfig::default();
         let plain = start(&cfg, 0.0, 1e-3);
         let mut after_degraded = plain.clone();
-        // 5 s of degraded fixes at 10 Hz, their reported sigma growing from 3 m.
-        let mut expected = 0.0;
+        // 5 s of degraded fixes at 10 Hz.
         for k in 0..50 {
-            let sigma = 3.0 + 0.05 * k as f64;
-            after_degraded.on_unusable_fix(0.1 * k as f64, sigma);
-            if k > 0 {
-                expected += (sigma * sigma - 0.64) * (1.0 - (-0.2f64 / cfg.fuse_error_correlation_s).exp());
-            }
+            after_degraded.on_unusable_fix(0.1 * k as f64);
         }
-        let grown = after_degraded.p[(EX, EX)] - plain.p[(EX, EX)];
-        assert!((grown - expected).abs() < 1e-9, "{grown} vs {expected}");
-        assert!((after_degraded.excess_var - grown).abs() < 1e-9);
-        // The first good fix, 0.1 m off just after the anchor: inside the gate both ways (the gate does not widen by the wander the
-        // degraded fixes added), but it moves the pose by less, and leaves its variance larger.
+        assert_eq!(after_degraded.p, plain.p);
+        assert_eq!(after_degraded.x, plain.x);
         let fix = Vector2::new(0.1, 0.0);
-        let mut a = plain.clone();
-        let mut b = after_degraded.clone();
+        let (mut a, mut b) = (plain.clone(), after_degraded.clone());
         assert_eq!(a.on_fix(5.0, fix, 0.8, Vector2::zeros()), FixOutcome::Fused);
         assert_eq!(b.on_fix(5.0, fix, 0.8, Vector2::zeros()), FixOutcome::Fused);
-        let (moved_a, moved_b) = (a.pose().pose.x, b.pose().pose.x);
-        assert!(moved_b < 0.6 * moved_a, "{moved_b} vs {moved_a}");
-        let (var_a, var_b) = (a.pose().cov[(0, 0)], b.pose().cov[(0, 0)]);
-        assert!(var_b > var_a, "{var_b} vs {var_a}");
-        // The update shrinks the excess with the wander's variance.
-        assert!(b.excess_var < after_degraded.excess_var);
+        assert_eq!(a.pose().pose.x, b.pose().pose.x);
+        assert!(b.pose().pose.x > 0.0);
     }
 
     /// Figure 5's a2 (seed 4) in small: the robot stands in a corridor's mouth, where the receiver reports
@@ -743,18 +692,10 @@ mod tests {
             outcomes.iter().all(|o| matches!(o, FixOutcome::Rejected { .. })),
             "{outcomes:?}"
         );
-        // 10 s of degraded fixes, their sigma growing from 2.5 m, 42 s without a fix, 5 s of degraded fixes again.
-        let mut sigma = 2.5;
-        stand(&mut f, 10.0, &mut |f, t| {
-            f.on_unusable_fix(t, sigma);
-            sigma += 0.05;
-        });
+        // 10 s of degraded fixes, 42 s without a fix, 5 s of degraded fixes again.
+        stand(&mut f, 10.0, &mut |f, t| f.on_unusable_fix(t));
         stand(&mut f, 42.0, &mut |_, _| {});
-        let mut sigma = 2.5;
-        stand(&mut f, 5.0, &mut |f, t| {
-            f.on_unusable_fix(t, sigma);
-            sigma += 0.05;
-        });
+        stand(&mut f, 5.0, &mut |f, t| f.on_unusable_fix(t));
         // Another reflection for 3 s, 3 m from the first one (within the agreement radius, 6.7 m), then 3 s of
         // degraded fixes and a minute of the receiver's true fixes.
         outcomes.clear();
@@ -762,11 +703,7 @@ mod tests {
             good(f, t, Vector2::new(5.2, 3.0), &mut outcomes)
         });
         assert!(!outcomes.contains(&FixOutcome::Reset), "{outcomes:?}");
-        let mut sigma = 2.5;
-        stand(&mut f, 3.0, &mut |f, t| {
-            f.on_unusable_fix(t, sigma);
-            sigma += 0.5;
-        });
+        stand(&mut f, 3.0, &mut |f, t| f.on_unusable_fix(t));
         outcomes.clear();
         stand(&mut f, 60.0, &mut |f, t| good(f, t, wander(t), &mut outcomes));
         assert_eq!(f.status().resets, 0, "{outcomes:?}");

@@ -5,7 +5,11 @@
 //!   correlation time `correlation_s`, plus a small white part. The receiver reports a sigma close to the truth.
 //! - In a degraded zone: fewer satellites, a larger wandering error, multipath jumps of several metres that last a
 //!   few seconds (some reported with a nominal-looking sigma, as real receivers do), and reported errors that grow
-//!   the longer the receiver stays in the zone.
+//!   the longer the receiver stays in the zone. The zone's part of the error is a wandering process of its own, on
+//!   top of the nominal one: it comes from the satellites the buildings hide and the reflections they make, so it is
+//!   where the antenna is, not when. Out of the zone the receiver tracks the open sky again within its reacquisition
+//!   time, and that part dies away over `degraded_recovery_s`, while the nominal error (atmosphere, orbits) wanders on
+//!   unbroken.
 //! - In an outage zone: no solution at all.
 //! - In a multipath zone: the position steps by 10 to 30 m every second, reported with the nominal sigma and
 //!   satellite count.
@@ -35,8 +39,11 @@ pub struct GpsErrorSettings {
     pub satellites: u8,
     /// Satellites used inside a degraded zone.
     pub degraded_satellites: u8,
-    /// Per-axis wandering sigma inside a degraded zone, metres.
+    /// Per-axis wandering sigma inside a degraded zone, metres (the nominal error and the zone's together).
     pub degraded_sigma_m: f64,
+    /// How fast the zone's part of the error dies away once the receiver is out of the zone, seconds (a first-order
+    /// decay: reacquiring the hidden satellites, which a receiver's datasheet puts under a second or two).
+    pub degraded_recovery_s: f64,
     /// Chance per second, inside a degraded zone, that a multipath jump starts.
     pub jump_rate_per_s: f64,
     /// Size of a multipath jump, metres (direction random).
@@ -66,6 +73,7 @@ impl Default for GpsErrorSettings {
             satellites: 9,
             degraded_satellites: 4,
             degraded_sigma_m: 2.5,
+            degraded_recovery_s: 1.0,
             jump_rate_per_s: 0.1,
             jump_m: 6.0,
             jump_duration_s: 3.0,
@@ -128,6 +136,9 @@ pub struct GpsErrorModel {
     east: GaussMarkov,
     north: GaussMarkov,
     up: GaussMarkov,
+    /// The degraded zone's part of the horizontal error, east and north.
+    zone_east: GaussMarkov,
+    zone_north: GaussMarkov,
     last_t: Option<f64>,
     degraded_since: Option<f64>,
     jump: Option<Jump>,
@@ -149,6 +160,8 @@ impl GpsErrorModel {
             east: GaussMarkov::default(),
             north: GaussMarkov::default(),
             up: GaussMarkov::default(),
+            zone_east: GaussMarkov::default(),
+            zone_north: GaussMarkov::default(),
             last_t: None,
             degraded_since: None,
             jump: None,
@@ -181,17 +194,26 @@ impl GpsErrorModel {
             Some(GpsZoneKind::Multipath) => GpsRegime::Multipath,
         };
         let s = self.settings.clone();
-        let sigma = if regime == GpsRegime::Degraded {
-            s.degraded_sigma_m
-        } else {
-            s.sigma_m
-        };
         let (ex, ey, eu) = (
-            self.east.step(sigma, s.correlation_s, dt, &mut self.rng),
-            self.north.step(sigma, s.correlation_s, dt, &mut self.rng),
+            self.east.step(s.sigma_m, s.correlation_s, dt, &mut self.rng),
+            self.north.step(s.sigma_m, s.correlation_s, dt, &mut self.rng),
             self.up.step(s.vertical_sigma_m, s.correlation_s, dt, &mut self.rng),
         );
         let (wx, wy) = (s.white_m * self.normal(), s.white_m * self.normal());
+        // The two parts are independent, so the zone's sigma is what the degraded one adds to the nominal one.
+        let (zx, zy) = if regime == GpsRegime::Degraded {
+            let zone_sigma = (s.degraded_sigma_m.powi(2) - s.sigma_m.powi(2)).max(0.0).sqrt();
+            (
+                self.zone_east.step(zone_sigma, s.correlation_s, dt, &mut self.rng),
+                self.zone_north.step(zone_sigma, s.correlation_s, dt, &mut self.rng),
+            )
+        } else {
+            // No draw: where there never was a degraded zone the error is the nominal one, sample for sample.
+            let decay = (-dt / s.degraded_recovery_s.max(1e-6)).exp();
+            self.zone_east.value *= decay;
+            self.zone_north.value *= decay;
+            (self.zone_east.value, self.zone_north.value)
+        };
 
         if regime == GpsRegime::Degraded {
             self.degraded_since.get_or_insert(t);
@@ -238,8 +260,8 @@ impl GpsErrorModel {
         };
         GpsObservation {
             regime,
-            x: x + ex + wx + jx,
-            y: y + ey + wy + jy,
+            x: x + ex + zx + wx + jx,
+            y: y + ey + zy + wy + jy,
             up_error: eu,
             reported_sigma,
             reported_height_sigma: reported_sigma * s.vertical_sigma_m / s.sigma_m.max(1e-9),
@@ -322,5 +344,43 @@ mod tests {
             (o.regime, o.satellites_used, o.reported_sigma),
             (GpsRegime::Nominal, 9, 0.8)
         );
+    }
+
+    #[test]
+    fn the_degraded_zones_error_is_the_zones_and_dies_away_once_out_of_it() {
+        let z = [zone(GpsZoneKind::Degraded)];
+        let (mut inside, mut after_3_s, mut nominal_moved) = (Vec::new(), Vec::new(), Vec::new());
+        for seed in 0..200 {
+            let mut m = GpsErrorModel::new(GpsErrorSettings::default(), seed);
+            let mut t = 0.0;
+            for _ in 0..600 {
+                m.observe(t, 15.0, 0.0, &z);
+                t += 0.1;
+            }
+            inside.push((m.zone_east.value, m.zone_north.value));
+            let (e0, n0) = (m.east.value, m.north.value);
+            for _ in 0..30 {
+                let o = m.observe(t, 0.0, 0.0, &z);
+                assert_eq!(o.regime, GpsRegime::Nominal);
+                t += 0.1;
+            }
+            after_3_s.push((m.zone_east.value, m.zone_north.value));
+            nominal_moved.push((m.east.value - e0, m.north.value - n0));
+        }
+        let rms = |v: &[(f64, f64)]| (v.iter().map(|(x, y)| x * x + y * y).sum::<f64>() / (2 * v.len()) as f64).sqrt();
+        // After 60 s the zone's part is near its stationary sigma: sqrt(2.5^2 - 0.8^2) = 2.37 m per axis, less
+        // the 1 - exp(-4) of the variance it has not yet grown into.
+        assert!(
+            (1.9..2.8).contains(&rms(&inside)),
+            "zone part in the zone {}",
+            rms(&inside)
+        );
+        // The nominal error goes on from where it was: over 3 s, a tenth of its correlation time, it moves by
+        // 0.8 sqrt(1 - exp(-0.2)) = 0.34 m per axis.
+        let moved = rms(&nominal_moved);
+        assert!((0.27..0.42).contains(&moved), "nominal error moved {moved}");
+        // 3 s out, exp(-3) of it is left.
+        let ratio = rms(&after_3_s) / rms(&inside);
+        assert!((ratio - (-3.0f64).exp()).abs() < 0.01, "left after 3 s: {ratio}");
     }
 }
