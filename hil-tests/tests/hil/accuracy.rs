@@ -60,9 +60,9 @@ const MARGIN: f64 = 1.5;
 
 // Offline over seeds 1-20, min / median / max of the final error (docs/experiments.md, "GPS fused"): triangle
 // 0.22 / 0.60 / 1.82 %, loop 0.05 / 1.01 / 1.62 %, out-and-back 0.21 / 1.07 / 2.29 %, corridors 0.10 / 0.62 /
-// 1.63 %; outdoor, switched: 0.14 / 1.54 / 5.70 %, max error up to 7.45 m, rms up to 2.34 m (multipath fixes
-// re-anchored on after an outage); fused: 0.21 / 0.70 / 3.20 %, max error up to 3.67 m, rms up to 1.27 m (seed 13
-// ends 4-6 degrees off in heading after the degraded fixes' wander, docs/experiments.md).
+// 1.63 %; outdoor, switched: 0.39 / 1.12 / 1.82 %, max error up to 6.56 m, rms up to 1.90 m (multipath fixes
+// re-anchored on after an outage); fused: 0.34 / 0.74 / 1.20 %, max error up to 2.21 m, rms up to 1.20 m
+// (docs/experiments.md, "A degraded zone's error stays in the zone").
 const BOUNDS: [Bound; 6] = [
     Bound {
         label: "triangle",
@@ -105,9 +105,9 @@ const BOUNDS: [Bound; 6] = [
         scenario: "outdoor",
         mode: EstimatorMode::Switch,
         gps: true,
-        final_over_distance: 0.057,
-        max_error_m: Some(7.45),
-        rms_error_m: Some(2.34),
+        final_over_distance: 0.0182,
+        max_error_m: Some(6.56),
+        rms_error_m: Some(1.90),
     },
     // The same run with GPS fused (`estimator.mode = "fuse"`), and replay equality in that mode.
     Bound {
@@ -115,9 +115,9 @@ const BOUNDS: [Bound; 6] = [
         scenario: "outdoor",
         mode: EstimatorMode::Fuse,
         gps: true,
-        final_over_distance: 0.0320,
-        max_error_m: Some(3.67),
-        rms_error_m: Some(1.27),
+        final_over_distance: 0.0120,
+        max_error_m: Some(2.21),
+        rms_error_m: Some(1.20),
     },
 ];
 
