@@ -252,11 +252,6 @@ impl FusedGlobal {
         self.x[BIAS]
     }
 
-    /// The filter's k, rad per metre of the wheels' speed difference, and its variance.
-    pub fn axle(&self) -> (f64, f64) {
-        (self.x[AXLE], self.p[(AXLE, AXLE)])
-    }
-
     pub fn status(&self) -> FusedStatus {
         let k = self.x[AXLE];
         let beta = 1.0 / (k * self.alpha_l_m);
@@ -571,16 +566,21 @@ mod tests {
         bias_sigma: f64,
         walk_var: f64,
     ) -> FusedGlobal {
-        let pose = CovariantPose {
-            cov: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(0.64, 0.64, 1e-4)),
-            ..CovariantPose::default()
-        };
         let bias = BiasPrior {
             bias,
             var: bias_sigma * bias_sigma,
             walk_var,
         };
-        FusedGlobal::new(cfg, noise, &pose, 0.8, bias, test_axle())
+        start_from(cfg, noise, bias, test_axle())
+    }
+
+    /// At the origin, 0.8 m per axis, anchored on a fix of 0.8 m.
+    fn start_from(cfg: &GpsSwitchConfig, noise: &PoseNoiseConfig, bias: BiasPrior, axle: AxlePrior) -> FusedGlobal {
+        let pose = CovariantPose {
+            cov: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(0.64, 0.64, 1e-4)),
+            ..CovariantPose::default()
+        };
+        FusedGlobal::new(cfg, noise, &pose, 0.8, bias, axle)
     }
 
     /// A 100 Hz gyro step at 0.5 m/s, with the turn the gyro gave minus `bias_used`.
@@ -875,11 +875,6 @@ mod tests {
     /// Starts with the effective axle at `beta` (the paper's definition, alpha l 0.636 m) of relative 1-sigma
     /// `relative_sigma`, the bias at 0 of 1-sigma `bias_sigma` (rad/s).
     fn start_with_axle(beta: f64, relative_sigma: f64, bias_sigma: f64) -> FusedGlobal {
-        let cfg = GpsSwitchConfig::default();
-        let pose = CovariantPose {
-            cov: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(0.64, 0.64, 1e-4)),
-            ..CovariantPose::default()
-        };
         let k = 1.0 / (beta * 0.636);
         let bias = BiasPrior {
             bias: 0.0,
@@ -892,7 +887,7 @@ mod tests {
             alpha_l_m: 0.636,
             min_turn_rate: 10f64.to_radians(),
         };
-        FusedGlobal::new(&cfg, &PoseNoiseConfig::default(), &pose, 0.8, bias, axle)
+        start_from(&GpsSwitchConfig::default(), &PoseNoiseConfig::default(), bias, axle)
     }
 
     /// A 10 Hz step on the wheels' heading: `wheels_m` of speed difference over it, `distance` along the track;
@@ -1028,7 +1023,7 @@ mod tests {
         let theta = f.pose().pose.theta;
         assert!((theta - std::f64::consts::FRAC_PI_2).abs() < 1e-12, "{theta}");
         // The axle's variance is in the heading's: (sum of D)^2 var(k) beside the turn's own noise.
-        let (_, k_var) = f.axle();
+        let k_var = f.p[(AXLE, AXLE)];
         let (certain, _) = turn(0.0);
         let from_axle = f.pose().cov[(2, 2)] - certain.pose().cov[(2, 2)];
         let expected = wheels_m * wheels_m * k_var;

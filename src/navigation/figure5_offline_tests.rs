@@ -400,23 +400,14 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
                 .collect::<Vec<_>>(),
             r.collisions,
             r.min_person_clearance_m,
-            r.to_dead_reckoning_s
-                .iter()
-                .map(|v| (v * 100.0).round() / 100.0)
-                .collect::<Vec<_>>(),
-            r.back_to_gps_s
-                .iter()
-                .map(|v| (v * 100.0).round() / 100.0)
-                .collect::<Vec<_>>(),
+            centiseconds(&r.to_dead_reckoning_s),
+            centiseconds(&r.back_to_gps_s),
         );
         println!(
             "{mode:?} seed {}: to GPS after clearing every zone {:?} s; leaving the shadow (s in a multipath band, \
              truth x, steered x) {:?}",
             r.seed,
-            r.back_to_gps_clear_s
-                .iter()
-                .map(|v| (v * 100.0).round() / 100.0)
-                .collect::<Vec<_>>(),
+            centiseconds(&r.back_to_gps_clear_s),
             r.leaving
                 .iter()
                 .map(|(s, x, px)| format!("{s:.1}/{x:.2}/{px:.2}"))
@@ -443,6 +434,11 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
         late(&back_clear),
     );
     runs
+}
+
+/// Seconds to the hundredth, for printing.
+fn centiseconds(values: &[f64]) -> Vec<f64> {
+    values.iter().map(|v| (v * 100.0).round() / 100.0).collect()
 }
 
 /// Issue 13's figures for Figure 5 that this loop measures: every seed completes A-B-A without a collision, every
