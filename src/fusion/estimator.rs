@@ -32,6 +32,7 @@ use crate::measurement::{GpsFix, GpsQuality, GyroRate, Measurement, Seconds, Whe
 use crate::pose::{FixAge, HeadingSource, PlanarPose, Pose, PoseSource};
 use nalgebra::{SMatrix, SVector};
 use serde::Serialize;
+use std::collections::VecDeque;
 
 /// The filter's state and covariance, in its own units (mm/s, mm/s, rad/s).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -100,6 +101,9 @@ pub struct Estimator {
     /// newest measurement time
     t_latest: Seconds,
     wheels: Option<HeldWheels>,
+    /// SIPs handled while the heading came from the gyro and newer than its last sample: periods no step has
+    /// integrated yet. Should the gyro time out, each integrates its own period (`on_wheels`).
+    uncovered: VecDeque<HeldWheels>,
     last_gyro: Option<Seconds>,
     heading_source: HeadingSource,
     /// speeds of the last integration step: axle centre mm/s, yaw rad/s
@@ -135,6 +139,7 @@ impl Estimator {
             t_pose: None,
             t_latest: 0.0,
             wheels: None,
+            uncovered: VecDeque::with_capacity(MAX_UNCOVERED_SIPS),
             last_gyro: None,
             heading_source: HeadingSource::Odometry,
             v_total: 0.0,
@@ -187,23 +192,45 @@ impl Estimator {
         let still_limit = self.cfg.odometry.still_speed_mm_s;
         let rates = self.odometry.rates(w.left, w.right);
         let still = w.left.abs() <= still_limit && w.right.abs() <= still_limit;
-        self.wheels = Some(HeldWheels { t: w.t, rates, still });
+        let held = HeldWheels { t: w.t, rates, still };
+        self.wheels = Some(held);
         self.refresh_heading_source(w.t);
-        if self.heading_source != HeadingSource::Gyro {
-            let (v, yaw, heading) = if still && self.cfg.odometry.zero_rate_when_still {
-                (0.0, 0.0, StepHeading::Still)
-            } else {
-                // The gyro lost (or not yet trusted): the axle it taught while turning, once it has, else beta.
-                let yaw = self
-                    .axle
-                    .fallback_gain()
-                    .map_or(rates.yaw_rate, |k| (rates.v_right - rates.v_left) * k);
-                (rates.v_total(), yaw, StepHeading::Odometry)
-            };
-            // The fused filter turns by its own axle: the wheels' speed difference, m/s.
-            let wheels = (rates.v_right - rates.v_left) * 1e-3;
-            self.integrate_to(w.t, v, yaw, heading, FusedRates { gyro: 0.0, wheels });
+        if self.heading_source == HeadingSource::Gyro {
+            // The gyro's steps will integrate this SIP's period, unless the gyro goes silent first.
+            if self.uncovered.len() == MAX_UNCOVERED_SIPS {
+                self.uncovered.pop_front();
+            }
+            self.uncovered.push_back(held);
+            return;
         }
+        // The gyro silent since before the SIPs that came while it was still trusted: a SIP's speeds are its own
+        // period's means, so each integrates its own period. This SIP's yaw rate held over the whole time since the
+        // last gyro sample (up to three periods) would turn the pose, on a turn's ramp, by a degree or two more or
+        // less than the robot turned.
+        while let Some(earlier) = self.uncovered.pop_front() {
+            if self.t_pose.is_some_and(|t0| earlier.t > t0) && earlier.t < w.t {
+                self.odometry_step(earlier);
+            }
+        }
+        self.odometry_step(held);
+    }
+
+    /// One SIP's period integrated with its calibrated speeds and equation 6 (or the learned axle).
+    fn odometry_step(&mut self, held: HeldWheels) {
+        let rates = held.rates;
+        let (v, yaw, heading) = if held.still && self.cfg.odometry.zero_rate_when_still {
+            (0.0, 0.0, StepHeading::Still)
+        } else {
+            // The gyro lost (or not yet trusted): the axle it taught while turning, once it has, else beta.
+            let yaw = self
+                .axle
+                .fallback_gain()
+                .map_or(rates.yaw_rate, |k| (rates.v_right - rates.v_left) * k);
+            (rates.v_total(), yaw, StepHeading::Odometry)
+        };
+        // The fused filter turns by its own axle: the wheels' speed difference, m/s.
+        let wheels = (rates.v_right - rates.v_left) * 1e-3;
+        self.integrate_to(held.t, v, yaw, heading, FusedRates { gyro: 0.0, wheels });
     }
 
     fn on_gyro(&mut self, g: &GyroRate) {
@@ -236,6 +263,10 @@ impl Estimator {
             }
         }
         let previous_gyro = self.last_gyro.replace(g.t);
+        // The gyro's step to this sample covers the SIP periods that ended by it.
+        while self.uncovered.front().is_some_and(|h| h.t <= g.t) {
+            self.uncovered.pop_front();
+        }
         self.refresh_heading_source(g.t);
         if self.heading_source != HeadingSource::Gyro {
             return;
@@ -605,6 +636,11 @@ impl Estimator {
     }
 }
 
+/// The SIPs kept for the gyro's silence before its time-out (`Estimator::uncovered`): 0.25 s at 10 Hz is three;
+/// more is room for a faster SIP rate or a longer `gyro.timeout_s`, and past it the oldest is dropped (the next one
+/// then integrates the longer interval).
+const MAX_UNCOVERED_SIPS: usize = 16;
+
 /// What the fused filter turns by on a step: the raw gyro rate less the bias the step used (rad/s, gyro steps), or the
 /// wheels' calibrated speed difference (m/s, odometry steps), which it turns by its own axle.
 #[derive(Clone, Copy, Debug)]
@@ -639,6 +675,8 @@ mod tests {
         /// distance and turn since the last SIP
         counted: (f64, f64),
         out: Vec<Measurement>,
+        /// no gyro sample after this time
+        gyro_until: f64,
     }
 
     const TRUE_BETA: f64 = 200.0 / 180.0;
@@ -651,6 +689,7 @@ mod tests {
                 k: 0,
                 counted: (0.0, 0.0),
                 out: Vec::new(),
+                gyro_until: f64::INFINITY,
             }
         }
 
@@ -663,7 +702,7 @@ mod tests {
                 self.truth = kinematic_step(self.truth, speed * 0.01, yaw_rate * 0.01);
                 self.counted.0 += speed * 0.01;
                 self.counted.1 += yaw_rate * 0.01;
-                if gyro {
+                if gyro && t <= self.gyro_until + 1e-9 {
                     self.out.push(Measurement::Gyro(GyroRate {
                         t,
                         rate: yaw_rate.to_degrees() + 0.3,
@@ -744,8 +783,7 @@ mod tests {
             drive.quarter_turn(true, true);
             drive.segment(2.0, 0.5, (0.0, 0.0), true, true);
         }
-        // Lost on a straight: the first SIP after the gyro's timeout integrates the time since the last gyro sample
-        // at its own rates, which on a turn's ramp would add a turn of its own.
+        // Lost on a straight, so that every turn on the wheels is one the fused filter's axle alone turns.
         drive.segment(2.0, 0.5, (0.0, 0.0), false, false);
         for _ in 0..3 {
             drive.quarter_turn(false, false);
@@ -783,5 +821,52 @@ mod tests {
         assert!((unlearned - 30.0).abs() < 1.0, "{unlearned}");
         let fused = est.status().fused.unwrap();
         assert_eq!((fused.turns_observed, fused.beta), (0, 1.0));
+    }
+
+    /// The estimator's heading error, degrees, after a drive into a quarter turn in place (no rest before it) whose
+    /// gyro falls silent for good at `lost` seconds; wheels exact (beta configured as the world's), gyro at 100 Hz.
+    fn heading_error_with_the_gyro_lost_at(lost: f64) -> f64 {
+        let mut cfg = EstimatorConfig::default();
+        cfg.odometry.alpha_left = 1.0;
+        cfg.odometry.alpha_right = 1.0;
+        cfg.odometry.beta = TRUE_BETA;
+        cfg.odometry.axle_length_m = 0.6;
+        cfg.gyro.initial_bias_deg_s = Some(0.3);
+        let mut drive = Drive::new(crate::geodesy::Datum {
+            origin: Geodetic {
+                lat: 34.018552,
+                lon: -118.289507,
+                height: 60.0,
+            },
+            y_axis_bearing_deg: 0.0,
+        });
+        drive.gyro_until = lost;
+        drive.segment(2.0, 0.5, (0.0, 0.0), true, false);
+        drive.quarter_turn(true, false);
+        drive.segment(1.0, 0.0, (0.0, 0.0), true, false);
+        let mut est = Estimator::new(cfg);
+        for m in &drive.out {
+            est.handle(m);
+        }
+        assert_eq!(est.status().heading_source == HeadingSource::Gyro, lost > 6.5);
+        (est.local_pose().theta - drive.truth.theta).to_degrees()
+    }
+
+    #[test]
+    fn with_the_gyro_lost_anywhere_in_a_turn_the_heading_turns_as_the_robot_did() {
+        // The turn runs from 2 s to 5.5 s: 0.5 s speeding up, 2.5 s at 30 deg/s, 0.5 s slowing down. Losses on and off the
+        // SIPs' 0.1 s grid, before, through and after it, and none.
+        for i in 0..56 {
+            let lost = 1.9 + 0.07 * f64::from(i);
+            let error = heading_error_with_the_gyro_lost_at(lost);
+            // The SIP after a loss between two SIPs says its whole period's mean rate for the part of it after the
+            // loss: on the turn's 60 deg/s^2 ramps, under 0.1 degrees. The whole gap since the last sample
+            // integrated at the speeds of the SIP that finds the gyro timed out is up to 2.1 degrees off either way.
+            assert!(
+                error.abs() < 0.12,
+                "gyro lost at {lost:.2} s: heading {error:.3} degrees off"
+            );
+        }
+        assert!(heading_error_with_the_gyro_lost_at(100.0).abs() < 0.05);
     }
 }
