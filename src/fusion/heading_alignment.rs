@@ -20,7 +20,7 @@ use super::config::PoseNoiseConfig;
 use super::dead_reckoning::{turn_variance, Step, StepHeading};
 use super::odometry::heading_of;
 use nalgebra::Vector2;
-use std::f64::consts::PI;
+use p2os::odometry::wrap_angle;
 
 /// Where an anchored fix put the robot, in both frames.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -178,16 +178,6 @@ impl HeadingAlignment {
             last_var: f64::INFINITY,
             rejected_in_a_row: 0,
         });
-    }
-}
-
-/// `a` wrapped to (-pi, pi].
-pub fn wrap_angle(a: f64) -> f64 {
-    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if w == -PI {
-        PI
-    } else {
-        w
     }
 }
 
@@ -363,13 +353,5 @@ mod tests {
             a.on_fix(turned, NONE_KNOWN, 10.0, None, 3.0),
             HeadingUpdate::Estimate { .. }
         ));
-    }
-
-    #[test]
-    fn angles_wrap_into_the_half_open_circle() {
-        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
-        assert_eq!(wrap_angle(-PI), PI);
-        assert_eq!(wrap_angle(PI), PI);
-        assert!((wrap_angle(-7.0) - (-7.0 + 2.0 * PI)).abs() < 1e-12);
     }
 }

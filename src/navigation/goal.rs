@@ -1,7 +1,7 @@
 //! Where the active waypoint lies from the robot, as both controllers see it: a distance and a heading error.
 
+use p2os::odometry::wrap_angle;
 use serde::Serialize;
-use std::f64::consts::PI;
 
 /// The waypoint seen from the robot.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -13,16 +13,6 @@ pub struct GoalOffset {
     /// Bearing of the waypoint from the robot, degrees clockwise from true north in [0, 360), where the frame's
     /// orientation is known.
     pub bearing_deg: f64,
-}
-
-/// `a` wrapped into (-pi, pi].
-pub fn wrap_angle(a: f64) -> f64 {
-    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if w == -PI {
-        PI
-    } else {
-        w
-    }
 }
 
 /// The compass bearing of the direction the robot faces, radians clockwise from north: the local frame's +y has
@@ -45,6 +35,7 @@ pub fn offset_from_east_north(east_m: f64, north_m: f64, robot_bearing: f64) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::PI;
 
     #[test]
     fn heading_error_turns_toward_the_goal() {
@@ -54,7 +45,6 @@ mod tests {
         // Facing east, a goal due north is a quarter turn counter-clockwise.
         let o = offset_from_east_north(0.0, 5.0, PI / 2.0);
         assert!((o.heading_error_rad - PI / 2.0).abs() < 1e-12 && (o.distance_m - 5.0).abs() < 1e-12);
-        assert!((wrap_angle(3.0 * PI) - PI).abs() < 1e-12 && (wrap_angle(-0.5) + 0.5).abs() < 1e-12);
         assert!((robot_bearing_rad(90.0, PI / 2.0)).abs() < 1e-12);
     }
 }

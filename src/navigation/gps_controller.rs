@@ -4,9 +4,10 @@
 //! times the cosine of the latitude for longitude), which holds to millimetres over the few hundred metres between
 //! waypoints; the controller never needs the local frame's origin, only the robot's compass heading.
 
-use super::goal::{offset_from_east_north, wrap_angle, GoalOffset};
+use super::goal::{offset_from_east_north, GoalOffset};
 use super::waypoint::LatLon;
 use crate::geodesy::{WGS84_A, WGS84_E2};
+use p2os::odometry::wrap_angle;
 
 /// The waypoint `goal` seen from a robot at `robot` facing compass bearing `robot_bearing` (radians clockwise from
 /// north).

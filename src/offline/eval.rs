@@ -20,6 +20,7 @@ use crate::fusion::{Estimator, EstimatorConfig, EstimatorMode};
 use crate::measurement::Measurement;
 use crate::pose::{PlanarPose, Pose, PoseSource};
 use locd_types::Truth;
+use p2os::odometry::wrap_angle;
 use std::fmt::Write as _;
 use thiserror::Error;
 
@@ -116,7 +117,7 @@ pub struct RunScore {
     pub max_error: f64,
     /// root-mean-square position error over every pose, metres
     pub rms_error: f64,
-    /// final heading minus the true heading, radians
+    /// final heading minus the true heading, radians in (-pi, pi]: a heading a whole turn off is the right one
     pub final_heading_error: f64,
     /// largest 1-sigma the scored pose's covariance reported for its position (semi-major axis), metres
     pub max_position_sigma: f64,
@@ -133,7 +134,7 @@ impl RunScore {
         RunScore {
             max_error: score.max_error,
             rms_error: score.rms_error(),
-            final_heading_error,
+            final_heading_error: wrap_angle(final_heading_error),
             ..RunScore::default()
         }
     }
