@@ -411,6 +411,7 @@ impl Estimator {
                     &self.cfg.pose_noise,
                     global,
                     f.sigma,
+                    f.t,
                     bias,
                     axle,
                 ));
@@ -419,9 +420,14 @@ impl Estimator {
             return;
         }
         let Some(position) = self.gps.usable_fix_position(f) else {
-            // A fix with a solution says the receiver is there but poor; one without says nothing.
-            if let Some(fused) = self.fused.as_mut().filter(|_| f.quality != GpsQuality::None) {
-                fused.on_unusable_fix(f.t);
+            // A fix with a solution says the receiver is there but poor; one without says only that the pose is on
+            // dead reckoning now.
+            if let Some(fused) = self.fused.as_mut() {
+                if f.quality == GpsQuality::None {
+                    fused.on_no_solution();
+                } else {
+                    fused.on_unusable_fix(f.t);
+                }
             }
             return;
         };
@@ -432,6 +438,12 @@ impl Estimator {
             nalgebra::Rotation2::new(turn) * nalgebra::Vector2::new(dr.now.x - dr.at_fix.x, dr.now.y - dr.at_fix.y);
         match fused.on_fix(f.t, position, f.sigma, since_fix) {
             FixOutcome::Fused | FixOutcome::FusedInflated => {}
+            FixOutcome::Reverted { mahalanobis } => tracing::info!(
+                t = f.t,
+                mahalanobis,
+                "GPS fix nearer the dead reckoning than the fixes taken since the outage; back on the dead reckoning \
+                 and on this fix"
+            ),
             FixOutcome::Rejected { mahalanobis } => {
                 tracing::debug!(
                     t = f.t,
@@ -542,7 +554,13 @@ impl Estimator {
                 Some(fused) => self.gps.global_of(&fused.pose()),
                 None => self.gps.global(&self.local),
             },
-            source: if self.gps.state() == GpsState::Good {
+            // In `fuse` mode the global pose is the fused filter's, so GPS is its source while that filter follows
+            // the fixes, not while the switch's own anchor would.
+            source: if self
+                .fused
+                .as_ref()
+                .map_or(self.gps.state() == GpsState::Good, |f| f.following_gps(self.t_latest))
+            {
                 PoseSource::Gps
             } else {
                 PoseSource::DeadReckoning

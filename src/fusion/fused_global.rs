@@ -67,6 +67,12 @@ pub struct FusedStatus {
     pub inflation: f64,
     /// re-anchorings on fixes that agreed with each other
     pub resets: u64,
+    /// returns to the dead reckoning since the filter last followed GPS steadily, the fixes taken since having
+    /// disagreed with it more than a fix the filter refused (a reflection taken after an outage)
+    pub reverts: u64,
+    /// the filter follows GPS: `gps.regain_fixes` fixes in a row inside its gate over `gps.regain_min_s`, none
+    /// refused or unusable since (the pose's `source`)
+    pub following_gps: bool,
     /// the filter's gyro bias, deg/s, and its 1-sigma
     pub bias_deg_s: f64,
     pub bias_sigma_deg_s: f64,
@@ -108,6 +114,11 @@ pub struct AxlePrior {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum FixOutcome {
     Fused,
+    /// outside the gate, but nearer the dead reckoning since the filter last followed GPS steadily than a fix
+    /// taken since: the filter went back to that dead reckoning and took this fix
+    Reverted {
+        mahalanobis: f64,
+    },
     /// fused with the fix's variance inflated: outside the plain gate, in a run of fixes that agree
     FusedInflated,
     Rejected {
@@ -139,7 +150,39 @@ pub struct FusedGlobal {
     agreeing: u32,
     /// the time of the run's first fix, seconds
     run_start: f64,
+    /// the time of the last fix taken (inside the gate, inflated, reverted or re-anchored), seconds
+    last_fused_t: Option<f64>,
+    /// since when every fix has been taken inside the plain gate, none refused or unusable, seconds
+    steady_since: Option<f64>,
+    /// fixes taken inside the plain gate in a row (reverted and re-anchored ones too), and the first one's time
+    regain_streak: u32,
+    regain_start: f64,
+    following: bool,
+    /// the dead reckoning since the filter last followed GPS steadily, while fixes after a spell without them
+    /// are on trial
+    trial: Option<DeadReckoningTrial>,
     status: FusedStatus,
+}
+
+/// The filter as dead reckoning alone carries it from the end of a spell without fixes (an outage, a degraded
+/// stretch), beside the filter that takes the fixes after it: the one witness that does not depend on them.
+///
+/// After a spell the first usable fixes pin the filter's position plus wander, which the wander's 30 s correlation
+/// then holds to a tenth of a metre: any later fix off by metres is refused as a step. Near tall buildings a
+/// receiver reports reflections as good fixes (a nominal sigma, metres off for seconds), and when the first
+/// fixes after the spell are one, the filter follows it and then refuses the true fixes when it ends, for as long as
+/// its run takes to inflate (3 s and more; Figure 5 seed 18: 5.4 s after the truth cleared every zone). Both sets
+/// of fixes are steps from each other; dead reckoning says which one the robot was at. So a refused fix nearer the
+/// dead reckoning (in Mahalanobis distance, inside the gate) than the worst fix taken since the spell puts the
+/// filter back on the dead reckoning and takes that fix. The trial ends once the fixes have been taken steadily
+/// (none refused, none unusable) for `gps.fuse_reset_min_s`, the span the re-anchoring takes as longer than a
+/// reflection lasts, or at a re-anchoring, which says the dead reckoning is what was wrong.
+#[derive(Clone, Debug)]
+struct DeadReckoningTrial {
+    x: StateVector,
+    p: StateMatrix,
+    /// the largest Mahalanobis distance from this dead reckoning of a fix the filter took since
+    worst_taken: f64,
 }
 
 const X: usize = 0;
@@ -152,13 +195,14 @@ const SLIP: usize = 6;
 const AXLE: usize = 7;
 
 impl FusedGlobal {
-    /// Starts at `pose` (datum frame, with its covariance), anchored on a fix of 1-sigma `fix_sigma`, with the
-    /// bias and the effective axle their learners know now.
+    /// Starts at `pose` (datum frame, with its covariance), anchored on a fix of 1-sigma `fix_sigma` at time `t`
+    /// (s) on which GPS was regained, with the bias and the effective axle their learners know now.
     pub fn new(
         cfg: &GpsSwitchConfig,
         noise: &PoseNoiseConfig,
         pose: &CovariantPose,
         fix_sigma: f64,
+        t: f64,
         bias: BiasPrior,
         axle: AxlePrior,
     ) -> Self {
@@ -188,6 +232,13 @@ impl FusedGlobal {
             run_offset: Vector2::zeros(),
             agreeing: 0,
             run_start: 0.0,
+            // The fix it starts on completed a regain: the filter follows GPS from it.
+            last_fused_t: Some(t),
+            steady_since: Some(t),
+            regain_streak: cfg.regain_fixes,
+            regain_start: t,
+            following: true,
+            trial: None,
             status: FusedStatus {
                 inflation: 1.0,
                 ..FusedStatus::default()
@@ -262,6 +313,7 @@ impl FusedGlobal {
             beta,
             // beta = 1 / (k alpha l): d beta / d k = -beta / k
             beta_sigma: beta * self.p[(AXLE, AXLE)].max(0.0).sqrt() / k.abs(),
+            following_gps: self.following,
             ..self.status
         }
     }
@@ -273,6 +325,24 @@ impl FusedGlobal {
     /// the turn is the filter's own k times `wheels_m`, the wheels' calibrated speed difference integrated over the
     /// step (metres), not the step's turn, which took the local pose's axle.
     pub fn predict(&mut self, step: &Step, gyro_turn: f64, bias_used: f64, wheels_m: f64, noise: &PoseNoiseConfig) {
+        self.with_trial(|f| f.predict_state(step, gyro_turn, bias_used, wheels_m, noise));
+    }
+
+    /// Runs `update` on the filter and on the trial's dead reckoning alike: a step, the gyro against the wheels and
+    /// a rest are dead reckoning as much as the fixes' filter's.
+    fn with_trial(&mut self, update: impl Fn(&mut Self)) {
+        update(self);
+        if let Some(mut trial) = self.trial.take() {
+            std::mem::swap(&mut self.x, &mut trial.x);
+            std::mem::swap(&mut self.p, &mut trial.p);
+            update(self);
+            std::mem::swap(&mut self.x, &mut trial.x);
+            std::mem::swap(&mut self.p, &mut trial.p);
+            self.trial = Some(trial);
+        }
+    }
+
+    fn predict_state(&mut self, step: &Step, gyro_turn: f64, bias_used: f64, wheels_m: f64, noise: &PoseNoiseConfig) {
         let gyro = step.heading == StepHeading::Gyro;
         let odometry = step.heading == StepHeading::Odometry;
         let turn = if gyro {
@@ -370,6 +440,17 @@ impl FusedGlobal {
     /// measurement of k too, every straight would say k is 0 (the robot goes straight whatever the wheels say),
     /// which puts the emulated beta 5 % high after one turn and a few minutes of straights.
     fn observe_gyro_against_wheels(&mut self, raw_turn: f64, duration_s: f64, wheels_m: f64, var: f64, turning: bool) {
+        self.with_trial(|f| f.observe_gyro_against_wheels_state(raw_turn, duration_s, wheels_m, var, turning));
+    }
+
+    fn observe_gyro_against_wheels_state(
+        &mut self,
+        raw_turn: f64,
+        duration_s: f64,
+        wheels_m: f64,
+        var: f64,
+        turning: bool,
+    ) {
         let mut h = StateVector::zeros();
         h[BIAS] = duration_s;
         if turning {
@@ -415,6 +496,10 @@ impl FusedGlobal {
 
     /// A rest measured the bias: `bias` rad/s of variance `var`.
     pub fn observe_bias(&mut self, bias: f64, var: f64) {
+        self.with_trial(|f| f.observe_bias_state(bias, var));
+    }
+
+    fn observe_bias_state(&mut self, bias: f64, var: f64) {
         let s = self.p[(BIAS, BIAS)] + var;
         if !(s > 0.0 && s.is_finite()) {
             return;
@@ -439,15 +524,85 @@ impl FusedGlobal {
         // The receiver said its own solution is poor: the fixes outside the gate before it and after it are not one
         // row (`end_run`).
         self.end_run();
+        self.unsteady();
     }
 
-    /// The innovation's covariance for a fix of white variance `r` per axis.
-    fn innovation_cov(&self, r: f64) -> Matrix2<f64> {
-        let pick = |a: usize, b: usize| self.p[(a, b)];
-        let sxx = pick(X, X) + 2.0 * pick(X, EX) + pick(EX, EX);
-        let syy = pick(Y, Y) + 2.0 * pick(Y, EY) + pick(EY, EY);
-        let sxy = pick(X, Y) + pick(X, EY) + pick(EX, Y) + pick(EX, EY);
-        Matrix2::new(sxx + r, sxy, sxy, syy + r)
+    /// The receiver reported no solution: the pose is dead reckoning from here, and nothing else changes.
+    pub fn on_no_solution(&mut self) {
+        self.unsteady();
+    }
+
+    /// Whether the filter follows GPS at time `t` (s): it took `gps.regain_fixes` fixes in a row inside its gate
+    /// over `gps.regain_min_s`, has refused none and seen no unusable fix since, and took one within
+    /// `gps.fix_timeout_s`. The same hysteresis as the paper's switch, on what this filter does with the fixes:
+    /// a fix it refuses is one the pose did not take, whatever the receiver's sigma said.
+    pub fn following_gps(&self, t: f64) -> bool {
+        self.following && self.last_fused_t.is_some_and(|last| t - last <= self.cfg.fix_timeout_s)
+    }
+
+    /// A fix refused, unusable or missing: the pose is on dead reckoning, the regain and the steady stretch start
+    /// again.
+    fn unsteady(&mut self) {
+        self.following = false;
+        self.regain_streak = 0;
+        self.steady_since = None;
+    }
+
+    /// A fix taken at `t`: inside the plain gate (`plain`: toward the regain and the trial's end), or not;
+    /// `from_witness` its Mahalanobis distance from the trial's dead reckoning while one runs.
+    ///
+    /// While a trial runs, only fixes within `WITNESS_SIGMAS` of its dead reckoning count toward the regain: the
+    /// filter takes fixes up to its gate's 5 sigmas, and after a spell a reflection of 5 or 6 m lies there when the
+    /// dead reckoning's sigma is above a metre; it is taken (nothing else says it is one) but the pose does not
+    /// claim GPS on it, which is what the controller steers by. Without the rule Figure 5's offline loop switched
+    /// to GPS inside the corridor's degraded mouths 9 times over 20 seeds, each time on a reflection.
+    fn took(&mut self, t: f64, plain: bool, from_witness: Option<f64>) {
+        self.last_fused_t = Some(t);
+        if !plain {
+            self.unsteady();
+            return;
+        }
+        if from_witness.is_some_and(|m| m > WITNESS_SIGMAS) {
+            if !self.following {
+                self.regain_streak = 0;
+            }
+        } else {
+            if self.regain_streak == 0 {
+                self.regain_start = t;
+            }
+            self.regain_streak += 1;
+            if self.regain_streak >= self.cfg.regain_fixes && t - self.regain_start >= self.cfg.regain_min_s {
+                self.following = true;
+            }
+        }
+        let since = *self.steady_since.get_or_insert(t);
+        if t - since >= self.cfg.fuse_reset_min_s {
+            self.trial = None;
+        }
+    }
+
+    /// After a spell without fixes taken, the dead reckoning from here on is the witness for the fixes that
+    /// follow (`DeadReckoningTrial`); a trial already running keeps its older witness, since no fix has been
+    /// taken steadily since it began.
+    fn start_trial(&mut self) {
+        if self.trial.is_none() {
+            self.trial = Some(DeadReckoningTrial {
+                x: self.x,
+                p: self.p,
+                worst_taken: 0.0,
+            });
+        }
+    }
+
+    /// Notes how far from the trial's dead reckoning a fix being taken lies, and returns it (Mahalanobis).
+    fn note_taken(&mut self, position: Vector2<f64>, since_fix: Vector2<f64>, r: f64) -> Option<f64> {
+        let trial = self.trial.as_mut()?;
+        let m = mahalanobis(
+            &(position - predicted_fix(&trial.x, since_fix)),
+            &innovation_cov(&trial.p, r),
+        );
+        trial.worst_taken = trial.worst_taken.max(m);
+        Some(m)
     }
 
     /// A fix at time `t` (seconds) at `position` (datum frame, metres) of 1-sigma `sigma` per axis, taken
@@ -460,24 +615,45 @@ impl FusedGlobal {
             self.end_run();
         }
         self.last_fix_t = Some(t);
+        // No fix taken for longer than the receiver's timeout: whatever comes now follows a spell of dead reckoning.
+        let after_spell = self.last_fused_t.is_none_or(|last| t - last > self.cfg.fix_timeout_s);
+        if after_spell {
+            self.unsteady();
+        }
         let white = self.cfg.fuse_white_sigma_m.powi(2);
-        let predicted = Vector2::new(self.x[X] + self.x[EX], self.x[Y] + self.x[EY]) - since_fix;
-        let innovation = position - predicted;
-        let mahalanobis = |s: Matrix2<f64>| {
-            s.cholesky()
-                .map(|c| innovation.dot(&c.solve(&innovation)).max(0.0).sqrt())
-                .unwrap_or(f64::INFINITY)
-        };
-        let plain = mahalanobis(self.innovation_cov(white));
+        let innovation = position - predicted_fix(&self.x, since_fix);
+        let plain = mahalanobis(&innovation, &innovation_cov(&self.p, white));
         if plain <= self.cfg.fuse_gate_sigmas {
+            if after_spell {
+                self.start_trial();
+            }
+            let from_witness = self.note_taken(position, since_fix, white);
             self.update_position(innovation, white);
             self.status.fixes_fused += 1;
-            self.status.rejected_in_a_row = 0;
-            self.status.inflation = 1.0;
-            self.agreeing = 0;
+            self.end_run();
+            self.took(t, true, from_witness);
             return FixOutcome::Fused;
         }
-        // Outside the plain gate: part of a run of fixes that agree with each other, or not.
+        // Outside the plain gate: a step from the fixes the filter took. If those lay farther from the dead
+        // reckoning than this one does, they were the step.
+        if let Some(trial) = &mut self.trial {
+            let from_dead_reckoning = position - predicted_fix(&trial.x, since_fix);
+            let m = mahalanobis(&from_dead_reckoning, &innovation_cov(&trial.p, white));
+            if m <= self.cfg.fuse_gate_sigmas && m < trial.worst_taken {
+                trial.worst_taken = m;
+                self.x = trial.x;
+                self.p = trial.p;
+                self.update_position(from_dead_reckoning, white);
+                self.status.fixes_fused += 1;
+                self.status.reverts += 1;
+                self.end_run();
+                // The fixes steady from this one on, the regain's streak goes on: each was taken when it came.
+                self.steady_since = Some(t);
+                self.took(t, true, Some(m));
+                return FixOutcome::Reverted { mahalanobis: plain };
+            }
+        }
+        // Part of a run of fixes that agree with each other, or not.
         self.status.rejected_in_a_row += 1;
         let agree = self.cfg.gate_sigmas * std::f64::consts::SQRT_2 * sigma + self.cfg.gate_margin_m;
         if self.agreeing == 0 || (innovation - self.run_offset).norm() > agree {
@@ -490,12 +666,13 @@ impl FusedGlobal {
         let run_s = t - self.run_start;
         if self.agreeing > self.cfg.reset_after_rejections && run_s >= self.cfg.fuse_reset_min_s {
             // The track is what is wrong: the position moves onto the fix; the heading and the bias keep what
-            // they know.
+            // they know, and the dead reckoning is no witness any more.
             self.anchor_position(position + since_fix);
             self.status.resets += 1;
-            self.status.rejected_in_a_row = 0;
-            self.status.inflation = 1.0;
-            self.agreeing = 0;
+            self.end_run();
+            self.trial = None;
+            self.steady_since = Some(t);
+            self.took(t, true, None);
             return FixOutcome::Reset;
         }
         // Only fixes that agree with each other say the filter drifted; multipath's do not, and inflating for them
@@ -506,14 +683,20 @@ impl FusedGlobal {
         }
         if self.status.inflation > 1.0 {
             let r = white + (self.status.inflation - 1.0) * self.error_var;
-            if mahalanobis(self.innovation_cov(r)) <= self.cfg.fuse_gate_sigmas {
+            if mahalanobis(&innovation, &innovation_cov(&self.p, r)) <= self.cfg.fuse_gate_sigmas {
+                if after_spell {
+                    self.start_trial();
+                }
+                self.note_taken(position, since_fix, white);
                 self.update_position(innovation, r);
                 self.status.fixes_fused += 1;
                 self.status.fixes_fused_inflated += 1;
+                self.took(t, false, None);
                 return FixOutcome::FusedInflated;
             }
         }
         self.status.fixes_rejected += 1;
+        self.unsteady();
         FixOutcome::Rejected { mahalanobis: plain }
     }
 
@@ -534,6 +717,31 @@ impl FusedGlobal {
         let p = i_kh * self.p * i_kh.transpose() + k * rm * k.transpose();
         self.p = (p + p.transpose()) * 0.5;
     }
+}
+
+/// How near the trial's dead reckoning a fix must lie to count toward the regain, Mahalanobis: 99 % of a
+/// consistent two-dimensional innovation lies within 3.03.
+const WITNESS_SIGMAS: f64 = 3.03;
+
+/// Where a filter of state `x` puts a fix taken `since_fix` before now: its position plus the receiver's wander.
+fn predicted_fix(x: &StateVector, since_fix: Vector2<f64>) -> Vector2<f64> {
+    Vector2::new(x[X] + x[EX], x[Y] + x[EY]) - since_fix
+}
+
+/// The innovation's covariance of a filter of covariance `p` for a fix of white variance `r` per axis.
+fn innovation_cov(p: &StateMatrix, r: f64) -> Matrix2<f64> {
+    let pick = |a: usize, b: usize| p[(a, b)];
+    let sxx = pick(X, X) + 2.0 * pick(X, EX) + pick(EX, EX);
+    let syy = pick(Y, Y) + 2.0 * pick(Y, EY) + pick(EY, EY);
+    let sxy = pick(X, Y) + pick(X, EY) + pick(EX, Y) + pick(EX, EY);
+    Matrix2::new(sxx + r, sxy, sxy, syy + r)
+}
+
+/// The Mahalanobis distance of `innovation` against `s` (infinite when `s` is not positive definite).
+fn mahalanobis(innovation: &Vector2<f64>, s: &Matrix2<f64>) -> f64 {
+    s.cholesky()
+        .map(|c| innovation.dot(&c.solve(innovation)).max(0.0).sqrt())
+        .unwrap_or(f64::INFINITY)
 }
 
 #[cfg(test)]
@@ -580,7 +788,7 @@ mod tests {
             cov: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(0.64, 0.64, 1e-4)),
             ..CovariantPose::default()
         };
-        FusedGlobal::new(cfg, noise, &pose, 0.8, bias, axle)
+        FusedGlobal::new(cfg, noise, &pose, 0.8, 0.0, bias, axle)
     }
 
     /// A 100 Hz gyro step at 0.5 m/s, with the turn the gyro gave minus `bias_used`.
@@ -748,6 +956,110 @@ mod tests {
         assert_eq!(far.iter().position(|o| *o == FixOutcome::Reset), Some(25), "{far:?}");
         assert!((f.pose().pose.x - 40.0).abs() < 0.5, "{:?}", f.pose().pose);
         assert_eq!(f.status().resets, 1);
+    }
+
+    /// What a test does with each fix of a drive: the filter, the fix's time and the truth then.
+    type FixAt<'a> = &'a mut dyn FnMut(&mut FusedGlobal, f64, Vector2<f64>);
+
+    /// Drives `steps` 100 Hz steps at 0.5 m/s along +y from `t` (s); with `fix`, a fix every 0.1 s at the truth
+    /// offset by what it returns. Returns the time at the end.
+    fn drive(f: &mut FusedGlobal, t: f64, steps: usize, mut fix: Option<FixAt>) -> f64 {
+        let noise = PoseNoiseConfig::default();
+        let mut t = t;
+        for k in 1..=steps {
+            f.predict(&step(0.0), 0.0, 0.0, 0.0, &noise);
+            t += 0.01;
+            if k % 10 == 0 {
+                if let Some(fix) = fix.as_mut() {
+                    fix(f, t, Vector2::new(0.0, 0.5 * t));
+                }
+            }
+        }
+        t
+    }
+
+    #[test]
+    fn a_reflection_taken_after_an_outage_gives_way_to_the_fixes_that_agree_with_the_dead_reckoning() {
+        let cfg = GpsSwitchConfig::default();
+        let mut f = start(&cfg, 0.0, 1e-3);
+        let mut at_truth = |f: &mut FusedGlobal, t: f64, truth: Vector2<f64>| {
+            assert_eq!(f.on_fix(t, truth, 0.8, Vector2::zeros()), FixOutcome::Fused);
+        };
+        let t = drive(&mut f, 0.0, 1000, Some(&mut at_truth));
+        assert!(f.following_gps(t));
+        // 60 s without fixes: the robot goes on by dead reckoning alone.
+        let t = drive(&mut f, t, 6000, None);
+        assert!(!f.following_gps(t));
+        // The first fixes after it are a reflection 4 sigmas east (the innovation's), reported with the nominal
+        // sigma: inside the gate of a filter that dead-reckoned for a minute, so taken, but too far from the dead
+        // reckoning to claim GPS on.
+        let jump = 4.0 * innovation_cov(&f.p, cfg.fuse_white_sigma_m.powi(2))[(0, 0)].sqrt();
+        assert!(jump > 4.0, "{jump}");
+        let mut outcomes = Vec::new();
+        let mut reflection = |f: &mut FusedGlobal, t: f64, truth: Vector2<f64>| {
+            outcomes.push(f.on_fix(t, truth + Vector2::new(jump, 0.0), 0.8, Vector2::zeros()));
+        };
+        let t = drive(&mut f, t, 200, Some(&mut reflection));
+        assert!(outcomes.iter().all(|o| *o == FixOutcome::Fused), "{outcomes:?}");
+        assert!(f.pose().pose.x > 0.5 * jump, "{jump}: {:?}", f.pose().pose);
+        assert!(!f.following_gps(t), "GPS claimed on a reflection");
+        // It ends: the first true fix is a step the filter would refuse, but it lies nearer the dead reckoning
+        // than the reflection did, so the filter goes back to the dead reckoning and takes it.
+        let mut outcomes = Vec::new();
+        let mut true_fixes = |f: &mut FusedGlobal, t: f64, truth: Vector2<f64>| {
+            outcomes.push(f.on_fix(t, truth + Vector2::new(0.2, 0.0), 0.8, Vector2::zeros()));
+        };
+        let t = drive(&mut f, t, 150, Some(&mut true_fixes));
+        assert!(
+            matches!(outcomes[0], FixOutcome::Reverted { mahalanobis } if mahalanobis > 5.0),
+            "{outcomes:?}"
+        );
+        assert!(outcomes[1..].iter().all(|o| *o == FixOutcome::Fused), "{outcomes:?}");
+        assert!(f.pose().pose.x.abs() < 0.5, "{:?}", f.pose().pose);
+        assert!((f.pose().pose.y - 0.5 * t).abs() < 0.5, "{:?} at {t}", f.pose().pose);
+        assert_eq!(f.status().reverts, 1);
+        // Fifteen fixes over 1.4 s: GPS again.
+        assert!(f.following_gps(t));
+        assert!(f.status().following_gps);
+    }
+
+    #[test]
+    fn gps_is_followed_after_a_regain_and_not_past_a_refused_an_unusable_or_a_missing_fix() {
+        let cfg = GpsSwitchConfig::default();
+        let mut f = start(&cfg, 0.0, 1e-3);
+        let mut at_truth = |f: &mut FusedGlobal, t: f64, truth: Vector2<f64>| {
+            f.on_fix(t, truth, 0.8, Vector2::zeros());
+        };
+        let t = drive(&mut f, 0.0, 200, Some(&mut at_truth));
+        // Anchored on a regain, the filter follows GPS from the start; silence longer than the fix timeout ends it.
+        assert!(f.following_gps(t));
+        assert!(!f.following_gps(t + cfg.fix_timeout_s + 0.1));
+        // A reflection the filter refuses: the pose is dead reckoning at that fix.
+        let y = f.pose().pose.y;
+        assert!(matches!(
+            f.on_fix(t + 0.05, Vector2::new(15.0, y), 0.8, Vector2::zeros()),
+            FixOutcome::Rejected { .. }
+        ));
+        assert!(!f.following_gps(t + 0.05));
+        // Fixes inside the gate again: GPS once `regain_fixes` of them span `regain_min_s`, not before.
+        let mut followed = Vec::new();
+        let mut regain = |f: &mut FusedGlobal, t: f64, truth: Vector2<f64>| {
+            assert_eq!(f.on_fix(t, truth, 0.8, Vector2::zeros()), FixOutcome::Fused);
+            followed.push(f.following_gps(t));
+        };
+        let t = drive(&mut f, t, 150, Some(&mut regain));
+        // The 11th fix is 1 s after the first, give or take the rounding of the times.
+        let first = followed.iter().position(|&g| g).expect("GPS regained");
+        assert!((10..=11).contains(&first), "{followed:?}");
+        assert!(followed[first..].iter().all(|&g| g), "{followed:?}");
+        // Without a gap there was no spell, so nothing was on trial and nothing went back.
+        assert_eq!(f.status().reverts, 0);
+        f.on_unusable_fix(t + 0.1);
+        assert!(!f.following_gps(t + 0.1));
+        let t = drive(&mut f, t + 0.1, 150, Some(&mut at_truth));
+        assert!(f.following_gps(t));
+        f.on_no_solution();
+        assert!(!f.following_gps(t));
     }
 
     #[test]

@@ -75,6 +75,11 @@ pub struct Figure5Run {
     /// For each passage back to GPS: the seconds the truth spent in a multipath band between leaving the shadow and
     /// the switch, and the truth's and the steered pose's x where the truth left the shadow, metres.
     pub leaving: Vec<(f64, f64, f64)>,
+    /// Where the truth left the shadow: the steered pose's position error against its own covariance (NEES, 2
+    /// degrees of freedom: a consistent covariance keeps it below 5.99 in 95 % of passages).
+    pub nees_leaving: Vec<f64>,
+    /// Every controller switch: the time, the controller switched to and the GPS zone the truth was in.
+    pub switches: Vec<(f64, ControllerKind, Option<GpsZoneKind>)>,
 }
 
 /// Whether (x, y) lies in any of the scenario's GPS zones: the shadow or a multipath band.
@@ -99,6 +104,15 @@ fn quality(o: &hil_tests::sensors::gps::GpsObservation) -> GpsQuality {
 }
 
 pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -> Figure5Run {
+    // The estimator's own log lines (`LOCD_FIGURE5_LOG=debug`), on this seed's thread only.
+    let _log = std::env::var("LOCD_FIGURE5_LOG").ok().map(|filter| {
+        tracing::subscriber::set_default(
+            tracing_subscriber::fmt()
+                .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
+                .without_time()
+                .finish(),
+        )
+    });
     let scenario = Scenario::load("figure5").unwrap();
     let route: Vec<Waypoint> = load_route(
         Path::new(concat!(
@@ -139,6 +153,8 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
         back_to_gps_s: Vec::new(),
         back_to_gps_clear_s: Vec::new(),
         leaving: Vec::new(),
+        switches: Vec::new(),
+        nees_leaving: Vec::new(),
     };
     let mut started = false;
     let trace: Option<(f64, f64)> = std::env::var("LOCD_FIGURE5_TRACE").ok().map(|v| {
@@ -250,20 +266,31 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
                 }
             }
         }
-        if gps_trace && (clear_since.is_some() || matches!(waiting_for, Some((ControllerKind::Gps, _)))) {
-            let g = estimator.status().gps;
+        if gps_trace && (zoned || clear_since.is_some() || waiting_for.is_some()) {
+            let st = estimator.status();
+            let g = st.gps;
+            let fused = st.fused.unwrap_or_default();
             println!(
-                "t {t:.1} truth ({:.2},{:.2}) zone {:?} fix {q:?} {:.2} m off; pose {:?} {:.2} m off; fixes used {} \
-                 poor {} gated {}",
+                "t {t:.1} truth ({:.2},{:.2}) zone {:?} fix {q:?} s {:.1} off ({:.2},{:.2}) jump {}; pose {:?} off \
+                 ({:.2},{:.2}) sigma {:.2}; used {} poor {} gated {}; fused {} rej {} in row {} infl {}",
                 now.x,
                 now.y,
                 scenario.gps_zone_at(now.x, now.y),
-                (o.x - now.x).hypot(o.y - now.y),
+                o.reported_sigma,
+                o.x - now.x,
+                o.y - now.y,
+                o.jumping,
                 pose.source,
-                (steered.x - now.x).hypot(steered.y - now.y),
+                steered.x - now.x,
+                steered.y - now.y,
+                position_sigma_m(&steered),
                 g.fixes_used,
                 g.fixes_poor,
-                g.fixes_gated
+                g.fixes_gated,
+                fused.fixes_fused,
+                fused.fixes_rejected,
+                fused.rejected_in_a_row,
+                fused.inflation,
             );
         }
         let in_zone = in_shadow(&scenario, now.x, now.y);
@@ -272,6 +299,7 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
         }
         if !in_zone && shadow {
             band_s = Some((0.0, now.x, steered.x));
+            run.nees_leaving.push(position_nees(&steered, now.x, now.y));
         }
         if in_zone != shadow {
             shadow = in_zone;
@@ -291,6 +319,7 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
             match e {
                 NavEvent::ControllerSwitch { to, .. } => {
                     last_switch = Some((*to, t));
+                    run.switches.push((t, *to, scenario.gps_zone_at(now.x, now.y)));
                     if *to == ControllerKind::Gps {
                         if let Some(since) = clear_since.take() {
                             run.back_to_gps_clear_s.push(t - since);
@@ -342,6 +371,14 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
         .collect();
     run.min_person_clearance_m = stats.min_person_clearance_m.unwrap_or(f64::INFINITY);
     run
+}
+
+/// The squared Mahalanobis distance of the truth (x, y) from `pose`'s position by its covariance.
+fn position_nees(pose: &crate::pose::PlanarPose, x: f64, y: f64) -> f64 {
+    let (a, b, d) = (pose.cov[0], 0.5 * (pose.cov[1] + pose.cov[3]), pose.cov[4]);
+    let (ex, ey) = (x - pose.x, y - pose.y);
+    let det = a * d - b * b;
+    (d * ex * ex - 2.0 * b * ex * ey + a * ey * ey) / det
 }
 
 /// A switch `lag` seconds after the truth entered (to dead reckoning) or left (to GPS) the shadow.
@@ -413,6 +450,14 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
                 .map(|(s, x, px)| format!("{s:.1}/{x:.2}/{px:.2}"))
                 .collect::<Vec<_>>(),
         );
+        println!(
+            "{mode:?} seed {}: controller switches (t, to, the truth's zone) {:?}",
+            r.seed,
+            r.switches
+                .iter()
+                .map(|(t, to, zone)| format!("{t:.1} {to:?} {zone:?}"))
+                .collect::<Vec<_>>(),
+        );
     }
     let completed = runs.iter().filter(|r| r.completed).count();
     let collisions: usize = runs.iter().map(|r| r.collisions.len()).sum();
@@ -421,10 +466,22 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
     let back: Vec<f64> = runs.iter().flat_map(|r| r.back_to_gps_s.clone()).collect();
     let back_clear: Vec<f64> = runs.iter().flat_map(|r| r.back_to_gps_clear_s.clone()).collect();
     let late = |v: &[f64]| v.iter().filter(|&&s| s > 2.0).count();
+    let switches: Vec<f64> = runs.iter().map(|r| r.switches.len() as f64).collect();
+    let nees: Vec<f64> = runs.iter().flat_map(|r| r.nees_leaving.clone()).collect();
+    let nees_over = nees.iter().filter(|&&n| n > 5.99).count();
+    // A switch to GPS with the truth in the outage or a degraded mouth: the pose took a fix the receiver made there.
+    let gps_in_shadow: usize = runs
+        .iter()
+        .flat_map(|r| &r.switches)
+        .filter(|(_, to, zone)| {
+            *to == ControllerKind::Gps && matches!(zone, Some(GpsZoneKind::Outage | GpsZoneKind::Degraded))
+        })
+        .count();
     println!(
         "{mode:?}: {completed} of {} complete, {collisions} collisions; arrivals {} m, {over} over 2.5 m; \
          to dead reckoning {} s; back to GPS after leaving the shadow {} s, {} over 2 s; after clearing every \
-         zone {} s, {} over 2 s",
+         zone {} s, {} over 2 s; controller switches per run {}, {gps_in_shadow} to GPS in the shadow; position NEES leaving the \
+         shadow {}, {nees_over} over 5.99",
         runs.len(),
         spread(arrivals.clone()),
         spread(runs.iter().flat_map(|r| r.to_dead_reckoning_s.clone()).collect()),
@@ -432,6 +489,8 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
         late(&back),
         spread(back_clear.clone()),
         late(&back_clear),
+        spread(switches),
+        spread(nees),
     );
     runs
 }
