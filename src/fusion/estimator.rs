@@ -119,6 +119,8 @@ pub struct Estimator {
     rest_correction_m: f64,
     /// `mode = "fuse"`: the global pose's filter, from the first good fix once the heading is aligned
     fused: Option<FusedGlobal>,
+    /// `mode = "fuse"`: time and distance travelled at the last fix the fused filter took
+    fused_fix: Option<(f64, f64)>,
 }
 
 impl Estimator {
@@ -151,6 +153,7 @@ impl Estimator {
             rest_corrections: 0,
             rest_correction_m: 0.0,
             fused: None,
+            fused_fix: None,
             cfg,
         };
         est.rest_correction.start(&est.local, Some(est.gps.dead_reckoned()));
@@ -415,6 +418,7 @@ impl Estimator {
                     bias,
                     axle,
                 ));
+                self.fused_fix = Some((f.t, dr.distance));
                 tracing::info!(t = f.t, "fused global filter started on an anchored, aligned fix");
             }
             return;
@@ -436,7 +440,11 @@ impl Estimator {
         let turn = fused.pose().pose.theta - dr.now.theta;
         let since_fix =
             nalgebra::Rotation2::new(turn) * nalgebra::Vector2::new(dr.now.x - dr.at_fix.x, dr.now.y - dr.at_fix.y);
-        match fused.on_fix(f.t, position, f.sigma, since_fix) {
+        let outcome = fused.on_fix(f.t, position, f.sigma, since_fix);
+        if !matches!(outcome, FixOutcome::Rejected { .. }) {
+            self.fused_fix = Some((f.t, dr.distance));
+        }
+        match outcome {
             FixOutcome::Fused | FixOutcome::FusedInflated => {}
             FixOutcome::Reverted { mahalanobis } => tracing::info!(
                 t = f.t,
@@ -566,7 +574,12 @@ impl Estimator {
                 PoseSource::DeadReckoning
             },
             heading_source: self.heading_source,
-            since_good_fix: self.gps.last_good().map(|(t, d)| FixAge {
+            // The fix the global pose last took: the fused filter's in `fuse` mode.
+            since_good_fix: match &self.fused {
+                Some(_) => self.fused_fix,
+                None => self.gps.last_good(),
+            }
+            .map(|(t, d)| FixAge {
                 seconds: self.t_latest - t,
                 metres: self.distance - d,
             }),
@@ -774,6 +787,78 @@ mod tests {
             est.handle(m);
         }
         (est, drive.truth)
+    }
+
+    #[test]
+    fn in_fuse_mode_the_source_is_the_fused_filters_and_a_fix_it_refuses_is_dead_reckoning() {
+        let origin = Geodetic {
+            lat: 34.018552,
+            lon: -118.289507,
+            height: 60.0,
+        };
+        let mut drive = Drive::new(crate::geodesy::Datum {
+            origin,
+            y_axis_bearing_deg: 0.0,
+        });
+        drive.segment(6.0, 0.0, (0.0, 0.0), true, true);
+        drive.segment(10.0, 0.5, (0.0, 0.0), true, true);
+        // A reflection 4 m east with the nominal sigma: inside the switch's gate (5 sigmas plus a metre), far
+        // outside the fused filter's, which has followed the fixes.
+        // A quarter of a second after the last fix, the robot 0.125 m further north at 0.5 m/s.
+        let t = drive.k as f64 * 0.01 + 0.25;
+        let p = drive
+            .frame
+            .to_geodetic_at_datum_height(drive.truth.x + 4.0, drive.truth.y + 0.125);
+        let reflection = Measurement::Gps(GpsFix {
+            t,
+            lat: p.lat,
+            lon: p.lon,
+            sigma: 0.8,
+            quality: GpsQuality::Good,
+            height: Some(p.height),
+            satellites: Some(8),
+            speed: None,
+            track: None,
+            gps_time: None,
+            receiver: None,
+        });
+        let run = |mode: EstimatorMode| {
+            let cfg = EstimatorConfig {
+                mode,
+                datum: Some(locd_types::Datum {
+                    lat: origin.lat,
+                    lon: origin.lon,
+                    height: origin.height,
+                    y_axis_bearing_deg: Some(0.0),
+                }),
+                ..EstimatorConfig::default()
+            };
+            let mut est = Estimator::new(cfg);
+            for m in &drive.out {
+                est.handle(m);
+            }
+            let before = est.pose();
+            est.handle(&reflection);
+            (before, est.pose(), est.status())
+        };
+        let (before, after, status) = run(EstimatorMode::Fuse);
+        assert_eq!(before.source, PoseSource::Gps);
+        assert!(
+            status.fused.is_some_and(|f| f.fixes_rejected == 1 && !f.following_gps),
+            "{status:?}"
+        );
+        assert_eq!(status.gps.state, GpsState::Good, "the switch took it");
+        assert_eq!(after.source, PoseSource::DeadReckoning);
+        // The last fix the pose took is the one before the reflection.
+        let age = after.since_good_fix.expect("a fix was taken");
+        assert!((age.seconds - 0.25).abs() < 1e-6, "{age:?}");
+        // The paper's switch anchors on it and stays on GPS.
+        let (_, after, _) = run(EstimatorMode::Switch);
+        assert_eq!(after.source, PoseSource::Gps);
+        assert!(
+            after.since_good_fix.is_some_and(|a| a.seconds.abs() < 1e-9),
+            "{after:?}"
+        );
     }
 
     #[test]

@@ -76,8 +76,9 @@ pub struct Figure5Run {
     /// the switch, and the truth's and the steered pose's x where the truth left the shadow, metres.
     pub leaving: Vec<(f64, f64, f64)>,
     /// Where the truth left the shadow: the steered pose's position error against its own covariance (NEES, 2
-    /// degrees of freedom: a consistent covariance keeps it below 5.99 in 95 % of passages).
-    pub nees_leaving: Vec<f64>,
+    /// degrees of freedom: a consistent covariance keeps it below 5.99 in 95 % of passages), and its heading error
+    /// and reported heading 1-sigma, degrees.
+    pub nees_leaving: Vec<(f64, f64, f64)>,
     /// Every controller switch: the time, the controller switched to and the GPS zone the truth was in.
     pub switches: Vec<(f64, ControllerKind, Option<GpsZoneKind>)>,
 }
@@ -299,7 +300,14 @@ pub fn run_figure5(seed: u64, mode: EstimatorMode, nav_cfg: &NavigationConfig) -
         }
         if !in_zone && shadow {
             band_s = Some((0.0, now.x, steered.x));
-            run.nees_leaving.push(position_nees(&steered, now.x, now.y));
+            let heading_error = (steered.theta - now.theta)
+                .sin()
+                .atan2((steered.theta - now.theta).cos());
+            run.nees_leaving.push((
+                position_nees(&steered, now.x, now.y),
+                heading_error.to_degrees(),
+                steered.cov[8].max(0.0).sqrt().to_degrees(),
+            ));
         }
         if in_zone != shadow {
             shadow = in_zone;
@@ -451,6 +459,14 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
                 .collect::<Vec<_>>(),
         );
         println!(
+            "{mode:?} seed {}: leaving the shadow (position NEES, heading error and sigma, degrees) {:?}",
+            r.seed,
+            r.nees_leaving
+                .iter()
+                .map(|(n, e, s)| format!("{n:.2}/{e:+.2}/{s:.2}"))
+                .collect::<Vec<_>>(),
+        );
+        println!(
             "{mode:?} seed {}: controller switches (t, to, the truth's zone) {:?}",
             r.seed,
             r.switches
@@ -467,7 +483,11 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
     let back_clear: Vec<f64> = runs.iter().flat_map(|r| r.back_to_gps_clear_s.clone()).collect();
     let late = |v: &[f64]| v.iter().filter(|&&s| s > 2.0).count();
     let switches: Vec<f64> = runs.iter().map(|r| r.switches.len() as f64).collect();
-    let nees: Vec<f64> = runs.iter().flat_map(|r| r.nees_leaving.clone()).collect();
+    let nees: Vec<f64> = runs.iter().flat_map(|r| r.nees_leaving.iter().map(|n| n.0)).collect();
+    let heading_sigmas: Vec<f64> = runs
+        .iter()
+        .flat_map(|r| r.nees_leaving.iter().map(|n| (n.1 / n.2).abs()))
+        .collect();
     let nees_over = nees.iter().filter(|&&n| n > 5.99).count();
     // A switch to GPS with the truth in the outage or a degraded mouth: the pose took a fix the receiver made there.
     let gps_in_shadow: usize = runs
@@ -481,7 +501,7 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
         "{mode:?}: {completed} of {} complete, {collisions} collisions; arrivals {} m, {over} over 2.5 m; \
          to dead reckoning {} s; back to GPS after leaving the shadow {} s, {} over 2 s; after clearing every \
          zone {} s, {} over 2 s; controller switches per run {}, {gps_in_shadow} to GPS in the shadow; position NEES leaving the \
-         shadow {}, {nees_over} over 5.99",
+         shadow {}, {nees_over} over 5.99, |heading error| / heading sigma there {}",
         runs.len(),
         spread(arrivals.clone()),
         spread(runs.iter().flat_map(|r| r.to_dead_reckoning_s.clone()).collect()),
@@ -491,6 +511,7 @@ fn report(mode: EstimatorMode) -> Vec<Figure5Run> {
         late(&back_clear),
         spread(switches),
         spread(nees),
+        spread(heading_sigmas),
     );
     runs
 }
