@@ -428,7 +428,7 @@ impl Estimator {
             // dead reckoning now.
             if let Some(fused) = self.fused.as_mut() {
                 if f.quality == GpsQuality::None {
-                    fused.on_no_solution();
+                    fused.on_no_solution(f.t);
                 } else {
                     fused.on_unusable_fix(f.t);
                 }

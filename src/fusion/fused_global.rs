@@ -524,12 +524,12 @@ impl FusedGlobal {
         // The receiver said its own solution is poor: the fixes outside the gate before it and after it are not one
         // row (`end_run`).
         self.end_run();
-        self.unsteady();
+        self.unsteady(t);
     }
 
     /// The receiver reported no solution: the pose is dead reckoning from here, and nothing else changes.
-    pub fn on_no_solution(&mut self) {
-        self.unsteady();
+    pub fn on_no_solution(&mut self, t: f64) {
+        self.unsteady(t);
     }
 
     /// Whether the filter follows GPS at time `t` (s): it took `gps.regain_fixes` fixes in a row inside its gate
@@ -542,7 +542,10 @@ impl FusedGlobal {
 
     /// A fix refused, unusable or missing: the pose is on dead reckoning, the regain and the steady stretch start
     /// again.
-    fn unsteady(&mut self) {
+    fn unsteady(&mut self, t: f64) {
+        if self.following {
+            tracing::info!(t, "the fused filter is off GPS: the pose is dead reckoning");
+        }
         self.following = false;
         self.regain_streak = 0;
         self.steady_since = None;
@@ -559,7 +562,7 @@ impl FusedGlobal {
     fn took(&mut self, t: f64, plain: bool, from_witness: Option<f64>) {
         self.last_fused_t = Some(t);
         if !plain {
-            self.unsteady();
+            self.unsteady(t);
             return;
         }
         if from_witness.is_some_and(|m| m > WITNESS_SIGMAS) {
@@ -571,7 +574,15 @@ impl FusedGlobal {
                 self.regain_start = t;
             }
             self.regain_streak += 1;
-            if self.regain_streak >= self.cfg.regain_fixes && t - self.regain_start >= self.cfg.regain_min_s {
+            if !self.following
+                && self.regain_streak >= self.cfg.regain_fixes
+                && t - self.regain_start >= self.cfg.regain_min_s
+            {
+                tracing::info!(
+                    t,
+                    fixes = self.regain_streak,
+                    "the fused filter follows GPS: the pose is on it"
+                );
                 self.following = true;
             }
         }
@@ -618,7 +629,15 @@ impl FusedGlobal {
         // No fix taken for longer than the receiver's timeout: whatever comes now follows a spell of dead reckoning.
         let after_spell = self.last_fused_t.is_none_or(|last| t - last > self.cfg.fix_timeout_s);
         if after_spell {
-            self.unsteady();
+            if self.following {
+                tracing::info!(
+                    t,
+                    silent_s = self.last_fused_t.map_or(f64::NAN, |last| t - last),
+                    "no fix taken for longer than the fix timeout: the pose was dead reckoning"
+                );
+                self.following = false;
+            }
+            self.unsteady(t);
         }
         let white = self.cfg.fuse_white_sigma_m.powi(2);
         let innovation = position - predicted_fix(&self.x, since_fix);
@@ -696,7 +715,7 @@ impl FusedGlobal {
             }
         }
         self.status.fixes_rejected += 1;
-        self.unsteady();
+        self.unsteady(t);
         FixOutcome::Rejected { mahalanobis: plain }
     }
 
@@ -1058,7 +1077,7 @@ mod tests {
         assert!(!f.following_gps(t + 0.1));
         let t = drive(&mut f, t + 0.1, 150, Some(&mut at_truth));
         assert!(f.following_gps(t));
-        f.on_no_solution();
+        f.on_no_solution(t);
         assert!(!f.following_gps(t));
     }
 
