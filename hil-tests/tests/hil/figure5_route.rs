@@ -408,10 +408,11 @@ fn min_median_max(mut values: Vec<f64>) -> (f64, f64, f64) {
     (values[0], median, values[n - 1])
 }
 
-/// Ignored: it does not meet the figures yet (docs/navigation.md, "Figure 5 through the daemon"), and it takes
-/// eleven minutes. Run with `cargo test -p locd --test hil -- --ignored figure5 --nocapture`.
+/// Ignored: a run is eleven minutes of real time (the route is 239 m at a top speed of 0.4 m/s), more than the CI's
+/// budget leaves. Run with `cargo test -p locd --test hil -- --ignored figure5 --nocapture`; docs/navigation.md,
+/// "Figure 5 through the daemon", has the runs.
 #[test]
-#[ignore = "figure5 through the daemon misses its bounds on some seeds: docs/navigation.md"]
+#[ignore = "eleven minutes of real time: run on demand (docs/navigation.md, Figure 5 through the daemon)"]
 fn the_daemon_drives_figure5_a_to_b_to_a_on_every_seed() {
     let seeds: Vec<u64> = match std::env::var("LOCD_FIGURE5_SEEDS") {
         Ok(list) => list.split(',').map(|s| s.trim().parse().expect("a seed")).collect(),
