@@ -16,6 +16,7 @@
 //! - A measurement older than the newest one already handled is used with a zero-length interval and counted as late.
 //! - Intervals longer than `odometry.max_gap_s` (a device was lost) are integrated only over that long, and counted.
 //! - While the wheels report standing still, the pose is held (zero-velocity update) and the gyro bias re-estimated.
+//!   A gyro rate well above its noise is a turn all the same: a turn from rest starts before a SIP can say so.
 //! - If SIPs stop while the gyro goes on, the heading keeps following the gyro and the position is held.
 
 use super::config::{EstimatorConfig, EstimatorMode};
@@ -311,7 +312,8 @@ impl Estimator {
             );
         }
         let x = filter.x;
-        let (v, yaw, heading) = if still == Some(true) && self.cfg.odometry.zero_rate_when_still {
+        let held_still = still == Some(true) && self.cfg.odometry.zero_rate_when_still && !self.gyro_turns(z[YAW_RATE]);
+        let (v, yaw, heading) = if held_still {
             (0.0, 0.0, StepHeading::Still)
         } else {
             let v = if wheels_fresh {
@@ -326,6 +328,15 @@ impl Estimator {
             wheels: 0.0,
         };
         self.integrate_to(g.t, v, yaw, heading, rates);
+    }
+
+    /// Whether a bias-corrected gyro rate (rad/s) is a turn rather than the gyro's noise and its bias's
+    /// uncertainty: a turn from rest starts before the next SIP can say the wheels moved, and holding the heading
+    /// until it does would drop the first period's turn, always in the turn's direction.
+    fn gyro_turns(&self, rate: f64) -> bool {
+        let measured_noise = self.bias.status().spread_deg_s.map_or(0.0, f64::to_radians);
+        let noise_var = measured_noise.powi(2).max(self.cfg.kalman.r[YAW_RATE]);
+        rate.abs() > GYRO_TURN_SIGMAS * (noise_var + self.bias_var_rad()).sqrt()
     }
 
     /// Variance of the gyro bias, (rad/s)^2.
@@ -641,6 +652,10 @@ impl Estimator {
 /// then integrates the longer interval).
 const MAX_UNCOVERED_SIPS: usize = 16;
 
+/// A gyro rate this many sigmas of its noise and bias uncertainty from zero is a turn, even while the latest SIP
+/// says the wheels stand still: a standing robot's gyro gets that far once in millions of samples.
+const GYRO_TURN_SIGMAS: f64 = 5.0;
+
 /// What the fused filter turns by on a step: the raw gyro rate less the bias the step used (rad/s, gyro steps), or the
 /// wheels' calibrated speed difference (m/s, odometry steps), which it turns by its own axle.
 #[derive(Clone, Copy, Debug)]
@@ -821,6 +836,40 @@ mod tests {
         assert!((unlearned - 30.0).abs() < 1.0, "{unlearned}");
         let fused = est.status().fused.unwrap();
         assert_eq!((fused.turns_observed, fused.beta), (0, 1.0));
+    }
+
+    #[test]
+    fn a_turn_from_rest_keeps_what_the_gyro_measured_before_the_next_sip_says_the_wheels_moved() {
+        let mut cfg = EstimatorConfig::default();
+        cfg.odometry.alpha_left = 1.0;
+        cfg.odometry.alpha_right = 1.0;
+        cfg.odometry.beta = TRUE_BETA;
+        cfg.odometry.axle_length_m = 0.6;
+        let mut drive = Drive::new(crate::geodesy::Datum {
+            origin: Geodetic {
+                lat: 34.018552,
+                lon: -118.289507,
+                height: 60.0,
+            },
+            y_axis_bearing_deg: 0.0,
+        });
+        // A rest long enough to measure the bias, then quarter turns in place from rest, each on the SIPs' grid: the
+        // first 0.1 s of each ramp (0.3 degrees at 60 deg/s^2) comes before any SIP says the wheels moved.
+        drive.segment(6.0, 0.0, (0.0, 0.0), true, false);
+        for _ in 0..4 {
+            drive.quarter_turn(true, false);
+            drive.segment(1.0, 0.0, (0.0, 0.0), true, false);
+        }
+        let mut est = Estimator::new(cfg);
+        for m in &drive.out {
+            est.handle(m);
+        }
+        assert_eq!(est.status().heading_source, HeadingSource::Gyro);
+        let error = (est.local_pose().theta - drive.truth.theta).to_degrees();
+        assert!(
+            error.abs() < 0.05,
+            "four turns from rest: heading {error:.3} degrees off"
+        );
     }
 
     /// The estimator's heading error, degrees, after a drive into a quarter turn in place (no rest before it) whose
