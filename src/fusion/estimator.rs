@@ -767,22 +767,28 @@ mod tests {
                     }));
                 }
                 if gps && self.k.is_multiple_of(50) {
-                    let p: Geodetic = self.frame.to_geodetic_at_datum_height(self.truth.x, self.truth.y);
-                    self.out.push(Measurement::Gps(GpsFix {
-                        t,
-                        lat: p.lat,
-                        lon: p.lon,
-                        sigma: 0.8,
-                        quality: GpsQuality::Good,
-                        height: Some(p.height),
-                        satellites: Some(8),
-                        speed: None,
-                        track: None,
-                        gps_time: None,
-                        receiver: None,
-                    }));
+                    let fix = self.fix_at(t, self.truth.x, self.truth.y);
+                    self.out.push(fix);
                 }
             }
+        }
+
+        /// A good fix at local (x, y) with the nominal sigma of 0.8 m.
+        fn fix_at(&self, t: f64, x: f64, y: f64) -> Measurement {
+            let p: Geodetic = self.frame.to_geodetic_at_datum_height(x, y);
+            Measurement::Gps(GpsFix {
+                t,
+                lat: p.lat,
+                lon: p.lon,
+                sigma: 0.8,
+                quality: GpsQuality::Good,
+                height: Some(p.height),
+                satellites: Some(8),
+                speed: None,
+                track: None,
+                gps_time: None,
+                receiver: None,
+            })
         }
 
         /// A quarter turn to the left in place: 0.5 s speeding up to 30 deg/s, 2.5 s at it, 0.5 s slowing down.
@@ -859,22 +865,7 @@ mod tests {
         // outside the fused filter's, which has followed the fixes.
         // A quarter of a second after the last fix, the robot 0.125 m further north at 0.5 m/s.
         let t = drive.k as f64 * 0.01 + 0.25;
-        let p = drive
-            .frame
-            .to_geodetic_at_datum_height(drive.truth.x + 4.0, drive.truth.y + 0.125);
-        let reflection = Measurement::Gps(GpsFix {
-            t,
-            lat: p.lat,
-            lon: p.lon,
-            sigma: 0.8,
-            quality: GpsQuality::Good,
-            height: Some(p.height),
-            satellites: Some(8),
-            speed: None,
-            track: None,
-            gps_time: None,
-            receiver: None,
-        });
+        let reflection = drive.fix_at(t, drive.truth.x + 4.0, drive.truth.y + 0.125);
         let run = |mode: EstimatorMode| {
             let cfg = EstimatorConfig {
                 mode,
