@@ -727,10 +727,21 @@ mod tests {
 
     const TRUE_BETA: f64 = 200.0 / 180.0;
 
+    /// Where the drives' local frames are anchored.
+    const ORIGIN: Geodetic = Geodetic {
+        lat: 34.018552,
+        lon: -118.289507,
+        height: 60.0,
+    };
+
     impl Drive {
-        fn new(datum: crate::geodesy::Datum) -> Self {
+        /// A drive at [`ORIGIN`] with local +y north.
+        fn north_up() -> Self {
             Drive {
-                frame: LocalFrame::new(datum),
+                frame: LocalFrame::new(crate::geodesy::Datum {
+                    origin: ORIGIN,
+                    y_axis_bearing_deg: 0.0,
+                }),
                 truth: Pose2::default(),
                 k: 0,
                 counted: (0.0, 0.0),
@@ -791,6 +802,15 @@ mod tests {
             })
         }
 
+        /// An estimator configured by `cfg` after every measurement of the drive.
+        fn estimate(&self, cfg: EstimatorConfig) -> Estimator {
+            let mut est = Estimator::new(cfg);
+            for m in &self.out {
+                est.handle(m);
+            }
+            est
+        }
+
         /// A quarter turn to the left in place: 0.5 s speeding up to 30 deg/s, 2.5 s at it, 0.5 s slowing down.
         fn quarter_turn(&mut self, gyro: bool, gps: bool) {
             let rate = 30f64.to_radians();
@@ -814,21 +834,14 @@ mod tests {
         cfg.odometry.axle_length_m = 0.6;
         cfg.axle.learn = learn;
         cfg.axle.use_in_fallback = false;
-        let origin = Geodetic {
-            lat: 34.018552,
-            lon: -118.289507,
-            height: 60.0,
-        };
+        let origin = ORIGIN;
         cfg.datum = Some(locd_types::Datum {
             lat: origin.lat,
             lon: origin.lon,
             height: origin.height,
             y_axis_bearing_deg: Some(0.0),
         });
-        let mut drive = Drive::new(crate::geodesy::Datum {
-            origin,
-            y_axis_bearing_deg: 0.0,
-        });
+        let mut drive = Drive::north_up();
         drive.segment(6.0, 0.0, (0.0, 0.0), true, true);
         drive.segment(4.0, 0.5, (0.0, 0.0), true, true);
         for _ in 0..3 {
@@ -841,24 +854,14 @@ mod tests {
             drive.quarter_turn(false, false);
             drive.segment(2.0, 0.5, (0.0, 0.0), false, false);
         }
-        let mut est = Estimator::new(cfg);
-        for m in &drive.out {
-            est.handle(m);
-        }
+        let est = drive.estimate(cfg);
         (est, drive.truth)
     }
 
     #[test]
     fn in_fuse_mode_the_source_is_the_fused_filters_and_a_fix_it_refuses_is_dead_reckoning() {
-        let origin = Geodetic {
-            lat: 34.018552,
-            lon: -118.289507,
-            height: 60.0,
-        };
-        let mut drive = Drive::new(crate::geodesy::Datum {
-            origin,
-            y_axis_bearing_deg: 0.0,
-        });
+        let origin = ORIGIN;
+        let mut drive = Drive::north_up();
         drive.segment(6.0, 0.0, (0.0, 0.0), true, true);
         drive.segment(10.0, 0.5, (0.0, 0.0), true, true);
         // A reflection 4 m east with the nominal sigma: inside the switch's gate (5 sigmas plus a metre), far
@@ -877,10 +880,7 @@ mod tests {
                 }),
                 ..EstimatorConfig::default()
             };
-            let mut est = Estimator::new(cfg);
-            for m in &drive.out {
-                est.handle(m);
-            }
+            let mut est = drive.estimate(cfg);
             let before = est.pose();
             est.handle(&reflection);
             (before, est.pose(), est.status())
@@ -939,14 +939,7 @@ mod tests {
         cfg.odometry.alpha_right = 1.0;
         cfg.odometry.beta = TRUE_BETA;
         cfg.odometry.axle_length_m = 0.6;
-        let mut drive = Drive::new(crate::geodesy::Datum {
-            origin: Geodetic {
-                lat: 34.018552,
-                lon: -118.289507,
-                height: 60.0,
-            },
-            y_axis_bearing_deg: 0.0,
-        });
+        let mut drive = Drive::north_up();
         // A rest long enough to measure the bias, then quarter turns in place from rest, each on the SIPs' grid: the
         // first 0.1 s of each ramp (0.3 degrees at 60 deg/s^2) comes before any SIP says the wheels moved.
         drive.segment(6.0, 0.0, (0.0, 0.0), true, false);
@@ -954,10 +947,7 @@ mod tests {
             drive.quarter_turn(true, false);
             drive.segment(1.0, 0.0, (0.0, 0.0), true, false);
         }
-        let mut est = Estimator::new(cfg);
-        for m in &drive.out {
-            est.handle(m);
-        }
+        let est = drive.estimate(cfg);
         assert_eq!(est.status().heading_source, HeadingSource::Gyro);
         let error = (est.local_pose().theta - drive.truth.theta).to_degrees();
         assert!(
@@ -975,22 +965,12 @@ mod tests {
         cfg.odometry.beta = TRUE_BETA;
         cfg.odometry.axle_length_m = 0.6;
         cfg.gyro.initial_bias_deg_s = Some(0.3);
-        let mut drive = Drive::new(crate::geodesy::Datum {
-            origin: Geodetic {
-                lat: 34.018552,
-                lon: -118.289507,
-                height: 60.0,
-            },
-            y_axis_bearing_deg: 0.0,
-        });
+        let mut drive = Drive::north_up();
         drive.gyro_until = lost;
         drive.segment(2.0, 0.5, (0.0, 0.0), true, false);
         drive.quarter_turn(true, false);
         drive.segment(1.0, 0.0, (0.0, 0.0), true, false);
-        let mut est = Estimator::new(cfg);
-        for m in &drive.out {
-            est.handle(m);
-        }
+        let est = drive.estimate(cfg);
         assert_eq!(est.status().heading_source == HeadingSource::Gyro, lost > 6.5);
         (est.local_pose().theta - drive.truth.theta).to_degrees()
     }
